@@ -1,0 +1,24 @@
+.PHONY: help dev lint test bench ci
+VENV ?= .venv
+PY := $(VENV)/bin/python
+
+help:  ## list targets
+	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
+
+dev:  ## build the Rust core into the dev venv (editable install)
+	$(VENV)/bin/maturin develop --release --quiet
+
+lint:  ## rustfmt, clippy, ruff
+	cargo fmt --all -- --check
+	cargo clippy --all-targets --all-features -- -D warnings
+	$(VENV)/bin/ruff check python tests benches
+	$(VENV)/bin/ruff format --check python tests benches
+
+test:  ## cargo test and pytest
+	cargo test --quiet
+	$(PY) -m pytest -q
+
+bench:  ## the side-by-side benchmark
+	$(VENV)/bin/cfvision bench
+ci:  ## what CI runs, from nothing
+	bash .ci/run

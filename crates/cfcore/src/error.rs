@@ -1,0 +1,63 @@
+//! Errors of the core. Every variant names the argument at fault and quotes the bad value,
+//! so the message that reaches Python says what to fix.
+
+use thiserror::Error;
+
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CoreError {
+    /// An argument has the wrong shape, is not finite, or is out of its range.
+    #[error("{name}: {reason}")]
+    InvalidArgument { name: &'static str, reason: String },
+    /// The input is geometrically degenerate (collinear points, zero-area quad, ...).
+    #[error("{name}: degenerate input: {reason}")]
+    Degenerate { name: &'static str, reason: String },
+    /// A matrix that must be inverted is singular or not positive definite.
+    #[error("{name}: singular matrix: {reason}")]
+    Singular { name: &'static str, reason: String },
+}
+
+pub type CoreResult<T> = Result<T, CoreError>;
+
+impl CoreError {
+    pub fn invalid(name: &'static str, reason: impl Into<String>) -> Self {
+        Self::InvalidArgument {
+            name,
+            reason: reason.into(),
+        }
+    }
+    pub fn degenerate(name: &'static str, reason: impl Into<String>) -> Self {
+        Self::Degenerate {
+            name,
+            reason: reason.into(),
+        }
+    }
+    pub fn singular(name: &'static str, reason: impl Into<String>) -> Self {
+        Self::Singular {
+            name,
+            reason: reason.into(),
+        }
+    }
+}
+
+/// Checks that every value is finite; `name` is the argument reported on failure.
+pub fn ensure_finite(name: &'static str, values: &[f64]) -> CoreResult<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(CoreError::invalid(
+            name,
+            format!("must be finite, element {i} is {}", values[i]),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Checks `value > 0` and finite.
+pub fn ensure_positive(name: &'static str, value: f64) -> CoreResult<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(CoreError::invalid(
+            name,
+            format!("must be positive and finite, got {value}"),
+        ))
+    }
+}

@@ -1,0 +1,1 @@
+//! One call per frame: corners -> pose -> filter -> control.

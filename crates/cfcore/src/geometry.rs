@@ -1,0 +1,1 @@
+//! Rotations (Rodrigues, ZYX Euler), angle wrapping, Brown distortion of points.

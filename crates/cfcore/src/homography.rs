@@ -1,0 +1,1 @@
+//! Normalised DLT homography.

@@ -1,0 +1,1 @@
+//! PID controller with setpoint weighting, filtered derivative, anti-windup.

@@ -1,0 +1,1 @@
+//! Planar square-marker pose: IPPE (both solutions) and H = K^-1 H~ decomposition.

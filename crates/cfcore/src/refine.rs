@@ -1,0 +1,1 @@
+//! Sub-pixel quad refinement on a borrowed u8 image.

@@ -1,0 +1,184 @@
+"""Type stub of the Rust core `cfvision._cfcore`.
+
+The pure-Python twin `cfvision.core.twin` has exactly these names and signatures; pick one with
+`cfvision.core.load_backend("rust" | "python")`. Units: metres, seconds, radians; image points
+in pixels unless named `_norm` (normalised, undistorted camera coordinates x/z, y/z).
+Errors: `TypeError` for a non-array or a wrong dtype, `ValueError` for a wrong shape, a
+non-finite value, an out-of-range number or degenerate geometry; each message names the
+argument. Arrays are float64 unless stated.
+"""
+
+import numpy as np
+import numpy.typing as npt
+
+F64 = npt.NDArray[np.float64]
+
+__version__: str
+BACKEND: str
+
+# --- geometry ------------------------------------------------------------------------------
+def wrap_angle(angle_rad: float) -> float:
+    """Wraps an angle to [-pi, pi)."""
+
+def matrix_from_rodrigues(rvec: F64) -> F64:
+    """(3,) rotation vector -> (3, 3) rotation matrix."""
+
+def rodrigues_from_matrix(rotation: F64) -> F64:
+    """(3, 3) rotation matrix -> (3,) rotation vector (angle in [0, pi])."""
+
+def euler_zyx_from_matrix(rotation: F64) -> tuple[float, float, float]:
+    """(3, 3) R = Rz(yaw) Ry(pitch) Rx(roll) -> (yaw, pitch, roll); at gimbal lock
+    (|pitch| = pi/2) roll is set to 0 and yaw carries the whole rotation (thesis 3.17-3.19)."""
+
+def matrix_from_euler_zyx(yaw_rad: float, pitch_rad: float, roll_rad: float) -> F64: ...
+def undistort_points(points_px: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
+    """(N, 2) distorted pixels -> (N, 2) normalised undistorted points, OpenCV's 5-coefficient
+    Brown model (k1, k2, p1, p2, k3) inverted iteratively; camera_matrix may have skew."""
+
+def distort_points(points_norm: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
+    """(N, 2) normalised undistorted points -> (N, 2) distorted pixels (the forward model)."""
+
+# --- homography and pose -------------------------------------------------------------------
+def homography_dlt(src: F64, dst: F64) -> F64:
+    """Normalised DLT from N >= 4 point pairs, (N, 2) each -> (3, 3) with H[2, 2] = 1,
+    dst ~ H src."""
+
+class PoseSolution:
+    """One planar pose of the marker in the camera frame (x right, y down, z forward)."""
+
+    @property
+    def rvec(self) -> F64: ...
+    @property
+    def tvec(self) -> F64:
+        """t_cam_marker: the marker centre in the camera frame, metres."""
+    @property
+    def rotation(self) -> F64:
+        """R_cam_marker, (3, 3)."""
+    @property
+    def reprojection_error_px(self) -> float:
+        """RMS over the 4 corners, in distorted pixels."""
+
+def solve_square_pose(
+    corners_px: F64, camera_matrix: F64, dist_coeffs: F64, marker_length_m: float
+) -> list[PoseSolution]:
+    """IPPE for a square marker: both solutions, best (lowest reprojection error) first.
+    corners_px: (4, 2) distorted pixels in OpenCV's order, matching object points
+    (-L/2, L/2, 0), (L/2, L/2, 0), (L/2, -L/2, 0), (-L/2, -L/2, 0)."""
+
+def pose_from_homography(
+    corners_px: F64, camera_matrix: F64, dist_coeffs: F64, marker_length_m: float
+) -> PoseSolution:
+    """The classic decomposition H = K^-1 H~ = [r1 r2 t] (thesis eq. 3.38), R orthonormalised
+    by SVD; for comparison with IPPE."""
+
+# --- Kalman filter -------------------------------------------------------------------------
+class UpdateResult:
+    @property
+    def accepted(self) -> bool: ...
+    @property
+    def forced(self) -> bool:
+        """Accepted only because max_rejections consecutive updates had been gated out."""
+    @property
+    def nis(self) -> float:
+        """Normalised innovation squared of the measured subset."""
+
+class PoseKalman:
+    """Constant-velocity filter over `n_axes` independent axes; state [p0, v0, p1, v1, ...]
+    (the thesis order: yaw, yaw_rate, tx, tx_rate, tz, tz_rate, ty, ty_rate)."""
+
+    def __init__(
+        self,
+        n_axes: int,
+        accel_noise: list[float],
+        meas_noise: list[float],
+        angular: list[bool],
+        gate_nis: float = 16.0,
+        max_rejections: int = 3,
+        decay_alpha: float = 0.85,
+        n_max: int = 25,
+        initial_var: float = 1.0,
+    ) -> None:
+        """accel_noise: white-noise acceleration variance per axis ((unit/s^2)^2);
+        meas_noise: measurement variance per axis; angular: axes whose position wraps to
+        [-pi, pi) (innovation too); gate_nis: chi-square gate on the NIS of an update (inf turns
+        gating off); decay_alpha: velocity multiplier per prediction without a measurement, for
+        at most n_max predictions, after which `coasting` is False and `lost` True."""
+    def reset(self, z: F64 | None = None) -> None:
+        """Clears the state (or sets positions to z, velocities 0) and the covariance."""
+    def predict(self, dt_s: float) -> None:
+        """Propagates by dt_s > 0 with F(dt) and Q(dt) (white-noise acceleration)."""
+    def update(self, z: F64, mask: npt.NDArray[np.bool_] | None = None) -> UpdateResult:
+        """Measurement of the axes where mask is True (all if None); NaN-free z of length
+        n_axes (masked-out entries are ignored). Joseph-form covariance update."""
+    def mark_missed(self) -> None:
+        """Records a frame without a measurement (applies the velocity decay)."""
+    def predicted_state(self, dt_s: float) -> F64:
+        """The state dt_s >= 0 ahead, without changing the filter (latency compensation)."""
+    @property
+    def x(self) -> F64: ...
+    @property
+    def P(self) -> F64: ...
+    @property
+    def initialized(self) -> bool: ...
+    @property
+    def lost(self) -> bool:
+        """More than n_max consecutive predictions without a measurement."""
+    @property
+    def missed(self) -> int: ...
+    @property
+    def rejections(self) -> int: ...
+    @property
+    def last_nis(self) -> float: ...
+
+# --- PID -----------------------------------------------------------------------------------
+class Pid:
+    def __init__(
+        self,
+        kp: float,
+        ki: float = 0.0,
+        kd: float = 0.0,
+        beta: float = 1.0,
+        derivative_tau_s: float = 0.0,
+        output_min: float = float("-inf"),
+        output_max: float = float("inf"),
+        rate_limit: float = float("inf"),
+        anti_windup: str = "clamp",
+        tracking_time_s: float = 0.0,
+    ) -> None:
+        """beta: setpoint weight on P (0 = proportional on measurement); derivative on
+        measurement through a first-order low-pass of time constant derivative_tau_s;
+        anti_windup 'clamp' (conditional integration) or 'back_calculation' (tracking time
+        tracking_time_s, default sqrt(Ti*Td) or Ti); rate_limit in output units per second."""
+    def step(
+        self, setpoint: float, measurement: float, t_s: float, feedforward: float = 0.0
+    ) -> float:
+        """One update at time t_s (dt from the previous call; the first call has no I/D
+        history). Raises ValueError if t_s does not increase."""
+    def reset(self) -> None: ...
+    @property
+    def components(self) -> tuple[float, float, float, float]:
+        """(p, i, d, feedforward) contributions of the last output."""
+    @property
+    def last_output(self) -> float: ...
+
+# --- quad refinement ----------------------------------------------------------------------
+class RefineResult:
+    @property
+    def corners(self) -> F64:
+        """(4, 2) refined corners, same order as given."""
+    @property
+    def ok(self) -> bool: ...
+    @property
+    def edge_rms_px(self) -> F64:
+        """(4,) RMS distance of each edge's samples from its fitted line."""
+    @property
+    def reason(self) -> str: ...
+
+def refine_quad(image: npt.NDArray[np.uint8], corners_px: F64) -> RefineResult:
+    """Sub-pixel corners of a dark-bordered quad from rough corners, (H, W) uint8 C-contiguous
+    image, borrowed (never copied)."""
+
+# --- the per-frame core -------------------------------------------------------------------
+class FrameCore:
+    """One call per frame: corners -> pose (ambiguity resolved against the filter) ->
+    Kalman -> PID setpoints. Configuration and output are documented in cfvision.core.frame."""

@@ -1,0 +1,1 @@
+"""Capture sources (device, file, stream, simulator) and the latest-frame thread."""

@@ -1,0 +1,1 @@
+"""Subcommands of the `cfvision` CLI, one module each (see cfvision.cli)."""

@@ -1,0 +1,1 @@
+"""Flight logs (CSV per tick, summary JSON) and their plots."""

@@ -1,0 +1,1 @@
+"""The Link interface the mission flies through, and its cflib implementation."""

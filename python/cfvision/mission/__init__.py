@@ -1,0 +1,1 @@
+"""The mission: configuration, state machine and per-tick loop."""

@@ -1,0 +1,1 @@
+"""The simulated Crazyflie: physics, camera renderer, CRTP-over-UDP server, lockstep runner."""

@@ -1,0 +1,1 @@
+"""Marker detection, calibration files and drawing."""
