@@ -1,18 +1,107 @@
-"""`cfvision bench` (not available yet)."""
+"""`cfvision bench`: every stage, pipeline and loop timed for both backends in one run."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import platform
 import sys
+from collections.abc import Callable
+from typing import Any
 
-HELP = "bench (not available yet)"
+HELP = "time the core stages, the vision pipelines and the whole loop, Rust vs pure Python"
+
+SECTIONS = ("core", "vision", "loop")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    del parser
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--quick", action="store_true", help="few repetitions (a smoke run, not a measurement)"
+    )
+    parser.add_argument(
+        "--only",
+        default=",".join(SECTIONS),
+        help=f"comma-separated sections to run, of {','.join(SECTIONS)} (default: all)",
+    )
+
+
+def _runner(section: str) -> Callable[[bool], dict[str, Any]]:
+    # Imported lazily: each section pulls in its own heavy dependencies.
+    if section == "core":
+        from cfvision.benchmarks.core import run_core_bench
+
+        return run_core_bench
+    if section == "vision":
+        from cfvision.benchmarks.vision import run_vision_bench
+
+        return run_vision_bench
+    from cfvision.benchmarks.loop import run_loop_bench
+
+    return run_loop_bench
+
+
+def collect(sections: list[str], quick: bool) -> dict[str, Any]:
+    """Runs the sections and merges their results into one report."""
+    report: dict[str, Any] = {
+        "machine": {"python": platform.python_version(), "processor": platform.machine()},
+        "quick": quick,
+    }
+    for section in sections:
+        result = _runner(section)(quick)
+        for key, value in result.items():
+            if key in report and isinstance(report[key], dict) and isinstance(value, dict):
+                report[key].update(value)
+            else:
+                report[key] = value
+    return report
+
+
+def _print_table(report: dict[str, Any]) -> None:
+    stages = report.get("stages")
+    if stages:
+        print("core stages (median, microseconds)")
+        names = sorted(set(stages.get("rust", {})) | set(stages.get("python", {})))
+        print(f"  {'stage':<22}{'rust':>10}{'python':>12}{'speedup':>10}")
+        for name in names:
+            rust = stages.get("rust", {}).get(name, float("nan"))
+            py = stages.get("python", {}).get(name, float("nan"))
+            speedup = report.get("speedup", {}).get(name, float("nan"))
+            print(f"  {name:<22}{rust:>10.2f}{py:>12.2f}{speedup:>9.1f}x")
+    pipelines = report.get("pipelines")
+    if pipelines:
+        print("vision pipelines, 640x480 gray -> pose (ms per frame)")
+        for name, entry in pipelines.items():
+            fm = entry.get("frame_ms", {})
+            print(
+                f"  {name:<22}p50 {fm.get('p50', float('nan')):8.3f}   p99 "
+                f"{fm.get('p99', float('nan')):8.3f}"
+            )
+    loop = report.get("loop")
+    if loop:
+        print("whole loop, frame in -> setpoint out")
+        for name, entry in loop.items():
+            if not isinstance(entry, dict) or "rate_hz" not in entry:
+                continue
+            lat = entry.get("latency_ms", {})
+            print(
+                f"  {name:<22}{entry['rate_hz']:8.1f} Hz   latency p50 "
+                f"{lat.get('p50', float('nan')):7.3f} ms"
+                f"  p99 {lat.get('p99', float('nan')):7.3f} ms"
+            )
 
 
 def run(args: argparse.Namespace) -> int:
-    del args
-    print("cfvision bench: not available yet", file=sys.stderr)
-    return 2
+    sections = [s.strip() for s in str(args.only).split(",") if s.strip()]
+    unknown = [s for s in sections if s not in SECTIONS]
+    if unknown:
+        print(
+            f"cfvision bench: --only: unknown section(s) {unknown}; of {SECTIONS}", file=sys.stderr
+        )
+        return 2
+    report = collect(sections, quick=bool(args.quick))
+    if args.json:
+        print(json.dumps(report, indent=2, sort_keys=False))
+    else:
+        _print_table(report)
+    return 0
