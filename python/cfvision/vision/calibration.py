@@ -1,0 +1,473 @@
+"""Camera calibration: the pinhole matrix and the 5-coefficient Brown lens model.
+
+Files are read in the two forms the project meets:
+
+- OpenCV FileStorage (YAML with a ``%YAML`` header, XML, or JSON), exactly as
+  ``cv2.FileStorage`` writes them; read with ``cv2.FileStorage`` itself, never a generic YAML
+  loader, because those files carry ``!!opencv-matrix`` tags.
+- The thesis-style YAML (plain ``camera_matrix`` and ``dist_coeff`` as nested lists, the form
+  the thesis's calibration script dumped), read with ``yaml.safe_load`` so no tag can build an
+  arbitrary object.
+
+Anything wrong with a file becomes a `CalibrationError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+import yaml
+
+F64 = npt.NDArray[np.float64]
+
+# Accepted spellings of each entry, first match wins (OpenCV's calibration sample, ROS
+# camera_info, common tutorials, the thesis script).
+CAMERA_MATRIX_KEYS = ("camera_matrix", "cameraMatrix", "K")
+DIST_COEFFS_KEYS = ("distortion_coefficients", "dist_coeffs", "dist_coeff", "distCoeffs", "D")
+IMAGE_WIDTH_KEYS = ("image_width", "imageWidth")
+IMAGE_HEIGHT_KEYS = ("image_height", "imageHeight")
+IMAGE_SIZE_KEYS = ("image_size", "imageSize")
+
+DEFAULT_IMAGE_SIZE = (640, 480)
+# OpenCV's models have 4, 5, 8, 12 or 14 coefficients; we model the first five. Longer
+# vectors are accepted only when the higher terms are zero.
+N_BROWN = 5
+ACCEPTED_DIST_LENGTHS = (4, 5, 8, 12, 14)
+# A calibration file is a few hundred bytes; refuse to parse something huge by mistake.
+MAX_FILE_BYTES = 1 << 20
+MAX_IMAGE_SIDE_PX = 16384
+
+
+class CalibrationError(ValueError):
+    """A calibration file or value is missing, malformed or out of range."""
+
+
+def _readonly(array: npt.ArrayLike, shape: tuple[int, ...]) -> F64:
+    out = np.array(array, dtype=np.float64).reshape(shape)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class CameraCalibration:
+    """Intrinsics of one camera: K (3x3, with skew in K[0, 1]) and Brown's k1 k2 p1 p2 k3.
+
+    `image_size` is (width, height) in pixels, the resolution K belongs to.
+    """
+
+    camera_matrix: F64
+    dist_coeffs: F64
+    image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        src = "CameraCalibration"
+        K = _as_matrix(self.camera_matrix, src, "camera_matrix")
+        D = _as_dist(self.dist_coeffs, src, "dist_coeffs")
+        size = _as_size(self.image_size, src)
+        _check_intrinsics(K, size, src)
+        object.__setattr__(self, "camera_matrix", _readonly(K, (3, 3)))
+        object.__setattr__(self, "dist_coeffs", _readonly(D, (N_BROWN,)))
+        object.__setattr__(self, "image_size", size)
+        object.__setattr__(self, "name", str(self.name))
+
+    # --- the numbers -------------------------------------------------------------------
+    @property
+    def fx(self) -> float:
+        return float(self.camera_matrix[0, 0])
+
+    @property
+    def fy(self) -> float:
+        return float(self.camera_matrix[1, 1])
+
+    @property
+    def cx(self) -> float:
+        return float(self.camera_matrix[0, 2])
+
+    @property
+    def cy(self) -> float:
+        return float(self.camera_matrix[1, 2])
+
+    @property
+    def skew(self) -> float:
+        return float(self.camera_matrix[0, 1])
+
+    @property
+    def width(self) -> int:
+        return self.image_size[0]
+
+    @property
+    def height(self) -> int:
+        return self.image_size[1]
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, CameraCalibration):
+            return NotImplemented
+        return (
+            np.array_equal(self.camera_matrix, other.camera_matrix)
+            and np.array_equal(self.dist_coeffs, other.dist_coeffs)
+            and self.image_size == other.image_size
+            and self.name == other.name
+        )
+
+    def __hash__(self) -> int:
+        return hash(
+            (self.camera_matrix.tobytes(), self.dist_coeffs.tobytes(), self.image_size, self.name)
+        )
+
+    # --- the lens model ------------------------------------------------------------------
+    # OpenCV's projectPoints/undistortPoints ignore K[0, 1] (skew), and the vision pipeline and
+    # the renderer follow OpenCV so that they agree with it exactly; `skew` is kept for
+    # reference and written back to files.
+    def pixels_from_normalized(self, xy: npt.ArrayLike) -> F64:
+        """Distorted pixels (N, 2) of normalised image points (x/z, y/z) (N, 2); the same
+        numbers as cv2.projectPoints."""
+        pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        xd, yd = _brown(pts[:, 0], pts[:, 1], self.dist_coeffs)
+        return np.stack([self.fx * xd + self.cx, self.fy * yd + self.cy], axis=1)
+
+    def project(self, points_C: npt.ArrayLike) -> F64:
+        """Pixels (N, 2) of 3D points (N, 3) in the camera frame (z > 0)."""
+        pts = np.asarray(points_C, dtype=np.float64).reshape(-1, 3)
+        return self.pixels_from_normalized(pts[:, :2] / pts[:, 2:3])
+
+    def normalized_from_pixels(
+        self, pixels: npt.ArrayLike, iterations: int = 20
+    ) -> tuple[F64, npt.NDArray[np.bool_]]:
+        """Inverts the Brown model by Newton's method: normalised points (N, 2) and whether
+        each converged to a point where the model is still one-to-one (a strongly distorting
+        polynomial folds back beyond some radius; pixels out there have no ray)."""
+        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        xd = (px[:, 0] - self.cx) / self.fx
+        yd = (px[:, 1] - self.cy) / self.fy
+        x, y = xd.copy(), yd.copy()
+        k1, k2, p1, p2, k3 = (float(c) for c in self.dist_coeffs)
+        det = np.ones_like(x)
+        for _ in range(iterations):
+            fx_, fy_ = _brown(x, y, self.dist_coeffs)
+            r2 = x * x + y * y
+            rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+            j00 = rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
+            j01 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
+            j10 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
+            j11 = rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
+            det = j00 * j11 - j01 * j10
+            safe = np.where(np.abs(det) > 1e-12, det, 1e-12)
+            ex, ey = fx_ - xd, fy_ - yd
+            x = x - (j11 * ex - j01 * ey) / safe
+            y = y - (j00 * ey - j10 * ex) / safe
+            # keep diverging points bounded; they are flagged below
+            np.clip(x, -1e3, 1e3, out=x)
+            np.clip(y, -1e3, 1e3, out=y)
+        fx_, fy_ = _brown(x, y, self.dist_coeffs)
+        err = np.hypot(fx_ - xd, fy_ - yd)
+        ok = (err < 1e-9) & (det > 0.0) & (np.hypot(x, y) <= self.max_valid_radius())
+        return np.stack([x, y], axis=1), ok
+
+    def max_valid_radius(self) -> float:
+        """The normalised radius up to which the radial part r(1 + k1 r^2 + k2 r^4 + k3 r^6)
+        keeps increasing (inf if it always does), i.e. where the model is one-to-one."""
+        k1, _, _, _, k3 = (float(c) for c in self.dist_coeffs)
+        k2 = float(self.dist_coeffs[1])
+        # d/dr of r*rad(r^2) = 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3 with s = r^2
+        roots = np.roots([7.0 * k3, 5.0 * k2, 3.0 * k1, 1.0])
+        real = [float(r.real) for r in roots if abs(r.imag) < 1e-12 and r.real > 0.0]
+        return math.sqrt(min(real)) if real else math.inf
+
+    # --- construction -------------------------------------------------------------------
+    @classmethod
+    def thesis_default(cls) -> CameraCalibration:
+        """The thesis's calibration (section 5.1, 85 images of an ArUco board, 640x480)."""
+        fx, fy, cx, cy, skew = 248.1442, 244.0496, 308.4223, 255.1080, -0.2630
+        K = np.array([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        D = np.array([0.2141, -0.2542, -0.0035, 0.0015, -0.0708])
+        return cls(K, D, (640, 480), name="thesis_5_1")
+
+    @classmethod
+    def load(cls, path: str | Path) -> CameraCalibration:
+        """Reads an OpenCV FileStorage file (YAML/XML/JSON) or a thesis-style YAML."""
+        p = Path(path)
+        src = str(p)
+        if not p.is_file():
+            raise CalibrationError(f"calibration file {src}: not found")
+        data = p.read_bytes()
+        if len(data) > MAX_FILE_BYTES:
+            raise CalibrationError(f"calibration file {src}: too large ({len(data)} bytes)")
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise CalibrationError(f"calibration file {src}: not UTF-8 text ({exc})") from None
+        entries = _parse(text, src)
+        return _from_entries(entries, src)
+
+    def save(self, path: str | Path) -> None:
+        """Writes an OpenCV FileStorage file; the format follows the extension (.yaml/.yml,
+        .xml, .json), as `cv2.FileStorage` decides."""
+        p = Path(path)
+        if p.suffix.lower() not in (".yaml", ".yml", ".xml", ".json"):
+            raise CalibrationError(
+                f"calibration file {p}: extension must be .yaml, .yml, .xml or .json"
+            )
+        fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_WRITE)
+        if not fs.isOpened():
+            raise CalibrationError(f"calibration file {p}: cannot open for writing")
+        try:
+            fs.write("image_width", int(self.width))
+            fs.write("image_height", int(self.height))
+            fs.write("camera_matrix", np.ascontiguousarray(self.camera_matrix))
+            fs.write("distortion_coefficients", self.dist_coeffs.reshape(1, N_BROWN).copy())
+            if self.name:
+                fs.write("name", self.name)
+        finally:
+            fs.release()
+
+
+def _brown(x: F64, y: F64, D: F64) -> tuple[F64, F64]:
+    """OpenCV's 5-coefficient Brown model on normalised coordinates."""
+    k1, k2, p1, p2, k3 = (float(c) for c in D)
+    r2 = x * x + y * y
+    rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xy2 = 2.0 * x * y
+    xd = x * rad + p1 * xy2 + p2 * (r2 + 2.0 * x * x)
+    yd = y * rad + p1 * (r2 + 2.0 * y * y) + p2 * xy2
+    return xd, yd
+
+
+# --- parsing ------------------------------------------------------------------------------
+def _parse(text: str, src: str) -> Mapping[str, Any]:
+    head = text.lstrip()
+    if head.startswith("%YAML") or head.startswith("<") or "!!opencv-matrix" in text:
+        if not head.startswith(("%YAML", "<")):
+            # Tagged OpenCV YAML missing its header: cv2 needs the header to parse it.
+            text = "%YAML:1.0\n---\n" + text
+        return _parse_filestorage(text, src)
+    if head.startswith("{"):
+        try:
+            loaded: Any = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise CalibrationError(f"calibration file {src}: malformed JSON ({exc})") from None
+    else:
+        try:
+            loaded = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            msg = " ".join(str(exc).split())
+            raise CalibrationError(f"calibration file {src}: malformed YAML ({msg})") from None
+    if not isinstance(loaded, Mapping):
+        raise CalibrationError(
+            f"calibration file {src}: expected a mapping of keys at the top level, "
+            f"got {type(loaded).__name__}"
+        )
+    return loaded
+
+
+def _parse_filestorage(text: str, src: str) -> Mapping[str, Any]:
+    try:
+        fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+    except (cv2.error, SystemError) as exc:
+        # cv2 reports parse errors as cv2.error, wrapped in SystemError by the bindings.
+        cause = exc.__cause__ if exc.__cause__ is not None else exc
+        msg = " ".join(str(cause).split())
+        raise CalibrationError(f"calibration file {src}: malformed OpenCV file ({msg})") from None
+    try:
+        if not fs.isOpened():
+            raise CalibrationError(f"calibration file {src}: OpenCV cannot read it")
+        root = fs.root()
+        if not root.isMap():
+            raise CalibrationError(f"calibration file {src}: expected a mapping of keys")
+        return {key: _node_value(root.getNode(key), src, key) for key in list(root.keys())}
+    finally:
+        fs.release()
+
+
+def _node_value(node: cv2.FileNode, src: str, key: str) -> Any:
+    """A FileNode as plain Python: matrices as arrays, maps as dicts, sequences as lists."""
+    try:
+        if node.isMap():
+            keys = tuple(node.keys())
+            if {"rows", "cols", "data"} <= set(keys):
+                return node.mat()
+            return {k: _node_value(node.getNode(k), src, f"{key}.{k}") for k in keys}
+        if node.isSeq():
+            return [_node_value(node.at(i), src, f"{key}[{i}]") for i in range(node.size())]
+        if node.isInt() or node.isReal():
+            return node.real()
+        if node.isString():
+            return node.string()
+        return None
+    except (cv2.error, SystemError) as exc:
+        raise CalibrationError(
+            f"calibration file {src}: key {key!r}: unreadable OpenCV node ({exc})"
+        ) from None
+
+
+def _find(entries: Mapping[str, Any], keys: tuple[str, ...]) -> tuple[str, Any] | None:
+    for key in keys:
+        if key in entries and entries[key] is not None:
+            return key, entries[key]
+    return None
+
+
+def _matrix_value(value: Any, src: str, key: str) -> F64:
+    """Array from nested lists, a flat list, a numpy array or a {rows, cols, data} mapping."""
+    if isinstance(value, Mapping):
+        if "data" not in value:
+            raise CalibrationError(f"calibration file {src}: key {key!r}: mapping without 'data'")
+        arr = _matrix_value(value["data"], src, key)
+        if "rows" in value and "cols" in value:
+            try:
+                rows, cols = int(value["rows"]), int(value["cols"])
+            except (TypeError, ValueError):
+                raise CalibrationError(
+                    f"calibration file {src}: key {key!r}: rows/cols must be integers"
+                ) from None
+            if arr.size != rows * cols:
+                raise CalibrationError(
+                    f"calibration file {src}: key {key!r}: {arr.size} values for {rows}x{cols}"
+                )
+            arr = arr.reshape(rows, cols)
+        return arr
+    if isinstance(value, str | bytes | bool):
+        raise CalibrationError(
+            f"calibration file {src}: key {key!r}: expected numbers, got {value!r}"
+        )
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise CalibrationError(
+            f"calibration file {src}: key {key!r}: expected a matrix of numbers, got {value!r}"
+        ) from None
+    return arr
+
+
+def _from_entries(entries: Mapping[str, Any], src: str) -> CameraCalibration:
+    found_k = _find(entries, CAMERA_MATRIX_KEYS)
+    if found_k is None:
+        raise CalibrationError(
+            f"calibration file {src}: missing key camera_matrix (one of {list(CAMERA_MATRIX_KEYS)})"
+        )
+    found_d = _find(entries, DIST_COEFFS_KEYS)
+    if found_d is None:
+        raise CalibrationError(
+            f"calibration file {src}: missing key distortion_coefficients "
+            f"(one of {list(DIST_COEFFS_KEYS)})"
+        )
+    k_key, k_val = found_k
+    d_key, d_val = found_d
+    K = _as_matrix(_matrix_value(k_val, src, k_key), src, k_key)
+    D = _as_dist(_matrix_value(d_val, src, d_key), src, d_key)
+    size = _size_from_entries(entries, src)
+    name_val = entries.get("name", "")
+    name = name_val if isinstance(name_val, str) else ""
+    _check_intrinsics(K, size, src)  # here, so the message names the file
+    return CameraCalibration(K, D, size, name=name)
+
+
+def _size_from_entries(entries: Mapping[str, Any], src: str) -> tuple[int, int]:
+    w = _find(entries, IMAGE_WIDTH_KEYS)
+    h = _find(entries, IMAGE_HEIGHT_KEYS)
+    if w is not None and h is not None:
+        return (_as_int(w[1], src, w[0]), _as_int(h[1], src, h[0]))
+    if w is not None or h is not None:
+        raise CalibrationError(
+            f"calibration file {src}: key image_width/image_height: only one of them given"
+        )
+    both = _find(entries, IMAGE_SIZE_KEYS)
+    if both is not None:
+        arr = _matrix_value(both[1], src, both[0]).reshape(-1)
+        if arr.size != 2:
+            raise CalibrationError(
+                f"calibration file {src}: key {both[0]!r}: expected [width, height], "
+                f"got {arr.size} values"
+            )
+        return (_as_int(arr[0], src, both[0]), _as_int(arr[1], src, both[0]))
+    # The thesis-style file has no size: it is the thesis camera's 640x480.
+    return DEFAULT_IMAGE_SIZE
+
+
+# --- validation ---------------------------------------------------------------------------
+def _as_int(value: Any, src: str, key: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise CalibrationError(f"calibration file {src}: key {key!r}: expected an integer")
+    f = float(value)
+    if not math.isfinite(f) or f != int(f) or not (0 < f <= MAX_IMAGE_SIDE_PX):
+        raise CalibrationError(
+            f"calibration file {src}: key {key!r}: expected a positive integer "
+            f"<= {MAX_IMAGE_SIDE_PX}, got {value!r}"
+        )
+    return int(f)
+
+
+def _as_size(size: Any, src: str) -> tuple[int, int]:
+    try:
+        w, h = size
+    except (TypeError, ValueError):
+        raise CalibrationError(
+            f"{src}: image_size: expected (width, height), got {size!r}"
+        ) from None
+    return (_as_int(w, src, "image_width"), _as_int(h, src, "image_height"))
+
+
+def _as_matrix(value: Any, src: str, key: str) -> F64:
+    try:
+        K = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise CalibrationError(f"{src}: key {key!r}: expected a 3x3 matrix of numbers") from None
+    if K.shape != (3, 3):
+        if K.size == 9 and K.ndim <= 2:
+            K = K.reshape(3, 3)  # a flat list of 9, as ROS writes K
+        else:
+            raise CalibrationError(f"{src}: key {key!r}: expected a 3x3 matrix, got {K.shape}")
+    if not np.all(np.isfinite(K)):
+        raise CalibrationError(f"{src}: key {key!r}: non-finite value in {K.tolist()}")
+    return K
+
+
+def _as_dist(value: Any, src: str, key: str) -> F64:
+    try:
+        D = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise CalibrationError(f"{src}: key {key!r}: expected a vector of numbers") from None
+    if D.ndim > 2 or (D.ndim == 2 and 1 not in D.shape):
+        raise CalibrationError(f"{src}: key {key!r}: expected a 1xN or Nx1 vector, got {D.shape}")
+    D = D.reshape(-1)
+    if D.size not in ACCEPTED_DIST_LENGTHS:
+        raise CalibrationError(
+            f"{src}: key {key!r}: expected {ACCEPTED_DIST_LENGTHS} coefficients, got {D.size}"
+        )
+    if not np.all(np.isfinite(D)):
+        raise CalibrationError(f"{src}: key {key!r}: non-finite value in {D.tolist()}")
+    if D.size > N_BROWN and np.any(D[N_BROWN:] != 0.0):
+        raise CalibrationError(
+            f"{src}: key {key!r}: only the 5-coefficient Brown model (k1 k2 p1 p2 k3) is "
+            f"supported; got non-zero higher terms {D[N_BROWN:].tolist()}"
+        )
+    if D.size == 4:
+        D = np.append(D, 0.0)
+    return D[:N_BROWN]
+
+
+def _check_intrinsics(K: F64, size: tuple[int, int], src: str) -> None:
+    key = "camera_matrix"
+    if not (K[0, 0] > 0.0 and K[1, 1] > 0.0):
+        raise CalibrationError(
+            f"{src}: key {key!r}: focal lengths must be positive, got fx={K[0, 0]} fy={K[1, 1]}"
+        )
+    if K[1, 0] != 0.0 or K[2, 0] != 0.0 or K[2, 1] != 0.0 or K[2, 2] != 1.0:
+        raise CalibrationError(
+            f"{src}: key {key!r}: expected the form [[fx, s, cx], [0, fy, cy], [0, 0, 1]], "
+            f"got {K.tolist()}"
+        )
+    w, h = size
+    if not (0.0 < K[0, 2] < w and 0.0 < K[1, 2] < h):
+        raise CalibrationError(
+            f"{src}: key {key!r}: principal point ({K[0, 2]}, {K[1, 2]}) outside the {w}x{h} image"
+        )
