@@ -1,1 +1,1044 @@
 //! Sub-pixel quad refinement on a borrowed u8 image.
+//!
+//! Rough corners of a dark-bordered square (from a detector that ran on a decimated frame or on
+//! a region of interest) are refined at full resolution from the marker's four border edges:
+//!
+//! 1. points are spread along each whole edge (leaving out the corner zones, where two edges
+//!    mix);
+//! 2. at each point the intensity profile across the edge is sampled (bilinear) along the
+//!    edge normal; the squared positive part of its derivative (dark inside, bright outside)
+//!    weights the offsets, whose weighted mean is the edge crossing and whose total weight is
+//!    the point's weight in the fit (inverse variance: the offset's noise falls with contrast);
+//! 3. a weighted total-least-squares line is fitted per edge, points further than a robust
+//!    threshold from it are dropped and the line refitted;
+//! 4. neighbouring lines are intersected; the whole cycle runs again around the new quad with a
+//!    narrow search window, which removes the bias of a window that is off-centre.
+//!
+//! With a lens model the lines are fitted in undistorted normalised coordinates, where the
+//! marker's straight border stays straight (in the distorted image it is a curve): points are
+//! placed on the straight edge there, mapped into the image, searched along the normal of the
+//! edge's image, and mapped back. Residuals are scaled to pixels with the local Jacobian so that
+//! thresholds and weights are in image terms everywhere in the frame.
+//!
+//! Pixel coordinates follow OpenCV: the centre of pixel (col, row) is at (col, row).
+
+use crate::error::{CoreError, CoreResult};
+
+/// Spacing of the intensity samples along an edge normal, in pixels.
+pub const PROFILE_STEP_PX: f64 = 0.25;
+/// The derivative across the edge is I(s + h) - I(s - h) with h = DIFF_STEPS * PROFILE_STEP_PX
+/// (half a pixel: narrow enough not to merge the outer and inner edges of a 2.5 px border cell).
+pub const DIFF_STEPS: usize = 2;
+/// Number of refinement cycles (sample, fit, intersect); the first uses the caller's search range.
+pub const PASSES: usize = 3;
+/// Half-width of the search window across the edge after the first cycle, in pixels.
+pub const LATER_SEARCH_PX: f64 = 1.5;
+/// Corner zone left out at each end of an edge: the search range plus this, in pixels.
+pub const CORNER_MARGIN_PX: f64 = 2.0;
+/// ...but never more than this fraction of the edge at each end.
+pub const MAX_MARGIN_FRACTION: f64 = 0.3;
+/// Target spacing of the points along an edge, in pixels.
+pub const SAMPLE_SPACING_PX: f64 = 1.0;
+/// Fewest and most points per edge.
+pub const MIN_SAMPLES: usize = 8;
+pub const MAX_SAMPLES: usize = 64;
+/// An edge needs this fraction of its points (and at least MIN_EDGE_POINTS) as inliers.
+pub const MIN_INLIER_FRACTION: f64 = 0.4;
+pub const MIN_EDGE_POINTS: usize = 5;
+/// Outliers lie further than max(OUTLIER_FLOOR_PX, OUTLIER_MADS * 1.4826 * MAD) from the line.
+pub const OUTLIER_FLOOR_PX: f64 = 0.5;
+pub const OUTLIER_MADS: f64 = 3.0;
+/// Scale from the median absolute deviation to a Gaussian sigma.
+const MAD_TO_SIGMA: f64 = 1.4826;
+/// A fitted edge whose inliers scatter more than this (RMS, pixels) is not a straight border.
+pub const MAX_EDGE_RMS_PX: f64 = 1.0;
+/// Smallest peak of the derivative across the edge (grey levels per pixel) that counts as an edge.
+pub const MIN_EDGE_GRADIENT: f64 = 2.0;
+/// Accepted range of the caller's search half-width, in pixels.
+pub const MIN_SEARCH_PX: f64 = 0.5;
+pub const MAX_SEARCH_PX: f64 = 16.0;
+/// Refined corners may move at most the search range plus this from the rough ones, in pixels.
+pub const SHIFT_SLACK_PX: f64 = 1.0;
+/// Shortest quad side that can be refined, in pixels.
+pub const MIN_SIDE_PX: f64 = 6.0;
+/// Neighbouring edge lines must cross at an angle whose sine exceeds this.
+pub const MIN_LINE_SINE: f64 = 0.05;
+/// Newton iterations and step tolerance (normalised units) of the point undistortion.
+pub const NEWTON_MAX_ITER: usize = 30;
+pub const NEWTON_TOL: f64 = 1e-13;
+/// Residual (normalised units) below which an undistortion counts as converged.
+pub const NEWTON_RESIDUAL: f64 = 1e-10;
+/// Smallest determinant of the distortion Jacobian: past the fold of a polynomial model the
+/// mapping is no longer one-to-one and no point is undistorted there.
+pub const MIN_DISTORTION_DET: f64 = 1e-3;
+/// Largest undistorted radius (normalised) the lens model is evaluated at.
+pub const MAX_NORM_RADIUS: f64 = 10.0;
+
+type P2 = [f64; 2];
+type M2 = [[f64; 2]; 2];
+
+/// A borrowed 8-bit grey image: `height` rows of `width` pixels, rows `row_stride` bytes apart.
+#[derive(Debug, Clone, Copy)]
+pub struct GrayImage<'a> {
+    data: &'a [u8],
+    width: usize,
+    height: usize,
+    row_stride: usize,
+}
+
+impl<'a> GrayImage<'a> {
+    /// Checks that `data` holds `height` rows of `width` pixels `row_stride` apart.
+    pub fn new(data: &'a [u8], width: usize, height: usize, row_stride: usize) -> CoreResult<Self> {
+        if width < 2 || height < 2 {
+            return Err(CoreError::invalid(
+                "image",
+                format!("must be at least 2x2 pixels, got {height}x{width}"),
+            ));
+        }
+        if row_stride < width {
+            return Err(CoreError::invalid(
+                "image",
+                format!("row stride {row_stride} is smaller than the width {width}"),
+            ));
+        }
+        let needed = (height - 1) * row_stride + width;
+        if data.len() < needed {
+            return Err(CoreError::invalid(
+                "image",
+                format!(
+                    "buffer holds {} bytes, {height}x{width} with stride {row_stride} needs {needed}",
+                    data.len()
+                ),
+            ));
+        }
+        Ok(Self {
+            data,
+            width,
+            height,
+            row_stride,
+        })
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Bilinear intensity at (x, y), or None outside the pixel centres' hull.
+    #[inline]
+    pub fn bilinear(&self, x: f64, y: f64) -> Option<f64> {
+        let max_x = (self.width - 1) as f64;
+        let max_y = (self.height - 1) as f64;
+        if !(x >= 0.0 && y >= 0.0 && x <= max_x && y <= max_y) {
+            return None;
+        }
+        let x0f = x.floor();
+        let y0f = y.floor();
+        let fx = x - x0f;
+        let fy = y - y0f;
+        // At the last column/row the weight of the next one is zero; clamp the index.
+        let x0 = x0f as usize;
+        let y0 = y0f as usize;
+        let x1 = (x0 + 1).min(self.width - 1);
+        let y1 = (y0 + 1).min(self.height - 1);
+        let at = |r: usize, c: usize| f64::from(self.data[r * self.row_stride + c]);
+        let top = at(y0, x0) + fx * (at(y0, x1) - at(y0, x0));
+        let bottom = at(y1, x0) + fx * (at(y1, x1) - at(y1, x0));
+        Some(top + fy * (bottom - top))
+    }
+}
+
+/// OpenCV's pinhole camera with the 5-coefficient Brown model (k1, k2, p1, p2, k3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lens {
+    fx: f64,
+    fy: f64,
+    skew: f64,
+    cx: f64,
+    cy: f64,
+    k1: f64,
+    k2: f64,
+    p1: f64,
+    p2: f64,
+    k3: f64,
+}
+
+impl Lens {
+    /// `camera_matrix` row-major 3x3 [[fx, s, cx], [0, fy, cy], [0, 0, 1]]; `dist_coeffs`
+    /// (k1, k2, p1, p2[, k3]).
+    pub fn new(camera_matrix: &[f64; 9], dist_coeffs: &[f64]) -> CoreResult<Self> {
+        crate::error::ensure_finite("camera_matrix", camera_matrix)?;
+        crate::error::ensure_finite("dist_coeffs", dist_coeffs)?;
+        let k = camera_matrix;
+        if k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
+            return Err(CoreError::invalid(
+                "camera_matrix",
+                format!(
+                    "must have the last row (0, 0, 1) and K[1, 0] = 0, got {:?}",
+                    &k[3..]
+                ),
+            ));
+        }
+        if k[0] <= 0.0 || k[4] <= 0.0 {
+            return Err(CoreError::invalid(
+                "camera_matrix",
+                format!(
+                    "focal lengths must be positive, got fx {} fy {}",
+                    k[0], k[4]
+                ),
+            ));
+        }
+        if !(dist_coeffs.len() == 4 || dist_coeffs.len() == 5) {
+            return Err(CoreError::invalid(
+                "dist_coeffs",
+                format!(
+                    "expected 4 or 5 coefficients (k1, k2, p1, p2[, k3]), got {}",
+                    dist_coeffs.len()
+                ),
+            ));
+        }
+        let d = |i: usize| dist_coeffs.get(i).copied().unwrap_or(0.0);
+        Ok(Self {
+            fx: k[0],
+            fy: k[4],
+            skew: k[1],
+            cx: k[2],
+            cy: k[5],
+            k1: d(0),
+            k2: d(1),
+            p1: d(2),
+            p2: d(3),
+            k3: d(4),
+        })
+    }
+
+    /// Undistorted normalised point -> distorted normalised point.
+    fn distort_norm(&self, q: P2) -> P2 {
+        let [x, y] = q;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
+        [
+            x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x),
+            y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y,
+        ]
+    }
+
+    /// Jacobian of `distort_norm` at q, rows (d xd, d yd), columns (d x, d y).
+    fn distort_jacobian(&self, q: P2) -> M2 {
+        let [x, y] = q;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
+        // d radial / d x = dr * x, d radial / d y = dr * y
+        let dr = 2.0 * self.k1 + r2 * (4.0 * self.k2 + 6.0 * self.k3 * r2);
+        [
+            [
+                radial + dr * x * x + 2.0 * self.p1 * y + 6.0 * self.p2 * x,
+                dr * x * y + 2.0 * self.p1 * x + 2.0 * self.p2 * y,
+            ],
+            [
+                dr * x * y + 2.0 * self.p1 * x + 2.0 * self.p2 * y,
+                radial + dr * y * y + 6.0 * self.p1 * y + 2.0 * self.p2 * x,
+            ],
+        ]
+    }
+
+    /// Undistorted normalised point -> distorted pixel.
+    pub fn pixel_from_norm(&self, q: P2) -> P2 {
+        let [xd, yd] = self.distort_norm(q);
+        [
+            self.fx * xd + self.skew * yd + self.cx,
+            self.fy * yd + self.cy,
+        ]
+    }
+
+    /// Jacobian of `pixel_from_norm` at q.
+    fn pixel_jacobian(&self, q: P2) -> M2 {
+        let j = self.distort_jacobian(q);
+        [
+            [
+                self.fx * j[0][0] + self.skew * j[1][0],
+                self.fx * j[0][1] + self.skew * j[1][1],
+            ],
+            [self.fy * j[1][0], self.fy * j[1][1]],
+        ]
+    }
+
+    /// Distorted pixel -> undistorted normalised point by Newton's method from `guess`; None
+    /// where the model does not invert (past its fold, or no convergence).
+    pub fn norm_from_pixel(&self, p: P2, guess: P2) -> Option<P2> {
+        let yd = (p[1] - self.cy) / self.fy;
+        let xd = (p[0] - self.cx - self.skew * yd) / self.fx;
+        let mut q = guess;
+        for _ in 0..NEWTON_MAX_ITER {
+            let f = self.distort_norm(q);
+            let j = self.distort_jacobian(q);
+            let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+            if det < MIN_DISTORTION_DET {
+                return None;
+            }
+            let ex = f[0] - xd;
+            let ey = f[1] - yd;
+            let dx = (j[1][1] * ex - j[0][1] * ey) / det;
+            let dy = (j[0][0] * ey - j[1][0] * ex) / det;
+            q = [q[0] - dx, q[1] - dy];
+            if q[0].hypot(q[1]) > MAX_NORM_RADIUS {
+                return None;
+            }
+            if dx.hypot(dy) < NEWTON_TOL {
+                break;
+            }
+        }
+        let f = self.distort_norm(q);
+        let j = self.distort_jacobian(q);
+        let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+        if (f[0] - xd).hypot(f[1] - yd) < NEWTON_RESIDUAL && det >= MIN_DISTORTION_DET {
+            Some(q)
+        } else {
+            None
+        }
+    }
+}
+
+/// Tuning of one refinement call.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefineConfig {
+    /// Half-width of the first search window across each edge, in pixels: about the error of
+    /// the rough corners (decimation factor + 1 is a good choice).
+    pub search_px: f64,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        Self { search_px: 2.0 }
+    }
+}
+
+/// Why a refinement was refused; `ok` results carry `Refined`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RefineStatus {
+    Refined,
+    /// A rough corner cannot be undistorted (outside the lens model's valid region).
+    CornerOutsideLens {
+        corner: usize,
+    },
+    /// The rough quad has a side shorter than MIN_SIDE_PX or crosses itself.
+    BadQuad {
+        reason: String,
+    },
+    /// An edge had too few usable points (cut by the image border, occluded, no contrast).
+    TooFewPoints {
+        edge: usize,
+        inliers: usize,
+        needed: usize,
+    },
+    /// An edge's inliers do not lie on a line.
+    EdgeNotStraight {
+        edge: usize,
+        rms_px: f64,
+    },
+    /// Two neighbouring edge lines are (nearly) parallel.
+    ParallelEdges {
+        corner: usize,
+    },
+    /// The refined quad is not convex or turned inside out.
+    NotConvex,
+    /// A corner moved further than the search range allows.
+    CornerMoved {
+        corner: usize,
+        shift_px: f64,
+    },
+}
+
+impl RefineStatus {
+    pub fn is_ok(&self) -> bool {
+        matches!(self, Self::Refined)
+    }
+
+    /// A short human-readable reason ("ok" when refined).
+    pub fn describe(&self) -> String {
+        match self {
+            Self::Refined => "ok".to_string(),
+            Self::CornerOutsideLens { corner } => {
+                format!("corner {corner} lies outside the lens model's invertible region")
+            }
+            Self::BadQuad { reason } => format!("bad rough quad: {reason}"),
+            Self::TooFewPoints {
+                edge,
+                inliers,
+                needed,
+            } => format!("edge {edge}: {inliers} usable points, need {needed}"),
+            Self::EdgeNotStraight { edge, rms_px } => {
+                format!("edge {edge}: points scatter {rms_px:.3} px RMS about the line")
+            }
+            Self::ParallelEdges { corner } => {
+                format!("corner {corner}: neighbouring edges are nearly parallel")
+            }
+            Self::NotConvex => "refined quad is not convex".to_string(),
+            Self::CornerMoved { corner, shift_px } => {
+                format!("corner {corner} moved {shift_px:.2} px, more than the search range")
+            }
+        }
+    }
+}
+
+/// Result of `refine_quad`. When not ok, `corners` are the rough corners unchanged.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RefineOutput {
+    pub corners: [P2; 4],
+    pub status: RefineStatus,
+    /// RMS distance of each edge's inliers from its line, pixels (NaN if never fitted).
+    pub edge_rms_px: [f64; 4],
+    /// Inlier points of each edge's final fit.
+    pub edge_points: [usize; 4],
+}
+
+impl RefineOutput {
+    pub fn ok(&self) -> bool {
+        self.status.is_ok()
+    }
+}
+
+/// One edge point found in the image, in the fitting space.
+#[derive(Debug, Clone, Copy)]
+struct EdgePoint {
+    q: P2,
+    /// Inverse-variance weight (squared gradient, scaled to the fitting space).
+    weight: f64,
+    /// Pixels per fitting-space unit across the edge at this point.
+    scale: f64,
+}
+
+/// A line n . q = d with unit normal n.
+#[derive(Debug, Clone, Copy)]
+struct Line {
+    n: P2,
+    d: f64,
+}
+
+/// The space edges are fitted in: image pixels, or undistorted normalised coordinates.
+#[derive(Debug, Clone, Copy)]
+enum Space<'l> {
+    Pixel,
+    Undistorted(&'l Lens),
+}
+
+impl Space<'_> {
+    fn pixel_of(&self, q: P2) -> P2 {
+        match self {
+            Space::Pixel => q,
+            Space::Undistorted(lens) => lens.pixel_from_norm(q),
+        }
+    }
+
+    fn jacobian(&self, q: P2) -> M2 {
+        match self {
+            Space::Pixel => [[1.0, 0.0], [0.0, 1.0]],
+            Space::Undistorted(lens) => lens.pixel_jacobian(q),
+        }
+    }
+
+    fn point_of_pixel(&self, p: P2, guess: P2) -> Option<P2> {
+        match self {
+            Space::Pixel => Some(p),
+            Space::Undistorted(lens) => lens.norm_from_pixel(p, guess),
+        }
+    }
+}
+
+fn sub(a: P2, b: P2) -> P2 {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+fn cross(a: P2, b: P2) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+fn mat_vec(m: &M2, v: P2) -> P2 {
+    [
+        m[0][0] * v[0] + m[0][1] * v[1],
+        m[1][0] * v[0] + m[1][1] * v[1],
+    ]
+}
+
+fn norm(v: P2) -> f64 {
+    v[0].hypot(v[1])
+}
+
+/// Median of a non-empty slice (the mean of the two middle values for an even count); sorts it.
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    }
+}
+
+/// Searches across the edge at pixel `p` along unit normal `n` (pointing from dark to bright)
+/// within +-`range_px`; returns the offset of the edge and its weight (sum of squared positive
+/// derivatives), or None if a sample falls outside the image or the edge is too weak.
+fn edge_offset(image: &GrayImage<'_>, p: P2, n: P2, range_px: f64) -> Option<(f64, f64)> {
+    let half = (range_px / PROFILE_STEP_PX).ceil() as usize;
+    let count = 2 * half + 1 + 2 * DIFF_STEPS;
+    // Profile buffer on the stack for the usual window sizes.
+    let mut buf = [0.0f64; 160];
+    if count > buf.len() {
+        return None;
+    }
+    for (k, slot) in buf.iter_mut().take(count).enumerate() {
+        let s = (k as f64 - (half + DIFF_STEPS) as f64) * PROFILE_STEP_PX;
+        *slot = image.bilinear(p[0] + s * n[0], p[1] + s * n[1])?;
+    }
+    let mut sum_w = 0.0;
+    let mut sum_ws = 0.0;
+    let mut peak = 0.0f64;
+    for j in 0..(2 * half + 1) {
+        let g = buf[j + 2 * DIFF_STEPS] - buf[j];
+        if g > 0.0 {
+            let s = (j as f64 - half as f64) * PROFILE_STEP_PX;
+            let w = g * g;
+            sum_w += w;
+            sum_ws += w * s;
+            peak = peak.max(g);
+        }
+    }
+    // g spans 2 h = 1 px, so it is already in grey levels per pixel.
+    let h2 = 2.0 * DIFF_STEPS as f64 * PROFILE_STEP_PX;
+    if sum_w <= 0.0 || peak / h2 < MIN_EDGE_GRADIENT {
+        return None;
+    }
+    Some((sum_ws / sum_w, sum_w))
+}
+
+/// Finds edge points along the segment a -> b (fitting space) with outward unit normal `out`.
+fn sample_edge(
+    image: &GrayImage<'_>,
+    space: Space<'_>,
+    a: P2,
+    b: P2,
+    out: P2,
+    range_px: f64,
+    points: &mut Vec<EdgePoint>,
+) -> usize {
+    points.clear();
+    let pa = space.pixel_of(a);
+    let pb = space.pixel_of(b);
+    let len_px = norm(sub(pb, pa));
+    let margin_px = (range_px + CORNER_MARGIN_PX).min(MAX_MARGIN_FRACTION * len_px);
+    let t0 = margin_px / len_px;
+    let t1 = 1.0 - t0;
+    let wanted = ((len_px - 2.0 * margin_px) / SAMPLE_SPACING_PX).round();
+    let n_samples = (wanted.max(0.0) as usize).clamp(MIN_SAMPLES, MAX_SAMPLES);
+    let dir = sub(b, a);
+    let len_w = norm(dir);
+    let t_w = [dir[0] / len_w, dir[1] / len_w];
+    for k in 0..n_samples {
+        let t = t0 + (t1 - t0) * (k as f64 + 0.5) / n_samples as f64;
+        let q = [a[0] + t * dir[0], a[1] + t * dir[1]];
+        let p = space.pixel_of(q);
+        let j = space.jacobian(q);
+        let tan_p = mat_vec(&j, t_w);
+        let tan_len = norm(tan_p);
+        let out_p = mat_vec(&j, out);
+        let mut n_p = [-tan_p[1] / tan_len, tan_p[0] / tan_len];
+        if n_p[0] * out_p[0] + n_p[1] * out_p[1] < 0.0 {
+            n_p = [-n_p[0], -n_p[1]];
+        }
+        // Pixels per fitting-space unit across the edge: area scale over tangent stretch.
+        let scale = (j[0][0] * j[1][1] - j[0][1] * j[1][0]).abs() / tan_len;
+        let Some((offset, strength)) = edge_offset(image, p, n_p, range_px) else {
+            continue;
+        };
+        let e_p = [p[0] + offset * n_p[0], p[1] + offset * n_p[1]];
+        let Some(e_q) = space.point_of_pixel(e_p, q) else {
+            continue;
+        };
+        points.push(EdgePoint {
+            q: e_q,
+            weight: strength * scale * scale,
+            scale,
+        });
+    }
+    n_samples
+}
+
+/// Weighted total-least-squares line through the points flagged in `keep`.
+fn fit_line(points: &[EdgePoint], keep: &[bool]) -> Option<Line> {
+    let mut sw = 0.0;
+    let mut sx = 0.0;
+    let mut sy = 0.0;
+    for (pt, _) in points.iter().zip(keep).filter(|(_, k)| **k) {
+        sw += pt.weight;
+        sx += pt.weight * pt.q[0];
+        sy += pt.weight * pt.q[1];
+    }
+    if sw <= 0.0 {
+        return None;
+    }
+    let mx = sx / sw;
+    let my = sy / sw;
+    let mut cxx = 0.0;
+    let mut cyy = 0.0;
+    let mut cxy = 0.0;
+    for (pt, _) in points.iter().zip(keep).filter(|(_, k)| **k) {
+        let dx = pt.q[0] - mx;
+        let dy = pt.q[1] - my;
+        cxx += pt.weight * dx * dx;
+        cyy += pt.weight * dy * dy;
+        cxy += pt.weight * dx * dy;
+    }
+    // Direction of the largest spread; the normal is perpendicular to it.
+    let theta = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+    let n = [-theta.sin(), theta.cos()];
+    Some(Line {
+        n,
+        d: n[0] * mx + n[1] * my,
+    })
+}
+
+struct EdgeFit {
+    line: Line,
+    rms_px: f64,
+    inliers: usize,
+}
+
+/// Fits a line, drops outliers, refits; None when too few inliers remain.
+fn robust_fit(points: &[EdgePoint], needed: usize, keep: &mut Vec<bool>) -> Option<EdgeFit> {
+    keep.clear();
+    keep.resize(points.len(), true);
+    if points.len() < needed {
+        return None;
+    }
+    let first = fit_line(points, keep)?;
+    let residual = |line: &Line, pt: &EdgePoint| {
+        (line.n[0] * pt.q[0] + line.n[1] * pt.q[1] - line.d) * pt.scale
+    };
+    let mut abs_res: Vec<f64> = points.iter().map(|p| residual(&first, p).abs()).collect();
+    let limit = {
+        let mut sorted = abs_res.clone();
+        (OUTLIER_MADS * MAD_TO_SIGMA * median(&mut sorted)).max(OUTLIER_FLOOR_PX)
+    };
+    for (k, r) in keep.iter_mut().zip(&abs_res) {
+        *k = *r <= limit;
+    }
+    let inliers = keep.iter().filter(|k| **k).count();
+    if inliers < needed {
+        return None;
+    }
+    let line = fit_line(points, keep)?;
+    abs_res.clear();
+    let mut sum_sq = 0.0;
+    for (pt, _) in points.iter().zip(keep.iter()).filter(|(_, k)| **k) {
+        let r = residual(&line, pt);
+        sum_sq += r * r;
+    }
+    Some(EdgeFit {
+        line,
+        rms_px: (sum_sq / inliers as f64).sqrt(),
+        inliers,
+    })
+}
+
+fn intersect(a: &Line, b: &Line) -> Option<P2> {
+    let det = a.n[0] * b.n[1] - a.n[1] * b.n[0];
+    if det.abs() < MIN_LINE_SINE {
+        return None;
+    }
+    Some([
+        (a.d * b.n[1] - a.n[1] * b.d) / det,
+        (a.n[0] * b.d - a.d * b.n[0]) / det,
+    ])
+}
+
+/// Twice the signed area of a quad.
+fn area2(c: &[P2; 4]) -> f64 {
+    (0..4).map(|i| cross(c[i], c[(i + 1) % 4])).sum()
+}
+
+fn is_convex(c: &[P2; 4], sign: f64) -> bool {
+    (0..4).all(|i| {
+        let e1 = sub(c[(i + 1) % 4], c[i]);
+        let e2 = sub(c[(i + 2) % 4], c[(i + 1) % 4]);
+        cross(e1, e2) * sign > 0.0
+    })
+}
+
+fn failed(rough: &[P2; 4], status: RefineStatus, rms: [f64; 4], pts: [usize; 4]) -> RefineOutput {
+    RefineOutput {
+        corners: *rough,
+        status,
+        edge_rms_px: rms,
+        edge_points: pts,
+    }
+}
+
+/// Refines the rough corners (distorted image pixels) of a quad with a dark border on a
+/// brighter background. Corner order is kept (either winding); edge i runs from corner i to
+/// corner i + 1. With `lens`, edges are fitted as straight lines in undistorted coordinates.
+/// A refinement that fails a check returns the rough corners with a status saying why.
+pub fn refine_quad(
+    image: &GrayImage<'_>,
+    rough_px: &[P2; 4],
+    lens: Option<&Lens>,
+    config: &RefineConfig,
+) -> CoreResult<RefineOutput> {
+    crate::error::ensure_finite("corners_px", rough_px.as_flattened())?;
+    let search_px = config.search_px;
+    if !(search_px.is_finite() && (MIN_SEARCH_PX..=MAX_SEARCH_PX).contains(&search_px)) {
+        return Err(CoreError::invalid(
+            "search_px",
+            format!("must be in [{MIN_SEARCH_PX}, {MAX_SEARCH_PX}] pixels, got {search_px}"),
+        ));
+    }
+    let nan4 = [f64::NAN; 4];
+    for i in 0..4 {
+        let side = norm(sub(rough_px[(i + 1) % 4], rough_px[i]));
+        if side < MIN_SIDE_PX {
+            let reason = format!("side {i} is {side:.2} px, shorter than {MIN_SIDE_PX} px");
+            return Ok(failed(
+                rough_px,
+                RefineStatus::BadQuad { reason },
+                nan4,
+                [0; 4],
+            ));
+        }
+    }
+    let space = match lens {
+        None => Space::Pixel,
+        Some(l) => Space::Undistorted(l),
+    };
+    let mut corners = [[0.0; 2]; 4];
+    for (i, c) in corners.iter_mut().enumerate() {
+        match lens {
+            None => *c = rough_px[i],
+            Some(l) => {
+                let yd = (rough_px[i][1] - l.cy) / l.fy;
+                let guess = [(rough_px[i][0] - l.cx - l.skew * yd) / l.fx, yd];
+                match l.norm_from_pixel(rough_px[i], guess) {
+                    Some(q) => *c = q,
+                    None => {
+                        let status = RefineStatus::CornerOutsideLens { corner: i };
+                        return Ok(failed(rough_px, status, nan4, [0; 4]));
+                    }
+                }
+            }
+        }
+    }
+    let orientation = area2(&corners).signum();
+    if orientation == 0.0 || !is_convex(&corners, orientation) {
+        let reason = "the rough corners do not form a convex quad".to_string();
+        return Ok(failed(
+            rough_px,
+            RefineStatus::BadQuad { reason },
+            nan4,
+            [0; 4],
+        ));
+    }
+
+    let mut points: Vec<EdgePoint> = Vec::with_capacity(MAX_SAMPLES);
+    let mut keep: Vec<bool> = Vec::with_capacity(MAX_SAMPLES);
+    let mut rms = nan4;
+    let mut inliers = [0usize; 4];
+    for pass in 0..PASSES {
+        let range_px = if pass == 0 {
+            search_px
+        } else {
+            LATER_SEARCH_PX.min(search_px)
+        };
+        let mut lines = [Line {
+            n: [0.0, 0.0],
+            d: 0.0,
+        }; 4];
+        for edge in 0..4 {
+            let a = corners[edge];
+            let b = corners[(edge + 1) % 4];
+            let dir = sub(b, a);
+            let len = norm(dir);
+            // Right of travel for a counter-clockwise quad, left for a clockwise one.
+            let out = [orientation * dir[1] / len, -orientation * dir[0] / len];
+            let n_samples = sample_edge(image, space, a, b, out, range_px, &mut points);
+            let needed =
+                MIN_EDGE_POINTS.max((MIN_INLIER_FRACTION * n_samples as f64).ceil() as usize);
+            match robust_fit(&points, needed, &mut keep) {
+                Some(fit) => {
+                    lines[edge] = fit.line;
+                    rms[edge] = fit.rms_px;
+                    inliers[edge] = fit.inliers;
+                }
+                None => {
+                    let got = keep.iter().filter(|k| **k).count().min(points.len());
+                    inliers[edge] = got;
+                    let status = RefineStatus::TooFewPoints {
+                        edge,
+                        inliers: got,
+                        needed,
+                    };
+                    return Ok(failed(rough_px, status, rms, inliers));
+                }
+            }
+        }
+        let mut next = [[0.0; 2]; 4];
+        for (i, c) in next.iter_mut().enumerate() {
+            match intersect(&lines[(i + 3) % 4], &lines[i]) {
+                Some(p) => *c = p,
+                None => {
+                    let status = RefineStatus::ParallelEdges { corner: i };
+                    return Ok(failed(rough_px, status, rms, inliers));
+                }
+            }
+        }
+        if !is_convex(&next, orientation) {
+            return Ok(failed(rough_px, RefineStatus::NotConvex, rms, inliers));
+        }
+        corners = next;
+    }
+    for (edge, r) in rms.iter().enumerate() {
+        if *r > MAX_EDGE_RMS_PX {
+            let status = RefineStatus::EdgeNotStraight { edge, rms_px: *r };
+            return Ok(failed(rough_px, status, rms, inliers));
+        }
+    }
+    let mut out_px = [[0.0; 2]; 4];
+    for i in 0..4 {
+        out_px[i] = space.pixel_of(corners[i]);
+        let shift_px = norm(sub(out_px[i], rough_px[i]));
+        if shift_px.is_nan() || shift_px > search_px + SHIFT_SLACK_PX {
+            let status = RefineStatus::CornerMoved {
+                corner: i,
+                shift_px,
+            };
+            return Ok(failed(rough_px, status, rms, inliers));
+        }
+    }
+    Ok(RefineOutput {
+        corners: out_px,
+        status: RefineStatus::Refined,
+        edge_rms_px: rms,
+        edge_points: inliers,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Renders a dark square (value `dark`) on `bright`, with each pixel the area-weighted mean
+    /// (supersampled `ss` x `ss`), so the true edge sits exactly on the geometric line.
+    fn render_square(w: usize, h: usize, corners: &[P2; 4], ss: usize) -> Vec<u8> {
+        let inside = |x: f64, y: f64| {
+            let mut sign = 0.0;
+            for i in 0..4 {
+                let a = corners[i];
+                let b = corners[(i + 1) % 4];
+                let c = cross(sub(b, a), sub([x, y], a));
+                if sign == 0.0 {
+                    sign = c.signum();
+                } else if c * sign < 0.0 {
+                    return false;
+                }
+            }
+            true
+        };
+        let mut img = vec![0u8; w * h];
+        for r in 0..h {
+            for c in 0..w {
+                let mut acc = 0.0;
+                for sy in 0..ss {
+                    for sx in 0..ss {
+                        let x = c as f64 - 0.5 + (sx as f64 + 0.5) / ss as f64;
+                        let y = r as f64 - 0.5 + (sy as f64 + 0.5) / ss as f64;
+                        acc += if inside(x, y) { 30.0 } else { 220.0 };
+                    }
+                }
+                img[r * w + c] = (acc / (ss * ss) as f64).round() as u8;
+            }
+        }
+        img
+    }
+
+    fn max_err(a: &[P2; 4], b: &[P2; 4]) -> f64 {
+        (0..4).map(|i| norm(sub(a[i], b[i]))).fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn bilinear_interpolates_and_refuses_outside() {
+        let data = [0u8, 100, 50, 150];
+        let img = GrayImage::new(&data, 2, 2, 2).unwrap();
+        assert_eq!(img.bilinear(0.5, 0.0), Some(50.0));
+        assert_eq!(img.bilinear(0.5, 0.5), Some(75.0));
+        assert_eq!(img.bilinear(1.0, 1.0), Some(150.0));
+        assert_eq!(img.bilinear(-0.01, 0.0), None);
+        assert_eq!(img.bilinear(0.0, 1.01), None);
+    }
+
+    #[test]
+    fn image_rejects_short_buffer() {
+        let data = [0u8; 10];
+        assert!(GrayImage::new(&data, 4, 3, 4).is_err());
+        assert!(GrayImage::new(&data, 4, 2, 3).is_err());
+    }
+
+    #[test]
+    fn refines_a_rotated_square_to_a_small_fraction_of_a_pixel() {
+        let truth = [[40.3, 30.7], [90.1, 38.2], [82.6, 88.0], [32.8, 80.5]];
+        let img = render_square(128, 120, &truth, 8);
+        let image = GrayImage::new(&img, 128, 120, 128).unwrap();
+        let rough = [[41.3, 29.9], [89.2, 39.0], [83.5, 87.1], [32.0, 81.6]];
+        let out = refine_quad(&image, &rough, None, &RefineConfig::default()).unwrap();
+        assert!(out.ok(), "{}", out.status.describe());
+        assert!(max_err(&out.corners, &truth) < 0.05, "{:?}", out.corners);
+    }
+
+    #[test]
+    fn keeps_clockwise_and_counter_clockwise_order() {
+        let truth = [[20.0, 20.0], [60.0, 20.0], [60.0, 60.0], [20.0, 60.0]];
+        let img = render_square(80, 80, &truth, 4);
+        let image = GrayImage::new(&img, 80, 80, 80).unwrap();
+        let mut rev = truth;
+        rev.reverse();
+        for quad in [truth, rev] {
+            let out = refine_quad(&image, &quad, None, &RefineConfig::default()).unwrap();
+            assert!(out.ok(), "{}", out.status.describe());
+            assert!(max_err(&out.corners, &quad) < 0.05);
+        }
+    }
+
+    #[test]
+    fn fails_cleanly_when_the_quad_leaves_the_image() {
+        let truth = [[-10.0, 20.0], [40.0, 20.0], [40.0, 60.0], [-10.0, 60.0]];
+        let img = render_square(80, 80, &truth, 2);
+        let image = GrayImage::new(&img, 80, 80, 80).unwrap();
+        let out = refine_quad(&image, &truth, None, &RefineConfig::default()).unwrap();
+        assert!(!out.ok());
+        assert_eq!(out.corners, truth);
+    }
+
+    #[test]
+    fn fails_on_a_flat_image() {
+        let img = vec![128u8; 64 * 64];
+        let image = GrayImage::new(&img, 64, 64, 64).unwrap();
+        let quad = [[10.0, 10.0], [50.0, 10.0], [50.0, 50.0], [10.0, 50.0]];
+        let out = refine_quad(&image, &quad, None, &RefineConfig::default()).unwrap();
+        assert!(matches!(out.status, RefineStatus::TooFewPoints { .. }));
+    }
+
+    #[test]
+    fn rejects_bad_arguments() {
+        let img = vec![0u8; 16];
+        let image = GrayImage::new(&img, 4, 4, 4).unwrap();
+        let quad = [[0.0, 0.0], [3.0, 0.0], [3.0, 3.0], [f64::NAN, 3.0]];
+        assert!(refine_quad(&image, &quad, None, &RefineConfig::default()).is_err());
+        let quad = [[0.0, 0.0], [3.0, 0.0], [3.0, 3.0], [0.0, 3.0]];
+        let config = RefineConfig { search_px: 100.0 };
+        assert!(refine_quad(&image, &quad, None, &config).is_err());
+    }
+
+    fn thesis_lens() -> Lens {
+        Lens::new(
+            &[
+                248.1442, -0.263, 308.4223, 0.0, 244.0496, 255.108, 0.0, 0.0, 1.0,
+            ],
+            &[0.2141, -0.2542, -0.0035, 0.0015, -0.0708],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn lens_round_trips_points() {
+        let lens = thesis_lens();
+        for q in [[0.0, 0.0], [0.3, -0.2], [-0.5, 0.4], [0.6, 0.1]] {
+            let p = lens.pixel_from_norm(q);
+            let back = lens.norm_from_pixel(p, [0.0, 0.0]).unwrap();
+            assert!(norm(sub(back, q)) < 1e-12, "{q:?} -> {back:?}");
+        }
+    }
+
+    #[test]
+    fn lens_jacobian_matches_finite_differences() {
+        let lens = thesis_lens();
+        let q = [0.31, -0.42];
+        let j = lens.pixel_jacobian(q);
+        let e = 1e-6;
+        for col in 0..2 {
+            let mut qp = q;
+            let mut qm = q;
+            qp[col] += e;
+            qm[col] -= e;
+            let (pp, pm) = (lens.pixel_from_norm(qp), lens.pixel_from_norm(qm));
+            for row in 0..2 {
+                let fd = (pp[row] - pm[row]) / (2.0 * e);
+                assert!(
+                    (fd - j[row][col]).abs() < 1e-4,
+                    "{row},{col}: {fd} vs {}",
+                    j[row][col]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn lens_refuses_points_past_the_fold() {
+        let lens = thesis_lens();
+        // The thesis model folds back near r = 0.98; its image corner has no preimage.
+        assert!(lens.norm_from_pixel([0.0, 0.0], [0.0, 0.0]).is_none());
+    }
+
+    #[test]
+    fn refines_a_curved_square_in_undistorted_space() {
+        let lens = thesis_lens();
+        // A square in undistorted normalised coordinates, rendered through the lens.
+        let sq = [[0.15, -0.25], [0.55, -0.22], [0.52, 0.18], [0.12, 0.15]];
+        let (w, h) = (640usize, 480usize);
+        let ss = 4;
+        let mut img = vec![0u8; w * h];
+        let bbox: Vec<P2> = sq.iter().map(|q| lens.pixel_from_norm(*q)).collect();
+        let (x_lo, x_hi) = (
+            bbox.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min) as usize - 4,
+            bbox.iter().map(|p| p[0]).fold(0.0, f64::max) as usize + 4,
+        );
+        let (y_lo, y_hi) = (
+            bbox.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min) as usize - 4,
+            bbox.iter().map(|p| p[1]).fold(0.0, f64::max) as usize + 4,
+        );
+        for r in 0..h {
+            for c in 0..w {
+                if r < y_lo || r > y_hi || c < x_lo || c > x_hi {
+                    img[r * w + c] = 220;
+                    continue;
+                }
+                let mut acc = 0.0;
+                for sy in 0..ss {
+                    for sx in 0..ss {
+                        let x = c as f64 - 0.5 + (sx as f64 + 0.5) / ss as f64;
+                        let y = r as f64 - 0.5 + (sy as f64 + 0.5) / ss as f64;
+                        let q = lens.norm_from_pixel([x, y], [0.3, 0.0]).unwrap();
+                        let inside =
+                            (0..4).all(|i| cross(sub(sq[(i + 1) % 4], sq[i]), sub(q, sq[i])) > 0.0);
+                        acc += if inside { 30.0 } else { 220.0 };
+                    }
+                }
+                img[r * w + c] = (acc / (ss * ss) as f64).round() as u8;
+            }
+        }
+        let image = GrayImage::new(&img, w, h, w).unwrap();
+        let truth: [P2; 4] = [bbox[0], bbox[1], bbox[2], bbox[3]];
+        let rough = [
+            [truth[0][0] + 1.0, truth[0][1] - 0.8],
+            [truth[1][0] - 0.7, truth[1][1] + 0.9],
+            [truth[2][0] + 0.6, truth[2][1] + 1.0],
+            [truth[3][0] - 1.0, truth[3][1] - 0.5],
+        ];
+        let with_lens = refine_quad(&image, &rough, Some(&lens), &RefineConfig::default()).unwrap();
+        assert!(with_lens.ok(), "{}", with_lens.status.describe());
+        let err_lens = max_err(&with_lens.corners, &truth);
+        assert!(err_lens < 0.05, "with lens: {err_lens}");
+        let plain = refine_quad(&image, &rough, None, &RefineConfig::default()).unwrap();
+        if plain.ok() {
+            assert!(max_err(&plain.corners, &truth) > 2.0 * err_lens);
+        }
+    }
+}

@@ -1,7 +1,155 @@
 //! Bindings for quad refinement.
 
+use numpy::ndarray::{Array1, Array2};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArrayDescrMethods, PyArrayMethods, PyUntypedArray,
+    PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-pub(super) fn register(_m: &Bound<'_, PyModule>) -> PyResult<()> {
+use super::{f64_array, finite_scalar, guard};
+use crate::refine::{self, GrayImage, Lens, RefineConfig, RefineOutput};
+
+/// The outcome of `refine_quad`.
+#[pyclass(name = "RefineResult", module = "cfvision._cfcore", frozen)]
+pub struct PyRefineResult {
+    inner: RefineOutput,
+}
+
+#[pymethods]
+impl PyRefineResult {
+    /// (4, 2) refined corners, same order as given (the rough ones when not ok).
+    #[getter]
+    fn corners<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let flat: Vec<f64> = self.inner.corners.as_flattened().to_vec();
+        let arr = Array2::from_shape_vec((4, 2), flat)
+            .map_err(|e| PyValueError::new_err(format!("corners: {e}")))?;
+        Ok(arr.into_pyarray(py))
+    }
+
+    #[getter]
+    fn ok(&self) -> bool {
+        self.inner.ok()
+    }
+
+    /// (4,) RMS distance of each edge's inlier points from its fitted line, pixels.
+    #[getter]
+    fn edge_rms_px<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        Array1::from(self.inner.edge_rms_px.to_vec()).into_pyarray(py)
+    }
+
+    /// (4,) number of inlier points of each edge's final line fit.
+    #[getter]
+    fn edge_points<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        let counts: Vec<i64> = self
+            .inner
+            .edge_points
+            .iter()
+            .map(|&n| i64::try_from(n).unwrap_or(i64::MAX))
+            .collect();
+        Array1::from(counts).into_pyarray(py)
+    }
+
+    /// "ok", or why the refinement was refused.
+    #[getter]
+    fn reason(&self) -> String {
+        self.inner.status.describe()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "RefineResult(ok={}, reason={:?}, edge_rms_px={:?})",
+            self.inner.ok(),
+            self.inner.status.describe(),
+            self.inner.edge_rms_px
+        )
+    }
+}
+
+fn lens_from_args(
+    camera_matrix: Option<&Bound<'_, PyAny>>,
+    dist_coeffs: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Option<Lens>> {
+    match (camera_matrix, dist_coeffs) {
+        (None, None) => Ok(None),
+        (Some(k), d) => {
+            let (kv, _) = f64_array("camera_matrix", k, &[Some(3), Some(3)])?;
+            let dv = match d {
+                Some(d) => f64_array("dist_coeffs", d, &[None])?.0,
+                None => vec![0.0; 5],
+            };
+            let mut km = [0.0; 9];
+            km.copy_from_slice(&kv);
+            Ok(Some(Lens::new(&km, &dv)?))
+        }
+        (None, Some(_)) => Err(PyValueError::new_err(
+            "dist_coeffs: given without camera_matrix",
+        )),
+    }
+}
+
+/// Sub-pixel corners of a dark-bordered quad from rough corners; see `refine::refine_quad`.
+#[pyfunction]
+#[pyo3(signature = (image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=2.0))]
+fn refine_quad(
+    py: Python<'_>,
+    image: &Bound<'_, PyAny>,
+    corners_px: &Bound<'_, PyAny>,
+    camera_matrix: Option<&Bound<'_, PyAny>>,
+    dist_coeffs: Option<&Bound<'_, PyAny>>,
+    search_px: f64,
+) -> PyResult<PyRefineResult> {
+    guard("refine_quad", || {
+        let untyped = image
+            .cast::<PyUntypedArray>()
+            .map_err(|_| PyTypeError::new_err("image: expected a 2-D uint8 numpy array (H, W)"))?;
+        let dtype = untyped.dtype().str()?.to_string();
+        if !untyped.dtype().is_equiv_to(&numpy::dtype::<u8>(py)) {
+            return Err(PyTypeError::new_err(format!(
+                "image: expected dtype uint8, got {dtype}"
+            )));
+        }
+        if untyped.ndim() != 2 {
+            return Err(PyValueError::new_err(format!(
+                "image: expected a 2-D (H, W) grey image, got shape {:?}",
+                untyped.shape()
+            )));
+        }
+        if !untyped.is_c_contiguous() {
+            return Err(PyValueError::new_err(
+                "image: must be C-contiguous (use numpy.ascontiguousarray)",
+            ));
+        }
+        let arr = image
+            .cast::<PyArray2<u8>>()
+            .map_err(|_| PyTypeError::new_err(format!("image: expected uint8, got {dtype}")))?;
+        let (cv, _) = f64_array("corners_px", corners_px, &[Some(4), Some(2)])?;
+        let mut rough = [[0.0; 2]; 4];
+        for (i, c) in rough.iter_mut().enumerate() {
+            *c = [cv[2 * i], cv[2 * i + 1]];
+        }
+        let lens = lens_from_args(camera_matrix, dist_coeffs)?;
+        let config = RefineConfig {
+            search_px: finite_scalar("search_px", search_px, true)?,
+        };
+        let ro = arr.readonly();
+        let shape = ro.shape().to_vec();
+        let data = ro
+            .as_slice()
+            .map_err(|e| PyValueError::new_err(format!("image: {e}")))?;
+        let (height, width) = (shape[0], shape[1]);
+        // The image is borrowed, not copied; the GIL is released while the edges are fitted.
+        let out = py.detach(|| {
+            let gray = GrayImage::new(data, width, height, width)?;
+            refine::refine_quad(&gray, &rough, lens.as_ref(), &config)
+        })?;
+        Ok(PyRefineResult { inner: out })
+    })
+}
+
+pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyRefineResult>()?;
+    m.add_function(wrap_pyfunction!(refine_quad, m)?)?;
     Ok(())
 }

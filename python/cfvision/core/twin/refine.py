@@ -1,0 +1,513 @@
+"""Quad refinement in numpy: the twin of `crates/cfcore/src/refine.rs`, same steps, same answers.
+
+Rough corners of a dark-bordered quad are refined from its four border edges: points along each
+edge, the derivative profile across the edge (squared positive part as weights) locates the edge,
+a weighted total-least-squares line per edge with one round of outlier removal, neighbouring
+lines intersected, three cycles. With a lens model the lines are fitted in undistorted
+normalised coordinates (a straight border is curved in the distorted image). The constants and
+the order of operations follow the Rust module so that corners agree to far below 1e-6 px.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+F64 = npt.NDArray[np.float64]
+
+PROFILE_STEP_PX = 0.25
+DIFF_STEPS = 2
+PASSES = 3
+LATER_SEARCH_PX = 1.5
+CORNER_MARGIN_PX = 2.0
+MAX_MARGIN_FRACTION = 0.3
+SAMPLE_SPACING_PX = 1.0
+MIN_SAMPLES = 8
+MAX_SAMPLES = 64
+MIN_INLIER_FRACTION = 0.4
+MIN_EDGE_POINTS = 5
+OUTLIER_FLOOR_PX = 0.5
+OUTLIER_MADS = 3.0
+MAD_TO_SIGMA = 1.4826
+MAX_EDGE_RMS_PX = 1.0
+MIN_EDGE_GRADIENT = 2.0
+MIN_SEARCH_PX = 0.5
+MAX_SEARCH_PX = 16.0
+SHIFT_SLACK_PX = 1.0
+MIN_SIDE_PX = 6.0
+MIN_LINE_SINE = 0.05
+NEWTON_MAX_ITER = 30
+NEWTON_TOL = 1e-13
+NEWTON_RESIDUAL = 1e-10
+MIN_DISTORTION_DET = 1e-3
+MAX_NORM_RADIUS = 10.0
+MAX_PROFILE = 160
+
+
+class RefineResult:
+    """The outcome of `refine_quad` (same properties as the Rust class)."""
+
+    __slots__ = ("_corners", "_edge_points", "_edge_rms_px", "_ok", "_reason")
+
+    def __init__(
+        self,
+        corners: F64,
+        ok: bool,
+        edge_rms_px: F64,
+        edge_points: npt.NDArray[np.int64],
+        reason: str,
+    ) -> None:
+        self._corners = corners
+        self._ok = ok
+        self._edge_rms_px = edge_rms_px
+        self._edge_points = edge_points
+        self._reason = reason
+
+    @property
+    def corners(self) -> F64:
+        return self._corners.copy()
+
+    @property
+    def ok(self) -> bool:
+        return self._ok
+
+    @property
+    def edge_rms_px(self) -> F64:
+        return self._edge_rms_px.copy()
+
+    @property
+    def edge_points(self) -> npt.NDArray[np.int64]:
+        return self._edge_points.copy()
+
+    @property
+    def reason(self) -> str:
+        return self._reason
+
+    def __repr__(self) -> str:
+        return (
+            f"RefineResult(ok={str(self._ok).lower()}, reason={self._reason!r}, "
+            f"edge_rms_px={self._edge_rms_px.tolist()})"
+        )
+
+
+@dataclass(frozen=True)
+class _Lens:
+    """OpenCV's pinhole camera with the 5-coefficient Brown model."""
+
+    fx: float
+    fy: float
+    skew: float
+    cx: float
+    cy: float
+    k1: float
+    k2: float
+    p1: float
+    p2: float
+    k3: float
+
+    def distort_norm(self, x: F64, y: F64) -> tuple[F64, F64]:
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
+        xd = x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y
+        return xd, yd
+
+    def distort_jacobian(self, x: F64, y: F64) -> tuple[F64, F64, F64, F64]:
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
+        dr = 2.0 * self.k1 + r2 * (4.0 * self.k2 + 6.0 * self.k3 * r2)
+        j00 = radial + dr * x * x + 2.0 * self.p1 * y + 6.0 * self.p2 * x
+        j01 = dr * x * y + 2.0 * self.p1 * x + 2.0 * self.p2 * y
+        j10 = dr * x * y + 2.0 * self.p1 * x + 2.0 * self.p2 * y
+        j11 = radial + dr * y * y + 6.0 * self.p1 * y + 2.0 * self.p2 * x
+        return j00, j01, j10, j11
+
+    def pixel_from_norm(self, q: F64) -> F64:
+        xd, yd = self.distort_norm(q[..., 0], q[..., 1])
+        return np.stack([self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy], -1)
+
+    def pixel_jacobian(self, q: F64) -> F64:
+        j00, j01, j10, j11 = self.distort_jacobian(q[..., 0], q[..., 1])
+        out = np.empty((*q.shape[:-1], 2, 2))
+        out[..., 0, 0] = self.fx * j00 + self.skew * j10
+        out[..., 0, 1] = self.fx * j01 + self.skew * j11
+        out[..., 1, 0] = self.fy * j10
+        out[..., 1, 1] = self.fy * j11
+        return out
+
+    def norm_from_pixel(self, p: F64, guess: F64) -> tuple[F64, npt.NDArray[np.bool_]]:
+        """Newton inversion per point; returns the points and which of them inverted."""
+        yd = (p[:, 1] - self.cy) / self.fy
+        xd = (p[:, 0] - self.cx - self.skew * yd) / self.fx
+        qx = guess[:, 0].copy()
+        qy = guess[:, 1].copy()
+        valid = np.ones(len(p), dtype=bool)
+        active = valid.copy()
+        for _ in range(NEWTON_MAX_ITER):
+            if not active.any():
+                break
+            fx_, fy_ = self.distort_norm(qx, qy)
+            j00, j01, j10, j11 = self.distort_jacobian(qx, qy)
+            det = j00 * j11 - j01 * j10
+            bad = active & (det < MIN_DISTORTION_DET)
+            valid &= ~bad
+            active &= ~bad
+            safe_det = np.where(active, det, 1.0)
+            ex = fx_ - xd
+            ey = fy_ - yd
+            dx = (j11 * ex - j01 * ey) / safe_det
+            dy = (j00 * ey - j10 * ex) / safe_det
+            qx = np.where(active, qx - dx, qx)
+            qy = np.where(active, qy - dy, qy)
+            far = active & (np.hypot(qx, qy) > MAX_NORM_RADIUS)
+            valid &= ~far
+            active &= ~far
+            active &= ~(np.hypot(dx, dy) < NEWTON_TOL)
+        fx_, fy_ = self.distort_norm(qx, qy)
+        j00, j01, j10, j11 = self.distort_jacobian(qx, qy)
+        det = j00 * j11 - j01 * j10
+        valid &= (np.hypot(fx_ - xd, fy_ - yd) < NEWTON_RESIDUAL) & (det >= MIN_DISTORTION_DET)
+        return np.stack([qx, qy], -1), valid
+
+
+def _lens_from_args(camera_matrix: object, dist_coeffs: object) -> _Lens | None:
+    if camera_matrix is None:
+        if dist_coeffs is not None:
+            raise ValueError("dist_coeffs: given without camera_matrix")
+        return None
+    k = _f64(camera_matrix, "camera_matrix", (3, 3))
+    d = np.zeros(5) if dist_coeffs is None else _f64(dist_coeffs, "dist_coeffs", (None,))
+    if k[1, 0] != 0.0 or k[2, 0] != 0.0 or k[2, 1] != 0.0 or k[2, 2] != 1.0:
+        raise ValueError(
+            "camera_matrix: must have the last row (0, 0, 1) and K[1, 0] = 0, got "
+            f"{k.ravel()[3:].tolist()}"
+        )
+    if k[0, 0] <= 0.0 or k[1, 1] <= 0.0:
+        raise ValueError(
+            f"camera_matrix: focal lengths must be positive, got fx {k[0, 0]} fy {k[1, 1]}"
+        )
+    if len(d) not in (4, 5):
+        raise ValueError(
+            f"dist_coeffs: expected 4 or 5 coefficients (k1, k2, p1, p2[, k3]), got {len(d)}"
+        )
+    dd = [float(v) for v in d] + [0.0] * (5 - len(d))
+    return _Lens(
+        float(k[0, 0]), float(k[1, 1]), float(k[0, 1]), float(k[0, 2]), float(k[1, 2]), *dd
+    )
+
+
+def _f64(obj: object, name: str, shape: tuple[int | None, ...]) -> F64:
+    if not isinstance(obj, np.ndarray) or obj.dtype != np.float64:
+        got = (
+            f"dtype {obj.dtype} shape {obj.shape}"
+            if isinstance(obj, np.ndarray)
+            else type(obj).__name__
+        )
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise TypeError(f"{name}: expected a float64 numpy array of shape {want}, got {got}")
+    if obj.ndim != len(shape) or any(
+        w is not None and w != d for w, d in zip(shape, obj.shape, strict=True)
+    ):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name}: expected shape {want}, got {list(obj.shape)}")
+    if not np.isfinite(obj).all():
+        i = int(np.flatnonzero(~np.isfinite(obj.ravel()))[0])
+        raise ValueError(f"{name}: must be finite, element {i} is {obj.ravel()[i]}")
+    return obj
+
+
+class _Image:
+    """Bilinear sampling of a borrowed uint8 image (pixel centres at integer coordinates)."""
+
+    def __init__(self, image: npt.NDArray[np.uint8]) -> None:
+        self.data = image
+        self.h, self.w = image.shape
+
+    def bilinear(self, x: F64, y: F64) -> tuple[F64, npt.NDArray[np.bool_]]:
+        valid = (x >= 0.0) & (y >= 0.0) & (x <= self.w - 1) & (y <= self.h - 1)
+        xs = np.where(valid, x, 0.0)
+        ys = np.where(valid, y, 0.0)
+        x0f = np.floor(xs)
+        y0f = np.floor(ys)
+        fx = xs - x0f
+        fy = ys - y0f
+        x0 = x0f.astype(np.intp)
+        y0 = y0f.astype(np.intp)
+        x1 = np.minimum(x0 + 1, self.w - 1)
+        y1 = np.minimum(y0 + 1, self.h - 1)
+        d = self.data
+        a = d[y0, x0].astype(np.float64)
+        b = d[y0, x1].astype(np.float64)
+        c = d[y1, x0].astype(np.float64)
+        e = d[y1, x1].astype(np.float64)
+        top = a + fx * (b - a)
+        bottom = c + fx * (e - c)
+        return top + fy * (bottom - top), valid
+
+
+@dataclass
+class _Points:
+    q: F64  # (n, 2) fitting-space points
+    weight: F64
+    scale: F64
+
+
+class _Space:
+    """Image pixels (no lens) or undistorted normalised coordinates."""
+
+    def __init__(self, lens: _Lens | None) -> None:
+        self.lens = lens
+
+    def pixel_of(self, q: F64) -> F64:
+        return q.copy() if self.lens is None else self.lens.pixel_from_norm(q)
+
+    def jacobian(self, q: F64) -> F64:
+        if self.lens is None:
+            return np.broadcast_to(np.eye(2), (*q.shape[:-1], 2, 2)).copy()
+        return self.lens.pixel_jacobian(q)
+
+    def point_of_pixel(self, p: F64, guess: F64) -> tuple[F64, npt.NDArray[np.bool_]]:
+        if self.lens is None:
+            return p.copy(), np.ones(len(p), dtype=bool)
+        return self.lens.norm_from_pixel(p, guess)
+
+
+def _edge_offsets(
+    image: _Image, p: F64, n: F64, range_px: float
+) -> tuple[F64, F64, npt.NDArray[np.bool_]]:
+    half = math.ceil(range_px / PROFILE_STEP_PX)
+    count = 2 * half + 1 + 2 * DIFF_STEPS
+    if count > MAX_PROFILE:
+        z = np.zeros(len(p))
+        return z, z, np.zeros(len(p), dtype=bool)
+    s = (np.arange(count, dtype=np.float64) - float(half + DIFF_STEPS)) * PROFILE_STEP_PX
+    xs = p[:, 0:1] + s[None, :] * n[:, 0:1]
+    ys = p[:, 1:2] + s[None, :] * n[:, 1:2]
+    prof, valid = image.bilinear(xs, ys)
+    ok = valid.all(axis=1)
+    g = prof[:, 2 * DIFF_STEPS :] - prof[:, : 2 * half + 1]
+    sj = (np.arange(2 * half + 1, dtype=np.float64) - float(half)) * PROFILE_STEP_PX
+    pos = g > 0.0
+    w = np.where(pos, g * g, 0.0)
+    sum_w = w.sum(axis=1)
+    sum_ws = (w * sj[None, :]).sum(axis=1)
+    peak = np.where(pos, g, 0.0).max(axis=1)
+    h2 = 2.0 * DIFF_STEPS * PROFILE_STEP_PX
+    ok &= (sum_w > 0.0) & (peak / h2 >= MIN_EDGE_GRADIENT)
+    offset = np.where(ok, sum_ws / np.where(sum_w > 0.0, sum_w, 1.0), 0.0)
+    return offset, sum_w, ok
+
+
+def _sample_edge(
+    image: _Image, space: _Space, a: F64, b: F64, out: F64, range_px: float
+) -> tuple[_Points, int]:
+    pa = space.pixel_of(a)
+    pb = space.pixel_of(b)
+    len_px = float(np.hypot(*(pb - pa)))
+    margin_px = min(range_px + CORNER_MARGIN_PX, MAX_MARGIN_FRACTION * len_px)
+    t0 = margin_px / len_px
+    t1 = 1.0 - t0
+    # Rust's f64::round rounds halves away from zero; floor(x + 0.5) does the same for x >= 0.
+    wanted = math.floor(max((len_px - 2.0 * margin_px) / SAMPLE_SPACING_PX, 0.0) + 0.5)
+    n_samples = min(max(wanted, MIN_SAMPLES), MAX_SAMPLES)
+    direction = b - a
+    len_w = float(np.hypot(*direction))
+    t_w = direction / len_w
+    k = np.arange(n_samples, dtype=np.float64)
+    t = t0 + (t1 - t0) * (k + 0.5) / n_samples
+    q = np.stack([a[0] + t * direction[0], a[1] + t * direction[1]], -1)
+    p = space.pixel_of(q)
+    j = space.jacobian(q)
+    tan_p = np.stack(
+        [j[:, 0, 0] * t_w[0] + j[:, 0, 1] * t_w[1], j[:, 1, 0] * t_w[0] + j[:, 1, 1] * t_w[1]], -1
+    )
+    tan_len = np.hypot(tan_p[:, 0], tan_p[:, 1])
+    out_p = np.stack(
+        [j[:, 0, 0] * out[0] + j[:, 0, 1] * out[1], j[:, 1, 0] * out[0] + j[:, 1, 1] * out[1]], -1
+    )
+    n_p = np.stack([-tan_p[:, 1] / tan_len, tan_p[:, 0] / tan_len], -1)
+    flip = n_p[:, 0] * out_p[:, 0] + n_p[:, 1] * out_p[:, 1] < 0.0
+    n_p[flip] = -n_p[flip]
+    scale = np.abs(j[:, 0, 0] * j[:, 1, 1] - j[:, 0, 1] * j[:, 1, 0]) / tan_len
+    offset, strength, ok = _edge_offsets(image, p, n_p, range_px)
+    e_p = np.stack([p[:, 0] + offset * n_p[:, 0], p[:, 1] + offset * n_p[:, 1]], -1)
+    e_q, inv_ok = space.point_of_pixel(e_p[ok], q[ok])
+    sel_strength = strength[ok][inv_ok]
+    sel_scale = scale[ok][inv_ok]
+    pts = _Points(e_q[inv_ok], sel_strength * sel_scale * sel_scale, sel_scale)
+    return pts, n_samples
+
+
+def _fit_line(pts: _Points, keep: npt.NDArray[np.bool_]) -> tuple[F64, float] | None:
+    w = pts.weight[keep]
+    q = pts.q[keep]
+    sw = float(w.sum())
+    if sw <= 0.0:
+        return None
+    mx = float((w * q[:, 0]).sum()) / sw
+    my = float((w * q[:, 1]).sum()) / sw
+    dx = q[:, 0] - mx
+    dy = q[:, 1] - my
+    cxx = float((w * dx * dx).sum())
+    cyy = float((w * dy * dy).sum())
+    cxy = float((w * dx * dy).sum())
+    theta = 0.5 * math.atan2(2.0 * cxy, cxx - cyy)
+    n = np.array([-math.sin(theta), math.cos(theta)])
+    return n, float(n[0] * mx + n[1] * my)
+
+
+def _robust_fit(pts: _Points, needed: int) -> tuple[tuple[F64, float] | None, float, int]:
+    """(line, rms_px, inliers); line None when too few inliers remain."""
+    keep = np.ones(len(pts.q), dtype=bool)
+    if len(pts.q) < needed:
+        return None, math.nan, len(pts.q)
+    first = _fit_line(pts, keep)
+    if first is None:
+        return None, math.nan, len(pts.q)
+
+    def residual(line: tuple[F64, float]) -> F64:
+        n, d = line
+        out: F64 = (n[0] * pts.q[:, 0] + n[1] * pts.q[:, 1] - d) * pts.scale
+        return out
+
+    abs_res = np.abs(residual(first))
+    limit = max(OUTLIER_MADS * MAD_TO_SIGMA * float(np.median(abs_res)), OUTLIER_FLOOR_PX)
+    keep = abs_res <= limit
+    inliers = int(keep.sum())
+    if inliers < needed:
+        return None, math.nan, inliers
+    line = _fit_line(pts, keep)
+    if line is None:
+        return None, math.nan, inliers
+    r = residual(line)[keep]
+    return line, math.sqrt(float((r * r).sum()) / inliers), inliers
+
+
+def _intersect(a: tuple[F64, float], b: tuple[F64, float]) -> F64 | None:
+    (an, ad), (bn, bd) = a, b
+    det = an[0] * bn[1] - an[1] * bn[0]
+    if abs(det) < MIN_LINE_SINE:
+        return None
+    return np.array([(ad * bn[1] - an[1] * bd) / det, (an[0] * bd - ad * bn[0]) / det])
+
+
+def _cross(a: F64, b: F64) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _area2(c: F64) -> float:
+    return sum(_cross(c[i], c[(i + 1) % 4]) for i in range(4))
+
+
+def _is_convex(c: F64, sign: float) -> bool:
+    return all(
+        _cross(c[(i + 1) % 4] - c[i], c[(i + 2) % 4] - c[(i + 1) % 4]) * sign > 0.0
+        for i in range(4)
+    )
+
+
+def _check_image(image: object) -> npt.NDArray[np.uint8]:
+    if not isinstance(image, np.ndarray):
+        raise TypeError("image: expected a 2-D uint8 numpy array (H, W)")
+    if image.dtype != np.uint8:
+        raise TypeError(f"image: expected dtype uint8, got {image.dtype.str}")
+    if image.ndim != 2:
+        raise ValueError(f"image: expected a 2-D (H, W) grey image, got shape {list(image.shape)}")
+    if not image.flags.c_contiguous:
+        raise ValueError("image: must be C-contiguous (use numpy.ascontiguousarray)")
+    if image.shape[0] < 2 or image.shape[1] < 2:
+        raise ValueError(
+            f"image: must be at least 2x2 pixels, got {image.shape[0]}x{image.shape[1]}"
+        )
+    return image
+
+
+def refine_quad(
+    image: npt.NDArray[np.uint8],
+    corners_px: F64,
+    camera_matrix: F64 | None = None,
+    dist_coeffs: F64 | None = None,
+    search_px: float = 2.0,
+) -> RefineResult:
+    """Sub-pixel corners of a dark-bordered quad from rough corners (see `_cfcore.pyi`)."""
+    img = _Image(_check_image(image))
+    rough = _f64(corners_px, "corners_px", (4, 2)).copy()
+    lens = _lens_from_args(camera_matrix, dist_coeffs)
+    search_px = float(search_px)
+    if not math.isfinite(search_px) or search_px <= 0.0:
+        raise ValueError(f"search_px: must be positive and finite, got {search_px}")
+    if not MIN_SEARCH_PX <= search_px <= MAX_SEARCH_PX:
+        raise ValueError(
+            f"search_px: must be in [{MIN_SEARCH_PX}, {MAX_SEARCH_PX}] pixels, got {search_px}"
+        )
+    nan4 = np.full(4, math.nan)
+    zeros = np.zeros(4, dtype=np.int64)
+
+    def failed(reason: str, rms: F64 = nan4, pts: npt.NDArray[np.int64] = zeros) -> RefineResult:
+        return RefineResult(rough.copy(), False, rms.copy(), pts.copy(), reason)
+
+    for i in range(4):
+        side = float(np.hypot(*(rough[(i + 1) % 4] - rough[i])))
+        if side < MIN_SIDE_PX:
+            return failed(
+                f"bad rough quad: side {i} is {side:.2f} px, shorter than {MIN_SIDE_PX:g} px"
+            )
+    space = _Space(lens)
+    if lens is None:
+        corners = rough.copy()
+    else:
+        yd = (rough[:, 1] - lens.cy) / lens.fy
+        guess = np.stack([(rough[:, 0] - lens.cx - lens.skew * yd) / lens.fx, yd], -1)
+        corners, valid = lens.norm_from_pixel(rough, guess)
+        if not valid.all():
+            bad = int(np.flatnonzero(~valid)[0])
+            return failed(f"corner {bad} lies outside the lens model's invertible region")
+    orientation = math.copysign(1.0, _area2(corners)) if _area2(corners) != 0.0 else 0.0
+    if orientation == 0.0 or not _is_convex(corners, orientation):
+        return failed("bad rough quad: the rough corners do not form a convex quad")
+
+    rms = nan4.copy()
+    inliers = zeros.copy()
+    for pass_ in range(PASSES):
+        range_px = search_px if pass_ == 0 else min(LATER_SEARCH_PX, search_px)
+        lines: list[tuple[F64, float]] = []
+        for edge in range(4):
+            a = corners[edge]
+            b = corners[(edge + 1) % 4]
+            d = b - a
+            length = float(np.hypot(*d))
+            out = np.array([orientation * d[1] / length, -orientation * d[0] / length])
+            pts, n_samples = _sample_edge(img, space, a, b, out, range_px)
+            needed = max(MIN_EDGE_POINTS, math.ceil(MIN_INLIER_FRACTION * n_samples))
+            line, edge_rms, n_in = _robust_fit(pts, needed)
+            if line is None:
+                inliers[edge] = n_in
+                return failed(f"edge {edge}: {n_in} usable points, need {needed}", rms, inliers)
+            lines.append(line)
+            rms[edge] = edge_rms
+            inliers[edge] = n_in
+        nxt = np.empty((4, 2))
+        for i in range(4):
+            c = _intersect(lines[(i + 3) % 4], lines[i])
+            if c is None:
+                return failed(f"corner {i}: neighbouring edges are nearly parallel", rms, inliers)
+            nxt[i] = c
+        if not _is_convex(nxt, orientation):
+            return failed("refined quad is not convex", rms, inliers)
+        corners = nxt
+    for edge in range(4):
+        if rms[edge] > MAX_EDGE_RMS_PX:
+            return failed(
+                f"edge {edge}: points scatter {rms[edge]:.3f} px RMS about the line", rms, inliers
+            )
+    out_px = space.pixel_of(corners)
+    for i in range(4):
+        shift = float(np.hypot(*(out_px[i] - rough[i])))
+        if math.isnan(shift) or shift > search_px + SHIFT_SLACK_PX:
+            return failed(
+                f"corner {i} moved {shift:.2f} px, more than the search range", rms, inliers
+            )
+    return RefineResult(out_px, True, rms, inliers, "ok")

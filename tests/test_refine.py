@@ -1,0 +1,267 @@
+"""Quad refinement: accuracy against exactly rendered squares, parity of the two backends,
+failure modes and argument checks."""
+
+from __future__ import annotations
+
+import math
+from types import ModuleType
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+import pytest
+
+from cfvision.core import load_backend
+
+F64 = npt.NDArray[np.float64]
+U8 = npt.NDArray[np.uint8]
+
+RUST = load_backend("rust")
+PY = load_backend("python")
+BACKENDS = [pytest.param(RUST, id="rust"), pytest.param(PY, id="python")]
+
+# The thesis calibration (section 5.1): strong distortion whose model folds near r = 0.98.
+# Skew is left out here so that OpenCV's projectPoints (which ignores it) renders the truth.
+K_THESIS = np.array([[248.1442, 0.0, 308.4223], [0.0, 244.0496, 255.108], [0.0, 0.0, 1.0]])
+D_THESIS = np.array([0.2141, -0.2542, -0.0035, 0.0015, -0.0708])
+
+DARK, BRIGHT = 30.0, 220.0
+
+
+def _finish(img: F64, blur: float, noise: float, rng: np.random.Generator) -> U8:
+    if blur > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur)
+    if noise > 0:
+        img = img + rng.normal(0.0, noise, img.shape)
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def render_square(
+    corners: F64,
+    shape: tuple[int, int] = (240, 240),
+    ss: int = 8,
+    blur: float = 0.0,
+    noise: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> U8:
+    """A dark convex quad on a bright background, each pixel the exact mean of ss x ss
+    point samples (pixel centres at integer coordinates), then blur and noise."""
+    h, w = shape
+    img = np.full((h, w), BRIGHT)
+    x0, y0 = np.maximum(np.floor(corners.min(0)).astype(int) - 2, 0)
+    x1, y1 = np.minimum(np.ceil(corners.max(0)).astype(int) + 3, [w, h])
+    xs = np.arange(x0 * ss, x1 * ss) / ss - 0.5 + 0.5 / ss
+    ys = np.arange(y0 * ss, y1 * ss) / ss - 0.5 + 0.5 / ss
+    X, Y = np.meshgrid(xs, ys)
+    inside = np.ones(X.shape, dtype=bool)
+    e0 = corners[1] - corners[0]
+    e1 = corners[2] - corners[1]
+    sign = np.sign(e0[0] * e1[1] - e0[1] * e1[0])
+    for i in range(4):
+        a, b = corners[i], corners[(i + 1) % 4]
+        inside &= ((b[0] - a[0]) * (Y - a[1]) - (b[1] - a[1]) * (X - a[0])) * sign > 0
+    block = np.where(inside, DARK, BRIGHT).reshape(y1 - y0, ss, x1 - x0, ss).mean(axis=(1, 3))
+    img[y0:y1, x0:x1] = block
+    return _finish(img, blur, noise, rng or np.random.default_rng(0))
+
+
+def _distort(q: F64) -> F64:
+    """Undistorted normalised points -> thesis-camera pixels (OpenCV's model)."""
+    pts, _ = cv2.projectPoints(
+        np.column_stack([q, np.ones(len(q))]), np.zeros(3), np.zeros(3), K_THESIS, D_THESIS
+    )
+    return pts.reshape(-1, 2)
+
+
+def render_square_through_lens(
+    square_norm: F64, ss: int = 4, blur: float = 0.0, noise: float = 0.0, seed: int = 0
+) -> tuple[U8, F64]:
+    """A quad that is straight in undistorted coordinates, rendered through the thesis lens
+    (its edges are curves in the image); returns the image and the true corners in pixels."""
+    truth = _distort(square_norm)
+    h, w = 480, 640
+    x0, y0 = np.floor(truth.min(0)).astype(int) - 6
+    x1, y1 = np.ceil(truth.max(0)).astype(int) + 7
+    xs = np.arange(x0 * ss, x1 * ss) / ss - 0.5 + 0.5 / ss
+    ys = np.arange(y0 * ss, y1 * ss) / ss - 0.5 + 0.5 / ss
+    X, Y = np.meshgrid(xs, ys)
+    und = cv2.undistortPoints(
+        np.column_stack([X.ravel(), Y.ravel()]).reshape(-1, 1, 2),
+        K_THESIS,
+        D_THESIS,
+        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15),
+    ).reshape(-1, 2)
+    inside = np.ones(len(und), dtype=bool)
+    for i in range(4):
+        a, b = square_norm[i], square_norm[(i + 1) % 4]
+        inside &= (b[0] - a[0]) * (und[:, 1] - a[1]) - (b[1] - a[1]) * (und[:, 0] - a[0]) > 0
+    block = np.where(inside, DARK, BRIGHT).reshape(y1 - y0, ss, x1 - x0, ss).mean(axis=(1, 3))
+    img = np.full((h, w), BRIGHT)
+    img[y0:y1, x0:x1] = block
+    return _finish(img, blur, noise, np.random.default_rng(seed)), truth
+
+
+def random_square(rng: np.random.Generator, side_px: float, centre: tuple[float, float]) -> F64:
+    a = rng.uniform(0.0, math.pi / 2)
+    R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    unit = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) * side_px / 2
+    return np.asarray(centre) + unit @ R.T
+
+
+def corner_rms(a: F64, b: F64) -> float:
+    return float(np.sqrt(((a - b) ** 2).sum(axis=1).mean()))
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+@pytest.mark.parametrize("side_px", [14.0, 30.0, 90.0])
+def test_refines_rotated_squares_to_hundredths_of_a_pixel(core: ModuleType, side_px: float) -> None:
+    rng = np.random.default_rng(int(side_px))
+    errors = []
+    for _ in range(6):
+        truth = random_square(rng, side_px, (120 + rng.uniform(-3, 3), 120 + rng.uniform(-3, 3)))
+        img = render_square(truth, blur=0.8, noise=2.0, rng=rng)
+        rough = truth + rng.uniform(-1.2, 1.2, truth.shape)
+        res = core.refine_quad(img, rough)
+        assert res.ok, res.reason
+        assert res.reason == "ok"
+        errors.append(corner_rms(res.corners, truth))
+        assert res.edge_rms_px.shape == (4,)
+        assert (res.edge_rms_px < 0.5).all()
+        assert (res.edge_points >= 5).all()
+    # Rough corners were off by up to 1.7 px; refined ones are an order of magnitude better
+    # (a 14 px square has few edge points, hence the looser bound).
+    limit = 0.1 if side_px < 20 else 0.05
+    assert float(np.median(errors)) < limit, errors
+
+
+def test_backends_agree_to_1e_6_px_on_many_quads() -> None:
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for trial in range(40):
+        side = rng.uniform(10, 120)
+        truth = random_square(rng, side, (120 + rng.uniform(-8, 8), 120 + rng.uniform(-8, 8)))
+        img = render_square(truth, ss=4, blur=rng.uniform(0, 1.5), noise=rng.uniform(0, 6), rng=rng)
+        rough = truth + rng.uniform(-2, 2, truth.shape)
+        search = float(rng.choice([1.0, 2.0, 3.5]))
+        a = RUST.refine_quad(img, rough, search_px=search)
+        b = PY.refine_quad(img, rough, search_px=search)
+        assert a.ok == b.ok, (trial, a.reason, b.reason)
+        assert a.reason == b.reason
+        worst = max(worst, float(np.abs(a.corners - b.corners).max()))
+        np.testing.assert_array_equal(a.edge_points, b.edge_points)
+        np.testing.assert_allclose(a.edge_rms_px, b.edge_rms_px, rtol=1e-6, atol=1e-9)
+    assert worst < 1e-6
+
+
+def test_backends_agree_through_the_lens() -> None:
+    squares = [
+        np.array([[0.15, -0.25], [0.55, -0.22], [0.52, 0.18], [0.12, 0.15]]),
+        np.array([[-0.6, -0.1], [-0.45, -0.12], [-0.44, 0.03], [-0.59, 0.05]]),
+        np.array([[-0.05, 0.3], [0.02, 0.3], [0.02, 0.37], [-0.05, 0.37]]),
+    ]
+    rng = np.random.default_rng(3)
+    for i, sq in enumerate(squares):
+        img, truth = render_square_through_lens(sq, blur=0.7, noise=2.0, seed=i)
+        rough = truth + rng.uniform(-1, 1, truth.shape)
+        a = RUST.refine_quad(img, rough, K_THESIS, D_THESIS)
+        b = PY.refine_quad(img, rough, K_THESIS, D_THESIS)
+        assert a.ok and b.ok, (a.reason, b.reason)
+        assert float(np.abs(a.corners - b.corners).max()) < 1e-6
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_distorted_edges_are_fitted_in_undistorted_space(core: ModuleType) -> None:
+    # A large quad near the image edge: its sides bow by several pixels in the image.
+    sq = np.array([[0.15, -0.25], [0.6, -0.22], [0.57, 0.2], [0.12, 0.17]])
+    img, truth = render_square_through_lens(sq, blur=0.7)
+    rough = truth + np.array([[1.0, -0.8], [-0.7, 0.9], [0.6, 1.0], [-1.0, -0.5]])
+    with_lens = core.refine_quad(img, rough, K_THESIS, D_THESIS)
+    assert with_lens.ok, with_lens.reason
+    err_lens = corner_rms(with_lens.corners, truth)
+    assert err_lens < 0.05
+    # Straight lines in the distorted image miss the corners of the curved edges.
+    plain = core.refine_quad(img, rough)
+    assert not plain.ok or corner_rms(plain.corners, truth) > 3 * err_lens
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_quad_cut_by_the_image_border_is_refused(core: ModuleType) -> None:
+    truth = np.array([[-12.0, 50.0], [40.0, 50.0], [40.0, 100.0], [-12.0, 100.0]])
+    img = render_square(truth, shape=(160, 160))
+    rough = truth.copy()
+    rough[:, 0] = np.maximum(rough[:, 0], 0.0)  # what a detector sees: corners on the border
+    res = core.refine_quad(img, rough)
+    assert not res.ok
+    assert "edge" in res.reason
+    np.testing.assert_array_equal(res.corners, rough)
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_flat_image_and_wrong_place_are_refused(core: ModuleType) -> None:
+    flat = np.full((100, 100), 128, np.uint8)
+    quad = np.array([[20.0, 20.0], [70.0, 20.0], [70.0, 70.0], [20.0, 70.0]])
+    res = core.refine_quad(flat, quad)
+    assert not res.ok
+    assert "usable points" in res.reason
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_an_occluded_stretch_of_edge_is_rejected_as_outliers(core: ModuleType) -> None:
+    truth = np.array([[60.0, 60.3], [160.2, 60.0], [160.0, 160.4], [60.1, 160.0]])
+    img = render_square(truth, blur=0.8, noise=1.0)
+    # A bright object covers a fifth of the top edge, cutting into the square.
+    img[50:66, 90:110] = 220
+    res = core.refine_quad(img, truth + 0.8)
+    assert res.ok, res.reason
+    assert corner_rms(res.corners, truth) < 0.08
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_both_windings_keep_their_order(core: ModuleType) -> None:
+    truth = np.array([[50.0, 40.0], [120.0, 45.0], [115.0, 115.0], [45.0, 110.0]])
+    img = render_square(truth, shape=(160, 160), blur=0.6)
+    for quad in (truth, truth[::-1].copy()):
+        res = core.refine_quad(img, quad + 0.5)
+        assert res.ok, res.reason
+        assert corner_rms(res.corners, quad) < 0.05
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_argument_errors_name_the_argument(core: ModuleType) -> None:
+    img = np.full((50, 50), 100, np.uint8)
+    quad = np.array([[10.0, 10.0], [40.0, 10.0], [40.0, 40.0], [10.0, 40.0]])
+    with pytest.raises(TypeError, match="image"):
+        core.refine_quad(img.astype(np.float32), quad)
+    with pytest.raises(TypeError, match="image"):
+        core.refine_quad([[0, 1], [2, 3]], quad)
+    with pytest.raises(ValueError, match="image"):
+        core.refine_quad(np.zeros((50, 50, 3), np.uint8), quad)
+    with pytest.raises(ValueError, match="C-contiguous"):
+        core.refine_quad(np.zeros((50, 100), np.uint8)[:, ::2], quad)
+    with pytest.raises(ValueError, match="corners_px"):
+        core.refine_quad(img, quad[:3])
+    with pytest.raises(TypeError, match="corners_px"):
+        core.refine_quad(img, quad.astype(np.float32))
+    bad = quad.copy()
+    bad[2, 1] = math.nan
+    with pytest.raises(ValueError, match="corners_px"):
+        core.refine_quad(img, bad)
+    with pytest.raises(ValueError, match="search_px"):
+        core.refine_quad(img, quad, search_px=0.0)
+    with pytest.raises(ValueError, match="search_px"):
+        core.refine_quad(img, quad, search_px=50.0)
+    with pytest.raises(ValueError, match="dist_coeffs"):
+        core.refine_quad(img, quad, K_THESIS, np.zeros(3))
+    with pytest.raises(ValueError, match="dist_coeffs"):
+        core.refine_quad(img, quad, None, D_THESIS)
+    with pytest.raises(ValueError, match="camera_matrix"):
+        core.refine_quad(img, quad, np.eye(3) * 2.0, D_THESIS)
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_corner_past_the_lens_fold_is_refused(core: ModuleType) -> None:
+    img = np.full((480, 640), 200, np.uint8)
+    quad = np.array([[2.0, 2.0], [40.0, 2.0], [40.0, 40.0], [2.0, 40.0]])
+    res = core.refine_quad(img, quad, K_THESIS, D_THESIS)
+    assert not res.ok
+    assert "lens" in res.reason
