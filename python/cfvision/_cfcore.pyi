@@ -165,18 +165,38 @@ class Pid:
 class RefineResult:
     @property
     def corners(self) -> F64:
-        """(4, 2) refined corners, same order as given."""
+        """(4, 2) refined corners in distorted pixels, same order as given; the rough corners
+        unchanged when not `ok`."""
     @property
     def ok(self) -> bool: ...
     @property
     def edge_rms_px(self) -> F64:
-        """(4,) RMS distance of each edge's samples from its fitted line."""
+        """(4,) RMS distance in pixels of each edge's inlier points from its fitted line (NaN
+        for an edge never fitted); edge i runs from corner i to corner i + 1."""
     @property
-    def reason(self) -> str: ...
+    def edge_points(self) -> npt.NDArray[np.int64]:
+        """(4,) inlier points of each edge's final line fit."""
+    @property
+    def reason(self) -> str:
+        """"ok", or why the refinement was refused (edge cut by the image border or without
+        contrast, edge not straight, corner moved too far, outside the lens model...)."""
 
-def refine_quad(image: npt.NDArray[np.uint8], corners_px: F64) -> RefineResult:
-    """Sub-pixel corners of a dark-bordered quad from rough corners, (H, W) uint8 C-contiguous
-    image, borrowed (never copied)."""
+def refine_quad(
+    image: npt.NDArray[np.uint8],
+    corners_px: F64,
+    camera_matrix: F64 | None = None,
+    dist_coeffs: F64 | None = None,
+    search_px: float = 2.0,
+) -> RefineResult:
+    """Sub-pixel corners of a dark-bordered quad on a brighter background from rough corners
+    (4, 2) in either winding. image: (H, W) uint8 C-contiguous, borrowed (never copied), the
+    GIL released meanwhile. Along each whole edge the derivative profile across the edge is
+    sampled (bilinear, pixel centres at integer coordinates), a weighted line is fitted per
+    edge with outliers removed, neighbouring lines are intersected; three cycles. With
+    camera_matrix (3, 3) and dist_coeffs (4,) or (5,) (OpenCV's Brown model) the lines are
+    fitted in undistorted normalised coordinates, where a straight border stays straight.
+    search_px: half-width of the first search across each edge, in [0.5, 16] px (about the
+    rough corners' error: decimation factor + 1)."""
 
 # --- the per-frame core -------------------------------------------------------------------
 class FrameCore:

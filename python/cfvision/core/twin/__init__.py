@@ -2,3 +2,6 @@
 
 BACKEND = "python"
 __version__ = "0.1.0"
+
+# --- quad refinement (twin/refine.py) ---
+from cfvision.core.twin.refine import RefineResult, refine_quad  # noqa: E402
