@@ -1,0 +1,357 @@
+"""Every number the mission uses, from one TOML file with documented defaults.
+
+The file has one table per section below (`[flight]`, `[search]`, ...). Each key has a default,
+a unit in its name and an allowed range; an unknown key, a wrong type or a value out of range is
+refused with a `ConfigError` that names the key (`search.yaw_rate_deg_s: ...`) before anything
+flies. `[control]` is passed through to the per-frame core (`FrameCoreConfig`): its keys and
+ranges are that class's, checked by building one. docs/mission-config.md is generated from
+this module (`render_markdown`) and a test keeps the two equal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+MAX_CONFIG_BYTES = 1 << 20
+
+
+class ConfigError(ValueError):
+    """A configuration key is unknown, of the wrong type or out of range."""
+
+
+def _num(default: float, lo: float, hi: float, doc: str) -> Any:
+    return field(default=default, metadata={"lo": lo, "hi": hi, "doc": doc})
+
+
+def _int(default: int, lo: int, hi: int, doc: str) -> Any:
+    return field(default=default, metadata={"lo": lo, "hi": hi, "doc": doc})
+
+
+def _str(default: str, doc: str) -> Any:
+    return field(default=default, metadata={"doc": doc})
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """Take-off, hover and landing."""
+
+    hover_height_m: float = _num(0.3, 0.1, 1.5, "height held by the flow deck (thesis 5.6: 0.3)")
+    takeoff_duration_s: float = _num(2.0, 0.5, 10.0, "high-level take-off trajectory duration")
+    takeoff_settle_s: float = _num(0.5, 0.0, 10.0, "hover after take-off before searching")
+    land_duration_s: float = _num(2.0, 0.5, 10.0, "high-level landing trajectory duration")
+    landed_height_m: float = _num(
+        0.04, 0.0, 0.2, "telemetry height below which the vehicle counts as landed"
+    )
+    land_timeout_s: float = _num(
+        3.0, 0.0, 20.0, "extra wait after the landing trajectory before the motors are stopped"
+    )
+    setpoint_period_s: float = _num(
+        0.1, 0.01, 0.1, "longest gap between setpoints when no frame arrives (firmware watchdog)"
+    )
+    mission_timeout_s: float = _num(
+        120.0, 5.0, 1800.0, "whole flight, take-off to landing; then land"
+    )
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Looking for the marker: a slow yaw sweep."""
+
+    yaw_rate_deg_s: float = _num(20.0, 1.0, 90.0, "yaw rate of the sweep")
+    timeout_s: float = _num(25.0, 1.0, 300.0, "sweep this long without finding it, then land")
+    confirm_frames: int = _int(3, 1, 60, "consecutive detections that count as found")
+
+
+@dataclass(frozen=True)
+class AlignConfig:
+    """Align (yaw and lateral) and lock (stay within tolerance for the lock time)."""
+
+    yaw_tol_deg: float = _num(3.0, 0.1, 30.0, "relative yaw within this counts as aligned")
+    lateral_tol_m: float = _num(0.03, 0.005, 0.5, "lateral offset within this counts as aligned")
+    lock_time_s: float = _num(1.0, 0.0, 10.0, "aligned this long locks on (thesis 5.6: 1.0)")
+    timeout_s: float = _num(30.0, 1.0, 300.0, "align and lock within this, else land")
+
+
+@dataclass(frozen=True)
+class ApproachConfig:
+    """Closing to the stand-off distance while still servoing yaw and lateral."""
+
+    standoff_m: float = _num(
+        0.15, 0.05, 1.5, "distance in front of the marker plane to land at (thesis 5.6: 0.15)"
+    )
+    forward_yaw_gate_deg: float = _num(
+        8.0, 0.5, 45.0, "no forward motion while the relative yaw error exceeds this"
+    )
+    forward_lateral_gate_m: float = _num(
+        0.06, 0.005, 0.5, "no forward motion while the lateral error exceeds this"
+    )
+    arrive_forward_tol_m: float = _num(0.015, 0.002, 0.2, "forward error counted as arrived")
+    arrive_lateral_tol_m: float = _num(0.015, 0.002, 0.2, "lateral error counted as arrived")
+    arrive_yaw_tol_deg: float = _num(3.0, 0.1, 30.0, "yaw error counted as arrived")
+    arrive_time_s: float = _num(0.4, 0.0, 10.0, "arrived this long, then land")
+    arrive_speed_mps: float = _num(
+        0.03, 0.001, 0.5, "and the estimated speed below this (no landing on the move)"
+    )
+    timeout_s: float = _num(60.0, 1.0, 600.0, "approach within this, else land")
+
+
+@dataclass(frozen=True)
+class LostConfig:
+    """The marker lost after it was found: hold, search again, then land."""
+
+    lost_after_s: float = _num(
+        0.5, 0.05, 10.0, "no accepted measurement this long counts as lost (the filter coasts)"
+    )
+    hold_s: float = _num(1.5, 0.0, 30.0, "hold position this long after losing it")
+    timeout_s: float = _num(12.0, 0.5, 300.0, "lost this long in all (hold + search), then land")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Battery, link, frames and the allowed volume."""
+
+    battery_min_takeoff_v: float = _num(3.5, 2.5, 4.5, "refuse to take off below this")
+    battery_land_v: float = _num(
+        3.2, 2.5, 4.5, "land when the averaged battery voltage falls below (firmware low 3.2 V)"
+    )
+    battery_window_s: float = _num(1.0, 0.0, 10.0, "moving-average window of battery voltage")
+    link_stale_s: float = _num(
+        0.5, 0.05, 10.0, "telemetry older than this means the link is lost (silent link)"
+    )
+    frame_timeout_s: float = _num(1.0, 0.1, 30.0, "no new camera frame this long (blackout): land")
+    corrupt_frames_max: int = _int(10, 1, 1000, "this many corrupt frames in a row: land")
+    frozen_frames_max: int = _int(15, 2, 1000, "this many identical frames in a row: land")
+    max_height_m: float = _num(1.2, 0.2, 10.0, "allowed volume: height above the take-off point")
+    max_radius_m: float = _num(
+        3.0, 0.2, 50.0, "allowed volume: horizontal distance from the take-off point"
+    )
+    min_forward_m: float = _num(
+        0.07, 0.0, 1.0, "allowed volume: closest approach to the marker plane"
+    )
+    max_tilt_deg: float = _num(45.0, 5.0, 90.0, "roll or pitch beyond this: motors stopped")
+
+
+@dataclass(frozen=True)
+class MarkerConfig:
+    """The fiducial marker to land at."""
+
+    dictionary: str = _str("DICT_ARUCO_MIP_36H12", "OpenCV ArUco dictionary name (thesis 4.5)")
+    id: int = _int(24, 0, 4095, "marker id (thesis 5.6: 24)")
+    length_m: float = _num(0.2, 0.01, 2.0, "printed side length of the black square")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The on-board camera's calibration and its video link."""
+
+    calibration_file: str = _str(
+        "", "OpenCV FileStorage or thesis-style YAML; empty: the thesis calibration (5.1)"
+    )
+    video_latency_s: float = _num(
+        0.1,
+        0.0,
+        1.0,
+        "exposure-to-arrival delay of a real video link (thesis receiver ~0.1 s);"
+        " the simulator reports its own",
+    )
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """The cflib link."""
+
+    connect_timeout_s: float = _num(10.0, 0.5, 120.0, "give up connecting after this")
+    preflight_timeout_s: float = _num(5.0, 0.2, 60.0, "wait this long for first telemetry")
+    log_period_ms: int = _int(20, 10, 1000, "telemetry log period")
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    flight: FlightConfig = field(default_factory=FlightConfig)
+    search: SearchConfig = field(default_factory=SearchConfig)
+    align: AlignConfig = field(default_factory=AlignConfig)
+    approach: ApproachConfig = field(default_factory=ApproachConfig)
+    lost: LostConfig = field(default_factory=LostConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    marker: MarkerConfig = field(default_factory=MarkerConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
+    # Passed to FrameCoreConfig unchanged (gains, limits, filter noise); checked on load.
+    control: Mapping[str, Any] = field(default_factory=dict)
+    # Keys the file set explicitly ("marker.length_m"), so a caller can tell a default from
+    # a choice (the simulator's world fills in what the file left open).
+    explicit: frozenset[str] = field(default_factory=frozenset)
+
+    def replace(self, section: str, **values: Any) -> MissionConfig:
+        """A copy with some keys of one section changed (validated like a file)."""
+        if section == "control":
+            merged = {**self.control, **values}
+            check_control(merged)
+            return dataclasses.replace(self, control=merged)
+        current = getattr(self, section, None)
+        if current is None or section not in SECTIONS:
+            raise ConfigError(f"{section}: unknown section; one of {sorted(SECTIONS)}")
+        new = _build_section(section, type(current), {**_as_dict(current), **values})
+        return dataclasses.replace(self, **{section: new})
+
+
+SECTIONS: dict[str, type] = {
+    "flight": FlightConfig,
+    "search": SearchConfig,
+    "align": AlignConfig,
+    "approach": ApproachConfig,
+    "lost": LostConfig,
+    "safety": SafetyConfig,
+    "marker": MarkerConfig,
+    "camera": CameraConfig,
+    "link": LinkConfig,
+}
+
+T = TypeVar("T")
+
+
+def _as_dict(obj: Any) -> dict[str, Any]:
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+
+
+def _check_value(key: str, f: dataclasses.Field[Any], value: Any) -> Any:
+    default = f.default
+    if isinstance(default, bool) or isinstance(value, bool):
+        raise ConfigError(f"{key}: expected a number, got {value!r}")
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+    elif isinstance(default, float):
+        if not isinstance(value, int | float):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: must be finite, got {value}")
+    lo, hi = f.metadata["lo"], f.metadata["hi"]
+    if not lo <= value <= hi:
+        raise ConfigError(f"{key}: {value} is out of range [{lo}, {hi}]")
+    return value
+
+
+def _build_section(name: str, cls: type[T], values: Mapping[str, Any]) -> T:
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    checked: dict[str, Any] = {}
+    for key, value in values.items():
+        if key not in fields:
+            raise ConfigError(f"{name}.{key}: unknown key; known keys: {sorted(fields)}")
+        checked[key] = _check_value(f"{name}.{key}", fields[key], value)
+    return cls(**checked)
+
+
+def check_control(control: Mapping[str, Any]) -> None:
+    """Refuses `[control]` keys that FrameCoreConfig does not have or does not accept."""
+    try:
+        from cfvision.core.frame import FrameCoreConfig
+    except ImportError:  # the per-frame core is not built yet: nothing to check against
+        return
+    known = {f.name for f in dataclasses.fields(FrameCoreConfig)}
+    for key, value in control.items():
+        if key not in known:
+            raise ConfigError(f"control.{key}: unknown key; known keys: {sorted(known)}")
+        if isinstance(value, bool) and not isinstance(getattr(FrameCoreConfig(), key, None), bool):
+            raise ConfigError(f"control.{key}: expected a number, got {value!r}")
+    try:
+        FrameCoreConfig(**control)
+    except (ValueError, TypeError) as exc:
+        message = str(exc)
+        if not message.startswith("control."):
+            message = f"control.{message}"
+        raise ConfigError(message) from exc
+
+
+def cross_check(config: MissionConfig) -> None:
+    """Rules between keys that a per-key range cannot express."""
+    s = config.safety
+    if s.battery_land_v >= s.battery_min_takeoff_v:
+        raise ConfigError(
+            f"safety.battery_land_v: {s.battery_land_v} must be below "
+            f"safety.battery_min_takeoff_v ({s.battery_min_takeoff_v})"
+        )
+    if s.max_height_m <= config.flight.hover_height_m:
+        raise ConfigError(
+            f"safety.max_height_m: {s.max_height_m} must exceed "
+            f"flight.hover_height_m ({config.flight.hover_height_m})"
+        )
+    a = config.approach
+    if s.min_forward_m >= a.standoff_m:
+        raise ConfigError(
+            f"safety.min_forward_m: {s.min_forward_m} must be below "
+            f"approach.standoff_m ({a.standoff_m})"
+        )
+    if config.lost.hold_s >= config.lost.timeout_s:
+        raise ConfigError(
+            f"lost.hold_s: {config.lost.hold_s} must be below lost.timeout_s "
+            f"({config.lost.timeout_s})"
+        )
+
+
+def config_from_mapping(data: Mapping[str, Any]) -> MissionConfig:
+    """Builds and checks a MissionConfig from parsed TOML (tables of keys)."""
+    sections: dict[str, Any] = {}
+    explicit: set[str] = set()
+    control: dict[str, Any] = {}
+    for name, table in data.items():
+        if name != "control" and name not in SECTIONS:
+            raise ConfigError(
+                f"{name}: unknown section; known sections: {[*sorted(SECTIONS), 'control']}"
+            )
+        if not isinstance(table, Mapping):
+            raise ConfigError(f"{name}: expected a table [{name}], got {table!r}")
+        if name == "control":
+            control = dict(table)
+            continue
+        sections[name] = _build_section(name, SECTIONS[name], table)
+        explicit.update(f"{name}.{key}" for key in table)
+    check_control(control)
+    explicit.update(f"control.{key}" for key in control)
+    config = MissionConfig(**sections, control=control, explicit=frozenset(explicit))
+    cross_check(config)
+    return config
+
+
+def load_config(path: str | Path | None = None) -> MissionConfig:
+    """The defaults, or the defaults overridden by the TOML file at `path`."""
+    if path is None:
+        return config_from_mapping({})
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"config: cannot read {str(p)!r}: {exc.strerror}") from exc
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"config: {str(p)!r} is larger than {MAX_CONFIG_BYTES} bytes")
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"config: {str(p)!r} is not valid TOML: {exc}") from exc
+    return config_from_mapping(data)
+
+
+def render_markdown() -> str:
+    """The reference tables of docs/mission-config.md, from the definitions above."""
+    lines: list[str] = []
+    for name, cls in SECTIONS.items():
+        lines += [f"### `[{name}]`", "", (cls.__doc__ or "").strip(), ""]
+        lines += ["| key | default | range | meaning |", "| --- | --- | --- | --- |"]
+        for f in dataclasses.fields(cls):
+            default = f.default
+            shown = f'"{default}"' if isinstance(default, str) else repr(default)
+            rng = "" if isinstance(default, str) else f"{f.metadata['lo']} .. {f.metadata['hi']}"
+            lines.append(f"| `{f.name}` | `{shown}` | {rng} | {f.metadata['doc']} |")
+        lines.append("")
+    return "\n".join(lines)

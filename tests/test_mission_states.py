@@ -1,0 +1,288 @@
+"""The mission state machine driven tick by tick with synthetic inputs and a fake clock.
+
+A tiny kinematic world stands in for vehicle + vision: the relative pose moves with the
+commanded velocity, the "core" is a proportional law on the true pose. Each test checks one
+path through thesis Fig. 4.6 (extended) or one exit, and that every exit ends landed or with
+the motors stopped.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import pytest
+
+from cfvision.frames import body_velocity_from_marker_velocity
+from cfvision.link.base import LinkHealth, Telemetry
+from cfvision.mission.config import MissionConfig, load_config
+from cfvision.mission.states import (
+    CommandKind,
+    Estimate,
+    FrameEvent,
+    Mission,
+    Outcome,
+    State,
+    TickInputs,
+)
+
+DT = 1.0 / 30.0
+
+
+@dataclass
+class World:
+    """Relative pose of the body to the marker, moved by the commands (marker frame M)."""
+
+    yaw_rel_rad: float = math.radians(30.0)
+    lateral_m: float = 0.4
+    forward_m: float = 1.3
+    z_m: float = 0.0
+    climb_m: float = 0.0  # an unwanted climb the commands do not explain (telemetry only)
+    battery_v: float = 4.0
+    visible: bool = True
+    tilt_deg: float = 0.0
+    health: LinkHealth = field(default_factory=lambda: LinkHealth(True))
+    frames: FrameEvent = FrameEvent.NEW
+    vx_M: float = 0.0
+    vy_M: float = 0.0
+
+    def apply(self, kind: CommandKind, vx_b: float, vy_b: float, yaw_rate_deg_s: float,
+              z: float, dt: float) -> None:  # fmt: skip
+        if kind is CommandKind.HOVER:
+            # body -> marker frame (inverse of frames.body_velocity_from_marker_velocity)
+            yaw = self.yaw_rel_rad + math.pi
+            c, s = math.cos(yaw), math.sin(yaw)
+            self.vx_M, self.vy_M = c * vx_b - s * vy_b, s * vx_b + c * vy_b
+            self.forward_m += self.vx_M * dt
+            self.lateral_m += self.vy_M * dt
+            self.yaw_rel_rad += math.radians(yaw_rate_deg_s) * dt
+            self.z_m = z
+        elif kind is CommandKind.TAKEOFF:
+            self.z_m = z
+        elif kind in (CommandKind.LAND, CommandKind.STOP):
+            self.vx_M = self.vy_M = 0.0
+            self.z_m = 0.0
+
+    def estimate(self, forward_enabled: bool, standoff_m: float) -> Estimate:
+        # A proportional "core" in the marker frame, limited like the real one.
+        vx_M = -0.8 * (self.forward_m - standoff_m) if forward_enabled else 0.0
+        vy_M = -0.8 * self.lateral_m
+        vx_M, vy_M = (max(-0.2, min(0.2, v)) for v in (vx_M, vy_M))
+        vx_b, vy_b = body_velocity_from_marker_velocity(vx_M, vy_M, self.yaw_rel_rad)
+        return Estimate(
+            self.yaw_rel_rad, self.lateral_m, self.forward_m, 0.0,
+            lateral_mps=self.vy_M, forward_mps=self.vx_M,
+            cmd_vx_body_mps=vx_b, cmd_vy_body_mps=vy_b,
+            cmd_yaw_rate_rad_s=-1.5 * self.yaw_rel_rad,
+        )  # fmt: skip
+
+
+@dataclass
+class Run:
+    mission: Mission
+    world: World
+    t: float = 0.0
+    commands: list[tuple[float, CommandKind]] = field(default_factory=list)
+    forward_while_misaligned: int = 0
+
+    def tick(self) -> None:
+        w, m = self.world, self.mission
+        seen = w.visible and w.frames is FrameEvent.NEW and w.z_m > 0.1
+        est = w.estimate(m.forward_enabled, m.cfg.approach.standoff_m)
+        tel = Telemetry(self.t, battery_v=w.battery_v, roll_deg=w.tilt_deg, pitch_deg=0.0,
+                        x_m=0.0, y_m=0.0, z_m=w.z_m + w.climb_m)  # fmt: skip
+        inp = TickInputs(
+            t_s=self.t, frame=w.frames, detected=seen, accepted=seen,
+            estimate=est if (seen or m.state not in (State.SEARCH, State.TAKEOFF)) else None,
+            frame_problem="truncated" if w.frames is FrameEvent.CORRUPT else "",
+            telemetry=tel, health=w.health,
+        )  # fmt: skip
+        cmd = m.step(inp)
+        if cmd.kind is not CommandKind.NOTHING:
+            self.commands.append((self.t, cmd.kind))
+        yaw_err_deg = abs(math.degrees(w.yaw_rel_rad))
+        lat_err_m = abs(w.lateral_m)
+        w.apply(cmd.kind, cmd.vx_body_mps, cmd.vy_body_mps, cmd.yaw_rate_deg_s, cmd.z_m, DT)
+        gates = m.cfg.approach
+        misaligned = (
+            yaw_err_deg > gates.forward_yaw_gate_deg or lat_err_m > gates.forward_lateral_gate_m
+        )
+        if misaligned and abs(w.vx_M) > 1e-9 and cmd.kind is CommandKind.HOVER:
+            self.forward_while_misaligned += 1
+        self.t += DT
+
+    def until(self, pred: object, max_s: float = 200.0) -> None:
+        end = self.t + max_s
+        while not self.mission.finished and self.t < end:
+            if callable(pred) and pred(self):
+                return
+            self.tick()
+
+    def kinds(self) -> list[CommandKind]:
+        return [k for _, k in self.commands]
+
+
+def start(config: MissionConfig | None = None, **world: object) -> Run:
+    m = Mission(config or load_config())
+    m.start(0.0)
+    return Run(m, World(**world))  # type: ignore[arg-type]
+
+
+def states_visited(m: Mission) -> list[State]:
+    return [m.transitions[0].from_state] + [tr.to_state for tr in m.transitions]
+
+
+def test_nominal_flight_visits_every_state_in_order_and_lands_at_the_standoff() -> None:
+    run = start()
+    run.until(None)
+    m = run.mission
+    assert m.outcome is Outcome.LANDED, m.reason
+    assert states_visited(m) == [
+        State.PREFLIGHT, State.TAKEOFF, State.SEARCH, State.ALIGN, State.LOCK,
+        State.APPROACH, State.LAND, State.DONE,
+    ]  # fmt: skip
+    cfg = m.cfg
+    assert abs(run.world.forward_m - cfg.approach.standoff_m) <= cfg.approach.arrive_forward_tol_m
+    assert abs(run.world.lateral_m) <= cfg.approach.arrive_lateral_tol_m
+    kinds = run.kinds()
+    assert kinds[0] is CommandKind.TAKEOFF
+    assert kinds[-2:] == [CommandKind.LAND, CommandKind.STOP]
+    assert run.forward_while_misaligned == 0
+    # Locked for the full lock time before approaching.
+    lock = next(tr for tr in m.transitions if tr.to_state is State.LOCK)
+    appr = next(tr for tr in m.transitions if tr.to_state is State.APPROACH)
+    assert appr.t_s - lock.t_s >= cfg.align.lock_time_s - 1e-9
+
+
+def test_no_forward_motion_while_yaw_error_is_large() -> None:
+    run = start()
+    run.until(lambda r: r.mission.state is State.APPROACH)
+    run.world.yaw_rel_rad = math.radians(25.0)  # a disturbance during the approach
+    run.tick()
+    run.tick()
+    assert not run.mission.forward_enabled
+    run.until(None)
+    assert run.mission.outcome is Outcome.LANDED
+    assert run.forward_while_misaligned == 0
+
+
+def test_hover_setpoints_are_streamed_every_tick_between_takeoff_and_landing() -> None:
+    run = start()
+    run.until(None)
+    t_hover = [t for t, k in run.commands if k is CommandKind.HOVER]
+    gaps = [b - a for a, b in itertools.pairwise(t_hover)]
+    assert max(gaps) <= DT + 1e-9
+
+
+def test_search_times_out_and_lands() -> None:
+    cfg = load_config().replace("search", timeout_s=5.0)
+    run = start(cfg, visible=False)
+    run.until(None)
+    m = run.mission
+    assert m.outcome is Outcome.ABORTED
+    assert "not found within 5 s" in m.reason
+    assert run.kinds()[-2:] == [CommandKind.LAND, CommandKind.STOP]
+    # It swept in yaw while searching.
+    assert abs(run.world.yaw_rel_rad - math.radians(30.0)) > math.radians(60.0)
+
+
+def test_marker_lost_briefly_holds_then_resumes_and_lands() -> None:
+    run = start()
+    run.until(lambda r: r.mission.state is State.APPROACH)
+    run.world.visible = False
+    run.until(lambda r: r.t > 100.0 or r.mission.state is State.RESEARCH)
+    assert run.mission.state is State.RESEARCH
+    run.world.visible = True
+    run.until(None)
+    m = run.mission
+    assert m.outcome is Outcome.LANDED, m.reason
+    seq = states_visited(m)
+    i = seq.index(State.HOLD)
+    assert seq[i - 1] is State.APPROACH and seq[i + 1] is State.RESEARCH
+    assert seq[i + 2] is State.ALIGN
+
+
+def test_marker_removed_lands_after_the_lost_timeout() -> None:
+    run = start()
+    run.until(lambda r: r.mission.state is State.LOCK)
+    t_removed = run.t
+    run.world.visible = False
+    run.until(None)
+    m = run.mission
+    assert m.outcome is Outcome.ABORTED
+    assert m.reason.startswith("marker lost for")
+    t_land = next(tr.t_s for tr in m.transitions if tr.to_state is State.LAND)
+    cfg = m.cfg
+    assert t_land - t_removed == pytest.approx(
+        cfg.lost.timeout_s + cfg.lost.lost_after_s, abs=3 * DT
+    )
+    assert run.kinds()[-2:] == [CommandKind.LAND, CommandKind.STOP]
+
+
+@pytest.mark.parametrize(
+    ("change", "reason"),
+    [
+        ({"battery_v": 3.0}, "low battery"),
+        ({"health": LinkHealth(False, "link silent: no telemetry for 0.60 s")}, "link lost"),
+        ({"frames": FrameEvent.NONE}, "camera: no frame"),
+        ({"frames": FrameEvent.CORRUPT}, "corrupt frames in a row (truncated)"),
+        ({"frames": FrameEvent.FROZEN}, "camera: frozen"),
+        ({"climb_m": 2.0}, "left the allowed volume"),
+    ],
+)
+def test_every_fault_lands_and_says_why(change: dict[str, object], reason: str) -> None:
+    run = start()
+    run.until(lambda r: r.mission.state is State.ALIGN)
+    for key, value in change.items():
+        setattr(run.world, key, value)
+    run.until(None, max_s=30.0)
+    m = run.mission
+    assert m.finished
+    assert m.outcome is Outcome.ABORTED
+    assert reason in m.reason
+    assert run.kinds()[-2:] == [CommandKind.LAND, CommandKind.STOP]
+
+
+def test_tumble_stops_the_motors_and_counts_as_a_crash() -> None:
+    run = start()
+    run.until(lambda r: r.mission.state is State.ALIGN)
+    run.world.tilt_deg = 80.0
+    run.tick()
+    m = run.mission
+    assert m.finished and m.outcome is Outcome.CRASHED
+    assert "tilt 80 deg" in m.reason and "motors stopped" in m.reason
+    assert run.kinds()[-1] is CommandKind.STOP
+
+
+def test_abort_lands_and_a_second_abort_stops_the_motors() -> None:
+    run = start()
+    run.until(lambda r: r.mission.state is State.LOCK)
+    run.mission.abort("interrupted (Ctrl-C)", run.t)
+    run.tick()
+    assert run.mission.state is State.LAND
+    assert run.kinds()[-1] is CommandKind.LAND
+    run.mission.abort("interrupted again (Ctrl-C)", run.t)
+    run.tick()
+    m = run.mission
+    assert m.finished and m.outcome is Outcome.ABORTED
+    assert m.reason == "interrupted (Ctrl-C); then interrupted again (Ctrl-C): motors stopped"
+    assert run.kinds()[-1] is CommandKind.STOP
+
+
+def test_preflight_refusal_never_takes_off() -> None:
+    m = Mission(load_config())
+    m.refuse("battery 3.30 V < 3.5 V", 0.0)
+    assert m.finished and m.outcome is Outcome.ABORTED
+    assert m.reason == "preflight: battery 3.30 V < 3.5 V"
+    assert m.step(TickInputs(0.1, FrameEvent.NEW)).kind is CommandKind.NOTHING
+
+
+def test_takeoff_waits_for_the_trajectory_then_hovers() -> None:
+    run = start()
+    cfg = run.mission.cfg
+    run.until(lambda r: r.t >= cfg.flight.takeoff_duration_s - DT)
+    assert run.kinds() == [CommandKind.TAKEOFF]
+    run.until(lambda r: r.mission.state is State.SEARCH)
+    assert run.t >= cfg.flight.takeoff_duration_s + cfg.flight.takeoff_settle_s - DT
+    assert set(run.kinds()[1:]) == {CommandKind.HOVER}
