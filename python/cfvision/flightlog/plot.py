@@ -1,0 +1,482 @@
+"""One flight as a PNG report (thesis Figs. 5.2-5.10 and 5.21 for a single flight).
+
+`load_flight_log` reads `flight.csv` (the columns of `flightlog.writer.COLUMNS`; empty cells are
+NaN) and, if present, `summary.json`; `plot_flight` draws the report with matplotlib's Agg
+backend (no display needed) into `report.png` next to the log:
+
+- top-down trajectory in the marker frame M (x out of the marker face, y to the viewer's right),
+  with the marker, the target spot at the stand-off and the landing spot;
+- relative yaw (raw and filtered), the vehicle's own yaw and the commanded yaw rate;
+- lateral and forward errors (raw and filtered) with the commanded velocities;
+- the P, I and D contributions of each of the three controllers;
+- NIS of the filter against its chi-square gate, with rejected measurements marked;
+- loop rate and latency (frame arrival to setpoint, processing, the video link's own delay);
+- battery voltage with the firmware's low threshold;
+- the state timeline with the state machine's events.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # before pyplot: render to files only, never open a window
+
+import matplotlib.pyplot as plt
+import numpy as np
+import numpy.typing as npt
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+
+from cfvision.flightlog.writer import COLUMNS, CSV_NAME, SUMMARY_NAME
+
+F64 = npt.NDArray[np.float64]
+
+REPORT_NAME = "report.png"
+# Columns that hold text; every other column is read as a float (empty -> NaN).
+TEXT_COLUMNS = frozenset({"state", "event"})
+# Defaults when the summary does not say (mission config defaults, thesis 5.6).
+DEFAULT_STANDOFF_M = 0.15
+DEFAULT_MARKER_LENGTH_M = 0.2
+# The firmware's low-battery threshold (issue 6, item 3).
+BATTERY_LOW_V = 3.2
+# Chi-square 95 % quantile for 4 degrees of freedom: the usual NIS gate of a 4-D measurement.
+NIS_CHI2_95_DOF4 = 9.488
+# Window for the loop-rate estimate: the mean rate over this many processed frames.
+RATE_WINDOW_FRAMES = 15
+
+STATE_COLOURS: dict[str, str] = {
+    "preflight": "#bbbbbb",
+    "takeoff": "#8dd3c7",
+    "search": "#ffffb3",
+    "align": "#bebada",
+    "lock": "#fb8072",
+    "approach": "#80b1d3",
+    "hold": "#fdb462",
+    "research": "#fccde5",
+    "land": "#b3de69",
+    "done": "#d9d9d9",
+}
+
+
+class FlightLogError(ValueError):
+    """The log folder has no readable flight.csv, or the file is not a flight log."""
+
+
+@dataclass
+class FlightLog:
+    """A flight log in columns: `data[name]` is a float array (NaN where the cell was empty),
+    `text[name]` a list of strings for the text columns."""
+
+    log_dir: Path
+    data: dict[str, F64]
+    text: dict[str, list[str]]
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.text.get("state", ()))
+
+    def col(self, name: str) -> F64:
+        """A numeric column; all NaN if the log does not have it (an older writer)."""
+        values = self.data.get(name)
+        if values is None:
+            return np.full(len(self), np.nan)
+        return values
+
+    @property
+    def standoff_m(self) -> float:
+        return _nested_float(
+            self.summary, (("config", "approach", "standoff_m"), ("standoff_m",)),
+            DEFAULT_STANDOFF_M,
+        )  # fmt: skip
+
+    @property
+    def marker_length_m(self) -> float:
+        return _nested_float(
+            self.summary, (("config", "marker", "length_m"), ("marker_length_m",)),
+            DEFAULT_MARKER_LENGTH_M,
+        )  # fmt: skip
+
+    def landing_xy_m(self) -> tuple[float, float] | None:
+        """Where it touched down in the marker frame (simulator ground truth), if known. The
+        summary's `landing.x_m/y_m` are relative to the target spot (stand-off, 0)."""
+        landing = self.summary.get("landing")
+        if not isinstance(landing, Mapping):
+            return None
+        try:
+            dx, dy = float(landing["x_m"]), float(landing["y_m"])
+        except (KeyError, TypeError, ValueError):
+            return None
+        if not (math.isfinite(dx) and math.isfinite(dy)):
+            return None
+        return self.standoff_m + dx, dy
+
+
+def _nested_float(
+    source: Mapping[str, Any], paths: Sequence[Sequence[str]], default: float
+) -> float:
+    for path in paths:
+        node: Any = source
+        for key in path:
+            node = node.get(key) if isinstance(node, Mapping) else None
+        if isinstance(node, int | float) and not isinstance(node, bool) and math.isfinite(node):
+            return float(node)
+    return default
+
+
+def _parse_float(cell: str) -> float:
+    if cell == "":
+        return math.nan
+    try:
+        return float(cell)
+    except ValueError:
+        return math.nan
+
+
+def load_flight_log(log_dir: str | Path) -> FlightLog:
+    """Reads `log_dir/flight.csv` (and `summary.json` if it is there)."""
+    path = Path(log_dir)
+    csv_path = path / CSV_NAME
+    if not csv_path.is_file():
+        raise FlightLogError(f"log_dir: no {CSV_NAME} in {path}")
+    with open(csv_path, newline="", encoding="utf-8") as fh:
+        reader = csv.reader(fh)
+        header = next(reader, None)
+        if header is None:
+            raise FlightLogError(f"log_dir: {csv_path} is empty")
+        missing = {"t_s", "state"} - set(header)
+        if missing:
+            raise FlightLogError(
+                f"log_dir: {csv_path} is not a flight log (no column {sorted(missing)})"
+            )
+        rows = [r for r in reader if len(r) == len(header)]
+    data: dict[str, F64] = {}
+    text: dict[str, list[str]] = {}
+    for i, name in enumerate(header):
+        if name in TEXT_COLUMNS:
+            text[name] = [r[i] for r in rows]
+        else:
+            data[name] = np.array([_parse_float(r[i]) for r in rows], dtype=np.float64)
+    summary: dict[str, Any] = {}
+    summary_path = path / SUMMARY_NAME
+    if summary_path.is_file():
+        try:
+            loaded = json.loads(summary_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            loaded = {}  # a report without the summary beats no report
+        if isinstance(loaded, dict):
+            summary = loaded
+    return FlightLog(path, data, text, summary)
+
+
+# --- derived series -----------------------------------------------------------------------
+def processed_mask(log: FlightLog) -> npt.NDArray[np.bool_]:
+    """Ticks that processed a new frame (frame_seq changed)."""
+    seq = log.col("frame_seq")
+    mask = np.zeros(len(seq), dtype=bool)
+    last = math.nan
+    for i, s in enumerate(seq):
+        if math.isfinite(s) and s != last:
+            mask[i] = True
+            last = s
+    return mask
+
+
+def loop_rate_hz(log: FlightLog) -> tuple[F64, F64]:
+    """(times, rate): processed frames per second over a sliding window of frames."""
+    t = log.col("t_s")[processed_mask(log)]
+    if len(t) <= RATE_WINDOW_FRAMES:
+        if len(t) < 2:
+            return np.empty(0), np.empty(0)
+        span = t[-1] - t[0]
+        rate = (len(t) - 1) / span if span > 0 else math.nan
+        return t[1:], np.full(len(t) - 1, rate)
+    n = RATE_WINDOW_FRAMES
+    span = t[n:] - t[:-n]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rate = np.where(span > 0, n / span, np.nan)
+    return t[n:], rate
+
+
+def state_spans(log: FlightLog) -> list[tuple[str, float, float]]:
+    """Consecutive runs of one state as (state, t_start, t_end)."""
+    t = log.col("t_s")
+    states = log.text.get("state", [])
+    spans: list[tuple[str, float, float]] = []
+    for i, st in enumerate(states):
+        if not math.isfinite(t[i]):
+            continue
+        if spans and spans[-1][0] == st:
+            spans[-1] = (st, spans[-1][1], float(t[i]))
+        else:
+            if spans:
+                spans[-1] = (spans[-1][0], spans[-1][1], float(t[i]))
+            spans.append((st, float(t[i]), float(t[i])))
+    return spans
+
+
+# --- panels -------------------------------------------------------------------------------
+def _shade_states(ax: Axes, spans: Sequence[tuple[str, float, float]]) -> None:
+    for st, t0, t1 in spans:
+        ax.axvspan(t0, t1, color=STATE_COLOURS.get(st, "#eeeeee"), alpha=0.25, lw=0)
+
+
+def _panel_trajectory(ax: Axes, log: FlightLog) -> None:
+    x_est, y_est = log.col("est_forward_m"), log.col("est_lateral_m")
+    x_meas, y_meas = log.col("meas_forward_m"), log.col("meas_lateral_m")
+    ax.plot(x_meas, y_meas, ".", ms=2, color="tab:red", alpha=0.4, label="measured")
+    ax.plot(x_est, y_est, "-", lw=1.4, color="tab:green", label="filtered")
+    finite = np.flatnonzero(np.isfinite(x_est) & np.isfinite(y_est))
+    if len(finite):
+        i0 = finite[0]
+        ax.plot(x_est[i0], y_est[i0], "o", color="tab:green", ms=7, mfc="none", label="first fix")
+    half = log.marker_length_m / 2.0
+    ax.plot([0.0, 0.0], [-half, half], "-", color="black", lw=5, solid_capstyle="butt")
+    ax.annotate("marker", (0.0, half), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    target = (log.standoff_m, 0.0)
+    ax.plot(*target, "+", color="tab:blue", ms=14, mew=2, label="target spot")
+    for r_m in (0.05, 0.10):
+        ax.add_patch(Circle(target, r_m, fill=False, ls=":", color="tab:blue", lw=0.8))
+    landing = log.landing_xy_m()
+    if landing is not None:
+        ax.plot(*landing, "x", color="tab:purple", ms=10, mew=2, label="landed (truth)")
+    ax.set_xlabel("x_M: distance in front of the marker [m]")
+    ax.set_ylabel("y_M: lateral [m]")
+    ax.set_title("top-down trajectory, marker frame")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlim(left=-0.1)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+
+
+def _panel_yaw(ax: Axes, log: FlightLog, spans: Sequence[tuple[str, float, float]]) -> None:
+    t = log.col("t_s")
+    _shade_states(ax, spans)
+    ax.plot(t, np.degrees(log.col("meas_yaw_rad")), ".", ms=2, color="tab:red", label="measured")
+    ax.plot(t, np.degrees(log.col("est_yaw_rad")), "-", color="tab:green", label="filtered")
+    yaw_v = log.col("yaw_deg")
+    if np.isfinite(yaw_v).any():
+        first = yaw_v[np.isfinite(yaw_v)][0]
+        # The vehicle's own yaw (flow-deck frame) as a change since take-off: its absolute
+        # value is in an unrelated frame.
+        ax.plot(t, yaw_v - first, "-", color="tab:blue", lw=0.9, label="vehicle yaw - start")
+    ax.set_ylabel("yaw [deg]")
+    ax2 = ax.twinx()
+    ax2.plot(t, log.col("cmd_yaw_rate_deg_s"), "-", color="tab:pink", lw=0.9, label="cmd rate")
+    ax2.set_ylabel("commanded yaw rate [deg/s]", color="tab:pink")
+    ax.set_title("relative yaw and commanded yaw rate")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper right")
+    ax.grid(True, alpha=0.3)
+
+
+def _panel_errors(ax: Axes, log: FlightLog, spans: Sequence[tuple[str, float, float]]) -> None:
+    t = log.col("t_s")
+    standoff = log.standoff_m
+    _shade_states(ax, spans)
+    ax.plot(t, log.col("meas_lateral_m"), ".", ms=2, color="tab:orange", alpha=0.5)
+    ax.plot(t, log.col("est_lateral_m"), "-", color="tab:orange", label="lateral")
+    ax.plot(t, log.col("meas_forward_m") - standoff, ".", ms=2, color="tab:cyan", alpha=0.5)
+    fwd_err = log.col("est_forward_m") - standoff
+    ax.plot(t, fwd_err, "-", color="tab:cyan", label="forward - stand-off")
+    ax.axhline(0.0, color="black", lw=0.6)
+    ax.set_ylabel("error [m]")
+    ax2 = ax.twinx()
+    ax2.plot(t, log.col("cmd_vx_body_mps"), "--", color="tab:gray", lw=0.8, label="cmd vx body")
+    ax2.plot(t, log.col("cmd_vy_body_mps"), ":", color="tab:gray", lw=0.9, label="cmd vy body")
+    ax2.set_ylabel("commanded velocity [m/s]")
+    ax.set_title("lateral and forward errors (dots: measured, lines: filtered)")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper right")
+    ax.grid(True, alpha=0.3)
+
+
+def _panel_pid(ax: Axes, log: FlightLog, axis: str, unit: str) -> None:
+    t = log.col("t_s")
+    for term, colour in (("p", "tab:blue"), ("i", "tab:orange"), ("d", "tab:green")):
+        ax.plot(t, log.col(f"pid_{axis}_{term}"), "-", lw=0.9, color=colour, label=term.upper())
+    total = log.col(f"pid_{axis}_p") + log.col(f"pid_{axis}_i") + log.col(f"pid_{axis}_d")
+    ax.plot(t, total, "-", lw=1.2, color="black", alpha=0.6, label="sum")
+    if axis == "forward":
+        enabled = log.col("forward_enabled")
+        if np.isfinite(enabled).any():
+            ymin, ymax = ax.get_ylim()
+            ax.fill_between(
+                t, ymin, ymax, where=enabled > 0.5, color="tab:blue", alpha=0.07, lw=0,
+                label="forward enabled",
+            )  # fmt: skip
+            ax.set_ylim(ymin, ymax)
+    ax.axhline(0.0, color="black", lw=0.5)
+    ax.set_ylabel(f"[{unit}]")
+    ax.set_title(f"PID {axis}: term contributions")
+    ax.legend(fontsize=7, loc="upper right", ncol=2)
+    ax.grid(True, alpha=0.3)
+
+
+def _panel_nis(ax: Axes, log: FlightLog) -> None:
+    t = log.col("t_s")
+    nis = log.col("nis")
+    accepted = log.col("accepted") > 0.5
+    detected = log.col("detected") > 0.5
+    ok = np.isfinite(nis) & accepted
+    rejected = np.isfinite(nis) & detected & ~accepted
+    ax.semilogy(t[ok], np.maximum(nis[ok], 1e-3), ".", ms=3, color="tab:blue", label="accepted")
+    if rejected.any():
+        ax.semilogy(
+            t[rejected], np.maximum(nis[rejected], 1e-3), "x", ms=5, color="tab:red",
+            label="rejected",
+        )  # fmt: skip
+    ax.axhline(NIS_CHI2_95_DOF4, color="tab:red", ls="--", lw=0.8, label="chi2 95 % (4 dof)")
+    lost = log.col("lost") > 0.5
+    if lost.any():
+        ax.fill_between(t, 1e-3, 1e4, where=lost, color="tab:red", alpha=0.08, lw=0, label="lost")
+    ax.set_ylim(1e-2, max(100.0, float(np.nanmax(nis)) * 2.0) if ok.any() else 100.0)
+    ax.set_ylabel("NIS")
+    ax.set_title("filter consistency (normalised innovation squared)")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.grid(True, alpha=0.3, which="both")
+
+
+def _panel_loop(ax: Axes, log: FlightLog) -> None:
+    t_rate, rate = loop_rate_hz(log)
+    ax.plot(t_rate, rate, "-", color="tab:blue", label="loop rate (processed frames)")
+    ax.set_ylabel("rate [Hz]", color="tab:blue")
+    top = float(np.nanmax(rate)) if len(rate) and np.isfinite(rate).any() else 1.0
+    ax.set_ylim(0.0, 1.25 * top)
+    ax2 = ax.twinx()
+    t = log.col("t_s")
+    mask = processed_mask(log)
+    ax2.plot(t[mask], log.col("loop_latency_ms")[mask], ".", ms=2, color="tab:red",
+             label="latency arrival->setpoint")  # fmt: skip
+    ax2.plot(t[mask], log.col("processing_ms")[mask], ".", ms=2, color="tab:orange",
+             label="processing")  # fmt: skip
+    ax2.plot(t[mask], log.col("video_latency_ms")[mask], "-", lw=0.8, color="tab:gray",
+             label="video link latency")  # fmt: skip
+    ax2.set_ylabel("latency [ms]")
+    ax2.set_yscale("symlog", linthresh=1.0)
+    ax.set_title("loop rate and latency")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="center right")
+    ax.grid(True, alpha=0.3)
+
+
+def _panel_battery(ax: Axes, log: FlightLog) -> None:
+    t = log.col("t_s")
+    ax.plot(t, log.col("battery_v"), "-", color="tab:green", label="battery")
+    ax.axhline(BATTERY_LOW_V, color="tab:red", ls="--", lw=0.8, label=f"low {BATTERY_LOW_V} V")
+    ax.set_ylabel("battery [V]")
+    ax2 = ax.twinx()
+    ax2.plot(t, log.col("odo_z_m"), "-", color="tab:gray", lw=0.8, label="height (flow deck)")
+    ax2.plot(t, log.col("cmd_z_m"), ":", color="black", lw=0.8, label="cmd height")
+    ax2.set_ylabel("height [m]")
+    ax.set_title("battery and height")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="lower left")
+    ax.grid(True, alpha=0.3)
+
+
+def _panel_states(ax: Axes, log: FlightLog, spans: Sequence[tuple[str, float, float]]) -> None:
+    for st, t0, t1 in spans:
+        ax.barh(0, max(t1 - t0, 1e-3), left=t0, color=STATE_COLOURS.get(st, "#eeeeee"),
+                edgecolor="black", lw=0.4)  # fmt: skip
+        if t1 - t0 > 0.6:
+            ax.text((t0 + t1) / 2.0, 0, st, ha="center", va="center", fontsize=8)
+    t = log.col("t_s")
+    events = [(t[i], e) for i, e in enumerate(log.text.get("event", [])) if e]
+    for k, (te, text) in enumerate(events):
+        ax.axvline(te, color="black", lw=0.5, alpha=0.5)
+        ax.text(te, 0.55 + 0.22 * (k % 2), text, fontsize=6, rotation=0, va="bottom",
+                clip_on=True)  # fmt: skip
+    ax.set_ylim(-0.5, 1.2)
+    ax.set_yticks([])
+    ax.set_xlabel("mission time [s]")
+    ax.set_title("state timeline")
+
+
+def _headline(log: FlightLog) -> str:
+    s = log.summary
+    parts = [str(log.log_dir.name)]
+    if "outcome" in s:
+        parts.append(f"outcome: {s.get('outcome')}")
+    if s.get("reason"):
+        parts.append(f"({s.get('reason')})")
+    if "backend" in s:
+        parts.append(f"backend: {s.get('backend')}")
+    landing = s.get("landing")
+    if isinstance(landing, Mapping) and isinstance(landing.get("error_m"), int | float):
+        parts.append(f"landing error {100.0 * float(landing['error_m']):.1f} cm")
+    t = log.col("t_s")
+    if len(t) and np.isfinite(t).any():
+        parts.append(f"{np.nanmax(t) - np.nanmin(t):.1f} s, {len(log)} ticks")
+    return "   ".join(parts)
+
+
+def render_report(log: FlightLog) -> Figure:
+    """The whole report as a matplotlib Figure (the caller saves or closes it)."""
+    if len(log) == 0:
+        raise FlightLogError(f"log_dir: {log.log_dir / CSV_NAME} has no rows")
+    spans = state_spans(log)
+    fig = plt.figure(figsize=(16, 20), dpi=90)
+    gs = fig.add_gridspec(
+        6, 2, height_ratios=[1, 1, 1, 1, 1, 0.45], hspace=0.42, wspace=0.3,
+        left=0.06, right=0.94, top=0.965, bottom=0.035,
+    )  # fmt: skip
+    _panel_trajectory(fig.add_subplot(gs[0:2, 0]), log)
+    ax_yaw = fig.add_subplot(gs[0, 1])
+    _panel_yaw(ax_yaw, log, spans)
+    time_axes = [ax_yaw]
+    for cell, panel in (
+        (gs[1, 1], lambda a: _panel_errors(a, log, spans)),
+        (gs[2, 0], lambda a: _panel_pid(a, log, "yaw", "rad/s")),
+        (gs[2, 1], lambda a: _panel_pid(a, log, "lateral", "m/s")),
+        (gs[3, 0], lambda a: _panel_pid(a, log, "forward", "m/s")),
+        (gs[3, 1], lambda a: _panel_nis(a, log)),
+        (gs[4, 0], lambda a: _panel_loop(a, log)),
+        (gs[4, 1], lambda a: _panel_battery(a, log)),
+        (gs[5, :], lambda a: _panel_states(a, log, spans)),
+    ):
+        ax = fig.add_subplot(cell, sharex=ax_yaw)
+        panel(ax)
+        time_axes.append(ax)
+    for ax in time_axes[:-1]:
+        ax.tick_params(labelbottom=True)
+    fig.suptitle(_headline(log), fontsize=11, y=0.995)
+    return fig
+
+
+def plot_flight(log_dir: str | Path, out_path: str | Path | None = None) -> Path:
+    """Reads the log in `log_dir` and writes the report PNG (default `log_dir/report.png`)."""
+    log = load_flight_log(log_dir)
+    out = Path(out_path) if out_path is not None else log.log_dir / REPORT_NAME
+    fig = render_report(log)
+    try:
+        fig.savefig(out, dpi=90)
+    finally:
+        plt.close(fig)
+    return out
+
+
+__all__ = [
+    "COLUMNS",
+    "REPORT_NAME",
+    "FlightLog",
+    "FlightLogError",
+    "load_flight_log",
+    "loop_rate_hz",
+    "plot_flight",
+    "processed_mask",
+    "render_report",
+    "state_spans",
+]
