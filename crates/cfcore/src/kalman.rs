@@ -1,1 +1,582 @@
-//! Constant-velocity Kalman filter for the relative pose.
+//! Constant-velocity Kalman filter for the relative pose (thesis 4.7.2), made time-aware.
+//!
+//! The state holds `n_axes` independent axes as `[p0, v0, p1, v1, ...]`; in cfvision the axes
+//! are yaw, lateral, forward and up (thesis order yaw, tx, tz, ty). Differences from the thesis
+//! filter: F and Q are built from the real `dt` of each prediction (Q from a white-noise
+//! acceleration model), any subset of axes can be measured, updates are gated on their
+//! normalised innovation squared (NIS), angular axes wrap, and the covariance update is in
+//! Joseph form. The thesis's velocity decay (alpha per frame without a marker, for at most
+//! `n_max` frames) is kept.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::error::{CoreError, CoreResult};
+use crate::geometry::wrap_angle as wrap_pi;
+
+/// Relative size of the smallest Cholesky pivot of S (against the largest diagonal entry of S
+/// or P) below which the innovation covariance counts as singular. P's scale enters so that an
+/// S that is tiny throughout (zero measurement noise on an axis already known exactly) is
+/// caught, not only an ill-conditioned one.
+const SINGULAR_PIVOT_REL: f64 = 1e-14;
+
+/// The filter's tuning. `accel_noise`, `meas_noise` and `angular` have one entry per axis.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KalmanConfig {
+    /// White-noise acceleration variance per axis, (unit/s^2)^2.
+    pub accel_noise: Vec<f64>,
+    /// Measurement variance per axis, unit^2.
+    pub meas_noise: Vec<f64>,
+    /// Axes whose position is an angle wrapped to [-pi, pi).
+    pub angular: Vec<bool>,
+    /// NIS threshold for an update of all axes; `f64::INFINITY` turns gating off.
+    pub gate_nis: f64,
+    /// Consecutive gated-out updates after which the next one is accepted anyway.
+    pub max_rejections: u32,
+    /// Velocity multiplier per frame without a measurement (thesis alpha).
+    pub decay_alpha: f64,
+    /// Frames without a measurement during which the filter coasts; after that it is lost.
+    pub n_max: u32,
+    /// Variance on the diagonal of P after a reset.
+    pub initial_var: f64,
+}
+
+impl KalmanConfig {
+    pub fn n_axes(&self) -> usize {
+        self.accel_noise.len()
+    }
+
+    /// Checks lengths and ranges, naming the field at fault.
+    pub fn validate(&self) -> CoreResult<()> {
+        let n = self.n_axes();
+        if n == 0 {
+            return Err(CoreError::invalid("n_axes", "must be at least 1, got 0"));
+        }
+        if self.meas_noise.len() != n {
+            return Err(CoreError::invalid(
+                "meas_noise",
+                format!(
+                    "expected {n} entries (one per axis), got {}",
+                    self.meas_noise.len()
+                ),
+            ));
+        }
+        if self.angular.len() != n {
+            return Err(CoreError::invalid(
+                "angular",
+                format!(
+                    "expected {n} entries (one per axis), got {}",
+                    self.angular.len()
+                ),
+            ));
+        }
+        ensure_non_negative("accel_noise", &self.accel_noise)?;
+        ensure_non_negative("meas_noise", &self.meas_noise)?;
+        if self.gate_nis.is_nan() || self.gate_nis <= 0.0 {
+            return Err(CoreError::invalid(
+                "gate_nis",
+                format!(
+                    "must be positive (inf turns gating off), got {}",
+                    self.gate_nis
+                ),
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.decay_alpha) {
+            return Err(CoreError::invalid(
+                "decay_alpha",
+                format!("must be in [0, 1], got {}", self.decay_alpha),
+            ));
+        }
+        crate::error::ensure_positive("initial_var", self.initial_var)?;
+        Ok(())
+    }
+}
+
+fn ensure_non_negative(name: &'static str, values: &[f64]) -> CoreResult<()> {
+    match values.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+        Some(i) => Err(CoreError::invalid(
+            name,
+            format!("must be finite and >= 0, element {i} is {}", values[i]),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// NIS thresholds for 1..=n measured axes at the tail probability that `gate_nis` has for all
+/// n axes. The chi-square quantiles come from the Wilson-Hilferty cube-root approximation
+/// (within about 2% for one degree of freedom, better above), so no special functions are
+/// needed and both backends compute the same numbers.
+pub fn subset_gates(gate_nis: f64, n_axes: usize) -> Vec<f64> {
+    if gate_nis.is_infinite() {
+        return vec![f64::INFINITY; n_axes];
+    }
+    let n = n_axes as f64;
+    let s_n = (2.0 / (9.0 * n)).sqrt();
+    let z = ((gate_nis / n).cbrt() - (1.0 - 2.0 / (9.0 * n))) / s_n;
+    (1..=n_axes)
+        .map(|m| {
+            if m == n_axes {
+                return gate_nis;
+            }
+            let k = m as f64;
+            let base = 1.0 - 2.0 / (9.0 * k) + z * (2.0 / (9.0 * k)).sqrt();
+            k * base.max(0.0).powi(3)
+        })
+        .collect()
+}
+
+/// What an update did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UpdateOutcome {
+    pub accepted: bool,
+    /// Accepted only because `max_rejections` consecutive updates had been gated out.
+    pub forced: bool,
+    /// NIS of the measured subset.
+    pub nis: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct PoseKalman {
+    config: KalmanConfig,
+    gates: Vec<f64>,
+    x: DVector<f64>,
+    p: DMatrix<f64>,
+    initialized: bool,
+    missed: u32,
+    rejections: u32,
+    last_nis: f64,
+}
+
+impl PoseKalman {
+    pub fn new(config: KalmanConfig) -> CoreResult<Self> {
+        config.validate()?;
+        let n = config.n_axes();
+        let gates = subset_gates(config.gate_nis, n);
+        let mut filter = Self {
+            x: DVector::zeros(2 * n),
+            p: DMatrix::zeros(2 * n, 2 * n),
+            gates,
+            config,
+            initialized: false,
+            missed: 0,
+            rejections: 0,
+            last_nis: f64::NAN,
+        };
+        filter.reset(None)?;
+        Ok(filter)
+    }
+
+    pub fn config(&self) -> &KalmanConfig {
+        &self.config
+    }
+    pub fn n_axes(&self) -> usize {
+        self.config.n_axes()
+    }
+    pub fn x(&self) -> &DVector<f64> {
+        &self.x
+    }
+    pub fn p(&self) -> &DMatrix<f64> {
+        &self.p
+    }
+    pub fn initialized(&self) -> bool {
+        self.initialized
+    }
+    pub fn missed(&self) -> u32 {
+        self.missed
+    }
+    pub fn rejections(&self) -> u32 {
+        self.rejections
+    }
+    pub fn last_nis(&self) -> f64 {
+        self.last_nis
+    }
+    /// More than `n_max` consecutive frames without a measurement.
+    pub fn lost(&self) -> bool {
+        self.missed > self.config.n_max
+    }
+    /// Predicting without measurements, but not yet lost.
+    pub fn coasting(&self) -> bool {
+        self.missed > 0 && !self.lost()
+    }
+    /// NIS thresholds for 1..=n measured axes.
+    pub fn gates(&self) -> &[f64] {
+        &self.gates
+    }
+
+    /// Clears the filter; with `z`, positions start at z (velocities 0) and it is initialized.
+    pub fn reset(&mut self, z: Option<&[f64]>) -> CoreResult<()> {
+        let n = self.n_axes();
+        if let Some(z) = z {
+            self.check_z(z)?;
+        }
+        self.x.fill(0.0);
+        self.p = DMatrix::identity(2 * n, 2 * n) * self.config.initial_var;
+        self.initialized = false;
+        if let Some(z) = z {
+            for (axis, &value) in z.iter().enumerate() {
+                self.x[2 * axis] = self.wrap_axis(axis, value);
+            }
+            self.initialized = true;
+        }
+        self.missed = 0;
+        self.rejections = 0;
+        self.last_nis = f64::NAN;
+        Ok(())
+    }
+
+    fn check_z(&self, z: &[f64]) -> CoreResult<()> {
+        let n = self.n_axes();
+        if z.len() != n {
+            return Err(CoreError::invalid(
+                "z",
+                format!("expected {n} values (one per axis), got {}", z.len()),
+            ));
+        }
+        crate::error::ensure_finite("z", z)
+    }
+
+    fn wrap_axis(&self, axis: usize, value: f64) -> f64 {
+        if self.config.angular[axis] {
+            wrap_pi(value)
+        } else {
+            value
+        }
+    }
+
+    /// Propagates by `dt_s` > 0: x = F x, P = F P F' + Q, Q per axis
+    /// `q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]`.
+    pub fn predict(&mut self, dt_s: f64) -> CoreResult<()> {
+        crate::error::ensure_positive("dt_s", dt_s)?;
+        let n = self.n_axes();
+        for axis in 0..n {
+            let (i, j) = (2 * axis, 2 * axis + 1);
+            self.x[i] = self.wrap_axis(axis, self.x[i] + dt_s * self.x[j]);
+        }
+        // F P F' touches only the position rows/columns of each axis: with F = I + dt E,
+        // (F P F')[i][*] = P[i][*] + dt P[j][*] for position rows, then the same on columns.
+        let p = &mut self.p;
+        for axis in 0..n {
+            let (i, j) = (2 * axis, 2 * axis + 1);
+            for c in 0..2 * n {
+                p[(i, c)] += dt_s * p[(j, c)];
+            }
+        }
+        for axis in 0..n {
+            let (i, j) = (2 * axis, 2 * axis + 1);
+            for r in 0..2 * n {
+                p[(r, i)] += dt_s * p[(r, j)];
+            }
+        }
+        let (dt2, dt3, dt4) = (dt_s * dt_s, dt_s.powi(3), dt_s.powi(4));
+        for (axis, &q) in self.config.accel_noise.iter().enumerate() {
+            let (i, j) = (2 * axis, 2 * axis + 1);
+            p[(i, i)] += q * dt4 / 4.0;
+            p[(i, j)] += q * dt3 / 2.0;
+            p[(j, i)] += q * dt3 / 2.0;
+            p[(j, j)] += q * dt2;
+        }
+        Ok(())
+    }
+
+    /// Records a frame without a measurement: velocities decay by alpha for the first `n_max`
+    /// such frames; after that the filter is lost and its velocities are zeroed, so the
+    /// estimate stops extrapolating. The covariance keeps growing through Q (in `predict`),
+    /// so the next measurement is weighted in quickly.
+    pub fn mark_missed(&mut self) {
+        self.missed = self.missed.saturating_add(1);
+        let factor = if self.lost() {
+            0.0
+        } else {
+            self.config.decay_alpha
+        };
+        for axis in 0..self.n_axes() {
+            self.x[2 * axis + 1] *= factor;
+        }
+    }
+
+    /// The state `dt_s` >= 0 ahead, without changing the filter (latency compensation).
+    pub fn predicted_state(&self, dt_s: f64) -> CoreResult<DVector<f64>> {
+        if !(dt_s.is_finite() && dt_s >= 0.0) {
+            return Err(CoreError::invalid(
+                "dt_s",
+                format!("must be finite and >= 0, got {dt_s}"),
+            ));
+        }
+        let mut x = self.x.clone();
+        for axis in 0..self.n_axes() {
+            let (i, j) = (2 * axis, 2 * axis + 1);
+            x[i] = self.wrap_axis(axis, x[i] + dt_s * x[j]);
+        }
+        Ok(x)
+    }
+
+    /// Measurement update of the axes where `mask` is true (all when `None`). `z` has one
+    /// finite value per axis; masked-out values are ignored. The first update of an
+    /// uninitialized filter is never gated (its prior says nothing).
+    pub fn update(&mut self, z: &[f64], mask: Option<&[bool]>) -> CoreResult<UpdateOutcome> {
+        self.check_z(z)?;
+        let n = self.n_axes();
+        let axes: Vec<usize> = match mask {
+            Some(mask) => {
+                if mask.len() != n {
+                    return Err(CoreError::invalid(
+                        "mask",
+                        format!("expected {n} entries (one per axis), got {}", mask.len()),
+                    ));
+                }
+                (0..n).filter(|&a| mask[a]).collect()
+            }
+            None => (0..n).collect(),
+        };
+        let m = axes.len();
+        if m == 0 {
+            return Err(CoreError::invalid(
+                "mask",
+                "selects no axis; use mark_missed for a frame without a measurement",
+            ));
+        }
+        let dim = 2 * n;
+        // Innovation y, its covariance S = H P H' + R and P H' (H selects position rows).
+        let y = DVector::from_iterator(
+            m,
+            axes.iter().map(|&a| {
+                let r = z[a] - self.x[2 * a];
+                if self.config.angular[a] {
+                    wrap_pi(r)
+                } else {
+                    r
+                }
+            }),
+        );
+        let mut s = DMatrix::from_fn(m, m, |r, c| self.p[(2 * axes[r], 2 * axes[c])]);
+        for (r, &a) in axes.iter().enumerate() {
+            s[(r, r)] += self.config.meas_noise[a];
+        }
+        let pht = DMatrix::from_fn(dim, m, |r, c| self.p[(r, 2 * axes[c])]);
+        let scale = self.p.diagonal().iter().fold(0.0_f64, |acc, v| acc.max(*v));
+        let chol = cholesky_checked(&s, scale)?;
+        let nis = y.dot(&chol.solve(&y));
+        let mut forced = false;
+        if self.initialized && nis > self.gates[m - 1] {
+            if self.rejections >= self.config.max_rejections {
+                forced = true;
+            } else {
+                self.rejections += 1;
+                self.last_nis = nis;
+                return Ok(UpdateOutcome {
+                    accepted: false,
+                    forced: false,
+                    nis,
+                });
+            }
+        }
+        // K = P H' S^-1, computed as (S^-1 H P)'.
+        let k = chol.solve(&pht.transpose()).transpose();
+        self.x += &k * &y;
+        // Joseph form: P = (I - K H) P (I - K H)' + K R K'.
+        let mut ikh = DMatrix::identity(dim, dim);
+        for (c, &a) in axes.iter().enumerate() {
+            for r in 0..dim {
+                ikh[(r, 2 * a)] -= k[(r, c)];
+            }
+        }
+        let r_diag = DVector::from_iterator(m, axes.iter().map(|&a| self.config.meas_noise[a]));
+        let kr = DMatrix::from_fn(dim, m, |r, c| k[(r, c)] * r_diag[c]);
+        let p_new = &ikh * &self.p * ikh.transpose() + kr * k.transpose();
+        self.p = (&p_new + p_new.transpose()) * 0.5;
+        for axis in 0..n {
+            self.x[2 * axis] = self.wrap_axis(axis, self.x[2 * axis]);
+        }
+        self.initialized = true;
+        self.missed = 0;
+        self.rejections = 0;
+        self.last_nis = nis;
+        Ok(UpdateOutcome {
+            accepted: true,
+            forced,
+            nis,
+        })
+    }
+}
+
+/// Cholesky factor of the innovation covariance, refusing a singular or indefinite one.
+fn cholesky_checked(
+    s: &DMatrix<f64>,
+    p_scale: f64,
+) -> CoreResult<nalgebra::Cholesky<f64, nalgebra::Dyn>> {
+    let singular = |why: String| CoreError::singular("innovation covariance S", why);
+    let max_diag = s.diagonal().iter().fold(0.0_f64, |acc, v| acc.max(*v));
+    if !(max_diag.is_finite() && max_diag > 0.0) {
+        return Err(singular(format!("largest diagonal entry is {max_diag}")));
+    }
+    let chol = nalgebra::Cholesky::new(s.clone())
+        .ok_or_else(|| singular("not positive definite".to_string()))?;
+    let l = chol.l_dirty();
+    let min_pivot_sq = (0..s.nrows())
+        .map(|i| l[(i, i)] * l[(i, i)])
+        .fold(f64::INFINITY, f64::min);
+    // min_pivot_sq is finite here (a successful Cholesky of a finite matrix).
+    let scale = max_diag.max(p_scale);
+    if min_pivot_sq <= SINGULAR_PIVOT_REL * scale || min_pivot_sq.is_nan() {
+        return Err(singular(format!(
+            "smallest pivot {min_pivot_sq:e} against largest variance {scale:e}"
+        )));
+    }
+    Ok(chol)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use std::f64::consts::PI;
+
+    fn config(n: usize) -> KalmanConfig {
+        KalmanConfig {
+            accel_noise: vec![0.5; n],
+            meas_noise: vec![0.04; n],
+            angular: (0..n).map(|i| i == 0).collect(),
+            gate_nis: 16.0,
+            max_rejections: 3,
+            decay_alpha: 0.85,
+            n_max: 25,
+            initial_var: 1.0,
+        }
+    }
+
+    #[test]
+    fn predict_matches_dense_f_p_ft_plus_q() {
+        let mut kf = PoseKalman::new(config(2)).unwrap();
+        kf.reset(Some(&[0.1, 2.0])).unwrap();
+        kf.update(&[0.2, 2.1], None).unwrap();
+        let p0 = kf.p().clone();
+        let x0 = kf.x().clone();
+        let dt = 0.037;
+        kf.predict(dt).unwrap();
+        let mut f = DMatrix::identity(4, 4);
+        f[(0, 1)] = dt;
+        f[(2, 3)] = dt;
+        let mut q = DMatrix::zeros(4, 4);
+        for a in 0..2 {
+            let (i, j) = (2 * a, 2 * a + 1);
+            q[(i, i)] = 0.5 * dt.powi(4) / 4.0;
+            q[(i, j)] = 0.5 * dt.powi(3) / 2.0;
+            q[(j, i)] = q[(i, j)];
+            q[(j, j)] = 0.5 * dt * dt;
+        }
+        let want_p = &f * &p0 * f.transpose() + q;
+        let want_x = &f * &x0;
+        assert_relative_eq!(kf.p().clone(), want_p, epsilon = 1e-15);
+        assert_relative_eq!(kf.x().clone(), want_x, epsilon = 1e-15);
+    }
+
+    #[test]
+    fn scalar_update_matches_hand_computation() {
+        // One axis, P = diag(1, 1), R = 0.04: S = 1.04, K = (1/1.04, 0), x = z / 1.04.
+        let mut cfg = config(1);
+        cfg.angular = vec![false];
+        let mut kf = PoseKalman::new(cfg).unwrap();
+        let out = kf.update(&[0.52], None).unwrap();
+        assert!(out.accepted && !out.forced);
+        assert_relative_eq!(out.nis, 0.52 * 0.52 / 1.04, epsilon = 1e-15);
+        assert_relative_eq!(kf.x()[0], 0.5, epsilon = 1e-15);
+        // Joseph: (1 - K)^2 * 1 + K^2 * 0.04 = R / (1 + R) for P = 1.
+        assert_relative_eq!(kf.p()[(0, 0)], 0.04 / 1.04, epsilon = 1e-15);
+        assert_relative_eq!(kf.p()[(1, 1)], 1.0, epsilon = 1e-15);
+    }
+
+    #[test]
+    fn yaw_innovation_wraps_across_pi() {
+        let mut kf = PoseKalman::new(config(1)).unwrap();
+        kf.reset(Some(&[PI - 0.05])).unwrap();
+        // The measurement -pi + 0.05 is 0.1 rad away, not 2 pi - 0.1.
+        let out = kf.update(&[-PI + 0.05], None).unwrap();
+        assert!(out.accepted);
+        let k = 1.0 / 1.04;
+        assert_relative_eq!(out.nis, 0.01 / 1.04, epsilon = 1e-12);
+        assert_relative_eq!(kf.x()[0], wrap_pi(PI - 0.05 + 0.1 * k), epsilon = 1e-12);
+        assert!(kf.x()[0] < 0.0 && kf.x()[0] >= -PI);
+    }
+
+    #[test]
+    fn gating_rejects_then_forces() {
+        let mut kf = PoseKalman::new(config(2)).unwrap();
+        kf.reset(Some(&[0.0, 0.0])).unwrap();
+        for i in 1..=3 {
+            let out = kf.update(&[0.0, 50.0], None).unwrap();
+            assert!(!out.accepted, "update {i} should be gated out");
+            assert_eq!(kf.rejections(), i);
+        }
+        let out = kf.update(&[0.0, 50.0], None).unwrap();
+        assert!(out.accepted && out.forced);
+        assert_eq!(kf.rejections(), 0);
+    }
+
+    #[test]
+    fn subset_gate_uses_its_own_degrees_of_freedom() {
+        let gates = subset_gates(16.0, 4);
+        assert_eq!(gates[3], 16.0);
+        // The same tail probability (about 0.3%) for 1 dof is about 9 (chi2 quantile 8.8).
+        assert!(gates[0] > 8.0 && gates[0] < 10.0, "{gates:?}");
+        assert!(gates.windows(2).all(|w| w[0] < w[1]));
+    }
+
+    #[test]
+    fn decay_then_lost() {
+        let mut cfg = config(1);
+        cfg.n_max = 2;
+        let mut kf = PoseKalman::new(cfg).unwrap();
+        kf.reset(Some(&[0.0])).unwrap();
+        kf.predict(0.1).unwrap();
+        kf.update(&[0.1], None).unwrap();
+        let v = kf.x()[1];
+        assert!(v > 0.0);
+        kf.mark_missed();
+        assert_relative_eq!(kf.x()[1], v * 0.85);
+        assert!(kf.coasting() && !kf.lost());
+        kf.mark_missed();
+        assert_relative_eq!(kf.x()[1], v * 0.85 * 0.85);
+        kf.mark_missed();
+        assert!(kf.lost() && !kf.coasting());
+        assert_eq!(kf.x()[1], 0.0);
+    }
+
+    #[test]
+    fn singular_innovation_covariance_is_an_error() {
+        let mut cfg = config(1);
+        cfg.meas_noise = vec![0.0];
+        let mut kf = PoseKalman::new(cfg).unwrap();
+        kf.update(&[1.0], None).unwrap(); // perfect measurement: position variance 0
+        let err = kf.update(&[1.0], None).unwrap_err();
+        assert!(err.to_string().contains("innovation covariance"), "{err}");
+    }
+
+    #[test]
+    fn bad_config_names_the_field() {
+        let mut cfg = config(2);
+        cfg.meas_noise = vec![0.1];
+        let err = PoseKalman::new(cfg).unwrap_err();
+        assert!(err.to_string().starts_with("meas_noise"), "{err}");
+        let mut cfg = config(2);
+        cfg.decay_alpha = 1.5;
+        assert!(PoseKalman::new(cfg)
+            .unwrap_err()
+            .to_string()
+            .starts_with("decay_alpha"));
+        let mut kf = PoseKalman::new(config(2)).unwrap();
+        assert!(kf.predict(0.0).unwrap_err().to_string().starts_with("dt_s"));
+        let err = kf.update(&[0.0, 0.0], Some(&[false, false])).unwrap_err();
+        assert!(err.to_string().starts_with("mask"));
+    }
+
+    #[test]
+    fn predicted_state_leaves_the_filter_alone() {
+        let mut kf = PoseKalman::new(config(1)).unwrap();
+        kf.reset(Some(&[PI - 0.1])).unwrap();
+        kf.predict(0.1).unwrap();
+        kf.update(&[PI - 0.05], None).unwrap();
+        let before = kf.x().clone();
+        let ahead = kf.predicted_state(1.0).unwrap();
+        assert_eq!(kf.x(), &before);
+        assert_relative_eq!(ahead[0], wrap_pi(before[0] + before[1]), epsilon = 1e-15);
+    }
+}

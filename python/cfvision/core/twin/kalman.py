@@ -1,0 +1,335 @@
+"""Pure-numpy twin of `crates/cfcore/src/kalman.rs`: the same filter, step for step.
+
+Constant velocity per axis with F and Q from the real dt (white-noise acceleration), updates
+of any subset of axes gated on their NIS, forced accept after `max_rejections` gated-out
+updates, the thesis's velocity decay (alpha, n_max; thesis 4.7.2), wrapped angular axes and a
+Joseph-form covariance update.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+F64 = npt.NDArray[np.float64]
+
+# Relative size of the smallest Cholesky pivot of S (against the largest diagonal entry of S
+# or P) below which the innovation covariance counts as singular (same as the Rust core).
+SINGULAR_PIVOT_REL = 1e-14
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Wraps to [-pi, pi) (floored modulo, as the Rust core's geometry::wrap_angle)."""
+    wrapped = (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+    # The modulo can round up to exactly 2 pi for tiny negative inputs.
+    return wrapped - 2.0 * math.pi if wrapped >= math.pi else wrapped
+
+
+def subset_gates(gate_nis: float, n_axes: int) -> list[float]:
+    """NIS thresholds for 1..n measured axes at the tail probability `gate_nis` has for all n,
+    from the Wilson-Hilferty cube-root approximation of chi-square quantiles."""
+    if math.isinf(gate_nis):
+        return [math.inf] * n_axes
+    n = float(n_axes)
+    s_n = math.sqrt(2.0 / (9.0 * n))
+    z = (math.cbrt(gate_nis / n) - (1.0 - 2.0 / (9.0 * n))) / s_n
+    gates = []
+    for m in range(1, n_axes + 1):
+        if m == n_axes:
+            gates.append(gate_nis)
+            continue
+        k = float(m)
+        base = 1.0 - 2.0 / (9.0 * k) + z * math.sqrt(2.0 / (9.0 * k))
+        gates.append(k * max(base, 0.0) ** 3)
+    return gates
+
+
+def f64_array(name: str, obj: object, shape: tuple[int | None, ...]) -> F64:
+    """The twin of the Rust binding's `f64_array`: a float64 numpy array of `shape` (None = any
+    length), all finite; TypeError for a non-array or wrong dtype, ValueError otherwise."""
+    want = "(" + ", ".join("N" if d is None else str(d) for d in shape) + ")"
+    if not isinstance(obj, np.ndarray) or obj.dtype != np.float64:
+        got = (
+            f"dtype {obj.dtype} shape {obj.shape}"
+            if isinstance(obj, np.ndarray)
+            else type(obj).__name__
+        )
+        raise TypeError(f"{name}: expected a float64 numpy array of shape {want}, got {got}")
+    if obj.ndim != len(shape) or any(
+        w is not None and w != d for d, w in zip(obj.shape, shape, strict=False)
+    ):
+        raise ValueError(f"{name}: expected shape {want}, got {list(obj.shape)}")
+    flat = obj.ravel()
+    bad = np.flatnonzero(~np.isfinite(flat))
+    if bad.size:
+        raise ValueError(f"{name}: must be finite, element {bad[0]} is {flat[bad[0]]}")
+    return np.array(obj, dtype=np.float64)
+
+
+def _cholesky_checked(S: F64, p_scale: float) -> F64:
+    max_diag = float(np.max(np.diag(S)))
+    if not (math.isfinite(max_diag) and max_diag > 0.0):
+        raise ValueError(
+            f"innovation covariance S: singular matrix: largest diagonal entry is {max_diag}"
+        )
+    try:
+        L = np.asarray(np.linalg.cholesky(S), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        raise ValueError(
+            "innovation covariance S: singular matrix: not positive definite"
+        ) from None
+    min_pivot_sq = float(np.min(np.diag(L) ** 2))
+    scale = max(max_diag, p_scale)
+    if not min_pivot_sq > SINGULAR_PIVOT_REL * scale:
+        raise ValueError(
+            f"innovation covariance S: singular matrix: smallest pivot {min_pivot_sq:e} "
+            f"against largest variance {scale:e}"
+        )
+    return L
+
+
+def _chol_solve(L: F64, b: F64) -> F64:
+    out: F64 = np.linalg.solve(L.T, np.linalg.solve(L, b))
+    return out
+
+
+class UpdateResult:
+    """What an update did."""
+
+    __slots__ = ("_accepted", "_forced", "_nis")
+
+    def __init__(self, accepted: bool, forced: bool, nis: float) -> None:
+        self._accepted, self._forced, self._nis = accepted, forced, nis
+
+    @property
+    def accepted(self) -> bool:
+        return self._accepted
+
+    @property
+    def forced(self) -> bool:
+        return self._forced
+
+    @property
+    def nis(self) -> float:
+        return self._nis
+
+    def __repr__(self) -> str:
+        return f"UpdateResult(accepted={self._accepted}, forced={self._forced}, nis={self._nis})"
+
+
+class PoseKalman:
+    """Constant-velocity filter over `n_axes` axes; state [p0, v0, p1, v1, ...]."""
+
+    def __init__(
+        self,
+        n_axes: int,
+        accel_noise: Sequence[float],
+        meas_noise: Sequence[float],
+        angular: Sequence[bool],
+        gate_nis: float = 16.0,
+        max_rejections: int = 3,
+        decay_alpha: float = 0.85,
+        n_max: int = 25,
+        initial_var: float = 1.0,
+    ) -> None:
+        n_axes = _count("n_axes", n_axes)
+        if n_axes < 1:
+            raise ValueError(f"n_axes: must be an integer >= 1, got {n_axes}")
+        self._q = _non_negative("accel_noise", accel_noise, n_axes)
+        self._r = _non_negative("meas_noise", meas_noise, n_axes)
+        angular_list = [bool(a) for a in angular]
+        if len(angular_list) != n_axes:
+            raise ValueError(
+                f"angular: expected {n_axes} entries (one per axis), got {len(angular_list)}"
+            )
+        self._angular = angular_list
+        gate_nis = float(gate_nis)
+        if math.isnan(gate_nis) or gate_nis <= 0.0:
+            raise ValueError(f"gate_nis: must be positive (inf turns gating off), got {gate_nis}")
+        self._max_rejections = _count("max_rejections", max_rejections)
+        self._n_max = _count("n_max", n_max)
+        decay_alpha = float(decay_alpha)
+        if not 0.0 <= decay_alpha <= 1.0:
+            raise ValueError(f"decay_alpha: must be in [0, 1], got {decay_alpha}")
+        initial_var = float(initial_var)
+        if not (math.isfinite(initial_var) and initial_var > 0.0):
+            raise ValueError(f"initial_var: must be positive and finite, got {initial_var}")
+        self._n = n_axes
+        self._gate_nis = gate_nis
+        self._alpha = decay_alpha
+        self._initial_var = initial_var
+        self._gates = subset_gates(gate_nis, n_axes)
+        self._x = np.zeros(2 * n_axes)
+        self._P = np.eye(2 * n_axes) * initial_var
+        self._initialized = False
+        self._missed = 0
+        self._rejections = 0
+        self._last_nis = math.nan
+
+    # --- state -----------------------------------------------------------------------------
+    @property
+    def x(self) -> F64:
+        return self._x.copy()
+
+    @property
+    def P(self) -> F64:
+        return self._P.copy()
+
+    @property
+    def initialized(self) -> bool:
+        return self._initialized
+
+    @property
+    def lost(self) -> bool:
+        return self._missed > self._n_max
+
+    @property
+    def coasting(self) -> bool:
+        return self._missed > 0 and not self.lost
+
+    @property
+    def missed(self) -> int:
+        return self._missed
+
+    @property
+    def rejections(self) -> int:
+        return self._rejections
+
+    @property
+    def last_nis(self) -> float:
+        return self._last_nis
+
+    @property
+    def n_axes(self) -> int:
+        return self._n
+
+    @property
+    def gates(self) -> list[float]:
+        return list(self._gates)
+
+    # --- operations ------------------------------------------------------------------------
+    def _wrap_axis(self, axis: int, value: float) -> float:
+        return wrap_pi(value) if self._angular[axis] else value
+
+    def reset(self, z: npt.ArrayLike | None = None) -> None:
+        zv = None if z is None else f64_array("z", z, (self._n,))
+        self._x = np.zeros(2 * self._n)
+        self._P = np.eye(2 * self._n) * self._initial_var
+        self._initialized = False
+        if zv is not None:
+            for axis in range(self._n):
+                self._x[2 * axis] = self._wrap_axis(axis, float(zv[axis]))
+            self._initialized = True
+        self._missed = 0
+        self._rejections = 0
+        self._last_nis = math.nan
+
+    def predict(self, dt_s: float) -> None:
+        dt = float(dt_s)
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt_s: must be positive and finite, got {dt}")
+        n = self._n
+        for axis in range(n):
+            i = 2 * axis
+            self._x[i] = self._wrap_axis(axis, float(self._x[i] + dt * self._x[i + 1]))
+        F = np.eye(2 * n)
+        F[0::2, 1::2] = np.eye(n) * dt
+        Q = np.zeros((2 * n, 2 * n))
+        dt2, dt3, dt4 = dt * dt, dt**3, dt**4
+        for axis, q in enumerate(self._q):
+            i, j = 2 * axis, 2 * axis + 1
+            Q[i, i] = q * dt4 / 4.0
+            Q[i, j] = Q[j, i] = q * dt3 / 2.0
+            Q[j, j] = q * dt2
+        self._P = F @ self._P @ F.T + Q
+
+    def mark_missed(self) -> None:
+        self._missed += 1
+        factor = 0.0 if self.lost else self._alpha
+        self._x[1::2] *= factor
+
+    def predicted_state(self, dt_s: float) -> F64:
+        dt = float(dt_s)
+        if not (math.isfinite(dt) and dt >= 0.0):
+            raise ValueError(f"dt_s: must be finite and >= 0, got {dt}")
+        x = self._x.copy()
+        for axis in range(self._n):
+            i = 2 * axis
+            x[i] = self._wrap_axis(axis, float(x[i] + dt * x[i + 1]))
+        return x
+
+    def update(self, z: npt.ArrayLike, mask: npt.ArrayLike | None = None) -> UpdateResult:
+        zv = f64_array("z", z, (self._n,))
+        n = self._n
+        if mask is None:
+            axes = list(range(n))
+        else:
+            mask_arr = np.asarray(mask)
+            if mask_arr.dtype != np.bool_:
+                raise TypeError(f"mask: expected a bool array, got dtype {mask_arr.dtype}")
+            if mask_arr.shape != (n,):
+                raise ValueError(
+                    f"mask: expected {n} entries (one per axis), got shape {mask_arr.shape}"
+                )
+            axes = [a for a in range(n) if bool(mask_arr[a])]
+        m = len(axes)
+        if m == 0:
+            raise ValueError(
+                "mask: selects no axis; use mark_missed for a frame without a measurement"
+            )
+        pos = [2 * a for a in axes]
+        y = np.array(
+            [
+                wrap_pi(float(zv[a] - self._x[2 * a]))
+                if self._angular[a]
+                else float(zv[a] - self._x[2 * a])
+                for a in axes
+            ]
+        )
+        R = np.diag(self._r[axes])
+        S = self._P[np.ix_(pos, pos)] + R
+        PHt = self._P[:, pos]
+        L = _cholesky_checked(S, float(np.max(np.diag(self._P))))
+        nis = float(y @ _chol_solve(L, y))
+        forced = False
+        if self._initialized and nis > self._gates[m - 1]:
+            if self._rejections >= self._max_rejections:
+                forced = True
+            else:
+                self._rejections += 1
+                self._last_nis = nis
+                return UpdateResult(False, False, nis)
+        K = _chol_solve(L, PHt.T).T
+        self._x = self._x + K @ y
+        IKH = np.eye(2 * n)
+        IKH[:, pos] -= K
+        P_new = IKH @ self._P @ IKH.T + K @ R @ K.T
+        self._P = 0.5 * (P_new + P_new.T)
+        for axis in range(n):
+            self._x[2 * axis] = self._wrap_axis(axis, float(self._x[2 * axis]))
+        self._initialized = True
+        self._missed = 0
+        self._rejections = 0
+        self._last_nis = nis
+        return UpdateResult(True, forced, nis)
+
+
+def _non_negative(name: str, values: Sequence[float], n: int) -> F64:
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.shape != (n,):
+        raise ValueError(f"{name}: expected {n} entries (one per axis), got shape {arr.shape}")
+    bad = np.flatnonzero(~(np.isfinite(arr) & (arr >= 0.0)))
+    if bad.size:
+        raise ValueError(f"{name}: must be finite and >= 0, element {bad[0]} is {arr[bad[0]]}")
+    return arr
+
+
+def _count(name: str, value: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise TypeError(f"{name}: expected an integer, got {type(value).__name__}")
+    if value < 0:
+        raise ValueError(f"{name}: must be an integer >= 0, got {value}")
+    return int(value)
