@@ -104,31 +104,53 @@ class PoseKalman:
         gating off); decay_alpha: velocity multiplier per prediction without a measurement, for
         at most n_max predictions, after which `coasting` is False and `lost` True."""
     def reset(self, z: F64 | None = None) -> None:
-        """Clears the state (or sets positions to z, velocities 0) and the covariance."""
+        """Clears the state and sets P = initial_var * I; with z (n_axes,), positions start at
+        z (velocities 0) and the filter is initialized, else it waits for its first update."""
     def predict(self, dt_s: float) -> None:
-        """Propagates by dt_s > 0 with F(dt) and Q(dt) (white-noise acceleration)."""
+        """Propagates by dt_s > 0: x = F x, P = F P F' + Q, with F = [[1, dt], [0, 1]] and
+        Q = q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]] per axis (white-noise acceleration)."""
     def update(self, z: F64, mask: npt.NDArray[np.bool_] | None = None) -> UpdateResult:
-        """Measurement of the axes where mask is True (all if None); NaN-free z of length
-        n_axes (masked-out entries are ignored). Joseph-form covariance update."""
+        """Measurement of the axes where mask is True (all if None; an all-False mask is a
+        ValueError: use mark_missed). z: finite, length n_axes (masked-out entries are
+        ignored). Angular axes wrap in the innovation and the state. The NIS of the measured
+        subset is gated against the chi-square quantile for its size at the tail probability
+        that gate_nis has for all axes (`gates`); a gated-out update changes nothing but
+        `rejections`, and after max_rejections in a row the next one is accepted (`forced`).
+        The first update of an uninitialized filter is never gated. Joseph-form covariance
+        update. A singular innovation covariance S raises ValueError."""
     def mark_missed(self) -> None:
-        """Records a frame without a measurement (applies the velocity decay)."""
+        """Records a frame without a measurement: velocities times decay_alpha for the first
+        n_max such frames; after that the filter is lost and its velocities are 0."""
     def predicted_state(self, dt_s: float) -> F64:
         """The state dt_s >= 0 ahead, without changing the filter (latency compensation)."""
     @property
-    def x(self) -> F64: ...
+    def x(self) -> F64:
+        """(2 n_axes,) state [p0, v0, p1, v1, ...] (a copy)."""
     @property
-    def P(self) -> F64: ...
+    def P(self) -> F64:
+        """(2 n_axes, 2 n_axes) covariance (a copy)."""
     @property
     def initialized(self) -> bool: ...
     @property
     def lost(self) -> bool:
-        """More than n_max consecutive predictions without a measurement."""
+        """More than n_max consecutive frames without a measurement."""
     @property
-    def missed(self) -> int: ...
+    def coasting(self) -> bool:
+        """Some frames without a measurement, but not yet lost."""
     @property
-    def rejections(self) -> int: ...
+    def missed(self) -> int:
+        """Consecutive mark_missed calls since the last accepted update."""
     @property
-    def last_nis(self) -> float: ...
+    def rejections(self) -> int:
+        """Consecutive gated-out updates."""
+    @property
+    def last_nis(self) -> float:
+        """NIS of the last update (NaN before the first)."""
+    @property
+    def n_axes(self) -> int: ...
+    @property
+    def gates(self) -> list[float]:
+        """NIS thresholds for 1..n_axes measured axes (Wilson-Hilferty chi-square quantiles)."""
 
 # --- PID -----------------------------------------------------------------------------------
 class Pid:
