@@ -18,36 +18,59 @@ BACKEND: str
 
 # --- geometry ------------------------------------------------------------------------------
 def wrap_angle(angle_rad: float) -> float:
-    """Wraps an angle to [-pi, pi)."""
+    """Wraps a finite angle to [-pi, pi)."""
 
 def matrix_from_rodrigues(rvec: F64) -> F64:
-    """(3,) rotation vector -> (3, 3) rotation matrix."""
+    """(3,) rotation vector (axis times angle, rad) -> (3, 3) rotation matrix (as cv2.Rodrigues)."""
 
 def rodrigues_from_matrix(rotation: F64) -> F64:
-    """(3, 3) rotation matrix -> (3,) rotation vector (angle in [0, pi])."""
+    """(3, 3) rotation matrix -> (3,) rotation vector with angle in [0, pi], accurate near 0 and
+    near pi (via the quaternion). ValueError unless max |R^T R - I| and |det R - 1| <= 1e-6."""
 
 def euler_zyx_from_matrix(rotation: F64) -> tuple[float, float, float]:
-    """(3, 3) R = Rz(yaw) Ry(pitch) Rx(roll) -> (yaw, pitch, roll); at gimbal lock
-    (|pitch| = pi/2) roll is set to 0 and yaw carries the whole rotation (thesis 3.17-3.19)."""
+    """(3, 3) R = Rz(yaw) Ry(pitch) Rx(roll) -> (yaw, pitch, roll): pitch in [-pi/2, pi/2], yaw
+    and roll in [-pi, pi) (thesis eq. 3.17, first solution). At gimbal lock (cos(pitch) < 1e-9)
+    only roll - yaw (pitch = pi/2) or roll + yaw (pitch = -pi/2) is observable: as in the
+    thesis (eqs. 3.18, 3.19) yaw is set to 0 and roll carries the rotation. Same rotation
+    check as rodrigues_from_matrix."""
 
-def matrix_from_euler_zyx(yaw_rad: float, pitch_rad: float, roll_rad: float) -> F64: ...
+def matrix_from_euler_zyx(yaw_rad: float, pitch_rad: float, roll_rad: float) -> F64:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (thesis eq. 3.12)."""
+
 def undistort_points(points_px: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
-    """(N, 2) distorted pixels -> (N, 2) normalised undistorted points, OpenCV's 5-coefficient
-    Brown model (k1, k2, p1, p2, k3) inverted iteratively; camera_matrix may have skew."""
+    """(N, 2) distorted pixels -> (N, 2) normalised undistorted points (x/z, y/z).
+
+    Lens model: OpenCV's 5-coefficient Brown model, dist_coeffs (5,) = (k1, k2, p1, p2, k3);
+    camera_matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 and optional skew s
+    (u = fx xd + s yd + cx; OpenCV ignores s, so with s = 0 this matches cv2.undistortPoints
+    run to convergence). Inverted per point by Newton's method to convergence (residual below
+    1e-12 normalised), not a fixed iteration count. A point the model cannot reach, or whose
+    only preimage lies beyond the fold of the radial polynomial (for the thesis calibration:
+    distorted radius above about 0.89, i.e. ~220 px from the principal point), is a
+    ValueError naming the point."""
 
 def distort_points(points_norm: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
-    """(N, 2) normalised undistorted points -> (N, 2) distorted pixels (the forward model)."""
+    """(N, 2) normalised undistorted points -> (N, 2) distorted pixels (the forward model, as
+    cv2.projectPoints for s = 0)."""
 
 # --- homography and pose -------------------------------------------------------------------
 def homography_dlt(src: F64, dst: F64) -> F64:
-    """Normalised DLT from N >= 4 point pairs, (N, 2) each -> (3, 3) with H[2, 2] = 1,
-    dst ~ H src."""
+    """Hartley-normalised DLT (SVD) from N >= 4 point pairs, (N, 2) each -> (3, 3) with
+    H[2, 2] = 1, dst ~ H src (algebraic least squares for N > 4). ValueError for coincident or
+    collinear points, a non-unique or singular solution, or H[2, 2] = 0."""
 
 class PoseSolution:
-    """One planar pose of the marker in the camera frame (x right, y down, z forward)."""
+    """One planar pose of the marker in the camera frame (x right, y down, z forward).
+    Immutable; the getters return new float64 arrays."""
 
+    def __init__(
+        self, rvec: F64, tvec: F64, rotation: F64, reprojection_error_px: float
+    ) -> None:
+        """Checks shapes, finiteness, that rotation is a rotation, and the error is >= 0
+        (inf allowed); rvec is not checked against rotation."""
     @property
-    def rvec(self) -> F64: ...
+    def rvec(self) -> F64:
+        """Rotation vector of `rotation` (angle in [0, pi])."""
     @property
     def tvec(self) -> F64:
         """t_cam_marker: the marker centre in the camera frame, metres."""
@@ -56,20 +79,43 @@ class PoseSolution:
         """R_cam_marker, (3, 3)."""
     @property
     def reprojection_error_px(self) -> float:
-        """RMS over the 4 corners, in distorted pixels."""
+        """sqrt(mean over the 4 corners of |observed - reprojected|^2), in distorted pixels
+        (sqrt(2) times OpenCV's per-coordinate RMS); inf if a corner would lie behind the
+        camera."""
 
 def solve_square_pose(
     corners_px: F64, camera_matrix: F64, dist_coeffs: F64, marker_length_m: float
 ) -> list[PoseSolution]:
-    """IPPE for a square marker: both solutions, best (lowest reprojection error) first.
-    corners_px: (4, 2) distorted pixels in OpenCV's order, matching object points
-    (-L/2, L/2, 0), (L/2, L/2, 0), (L/2, -L/2, 0), (-L/2, -L/2, 0)."""
+    """IPPE (Collins & Bartoli 2014) for a square marker: both solutions, lowest reprojection
+    error first. corners_px: (4, 2) distorted pixels in OpenCV's order, matching object points
+    (-L/2, L/2, 0), (L/2, L/2, 0), (L/2, -L/2, 0), (-L/2, -L/2, 0). The corners are undistorted
+    (see undistort_points), the homography is formed in closed form, the translation of each
+    rotation by linear least squares (as OpenCV's IPPE_SQUARE). ValueError for
+    marker_length_m <= 0 and for corners that coincide, are collinear or do not form a convex
+    quadrilateral (in pixels or after undistortion)."""
 
 def pose_from_homography(
     corners_px: F64, camera_matrix: F64, dist_coeffs: F64, marker_length_m: float
 ) -> PoseSolution:
-    """The classic decomposition H = K^-1 H~ = [r1 r2 t] (thesis eq. 3.38), R orthonormalised
-    by SVD; for comparison with IPPE."""
+    """The classic decomposition H = K^-1 H~ = [r1 r2 t] (thesis eq. 3.38) on undistorted
+    corners: scale lambda = 2 / (|h1| + |h2|), signed so that t_z > 0 (marker in front),
+    r3 = r1 x r2, R the nearest rotation by SVD; for comparison with IPPE. Same checks as
+    solve_square_pose."""
+
+def select_pose(
+    solutions: list[PoseSolution],
+    reference_rotation: F64 | None = None,
+    ratio_threshold: float = 0.6,
+) -> tuple[int, bool]:
+    """Resolves the planar pose ambiguity: returns (index of the chosen solution, ambiguous).
+
+    ambiguous = err_best / err_second > ratio_threshold (errors too close to trust; equal
+    errors count as ratio 1). If ambiguous and reference_rotation (e.g. the previous or
+    predicted R_cam_marker) is given, the solution nearest to it in geodesic angle among those
+    within the ratio wins; otherwise the lowest error (first on ties). One solution gives
+    (0, False). ValueError for an empty list, ratio_threshold outside [0, 1] or a
+    reference_rotation that is not a rotation; TypeError for an element that is not this
+    backend's PoseSolution."""
 
 # --- Kalman filter -------------------------------------------------------------------------
 class UpdateResult:

@@ -1,7 +1,348 @@
-//! Bindings for geometry, homography and pose.
+//! Bindings for geometry, homography and pose: argument checks, row-major numpy <->
+//! column-major nalgebra copies, error mapping. The math is in `geometry`, `homography`, `pose`.
 
+use nalgebra::{Matrix3, Vector3};
+use numpy::ndarray::Array2;
+use numpy::{PyArray1, PyArray2};
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-pub(super) fn register(_m: &Bound<'_, PyModule>) -> PyResult<()> {
+use super::{f64_array, finite_scalar, guard};
+use crate::geometry::{self, CameraModel};
+use crate::homography;
+use crate::pose::{self, DEFAULT_AMBIGUITY_RATIO};
+
+/// Point arrays at least this long are processed with the GIL released.
+const DETACH_MIN_POINTS: usize = 256;
+
+pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PoseSolution>()?;
+    m.add_function(wrap_pyfunction!(wrap_angle, m)?)?;
+    m.add_function(wrap_pyfunction!(matrix_from_rodrigues, m)?)?;
+    m.add_function(wrap_pyfunction!(rodrigues_from_matrix, m)?)?;
+    m.add_function(wrap_pyfunction!(euler_zyx_from_matrix, m)?)?;
+    m.add_function(wrap_pyfunction!(matrix_from_euler_zyx, m)?)?;
+    m.add_function(wrap_pyfunction!(undistort_points, m)?)?;
+    m.add_function(wrap_pyfunction!(distort_points, m)?)?;
+    m.add_function(wrap_pyfunction!(homography_dlt, m)?)?;
+    m.add_function(wrap_pyfunction!(solve_square_pose, m)?)?;
+    m.add_function(wrap_pyfunction!(pose_from_homography, m)?)?;
+    m.add_function(wrap_pyfunction!(select_pose, m)?)?;
     Ok(())
+}
+
+// --- conversions ------------------------------------------------------------------------
+
+/// A (3, 3) float64 array (row-major) as a matrix.
+pub(crate) fn matrix3(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Matrix3<f64>> {
+    let (v, _) = f64_array(name, obj, &[Some(3), Some(3)])?;
+    Ok(Matrix3::from_row_slice(&v))
+}
+
+/// A (3,) float64 array as a vector.
+pub(crate) fn vector3(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vector3<f64>> {
+    let (v, _) = f64_array(name, obj, &[Some(3)])?;
+    Ok(Vector3::new(v[0], v[1], v[2]))
+}
+
+/// An (N, 2) float64 array as points.
+pub(crate) fn points(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f64; 2]>> {
+    let (v, _) = f64_array(name, obj, &[None, Some(2)])?;
+    Ok(v.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
+}
+
+/// A (4, 2) float64 array as a quad.
+pub(crate) fn quad(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[[f64; 2]; 4]> {
+    let (v, _) = f64_array(name, obj, &[Some(4), Some(2)])?;
+    Ok([[v[0], v[1]], [v[2], v[3]], [v[4], v[5]], [v[6], v[7]]])
+}
+
+/// The camera model from `camera_matrix` (3, 3) and `dist_coeffs` (5,) = k1, k2, p1, p2, k3.
+pub(crate) fn camera(
+    camera_matrix: &Bound<'_, PyAny>,
+    dist_coeffs: &Bound<'_, PyAny>,
+) -> PyResult<CameraModel> {
+    let k = matrix3("camera_matrix", camera_matrix)?;
+    let (d, _) = f64_array("dist_coeffs", dist_coeffs, &[Some(5)])?;
+    Ok(CameraModel::new(&k, &[d[0], d[1], d[2], d[3], d[4]])?)
+}
+
+pub(crate) fn matrix3_to_py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> Bound<'py, PyArray2<f64>> {
+    PyArray2::from_owned_array(py, Array2::from_shape_fn((3, 3), |(r, c)| m[(r, c)]))
+}
+
+fn vector3_to_py<'py>(py: Python<'py>, v: &Vector3<f64>) -> Bound<'py, PyArray1<f64>> {
+    PyArray1::from_slice(py, v.as_slice())
+}
+
+fn points_to_py<'py>(py: Python<'py>, pts: &[[f64; 2]]) -> Bound<'py, PyArray2<f64>> {
+    PyArray2::from_owned_array(
+        py,
+        Array2::from_shape_fn((pts.len(), 2), |(r, c)| pts[r][c]),
+    )
+}
+
+// --- geometry ---------------------------------------------------------------------------
+
+/// Wraps an angle to [-pi, pi).
+#[pyfunction]
+fn wrap_angle(angle_rad: f64) -> PyResult<f64> {
+    guard("wrap_angle", || {
+        Ok(geometry::wrap_angle(finite_scalar(
+            "angle_rad",
+            angle_rad,
+            false,
+        )?))
+    })
+}
+
+/// (3,) rotation vector -> (3, 3) rotation matrix.
+#[pyfunction]
+fn matrix_from_rodrigues<'py>(
+    py: Python<'py>,
+    rvec: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    guard("matrix_from_rodrigues", || {
+        let r = vector3("rvec", rvec)?;
+        Ok(matrix3_to_py(py, &geometry::matrix_from_rodrigues(&r)))
+    })
+}
+
+/// (3, 3) rotation matrix -> (3,) rotation vector (angle in [0, pi]).
+#[pyfunction]
+fn rodrigues_from_matrix<'py>(
+    py: Python<'py>,
+    rotation: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    guard("rodrigues_from_matrix", || {
+        let r = matrix3("rotation", rotation)?;
+        Ok(vector3_to_py(py, &geometry::rodrigues_from_matrix(&r)?))
+    })
+}
+
+/// (3, 3) rotation -> (yaw, pitch, roll), thesis eqs. 3.17-3.19.
+#[pyfunction]
+fn euler_zyx_from_matrix(rotation: &Bound<'_, PyAny>) -> PyResult<(f64, f64, f64)> {
+    guard("euler_zyx_from_matrix", || {
+        let r = matrix3("rotation", rotation)?;
+        let e = geometry::euler_zyx_from_matrix(&r)?;
+        Ok((e.yaw_rad, e.pitch_rad, e.roll_rad))
+    })
+}
+
+/// R = Rz(yaw) Ry(pitch) Rx(roll).
+#[pyfunction]
+fn matrix_from_euler_zyx(
+    py: Python<'_>,
+    yaw_rad: f64,
+    pitch_rad: f64,
+    roll_rad: f64,
+) -> PyResult<Bound<'_, PyArray2<f64>>> {
+    guard("matrix_from_euler_zyx", || {
+        let yaw = finite_scalar("yaw_rad", yaw_rad, false)?;
+        let pitch = finite_scalar("pitch_rad", pitch_rad, false)?;
+        let roll = finite_scalar("roll_rad", roll_rad, false)?;
+        Ok(matrix3_to_py(
+            py,
+            &geometry::matrix_from_euler_zyx(yaw, pitch, roll),
+        ))
+    })
+}
+
+/// (N, 2) distorted pixels -> (N, 2) normalised undistorted points.
+#[pyfunction]
+fn undistort_points<'py>(
+    py: Python<'py>,
+    points_px: &Bound<'py, PyAny>,
+    camera_matrix: &Bound<'py, PyAny>,
+    dist_coeffs: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    guard("undistort_points", || {
+        let pts = points("points_px", points_px)?;
+        let cam = camera(camera_matrix, dist_coeffs)?;
+        let out = if pts.len() >= DETACH_MIN_POINTS {
+            py.detach(|| geometry::undistort_points("points_px", &pts, &cam))?
+        } else {
+            geometry::undistort_points("points_px", &pts, &cam)?
+        };
+        Ok(points_to_py(py, &out))
+    })
+}
+
+/// (N, 2) normalised undistorted points -> (N, 2) distorted pixels.
+#[pyfunction]
+fn distort_points<'py>(
+    py: Python<'py>,
+    points_norm: &Bound<'py, PyAny>,
+    camera_matrix: &Bound<'py, PyAny>,
+    dist_coeffs: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    guard("distort_points", || {
+        let pts = points("points_norm", points_norm)?;
+        let cam = camera(camera_matrix, dist_coeffs)?;
+        let out = if pts.len() >= DETACH_MIN_POINTS {
+            py.detach(|| geometry::distort_points(&pts, &cam))
+        } else {
+            geometry::distort_points(&pts, &cam)
+        };
+        Ok(points_to_py(py, &out))
+    })
+}
+
+// --- homography and pose ----------------------------------------------------------------
+
+/// Normalised DLT, dst ~ H src, H[2, 2] = 1.
+#[pyfunction]
+fn homography_dlt<'py>(
+    py: Python<'py>,
+    src: &Bound<'py, PyAny>,
+    dst: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    guard("homography_dlt", || {
+        let s = points("src", src)?;
+        let d = points("dst", dst)?;
+        let h = if s.len() >= DETACH_MIN_POINTS {
+            py.detach(|| homography::homography_dlt(&s, &d))?
+        } else {
+            homography::homography_dlt(&s, &d)?
+        };
+        Ok(matrix3_to_py(py, &h))
+    })
+}
+
+/// One planar pose of the marker in the camera frame (x right, y down, z forward).
+#[pyclass(module = "cfvision._cfcore", name = "PoseSolution", frozen)]
+pub(crate) struct PoseSolution {
+    pub(crate) inner: pose::PoseSolution,
+}
+
+impl PoseSolution {
+    pub(crate) fn from_core(inner: pose::PoseSolution) -> Self {
+        Self { inner }
+    }
+}
+
+#[pymethods]
+impl PoseSolution {
+    #[new]
+    #[pyo3(signature = (rvec, tvec, rotation, reprojection_error_px))]
+    fn new(
+        rvec: &Bound<'_, PyAny>,
+        tvec: &Bound<'_, PyAny>,
+        rotation: &Bound<'_, PyAny>,
+        reprojection_error_px: f64,
+    ) -> PyResult<Self> {
+        guard("PoseSolution", || {
+            let rvec = vector3("rvec", rvec)?;
+            let tvec = vector3("tvec", tvec)?;
+            let rotation = matrix3("rotation", rotation)?;
+            geometry::check_rotation("rotation", &rotation)?;
+            if reprojection_error_px.is_nan() || reprojection_error_px < 0.0 {
+                return Err(PyValueError::new_err(format!(
+                    "reprojection_error_px: must be >= 0 (or inf), got {reprojection_error_px}"
+                )));
+            }
+            Ok(Self::from_core(pose::PoseSolution {
+                rotation,
+                tvec,
+                rvec,
+                reprojection_error_px,
+            }))
+        })
+    }
+    #[getter]
+    fn rvec<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vector3_to_py(py, &self.inner.rvec)
+    }
+    #[getter]
+    fn tvec<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vector3_to_py(py, &self.inner.tvec)
+    }
+    #[getter]
+    fn rotation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        matrix3_to_py(py, &self.inner.rotation)
+    }
+    #[getter]
+    fn reprojection_error_px(&self) -> f64 {
+        self.inner.reprojection_error_px
+    }
+    fn __repr__(&self) -> String {
+        let (r, t) = (&self.inner.rvec, &self.inner.tvec);
+        format!(
+            "PoseSolution(rvec=[{}, {}, {}], tvec=[{}, {}, {}], reprojection_error_px={})",
+            r[0], r[1], r[2], t[0], t[1], t[2], self.inner.reprojection_error_px
+        )
+    }
+}
+
+/// IPPE for a square marker: both solutions, best first.
+#[pyfunction]
+fn solve_square_pose(
+    corners_px: &Bound<'_, PyAny>,
+    camera_matrix: &Bound<'_, PyAny>,
+    dist_coeffs: &Bound<'_, PyAny>,
+    marker_length_m: f64,
+) -> PyResult<Vec<PoseSolution>> {
+    guard("solve_square_pose", || {
+        let corners = quad("corners_px", corners_px)?;
+        let cam = camera(camera_matrix, dist_coeffs)?;
+        let length = finite_scalar("marker_length_m", marker_length_m, true)?;
+        let sols = pose::solve_square_pose(&corners, &cam, length)?;
+        Ok(sols.into_iter().map(PoseSolution::from_core).collect())
+    })
+}
+
+/// H = K^-1 H~ = [r1 r2 t], orthonormalised.
+#[pyfunction]
+fn pose_from_homography(
+    corners_px: &Bound<'_, PyAny>,
+    camera_matrix: &Bound<'_, PyAny>,
+    dist_coeffs: &Bound<'_, PyAny>,
+    marker_length_m: f64,
+) -> PyResult<PoseSolution> {
+    guard("pose_from_homography", || {
+        let corners = quad("corners_px", corners_px)?;
+        let cam = camera(camera_matrix, dist_coeffs)?;
+        let length = finite_scalar("marker_length_m", marker_length_m, true)?;
+        Ok(PoseSolution::from_core(pose::pose_from_homography(
+            &corners, &cam, length,
+        )?))
+    })
+}
+
+/// Resolves the planar ambiguity: (index of the chosen solution, ambiguous).
+#[pyfunction]
+#[pyo3(signature = (solutions, reference_rotation=None, ratio_threshold=DEFAULT_AMBIGUITY_RATIO))]
+fn select_pose(
+    solutions: &Bound<'_, PyAny>,
+    reference_rotation: Option<&Bound<'_, PyAny>>,
+    ratio_threshold: f64,
+) -> PyResult<(usize, bool)> {
+    guard("select_pose", || {
+        let iter = solutions
+            .try_iter()
+            .map_err(|_| PyTypeError::new_err("solutions: expected a list of PoseSolution"))?;
+        let mut sols = Vec::new();
+        for (i, item) in iter.enumerate() {
+            let item = item?;
+            let sol = item.cast::<PoseSolution>().map_err(|_| {
+                let got = item
+                    .get_type()
+                    .name()
+                    .map(|n| n.to_string())
+                    .unwrap_or_else(|_| "an unknown object".into());
+                PyTypeError::new_err(format!(
+                    "solutions: element {i} is not a cfvision._cfcore.PoseSolution, got {got}"
+                ))
+            })?;
+            sols.push(sol.get().inner);
+        }
+        let reference = reference_rotation
+            .filter(|r| !r.is_none())
+            .map(|r| matrix3("reference_rotation", r))
+            .transpose()?;
+        let threshold = finite_scalar("ratio_threshold", ratio_threshold, false)?;
+        let choice = pose::select_pose(&sols, reference.as_ref(), threshold)?;
+        Ok((choice.index, choice.ambiguous))
+    })
 }
