@@ -198,6 +198,11 @@ class Mission:
             # A second abort while landing (Ctrl-C twice): motors off.
             self._stop_requested = reason
 
+    def give_up(self, reason: str, t_s: float) -> None:
+        """The loop cannot go on (the caller has stopped the motors): end now."""
+        if not self.finished:
+            self._finish(Outcome.ABORTED, reason, t_s)
+
     def mark_crashed(self, reason: str) -> None:
         """The simulator's ground truth (or an external judge) says the flight crashed."""
         self.outcome = Outcome.CRASHED

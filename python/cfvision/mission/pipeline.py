@@ -1,0 +1,68 @@
+"""What the runner needs from vision and the per-frame core, as two small Protocols.
+
+`Detector.locate(gray)` finds the target marker's corners; `Core.process(...)` turns corners
+(or none) into the filtered relative pose at the send time and the velocity command. The
+runner depends only on these; `cfvision.mission.build` adapts the real detector and
+FrameCore (Rust or Python backend) to them, and tests substitute fakes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from cfvision.mission.states import Estimate
+
+F64 = npt.NDArray[np.float64]
+U8 = npt.NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class Sighting:
+    """The target marker in one frame: (4, 2) corners in distorted pixels, OpenCV's order."""
+
+    corners_px: F64
+    quality: float = math.nan
+
+
+class Detector(Protocol):
+    def locate(self, gray: U8) -> Sighting | None: ...
+
+
+@dataclass(frozen=True)
+class Measured:
+    """The relative pose measured from one frame (docs/frames.md), before filtering."""
+
+    yaw_rel_rad: float
+    lateral_m: float
+    forward_m: float
+    up_m: float
+
+
+@dataclass(frozen=True)
+class CoreResult:
+    measured: Measured | None
+    estimate: Estimate | None  # None while the filter has never been initialised
+    up_mps: float = 0.0
+    nis: float = math.nan
+    accepted: bool = False
+    lost: bool = True
+    # (p, i, d) of the yaw, lateral and forward loops
+    pid: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+
+
+class Core(Protocol):
+    def process(
+        self,
+        corners_px: F64 | None,
+        t_capture_s: float,
+        t_now_s: float,
+        enable_forward: bool,
+    ) -> CoreResult:
+        """One frame: `corners_px` None when the marker was not seen. The estimate is
+        predicted to `t_now_s` (the moment the setpoint goes out)."""
+        ...
