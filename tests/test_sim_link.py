@@ -1,0 +1,164 @@
+"""The simulated Crazyflie as unmodified cflib sees it over `udp://`: connecting, TOCs and their
+cache, parameters, log streaming, scan probe, and a closed link."""
+
+from __future__ import annotations
+
+import itertools
+import socket
+import struct
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import cflib.crtp
+import pytest
+from cflib.crazyflie import Crazyflie
+from cflib.crazyflie.log import LogConfig
+from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+
+from cfvision.sim.crtp import Port
+from cfvision.sim.faults import Fault
+from cfvision.sim.simulator import Simulator
+from cfvision.sim.toc import TOC_CMD_ITEM_V2
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _drivers() -> None:
+    cflib.crtp.init_drivers()
+
+
+@pytest.fixture
+def sim() -> Iterator[Simulator]:
+    simulator = Simulator(seed=3)
+    simulator.start(port=0)
+    yield simulator
+    simulator.stop()
+
+
+def _wait_for(predicate: object, timeout_s: float = 3.0) -> bool:
+    assert callable(predicate)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return bool(predicate())
+
+
+def test_connect_disconnect_cycles(sim: Simulator) -> None:
+    for _ in range(3):
+        with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
+            scf.wait_for_params()
+            assert scf.cf.param.get_value("deck.bcFlow2") == "1"
+            assert scf.cf.param.get_value("stabilizer.estimator") == "2"
+            assert scf.cf.platform.get_protocol_version() == 12
+    # Three connections, three different client ports: the server followed each one.
+    assert sim.server.packets_in > 0
+
+
+def test_toc_cache_skips_item_requests(sim: Simulator, tmp_path: Path) -> None:
+    cache = str(tmp_path / "toc")
+    with SyncCrazyflie(sim.uri, cf=Crazyflie(rw_cache=cache)) as scf:
+        scf.wait_for_params()
+    first = sum(n for (port, cmd), n in sim.protocol.toc_requests.items() if cmd == TOC_CMD_ITEM_V2)
+    assert first == len(sim.protocol.log_toc) + len(sim.world.params.toc)
+    assert len(list((tmp_path / "toc").glob("*.json"))) == 2  # log and param TOCs, distinct CRCs
+
+    sim.protocol.toc_requests.clear()
+    with SyncCrazyflie(sim.uri, cf=Crazyflie(rw_cache=cache)) as scf:
+        scf.wait_for_params()
+        # The cached TOC is complete: every name resolves.
+        assert scf.cf.param.get_value("kalman.resetEstimation") == "0"
+        assert scf.cf.log.toc.get_element_by_complete_name("pm.vbat") is not None
+    second = sum(n for (_, cmd), n in sim.protocol.toc_requests.items() if cmd == TOC_CMD_ITEM_V2)
+    assert second == 0
+    assert sim.protocol.toc_requests[(Port.LOG, 3)] == 1  # the CRC was still asked for
+
+
+def test_param_set_is_acknowledged(sim: Simulator) -> None:
+    updates: list[tuple[str, str]] = []
+    with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
+        scf.wait_for_params()
+        scf.cf.param.add_update_callback(
+            group="pm", name="lowVoltage", cb=lambda n, v: updates.append((n, v))
+        )
+        scf.cf.param.set_value("pm.lowVoltage", 3.3)
+        assert _wait_for(lambda: updates)
+        assert sim.world.params.get("pm.lowVoltage") == pytest.approx(3.3, abs=1e-6)
+        assert float(scf.cf.param.get_value("pm.lowVoltage")) == pytest.approx(3.3, abs=1e-6)
+        with pytest.raises(AttributeError):
+            scf.cf.param.set_value("deck.bcFlow2", 0)  # read-only in the TOC
+
+
+@pytest.mark.parametrize("period_ms", [10, 50])
+def test_log_streams_at_the_asked_period(sim: Simulator, period_ms: int) -> None:
+    stamps: list[int] = []
+    rows: list[dict[str, float]] = []
+    with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
+        config = LogConfig("t", period_in_ms=period_ms)
+        config.add_variable("pm.vbat")  # stored type (float)
+        config.add_variable("supervisor.info", "uint16_t")
+        config.add_variable("stabilizer.roll", "FP16")
+        config.add_variable("range.zrange", "int32_t")
+        config.add_variable("pm.state", "int8_t")
+
+        def on_data(ts: int, data: dict[str, float], _config: LogConfig) -> None:
+            stamps.append(ts)
+            rows.append(data)
+
+        config.data_received_cb.add_callback(on_data)
+        scf.cf.log.add_config(config)
+        config.start()
+        assert _wait_for(lambda: len(stamps) >= 9, timeout_s=5.0)
+        config.stop()
+        config.delete()
+    gaps = [b - a for a, b in itertools.pairwise(stamps)]
+    assert all(g == period_ms for g in gaps[:8]), gaps
+    assert set(rows[0]) == {
+        "pm.vbat",
+        "supervisor.info",
+        "stabilizer.roll",
+        "range.zrange",
+        "pm.state",
+    }
+
+
+def test_log_block_limits(sim: Simulator) -> None:
+    with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
+        config = LogConfig("too-big", period_in_ms=10)
+        for name in ("x", "y", "z", "vx", "vy", "vz", "ax"):
+            config.add_variable(f"stateEstimate.{name}")
+        with pytest.raises(AttributeError):
+            scf.cf.log.add_config(config)  # 28 bytes > 26: cflib refuses before sending
+        with pytest.raises(KeyError):
+            bad = LogConfig("unknown", period_in_ms=10)
+            bad.add_variable("nope.nothing")
+            scf.cf.log.add_config(bad)
+
+
+def test_scan_probe_is_answered(sim: Simulator) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(1.0)
+        s.connect(("127.0.0.1", sim.port))
+        s.send(b"\xff")
+        assert len(s.recv(64)) >= 1
+
+
+def test_link_echo(sim: Simulator) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(1.0)
+        s.connect(("127.0.0.1", sim.port))
+        ping = bytes((0xF0 | 0x0C,)) + struct.pack("<Bd", 0, 12.5)
+        s.send(ping)
+        assert s.recv(64) == ping
+
+
+def test_closed_link_raises_connection_lost(sim: Simulator) -> None:
+    lost = threading.Event()
+    with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
+        scf.cf.connection_lost.add_callback(lambda uri, msg: lost.set())
+        sim.world.faults.add(Fault("link_drop", at_s=sim.clock.now_s() + 0.1))
+        assert lost.wait(timeout=3.0)
