@@ -1,0 +1,130 @@
+"""Trial generation: the randomised start and world of each simulated landing.
+
+Every trial draws from its own seeded stream (`SeedSequence([seed, index])`), so trial 7 of
+`--seed 1` is the same flight whether 10 or 100 trials are run, and in any worker process.
+
+The start is given in the world frame W of docs/frames.md (marker frame: x out of the marker
+face, y to the viewer's right, z up). The vehicle stands `distance_m` from the point below the
+marker centre, at the bearing `angle_deg` off the marker's axis, shifted `lateral_offset_m`
+across the line of sight, and faces the marker centre except for `yaw_offset_deg`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+# The thesis set-up (5.6): 1.5 m from the marker at 30 deg, facing the marker.
+THESIS_DISTANCE_M = 1.5
+THESIS_ANGLE_DEG = 30.0
+
+
+@dataclass(frozen=True)
+class TrialRanges:
+    """Uniform ranges of the randomised quantities (issue 5, item 2)."""
+
+    distance_m: tuple[float, float] = (1.0, 2.0)
+    angle_deg: tuple[float, float] = (-40.0, 40.0)
+    lateral_offset_m: tuple[float, float] = (-0.1, 0.1)
+    # Heading error at the start; the camera (about 64 deg across) still sees the marker.
+    yaw_offset_deg: tuple[float, float] = (-10.0, 10.0)
+    # Lighting: exposure gain and contrast of the camera image.
+    exposure: tuple[float, float] = (0.7, 1.3)
+    contrast: tuple[float, float] = (0.75, 1.0)
+    # Sensor noise: standard deviation of the pixel noise, grey levels.
+    noise_sigma: tuple[float, float] = (1.0, 5.0)
+    # Flow-deck drift: a constant velocity bias of the on-board estimate, m/s per axis.
+    drift_mps: tuple[float, float] = (-0.01, 0.01)
+
+    def __post_init__(self) -> None:
+        for name, (lo, hi) in asdict(self).items():
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(f"ranges.{name}: need finite lo <= hi, got ({lo}, {hi})")
+        lo, hi = self.distance_m
+        if lo <= 0.0:
+            raise ValueError(f"ranges.distance_m: must be positive, got ({lo}, {hi})")
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial: where it starts and what the world is like."""
+
+    index: int
+    seed: int  # seeds the simulator (noise, faults' randomness) of this trial
+    distance_m: float
+    angle_deg: float
+    lateral_offset_m: float
+    yaw_offset_deg: float
+    exposure: float
+    contrast: float
+    noise_sigma: float
+    drift_x_mps: float
+    drift_y_mps: float
+
+    def start_pose_W(self) -> tuple[float, float, float]:
+        """(x_m, y_m, yaw_rad) of the vehicle on the floor, world frame."""
+        a = math.radians(self.angle_deg)
+        # On the bearing ray, then across the line of sight.
+        x = self.distance_m * math.cos(a) - self.lateral_offset_m * math.sin(a)
+        y = self.distance_m * math.sin(a) + self.lateral_offset_m * math.cos(a)
+        # Facing the marker centre: body x along -(x, y).
+        yaw = math.atan2(-y, -x) + math.radians(self.yaw_offset_deg)
+        return x, y, math.atan2(math.sin(yaw), math.cos(yaw))
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
+    lo, hi = lo_hi
+    return float(lo if lo == hi else rng.uniform(lo, hi))
+
+
+def make_trial(index: int, seed: int, ranges: TrialRanges | None = None) -> TrialSpec:
+    if not (isinstance(index, int) and index >= 0):
+        raise ValueError(f"index: must be a non-negative integer, got {index!r}")
+    if not (isinstance(seed, int) and seed >= 0):
+        raise ValueError(f"seed: must be a non-negative integer, got {seed!r}")
+    r = ranges if ranges is not None else TrialRanges()
+    rng = np.random.default_rng(np.random.SeedSequence([seed, index]))
+    return TrialSpec(
+        index=index,
+        seed=int(rng.integers(0, 2**31 - 1)),
+        distance_m=_uniform(rng, r.distance_m),
+        angle_deg=_uniform(rng, r.angle_deg),
+        lateral_offset_m=_uniform(rng, r.lateral_offset_m),
+        yaw_offset_deg=_uniform(rng, r.yaw_offset_deg),
+        exposure=_uniform(rng, r.exposure),
+        contrast=_uniform(rng, r.contrast),
+        noise_sigma=_uniform(rng, r.noise_sigma),
+        drift_x_mps=_uniform(rng, r.drift_mps),
+        drift_y_mps=_uniform(rng, r.drift_mps),
+    )
+
+
+def generate_trials(n: int, seed: int, ranges: TrialRanges | None = None) -> list[TrialSpec]:
+    """`n` trials of the experiment with base seed `seed`."""
+    if not (isinstance(n, int) and n >= 1):
+        raise ValueError(f"trials: must be a positive integer, got {n!r}")
+    return [make_trial(i, seed, ranges) for i in range(n)]
+
+
+def thesis_trial(index: int = 0, seed: int = 0) -> TrialSpec:
+    """The thesis's own start (1.5 m, 30 deg, facing the marker) in a nominal world."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, index]))
+    return TrialSpec(
+        index=index,
+        seed=int(rng.integers(0, 2**31 - 1)),
+        distance_m=THESIS_DISTANCE_M,
+        angle_deg=THESIS_ANGLE_DEG,
+        lateral_offset_m=0.0,
+        yaw_offset_deg=0.0,
+        exposure=1.0,
+        contrast=1.0,
+        noise_sigma=2.0,
+        drift_x_mps=0.0,
+        drift_y_mps=0.0,
+    )
