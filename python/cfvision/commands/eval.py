@@ -1,18 +1,175 @@
-"""`cfvision eval` (not available yet)."""
+"""`cfvision eval`: Monte-Carlo landings in the lockstep simulator, and the loop-rate study.
+
+    cfvision eval --trials 100 --seed 1                 # table, landing diagram, JSON files
+    cfvision eval --trials 20 --seed 1 --json           # the statistics as one JSON object
+    cfvision eval --trials 20 --sweep-rate 5,10,20,30,60 --out sweep/
+
+Files in --out (default: a new folder under ./evals): summary.json, trials.json, table.txt,
+landing.png; with --sweep-rate: sweep.json and sweep.png (plus one landing diagram per rate).
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import sys
+from datetime import datetime
+from pathlib import Path
+from typing import Any
 
-HELP = "eval (not available yet)"
+HELP = "fly many randomised simulated landings (lockstep) and report their accuracy"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    del parser
+    parser.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed of the trials")
+    parser.add_argument("--scenario", metavar="FILE", default=None, help="scenario TOML")
+    parser.add_argument("--config", metavar="FILE", default=None, help="mission config TOML")
+    parser.add_argument("--backend", choices=("rust", "python"), default="rust")
+    parser.add_argument(
+        "--rate-limit", type=float, default=None, metavar="HZ",
+        help="process at most HZ frames per second (the thesis loop: ~10)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--sweep-rate", default=None, metavar="HZ,HZ,...",
+        help="run the same trials at each loop rate and plot error and time-to-land",
+    )  # fmt: skip
+    parser.add_argument(
+        "--start", choices=("random", "scenario"), default="random",
+        help="random: distance 1-2 m, angle +-40 deg, lateral offset, yaw (default); "
+        "scenario: the scenario's own start pose (lighting, noise, drift still vary)",
+    )  # fmt: skip
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--out", metavar="DIR", default=None, help="folder for the results")
+    parser.add_argument(
+        "--logs", action="store_true", help="also keep every trial's flight log in DIR/logs"
+    )
+    parser.add_argument(
+        "--fixed-processing-ms", type=float, default=None, metavar="MS",
+        help="charge this processing time per tick instead of the measured one "
+        "(bit-for-bit repeatable runs)",
+    )  # fmt: skip
+
+
+def _out_dir(arg: str | None) -> Path:
+    if arg is not None:
+        path = Path(arg)
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    path, n = Path("evals") / stamp, 1
+    while path.exists():
+        path = Path("evals") / f"{stamp}-{n}"
+        n += 1
+    path.mkdir(parents=True)
+    return path
+
+
+def _dump(path: Path, obj: Any) -> None:
+    path.write_text(json.dumps(obj, indent=2) + "\n", encoding="utf-8")
 
 
 def run(args: argparse.Namespace) -> int:
-    del args
-    print("cfvision eval: not available yet", file=sys.stderr)
-    return 2
+    from cfvision.evaluation.progress import ProgressBar
+    from cfvision.evaluation.report import (
+        THESIS_LOOP_RATE_HZ,
+        THESIS_MEAN_X_Y_YAW,
+        THESIS_STD_X_Y_YAW,
+        landing_diagram,
+        sweep_plot,
+    )
+    from cfvision.evaluation.runner import EvalOptions, parse_rates, run_sweep, run_trials
+    from cfvision.evaluation.stats import check_goal, format_table, summarise
+    from cfvision.evaluation.trials import generate_trials
+
+    prog = "cfvision eval"
+    try:
+        if args.trials < 1:
+            raise ValueError(f"--trials: must be >= 1, got {args.trials}")
+        if args.seed < 0:
+            raise ValueError(f"--seed: must be >= 0, got {args.seed}")
+        if args.workers is not None and args.workers < 1:
+            raise ValueError(f"--workers: must be >= 1, got {args.workers}")
+        fixed = args.fixed_processing_ms
+        if fixed is not None and not (math.isfinite(fixed) and 0.0 <= fixed <= 1000.0):
+            raise ValueError(f"--fixed-processing-ms: must be in [0, 1000], got {fixed}")
+        rates = parse_rates(args.sweep_rate) if args.sweep_rate else None
+        for path, name in ((args.scenario, "--scenario"), (args.config, "--config")):
+            if path is not None and not Path(path).is_file():
+                raise ValueError(f"{name}: no such file {path}")
+        out = _out_dir(args.out)
+        options = EvalOptions(
+            scenario=args.scenario,
+            config=args.config,
+            backend=args.backend,
+            rate_limit_hz=args.rate_limit,
+            start=args.start,
+            charge_processing=fixed is None,
+            fixed_processing_s=0.0 if fixed is None else fixed / 1000.0,
+            log_root=str(out / "logs") if args.logs else None,
+        )
+    except ValueError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 2
+
+    specs = generate_trials(args.trials, args.seed)
+    thesis = {"mean_x_y_yaw": THESIS_MEAN_X_Y_YAW, "std_x_y_yaw": THESIS_STD_X_Y_YAW}
+    meta = {"seed": args.seed, "backend": args.backend, "scenario": args.scenario,
+            "start": args.start, "rate_limit_hz": args.rate_limit}  # fmt: skip
+
+    if rates is not None:
+        bar = ProgressBar(len(specs) * len(rates), label="sweep")
+        sweep = run_sweep(specs, options, rates, args.workers, lambda r: bar.update(r.landed))
+        entries = [{"rate_hz": e["rate_hz"], "summary": e["summary"]} for e in sweep]
+        doc = {"thesis_rate_hz": THESIS_LOOP_RATE_HZ, **meta, "sweep": entries}
+        _dump(out / "sweep.json", doc)
+        _dump(
+            out / "sweep_trials.json",
+            [{"rate_hz": e["rate_hz"], "trials": [r.as_dict() for r in e["results"]]}
+             for e in sweep],
+        )  # fmt: skip
+        sweep_plot(entries, out / "sweep.png")
+        for e in sweep:
+            landing_diagram(e["results"], out / f"landing_{e['rate_hz']:g}hz.png",
+                            title=f"landing points at {e['rate_hz']:g} Hz")  # fmt: skip
+        if args.json:
+            print(json.dumps(doc, indent=2))
+        else:
+            print(f"{'rate [Hz]':>9} {'landed':>7} {'<5cm':>5} {'mean [cm]':>9} {'p95 [cm]':>8} "
+                  f"{'std x':>6} {'std y':>6} {'t50 [s]':>7}")  # fmt: skip
+            for e in entries:
+                s = e["summary"]
+
+                def cm(v: float | None) -> str:
+                    return "-" if v is None else f"{100 * v:.2f}"
+
+                t50 = s["time_to_land_s"]["p50"]
+                print(
+                    f"{e['rate_hz']:>9g} {s['landed']:>3}/{s['trials']:<3} {s['within_5cm']:>5} "
+                    f"{cm(s['error_m']['mean']):>9} {cm(s['error_m']['p95']):>8} "
+                    f"{cm(s['x_m']['std']):>6} {cm(s['y_m']['std']):>6} "
+                    f"{'-' if t50 is None else f'{t50:.1f}':>7}"
+                )
+            print(f"plot: {out / 'sweep.png'}   data: {out / 'sweep.json'}")
+        return 0
+
+    bar = ProgressBar(len(specs))
+    results = run_trials(specs, options, args.workers, lambda r: bar.update(r.landed))
+    summary = summarise(results)
+    _dump(out / "summary.json", {**summary, "meta": meta})
+    _dump(out / "trials.json", [r.as_dict() for r in results])
+    table = format_table(results, summary, thesis=thesis)
+    (out / "table.txt").write_text(table + "\n", encoding="utf-8")
+    landing_diagram(results, out / "landing.png")
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_table(results, summary, max_rows=20, thesis=thesis))
+        misses = check_goal(summary)
+        print("goal (all land, >= 99 % within 5 cm, std <= 1.5 cm per axis): "
+              + ("met" if not misses else "missed: " + "; ".join(misses)))  # fmt: skip
+        print(f"diagram: {out / 'landing.png'}   table: {out / 'table.txt'}   "
+              f"data: {out / 'summary.json'}, {out / 'trials.json'}")  # fmt: skip
+    return 0

@@ -1,0 +1,159 @@
+"""Running trials: one lockstep flight each, spread over a process pool (both cores).
+
+Each worker process flies whole trials; a trial depends only on its `TrialSpec` and the
+options, so the results do not depend on the number of workers or the order they finish in
+(up to the processing time charged to simulated time, which is measured, not scripted).
+OpenCV is held to one thread per worker: the workers already use every core, and a detector
+spreading over cores would only make the charged processing times noisier.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import traceback
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from cfvision.evaluation.stats import TrialResult, summarise
+from cfvision.evaluation.trials import TrialSpec
+
+START_MODES = ("random", "scenario")
+
+
+@dataclass(frozen=True)
+class EvalOptions:
+    """How every trial of one evaluation is flown."""
+
+    scenario: str | None = None  # scenario TOML; None: the simulator's default (the thesis's)
+    config: str | None = None  # mission TOML; None: the documented defaults
+    backend: str = "rust"
+    rate_limit_hz: float | None = None  # at most this many processed frames per second
+    start: str = "random"  # "random": the spec's start; "scenario": the scenario's own start
+    charge_processing: bool = True  # real per-tick processing time advances simulated time
+    fixed_processing_s: float = 0.0  # charged per tick instead, when charge_processing is off
+    log_root: str | None = None  # write each trial's flight log under this folder
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("rust", "python"):
+            raise ValueError(f"backend: expected 'rust' or 'python', got {self.backend!r}")
+        if self.start not in START_MODES:
+            raise ValueError(f"start: expected one of {START_MODES}, got {self.start!r}")
+        fixed = self.fixed_processing_s
+        if not (math.isfinite(fixed) and 0.0 <= fixed <= 1.0):
+            raise ValueError(f"fixed_processing_s: must be in [0, 1] s, got {fixed}")
+        hz = self.rate_limit_hz
+        if hz is not None and not (math.isfinite(hz) and 0.5 <= hz <= 1000.0):
+            raise ValueError(f"rate_limit_hz: must be in [0.5, 1000] Hz, got {hz}")
+
+
+def run_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
+    """Flies one trial in lockstep; a failure of the harness itself is reported as an
+    aborted trial with the exception as its reason (the evaluation goes on)."""
+    from cfvision.sim.lockstep import fly_trial
+
+    try:
+        return fly_trial(spec, options)
+    except Exception as exc:
+        detail = traceback.format_exception_only(type(exc), exc)[-1].strip()
+        return TrialResult(
+            index=spec.index,
+            seed=spec.seed,
+            outcome="aborted",
+            reason=f"harness error: {detail}",
+            spec=spec.as_dict(),
+        )
+
+
+def _worker_init() -> None:
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def default_workers() -> int:
+    """Both cores when there are two (or more): the machine this runs on has two."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        n = os.cpu_count() or 1
+    return max(1, n)
+
+
+def run_trials(
+    specs: Sequence[TrialSpec],
+    options: EvalOptions,
+    workers: int | None = None,
+    on_result: Callable[[TrialResult], None] | None = None,
+) -> list[TrialResult]:
+    """All trials, sorted by index. `workers` 1 runs them in this process."""
+    n_workers = default_workers() if workers is None else workers
+    if n_workers < 1:
+        raise ValueError(f"workers: must be >= 1, got {n_workers}")
+    results: list[TrialResult] = []
+    if n_workers == 1 or len(specs) <= 1:
+        _worker_init()
+        for spec in specs:
+            r = run_trial(spec, options)
+            results.append(r)
+            if on_result is not None:
+                on_result(r)
+        return sorted(results, key=lambda r: r.index)
+    # spawn, not fork: the parent may hold threads (log writers, OpenCV's pool).
+    ctx = get_context("spawn")
+    with ProcessPoolExecutor(
+        max_workers=min(n_workers, len(specs)), mp_context=ctx, initializer=_worker_init
+    ) as pool:
+        pending: set[Future[TrialResult]] = {pool.submit(run_trial, s, options) for s in specs}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                r = fut.result()
+                results.append(r)
+                if on_result is not None:
+                    on_result(r)
+    return sorted(results, key=lambda r: r.index)
+
+
+def run_sweep(
+    specs: Sequence[TrialSpec],
+    options: EvalOptions,
+    rates_hz: Sequence[float],
+    workers: int | None = None,
+    on_result: Callable[[TrialResult], None] | None = None,
+) -> list[dict[str, Any]]:
+    """The same trials at each loop rate: [{"rate_hz", "summary", "results"}] by rate."""
+    out: list[dict[str, Any]] = []
+    for rate in rates_hz:
+        opts = dataclasses.replace(options, rate_limit_hz=float(rate))
+        if options.log_root is not None:
+            opts = dataclasses.replace(opts, log_root=str(Path(options.log_root) / f"{rate:g}hz"))
+        results = run_trials(specs, opts, workers, on_result)
+        out.append({"rate_hz": float(rate), "summary": summarise(results), "results": results})
+    return out
+
+
+def parse_rates(text: str) -> list[float]:
+    """ "5,10,20" -> [5.0, 10.0, 20.0]; every rate in [0.5, 1000] Hz, no duplicates."""
+    rates: list[float] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            hz = float(part)
+        except ValueError:
+            raise ValueError(f"sweep-rate: {part!r} is not a number") from None
+        if not (math.isfinite(hz) and 0.5 <= hz <= 1000.0):
+            raise ValueError(f"sweep-rate: {hz:g} Hz is out of range [0.5, 1000]")
+        if hz in rates:
+            raise ValueError(f"sweep-rate: {hz:g} Hz given twice")
+        rates.append(hz)
+    if not rates:
+        raise ValueError(f"sweep-rate: no rates in {text!r}")
+    return rates
