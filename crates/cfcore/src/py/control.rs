@@ -8,10 +8,12 @@ use pyo3::prelude::*;
 
 use super::{f64_array, guard};
 use crate::kalman::{self, KalmanConfig};
+use crate::pid::{self, AntiWindup, PidConfig};
 
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<UpdateResult>()?;
     m.add_class::<PoseKalman>()?;
+    m.add_class::<Pid>()?;
     Ok(())
 }
 
@@ -225,5 +227,92 @@ impl PoseKalman {
     #[getter]
     fn gates(&self) -> Vec<f64> {
         self.inner.gates().to_vec()
+    }
+}
+
+// --- PID ---------------------------------------------------------------------------------
+
+#[pyclass(module = "cfvision._cfcore")]
+pub(crate) struct Pid {
+    inner: pid::Pid,
+}
+
+#[pymethods]
+impl Pid {
+    #[new]
+    #[pyo3(signature = (
+        kp, ki = 0.0, kd = 0.0, beta = 1.0, derivative_tau_s = 0.0,
+        output_min = f64::NEG_INFINITY, output_max = f64::INFINITY, rate_limit = f64::INFINITY,
+        anti_windup = "clamp", tracking_time_s = 0.0
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        kp: f64,
+        ki: f64,
+        kd: f64,
+        beta: f64,
+        derivative_tau_s: f64,
+        output_min: f64,
+        output_max: f64,
+        rate_limit: f64,
+        anti_windup: &str,
+        tracking_time_s: f64,
+    ) -> PyResult<Self> {
+        guard("Pid", || {
+            let config = PidConfig {
+                kp,
+                ki,
+                kd,
+                beta,
+                derivative_tau_s,
+                output_min,
+                output_max,
+                rate_limit,
+                anti_windup: AntiWindup::parse(anti_windup)?,
+                tracking_time_s,
+            };
+            Ok(Self {
+                inner: pid::Pid::new(config)?,
+            })
+        })
+    }
+
+    #[pyo3(signature = (setpoint, measurement, t_s, feedforward = 0.0))]
+    fn step(
+        &mut self,
+        setpoint: f64,
+        measurement: f64,
+        t_s: f64,
+        feedforward: f64,
+    ) -> PyResult<f64> {
+        guard("Pid.step", || {
+            Ok(self.inner.step(setpoint, measurement, t_s, feedforward)?)
+        })
+    }
+
+    fn hold(&mut self, measurement: f64, t_s: f64) -> PyResult<()> {
+        guard("Pid.hold", || Ok(self.inner.hold(measurement, t_s)?))
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    #[getter]
+    fn components(&self) -> (f64, f64, f64, f64) {
+        let c = self.inner.components();
+        (c.p, c.i, c.d, c.ff)
+    }
+    #[getter]
+    fn last_output(&self) -> f64 {
+        self.inner.last_output()
+    }
+    #[getter]
+    fn integral(&self) -> f64 {
+        self.inner.integral()
+    }
+    #[getter]
+    fn tracking_time_s(&self) -> f64 {
+        self.inner.tracking_time_s()
     }
 }
