@@ -200,6 +200,12 @@ class PoseKalman:
 
 # --- PID -----------------------------------------------------------------------------------
 class Pid:
+    """PID for the outer loops (thesis 4.8, 5.3). One step at time t, e = r - y,
+    dt = t - t_prev:  P = kp (beta r - y);  I = I_prev + ki e dt;
+    D = D_prev + dt / (tau + dt) (-kd (y - y_prev) / dt - D_prev);  v = P + I + D + ff;
+    u = output limits of (rate limit of (output limits of v)). The integral is kept in output
+    units. Gains must be >= 0 (for a reverse-acting plant negate setpoint and measurement)."""
+
     def __init__(
         self,
         kp: float,
@@ -213,21 +219,36 @@ class Pid:
         anti_windup: str = "clamp",
         tracking_time_s: float = 0.0,
     ) -> None:
-        """beta: setpoint weight on P (0 = proportional on measurement); derivative on
-        measurement through a first-order low-pass of time constant derivative_tau_s;
-        anti_windup 'clamp' (conditional integration) or 'back_calculation' (tracking time
-        tracking_time_s, default sqrt(Ti*Td) or Ti); rate_limit in output units per second."""
+        """beta in [0, 1]: setpoint weight on P (0 = proportional on measurement: with ki = 0
+        the loop then cannot hold a non-zero setpoint); derivative on measurement through a
+        first-order low-pass of time constant derivative_tau_s (0 = none); anti_windup 'clamp'
+        (conditional integration: a step's integration is dropped when the output saturates
+        and the error pushes further) or 'back_calculation' (I += (u - v) min(dt / Tt, 1);
+        Tt = tracking_time_s, or sqrt(Ti Td), or Ti = kp / ki without D); rate_limit in output
+        units per second. ValueError naming the argument for a negative gain, beta outside
+        [0, 1], NaN, output_min >= output_max, rate_limit <= 0 or an unknown anti_windup."""
     def step(
         self, setpoint: float, measurement: float, t_s: float, feedforward: float = 0.0
     ) -> float:
-        """One update at time t_s (dt from the previous call; the first call has no I/D
-        history). Raises ValueError if t_s does not increase."""
+        """One update at time t_s (dt from the previous call; the first call after
+        construction or reset has no I/D history and no rate limit). feedforward is added to
+        the output (thesis eq. 5.2). Raises ValueError if t_s does not increase or a value is
+        not finite; the controller is then unchanged."""
+    def hold(self, measurement: float, t_s: float) -> None:
+        """A step with the loop switched off: output 0, integrator frozen; time, measurement
+        and derivative filter keep tracking, so the next step is rate-limited from 0."""
     def reset(self) -> None: ...
     @property
     def components(self) -> tuple[float, float, float, float]:
-        """(p, i, d, feedforward) contributions of the last output."""
+        """(p, i, d, feedforward) contributions of the last output, before saturation."""
     @property
     def last_output(self) -> float: ...
+    @property
+    def integral(self) -> float:
+        """The integrator as it enters the next step (output units)."""
+    @property
+    def tracking_time_s(self) -> float:
+        """Back-calculation tracking time in use (inf without an integrator)."""
 
 # --- quad refinement ----------------------------------------------------------------------
 class RefineResult:
