@@ -38,6 +38,10 @@ const MIN_LENS_JACOBIAN_DET: f64 = 1e-9;
 
 /// Wraps an angle to [-pi, pi).
 pub fn wrap_angle(angle_rad: f64) -> f64 {
+    // Angles already in range come back unchanged (bit for bit).
+    if (-PI..PI).contains(&angle_rad) {
+        return angle_rad;
+    }
     let wrapped = (angle_rad + PI).rem_euclid(TAU) - PI;
     // rem_euclid can round up to exactly TAU for tiny negative inputs.
     if wrapped >= PI {

@@ -82,6 +82,9 @@ def wrap_angle(angle_rad: float) -> float:
 
 
 def _wrap(a: float) -> float:
+    # Angles already in range come back unchanged (bit for bit).
+    if -math.pi <= a < math.pi:
+        return a
     # Euclidean remainder, as Rust's rem_euclid: fmod, then shift negatives up.
     r = math.fmod(a + math.pi, 2.0 * math.pi)
     if r < 0.0:
