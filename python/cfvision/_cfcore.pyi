@@ -8,6 +8,8 @@ non-finite value, an out-of-range number or degenerate geometry; each message na
 argument. Arrays are float64 unless stated.
 """
 
+from typing import final
+
 import numpy as np
 import numpy.typing as npt
 
@@ -59,13 +61,14 @@ def homography_dlt(src: F64, dst: F64) -> F64:
     H[2, 2] = 1, dst ~ H src (algebraic least squares for N > 4). ValueError for coincident or
     collinear points, a non-unique or singular solution, or H[2, 2] = 0."""
 
+@final
 class PoseSolution:
     """One planar pose of the marker in the camera frame (x right, y down, z forward).
     Immutable; the getters return new float64 arrays."""
 
-    def __init__(
-        self, rvec: F64, tvec: F64, rotation: F64, reprojection_error_px: float
-    ) -> None:
+    def __new__(
+        cls, rvec: F64, tvec: F64, rotation: F64, reprojection_error_px: float
+    ) -> PoseSolution:
         """Checks shapes, finiteness, that rotation is a rotation, and the error is >= 0
         (inf allowed); rvec is not checked against rotation."""
     @property

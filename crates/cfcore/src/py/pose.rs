@@ -12,6 +12,11 @@ use crate::geometry::{self, CameraModel};
 use crate::homography;
 use crate::pose::{self, DEFAULT_AMBIGUITY_RATIO};
 
+const _: () = assert!(
+    DEFAULT_AMBIGUITY_RATIO == 0.6,
+    "update select_pose's signature"
+);
+
 /// Point arrays at least this long are processed with the GIL released.
 const DETACH_MIN_POINTS: usize = 256;
 
@@ -312,7 +317,8 @@ fn pose_from_homography(
 
 /// Resolves the planar ambiguity: (index of the chosen solution, ambiguous).
 #[pyfunction]
-#[pyo3(signature = (solutions, reference_rotation=None, ratio_threshold=DEFAULT_AMBIGUITY_RATIO))]
+// The literal keeps the default visible in the text signature (checked against the core).
+#[pyo3(signature = (solutions, reference_rotation=None, ratio_threshold=0.6))]
 fn select_pose(
     solutions: &Bound<'_, PyAny>,
     reference_rotation: Option<&Bound<'_, PyAny>>,
