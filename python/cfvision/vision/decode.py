@@ -1,0 +1,110 @@
+"""Reading a marker's code from refined corners.
+
+OpenCV decodes its candidates from its own rough corners; on small markers (about 20 px, 2.5 px
+per module) those corners are off by most of a pixel and, with error correction off, the code
+read is often wrong by a bit or two, so the marker is rejected. With the sub-pixel corners from
+the edge refinement the module centres are known much better: this module samples each module
+near its centre and looks the code up exactly (no bit corrected), which recovers such markers
+without risking false ids.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+F64 = npt.NDArray[np.float64]
+U8 = npt.NDArray[np.uint8]
+
+# Each module is read at 3x3 points spread over its central part (fraction of a module).
+SAMPLE_SPREAD = 0.15
+# The white reference is read this far (modules) outside the black border.
+WHITE_RING_MODULES = 0.5
+# Border modules (the black ring) may be this fraction misread and the candidate still count.
+MAX_BORDER_ERROR_FRACTION = 0.1
+# Weight of the neighbourhood mean in each module's threshold (the rest: the global one).
+LOCAL_WEIGHT = 0.5
+# Black and white references must differ by at least this many grey levels.
+MIN_CONTRAST = 12.0
+
+_OFFSETS = np.array([-SAMPLE_SPREAD, 0.0, SAMPLE_SPREAD])
+
+
+def _bilinear(image: U8, pts: F64) -> F64 | None:
+    h, w = image.shape
+    x = pts[:, 0]
+    y = pts[:, 1]
+    if x.min() < 0 or y.min() < 0 or x.max() > w - 1 or y.max() > h - 1:
+        return None
+    x0 = np.minimum(np.floor(x).astype(np.intp), w - 2)
+    y0 = np.minimum(np.floor(y).astype(np.intp), h - 2)
+    fx = x - x0
+    fy = y - y0
+    a = image[y0, x0].astype(np.float64)
+    b = image[y0, x0 + 1].astype(np.float64)
+    c = image[y0 + 1, x0].astype(np.float64)
+    d = image[y0 + 1, x0 + 1].astype(np.float64)
+    top = a + fx * (b - a)
+    bottom = c + fx * (d - c)
+    out: F64 = top + fy * (bottom - top)
+    return out
+
+
+def read_code(
+    image: U8, corners_px: F64, dictionary: cv2.aruco.Dictionary
+) -> tuple[int, F64] | None:
+    """(id, corners rotated into OpenCV's order) if the quad's modules spell a code of
+    `dictionary` exactly, else None. corners_px: (4, 2) in any rotation, clockwise in the image
+    (as OpenCV orders candidates)."""
+    n = int(dictionary.markerSize)
+    m = n + 2
+    unit = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], dtype=np.float32)
+    H = cv2.getPerspectiveTransform(unit, corners_px.astype(np.float32))
+    # Module centres and the 3x3 sample offsets, in unit-square coordinates.
+    centres = (np.arange(m) + 0.5) / m
+    gu, gv = np.meshgrid(centres, centres)  # gv: row, gu: column
+    ou, ov = np.meshgrid(_OFFSETS / m, _OFFSETS / m)
+    su = (gu[:, :, None] + ou.ravel()[None, None, :]).ravel()
+    sv = (gv[:, :, None] + ov.ravel()[None, None, :]).ravel()
+    # White reference: points on a ring outside the border.
+    ring = np.linspace(0.0, 1.0, 4 * m, endpoint=False)
+    out = WHITE_RING_MODULES / m
+    wu = np.concatenate([ring, np.full_like(ring, 1 + out), 1 - ring, np.full_like(ring, -out)])
+    wv = np.concatenate([np.full_like(ring, -out), ring, np.full_like(ring, 1 + out), 1 - ring])
+    uv = np.column_stack([np.concatenate([su, wu]), np.concatenate([sv, wv])])
+    px = cv2.perspectiveTransform(uv.reshape(-1, 1, 2), H).reshape(-1, 2).astype(np.float64)
+    values = _bilinear(image, px)
+    if values is None:
+        return None
+    modules = values[: m * m * 9].reshape(m, m, 9).mean(axis=2)
+    white = float(np.median(values[m * m * 9 :]))
+    border = np.concatenate([modules[0, :], modules[-1, :], modules[1:-1, 0], modules[1:-1, -1]])
+    black = float(np.median(border))
+    if white - black < MIN_CONTRAST:
+        return None
+    threshold = 0.5 * (white + black)
+    if np.count_nonzero(border > threshold) > MAX_BORDER_ERROR_FRACTION * border.size:
+        return None
+    # Blur spreads a module into its neighbours: an isolated white module among black ones
+    # reads darker than the global mid-level, an isolated black one brighter. Each module is
+    # compared with the mean of the global threshold and its 8 neighbours' mean instead.
+    padded = np.pad(modules, 1, mode="constant", constant_values=white)
+    neighbours = (
+        sum(
+            padded[1 + dy : 1 + dy + m, 1 + dx : 1 + dx + m]
+            for dy in (-1, 0, 1)
+            for dx in (-1, 0, 1)
+            if dy or dx
+        )
+        / 8.0
+    )
+    local = LOCAL_WEIGHT * neighbours + (1.0 - LOCAL_WEIGHT) * threshold
+    bits = (modules[1:-1, 1:-1] > local[1:-1, 1:-1]).astype(np.uint8)
+    found, idx, rotation = dictionary.identify(bits, 0.0)
+    if not found:
+        return None
+    # identify() reports how many quarter turns the sampled code is from the stored one; the
+    # corners turn back by as many steps (checked against OpenCV's order in the tests).
+    ordered = np.roll(corners_px, int(rotation), axis=0)
+    return int(idx), ordered

@@ -1,0 +1,462 @@
+"""Marker detection: OpenCV candidates on a decimated frame or a tracking region, sub-pixel
+corners from the core's quad refinement at full resolution, and pose from IPPE with the
+two-fold planar ambiguity resolved over time.
+
+Per frame (no full-frame undistort, no copy of a C-contiguous frame):
+
+1. candidates from `cv2.aruco.ArucoDetector` (one adaptive-threshold window, error correction
+   off by default, `minDistanceToBorder` >= 3) on a region around the predicted marker while
+   tracking (a view of the frame), else on the whole frame, decimated by a factor chosen from
+   the expected marker size in the searched image;
+2. `refine_quad` of the chosen backend at full resolution, fitting the border edges in
+   undistorted coordinates when a calibration is given; candidates whose refinement fails
+   (edge cut by the image border, occluded, not straight) are dropped unless asked otherwise;
+3. with a calibration: `solve_square_pose` (both IPPE solutions) and `select_pose`: when the
+   two solutions' reprojection errors are close, the one nearest the previous (or a given
+   predicted) rotation wins and the detection is flagged ambiguous.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from cfvision.core import load_backend
+from cfvision.vision.calibration import CameraCalibration
+from cfvision.vision.decode import read_code
+from cfvision.vision.dictionaries import aruco_dictionary
+
+F64 = npt.NDArray[np.float64]
+U8 = npt.NDArray[np.uint8]
+
+# The smallest marker side (pixels, in the searched image) OpenCV decodes reliably: about
+# 2.5 px per module for a 6x6 code with its border.
+MIN_SEARCH_SIDE_PX = 20.0
+# Largest automatic decimation factor.
+MAX_DECIMATION = 4
+# Tracking region: the predicted marker's bounding box grown by this fraction of its side on
+# every side (and at least ROI_MIN_MARGIN_PX), so motion between frames stays inside.
+ROI_MARGIN_FRACTION = 0.6
+ROI_MIN_MARGIN_PX = 12
+# A track older than this many frames is not used to predict a region.
+MAX_TRACK_AGE_FRAMES = 3
+# OpenCV's corners (no refinement) are off by about 0.75 px at full resolution and by about
+# the decimation factor on a decimated frame: the refinement searches that far, plus margin.
+REFINE_SEARCH_BASE_PX = 1.5
+# minDistanceToBorder: corners of markers cut by the image border are wrong (vision-notes).
+MIN_DISTANCE_TO_BORDER_PX = 3
+DEFAULT_AMBIGUITY_RATIO = 0.6
+# Undecoded OpenCV candidates read again after refinement: at most this many per search, each
+# with sides of at least MIN_REREAD_SIDE_PX.
+MAX_REREAD = 8
+MIN_REREAD_SIDE_PX = 10.0
+
+
+@dataclass(frozen=True)
+class MarkerPose:
+    """One planar pose of the marker in the camera frame (x right, y down, z forward)."""
+
+    rvec: F64
+    tvec: F64
+    rotation: F64
+    reprojection_error_px: float
+
+    @property
+    def distance_m(self) -> float:
+        return float(np.linalg.norm(self.tvec))
+
+
+@dataclass(frozen=True)
+class DetectionQuality:
+    """How a detection was obtained and how much to trust it."""
+
+    refined: bool
+    refine_reason: str
+    edge_rms_px: tuple[float, float, float, float]
+    decimation: int
+    roi: tuple[int, int, int, int] | None
+    """(x0, y0, x1, y1) of the tracking region searched, None for a full-frame search."""
+    ambiguous: bool = False
+    """The two IPPE solutions were too close in reprojection error to tell apart by it."""
+    error_ratio: float = math.nan
+    """Reprojection error of the best IPPE solution over the other's (1 = indistinguishable)."""
+    resolved_by: str = "none"
+    """How the pose was chosen: "error" (lowest reprojection error), "reference" (nearest the
+    previous or predicted rotation) or "none" (no pose)."""
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One marker: `corners` (4, 2) float64 image pixels in OpenCV's order (top-left,
+    top-right, bottom-right, bottom-left of the marker as printed)."""
+
+    id: int
+    corners: F64
+    rough_corners: F64
+    quality: DetectionQuality
+    pose: MarkerPose | None = None
+    """The chosen pose (with a calibration)."""
+    poses: tuple[MarkerPose, ...] = field(default_factory=tuple)
+    """Both IPPE solutions, lowest reprojection error first."""
+
+    @property
+    def side_px(self) -> float:
+        """Mean side length in pixels."""
+        return float(
+            np.linalg.norm(np.roll(self.corners, -1, axis=0) - self.corners, axis=1).mean()
+        )
+
+
+@dataclass
+class _Track:
+    corners: F64
+    velocity_px: F64
+    rotation: F64 | None
+    frame: int
+
+
+def _area2(q: F64) -> float:
+    """Twice the signed area of a quad; positive when clockwise in the image (y down)."""
+    x, y = q[:, 0], q[:, 1]
+    return float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def _inside(p: F64, q: F64) -> bool:
+    """Whether point p lies inside the clockwise convex quad q."""
+    for i in range(4):
+        a, b = q[i], q[(i + 1) % 4]
+        if (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) < 0:
+            return False
+    return True
+
+
+def _odd(n: float) -> int:
+    k = max(3, round(n))
+    return k if k % 2 == 1 else k + 1
+
+
+class MarkerDetector:
+    """Detects markers of one dictionary in gray frames; see the module docstring.
+
+    dictionary: any OpenCV predefined dictionary name. marker_length_m: the black square's
+    side. camera: calibration for lens-aware refinement and pose (None: corners only).
+    backend: "rust" or "python" (refinement and pose). target_id: report only this id (and
+    track only it). decimation: a factor >= 1, or "auto" (from min_marker_px for a full search
+    and from the tracked marker's size while tracking). min_marker_px: the smallest marker side
+    a full search must find. tracking: search a region around the predicted marker first.
+    error_correction_rate: OpenCV's bit-error correction (0: exact codes only, no false ids).
+    ambiguity_ratio: IPPE error ratio above which the two solutions count as ambiguous.
+    keep_unrefined: also report candidates whose refinement failed (with OpenCV's corners).
+    reread_rejected: read the code of quads OpenCV could not decode again from the refined
+    corners (exact codes only): this finds small, blurred markers OpenCV misreads.
+    threshold_window_px: OpenCV's adaptive-threshold window (default: from the expected
+    marker size).
+    """
+
+    def __init__(
+        self,
+        dictionary: str = "ARUCO_MIP_36h12",
+        marker_length_m: float = 0.2,
+        camera: CameraCalibration | None = None,
+        backend: str = "rust",
+        *,
+        target_id: int | None = None,
+        decimation: int | str = "auto",
+        min_marker_px: float = MIN_SEARCH_SIDE_PX,
+        tracking: bool = True,
+        error_correction_rate: float = 0.0,
+        ambiguity_ratio: float = DEFAULT_AMBIGUITY_RATIO,
+        keep_unrefined: bool = False,
+        reread_rejected: bool = True,
+        threshold_window_px: int | None = None,
+    ) -> None:
+        self._dictionary = aruco_dictionary(dictionary)
+        self.dictionary_name = dictionary
+        if not (isinstance(marker_length_m, int | float) and math.isfinite(marker_length_m)):
+            raise ValueError(f"marker_length_m: must be a finite number, got {marker_length_m!r}")
+        if marker_length_m <= 0:
+            raise ValueError(f"marker_length_m: must be positive, got {marker_length_m}")
+        self.marker_length_m = float(marker_length_m)
+        if camera is not None and not isinstance(camera, CameraCalibration):
+            raise TypeError(
+                f"camera: expected a CameraCalibration or None, got {type(camera).__name__}"
+            )
+        self.camera = camera
+        self.backend_name = backend
+        self._core: ModuleType = load_backend(backend)
+        n_ids = int(self._dictionary.bytesList.shape[0])
+        if target_id is not None and not (
+            isinstance(target_id, int)
+            and not isinstance(target_id, bool)
+            and 0 <= target_id < n_ids
+        ):
+            raise ValueError(
+                f"target_id: must be an id in [0, {n_ids}) of {dictionary}, got {target_id!r}"
+            )
+        self.target_id = target_id
+        if decimation != "auto" and not (
+            isinstance(decimation, int) and not isinstance(decimation, bool) and decimation >= 1
+        ):
+            raise ValueError(f"decimation: must be 'auto' or an integer >= 1, got {decimation!r}")
+        self.decimation = decimation
+        if not (math.isfinite(min_marker_px) and min_marker_px >= 8):
+            raise ValueError(f"min_marker_px: must be at least 8 pixels, got {min_marker_px}")
+        self.min_marker_px = float(min_marker_px)
+        self.tracking = bool(tracking)
+        if not 0.0 <= error_correction_rate <= 1.0:
+            raise ValueError(
+                f"error_correction_rate: must be in [0, 1], got {error_correction_rate}"
+            )
+        if not 0.0 <= ambiguity_ratio <= 1.0:
+            raise ValueError(f"ambiguity_ratio: must be in [0, 1], got {ambiguity_ratio}")
+        self.ambiguity_ratio = float(ambiguity_ratio)
+        self.keep_unrefined = bool(keep_unrefined)
+        self.reread_rejected = bool(reread_rejected)
+        self._error_correction_rate = float(error_correction_rate)
+        self._window = threshold_window_px
+        self._detectors: dict[int, cv2.aruco.ArucoDetector] = {}
+        self._tracks: dict[int, _Track] = {}
+        self._frame = 0
+        if camera is not None:
+            self._K = np.ascontiguousarray(camera.camera_matrix, dtype=np.float64)
+            self._D = np.ascontiguousarray(camera.dist_coeffs, dtype=np.float64)
+
+    # --- OpenCV candidates -------------------------------------------------------------
+    def _aruco(self, window: int) -> cv2.aruco.ArucoDetector:
+        det = self._detectors.get(window)
+        if det is None:
+            p = cv2.aruco.DetectorParameters()
+            # One threshold window instead of three: half the time, same accuracy (the
+            # corners are refined afterwards anyway).
+            p.adaptiveThreshWinSizeMin = window
+            p.adaptiveThreshWinSizeMax = window
+            p.adaptiveThreshWinSizeStep = 10
+            p.errorCorrectionRate = self._error_correction_rate
+            p.minDistanceToBorder = MIN_DISTANCE_TO_BORDER_PX
+            p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+            det = cv2.aruco.ArucoDetector(self._dictionary, p)
+            self._detectors[window] = det
+        return det
+
+    def _window_for(self, side_px: float | None) -> int:
+        if self._window is not None:
+            return _odd(self._window)
+        if side_px is None:
+            return 7
+        # About one module of the code: the threshold then separates the bits.
+        modules = self._dictionary.markerSize + 2
+        return min(_odd(1.2 * side_px / modules), 23)
+
+    def _decimation_for(self, side_px: float) -> int:
+        if self.decimation != "auto":
+            return int(self.decimation)
+        return int(max(1, min(MAX_DECIMATION, math.floor(side_px / MIN_SEARCH_SIDE_PX / 1.25))))
+
+    def _candidates(
+        self, gray: U8, x0: int, y0: int, x1: int, y1: int, side_px: float | None
+    ) -> tuple[list[tuple[int | None, F64]], int]:
+        """(id, rough corners in full-frame pixels) found in gray[y0:y1, x0:x1]; id None for
+        a quad OpenCV could not decode (read again after refinement)."""
+        region = gray[y0:y1, x0:x1]
+        expected = self.min_marker_px if side_px is None else side_px
+        d = self._decimation_for(expected)
+        if d > 1:
+            h, w = region.shape
+            region = cv2.resize(region, (w // d, h // d), interpolation=cv2.INTER_AREA)
+        corners, ids, rejected = self._aruco(self._window_for(expected / d)).detectMarkers(region)
+        out: list[tuple[int | None, F64]] = []
+        got_target = False
+        ids_flat = [] if ids is None else [int(i) for i in np.asarray(ids).ravel()]
+        for c, mid in zip(corners, ids_flat, strict=True):
+            if self.target_id is not None and mid != self.target_id:
+                continue
+            got_target = got_target or mid == self.target_id
+            out.append((mid, self._to_frame(c, d, x0, y0)))
+        if got_target or not self.reread_rejected:
+            return out, d
+        # Quads OpenCV found but could not decode: the small and blurred markers are among them.
+        quads = [self._to_frame(c, d, x0, y0) for c in rejected]
+        quads = [q for q in quads if _area2(q) > (MIN_REREAD_SIDE_PX**2) * 2]
+        quads.sort(key=lambda q: -_area2(q))
+        for q in quads[:MAX_REREAD]:
+            centre = q.mean(axis=0)
+            if any(_inside(centre, c) for _, c in out):
+                continue
+            out.append((None, q))
+        return out, d
+
+    @staticmethod
+    def _to_frame(c: Any, d: int, x0: int, y0: int) -> F64:
+        pts = np.asarray(c, dtype=np.float64).reshape(4, 2).copy()
+        if d > 1:
+            # Pixel centres: decimated pixel j covers full pixels [j d, (j + 1) d).
+            pts = (pts + 0.5) * d - 0.5
+        pts[:, 0] += x0
+        pts[:, 1] += y0
+        if _area2(pts) < 0:
+            # Clockwise in the image (y down), as OpenCV orders its markers.
+            pts = pts[[0, 3, 2, 1]]
+        return pts
+
+    # --- per-frame ---------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forgets the tracks (next frame is a full search without a pose reference)."""
+        self._tracks.clear()
+
+    def detect(self, gray: Any, predicted_rotation: F64 | None = None) -> list[Detection]:
+        """Markers in a (H, W) uint8 gray frame. predicted_rotation: R_cam_marker expected now
+        (e.g. from a filter); it resolves an ambiguous pose of the target (or only) marker,
+        else the previous frame's pose does."""
+        frame = _check_gray(gray)
+        self._frame += 1
+        h, w = frame.shape
+        found: list[tuple[int | None, F64, int, tuple[int, int, int, int] | None]] = []
+        searched_roi = False
+        if self.tracking:
+            for mid, track in list(self._tracks.items()):
+                if self._frame - track.frame > MAX_TRACK_AGE_FRAMES:
+                    del self._tracks[mid]
+                    continue
+                age = self._frame - track.frame
+                pred = track.corners + age * track.velocity_px
+                side = float(np.linalg.norm(np.roll(pred, -1, axis=0) - pred, axis=1).mean())
+                margin = max(ROI_MIN_MARGIN_PX, ROI_MARGIN_FRACTION * side)
+                rx0 = max(0, math.floor(pred[:, 0].min() - margin))
+                ry0 = max(0, math.floor(pred[:, 1].min() - margin))
+                rx1 = min(w, math.ceil(pred[:, 0].max() + margin) + 1)
+                ry1 = min(h, math.ceil(pred[:, 1].max() + margin) + 1)
+                if rx1 - rx0 < 16 or ry1 - ry0 < 16:
+                    continue
+                cands, d = self._candidates(frame, rx0, ry0, rx1, ry1, side)
+                searched_roi = True
+                roi = (rx0, ry0, rx1, ry1)
+                found.extend((m, c, d, roi) for m, c in cands if m in (mid, None))
+        if not found:
+            cands, d = self._candidates(frame, 0, 0, w, h, None)
+            found = [(m, c, d, None) for m, c in cands]
+        del searched_roi
+        detections: list[Detection] = []
+        seen: set[int] = set()
+        for mid, rough, d, roi in found:
+            det = self._finish(frame, mid, rough, d, roi, predicted_rotation, len(found))
+            if det is None or det.id in seen:
+                continue
+            detections.append(det)
+            seen.add(det.id)
+        self._update_tracks(detections)
+        return detections
+
+    def _finish(
+        self,
+        frame: U8,
+        mid: int | None,
+        rough: F64,
+        d: int,
+        roi: tuple[int, int, int, int] | None,
+        predicted_rotation: F64 | None,
+        n_found: int,
+    ) -> Detection | None:
+        search = REFINE_SEARCH_BASE_PX + d
+        outside_lens = False
+        if self.camera is not None:
+            res = self._core.refine_quad(frame, rough, self._K, self._D, search_px=search)
+            if not res.ok and "lens" in res.reason:
+                # Past the lens model's valid region (a very close marker under a strongly
+                # distorting calibration): straight lines in the image instead.
+                outside_lens = True
+                res = self._core.refine_quad(frame, rough, search_px=search)
+        else:
+            res = self._core.refine_quad(frame, rough, search_px=search)
+        # An OpenCV-decoded marker whose edges cannot be fitted because the lens model ends
+        # before its corners is still reported, with OpenCV's corners, flagged unrefined.
+        keep = self.keep_unrefined or outside_lens
+        if not res.ok and (mid is None or not keep):
+            return None
+        corners = res.corners
+        if mid is None:
+            read = read_code(frame, corners, self._dictionary)
+            if read is None or (self.target_id is not None and read[0] != self.target_id):
+                return None
+            mid, corners = read
+            # The rough corners follow the same turn as the refined ones.
+            shift = int(np.argmin(np.linalg.norm(rough - corners[0], axis=1)))
+            rough = np.roll(rough, -shift, axis=0)
+        rms = tuple(float(v) for v in res.edge_rms_px)
+        quality = DetectionQuality(
+            refined=bool(res.ok),
+            refine_reason=str(res.reason),
+            edge_rms_px=(rms[0], rms[1], rms[2], rms[3]),
+            decimation=d,
+            roi=roi,
+        )
+        if self.camera is None:
+            return Detection(mid, corners, rough, quality)
+        try:
+            sols = self._core.solve_square_pose(corners, self._K, self._D, self.marker_length_m)
+        except ValueError:
+            # A corner outside the lens model's invertible region: corners without a pose.
+            return Detection(mid, corners, rough, quality)
+        poses = tuple(
+            MarkerPose(
+                rvec=np.asarray(s.rvec, dtype=np.float64),
+                tvec=np.asarray(s.tvec, dtype=np.float64),
+                rotation=np.asarray(s.rotation, dtype=np.float64),
+                reprojection_error_px=float(s.reprojection_error_px),
+            )
+            for s in sols
+        )
+        reference = None
+        if predicted_rotation is not None and (self.target_id == mid or n_found == 1):
+            reference = np.asarray(predicted_rotation, dtype=np.float64)
+        elif mid in self._tracks and self._tracks[mid].rotation is not None:
+            reference = self._tracks[mid].rotation
+        index, ambiguous = self._core.select_pose(list(sols), reference, self.ambiguity_ratio)
+        errs = [p.reprojection_error_px for p in poses]
+        ratio = errs[0] / errs[1] if len(errs) > 1 and errs[1] > 0 else 0.0
+        resolved = "reference" if (ambiguous and reference is not None) else "error"
+        quality = DetectionQuality(
+            refined=quality.refined,
+            refine_reason=quality.refine_reason,
+            edge_rms_px=quality.edge_rms_px,
+            decimation=d,
+            roi=roi,
+            ambiguous=bool(ambiguous),
+            error_ratio=float(ratio),
+            resolved_by=resolved,
+        )
+        return Detection(mid, corners, rough, quality, poses[int(index)], poses)
+
+    def _update_tracks(self, detections: list[Detection]) -> None:
+        for det in detections:
+            prev = self._tracks.get(det.id)
+            velocity = np.zeros((4, 2))
+            if prev is not None and self._frame > prev.frame:
+                velocity = (det.corners - prev.corners) / (self._frame - prev.frame)
+            rotation = det.pose.rotation if det.pose is not None else None
+            self._tracks[det.id] = _Track(det.corners.copy(), velocity, rotation, self._frame)
+
+
+def _check_gray(gray: Any) -> U8:
+    if not isinstance(gray, np.ndarray):
+        raise TypeError(f"gray: expected a (H, W) uint8 numpy array, got {type(gray).__name__}")
+    if gray.dtype != np.uint8:
+        raise TypeError(f"gray: expected dtype uint8, got {gray.dtype}")
+    if gray.ndim == 3 and gray.shape[2] == 1:
+        gray = gray[:, :, 0]
+    if gray.ndim != 2:
+        raise ValueError(
+            f"gray: expected a single-channel (H, W) frame, got shape {tuple(gray.shape)} "
+            "(convert colour frames with cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY))"
+        )
+    if gray.shape[0] < 16 or gray.shape[1] < 16:
+        raise ValueError(f"gray: frame of {gray.shape[1]}x{gray.shape[0]} is too small")
+    if not gray.flags.c_contiguous:
+        # The one copy the pipeline makes, only for a strided input.
+        gray = np.ascontiguousarray(gray)
+    return gray
