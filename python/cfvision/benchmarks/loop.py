@@ -163,22 +163,23 @@ class ThesisLoop:
     def step(self, frame: BenchFrame) -> tuple[float, float]:
         img = cv2.undistort(frame.image, self.K, self.dist)
         corners, ids, _ = self.detector.detectMarkers(img)
-        psi = dist_z = dist_x = dist_y = None
+        meas: tuple[float, float, float, float] | None = None
         if ids is not None and self.marker_id in ids.ravel():
             idx = int(np.flatnonzero(ids.ravel() == self.marker_id)[0])
             c = np.asarray(corners[idx], dtype=np.float64).reshape(4, 2)
             ok, rvec, tvec = cv2.solvePnP(self.obj, c, self.K, self.dist)
             if ok:
                 R, _ = cv2.Rodrigues(rvec)
-                yaw, _, _ = _euler_zyx_deg(R)
+                yaw, _, _ = _euler_zyx_deg(np.asarray(R, dtype=np.float64))
                 # the thesis's angCor: fold the marker-facing yaw to around 0
                 psi = 180.0 - yaw if yaw > 0 else abs(yaw) - 180.0
-                dist_x, dist_y, dist_z = (float(v) for v in tvec.ravel())
-        if psi is not None:
-            self.zs = np.append(self.zs, psi)
-            self.ds = np.append(self.ds, dist_z)
-            self.xs = np.append(self.xs, dist_x)
-            self.ys = np.append(self.ys, dist_y)
+                tx, ty, tz = (float(v) for v in np.asarray(tvec).ravel())
+                meas = (psi, tz, tx, ty)
+        if meas is not None:
+            self.zs = np.append(self.zs, meas[0])
+            self.ds = np.append(self.ds, meas[1])
+            self.xs = np.append(self.xs, meas[2])
+            self.ys = np.append(self.ys, meas[3])
             psi = float(np.average(self.zs))
             dist_z, dist_x = float(np.average(self.ds)), float(np.average(self.xs))
             dist_y = float(np.average(self.ys))
@@ -199,7 +200,9 @@ class ThesisLoop:
                 self.nf += 1
             else:
                 yaw_cmd, x_cmd = 0.0, 0.0
-        return float(self.pid(yaw_cmd)), float(self.pid_x(x_cmd))
+        # simple-pid gives None until its first sample time has passed
+        u_psi, u_x = self.pid(yaw_cmd), self.pid_x(x_cmd)
+        return (0.0 if u_psi is None else float(u_psi)), (0.0 if u_x is None else float(u_x))
 
 
 # --- cfvision's loop ------------------------------------------------------------------------

@@ -374,3 +374,25 @@ class LockstepFeed:
 
     def counts(self) -> FrameCounts:
         return FrameCounts(self._received, self._taken, self._dropped)
+
+
+# --- trials ---------------------------------------------------------------------------------
+class LockstepUnavailableError(RuntimeError):
+    """The simulated world (vehicle + firmware + camera source) is not there to fly."""
+
+
+def fly_trial(spec: Any, options: Any) -> Any:
+    """One evaluation trial (`evaluation.trials.TrialSpec`, `evaluation.runner.EvalOptions`)
+    flown in lockstep, as an `evaluation.stats.TrialResult`.
+
+    Needs `sim.world.World` with the vehicle, the on-board commanders and ground truth
+    (touchdown, crash, landing error), a scenario loader and the camera's lockstep source;
+    until they are wired in, this says so instead of flying."""
+    from cfvision.sim import world as world_module
+
+    if not hasattr(world_module, "touchdown") and not hasattr(world_module.World, "truth"):
+        raise LockstepUnavailableError(
+            "lockstep: sim.world.World has no vehicle/ground truth yet (touchdown, landing "
+            "error); cannot fly a trial"
+        )
+    raise LockstepUnavailableError("lockstep: the trial wiring to the world is not written yet")
