@@ -108,3 +108,35 @@ def read_code(
     # corners turn back by as many steps (checked against OpenCV's order in the tests).
     ordered = np.roll(corners_px, int(rotation), axis=0)
     return int(idx), ordered
+
+
+def edge_contrasts(image: U8, corners_px: F64, modules: int) -> F64 | None:
+    """(4,) contrast of each border edge (edge i from corner i to i + 1): the median over the
+    edge of the grey level half a module outside minus half a module inside. An occluder or a
+    shadow that covers the quiet zone next to one edge lowers that edge's contrast; None if
+    the samples leave the image."""
+    unit = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], dtype=np.float32)
+    H = cv2.getPerspectiveTransform(unit, corners_px.astype(np.float32))
+    half = 0.5 / modules
+    along = np.linspace(1.5 / modules, 1.0 - 1.5 / modules, 3 * modules)
+    one = np.ones_like(along)
+    out_pts = [
+        (along, -half * one),
+        (1 + half * one, along),
+        (1 - along, 1 + half * one),
+        (-half * one, 1 - along),
+    ]
+    in_pts = [
+        (along, half * one),
+        (1 - half * one, along),
+        (1 - along, 1 - half * one),
+        (half * one, 1 - along),
+    ]
+    uv = np.concatenate([np.column_stack(p) for p in out_pts + in_pts])
+    px = cv2.perspectiveTransform(uv.reshape(-1, 1, 2), H).reshape(-1, 2).astype(np.float64)
+    values = _bilinear(image, px)
+    if values is None:
+        return None
+    v = values.reshape(8, -1)
+    result: F64 = np.median(v[:4], axis=1) - np.median(v[4:], axis=1)
+    return result

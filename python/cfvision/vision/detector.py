@@ -29,7 +29,7 @@ import numpy.typing as npt
 
 from cfvision.core import load_backend
 from cfvision.vision.calibration import CameraCalibration
-from cfvision.vision.decode import read_code
+from cfvision.vision.decode import edge_contrasts, read_code
 from cfvision.vision.dictionaries import aruco_dictionary
 
 F64 = npt.NDArray[np.float64]
@@ -52,6 +52,17 @@ REFINE_SEARCH_BASE_PX = 1.5
 # minDistanceToBorder: corners of markers cut by the image border are wrong (vision-notes).
 MIN_DISTANCE_TO_BORDER_PX = 3
 DEFAULT_AMBIGUITY_RATIO = 0.6
+# OpenCV's adaptive-threshold window (pixels of the searched image) for a full search, and the
+# largest used while tracking a big marker.
+FULL_SEARCH_WINDOW_PX = 7
+MAX_WINDOW_PX = 23
+# Every border edge must have at least this fraction of the strongest edge's contrast: an
+# occluder next to an edge (or a marker seen past its quiet zone) lowers it, and the edge found
+# there is the occluder's, not the marker's.
+MIN_EDGE_CONTRAST_RATIO = 0.6
+# A full search that finds nothing with FULL_SEARCH_WINDOW_PX tries this window too (the
+# smallest markers, 2 px per module, threshold better with it).
+SMALL_MARKER_WINDOW_PX = 3
 # Undecoded OpenCV candidates read again after refinement: at most this many per search, each
 # with sides of at least MIN_REREAD_SIDE_PX.
 MAX_REREAD = 8
@@ -248,10 +259,11 @@ class MarkerDetector:
         if self._window is not None:
             return _odd(self._window)
         if side_px is None:
-            return 7
-        # About one module of the code: the threshold then separates the bits.
+            return FULL_SEARCH_WINDOW_PX
+        # About one module of the code (and no less than the full search's window, which
+        # copes with blur and low contrast).
         modules = self._dictionary.markerSize + 2
-        return min(_odd(1.2 * side_px / modules), 23)
+        return min(max(_odd(1.2 * side_px / modules), FULL_SEARCH_WINDOW_PX), MAX_WINDOW_PX)
 
     def _decimation_for(self, side_px: float) -> int:
         if self.decimation != "auto":
@@ -259,7 +271,14 @@ class MarkerDetector:
         return int(max(1, min(MAX_DECIMATION, math.floor(side_px / MIN_SEARCH_SIDE_PX / 1.25))))
 
     def _candidates(
-        self, gray: U8, x0: int, y0: int, x1: int, y1: int, side_px: float | None
+        self,
+        gray: U8,
+        x0: int,
+        y0: int,
+        x1: int,
+        y1: int,
+        side_px: float | None,
+        window_px: int | None = None,
     ) -> tuple[list[tuple[int | None, F64]], int]:
         """(id, rough corners in full-frame pixels) found in gray[y0:y1, x0:x1]; id None for
         a quad OpenCV could not decode (read again after refinement)."""
@@ -269,7 +288,8 @@ class MarkerDetector:
         if d > 1:
             h, w = region.shape
             region = cv2.resize(region, (w // d, h // d), interpolation=cv2.INTER_AREA)
-        corners, ids, rejected = self._aruco(self._window_for(expected / d)).detectMarkers(region)
+        window = window_px or self._window_for(None if side_px is None else side_px / d)
+        corners, ids, rejected = self._aruco(window).detectMarkers(region)
         out: list[tuple[int | None, F64]] = []
         got_target = False
         ids_flat = [] if ids is None else [int(i) for i in np.asarray(ids).ravel()]
@@ -317,7 +337,6 @@ class MarkerDetector:
         self._frame += 1
         h, w = frame.shape
         found: list[tuple[int | None, F64, int, tuple[int, int, int, int] | None]] = []
-        searched_roi = False
         if self.tracking:
             for mid, track in list(self._tracks.items()):
                 if self._frame - track.frame > MAX_TRACK_AGE_FRAMES:
@@ -334,13 +353,26 @@ class MarkerDetector:
                 if rx1 - rx0 < 16 or ry1 - ry0 < 16:
                     continue
                 cands, d = self._candidates(frame, rx0, ry0, rx1, ry1, side)
-                searched_roi = True
                 roi = (rx0, ry0, rx1, ry1)
                 found.extend((m, c, d, roi) for m, c in cands if m in (mid, None))
-        if not found:
+        detections = self._finish_all(frame, found, predicted_rotation)
+        if not detections:
             cands, d = self._candidates(frame, 0, 0, w, h, None)
             found = [(m, c, d, None) for m, c in cands]
-        del searched_roi
+            detections = self._finish_all(frame, found, predicted_rotation)
+        if not detections and self._window is None:
+            cands, d = self._candidates(frame, 0, 0, w, h, None, SMALL_MARKER_WINDOW_PX)
+            found = [(m, c, d, None) for m, c in cands]
+            detections = self._finish_all(frame, found, predicted_rotation)
+        self._update_tracks(detections)
+        return detections
+
+    def _finish_all(
+        self,
+        frame: U8,
+        found: list[tuple[int | None, F64, int, tuple[int, int, int, int] | None]],
+        predicted_rotation: F64 | None,
+    ) -> list[Detection]:
         detections: list[Detection] = []
         seen: set[int] = set()
         for mid, rough, d, roi in found:
@@ -349,7 +381,6 @@ class MarkerDetector:
                 continue
             detections.append(det)
             seen.add(det.id)
-        self._update_tracks(detections)
         return detections
 
     def _finish(
@@ -387,6 +418,10 @@ class MarkerDetector:
             # The rough corners follow the same turn as the refined ones.
             shift = int(np.argmin(np.linalg.norm(rough - corners[0], axis=1)))
             rough = np.roll(rough, -shift, axis=0)
+        if res.ok:
+            contrast = edge_contrasts(frame, corners, self._dictionary.markerSize + 2)
+            if contrast is None or contrast.min() < MIN_EDGE_CONTRAST_RATIO * contrast.max():
+                return None
         rms = tuple(float(v) for v in res.edge_rms_px)
         quality = DetectionQuality(
             refined=bool(res.ok),
