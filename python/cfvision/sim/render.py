@@ -54,8 +54,12 @@ BACKGROUND_SCALE = 4
 SAMPLE_BUDGET = 120_000
 MIN_SUPERSAMPLE = 2
 # Texture level: floor(log2(texels per sample) + LEVEL_BIAS); 1 would never alias, 0.5 rounds.
-LEVEL_BIAS = 1.0
+LEVEL_BIAS = 0.5
 MAX_SUPERSAMPLE = 4
+# Boxes larger than this (the board wider than ~250 px, the marker closer than ~0.3 m) get
+# one sample per pixel: corners then land within ~0.06 px instead of ~0.01 px, and the frame
+# stays within its time budget.
+FULL_SAMPLING_MAX_AREA_PX = 60_000
 # Texture coordinate given to samples that miss (behind the camera): far outside any texture.
 MISS = -1.0e4
 CEILING_GRAY = 0.8
@@ -564,6 +568,8 @@ class Renderer:
             n = int(
                 np.clip(math.isqrt(SAMPLE_BUDGET // max(area, 1)), MIN_SUPERSAMPLE, MAX_SUPERSAMPLE)
             )
+            if area > FULL_SAMPLING_MAX_AREA_PX:
+                n = 1  # a marker filling the frame: one sample per pixel keeps the frame fast
         footprint = self._footprint(tex.homography(0) @ M_inv, t_C_O, box)
         level = math.floor(math.log2(max(footprint / n, 1e-6)) + LEVEL_BIAS)
         level = int(np.clip(level, 0, len(tex.levels) - 1))
