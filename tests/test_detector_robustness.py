@@ -151,7 +151,7 @@ def test_no_false_detections_without_a_marker() -> None:
 def test_pose_does_not_flip_where_opencv_flips() -> None:
     # Far and nearly fronto-parallel: OpenCV's SUBPIX corners + IPPE_SQUARE flip between the
     # two planar solutions frame to frame; ours stays on the true one.
-    R, t = marker_pose_facing(2.0, yaw_deg=12, pitch_deg=5)
+    R, t = marker_pose_facing(2.5, yaw_deg=12, pitch_deg=5)
     L = 0.2
     obj = np.array([[-L / 2, L / 2, 0], [L / 2, L / 2, 0], [L / 2, -L / 2, 0], [-L / 2, -L / 2, 0]])
     params = cv2.aruco.DetectorParameters()
@@ -161,9 +161,11 @@ def test_pose_does_not_flip_where_opencv_flips() -> None:
     )
     ours = MarkerDetector(camera=CAM)
     flips_cv = flips_ours = frames_cv = frames_ours = 0
-    for k in range(20):
+    # One renderer of its own (seed 6060): its noise stream goes on frame to frame, and no
+    # other test draws from it, so the sequence is the same whatever runs before.
+    for _ in range(30):
         img, _ = render_marker_view(
-            R, t, CAM, effects=Effects(noise_sigma=3.0, blur_sigma_px=0.8), seed=60 + k
+            R, t, CAM, effects=Effects(noise_sigma=3.0, blur_sigma_px=0.8), seed=6060
         )
         corners, _ids, _ = opencv.detectMarkers(img)
         if len(corners):
@@ -180,6 +182,6 @@ def test_pose_does_not_flip_where_opencv_flips() -> None:
             assert d.pose is not None
             frames_ours += 1
             flips_ours += rotation_deg(d.pose.rotation, R) > 12
-    assert frames_cv >= 15 and frames_ours == 20
+    assert frames_cv >= 25 and frames_ours == 30
     assert flips_cv >= 3, "the sequence should make OpenCV's pose flip"
     assert flips_ours == 0

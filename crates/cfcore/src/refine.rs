@@ -41,7 +41,7 @@ pub const MAX_MARGIN_FRACTION: f64 = 0.3;
 pub const SAMPLE_SPACING_PX: f64 = 1.0;
 /// Fewest and most points per edge.
 pub const MIN_SAMPLES: usize = 8;
-pub const MAX_SAMPLES: usize = 64;
+pub const MAX_SAMPLES: usize = 48;
 /// An edge needs this fraction of its points (and at least MIN_EDGE_POINTS) as inliers.
 pub const MIN_INLIER_FRACTION: f64 = 0.4;
 pub const MIN_EDGE_POINTS: usize = 5;

@@ -10,6 +10,8 @@ without risking false ids.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 import numpy.typing as npt
@@ -110,30 +112,37 @@ def read_code(
     return int(idx), ordered
 
 
-def edge_contrasts(image: U8, corners_px: F64, modules: int) -> F64 | None:
-    """(4,) contrast of each border edge (edge i from corner i to i + 1): the median over the
-    edge of the grey level half a module outside minus half a module inside. An occluder or a
-    shadow that covers the quiet zone next to one edge lowers that edge's contrast; None if
-    the samples leave the image."""
-    unit = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], dtype=np.float32)
-    H = cv2.getPerspectiveTransform(unit, corners_px.astype(np.float32))
-    half = 0.5 / modules
+@lru_cache(maxsize=8)
+def _contrast_grid(modules: int) -> npt.NDArray[np.float64]:
+    """Unit-square sample points of `edge_contrasts`: per edge, a row of points one module
+    outside (the quiet zone) and a row half a module inside (the black border)."""
+    out_d = 1.0 / modules
+    in_d = 0.5 / modules
     along = np.linspace(1.5 / modules, 1.0 - 1.5 / modules, 3 * modules)
     one = np.ones_like(along)
-    out_pts = [
-        (along, -half * one),
-        (1 + half * one, along),
-        (1 - along, 1 + half * one),
-        (-half * one, 1 - along),
+    rows = [
+        (along, -out_d * one),
+        (1 + out_d * one, along),
+        (1 - along, 1 + out_d * one),
+        (-out_d * one, 1 - along),
+        (along, in_d * one),
+        (1 - in_d * one, along),
+        (1 - along, 1 - in_d * one),
+        (in_d * one, 1 - along),
     ]
-    in_pts = [
-        (along, half * one),
-        (1 - half * one, along),
-        (1 - along, 1 - half * one),
-        (half * one, 1 - along),
-    ]
-    uv = np.concatenate([np.column_stack(p) for p in out_pts + in_pts])
-    px = cv2.perspectiveTransform(uv.reshape(-1, 1, 2), H).reshape(-1, 2).astype(np.float64)
+    grid = np.concatenate([np.column_stack(r) for r in rows]).reshape(-1, 1, 2)
+    grid.setflags(write=False)
+    return grid
+
+
+def edge_contrasts(image: U8, corners_px: F64, modules: int) -> F64 | None:
+    """(4,) contrast of each border edge (edge i from corner i to i + 1): the median over the
+    edge of the grey level one module outside minus half a module inside. An occluder or a
+    shadow over the quiet zone next to one edge lowers that edge's contrast; None if the
+    samples leave the image."""
+    unit = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], dtype=np.float32)
+    H = cv2.getPerspectiveTransform(unit, corners_px.astype(np.float32))
+    px = cv2.perspectiveTransform(_contrast_grid(modules), H).reshape(-1, 2).astype(np.float64)
     values = _bilinear(image, px)
     if values is None:
         return None

@@ -52,6 +52,10 @@ REFINE_SEARCH_BASE_PX = 1.5
 # minDistanceToBorder: corners of markers cut by the image border are wrong (vision-notes).
 MIN_DISTANCE_TO_BORDER_PX = 3
 DEFAULT_AMBIGUITY_RATIO = 0.6
+# cv2.cornerSubPix settings of the fallback for corners outside the lens model.
+SUBPIX_WINDOW_PX = 5
+SUBPIX_ITERATIONS = 30
+SUBPIX_EPS_PX = 0.01
 # OpenCV's adaptive-threshold window (pixels of the searched image) for a full search, and the
 # largest used while tracking a big marker.
 FULL_SEARCH_WINDOW_PX = 7
@@ -135,7 +139,12 @@ class _Track:
 def _area2(q: F64) -> float:
     """Twice the signed area of a quad; positive when clockwise in the image (y down)."""
     x, y = q[:, 0], q[:, 1]
-    return float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    return float(
+        (x[0] * y[1] - x[1] * y[0])
+        + (x[1] * y[2] - x[2] * y[1])
+        + (x[2] * y[3] - x[3] * y[2])
+        + (x[3] * y[0] - x[0] * y[3])
+    )
 
 
 def _inside(p: F64, q: F64) -> bool:
@@ -410,6 +419,12 @@ class MarkerDetector:
         if not res.ok and (mid is None or not keep):
             return None
         corners = res.corners
+        reason = str(res.reason)
+        if outside_lens and not res.ok:
+            # Curved edges and no lens model to straighten them: OpenCV's corner-based
+            # sub-pixel search, which needs no straight edges.
+            corners = _corner_subpix(frame, rough)
+            reason = f"outside the lens model; corner sub-pixel fallback ({reason})"
         if mid is None:
             read = read_code(frame, corners, self._dictionary)
             if read is None or (self.target_id is not None and read[0] != self.target_id):
@@ -425,7 +440,7 @@ class MarkerDetector:
         rms = tuple(float(v) for v in res.edge_rms_px)
         quality = DetectionQuality(
             refined=bool(res.ok),
-            refine_reason=str(res.reason),
+            refine_reason=reason,
             edge_rms_px=(rms[0], rms[1], rms[2], rms[3]),
             decimation=d,
             roi=roi,
@@ -475,6 +490,14 @@ class MarkerDetector:
                 velocity = (det.corners - prev.corners) / (self._frame - prev.frame)
             rotation = det.pose.rotation if det.pose is not None else None
             self._tracks[det.id] = _Track(det.corners.copy(), velocity, rotation, self._frame)
+
+
+def _corner_subpix(frame: U8, rough: F64) -> F64:
+    pts = rough.astype(np.float32).reshape(-1, 1, 2)
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, SUBPIX_ITERATIONS, SUBPIX_EPS_PX)
+    win = (SUBPIX_WINDOW_PX, SUBPIX_WINDOW_PX)
+    out = cv2.cornerSubPix(frame, pts, win, (-1, -1), criteria)
+    return np.asarray(out, dtype=np.float64).reshape(4, 2)
 
 
 def _check_gray(gray: Any) -> U8:

@@ -1,0 +1,302 @@
+"""The vision section of `cfvision bench`: accuracy of our detector next to OpenCV's (SUBPIX
+corners + solvePnP IPPE_SQUARE) on rendered frames, and per-frame time of the pipelines.
+
+Frames come from the simulator's renderer with the thesis camera, noise and blur on. Accuracy:
+detection rate, median distance error and corner RMS over distance (0.15-3 m) and over tilt
+(0-85 deg at 0.75 m). Speed: 640x480 gray frame -> pose, one OpenCV thread, for our detector
+tracking (region around the last marker) and in full search, for the Python backend, and for
+the thesis-style path (full-frame cv2.undistort, full-resolution detectMarkers with OpenCV's
+defaults, solvePnP with its default ITERATIVE method on the undistorted corners, as
+estimatePoseSingleMarkers did).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from cfvision.sim.render import Effects, marker_pose_facing, render_marker_view
+from cfvision.vision.calibration import CameraCalibration
+from cfvision.vision.detector import MarkerDetector
+
+F64 = npt.NDArray[np.float64]
+U8 = npt.NDArray[np.uint8]
+
+MARKER_LENGTH_M = 0.2
+EFFECTS = Effects(noise_sigma=2.0, blur_sigma_px=0.7)
+DISTANCES_M = (0.15, 0.2, 0.3, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0)
+QUICK_DISTANCES_M = (0.15, 0.5, 1.0, 2.0, 2.5, 3.0)
+TILTS_DEG = tuple(range(0, 90, 5))
+QUICK_TILTS_DEG = (0, 30, 60, 75, 85)
+TILT_DISTANCE_M = 0.75
+BASELINE = "OpenCV ArucoDetector defaults + CORNER_REFINE_SUBPIX, solvePnP IPPE_SQUARE"
+# A distance counts as reached when at least this fraction of its frames is detected.
+REACH_RATE = 0.9
+
+
+def _object_points(length_m: float) -> F64:
+    h = length_m / 2
+    return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+
+
+class _OpenCvSubpix:
+    """OpenCV's default detector with SUBPIX corners, pose by solvePnP IPPE_SQUARE."""
+
+    def __init__(self, camera: CameraCalibration) -> None:
+        p = cv2.aruco.DetectorParameters()
+        p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_MIP_36H12)
+        self.detector = cv2.aruco.ArucoDetector(d, p)
+        self.camera = camera
+        self.obj = _object_points(MARKER_LENGTH_M)
+
+    def detect(self, gray: U8, marker_id: int = 24) -> tuple[F64, F64] | None:
+        corners, ids, _ = self.detector.detectMarkers(gray)
+        for c, i in zip(corners, np.asarray(ids).ravel() if ids is not None else [], strict=False):
+            if int(i) == marker_id:
+                pts = np.asarray(c, dtype=np.float64).reshape(4, 2)
+                _, _, tvec = cv2.solvePnP(
+                    self.obj,
+                    pts,
+                    self.camera.camera_matrix,
+                    self.camera.dist_coeffs,
+                    flags=cv2.SOLVEPNP_IPPE_SQUARE,
+                )
+                return pts, tvec.ravel()
+        return None
+
+
+def _corner_rms(a: F64, b: F64) -> float:
+    return float(np.sqrt(((a - b) ** 2).sum(axis=1).mean()))
+
+
+def _median(values: list[float]) -> float | None:
+    return float(np.median(values)) if values else None
+
+
+def _sweep(
+    camera: CameraCalibration,
+    poses: list[tuple[float, list[tuple[F64, F64]]]],
+    seed: int,
+) -> list[dict[str, Any]]:
+    """For each (key, [poses]): detection rate, median |distance error| in %, median corner
+    RMS for ours and OpenCV's, and how many frames OpenCV detected that ours missed."""
+    ours = MarkerDetector(camera=camera, marker_length_m=MARKER_LENGTH_M, tracking=False)
+    ocv = _OpenCvSubpix(camera)
+    rows = []
+    for key, frames in poses:
+        stats: dict[str, dict[str, list[float]]] = {
+            name: {"dist": [], "corner": []} for name in ("ours", "opencv")
+        }
+        hits = {"ours": 0, "opencv": 0}
+        missed = 0
+        for k, (R, t) in enumerate(frames):
+            img, truth = render_marker_view(R, t, camera, effects=EFFECTS, seed=seed + k)
+            dist = float(np.linalg.norm(t))
+            got_ours = [d for d in ours.detect(img) if d.id == 24]
+            got_cv = ocv.detect(img)
+            if got_ours:
+                hits["ours"] += 1
+                d = got_ours[0]
+                stats["ours"]["corner"].append(_corner_rms(d.corners, truth))
+                if d.pose is not None:
+                    stats["ours"]["dist"].append(100 * abs(d.pose.distance_m / dist - 1))
+            if got_cv is not None:
+                hits["opencv"] += 1
+                pts, tvec = got_cv
+                stats["opencv"]["corner"].append(_corner_rms(pts, truth))
+                stats["opencv"]["dist"].append(100 * abs(float(np.linalg.norm(tvec)) / dist - 1))
+                missed += not got_ours
+        n = len(frames)
+        row: dict[str, Any] = {"key": key, "frames": n, "opencv_only": missed}
+        for name in ("ours", "opencv"):
+            row[name] = {
+                "rate": hits[name] / n,
+                "distance_error_pct_p50": _median(stats[name]["dist"]),
+                "corner_rms_px_p50": _median(stats[name]["corner"]),
+            }
+        rows.append(row)
+    return rows
+
+
+def _distance_poses(quick: bool) -> list[tuple[float, list[tuple[F64, F64]]]]:
+    rng = np.random.default_rng(1)
+    n = 3 if quick else 12
+    out = []
+    for dist in QUICK_DISTANCES_M if quick else DISTANCES_M:
+        frames = []
+        for _ in range(n):
+            yaw = float(rng.uniform(-30, 30))
+            pitch = float(rng.uniform(-10, 10))
+            roll = float(rng.uniform(-20, 20))
+            # Keep the marker well inside the lens model's exact region.
+            off = rng.uniform(-0.08, 0.08, 2) * dist
+            frames.append(
+                marker_pose_facing(dist, yaw, pitch, roll, (float(off[0]), float(off[1])))
+            )
+        out.append((dist, frames))
+    return out
+
+
+def _tilt_poses(quick: bool) -> list[tuple[float, list[tuple[F64, F64]]]]:
+    rng = np.random.default_rng(2)
+    n = 2 if quick else 8
+    out = []
+    for tilt in QUICK_TILTS_DEG if quick else TILTS_DEG:
+        frames = [
+            marker_pose_facing(
+                TILT_DISTANCE_M, float(tilt) * (1 if k % 2 else -1), 0.0, float(rng.uniform(-5, 5))
+            )
+            for k in range(n)
+        ]
+        out.append((float(tilt), frames))
+    return out
+
+
+def _summary(distance: list[dict[str, Any]], tilt: list[dict[str, Any]]) -> dict[str, Any]:
+    def reach(name: str) -> float:
+        ok = [r["key"] for r in distance if r[name]["rate"] >= REACH_RATE]
+        return max(ok) if ok else 0.0
+
+    def worst(name: str, field: str, lo: float, hi: float) -> float | None:
+        vals = [
+            r[name][field] for r in distance if lo <= r["key"] <= hi and r[name][field] is not None
+        ]
+        return max(vals) if vals else None
+
+    ratios = [
+        r["ours"]["corner_rms_px_p50"] / r["opencv"]["corner_rms_px_p50"]
+        for r in distance
+        if r["key"] > 1.0
+        and r["ours"]["corner_rms_px_p50"] is not None
+        and r["opencv"]["corner_rms_px_p50"]
+    ]
+    max_tilt = {
+        name: max([r["key"] for r in tilt if r[name]["rate"] >= REACH_RATE], default=None)
+        for name in ("ours", "opencv")
+    }
+    return {
+        "opencv_only_frames": sum(r["opencv_only"] for r in distance + tilt),
+        "reach_m": {"ours": reach("ours"), "opencv": reach("opencv")},
+        "max_tilt_deg": max_tilt,
+        "distance_error_pct_p50_worst_to_2m": {
+            "ours": worst("ours", "distance_error_pct_p50", 0, 2.0),
+            "opencv": worst("opencv", "distance_error_pct_p50", 0, 2.0),
+        },
+        "distance_error_pct_p50_at_3m": {
+            name: next(
+                (r[name]["distance_error_pct_p50"] for r in distance if r["key"] == 3.0), None
+            )
+            for name in ("ours", "opencv")
+        },
+        "corner_rms_px_p50_worst_to_2m": {
+            "ours": worst("ours", "corner_rms_px_p50", 0, 2.0),
+            "opencv": worst("opencv", "corner_rms_px_p50", 0, 2.0),
+        },
+        "corner_rms_ratio_ours_over_opencv_beyond_1m_worst": max(ratios) if ratios else None,
+    }
+
+
+# --- speed ------------------------------------------------------------------------------------
+def _sequence(camera: CameraCalibration, n: int) -> list[U8]:
+    """A marker drifting slowly at about 1 m (what tracking sees in flight)."""
+    frames = []
+    for k in range(n):
+        s = k / max(n - 1, 1)
+        R, t = marker_pose_facing(
+            1.0 + 0.3 * s, 20.0 - 15.0 * s, 5.0, 3.0 * s, (0.05 * math.sin(3 * s), 0.02 * s)
+        )
+        img, _ = render_marker_view(R, t, camera, effects=EFFECTS, seed=100 + k)
+        frames.append(img)
+    return frames
+
+
+def _time_frames(step: Callable[[U8], object], frames: list[U8], repeats: int) -> dict[str, float]:
+    times = []
+    for _ in range(repeats):
+        for img in frames:
+            t0 = time.perf_counter()
+            step(img)
+            times.append((time.perf_counter() - t0) * 1e3)
+    arr = np.asarray(times)
+    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99))}
+
+
+def _thesis_step(camera: CameraCalibration) -> Callable[[U8], object]:
+    det = cv2.aruco.ArucoDetector(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_MIP_36H12),
+        cv2.aruco.DetectorParameters(),
+    )
+    obj = _object_points(MARKER_LENGTH_M)
+    K = camera.camera_matrix
+    D = camera.dist_coeffs
+    zero = np.zeros(5)
+
+    def step(gray: U8) -> object:
+        und = cv2.undistort(gray, K, D)
+        corners, _ids, _ = det.detectMarkers(und)
+        poses = []
+        for c in corners:
+            poses.append(cv2.solvePnP(obj, c.reshape(4, 2).astype(np.float64), K, zero))
+        return poses
+
+    return step
+
+
+def _pipelines(camera: CameraCalibration, quick: bool) -> dict[str, Any]:
+    frames = _sequence(camera, 20 if quick else 60)
+    repeats = 1 if quick else 4
+
+    def tracked(backend: str) -> Callable[[U8], object]:
+        det = MarkerDetector(camera=camera, backend=backend)
+        det.detect(frames[0])  # the track starts before the timed frames
+
+        def step(img: U8) -> object:
+            out = det.detect(img)
+            if not out:
+                raise RuntimeError("vision bench: the tracked marker was lost")
+            return out
+
+        return step
+
+    full = MarkerDetector(camera=camera, tracking=False)
+    out: dict[str, Any] = {
+        "rust_tracking": {"frame_ms": _time_frames(tracked("rust"), frames, repeats)},
+        "rust_full": {"frame_ms": _time_frames(full.detect, frames, repeats)},
+        "python": {"frame_ms": _time_frames(tracked("python"), frames, 1)},
+        "thesis_baseline": {"frame_ms": _time_frames(_thesis_step(camera), frames, repeats)},
+    }
+    base = out["thesis_baseline"]["frame_ms"]["p50"]
+    for name in ("rust_tracking", "rust_full", "python"):
+        out[name]["speedup_vs_thesis"] = base / out[name]["frame_ms"]["p50"]
+    return out
+
+
+def run_vision_bench(quick: bool) -> dict[str, Any]:
+    """{"vision": accuracy tables and summary, "pipelines": per-frame times}."""
+    camera = CameraCalibration.thesis_default()
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        distance = _sweep(camera, _distance_poses(quick), seed=10)
+        tilt = _sweep(camera, _tilt_poses(quick), seed=500)
+        pipelines = _pipelines(camera, quick)
+    finally:
+        cv2.setNumThreads(threads)
+    return {
+        "vision": {
+            "camera": "thesis_5_1",
+            "effects": {"noise_sigma": EFFECTS.noise_sigma, "blur_sigma_px": EFFECTS.blur_sigma_px},
+            "baseline": BASELINE,
+            "summary": _summary(distance, tilt),
+            "distance": distance,
+            "tilt_at_0_75m": tilt,
+        },
+        "pipelines": pipelines,
+    }
