@@ -1,1 +1,624 @@
-//! One call per frame: corners -> pose -> filter -> control.
+//! One call per frame: corners -> pose (ambiguity resolved against the filter) -> Kalman ->
+//! PID velocity command. The frame conversions mirror `python/cfvision/frames.py`
+//! (docs/frames.md) operation for operation; a parity test holds them together.
+//!
+//! Time: the filter lives at the frames' capture times (predict to `t_capture`, then update
+//! or mark the frame missed); the controller acts on the state predicted to `t_now`, the
+//! moment the setpoint goes out, which compensates the video latency.
+
+use std::f64::consts::PI;
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::error::{ensure_finite, ensure_positive, CoreError, CoreResult};
+use crate::geometry::{wrap_angle, CameraModel};
+use crate::kalman::{KalmanConfig, PoseKalman};
+use crate::pid::{AntiWindup, Pid, PidConfig};
+use crate::pose::{select_pose, solve_square_pose};
+
+/// The filter's axes, in the thesis's order.
+pub const AXES: [&str; 4] = ["yaw_rel_rad", "lateral_m", "forward_m", "up_m"];
+/// The control loops, in the order of `FrameOutput::pid` rows.
+pub const LOOPS: [&str; 3] = ["yaw", "lateral", "forward"];
+const YAW: usize = 0;
+const LATERAL: usize = 1;
+const FORWARD: usize = 2;
+
+/// Columns are the C axes in B (frames.R_B_C_LEVEL): x_C = -y_B, y_C = -z_B, z_C = x_B.
+fn r_b_c_level() -> Matrix3<f64> {
+    Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0)
+}
+
+/// Columns are the O axes in M (frames.R_M_O): x_O = y_M, y_O = z_M, z_O = x_M.
+fn r_m_o() -> Matrix3<f64> {
+    Matrix3::new(0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+}
+
+fn rot_y(angle_rad: f64) -> Matrix3<f64> {
+    let (s, c) = angle_rad.sin_cos();
+    Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
+}
+
+fn rot_z(angle_rad: f64) -> Matrix3<f64> {
+    let (s, c) = angle_rad.sin_cos();
+    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+/// Where the camera sits on the body (frames.CameraMount): a positive pitch tilts the optical
+/// axis up; `t_b_c` is the camera centre in the body frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraMount {
+    pub pitch_up_rad: f64,
+    pub t_b_c: Vector3<f64>,
+    pub r_b_c: Matrix3<f64>,
+}
+
+impl CameraMount {
+    pub fn new(pitch_up_rad: f64, t_b_c: Vector3<f64>) -> Self {
+        // Pitching the camera up is a rotation about body y by -pitch (y is left).
+        Self {
+            pitch_up_rad,
+            t_b_c,
+            r_b_c: rot_y(-pitch_up_rad) * r_b_c_level(),
+        }
+    }
+}
+
+/// The body relative to the marker, as the filter measures it (frames.RelativePose).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RelativePose {
+    pub yaw_rel_rad: f64,
+    pub lateral_m: f64,
+    pub forward_m: f64,
+    pub up_m: f64,
+}
+
+impl RelativePose {
+    pub fn as_array(&self) -> [f64; 4] {
+        [self.yaw_rel_rad, self.lateral_m, self.forward_m, self.up_m]
+    }
+}
+
+/// frames.relative_pose_from_marker_pose: T_M_B = T_M_O T_C_O^-1 T_C_B.
+pub fn relative_pose_from_marker_pose(
+    r_c_o: &Matrix3<f64>,
+    t_c_o: &Vector3<f64>,
+    mount: &CameraMount,
+) -> RelativePose {
+    let r_o_c = r_c_o.transpose();
+    let p_o_c = -(r_o_c * t_c_o);
+    let r_m_c = r_m_o() * r_o_c;
+    let p_m_c = r_m_o() * p_o_c;
+    let r_m_b = r_m_c * mount.r_b_c.transpose();
+    let p_m_b = p_m_c - r_m_b * mount.t_b_c;
+    let yaw = r_m_b[(1, 0)].atan2(r_m_b[(0, 0)]);
+    RelativePose {
+        yaw_rel_rad: wrap_angle(yaw - PI),
+        lateral_m: p_m_b[1],
+        forward_m: p_m_b[0],
+        up_m: p_m_b[2],
+    }
+}
+
+/// The marker pose R_C_O a level body at relative yaw `yaw_rel_rad` would see: the reference
+/// that resolves the IPPE ambiguity.
+pub fn expected_marker_rotation(yaw_rel_rad: f64, mount: &CameraMount) -> Matrix3<f64> {
+    let r_m_b = rot_z(yaw_rel_rad + PI);
+    let r_m_c = r_m_b * mount.r_b_c;
+    r_m_c.transpose() * r_m_o()
+}
+
+/// frames.body_velocity_from_marker_velocity: horizontal velocity in M -> body (vx, vy).
+pub fn body_velocity_from_marker_velocity(
+    vx_m_mps: f64,
+    vy_m_mps: f64,
+    yaw_rel_rad: f64,
+) -> (f64, f64) {
+    let yaw = wrap_angle(yaw_rel_rad + PI);
+    let (s, c) = yaw.sin_cos();
+    (c * vx_m_mps + s * vy_m_mps, -s * vx_m_mps + c * vy_m_mps)
+}
+
+/// Gains of one loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopGains {
+    pub kp: f64,
+    pub ki: f64,
+    pub kd: f64,
+    pub beta: f64,
+    pub derivative_tau_s: f64,
+}
+
+/// Everything the per-frame core needs; documented defaults live in the Python
+/// `cfvision.core.frame.FrameCoreConfig`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameCoreConfig {
+    pub camera_matrix: Matrix3<f64>,
+    pub dist_coeffs: [f64; 5],
+    pub marker_length_m: f64,
+    pub standoff_m: f64,
+    pub mount_pitch_up_rad: f64,
+    pub t_b_c_m: Vector3<f64>,
+    pub ambiguity_ratio: f64,
+    /// Per axis (yaw, lateral, forward, up): white-noise acceleration variance.
+    pub accel_noise: [f64; 4],
+    /// Per axis: measurement variance.
+    pub meas_noise: [f64; 4],
+    pub gate_nis: f64,
+    pub max_rejections: u32,
+    pub decay_alpha: f64,
+    pub n_max: u32,
+    pub initial_var: f64,
+    /// Per loop (yaw, lateral, forward).
+    pub gains: [LoopGains; 3],
+    pub anti_windup: AntiWindup,
+    pub max_speed_mps: f64,
+    pub max_yaw_rate_rad_s: f64,
+    pub max_accel_mps2: f64,
+    pub max_yaw_accel_rad_s2: f64,
+}
+
+/// The result of one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameOutput {
+    /// Corners were given and a pose was solved from them.
+    pub has_measurement: bool,
+    /// The measurement entered the filter (or (re)initialised it).
+    pub accepted: bool,
+    /// Accepted only because of too many consecutive gate rejections.
+    pub forced: bool,
+    /// NIS of the update (NaN without one, or when the measurement initialised the filter).
+    pub nis: f64,
+    /// The two IPPE solutions had too similar reprojection errors to tell apart.
+    pub ambiguous: bool,
+    /// Of the chosen solution (NaN without a measurement).
+    pub reprojection_error_px: f64,
+    /// The relative pose measured in this frame (NaN without one).
+    pub measured: [f64; 4],
+    /// The filtered state predicted to `t_now` (NaN before the filter is initialised).
+    pub state: [f64; 8],
+    /// The velocity command in the marker frame, after the speed clamp.
+    pub vx_marker_mps: f64,
+    pub vy_marker_mps: f64,
+    pub vx_body_mps: f64,
+    pub vy_body_mps: f64,
+    pub yaw_rate_rad_s: f64,
+    /// (p, i, d, feedforward) of the yaw, lateral and forward loops.
+    pub pid: [[f64; 4]; 3],
+    /// No usable estimate: never initialised, or more than n_max frames without a marker.
+    pub lost: bool,
+    /// Why the corners gave no pose (empty otherwise).
+    pub pose_error: String,
+}
+
+pub struct FrameCore {
+    config: FrameCoreConfig,
+    camera: CameraModel,
+    mount: CameraMount,
+    kalman: PoseKalman,
+    pids: [Pid; 3],
+    last_capture_s: Option<f64>,
+    last_now_s: Option<f64>,
+}
+
+fn in_range(name: &'static str, value: f64, lo: f64, hi: f64) -> CoreResult<()> {
+    if value.is_finite() && (lo..=hi).contains(&value) {
+        Ok(())
+    } else {
+        Err(CoreError::invalid(
+            name,
+            format!("must be in [{lo}, {hi}], got {value}"),
+        ))
+    }
+}
+
+/// A positive limit (inf allowed, meaning none).
+fn positive_limit(name: &'static str, value: f64) -> CoreResult<()> {
+    if value.is_nan() || value <= 0.0 {
+        Err(CoreError::invalid(
+            name,
+            format!("must be positive (inf = none), got {value}"),
+        ))
+    } else {
+        Ok(())
+    }
+}
+
+impl FrameCore {
+    pub fn new(config: FrameCoreConfig) -> CoreResult<Self> {
+        let camera = CameraModel::new(&config.camera_matrix, &config.dist_coeffs)?;
+        ensure_positive("marker_length_m", config.marker_length_m)?;
+        ensure_positive("standoff_m", config.standoff_m)?;
+        in_range(
+            "mount_pitch_up_rad",
+            config.mount_pitch_up_rad,
+            -PI / 2.0,
+            PI / 2.0,
+        )?;
+        ensure_finite("t_B_C_m", config.t_b_c_m.as_slice())?;
+        in_range("ambiguity_ratio", config.ambiguity_ratio, 0.0, 1.0)?;
+        ensure_positive("max_speed_mps", config.max_speed_mps)?;
+        ensure_positive("max_yaw_rate_rad_s", config.max_yaw_rate_rad_s)?;
+        positive_limit("max_accel_mps2", config.max_accel_mps2)?;
+        positive_limit("max_yaw_accel_rad_s2", config.max_yaw_accel_rad_s2)?;
+        if let Some(i) = config
+            .meas_noise
+            .iter()
+            .position(|v| v.is_nan() || *v <= 0.0)
+        {
+            // A zero measurement variance would let S become singular after one update.
+            return Err(CoreError::invalid(
+                "meas_noise",
+                format!("must be > 0, element {i} is {}", config.meas_noise[i]),
+            ));
+        }
+        let kalman = PoseKalman::new(KalmanConfig {
+            accel_noise: config.accel_noise.to_vec(),
+            meas_noise: config.meas_noise.to_vec(),
+            angular: vec![true, false, false, false],
+            gate_nis: config.gate_nis,
+            max_rejections: config.max_rejections,
+            decay_alpha: config.decay_alpha,
+            n_max: config.n_max,
+            initial_var: config.initial_var,
+        })?;
+        let limits = [
+            (config.max_yaw_rate_rad_s, config.max_yaw_accel_rad_s2),
+            (config.max_speed_mps, config.max_accel_mps2),
+            (config.max_speed_mps, config.max_accel_mps2),
+        ];
+        let make_pid = |i: usize| -> CoreResult<Pid> {
+            let g = config.gains[i];
+            let (limit, rate) = limits[i];
+            Pid::new(PidConfig {
+                kp: g.kp,
+                ki: g.ki,
+                kd: g.kd,
+                beta: g.beta,
+                derivative_tau_s: g.derivative_tau_s,
+                output_min: -limit,
+                output_max: limit,
+                rate_limit: rate,
+                anti_windup: config.anti_windup,
+                tracking_time_s: 0.0,
+            })
+        };
+        let pids = [make_pid(0)?, make_pid(1)?, make_pid(2)?];
+        let mount = CameraMount::new(config.mount_pitch_up_rad, config.t_b_c_m);
+        Ok(Self {
+            camera,
+            mount,
+            kalman,
+            pids,
+            config,
+            last_capture_s: None,
+            last_now_s: None,
+        })
+    }
+
+    pub fn config(&self) -> &FrameCoreConfig {
+        &self.config
+    }
+    pub fn kalman(&self) -> &PoseKalman {
+        &self.kalman
+    }
+
+    /// Forgets the filter, the loops and the time history.
+    pub fn reset(&mut self) {
+        // reset(None) cannot fail: it validates only a given z.
+        let _ = self.kalman.reset(None);
+        for pid in &mut self.pids {
+            pid.reset();
+        }
+        self.last_capture_s = None;
+        self.last_now_s = None;
+    }
+
+    fn check_times(&self, t_capture_s: f64, t_now_s: f64) -> CoreResult<()> {
+        ensure_finite("t_capture_s", &[t_capture_s])?;
+        ensure_finite("t_now_s", &[t_now_s])?;
+        if t_now_s < t_capture_s {
+            return Err(CoreError::invalid(
+                "t_now_s",
+                format!("must not precede t_capture_s, got {t_now_s} < {t_capture_s}"),
+            ));
+        }
+        if let Some(prev) = self.last_capture_s {
+            if t_capture_s <= prev {
+                return Err(CoreError::invalid(
+                    "t_capture_s",
+                    format!("must increase from frame to frame, got {t_capture_s} after {prev}"),
+                ));
+            }
+        }
+        if let Some(prev) = self.last_now_s {
+            if t_now_s <= prev {
+                return Err(CoreError::invalid(
+                    "t_now_s",
+                    format!("must increase from frame to frame, got {t_now_s} after {prev}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// One frame. `corners_px`: the target's 4 corners (distorted pixels, OpenCV order) or
+    /// None when it was not seen. Bad times are errors (and change nothing); corners from
+    /// which no pose can be solved count as a frame without a measurement (`pose_error`).
+    pub fn process(
+        &mut self,
+        corners_px: Option<&[[f64; 2]; 4]>,
+        t_capture_s: f64,
+        t_now_s: f64,
+        enable_forward: bool,
+    ) -> CoreResult<FrameOutput> {
+        self.check_times(t_capture_s, t_now_s)?;
+        if let Some(c) = corners_px {
+            ensure_finite("corners_px", c.as_flattened())?;
+        }
+        // The filter to the capture time of this frame.
+        if let Some(prev) = self.last_capture_s {
+            if self.kalman.initialized() {
+                self.kalman.predict(t_capture_s - prev)?;
+            }
+        }
+        let tracking = self.kalman.initialized() && !self.kalman.lost();
+        let mut out = FrameOutput {
+            has_measurement: false,
+            accepted: false,
+            forced: false,
+            nis: f64::NAN,
+            ambiguous: false,
+            reprojection_error_px: f64::NAN,
+            measured: [f64::NAN; 4],
+            state: [f64::NAN; 8],
+            vx_marker_mps: 0.0,
+            vy_marker_mps: 0.0,
+            vx_body_mps: 0.0,
+            vy_body_mps: 0.0,
+            yaw_rate_rad_s: 0.0,
+            pid: [[0.0; 4]; 3],
+            lost: true,
+            pose_error: String::new(),
+        };
+        let measurement = match corners_px {
+            None => None,
+            Some(corners) => match self.measure(corners, tracking) {
+                Ok(m) => Some(m),
+                Err(err) => {
+                    out.pose_error = err.to_string();
+                    None
+                }
+            },
+        };
+        match measurement {
+            Some((z, ambiguous, error_px)) => {
+                out.has_measurement = true;
+                out.ambiguous = ambiguous;
+                out.reprojection_error_px = error_px;
+                out.measured = z;
+                if tracking {
+                    let upd = self.kalman.update(&z, None)?;
+                    out.accepted = upd.accepted;
+                    out.forced = upd.forced;
+                    out.nis = upd.nis;
+                } else {
+                    // First sight, or re-acquired after being lost: start from the measurement.
+                    self.kalman.reset(Some(&z))?;
+                    out.accepted = true;
+                }
+            }
+            None => {
+                if self.kalman.initialized() {
+                    self.kalman.mark_missed();
+                }
+            }
+        }
+        self.last_capture_s = Some(t_capture_s);
+        self.last_now_s = Some(t_now_s);
+        out.lost = !self.kalman.initialized() || self.kalman.lost();
+        if self.kalman.initialized() {
+            let ahead = self.kalman.predicted_state(t_now_s - t_capture_s)?;
+            out.state.copy_from_slice(ahead.as_slice());
+        }
+        if out.lost {
+            // No estimate to servo on: command nothing and start the loops afresh later.
+            for pid in &mut self.pids {
+                pid.reset();
+            }
+            return Ok(out);
+        }
+        self.control(&mut out, t_now_s, enable_forward)?;
+        Ok(out)
+    }
+
+    /// Pose from the corners: both IPPE solutions, the one consistent with the filter's
+    /// predicted yaw when tracking, converted to the relative pose.
+    fn measure(
+        &self,
+        corners: &[[f64; 2]; 4],
+        tracking: bool,
+    ) -> CoreResult<([f64; 4], bool, f64)> {
+        let solutions = solve_square_pose(corners, &self.camera, self.config.marker_length_m)?;
+        let reference = if tracking {
+            Some(expected_marker_rotation(
+                self.kalman.x()[2 * YAW],
+                &self.mount,
+            ))
+        } else {
+            None
+        };
+        let choice = select_pose(&solutions, reference.as_ref(), self.config.ambiguity_ratio)?;
+        let chosen = &solutions[choice.index];
+        let rel = relative_pose_from_marker_pose(&chosen.rotation, &chosen.tvec, &self.mount);
+        Ok((
+            rel.as_array(),
+            choice.ambiguous,
+            chosen.reprojection_error_px,
+        ))
+    }
+
+    fn control(
+        &mut self,
+        out: &mut FrameOutput,
+        t_now_s: f64,
+        enable_forward: bool,
+    ) -> CoreResult<()> {
+        let yaw_rel = out.state[2 * YAW];
+        let lateral = out.state[2 * LATERAL];
+        let forward = out.state[2 * FORWARD];
+        let yaw_rate = self.pids[YAW].step(0.0, yaw_rel, t_now_s, 0.0)?;
+        let vy_m = self.pids[LATERAL].step(0.0, lateral, t_now_s, 0.0)?;
+        let vx_m = if enable_forward {
+            self.pids[FORWARD].step(self.config.standoff_m, forward, t_now_s, 0.0)?
+        } else {
+            self.pids[FORWARD].hold(forward, t_now_s)?;
+            0.0
+        };
+        let speed = vx_m.hypot(vy_m);
+        let scale = if speed > self.config.max_speed_mps {
+            self.config.max_speed_mps / speed
+        } else {
+            1.0
+        };
+        let (vx_m, vy_m) = (vx_m * scale, vy_m * scale);
+        let (vx_b, vy_b) = body_velocity_from_marker_velocity(vx_m, vy_m, yaw_rel);
+        out.vx_marker_mps = vx_m;
+        out.vy_marker_mps = vy_m;
+        out.vx_body_mps = vx_b;
+        out.vy_body_mps = vy_b;
+        out.yaw_rate_rad_s = yaw_rate;
+        for (row, pid) in out.pid.iter_mut().zip(&self.pids) {
+            let c = pid.components();
+            *row = [c.p, c.i, c.d, c.ff];
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn config() -> FrameCoreConfig {
+        let gains = LoopGains {
+            kp: 1.0,
+            ki: 0.1,
+            kd: 0.0,
+            beta: 0.0,
+            derivative_tau_s: 0.0,
+        };
+        FrameCoreConfig {
+            camera_matrix: Matrix3::new(250.0, 0.0, 320.0, 0.0, 250.0, 240.0, 0.0, 0.0, 1.0),
+            dist_coeffs: [0.0; 5],
+            marker_length_m: 0.19,
+            standoff_m: 0.15,
+            mount_pitch_up_rad: 0.0,
+            t_b_c_m: Vector3::zeros(),
+            ambiguity_ratio: 0.6,
+            accel_noise: [1.0; 4],
+            meas_noise: [1e-4; 4],
+            gate_nis: 16.0,
+            max_rejections: 3,
+            decay_alpha: 0.85,
+            n_max: 2,
+            initial_var: 1.0,
+            gains: [
+                gains,
+                gains,
+                LoopGains {
+                    beta: 1.0,
+                    ki: 0.0,
+                    ..gains
+                },
+            ],
+            anti_windup: AntiWindup::Clamp,
+            max_speed_mps: 0.15,
+            max_yaw_rate_rad_s: PI / 2.0,
+            max_accel_mps2: f64::INFINITY,
+            max_yaw_accel_rad_s2: f64::INFINITY,
+        }
+    }
+
+    /// Corners of the marker seen from a level body at (forward, lateral, up) in M, yaw_rel.
+    fn corners_for(
+        cfg: &FrameCoreConfig,
+        forward: f64,
+        lateral: f64,
+        up: f64,
+        yaw_rel: f64,
+    ) -> [[f64; 2]; 4] {
+        let mount = CameraMount::new(cfg.mount_pitch_up_rad, cfg.t_b_c_m);
+        let r_m_b = rot_z(yaw_rel + PI);
+        let p_m_b = Vector3::new(forward, lateral, up);
+        let r_m_c = r_m_b * mount.r_b_c;
+        let p_m_c = p_m_b + r_m_b * mount.t_b_c;
+        let h = 0.5 * cfg.marker_length_m;
+        let model = [[-h, h], [h, h], [h, -h], [-h, -h]];
+        let camera = CameraModel::new(&cfg.camera_matrix, &cfg.dist_coeffs).unwrap();
+        let mut out = [[0.0; 2]; 4];
+        for (o, m) in out.iter_mut().zip(model) {
+            let p_m = r_m_o() * Vector3::new(m[0], m[1], 0.0);
+            let p_c = r_m_c.transpose() * (p_m - p_m_c);
+            *o = camera.distort(p_c[0] / p_c[2], p_c[1] / p_c[2]);
+        }
+        out
+    }
+
+    #[test]
+    fn measures_the_relative_pose_and_commands_toward_the_standoff() {
+        let cfg = config();
+        let mut core = FrameCore::new(cfg.clone()).unwrap();
+        let corners = corners_for(&cfg, 1.2, 0.1, 0.05, 0.2);
+        let out = core.process(Some(&corners), 0.0, 0.05, true).unwrap();
+        assert!(out.has_measurement && out.accepted && !out.lost);
+        assert_relative_eq!(out.measured[0], 0.2, epsilon = 1e-9);
+        assert_relative_eq!(out.measured[1], 0.1, epsilon = 1e-9);
+        assert_relative_eq!(out.measured[2], 1.2, epsilon = 1e-9);
+        assert_relative_eq!(out.measured[3], 0.05, epsilon = 1e-9);
+        // Yaw rate negative (reduce yaw_rel), lateral velocity negative, forward negative.
+        assert!(out.yaw_rate_rad_s < 0.0);
+        assert!(out.vy_marker_mps < 0.0 && out.vx_marker_mps < 0.0);
+        assert_relative_eq!(
+            out.vx_marker_mps.hypot(out.vy_marker_mps),
+            0.15,
+            epsilon = 1e-12
+        );
+    }
+
+    #[test]
+    fn missing_frames_coast_then_lose_the_marker() {
+        let cfg = config();
+        let mut core = FrameCore::new(cfg.clone()).unwrap();
+        let corners = corners_for(&cfg, 1.0, 0.0, 0.0, 0.0);
+        core.process(Some(&corners), 0.0, 0.01, true).unwrap();
+        let out = core.process(None, 0.1, 0.11, true).unwrap();
+        assert!(!out.has_measurement && !out.lost);
+        core.process(None, 0.2, 0.21, true).unwrap();
+        let out = core.process(None, 0.3, 0.31, true).unwrap();
+        assert!(out.lost);
+        assert_eq!(out.vx_body_mps, 0.0);
+        assert_eq!(out.yaw_rate_rad_s, 0.0);
+    }
+
+    #[test]
+    fn times_must_increase() {
+        let cfg = config();
+        let mut core = FrameCore::new(cfg).unwrap();
+        core.process(None, 1.0, 1.0, true).unwrap();
+        let err = core.process(None, 1.0, 1.1, true).unwrap_err();
+        assert!(err.to_string().starts_with("t_capture_s"), "{err}");
+        let err = core.process(None, 1.1, 1.0, true).unwrap_err();
+        assert!(err.to_string().starts_with("t_now_s"), "{err}");
+    }
+
+    #[test]
+    fn degenerate_corners_are_a_missing_measurement() {
+        let mut core = FrameCore::new(config()).unwrap();
+        let line = [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0]];
+        let out = core.process(Some(&line), 0.0, 0.0, true).unwrap();
+        assert!(!out.has_measurement);
+        assert!(out.pose_error.contains("corners_px"), "{}", out.pose_error);
+    }
+}

@@ -123,20 +123,26 @@ impl PidConfig {
         if self.ki == 0.0 {
             return Ok(f64::INFINITY); // no integrator to track
         }
-        if self.kp == 0.0 {
-            if self.anti_windup == AntiWindup::BackCalculation {
-                return Err(CoreError::invalid(
-                    "tracking_time_s",
-                    "must be given (> 0) for back_calculation when kp = 0 (Ti is undefined)",
-                ));
-            }
-            return Ok(f64::INFINITY);
-        }
-        let ti = self.kp / self.ki;
-        if self.kd > 0.0 {
-            Ok((ti * self.kd / self.kp).sqrt())
+        // sqrt(Ti Td) = sqrt(kd / ki) with Ti = kp / ki and Td = kd / kp; Ti without D.
+        let tt = if self.kd > 0.0 {
+            (self.kd / self.ki).sqrt()
         } else {
-            Ok(ti)
+            self.kp / self.ki
+        };
+        if tt > 0.0 {
+            // inf (a vanishing ki) means no correction, as without an integrator.
+            Ok(tt)
+        } else if self.anti_windup == AntiWindup::BackCalculation {
+            Err(CoreError::invalid(
+                "tracking_time_s",
+                format!(
+                    "must be given (> 0) for back_calculation when kp = {} and kd = {} \
+                     leave Ti undefined",
+                    self.kp, self.kd
+                ),
+            ))
+        } else {
+            Ok(f64::INFINITY)
         }
     }
 }

@@ -1,12 +1,15 @@
 //! Bindings for the Kalman filter, the PID controller and the per-frame core.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use numpy::ndarray::Array2;
 use numpy::{PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
+use super::pose::{matrix3_to_py, quad};
 use super::{f64_array, guard};
+use crate::frame::{self, FrameCoreConfig, LoopGains};
 use crate::kalman::{self, KalmanConfig};
 use crate::pid::{self, AntiWindup, PidConfig};
 
@@ -14,6 +17,8 @@ pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<UpdateResult>()?;
     m.add_class::<PoseKalman>()?;
     m.add_class::<Pid>()?;
+    m.add_class::<FrameOutput>()?;
+    m.add_class::<FrameCore>()?;
     Ok(())
 }
 
@@ -314,5 +319,246 @@ impl Pid {
     #[getter]
     fn tracking_time_s(&self) -> f64 {
         self.inner.tracking_time_s()
+    }
+}
+
+// --- the per-frame core ----------------------------------------------------------------------
+
+fn array4(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; 4]> {
+    let (v, _) = f64_array(name, obj, &[Some(4)])?;
+    Ok([v[0], v[1], v[2], v[3]])
+}
+
+fn array3(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; 3]> {
+    let (v, _) = f64_array(name, obj, &[Some(3)])?;
+    Ok([v[0], v[1], v[2]])
+}
+
+#[pyclass(module = "cfvision._cfcore", frozen)]
+pub(crate) struct FrameOutput {
+    inner: frame::FrameOutput,
+}
+
+#[pymethods]
+impl FrameOutput {
+    #[getter]
+    fn has_measurement(&self) -> bool {
+        self.inner.has_measurement
+    }
+    #[getter]
+    fn accepted(&self) -> bool {
+        self.inner.accepted
+    }
+    #[getter]
+    fn forced(&self) -> bool {
+        self.inner.forced
+    }
+    #[getter]
+    fn nis(&self) -> f64 {
+        self.inner.nis
+    }
+    #[getter]
+    fn ambiguous(&self) -> bool {
+        self.inner.ambiguous
+    }
+    #[getter]
+    fn reprojection_error_px(&self) -> f64 {
+        self.inner.reprojection_error_px
+    }
+    #[getter]
+    fn measured<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.inner.measured)
+    }
+    #[getter]
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.inner.state)
+    }
+    #[getter]
+    fn vx_marker_mps(&self) -> f64 {
+        self.inner.vx_marker_mps
+    }
+    #[getter]
+    fn vy_marker_mps(&self) -> f64 {
+        self.inner.vy_marker_mps
+    }
+    #[getter]
+    fn vx_body_mps(&self) -> f64 {
+        self.inner.vx_body_mps
+    }
+    #[getter]
+    fn vy_body_mps(&self) -> f64 {
+        self.inner.vy_body_mps
+    }
+    #[getter]
+    fn yaw_rate_rad_s(&self) -> f64 {
+        self.inner.yaw_rate_rad_s
+    }
+    #[getter]
+    fn pid<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let p = &self.inner.pid;
+        PyArray2::from_owned_array(py, Array2::from_shape_fn((3, 4), |(r, c)| p[r][c]))
+    }
+    #[getter]
+    fn lost(&self) -> bool {
+        self.inner.lost
+    }
+    #[getter]
+    fn pose_error(&self) -> &str {
+        &self.inner.pose_error
+    }
+    fn __repr__(&self) -> String {
+        let o = &self.inner;
+        format!(
+            "FrameOutput(has_measurement={}, accepted={}, lost={}, vx_body_mps={:.4}, \
+             vy_body_mps={:.4}, yaw_rate_rad_s={:.4})",
+            py_bool(o.has_measurement),
+            py_bool(o.accepted),
+            py_bool(o.lost),
+            o.vx_body_mps,
+            o.vy_body_mps,
+            o.yaw_rate_rad_s
+        )
+    }
+}
+
+#[pyclass(module = "cfvision._cfcore")]
+pub(crate) struct FrameCore {
+    inner: frame::FrameCore,
+}
+
+#[pymethods]
+impl FrameCore {
+    #[new]
+    #[pyo3(signature = (
+        *, camera_matrix, dist_coeffs, marker_length_m, standoff_m, mount_pitch_up_rad,
+        t_B_C_m, ambiguity_ratio, accel_noise, meas_noise, gate_nis, max_rejections,
+        decay_alpha, n_max, initial_var, kp, ki, kd, beta, derivative_tau_s, anti_windup,
+        max_speed_mps, max_yaw_rate_rad_s, max_accel_mps2, max_yaw_accel_rad_s2
+    ))]
+    #[allow(clippy::too_many_arguments, non_snake_case)]
+    fn new(
+        camera_matrix: &Bound<'_, PyAny>,
+        dist_coeffs: &Bound<'_, PyAny>,
+        marker_length_m: f64,
+        standoff_m: f64,
+        mount_pitch_up_rad: f64,
+        t_B_C_m: &Bound<'_, PyAny>,
+        ambiguity_ratio: f64,
+        accel_noise: &Bound<'_, PyAny>,
+        meas_noise: &Bound<'_, PyAny>,
+        gate_nis: f64,
+        max_rejections: i64,
+        decay_alpha: f64,
+        n_max: i64,
+        initial_var: f64,
+        kp: &Bound<'_, PyAny>,
+        ki: &Bound<'_, PyAny>,
+        kd: &Bound<'_, PyAny>,
+        beta: &Bound<'_, PyAny>,
+        derivative_tau_s: &Bound<'_, PyAny>,
+        anti_windup: &str,
+        max_speed_mps: f64,
+        max_yaw_rate_rad_s: f64,
+        max_accel_mps2: f64,
+        max_yaw_accel_rad_s2: f64,
+    ) -> PyResult<Self> {
+        guard("FrameCore", || {
+            let (k, _) = f64_array("camera_matrix", camera_matrix, &[Some(3), Some(3)])?;
+            let (d, _) = f64_array("dist_coeffs", dist_coeffs, &[Some(5)])?;
+            let t = array3("t_B_C_m", t_B_C_m)?;
+            let (kp, ki, kd) = (array3("kp", kp)?, array3("ki", ki)?, array3("kd", kd)?);
+            let beta = array3("beta", beta)?;
+            let tau = array3("derivative_tau_s", derivative_tau_s)?;
+            let gains = |i: usize| LoopGains {
+                kp: kp[i],
+                ki: ki[i],
+                kd: kd[i],
+                beta: beta[i],
+                derivative_tau_s: tau[i],
+            };
+            let config = FrameCoreConfig {
+                camera_matrix: Matrix3::from_row_slice(&k),
+                dist_coeffs: [d[0], d[1], d[2], d[3], d[4]],
+                marker_length_m,
+                standoff_m,
+                mount_pitch_up_rad,
+                t_b_c_m: Vector3::new(t[0], t[1], t[2]),
+                ambiguity_ratio,
+                accel_noise: array4("accel_noise", accel_noise)?,
+                meas_noise: array4("meas_noise", meas_noise)?,
+                gate_nis,
+                max_rejections: count("max_rejections", max_rejections)?,
+                decay_alpha,
+                n_max: count("n_max", n_max)?,
+                initial_var,
+                gains: [gains(0), gains(1), gains(2)],
+                anti_windup: AntiWindup::parse(anti_windup)?,
+                max_speed_mps,
+                max_yaw_rate_rad_s,
+                max_accel_mps2,
+                max_yaw_accel_rad_s2,
+            };
+            Ok(Self {
+                inner: frame::FrameCore::new(config)?,
+            })
+        })
+    }
+
+    #[pyo3(signature = (corners_px, t_capture_s, t_now_s, enable_forward = true))]
+    fn process(
+        &mut self,
+        py: Python<'_>,
+        corners_px: Option<&Bound<'_, PyAny>>,
+        t_capture_s: f64,
+        t_now_s: f64,
+        enable_forward: bool,
+    ) -> PyResult<FrameOutput> {
+        guard("FrameCore.process", || {
+            let corners = corners_px.map(|c| quad("corners_px", c)).transpose()?;
+            let inner = &mut self.inner;
+            let out = py
+                .detach(|| inner.process(corners.as_ref(), t_capture_s, t_now_s, enable_forward))?;
+            Ok(FrameOutput { inner: out })
+        })
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    /// The constructor's keyword arguments, so that `FrameCore(**core.config)` is a copy.
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.inner.config();
+        let d = PyDict::new(py);
+        let per_loop = |f: fn(&LoopGains) -> f64| -> Vec<f64> { c.gains.iter().map(f).collect() };
+        d.set_item("camera_matrix", matrix3_to_py(py, &c.camera_matrix))?;
+        d.set_item("dist_coeffs", PyArray1::from_slice(py, &c.dist_coeffs))?;
+        d.set_item("marker_length_m", c.marker_length_m)?;
+        d.set_item("standoff_m", c.standoff_m)?;
+        d.set_item("mount_pitch_up_rad", c.mount_pitch_up_rad)?;
+        d.set_item("t_B_C_m", PyArray1::from_slice(py, c.t_b_c_m.as_slice()))?;
+        d.set_item("ambiguity_ratio", c.ambiguity_ratio)?;
+        d.set_item("accel_noise", PyArray1::from_slice(py, &c.accel_noise))?;
+        d.set_item("meas_noise", PyArray1::from_slice(py, &c.meas_noise))?;
+        d.set_item("gate_nis", c.gate_nis)?;
+        d.set_item("max_rejections", c.max_rejections)?;
+        d.set_item("decay_alpha", c.decay_alpha)?;
+        d.set_item("n_max", c.n_max)?;
+        d.set_item("initial_var", c.initial_var)?;
+        d.set_item("kp", PyArray1::from_vec(py, per_loop(|g| g.kp)))?;
+        d.set_item("ki", PyArray1::from_vec(py, per_loop(|g| g.ki)))?;
+        d.set_item("kd", PyArray1::from_vec(py, per_loop(|g| g.kd)))?;
+        d.set_item("beta", PyArray1::from_vec(py, per_loop(|g| g.beta)))?;
+        d.set_item(
+            "derivative_tau_s",
+            PyArray1::from_vec(py, per_loop(|g| g.derivative_tau_s)),
+        )?;
+        d.set_item("anti_windup", c.anti_windup.name())?;
+        d.set_item("max_speed_mps", c.max_speed_mps)?;
+        d.set_item("max_yaw_rate_rad_s", c.max_yaw_rate_rad_s)?;
+        d.set_item("max_accel_mps2", c.max_accel_mps2)?;
+        d.set_item("max_yaw_accel_rad_s2", c.max_yaw_accel_rad_s2)?;
+        Ok(d)
     }
 }

@@ -81,15 +81,16 @@ class Pid:
             return given
         if self._ki == 0.0:
             return math.inf  # no integrator to track
-        if self._kp == 0.0:
-            if self._back_calculation:
-                raise ValueError(
-                    "tracking_time_s: must be given (> 0) for back_calculation when kp = 0 "
-                    "(Ti is undefined)"
-                )
-            return math.inf
-        ti = self._kp / self._ki
-        return math.sqrt(ti * self._kd / self._kp) if self._kd > 0.0 else ti
+        # sqrt(Ti Td) = sqrt(kd / ki) with Ti = kp / ki and Td = kd / kp; Ti without D.
+        tt = math.sqrt(self._kd / self._ki) if self._kd > 0.0 else self._kp / self._ki
+        if tt > 0.0:  # inf (a vanishing ki) means no correction, as without an integrator
+            return tt
+        if self._back_calculation:
+            raise ValueError(
+                f"tracking_time_s: must be given (> 0) for back_calculation when kp = "
+                f"{self._kp} and kd = {self._kd} leave Ti undefined"
+            )
+        return math.inf
 
     def reset(self) -> None:
         self._integral = 0.0

@@ -1,0 +1,349 @@
+"""Pure-Python twin of `crates/cfcore/src/frame.rs`: one call per frame, corners -> pose
+(ambiguity resolved against the filter) -> Kalman -> PID velocity command.
+
+This is the reference path: it uses `cfvision.frames` itself for the frame conversions, the
+twin's pose solver, filter and controller, so the Rust per-frame core is checked against the
+same code a reader can follow step by step (docs/frames.md).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from cfvision import frames
+from cfvision.core.twin.geometry import CameraModel, f64_array, finite_scalar
+from cfvision.core.twin.kalman import PoseKalman
+from cfvision.core.twin.pid import ANTI_WINDUP, Pid
+from cfvision.core.twin.pose import select_pose, solve_square_pose
+
+F64 = npt.NDArray[np.float64]
+
+AXES = ("yaw_rel_rad", "lateral_m", "forward_m", "up_m")
+LOOPS = ("yaw", "lateral", "forward")
+_YAW, _LATERAL, _FORWARD = 0, 1, 2
+
+
+class FrameOutput:
+    """The result of one frame (see _cfcore.pyi)."""
+
+    __slots__ = (
+        "_measured",
+        "_pid",
+        "_state",
+        "accepted",
+        "ambiguous",
+        "forced",
+        "has_measurement",
+        "lost",
+        "nis",
+        "pose_error",
+        "reprojection_error_px",
+        "vx_body_mps",
+        "vx_marker_mps",
+        "vy_body_mps",
+        "vy_marker_mps",
+        "yaw_rate_rad_s",
+    )
+
+    def __init__(self) -> None:
+        self.has_measurement = False
+        self.accepted = False
+        self.forced = False
+        self.nis = math.nan
+        self.ambiguous = False
+        self.reprojection_error_px = math.nan
+        self._measured = np.full(4, math.nan)
+        self._state = np.full(8, math.nan)
+        self.vx_marker_mps = 0.0
+        self.vy_marker_mps = 0.0
+        self.vx_body_mps = 0.0
+        self.vy_body_mps = 0.0
+        self.yaw_rate_rad_s = 0.0
+        self._pid = np.zeros((3, 4))
+        self.lost = True
+        self.pose_error = ""
+
+    @property
+    def measured(self) -> F64:
+        return self._measured.copy()
+
+    @property
+    def state(self) -> F64:
+        return self._state.copy()
+
+    @property
+    def pid(self) -> F64:
+        return self._pid.copy()
+
+    def __repr__(self) -> str:
+        return (
+            f"FrameOutput(has_measurement={self.has_measurement}, accepted={self.accepted}, "
+            f"lost={self.lost}, vx_body_mps={self.vx_body_mps:.4f}, "
+            f"vy_body_mps={self.vy_body_mps:.4f}, yaw_rate_rad_s={self.yaw_rate_rad_s:.4f})"
+        )
+
+
+def _positive_limit(name: str, value: object) -> float:
+    v = float(value)  # type: ignore[arg-type]
+    if math.isnan(v) or v <= 0.0:
+        raise ValueError(f"{name}: must be positive (inf = none), got {v}")
+    return v
+
+
+def _count(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise TypeError(f"{name}: expected an integer, got {type(value).__name__}")
+    if value < 0:
+        raise ValueError(f"{name}: must be an integer >= 0, got {value}")
+    return int(value)
+
+
+class FrameCore:
+    """One call per frame; see _cfcore.pyi and cfvision.core.frame for the arguments."""
+
+    def __init__(
+        self,
+        *,
+        camera_matrix: F64,
+        dist_coeffs: F64,
+        marker_length_m: float,
+        standoff_m: float,
+        mount_pitch_up_rad: float,
+        t_B_C_m: F64,
+        ambiguity_ratio: float,
+        accel_noise: F64,
+        meas_noise: F64,
+        gate_nis: float,
+        max_rejections: int,
+        decay_alpha: float,
+        n_max: int,
+        initial_var: float,
+        kp: F64,
+        ki: F64,
+        kd: F64,
+        beta: F64,
+        derivative_tau_s: F64,
+        anti_windup: str,
+        max_speed_mps: float,
+        max_yaw_rate_rad_s: float,
+        max_accel_mps2: float,
+        max_yaw_accel_rad_s2: float,
+    ) -> None:
+        # Shapes first (as the binding), then ranges (as the Rust constructor).
+        K = f64_array("camera_matrix", camera_matrix, (3, 3)).copy()
+        dist = f64_array("dist_coeffs", dist_coeffs, (5,)).copy()
+        t_B_C = f64_array("t_B_C_m", t_B_C_m, (3,)).copy()
+        gains = {
+            name: f64_array(name, value, (3,)).copy()
+            for name, value in (
+                ("kp", kp),
+                ("ki", ki),
+                ("kd", kd),
+                ("beta", beta),
+                ("derivative_tau_s", derivative_tau_s),
+            )
+        }
+        q = f64_array("accel_noise", accel_noise, (4,)).copy()
+        r = f64_array("meas_noise", meas_noise, (4,)).copy()
+        max_rejections = _count("max_rejections", max_rejections)
+        n_max = _count("n_max", n_max)
+        if anti_windup not in ANTI_WINDUP:
+            raise ValueError(
+                f"anti_windup: expected 'clamp' or 'back_calculation', got '{anti_windup}'"
+            )
+        CameraModel.from_arrays(K, dist)  # validates the intrinsics as the Rust core does
+        marker_length_m = finite_scalar("marker_length_m", marker_length_m, positive=True)
+        standoff_m = finite_scalar("standoff_m", standoff_m, positive=True)
+        pitch = float(mount_pitch_up_rad)
+        if not (math.isfinite(pitch) and -math.pi / 2 <= pitch <= math.pi / 2):
+            raise ValueError(
+                f"mount_pitch_up_rad: must be in [{-math.pi / 2}, {math.pi / 2}], got {pitch}"
+            )
+        ratio = float(ambiguity_ratio)
+        if not (math.isfinite(ratio) and 0.0 <= ratio <= 1.0):
+            raise ValueError(f"ambiguity_ratio: must be in [0, 1], got {ratio}")
+        max_speed_mps = finite_scalar("max_speed_mps", max_speed_mps, positive=True)
+        max_yaw_rate_rad_s = finite_scalar("max_yaw_rate_rad_s", max_yaw_rate_rad_s, positive=True)
+        max_accel_mps2 = _positive_limit("max_accel_mps2", max_accel_mps2)
+        max_yaw_accel_rad_s2 = _positive_limit("max_yaw_accel_rad_s2", max_yaw_accel_rad_s2)
+        bad = np.flatnonzero(~(r > 0.0))
+        if bad.size:
+            # A zero measurement variance would let S become singular after one update.
+            raise ValueError(f"meas_noise: must be > 0, element {bad[0]} is {r[bad[0]]}")
+        self._kalman = PoseKalman(
+            4,
+            list(q),
+            list(r),
+            [True, False, False, False],
+            gate_nis=gate_nis,
+            max_rejections=max_rejections,
+            decay_alpha=decay_alpha,
+            n_max=n_max,
+            initial_var=initial_var,
+        )
+        limits = (
+            (max_yaw_rate_rad_s, max_yaw_accel_rad_s2),
+            (max_speed_mps, max_accel_mps2),
+            (max_speed_mps, max_accel_mps2),
+        )
+        self._pids = [
+            Pid(
+                kp=float(gains["kp"][i]),
+                ki=float(gains["ki"][i]),
+                kd=float(gains["kd"][i]),
+                beta=float(gains["beta"][i]),
+                derivative_tau_s=float(gains["derivative_tau_s"][i]),
+                output_min=-limits[i][0],
+                output_max=limits[i][0],
+                rate_limit=limits[i][1],
+                anti_windup=anti_windup,
+            )
+            for i in range(3)
+        ]
+        self._mount = frames.CameraMount(
+            pitch_up_rad=pitch, t_B_C=(float(t_B_C[0]), float(t_B_C[1]), float(t_B_C[2]))
+        )
+        self._K, self._dist, self._length = K, dist, marker_length_m
+        self._standoff, self._ratio, self._max_speed = standoff_m, ratio, max_speed_mps
+        self._config: dict[str, Any] = dict(
+            camera_matrix=K,
+            dist_coeffs=dist,
+            marker_length_m=marker_length_m,
+            standoff_m=standoff_m,
+            mount_pitch_up_rad=pitch,
+            t_B_C_m=t_B_C,
+            ambiguity_ratio=ratio,
+            accel_noise=q,
+            meas_noise=r,
+            gate_nis=float(gate_nis),
+            max_rejections=max_rejections,
+            decay_alpha=float(decay_alpha),
+            n_max=n_max,
+            initial_var=float(initial_var),
+            **gains,
+            anti_windup=anti_windup,
+            max_speed_mps=max_speed_mps,
+            max_yaw_rate_rad_s=max_yaw_rate_rad_s,
+            max_accel_mps2=max_accel_mps2,
+            max_yaw_accel_rad_s2=max_yaw_accel_rad_s2,
+        )
+        self._last_capture_s: float | None = None
+        self._last_now_s: float | None = None
+
+    @property
+    def config(self) -> dict[str, Any]:
+        return {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in self._config.items()}
+
+    def reset(self) -> None:
+        self._kalman.reset()
+        for pid in self._pids:
+            pid.reset()
+        self._last_capture_s = None
+        self._last_now_s = None
+
+    def _check_times(self, t_capture_s: float, t_now_s: float) -> tuple[float, float]:
+        t_cap = float(t_capture_s)
+        t_now = float(t_now_s)
+        if not math.isfinite(t_cap):
+            raise ValueError(f"t_capture_s: must be finite, element 0 is {t_cap}")
+        if not math.isfinite(t_now):
+            raise ValueError(f"t_now_s: must be finite, element 0 is {t_now}")
+        if t_now < t_cap:
+            raise ValueError(f"t_now_s: must not precede t_capture_s, got {t_now} < {t_cap}")
+        if self._last_capture_s is not None and t_cap <= self._last_capture_s:
+            raise ValueError(
+                f"t_capture_s: must increase from frame to frame, got {t_cap} after "
+                f"{self._last_capture_s}"
+            )
+        if self._last_now_s is not None and t_now <= self._last_now_s:
+            raise ValueError(
+                f"t_now_s: must increase from frame to frame, got {t_now} after {self._last_now_s}"
+            )
+        return t_cap, t_now
+
+    def _measure(self, corners: F64, tracking: bool) -> tuple[F64, bool, float]:
+        solutions = solve_square_pose(corners, self._K, self._dist, self._length)
+        reference = None
+        if tracking:
+            # The marker pose a level body at the predicted relative yaw would see.
+            yaw_rel = float(self._kalman.x[2 * _YAW])
+            R_M_C = frames.rot_z(yaw_rel + math.pi) @ self._mount.R_B_C
+            reference = R_M_C.T @ frames.R_M_O
+        index, ambiguous = select_pose(solutions, reference, self._ratio)
+        chosen = solutions[index]
+        rel = frames.relative_pose_from_marker_pose(chosen.rotation, chosen.tvec, self._mount)
+        return rel.as_measurement(), ambiguous, chosen.reprojection_error_px
+
+    def process(
+        self,
+        corners_px: F64 | None,
+        t_capture_s: float,
+        t_now_s: float,
+        enable_forward: bool = True,
+    ) -> FrameOutput:
+        corners = None if corners_px is None else f64_array("corners_px", corners_px, (4, 2))
+        t_cap, t_now = self._check_times(t_capture_s, t_now_s)
+        kf = self._kalman
+        if self._last_capture_s is not None and kf.initialized:
+            kf.predict(t_cap - self._last_capture_s)
+        tracking = kf.initialized and not kf.lost
+        out = FrameOutput()
+        measurement = None
+        if corners is not None:
+            try:
+                measurement = self._measure(corners, tracking)
+            except ValueError as err:
+                out.pose_error = str(err)
+        if measurement is not None:
+            z, ambiguous, error_px = measurement
+            out.has_measurement = True
+            out.ambiguous = ambiguous
+            out.reprojection_error_px = error_px
+            out._measured = z
+            if tracking:
+                res = kf.update(z)
+                out.accepted, out.forced, out.nis = res.accepted, res.forced, res.nis
+            else:
+                # First sight, or re-acquired after being lost: start from the measurement.
+                kf.reset(z)
+                out.accepted = True
+        elif kf.initialized:
+            kf.mark_missed()
+        self._last_capture_s, self._last_now_s = t_cap, t_now
+        out.lost = not kf.initialized or kf.lost
+        if kf.initialized:
+            out._state = kf.predicted_state(t_now - t_cap)
+        if out.lost:
+            # No estimate to servo on: command nothing and start the loops afresh later.
+            for pid in self._pids:
+                pid.reset()
+            return out
+        self._control(out, t_now, enable_forward)
+        return out
+
+    def _control(self, out: FrameOutput, t_now: float, enable_forward: bool) -> None:
+        state = out._state
+        yaw_rel = float(state[2 * _YAW])
+        lateral = float(state[2 * _LATERAL])
+        forward = float(state[2 * _FORWARD])
+        yaw_pid, lateral_pid, forward_pid = self._pids
+        yaw_rate = yaw_pid.step(0.0, yaw_rel, t_now)
+        vy_m = lateral_pid.step(0.0, lateral, t_now)
+        if enable_forward:
+            vx_m = forward_pid.step(self._standoff, forward, t_now)
+        else:
+            forward_pid.hold(forward, t_now)
+            vx_m = 0.0
+        speed = math.hypot(vx_m, vy_m)
+        scale = self._max_speed / speed if speed > self._max_speed else 1.0
+        vx_m, vy_m = vx_m * scale, vy_m * scale
+        out.vx_marker_mps, out.vy_marker_mps = vx_m, vy_m
+        out.vx_body_mps, out.vy_body_mps = frames.body_velocity_from_marker_velocity(
+            vx_m, vy_m, yaw_rel
+        )
+        out.yaw_rate_rad_s = yaw_rate
+        out._pid = np.array([pid.components for pid in self._pids])
