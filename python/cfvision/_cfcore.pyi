@@ -291,6 +291,116 @@ def refine_quad(
     rough corners' error: decimation factor + 1)."""
 
 # --- the per-frame core -------------------------------------------------------------------
+class FrameOutput:
+    """The result of one FrameCore.process call. Velocities are the command to send now."""
+
+    @property
+    def has_measurement(self) -> bool:
+        """Corners were given and a pose was solved from them."""
+    @property
+    def accepted(self) -> bool:
+        """The measurement entered the filter (or started it)."""
+    @property
+    def forced(self) -> bool:
+        """Accepted only after max_rejections consecutive gate rejections."""
+    @property
+    def nis(self) -> float:
+        """NIS of the update; NaN without one or when the measurement started the filter."""
+    @property
+    def ambiguous(self) -> bool:
+        """The IPPE solutions' errors were too close; the one nearest the prediction won."""
+    @property
+    def reprojection_error_px(self) -> float:
+        """Of the chosen solution; NaN without a measurement."""
+    @property
+    def measured(self) -> F64:
+        """(4,) relative pose of this frame: yaw_rel_rad, lateral_m, forward_m, up_m
+        (docs/frames.md); NaN without a measurement."""
+    @property
+    def state(self) -> F64:
+        """(8,) filtered state predicted to t_now: [yaw_rel, yaw_rate, lateral, lateral_rate,
+        forward, forward_rate, up, up_rate]; NaN before the filter has started."""
+    @property
+    def vx_marker_mps(self) -> float:
+        """Velocity command along x of the marker frame M (after the speed clamp)."""
+    @property
+    def vy_marker_mps(self) -> float: ...
+    @property
+    def vx_body_mps(self) -> float:
+        """Velocity command, body x (forward)."""
+    @property
+    def vy_body_mps(self) -> float:
+        """Velocity command, body y (left)."""
+    @property
+    def yaw_rate_rad_s(self) -> float:
+        """Yaw-rate command (positive increases yaw_rel)."""
+    @property
+    def pid(self) -> F64:
+        """(3, 4): rows yaw, lateral, forward; columns p, i, d, feedforward."""
+    @property
+    def lost(self) -> bool:
+        """No estimate to servo on (never started, or more than n_max frames without the
+        marker); the commands are then 0 and the loops are reset."""
+    @property
+    def pose_error(self) -> str:
+        """Why the given corners gave no pose (degenerate quad, ...); empty otherwise."""
+
 class FrameCore:
     """One call per frame: corners -> pose (ambiguity resolved against the filter) ->
-    Kalman -> PID setpoints. Configuration and output are documented in cfvision.core.frame."""
+    Kalman -> PID setpoints. Build it with cfvision.core.frame.make_frame_core, where the
+    configuration and its defaults are documented (FrameCoreConfig)."""
+
+    def __init__(
+        self,
+        *,
+        camera_matrix: F64,
+        dist_coeffs: F64,
+        marker_length_m: float,
+        standoff_m: float,
+        mount_pitch_up_rad: float,
+        t_B_C_m: F64,
+        ambiguity_ratio: float,
+        accel_noise: F64,
+        meas_noise: F64,
+        gate_nis: float,
+        max_rejections: int,
+        decay_alpha: float,
+        n_max: int,
+        initial_var: float,
+        kp: F64,
+        ki: F64,
+        kd: F64,
+        beta: F64,
+        derivative_tau_s: F64,
+        anti_windup: str,
+        max_speed_mps: float,
+        max_yaw_rate_rad_s: float,
+        max_accel_mps2: float,
+        max_yaw_accel_rad_s2: float,
+    ) -> None:
+        """accel_noise, meas_noise: (4,) variances per axis (yaw, lateral, forward, up;
+        meas_noise > 0); kp, ki, kd, beta, derivative_tau_s: (3,) per loop (yaw, lateral,
+        forward). The loops' outputs are limited to +-max_yaw_rate_rad_s and +-max_speed_mps,
+        their rates to max_yaw_accel_rad_s2 and max_accel_mps2 (inf = none)."""
+    def process(
+        self,
+        corners_px: F64 | None,
+        t_capture_s: float,
+        t_now_s: float,
+        enable_forward: bool = True,
+    ) -> FrameOutput:
+        """One frame: corners_px (4, 2) distorted pixels in OpenCV's order, or None when the
+        marker was not seen. The filter is predicted to t_capture_s and updated (or the frame
+        marked missed; on first sight or after being lost it restarts from the measurement);
+        the IPPE solution nearest the pose a level body at the predicted yaw would see is
+        used when ambiguous. The loops act on the state predicted to t_now_s (video latency
+        compensation): yaw to 0, lateral to 0, forward to standoff_m (output 0, integrator
+        held while enable_forward is False); the velocity in M is clamped to max_speed_mps
+        in norm and turned into body vx, vy. ValueError if t_capture_s or t_now_s does not
+        increase, or t_now_s < t_capture_s (nothing changes then). Corners that give no pose
+        count as a frame without a measurement (see pose_error)."""
+    def reset(self) -> None:
+        """Forgets the filter, the loops and the time history."""
+    @property
+    def config(self) -> dict[str, object]:
+        """The constructor's keyword arguments: FrameCore(**core.config) is a fresh copy."""

@@ -4,6 +4,8 @@ BACKEND = "python"
 __version__ = "0.1.0"
 
 # --- Kalman filter, PID, per-frame core (twin/kalman.py, pid.py, frame.py) ---
+from cfvision.core.twin.frame import FrameCore as FrameCore  # noqa: E402
+from cfvision.core.twin.frame import FrameOutput as FrameOutput  # noqa: E402
 from cfvision.core.twin.kalman import PoseKalman as PoseKalman  # noqa: E402
 from cfvision.core.twin.kalman import UpdateResult as UpdateResult  # noqa: E402
 from cfvision.core.twin.pid import Pid as Pid  # noqa: E402
