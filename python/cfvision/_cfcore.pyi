@@ -284,7 +284,7 @@ def refine_quad(
     (4, 2) in either winding. image: (H, W) uint8 C-contiguous, borrowed (never copied), the
     GIL released meanwhile. Along each whole edge the derivative profile across the edge is
     sampled (bilinear, pixel centres at integer coordinates), a weighted line is fitted per
-    edge with outliers removed, neighbouring lines are intersected; three cycles. With
+    edge with outliers removed, neighbouring lines are intersected; two cycles. With
     camera_matrix (3, 3) and dist_coeffs (4,) or (5,) (OpenCV's Brown model) the lines are
     fitted in undistorted normalised coordinates, where a straight border stays straight.
     search_px: half-width of the first search across each edge, in [0.5, 16] px (about the

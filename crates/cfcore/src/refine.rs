@@ -30,7 +30,7 @@ pub const PROFILE_STEP_PX: f64 = 0.25;
 /// (half a pixel: narrow enough not to merge the outer and inner edges of a 2.5 px border cell).
 pub const DIFF_STEPS: usize = 2;
 /// Number of refinement cycles (sample, fit, intersect); the first uses the caller's search range.
-pub const PASSES: usize = 3;
+pub const PASSES: usize = 2;
 /// Half-width of the search window across the edge after the first cycle, in pixels.
 pub const LATER_SEARCH_PX: f64 = 1.5;
 /// Corner zone left out at each end of an edge: the search range plus this, in pixels.
@@ -554,7 +554,14 @@ fn sample_edge(
             continue;
         };
         let e_p = [p[0] + offset * n_p[0], p[1] + offset * n_p[1]];
-        let Some(e_q) = space.point_of_pixel(e_p, q) else {
+        // First-order guess q + J^-1 (offset n_p): Newton then needs one or two steps.
+        let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+        let (sx, sy) = (offset * n_p[0], offset * n_p[1]);
+        let guess = [
+            q[0] + (j[1][1] * sx - j[0][1] * sy) / det,
+            q[1] + (j[0][0] * sy - j[1][0] * sx) / det,
+        ];
+        let Some(e_q) = space.point_of_pixel(e_p, guess) else {
             continue;
         };
         points.push(EdgePoint {

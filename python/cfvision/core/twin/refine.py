@@ -3,7 +3,7 @@
 Rough corners of a dark-bordered quad are refined from its four border edges: points along each
 edge, the derivative profile across the edge (squared positive part as weights) locates the edge,
 a weighted total-least-squares line per edge with one round of outlier removal, neighbouring
-lines intersected, three cycles. With a lens model the lines are fitted in undistorted
+lines intersected, two cycles. With a lens model the lines are fitted in undistorted
 normalised coordinates (a straight border is curved in the distorted image). The constants and
 the order of operations follow the Rust module so that corners agree to far below 1e-6 px.
 """
@@ -20,7 +20,7 @@ F64 = npt.NDArray[np.float64]
 
 PROFILE_STEP_PX = 0.25
 DIFF_STEPS = 2
-PASSES = 3
+PASSES = 2
 LATER_SEARCH_PX = 1.5
 CORNER_MARGIN_PX = 2.0
 MAX_MARGIN_FRACTION = 0.3
@@ -334,7 +334,18 @@ def _sample_edge(
     scale = np.abs(j[:, 0, 0] * j[:, 1, 1] - j[:, 0, 1] * j[:, 1, 0]) / tan_len
     offset, strength, ok = _edge_offsets(image, p, n_p, range_px)
     e_p = np.stack([p[:, 0] + offset * n_p[:, 0], p[:, 1] + offset * n_p[:, 1]], -1)
-    e_q, inv_ok = space.point_of_pixel(e_p[ok], q[ok])
+    # First-order guess q + J^-1 (offset n_p): Newton then needs one or two steps.
+    det = j[:, 0, 0] * j[:, 1, 1] - j[:, 0, 1] * j[:, 1, 0]
+    sx = offset * n_p[:, 0]
+    sy = offset * n_p[:, 1]
+    guess = np.stack(
+        [
+            q[:, 0] + (j[:, 1, 1] * sx - j[:, 0, 1] * sy) / det,
+            q[:, 1] + (j[:, 0, 0] * sy - j[:, 1, 0] * sx) / det,
+        ],
+        -1,
+    )
+    e_q, inv_ok = space.point_of_pixel(e_p[ok], guess[ok])
     sel_strength = strength[ok][inv_ok]
     sel_scale = scale[ok][inv_ok]
     pts = _Points(e_q[inv_ok], sel_strength * sel_scale * sel_scale, sel_scale)
