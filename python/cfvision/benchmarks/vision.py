@@ -68,7 +68,7 @@ class _OpenCvSubpix:
                     self.camera.dist_coeffs,
                     flags=cv2.SOLVEPNP_IPPE_SQUARE,
                 )
-                return pts, tvec.ravel()
+                return pts, np.asarray(tvec, dtype=np.float64).ravel()
         return None
 
 

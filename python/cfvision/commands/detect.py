@@ -47,9 +47,9 @@ def to_gray(frame: Any, where: str) -> U8:
     if frame.ndim == 3 and frame.shape[2] == 1:
         return frame[:, :, 0]
     if frame.ndim == 3 and frame.shape[2] == 3:
-        return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        return np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
     if frame.ndim == 3 and frame.shape[2] == 4:
-        return cv2.cvtColor(frame, cv2.COLOR_BGRA2GRAY)
+        return np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGRA2GRAY), dtype=np.uint8)
     raise InputError(f"{where}: unsupported shape {frame.shape} (need gray, BGR or BGRA)")
 
 
@@ -74,10 +74,10 @@ def frames_of(path: Path) -> Iterator[tuple[int, Any]]:
         finally:
             cap.release()
         return
-    frame = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if frame is None:
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
         raise InputError(f"{path}: not a readable image")
-    yield 0, frame
+    yield 0, image
 
 
 def _record(path: Path, index: int, detections: list[Any]) -> dict[str, Any]:

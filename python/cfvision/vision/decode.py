@@ -92,14 +92,15 @@ def read_code(
     # reads darker than the global mid-level, an isolated black one brighter. Each module is
     # compared with the mean of the global threshold and its 8 neighbours' mean instead.
     padded = np.pad(modules, 1, mode="constant", constant_values=white)
-    neighbours = (
+    neighbours: F64 = np.asarray(
         sum(
             padded[1 + dy : 1 + dy + m, 1 + dx : 1 + dx + m]
             for dy in (-1, 0, 1)
             for dx in (-1, 0, 1)
             if dy or dx
         )
-        / 8.0
+        / 8.0,
+        dtype=np.float64,
     )
     local = LOCAL_WEIGHT * neighbours + (1.0 - LOCAL_WEIGHT) * threshold
     bits = (modules[1:-1, 1:-1] > local[1:-1, 1:-1]).astype(np.uint8)

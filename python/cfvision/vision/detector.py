@@ -296,7 +296,9 @@ class MarkerDetector:
         d = self._decimation_for(expected)
         if d > 1:
             h, w = region.shape
-            region = cv2.resize(region, (w // d, h // d), interpolation=cv2.INTER_AREA)
+            region = np.asarray(
+                cv2.resize(region, (w // d, h // d), interpolation=cv2.INTER_AREA), dtype=np.uint8
+            )
         window = window_px or self._window_for(None if side_px is None else side_px / d)
         corners, ids, rejected = self._aruco(window).detectMarkers(region)
         out: list[tuple[int | None, F64]] = []

@@ -24,7 +24,10 @@ def annotate(
 ) -> U8:
     """A BGR copy of `frame` (gray or BGR) with each marker's outline, its first corner, its
     id and, with a calibration and a pose, the marker's axes (x red, y green, z blue)."""
-    out = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR) if frame.ndim == 2 else frame.copy()
+    out: U8 = np.asarray(
+        cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR) if frame.ndim == 2 else frame.copy(),
+        dtype=np.uint8,
+    )
     for det in detections:
         pts = np.round(det.corners * 16).astype(np.int32).reshape(-1, 1, 2)
         cv2.polylines(out, [pts], True, OUTLINE_BGR, 1, cv2.LINE_AA, shift=4)
