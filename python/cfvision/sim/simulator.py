@@ -1,10 +1,15 @@
 """The simulated Crazyflie in real time: a `World` stepped to the wall clock by one background
 thread, which also serves cflib over UDP on loopback.
 
-    sim = Simulator(seed=1)
+    sim = Simulator(Scenario.from_file("scenario.toml"), seed=1)
     port = sim.start()            # port 0: a free one
     ... cflib connects to sim.uri ...
+    sim.truth(), sim.touchdown, sim.crashed, sim.landing_error(0.15, 0.0)
     sim.stop()
+
+Simulated time is the wall time since `start`; the world steps at its fixed internal rate to
+catch up with it, and the log blocks that fell due on the way are sent with their own
+timestamps.
 """
 
 from __future__ import annotations
@@ -15,12 +20,15 @@ import time
 from types import TracebackType
 
 from cfvision.sim.crtp import CrtpPacket
+from cfvision.sim.faults import FaultSchedule
 from cfvision.sim.protocol import CrazyflieProtocol
+from cfvision.sim.scenario import Scenario
 from cfvision.sim.server import LinkCondition, UdpCrtpServer
-from cfvision.sim.world import World
+from cfvision.sim.vehicle import Touchdown, TruePose
+from cfvision.sim.world import LandingError, World
 
 # How long the driver thread waits for packets before it steps the physics again.
-_POLL_INTERVAL_S = 0.002
+_POLL_INTERVAL_S = 0.004
 
 
 class SimClock:
@@ -37,9 +45,11 @@ class SimClock:
 
 
 class Simulator:
-    def __init__(self, seed: int = 0, world: World | None = None) -> None:
+    def __init__(
+        self, scenario: Scenario | None = None, seed: int = 0, *, world: World | None = None
+    ) -> None:
         self.seed = seed
-        self.world = world if world is not None else World(seed=seed)
+        self.world = world if world is not None else World(scenario, seed=seed)
         self.clock = SimClock()
         self.protocol = CrazyflieProtocol(self.world)
         self._server: UdpCrtpServer | None = None
@@ -106,6 +116,41 @@ class Simulator:
     ) -> None:
         self.stop()
 
+    # -- ground truth (the world's, thread-safe) ----------------------------------------------
+
+    @property
+    def faults(self) -> FaultSchedule:
+        return self.world.faults
+
+    def truth(self) -> TruePose:
+        return self.world.truth()
+
+    def pose_at(self, t_s: float) -> TruePose:
+        return self.world.pose_at(t_s)
+
+    @property
+    def touchdown(self) -> Touchdown | None:
+        return self.world.touchdown
+
+    @property
+    def crashed(self) -> bool:
+        return self.world.crashed
+
+    @property
+    def crash_reason(self) -> str:
+        return self.world.crash_reason
+
+    def landing_error(self, target_x_m: float, target_y_m: float) -> LandingError | None:
+        return self.world.landing_error(target_x_m, target_y_m)
+
+    def wait_until(self, t_s: float, timeout_s: float = 60.0) -> None:
+        """Blocks until simulated time reaches `t_s` (real time: that long)."""
+        deadline = time.monotonic() + timeout_s
+        while self.world.t_s < t_s:
+            if time.monotonic() > deadline or self._thread is None:
+                raise TimeoutError(f"simulated time did not reach {t_s} s")
+            time.sleep(0.005)
+
     def link_condition(self, t_s: float) -> LinkCondition:
         faults = self.world.faults
         loss = faults.active("packet_loss", t_s)
@@ -121,15 +166,17 @@ class Simulator:
             return self.protocol.handle(packet, now)
 
     def _run(self) -> None:
-        server = self.server
+        server, world, protocol = self.server, self.world, self.protocol
+        timeout = _POLL_INTERVAL_S
         try:
             while not self._stop.is_set():
-                link = self.link_condition(self.world.t_s)
-                server.poll(_POLL_INTERVAL_S, link)
-                self.world.advance_to(self.clock.now_s())
-                with self.world.lock:
-                    out = self.protocol.poll(self.world.t_s)
-                server.send(out, self.link_condition(self.world.t_s))
+                server.poll(timeout, self.link_condition(world.t_s))
+                target = self.clock.now_s()
+                while world.t_s + world.dt_s <= target and not self._stop.is_set():
+                    world.step()
+                    out = protocol.poll(world.t_s)
+                    if out:
+                        server.send(out, self.link_condition(world.t_s))
         except BaseException as exc:  # surfaced to the owner through `error`
             self.error = exc
             raise

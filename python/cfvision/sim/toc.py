@@ -180,8 +180,6 @@ LOG_ENTRIES: tuple[TocEntry, ...] = tuple(
     + _log("kalman", ("stateX", "stateY", "stateZ", "statePX", "statePY", "statePZ"), "float")
     + _log("ctrltarget", ("x", "y", "z", "vx", "vy", "vz", "yaw"), "float")
     + _log("range", ("zrange",), "uint16_t")
-    + _log("motion", ("deltaX", "deltaY"), "int16_t")
-    + _log("motion", ("squal",), "uint8_t")
     + _log("acc", ("x", "y", "z"), "float")
     + _log("gyro", ("x", "y", "z"), "float")
     + _log("pm", ("vbat",), "float")

@@ -1,0 +1,76 @@
+"""The 250 mAh LiPo of a Crazyflie 2.x: state of charge, resting voltage, sag under load.
+
+The load is electrical power (motors, electronics, camera): the current is whatever draws that
+power from the sagging terminal voltage, so it rises as the battery empties, as the thesis saw
+the PWM duty cycle rise (section 5.5).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# Resting voltage against state of charge: the firmware's LiPo charge curve (pm_stm32f4.c,
+# 0 % .. 90 % in steps of 10 %) and a full cell at 4.2 V.
+_SOC_POINTS = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0])
+_OCV_POINTS_V = np.array([3.00, 3.78, 3.83, 3.87, 3.89, 3.92, 3.96, 4.00, 4.04, 4.10, 4.20])
+# Below empty the cell collapses quickly; the curve is extended down to this at -5 %.
+_DEAD_V = 2.5
+_DEAD_SOC = -0.05
+
+
+@dataclass(frozen=True)
+class BatteryConfig:
+    capacity_mah: float = 250.0
+    internal_resistance_ohm: float = 0.2
+    initial_charge: float = 1.0  # state of charge at start, 0..1
+
+    def __post_init__(self) -> None:
+        if not self.capacity_mah > 0.0:
+            raise ValueError(f"battery.capacity_mah: must be positive, got {self.capacity_mah}")
+        if not self.internal_resistance_ohm >= 0.0:
+            raise ValueError(
+                f"battery.internal_resistance_ohm: must be >= 0, got {self.internal_resistance_ohm}"
+            )
+        if not 0.0 <= self.initial_charge <= 1.0:
+            raise ValueError(f"battery.initial_charge: must be in 0..1, got {self.initial_charge}")
+
+
+def resting_voltage(charge: float) -> float:
+    """Open-circuit voltage at state of charge `charge` (0..1)."""
+    if charge < 0.0:
+        frac = min(charge / _DEAD_SOC, 1.0)
+        return float(_OCV_POINTS_V[0] + frac * (_DEAD_V - _OCV_POINTS_V[0]))
+    return float(np.interp(charge, _SOC_POINTS, _OCV_POINTS_V))
+
+
+class Battery:
+    def __init__(self, config: BatteryConfig | None = None) -> None:
+        self.config = config if config is not None else BatteryConfig()
+        self.charge = self.config.initial_charge
+        self.current_a = 0.0
+        self.voltage_v = resting_voltage(self.charge)
+        # An extra drop at the terminals (the battery_sag fault: a weak cell or bad contact).
+        self.extra_sag_v = 0.0
+
+    @property
+    def capacity_c(self) -> float:
+        return self.config.capacity_mah * 3.6
+
+    def step(self, dt_s: float, power_w: float) -> None:
+        """Draws `power_w` for `dt_s`: updates current, terminal voltage and charge."""
+        ocv = resting_voltage(self.charge)
+        r = self.config.internal_resistance_ohm
+        p = max(power_w, 0.0)
+        if r <= 0.0:
+            current = p / ocv
+        else:
+            # V = ocv - I r and P = V I: the smaller root is the stable operating point. Past
+            # the maximum power the cell can give (ocv^2 / 4r) the voltage collapses to ocv/2.
+            disc = ocv * ocv - 4.0 * r * p
+            current = (ocv - math.sqrt(disc)) / (2.0 * r) if disc > 0.0 else ocv / (2.0 * r)
+        self.current_a = current
+        self.voltage_v = ocv - current * r - self.extra_sag_v
+        self.charge -= current * dt_s / self.capacity_c

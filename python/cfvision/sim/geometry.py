@@ -1,0 +1,106 @@
+"""What the simulated vehicle can touch, in the world frame W (docs/frames.md): the floor, the
+room's walls and ceiling, the marker stand at x = 0, and the surface it takes off from."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box in W."""
+
+    name: str
+    x_min_m: float
+    x_max_m: float
+    y_min_m: float
+    y_max_m: float
+    z_min_m: float
+    z_max_m: float
+
+    def distance_m(self, x: float, y: float, z: float) -> float:
+        """Distance from the point to the box (0 inside)."""
+        dx = max(self.x_min_m - x, 0.0, x - self.x_max_m)
+        dy = max(self.y_min_m - y, 0.0, y - self.y_max_m)
+        dz = max(self.z_min_m - z, 0.0, z - self.z_max_m)
+        return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+    def covers(self, x: float, y: float) -> bool:
+        return self.x_min_m <= x <= self.x_max_m and self.y_min_m <= y <= self.y_max_m
+
+
+@dataclass(frozen=True)
+class Room:
+    """The room around the marker: x from `back_x_m` (behind the marker) to `front_x_m`."""
+
+    back_x_m: float = -1.5
+    front_x_m: float = 4.0
+    half_width_m: float = 3.0
+    height_m: float = 2.5
+
+    def __post_init__(self) -> None:
+        if not (self.back_x_m < -0.05 and self.front_x_m > 0.2):
+            raise ValueError(
+                "room.back_x_m: the room must enclose the marker "
+                f"(back < -0.05 m, front > 0.2 m), got {self.back_x_m}, {self.front_x_m}"
+            )
+        for key in ("half_width_m", "height_m"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"room.{key}: must be positive, got {value}")
+
+
+@dataclass(frozen=True)
+class Geometry:
+    room: Room = field(default_factory=Room)
+    obstacles: tuple[Box, ...] = ()
+    # Raised surfaces one can stand on (their top is z_max_m); the floor is z = 0.
+    surfaces: tuple[Box, ...] = ()
+
+    def ground_height_m(self, x: float, y: float) -> float:
+        height = 0.0
+        for surface in self.surfaces:
+            if surface.covers(x, y):
+                height = max(height, surface.z_max_m)
+        return height
+
+    def collision(self, x: float, y: float, z: float, radius_m: float) -> str | None:
+        """What a sphere of `radius_m` at (x, y, z) hits, if anything (floor excluded)."""
+        room = self.room
+        if x - radius_m < room.back_x_m or x + radius_m > room.front_x_m:
+            return "wall"
+        if abs(y) + radius_m > room.half_width_m:
+            return "wall"
+        if z + radius_m > room.height_m:
+            return "ceiling"
+        for box in self.obstacles:
+            if box.distance_m(x, y, z) < radius_m:
+                return box.name
+        return None
+
+
+def marker_stand(height_m: float, size_m: float, margin_m: float, thickness_m: float) -> Box:
+    """The board the marker is printed on and the post below it, as one slab behind x = 0."""
+    half = size_m / 2.0 + margin_m
+    return Box(
+        name="marker stand",
+        x_min_m=-thickness_m,
+        x_max_m=0.0,
+        y_min_m=-half,
+        y_max_m=half,
+        z_min_m=0.0,
+        z_max_m=height_m + half,
+    )
+
+
+def takeoff_platform(x_m: float, y_m: float, height_m: float, half_side_m: float = 0.1) -> Box:
+    return Box(
+        name="take-off platform",
+        x_min_m=x_m - half_side_m,
+        x_max_m=x_m + half_side_m,
+        y_min_m=y_m - half_side_m,
+        y_max_m=y_m + half_side_m,
+        z_min_m=0.0,
+        z_max_m=height_m,
+    )

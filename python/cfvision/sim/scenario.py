@@ -1,0 +1,246 @@
+"""Scenario files: the world a simulated flight happens in, as TOML (docs/scenario.md).
+
+Every table and key is optional; the defaults are the thesis scenario (marker ARUCO_MIP_36h12
+id 24, 200 mm; the vehicle on the floor 1.5 m from the marker, 30 degrees off its axis, facing
+it). Unknown keys and bad values are refused with a ValueError naming the key, for example
+"scenario.start.x_m: must be a number, got 'a'".
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from cfvision.sim.battery import BatteryConfig
+from cfvision.sim.faults import Fault, FaultSchedule
+from cfvision.sim.geometry import Box, Geometry, Room, marker_stand, takeoff_platform
+from cfvision.sim.vehicle import VehicleConfig
+
+_THESIS_START_DISTANCE_M = 1.5
+_THESIS_START_ANGLE_DEG = 30.0
+# The marker stand as a slab: its thickness behind the marker face.
+_STAND_THICKNESS_M = 0.05
+_MIN_PHYSICS_RATE_HZ = 200.0
+
+
+def _thesis_start() -> tuple[float, float, float]:
+    angle = math.radians(_THESIS_START_ANGLE_DEG)
+    x = _THESIS_START_DISTANCE_M * math.cos(angle)
+    y = _THESIS_START_DISTANCE_M * math.sin(angle)
+    # Facing the marker centre: the body x axis points from (x, y) back to the origin.
+    return x, y, math.degrees(math.atan2(-y, -x))
+
+
+_START_X, _START_Y, _START_YAW = _thesis_start()
+
+
+@dataclass(frozen=True)
+class MarkerConfig:
+    dictionary: str = "ARUCO_MIP_36h12"
+    id: int = 24
+    size_m: float = 0.2
+    height_m: float = 0.3  # marker centre above the floor
+    yaw_deg: float = 0.0  # the stand turned about its vertical axis from facing +x
+    margin_m: float = 0.03  # white board around the marker (the quiet zone)
+
+
+@dataclass(frozen=True)
+class StartPose:
+    x_m: float = _START_X
+    y_m: float = _START_Y
+    z_m: float = 0.0  # height of the surface it starts on (> 0: a take-off platform)
+    yaw_deg: float = _START_YAW
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = "thesis"
+    physics_rate_hz: float = 500.0
+    marker: MarkerConfig = field(default_factory=MarkerConfig)
+    camera: Any = None  # SimCameraConfig when cfvision.sim.camera is there, else the raw table
+    start: StartPose = field(default_factory=StartPose)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    battery: BatteryConfig = field(default_factory=BatteryConfig)
+    room: Room = field(default_factory=Room)
+    faults: tuple[Fault, ...] = ()
+    source_dir: Path | None = None  # the scenario file's folder, for relative paths in it
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Scenario:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"scenario: {path} is not valid TOML: {exc}") from None
+        return cls.from_mapping(data, base_dir=path.parent)
+
+    @classmethod
+    def from_text(cls, text: str) -> Scenario:
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"scenario: not valid TOML: {exc}") from None
+        return cls.from_mapping(data)
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], base_dir: Path | None = None) -> Scenario:
+        tables = {"marker", "camera", "start", "vehicle", "battery", "room", "faults"}
+        scalars = {"name", "physics_rate_hz"}
+        for key in data:
+            if key not in tables | scalars:
+                raise ValueError(f"scenario.{key}: unknown key; one of {sorted(tables | scalars)}")
+        out = cls()
+        if "name" in data:
+            if not isinstance(data["name"], str):
+                raise ValueError(f"scenario.name: must be a string, got {data['name']!r}")
+            out = replace(out, name=data["name"])
+        if "physics_rate_hz" in data:
+            rate = _number("scenario.physics_rate_hz", data["physics_rate_hz"])
+            if not _MIN_PHYSICS_RATE_HZ <= rate <= 5000.0:
+                raise ValueError(f"scenario.physics_rate_hz: must be in [200, 5000], got {rate}")
+            out = replace(out, physics_rate_hz=rate)
+        marker = _dataclass_from("marker", MarkerConfig, _table(data, "marker"))
+        _check_marker(marker)
+        start = _dataclass_from("start", StartPose, _table(data, "start"))
+        vehicle = _wrapped(
+            "vehicle", lambda: VehicleConfig.from_mapping(dict(_table(data, "vehicle")))
+        )
+        battery = _wrapped(
+            "battery", lambda: _dataclass_from("battery", BatteryConfig, _table(data, "battery"))
+        )
+        room = _wrapped("room", lambda: _dataclass_from("room", Room, _table(data, "room")))
+        faults_raw = data.get("faults", [])
+        if not isinstance(faults_raw, list) or not all(isinstance(f, dict) for f in faults_raw):
+            raise ValueError("scenario.faults: must be an array of tables ([[faults]])")
+        schedule = _wrapped("faults", lambda: FaultSchedule.from_list(faults_raw))
+        camera = _camera_config(_table(data, "camera"))
+        out = replace(
+            out,
+            marker=marker,
+            start=start,
+            vehicle=vehicle,
+            battery=battery,
+            room=room,
+            faults=tuple(schedule.faults),
+            camera=camera,
+            source_dir=base_dir,
+        )
+        _check_start(out)
+        return out
+
+    def fault_schedule(self) -> FaultSchedule:
+        """A fresh schedule for one run (tests may add faults to it while it runs)."""
+        return FaultSchedule(list(self.faults))
+
+    def geometry(self) -> Geometry:
+        stand = marker_stand(
+            self.marker.height_m, self.marker.size_m, self.marker.margin_m, _STAND_THICKNESS_M
+        )
+        surfaces: tuple[Box, ...] = ()
+        if self.start.z_m > 0.0:
+            surfaces = (takeoff_platform(self.start.x_m, self.start.y_m, self.start.z_m),)
+        return Geometry(room=self.room, obstacles=(stand,), surfaces=surfaces)
+
+
+# -- validation helpers -------------------------------------------------------------------------
+
+
+def _table(data: Mapping[str, Any], name: str) -> Mapping[str, Any]:
+    value = data.get(name, {})
+    if not isinstance(value, Mapping):
+        raise ValueError(f"scenario.{name}: must be a table, got {value!r}")
+    return value
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{key}: must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{key}: must be finite, got {value}")
+    return float(value)
+
+
+def _dataclass_from(table: str, cls: type, data: Mapping[str, Any]) -> Any:
+    """Builds `cls` from a table: every key must be a field, of the field's kind."""
+    by_name = {f.name: f for f in fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in by_name:
+            raise ValueError(f"scenario.{table}.{key}: unknown key; one of {sorted(by_name)}")
+        default = getattr(cls(), key)
+        name = f"scenario.{table}.{key}"
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{name}: must be true or false, got {value!r}")
+        elif isinstance(default, int) and not isinstance(default, bool):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"{name}: must be an integer, got {value!r}")
+        elif isinstance(default, float):
+            value = _number(name, value)
+        elif isinstance(default, str) and not isinstance(value, str):
+            raise ValueError(f"{name}: must be a string, got {value!r}")
+        kwargs[key] = value
+    return cls(**kwargs)
+
+
+def _wrapped(table: str, build: Any) -> Any:
+    """Runs a constructor whose errors say "<table>.<key>: ..." and adds "scenario."."""
+    try:
+        return build()
+    except ValueError as exc:
+        message = str(exc)
+        if message.startswith("scenario."):
+            raise
+        if not message.startswith(f"{table}."):
+            message = f"{table}: {message}"
+        raise ValueError(f"scenario.{message}") from None
+
+
+def _check_marker(marker: MarkerConfig) -> None:
+    if not 0.005 <= marker.size_m <= 5.0:
+        raise ValueError(f"scenario.marker.size_m: must be in [0.005, 5] m, got {marker.size_m}")
+    if marker.margin_m < 0.0:
+        raise ValueError(f"scenario.marker.margin_m: must be >= 0, got {marker.margin_m}")
+    if marker.height_m - marker.size_m / 2.0 - marker.margin_m <= 0.0:
+        raise ValueError(
+            f"scenario.marker.height_m: the board must clear the floor, got {marker.height_m}"
+        )
+    if marker.id < 0:
+        raise ValueError(f"scenario.marker.id: must be >= 0, got {marker.id}")
+    try:
+        from cfvision.sim.scene import MarkerSpec
+    except ImportError:  # the renderer is optional for the flight simulation
+        return
+    try:
+        MarkerSpec(dictionary=marker.dictionary, marker_id=marker.id, size_m=marker.size_m)
+    except ValueError as exc:
+        raise ValueError(f"scenario.{exc}") from None
+
+
+def _check_start(scenario: Scenario) -> None:
+    start, room = scenario.start, scenario.room
+    if not room.back_x_m < start.x_m < room.front_x_m:
+        raise ValueError(f"scenario.start.x_m: must be inside the room, got {start.x_m}")
+    if not abs(start.y_m) < room.half_width_m:
+        raise ValueError(f"scenario.start.y_m: must be inside the room, got {start.y_m}")
+    if not 0.0 <= start.z_m < room.height_m - 0.2:
+        raise ValueError(f"scenario.start.z_m: must be in [0, room height - 0.2), got {start.z_m}")
+    radius = scenario.vehicle.body_radius_m
+    stand = scenario.geometry().obstacles[0]
+    if stand.distance_m(start.x_m, start.y_m, start.z_m + radius) < radius:
+        raise ValueError(
+            f"scenario.start.x_m: the vehicle would start inside the marker stand, got {start.x_m}"
+        )
+
+
+def _camera_config(data: Mapping[str, Any]) -> Any:
+    """The renderer's camera configuration; its errors already say "scenario.camera.<key>"."""
+    try:
+        from cfvision.sim.camera import SimCameraConfig
+    except ImportError:
+        return dict(data)
+    return SimCameraConfig.from_mapping(data)

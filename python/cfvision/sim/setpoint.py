@@ -1,0 +1,155 @@
+"""Setpoints as the firmware's `setpoint_t` carries them, and the decoders of the CRTP setpoint
+packets (crtp_commander_generic.c, crtp_commander_rpyt.c).
+
+Units are the firmware's: metres, m/s, degrees and deg/s. Angles use the firmware's legacy
+attitude convention: `pitch_deg` positive nose-up (the negative of the ZYX pitch).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, replace
+from enum import IntEnum
+
+# Generic setpoint types (crtp_commander_generic.c, packetDecoders).
+TYPE_STOP = 0
+TYPE_POSITION = 7
+TYPE_VELOCITY_WORLD = 8
+TYPE_ZDISTANCE = 9
+TYPE_HOVER = 10
+META_NOTIFY_SETPOINT_STOP = 0
+
+# Legacy RPYT thrust limits (crtp_commander_rpyt.c) and the full-scale motor command.
+_RPYT_MIN_THRUST = 1000
+_RPYT_MAX_THRUST = 60000
+THRUST_FULL_SCALE = 65535.0
+
+_FOUR_FLOATS = struct.Struct("<ffff")
+_LEGACY = struct.Struct("<fffH")
+
+
+class Mode(IntEnum):
+    DISABLE = 0
+    ABS = 1
+    VELOCITY = 2
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """What the controller is asked for. The all-disabled default is the null setpoint: no
+    thrust, motors off."""
+
+    mode_xy: Mode = Mode.DISABLE
+    mode_z: Mode = Mode.DISABLE
+    mode_yaw: Mode = Mode.DISABLE
+    x_m: float = 0.0
+    y_m: float = 0.0
+    z_m: float = 0.0
+    vx_mps: float = 0.0
+    vy_mps: float = 0.0
+    vz_mps: float = 0.0
+    velocity_body: bool = False
+    roll_deg: float = 0.0
+    pitch_deg: float = 0.0  # legacy convention: positive nose-up
+    yaw_deg: float = 0.0
+    yaw_rate_deg_s: float = 0.0
+    thrust: float = 0.0  # raw motor command 0..65535 when mode_z is DISABLE
+
+    @property
+    def is_null(self) -> bool:
+        return (
+            self.mode_xy == Mode.DISABLE
+            and self.mode_z == Mode.DISABLE
+            and self.mode_yaw == Mode.DISABLE
+            and self.thrust <= 0.0
+        )
+
+    def levelled_out(self) -> Setpoint:
+        """The supervisor's level-out: attitude zero, yaw rate zero, z as it was."""
+        return replace(
+            self,
+            mode_xy=Mode.DISABLE,
+            roll_deg=0.0,
+            pitch_deg=0.0,
+            mode_yaw=Mode.VELOCITY,
+            yaw_rate_deg_s=0.0,
+        )
+
+
+NULL_SETPOINT = Setpoint()
+
+
+def decode_generic(data: bytes) -> Setpoint:
+    """A port 7 channel 0 packet. Unknown or malformed types decode to the null setpoint, as the
+    firmware's zero-initialised setpoint does."""
+    if not data:
+        return NULL_SETPOINT
+    kind, body = data[0], data[1:]
+    if kind == TYPE_STOP or len(body) < _FOUR_FLOATS.size:
+        return NULL_SETPOINT
+    a, b, c, d = _FOUR_FLOATS.unpack_from(body)
+    if kind == TYPE_POSITION:
+        return Setpoint(
+            mode_xy=Mode.ABS, mode_z=Mode.ABS, mode_yaw=Mode.ABS, x_m=a, y_m=b, z_m=c, yaw_deg=d
+        )
+    if kind == TYPE_VELOCITY_WORLD:
+        return Setpoint(
+            mode_xy=Mode.VELOCITY,
+            mode_z=Mode.VELOCITY,
+            mode_yaw=Mode.VELOCITY,
+            vx_mps=a,
+            vy_mps=b,
+            vz_mps=c,
+            yaw_rate_deg_s=d,
+        )
+    if kind == TYPE_ZDISTANCE:
+        return Setpoint(
+            mode_z=Mode.ABS,
+            mode_yaw=Mode.VELOCITY,
+            roll_deg=a,
+            pitch_deg=b,
+            yaw_rate_deg_s=c,
+            z_m=d,
+        )
+    if kind == TYPE_HOVER:
+        return Setpoint(
+            mode_xy=Mode.VELOCITY,
+            mode_z=Mode.ABS,
+            mode_yaw=Mode.VELOCITY,
+            vx_mps=a,
+            vy_mps=b,
+            yaw_rate_deg_s=c,
+            z_m=d,
+            velocity_body=True,
+        )
+    return NULL_SETPOINT
+
+
+class LegacyDecoder:
+    """Port 3 roll/pitch/yawrate/thrust. Thrust stays locked until a zero-thrust packet has been
+    seen, so a stray packet cannot start the motors; `close_link` sends all zeros, which only
+    unlocks and asks for no thrust."""
+
+    def __init__(self) -> None:
+        self.thrust_locked = True
+
+    def lock(self) -> None:
+        self.thrust_locked = True
+
+    def decode(self, data: bytes) -> Setpoint:
+        if len(data) < _LEGACY.size:
+            return NULL_SETPOINT
+        roll, pitch, yaw_rate, raw_thrust = _LEGACY.unpack_from(data)
+        if raw_thrust == 0:
+            self.thrust_locked = False
+        if self.thrust_locked or raw_thrust < _RPYT_MIN_THRUST:
+            thrust = 0.0
+        else:
+            thrust = float(min(raw_thrust, _RPYT_MAX_THRUST))
+        return Setpoint(
+            mode_yaw=Mode.VELOCITY,
+            roll_deg=roll,
+            pitch_deg=pitch,  # cflib already sent -pitch: this is the firmware's convention
+            yaw_rate_deg_s=-yaw_rate,  # the legacy packet counts yaw rate clockwise
+            thrust=thrust,
+        )
