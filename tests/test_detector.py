@@ -213,3 +213,16 @@ def test_strided_gray_input_is_accepted() -> None:
     bgr = np.dstack([img, img, img])
     d = only(MarkerDetector(camera=CAM).detect(bgr[:, :, 1]))
     assert corner_rms(d.corners, truth) < 0.15
+
+
+def test_marker_past_the_lens_model_keeps_corner_accuracy() -> None:
+    # At 15 cm the corners lie where the thesis polynomial has folded back: no straight
+    # edges and no pose there, but the detection stays, with corner-based sub-pixel corners.
+    R, t = marker_pose_facing(0.15, yaw_deg=10, pitch_deg=5)
+    img, truth = render_marker_view(R, t, CAM, effects=FX, seed=8)
+    det = only(MarkerDetector(camera=CAM).detect(img))
+    assert det.id == 24
+    assert not det.quality.refined
+    assert "outside the lens model" in det.quality.refine_reason
+    assert det.pose is None
+    assert corner_rms(det.corners, truth) < 0.4

@@ -408,15 +408,14 @@ class MarkerDetector:
         outside_lens = False
         if self.camera is not None:
             res = self._core.refine_quad(frame, rough, self._K, self._D, search_px=search)
-            if not res.ok and "lens" in res.reason:
-                # Past the lens model's valid region (a very close marker under a strongly
-                # distorting calibration): straight lines in the image instead.
-                outside_lens = True
-                res = self._core.refine_quad(frame, rough, search_px=search)
+            # Past the lens model's valid region (a very close marker under a strongly
+            # distorting calibration) the edges cannot be straightened, and straight lines in
+            # the distorted image miss the corners by pixels: see the fallback below.
+            outside_lens = not res.ok and "lens" in res.reason
         else:
             res = self._core.refine_quad(frame, rough, search_px=search)
-        # An OpenCV-decoded marker whose edges cannot be fitted because the lens model ends
-        # before its corners is still reported, with OpenCV's corners, flagged unrefined.
+        # An OpenCV-decoded marker whose corners lie outside the lens model is still reported,
+        # with corner-based sub-pixel corners, flagged unrefined.
         keep = self.keep_unrefined or outside_lens
         if not res.ok and (mid is None or not keep):
             return None
