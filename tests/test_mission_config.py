@@ -50,13 +50,31 @@ def test_a_file_overrides_and_records_what_it_set(tmp_path: Path) -> None:
         ("[marker]\ndictionary = 7\n", r"marker\.dictionary: expected a string"),
         ("flight = 3\n", r"flight: expected a table"),
         ("[safety]\nbattery_land_v = 3.8\n", r"safety\.battery_land_v: 3\.8 must be below"),
-        ("[approach]\nstandoff_m = 0.06\n", r"safety\.min_forward_m: .* approach\.standoff_m"),
+        (
+            "[approach]\nstandoff_m = 0.06\nblind_final_m = 0.0\n",
+            r"safety\.min_forward_m: .* approach\.standoff_m",
+        ),
         ("[flight\n", r"not valid TOML"),
+        ("[control]\nyaw_kp2 = 1.0\n", r"control\.yaw_kp2: unknown key"),
+        ("[control]\nmax_speed_mps = 3.0\n", r"control\.max_speed_mps: 3\.0 is out of range"),
+        ("[control]\nn_max = 2.5\n", r"control\.n_max: expected an integer"),
+        ("[control]\nstandoff_m = 0.2\n", r"control\.standoff_m: set approach\.standoff_m"),
     ],
 )
 def test_bad_files_are_refused_naming_the_key(tmp_path: Path, text: str, message: str) -> None:
     with pytest.raises(ConfigError, match=message):
         load_config(write(tmp_path, text))
+
+
+def test_control_keys_pass_through_to_the_core(tmp_path: Path) -> None:
+    from cfvision.mission.build import frame_core_config
+
+    cfg = load_config(
+        write(tmp_path, "[control]\nmax_speed_mps = 0.08\n[approach]\nstandoff_m = 0.2\n")
+    )
+    core = frame_core_config(cfg)
+    assert core.max_speed_mps == 0.08
+    assert core.standoff_m == pytest.approx(0.2 + cfg.approach.blind_final_m)
 
 
 def test_missing_file_is_refused(tmp_path: Path) -> None:

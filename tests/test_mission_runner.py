@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +20,7 @@ import pytest
 from cfvision.camera.slot import Frame, FrameCounts
 from cfvision.flightlog.writer import FlightLogWriter
 from cfvision.frames import body_velocity_from_marker_velocity
+from cfvision.link.base import Telemetry
 from cfvision.link.fake import FakeLink
 from cfvision.mission.config import load_config
 from cfvision.mission.pipeline import CoreResult, Measured, Sighting
@@ -54,6 +55,15 @@ class KinematicLink(FakeLink):
     def send_hover(self, vx: float, vy: float, yaw_rate_deg_s: float, z_m: float) -> None:
         super().send_hover(vx, vy, yaw_rate_deg_s, z_m)
         self.cmd = (vx, vy, yaw_rate_deg_s)
+
+    def telemetry(self) -> Telemetry | None:
+        tel = super().telemetry()
+        if tel is None:
+            return None
+        # odometry whose frame is the marker frame (as if taking off at its origin)
+        p = self.pose
+        yaw_deg = math.degrees(p.yaw_rel_rad + math.pi)
+        return replace(tel, x_m=p.forward_m, y_m=p.lateral_m, yaw_deg=yaw_deg)
 
     def advance(self, dt: float) -> None:
         vx, vy, wz = getattr(self, "cmd", (0.0, 0.0, 0.0))
@@ -156,7 +166,7 @@ def make(tmp_path: Path, **kw: object) -> tuple[MissionRunner, KinematicLink, Fe
     link.pose = Pose()
     feed = Feed(clock, link, **{k: v for k, v in kw.items() if k == "blackout"})  # type: ignore[arg-type]
     det = Detector(**{k: v for k, v in kw.items() if k in ("raise_at", "exc")})  # type: ignore[arg-type]
-    core = Core(link, clock, cfg.approach.standoff_m)
+    core = Core(link, clock, cfg.approach.vision_standoff_m)
     runner = MissionRunner(cfg, link, feed, det, core, clock,
                            flight_log=FlightLogWriter(tmp_path))  # fmt: skip
     return runner, link, feed, det

@@ -89,9 +89,11 @@ class Run:
     def tick(self) -> None:
         w, m = self.world, self.mission
         seen = w.visible and w.frames is FrameEvent.NEW and w.z_m > 0.1
-        est = w.estimate(m.forward_enabled, m.cfg.approach.standoff_m)
+        est = w.estimate(m.forward_enabled, m.cfg.approach.vision_standoff_m)
+        # odometry in the marker frame: take-off point and axes are those of M
         tel = Telemetry(self.t, battery_v=w.battery_v, roll_deg=w.tilt_deg, pitch_deg=0.0,
-                        x_m=0.0, y_m=0.0, z_m=w.z_m + w.climb_m)  # fmt: skip
+                        yaw_deg=math.degrees(w.yaw_rel_rad + math.pi),
+                        x_m=w.forward_m, y_m=w.lateral_m, z_m=w.z_m + w.climb_m)  # fmt: skip
         inp = TickInputs(
             t_s=self.t, frame=w.frames, detected=seen, accepted=seen,
             estimate=est if (seen or m.state not in (State.SEARCH, State.TAKEOFF)) else None,
@@ -140,11 +142,13 @@ def test_nominal_flight_visits_every_state_in_order_and_lands_at_the_standoff() 
     assert m.outcome is Outcome.LANDED, m.reason
     assert states_visited(m) == [
         State.PREFLIGHT, State.TAKEOFF, State.SEARCH, State.ALIGN, State.LOCK,
-        State.APPROACH, State.LAND, State.DONE,
+        State.APPROACH, State.FINAL, State.LAND, State.DONE,
     ]  # fmt: skip
     cfg = m.cfg
-    assert abs(run.world.forward_m - cfg.approach.standoff_m) <= cfg.approach.arrive_forward_tol_m
-    assert abs(run.world.lateral_m) <= cfg.approach.arrive_lateral_tol_m
+    # the blind stretch ends at the stand-off itself
+    assert abs(run.world.forward_m - cfg.approach.standoff_m) <= cfg.approach.final_tol_m
+    assert abs(run.world.lateral_m) <= cfg.approach.final_tol_m
+    assert abs(run.world.yaw_rel_rad) <= math.radians(cfg.approach.arrive_yaw_tol_deg)
     kinds = run.kinds()
     assert kinds[0] is CommandKind.TAKEOFF
     assert kinds[-2:] == [CommandKind.LAND, CommandKind.STOP]

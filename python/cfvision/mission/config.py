@@ -73,7 +73,15 @@ class AlignConfig:
     """Align (yaw and lateral) and lock (stay within tolerance for the lock time)."""
 
     yaw_tol_deg: float = _num(3.0, 0.1, 30.0, "relative yaw within this counts as aligned")
-    lateral_tol_m: float = _num(0.03, 0.005, 0.5, "lateral offset within this counts as aligned")
+    lateral_tol_m: float = _num(
+        0.02, 0.005, 0.5, "lateral offset within this (plus the next) counts as aligned"
+    )
+    lateral_tol_per_m: float = _num(
+        0.04,
+        0.0,
+        0.5,
+        "added per metre from the marker: a single marker's lateral error grows with distance",
+    )
     lock_time_s: float = _num(1.0, 0.0, 10.0, "aligned this long locks on (thesis 5.6: 1.0)")
     timeout_s: float = _num(30.0, 1.0, 300.0, "align and lock within this, else land")
 
@@ -85,20 +93,43 @@ class ApproachConfig:
     standoff_m: float = _num(
         0.15, 0.05, 1.5, "distance in front of the marker plane to land at (thesis 5.6: 0.15)"
     )
+    blind_final_m: float = _num(
+        0.1,
+        0.0,
+        1.0,
+        "the last stretch to the stand-off flown on the flow deck's odometry: closer in, the"
+        " marker's corners leave the lens model's field (thesis: a blind final move)",
+    )
     forward_yaw_gate_deg: float = _num(
         8.0, 0.5, 45.0, "no forward motion while the relative yaw error exceeds this"
     )
     forward_lateral_gate_m: float = _num(
-        0.06, 0.005, 0.5, "no forward motion while the lateral error exceeds this"
+        0.04, 0.005, 0.5, "no forward motion while the lateral error exceeds this (plus next)"
     )
-    arrive_forward_tol_m: float = _num(0.015, 0.002, 0.2, "forward error counted as arrived")
+    forward_lateral_gate_per_m: float = _num(
+        0.06, 0.0, 0.5, "added to the lateral gate per metre from the marker"
+    )
+    arrive_forward_tol_m: float = _num(
+        0.015, 0.002, 0.2, "forward error (at the start of the blind stretch) counted as arrived"
+    )
     arrive_lateral_tol_m: float = _num(0.015, 0.002, 0.2, "lateral error counted as arrived")
     arrive_yaw_tol_deg: float = _num(3.0, 0.1, 30.0, "yaw error counted as arrived")
-    arrive_time_s: float = _num(0.4, 0.0, 10.0, "arrived this long, then land")
+    arrive_time_s: float = _num(0.4, 0.0, 10.0, "arrived this long, then the blind stretch")
     arrive_speed_mps: float = _num(
         0.03, 0.001, 0.5, "and the estimated speed below this (no landing on the move)"
     )
+    final_gain_per_s: float = _num(
+        1.5, 0.1, 10.0, "blind stretch: speed command per metre of remaining odometry error"
+    )
+    final_speed_mps: float = _num(0.1, 0.01, 0.5, "blind stretch: speed limit")
+    final_tol_m: float = _num(0.005, 0.001, 0.05, "blind stretch: done within this")
+    final_timeout_s: float = _num(8.0, 0.5, 60.0, "blind stretch: land after this regardless")
     timeout_s: float = _num(60.0, 1.0, 600.0, "approach within this, else land")
+
+    @property
+    def vision_standoff_m(self) -> float:
+        """Where the vision servo stops and the blind stretch begins."""
+        return self.standoff_m + self.blind_final_m
 
 
 @dataclass(frozen=True)
@@ -253,25 +284,24 @@ def _build_section(name: str, cls: type[T], values: Mapping[str, Any]) -> T:
     return cls(**checked)
 
 
+# Keys of FrameCoreConfig that have their home elsewhere in the mission file.
+CONTROL_KEYS_ELSEWHERE = {"standoff_m": "approach.standoff_m and approach.blind_final_m"}
+
+
 def check_control(control: Mapping[str, Any]) -> None:
     """Refuses `[control]` keys that FrameCoreConfig does not have or does not accept."""
-    try:
-        from cfvision.core.frame import FrameCoreConfig
-    except ImportError:  # the per-frame core is not built yet: nothing to check against
-        return
+    from cfvision.core.frame import FrameCoreConfig
+
     known = {f.name for f in dataclasses.fields(FrameCoreConfig)}
-    for key, value in control.items():
+    for key in control:
+        if key in CONTROL_KEYS_ELSEWHERE:
+            raise ConfigError(f"control.{key}: set {CONTROL_KEYS_ELSEWHERE[key]} instead")
         if key not in known:
             raise ConfigError(f"control.{key}: unknown key; known keys: {sorted(known)}")
-        if isinstance(value, bool) and not isinstance(getattr(FrameCoreConfig(), key, None), bool):
-            raise ConfigError(f"control.{key}: expected a number, got {value!r}")
     try:
         FrameCoreConfig(**control)
     except (ValueError, TypeError) as exc:
-        message = str(exc)
-        if not message.startswith("control."):
-            message = f"control.{message}"
-        raise ConfigError(message) from exc
+        raise ConfigError(f"control.{exc}") from exc
 
 
 def cross_check(config: MissionConfig) -> None:
@@ -288,10 +318,10 @@ def cross_check(config: MissionConfig) -> None:
             f"flight.hover_height_m ({config.flight.hover_height_m})"
         )
     a = config.approach
-    if s.min_forward_m >= a.standoff_m:
+    if s.min_forward_m >= a.vision_standoff_m:
         raise ConfigError(
             f"safety.min_forward_m: {s.min_forward_m} must be below "
-            f"approach.standoff_m ({a.standoff_m})"
+            f"approach.standoff_m + approach.blind_final_m ({a.vision_standoff_m:g})"
         )
     if config.lost.hold_s >= config.lost.timeout_s:
         raise ConfigError(
@@ -354,4 +384,34 @@ def render_markdown() -> str:
             rng = "" if isinstance(default, str) else f"{f.metadata['lo']} .. {f.metadata['hi']}"
             lines.append(f"| `{f.name}` | `{shown}` | {rng} | {f.metadata['doc']} |")
         lines.append("")
+    lines += _control_markdown()
     return "\n".join(lines)
+
+
+def _control_markdown() -> list[str]:
+    from cfvision.core.frame import FrameCoreConfig
+
+    lines = [
+        "### `[control]`",
+        "",
+        "Passed through to the per-frame core (`cfvision.core.frame.FrameCoreConfig`, where",
+        "each default is explained): Kalman filter, PID loops and limits. Unlike the other",
+        "sections, its angles are in radians (`_rad`, `_rad_s`), as the core takes them; the",
+        "stand-off is `approach.standoff_m`.",
+        "",
+        "| key | default | range | meaning |",
+        "| --- | --- | --- | --- |",
+    ]
+    for f in dataclasses.fields(FrameCoreConfig):
+        if f.name in CONTROL_KEYS_ELSEWHERE:
+            continue
+        default = f.default
+        if isinstance(default, str):
+            shown, rng = f'"{default}"', ""
+        else:
+            shown = f"{default:.6g}" if isinstance(default, float) else repr(default)
+            lo_bracket = "(" if f.metadata.get("lo_open") else "["
+            rng = f"{lo_bracket}{f.metadata['lo']:.6g}, {f.metadata['hi']:.6g}]"
+        lines.append(f"| `{f.name}` | `{shown}` | {rng} | {f.metadata['doc']} |")
+    lines.append("")
+    return lines

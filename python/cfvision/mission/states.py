@@ -20,7 +20,11 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from cfvision.frames import body_velocity_from_marker_velocity, yaw_in_marker_from_relative
+from cfvision.frames import (
+    body_velocity_from_marker_velocity,
+    wrap_angle,
+    yaw_in_marker_from_relative,
+)
 from cfvision.link.base import LinkHealth, Telemetry
 from cfvision.mission.config import MissionConfig
 
@@ -32,6 +36,7 @@ class State(enum.Enum):
     ALIGN = "align"
     LOCK = "lock"
     APPROACH = "approach"
+    FINAL = "final"  # the blind stretch to the stand-off on the flow deck's odometry
     HOLD = "hold"  # marker lost: hold position
     RESEARCH = "research"  # marker lost: search again
     LAND = "land"
@@ -39,8 +44,8 @@ class State(enum.Enum):
 
 
 FLYING = frozenset(
-    {State.TAKEOFF, State.SEARCH, State.ALIGN, State.LOCK, State.APPROACH, State.HOLD,
-     State.RESEARCH}
+    {State.TAKEOFF, State.SEARCH, State.ALIGN, State.LOCK, State.APPROACH, State.FINAL,
+     State.HOLD, State.RESEARCH}
 )  # fmt: skip
 SERVOING = frozenset({State.ALIGN, State.LOCK, State.APPROACH})
 
@@ -164,6 +169,8 @@ class Mission:
         self._stop_requested = ""
         self._crashed = False
         self._start_xy: tuple[float, float] | None = None
+        self._final_target = (math.nan, math.nan)
+        self._final_yaw_rad = math.nan
 
     # --- public -------------------------------------------------------------------------
     @property
@@ -344,12 +351,17 @@ class Mission:
         return self._hover()
 
     def _errors(self, est: Estimate) -> tuple[float, float, float]:
-        """(|yaw error| deg, |lateral error| m, forward error m)."""
+        """(|yaw error| deg, |lateral error| m, forward error m) of the vision servo, whose
+        forward setpoint is where the blind stretch begins."""
         return (
             abs(math.degrees(est.yaw_rel_rad)),
             abs(est.lateral_m),
-            est.forward_m - self.cfg.approach.standoff_m,
+            est.forward_m - self.cfg.approach.vision_standoff_m,
         )
+
+    def _lateral_tol_m(self, est: Estimate) -> float:
+        a = self.cfg.align
+        return a.lateral_tol_m + a.lateral_tol_per_m * max(est.forward_m, 0.0)
 
     def _flying_step(self, inp: TickInputs) -> Command:
         c = self.cfg
@@ -391,6 +403,9 @@ class Mission:
                 return self._landing_step(inp)
             return self._hover(yaw_rate_deg_s=self._sweep_sign * c.search.yaw_rate_deg_s)
 
+        if st is State.FINAL:
+            return self._final_step(inp)
+
         if st is State.HOLD:
             if self._confirm >= c.search.confirm_frames and inp.accepted:
                 self._go(State.ALIGN, t, "marker back in view")
@@ -411,7 +426,7 @@ class Mission:
             return self._hover()
         yaw_err_deg, lat_err_m, fwd_err_m = self._errors(est)
         a = c.align
-        within = yaw_err_deg <= a.yaw_tol_deg and lat_err_m <= a.lateral_tol_m
+        within = yaw_err_deg <= a.yaw_tol_deg and lat_err_m <= self._lateral_tol_m(est)
         if st in (State.ALIGN, State.LOCK) and t - self._t_align > a.timeout_s:
             self._begin_landing(f"not locked on within {a.timeout_s:g} s", t, False)
             return self._landing_step(inp)
@@ -444,11 +459,11 @@ class Mission:
             if math.isnan(self._t_in_tol):
                 self._t_in_tol = t
             if t - self._t_in_tol >= p.arrive_time_s:
-                self._begin_landing(
-                    f"at the stand-off ({est.forward_m:.3f} m, lateral {est.lateral_m:+.3f} m)",
-                    t,
-                    success=True,
-                )
+                where = f"{est.forward_m:.3f} m, lateral {est.lateral_m:+.3f} m"
+                if p.blind_final_m > 0.0 and self._start_final(est, inp):
+                    self._go(State.FINAL, t, f"at {where}: blind stretch to the stand-off")
+                    return self._final_step(inp)
+                self._begin_landing(f"at the stand-off ({where})", t, success=True)
                 return self._landing_step(inp)
         else:
             self._t_in_tol = math.nan
@@ -457,7 +472,60 @@ class Mission:
     def _gate(self, est: Estimate) -> bool:
         yaw_err_deg, lat_err_m, _ = self._errors(est)
         p = self.cfg.approach
-        return yaw_err_deg <= p.forward_yaw_gate_deg and lat_err_m <= p.forward_lateral_gate_m
+        gate_m = p.forward_lateral_gate_m + p.forward_lateral_gate_per_m * max(est.forward_m, 0.0)
+        return yaw_err_deg <= p.forward_yaw_gate_deg and lat_err_m <= gate_m
+
+    # --- the blind stretch --------------------------------------------------------------
+    def _start_final(self, est: Estimate, inp: TickInputs) -> bool:
+        """Turns the remaining way to the stand-off (marker frame) into a target on the flow
+        deck's odometry; False without usable odometry (then land where we are)."""
+        tel = inp.telemetry
+        if tel is None or not all(math.isfinite(v) for v in (tel.x_m, tel.y_m, tel.yaw_deg)):
+            return False
+        # remaining displacement in M, into the body frame, into the odometry frame
+        dx_M = self.cfg.approach.standoff_m - est.forward_m
+        dy_M = -est.lateral_m
+        dx_B, dy_B = body_velocity_from_marker_velocity(dx_M, dy_M, est.yaw_rel_rad)
+        yaw_O = math.radians(tel.yaw_deg)
+        c, s = math.cos(yaw_O), math.sin(yaw_O)
+        self._final_target = (tel.x_m + c * dx_B - s * dy_B, tel.y_m + s * dx_B + c * dy_B)
+        # the odometry yaw at which the relative yaw is zero
+        self._final_yaw_rad = yaw_O - est.yaw_rel_rad
+        return True
+
+    def _final_step(self, inp: TickInputs) -> Command:
+        p = self.cfg.approach
+        t = inp.t_s
+        tel = inp.telemetry
+        if tel is None or not all(math.isfinite(v) for v in (tel.x_m, tel.y_m, tel.yaw_deg)):
+            self._begin_landing("blind stretch: no odometry", t, success=False)
+            return self._landing_step(inp)
+        ex = self._final_target[0] - tel.x_m
+        ey = self._final_target[1] - tel.y_m
+        dist = math.hypot(ex, ey)
+        yaw_O = math.radians(tel.yaw_deg)
+        if dist <= p.final_tol_m:
+            if math.isnan(self._t_in_tol):
+                self._t_in_tol = t
+            if t - self._t_in_tol >= p.arrive_time_s:
+                self._begin_landing(f"at the stand-off (odometry error {dist:.3f} m)", t, True)
+                return self._landing_step(inp)
+        else:
+            self._t_in_tol = math.nan
+        if t - self._t_state > p.final_timeout_s:
+            self._begin_landing(
+                f"blind stretch: {dist:.3f} m short after {p.final_timeout_s:g} s", t, False
+            )
+            return self._landing_step(inp)
+        # odometry-frame error into the body frame, proportional speed, limited
+        c, s = math.cos(yaw_O), math.sin(yaw_O)
+        ex_B, ey_B = c * ex + s * ey, -s * ex + c * ey
+        speed = min(p.final_speed_mps, p.final_gain_per_s * dist)
+        scale = speed / dist if dist > 0.0 else 0.0
+        yaw_rate = self.cfg.search.yaw_rate_deg_s * max(
+            -1.0, min(1.0, math.degrees(wrap_angle(self._final_yaw_rad - yaw_O)) / 10.0)
+        )
+        return self._hover(ex_B * scale, ey_B * scale, yaw_rate)
 
     # --- landing ------------------------------------------------------------------------
     def _begin_landing(self, reason: str, t_s: float, success: bool) -> None:

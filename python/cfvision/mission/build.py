@@ -1,0 +1,130 @@
+"""Adapters from the real detector and per-frame core to the runner's Protocols.
+
+`VisionDetector` wraps `vision.detector.MarkerDetector` (OpenCV candidates, ROI tracking,
+sub-pixel refinement) and reports only the target marker. `FrameCoreAdapter` wraps the
+per-frame core of either backend (`cfvision.core.frame.make_frame_core`) and turns its
+`FrameOutput` into the runner's `CoreResult`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from cfvision.mission.config import MissionConfig
+from cfvision.mission.pipeline import CoreResult, Measured, Sighting
+from cfvision.mission.states import Estimate
+from cfvision.vision.calibration import CameraCalibration
+
+F64 = npt.NDArray[np.float64]
+U8 = npt.NDArray[np.uint8]
+
+# FrameOutput.state order: (yaw, yaw rate, lateral, lateral rate, forward, forward rate, up,
+# up rate), the filter's axes in docs/frames.md order.
+YAW, LATERAL, FORWARD, UP = 0, 1, 2, 3
+PID_LOOPS = ("yaw", "lateral", "forward")
+
+
+def dictionary_for_detector(name: str) -> str:
+    """The config spells OpenCV's constant (DICT_ARUCO_MIP_36H12); the detector takes either."""
+    return name[5:] if name.upper().startswith("DICT_") else name
+
+
+class VisionDetector:
+    """The target marker in a gray frame, or None."""
+
+    def __init__(self, config: MissionConfig, calibration: CameraCalibration, backend: str) -> None:
+        from cfvision.vision.detector import MarkerDetector
+
+        self.marker_id = config.marker.id
+        self._detector = MarkerDetector(
+            dictionary_for_detector(config.marker.dictionary),
+            config.marker.length_m,
+            calibration,
+            backend,
+            target_id=config.marker.id,
+        )
+
+    def locate(self, gray: U8) -> Sighting | None:
+        for det in self._detector.detect(gray):
+            if det.id == self.marker_id:
+                q = det.quality
+                rms = max(q.edge_rms_px) if q.refined else math.nan
+                return Sighting(np.asarray(det.corners, dtype=np.float64), rms)
+        return None
+
+
+def frame_core_config(config: MissionConfig) -> Any:
+    """FrameCoreConfig from the mission config: every `[control]` key passed through
+    unchanged; the core servos to where the blind stretch begins (stand-off + blind_final)."""
+    from cfvision.core.frame import FrameCoreConfig
+
+    return FrameCoreConfig(**{**config.control, "standoff_m": config.approach.vision_standoff_m})
+
+
+class FrameCoreAdapter:
+    """`Core` over the per-frame core of one backend."""
+
+    def __init__(self, config: MissionConfig, calibration: CameraCalibration, backend: str) -> None:
+        from cfvision.core.frame import make_frame_core
+
+        self.backend = backend
+        self.core_config = frame_core_config(config)
+        self._core = make_frame_core(
+            self.core_config,
+            backend,
+            camera_matrix=np.asarray(calibration.camera_matrix, dtype=np.float64),
+            dist_coeffs=np.asarray(calibration.dist_coeffs, dtype=np.float64),
+            marker_length_m=config.marker.length_m,
+        )
+
+    def process(
+        self,
+        corners_px: F64 | None,
+        t_capture_s: float,
+        t_now_s: float,
+        enable_forward: bool,
+    ) -> CoreResult:
+        out = self._core.process(corners_px, t_capture_s, t_now_s, enable_forward)
+        return result_from_output(out)
+
+
+def result_from_output(out: Any) -> CoreResult:
+    """CoreResult from a FrameOutput of either backend."""
+    measured = None
+    if out.has_measurement:
+        m = [float(v) for v in out.measured]
+        measured = Measured(m[YAW], m[LATERAL], m[FORWARD], m[UP])
+    x = [float(v) for v in out.state]
+    estimate = None
+    up_rate = 0.0
+    if all(math.isfinite(v) for v in x):
+        estimate = Estimate(
+            yaw_rel_rad=x[2 * YAW],
+            lateral_m=x[2 * LATERAL],
+            forward_m=x[2 * FORWARD],
+            up_m=x[2 * UP],
+            yaw_rate_rad_s=x[2 * YAW + 1],
+            lateral_mps=x[2 * LATERAL + 1],
+            forward_mps=x[2 * FORWARD + 1],
+            cmd_vx_body_mps=float(out.vx_body_mps),
+            cmd_vy_body_mps=float(out.vy_body_mps),
+            cmd_yaw_rate_rad_s=float(out.yaw_rate_rad_s),
+        )
+        up_rate = x[2 * UP + 1]
+    pid = {
+        name: (float(t[0]), float(t[1]), float(t[2]))
+        for name, t in zip(PID_LOOPS, out.pid, strict=True)
+    }
+    return CoreResult(
+        measured=measured,
+        estimate=estimate,
+        up_mps=up_rate,
+        nis=float(out.nis),
+        accepted=bool(out.accepted),
+        lost=bool(out.lost),
+        pid=pid,
+    )
