@@ -216,12 +216,23 @@ def test_projection_matches_opencv_and_inverts() -> None:
     pts = np.column_stack([rng.uniform(-0.6, 0.6, (500, 2)), np.ones(500)]) * rng.uniform(
         0.2, 3.0, (500, 1)
     )
-    ref, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), cal.camera_matrix, cal.dist_coeffs)
+    # cfvision's model is the full K with skew; OpenCV's projectPoints drops K[0, 1], so the
+    # reference is its distorted normalised points (identity K) with the full K applied.
+    xd, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), np.eye(3), cal.dist_coeffs)
+    ref = (np.column_stack([xd.reshape(-1, 2), np.ones(500)]) @ cal.camera_matrix.T)[:, :2]
     px = cal.project(pts)
-    np.testing.assert_allclose(px, ref.reshape(-1, 2), atol=1e-9)
+    np.testing.assert_allclose(px, ref, atol=1e-9)
+    np.testing.assert_allclose(
+        cal.distorted_normalized_from_pixels(px), xd.reshape(-1, 2), atol=1e-12
+    )
     xy, ok = cal.normalized_from_pixels(px)
     assert ok.all()
     np.testing.assert_allclose(xy, pts[:, :2] / pts[:, 2:], atol=1e-10)
+    # the skew term is there: without it (OpenCV's projectPoints) u moves by skew * yd
+    plain, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), cal.camera_matrix, cal.dist_coeffs)
+    du = px[:, 0] - plain.reshape(-1, 2)[:, 0]
+    np.testing.assert_allclose(du, cal.skew * xd.reshape(-1, 2)[:, 1], atol=1e-9)
+    assert np.abs(du).max() > 0.1
 
 
 def test_fold_of_the_thesis_polynomial_is_flagged() -> None:

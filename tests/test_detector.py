@@ -226,3 +226,17 @@ def test_marker_past_the_lens_model_keeps_corner_accuracy() -> None:
     assert "outside the lens model" in det.quality.refine_reason
     assert det.pose is None
     assert corner_rms(det.corners, truth) < 0.4
+
+
+def test_annotated_axes_follow_the_calibration_with_skew() -> None:
+    from cfvision.vision.draw import annotate
+
+    R, t = marker_pose_facing(0.8, yaw_deg=20)
+    img, _ = render_marker_view(R, t, CAM, seed=2)
+    det = only(MarkerDetector(camera=CAM).detect(img))
+    assert det.pose is not None
+    out = annotate(np.zeros_like(img), [det], CAM, marker_length_m=0.2)
+    # Half way along the x axis (red) as the calibration projects it, skew included.
+    mid = CAM.project(det.pose.rotation @ np.array([0.05, 0.0, 0.0]) + det.pose.tvec)[0]
+    b, g, r = out[round(mid[1]), round(mid[0])].astype(int)
+    assert r > 150 and g < 60 and b < 60

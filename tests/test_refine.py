@@ -20,9 +20,10 @@ RUST = load_backend("rust")
 PY = load_backend("python")
 BACKENDS = [pytest.param(RUST, id="rust"), pytest.param(PY, id="python")]
 
-# The thesis calibration (section 5.1): strong distortion whose model folds near r = 0.98.
-# Skew is left out here so that OpenCV's projectPoints (which ignores it) renders the truth.
-K_THESIS = np.array([[248.1442, 0.0, 308.4223], [0.0, 244.0496, 255.108], [0.0, 0.0, 1.0]])
+# The thesis calibration (section 5.1): strong distortion whose model folds near r = 0.98,
+# and skew. cfvision's model is the full K; OpenCV (the reference here) drops the skew, so its
+# functions are called with an identity K and the full K is applied or removed by hand.
+K_THESIS = np.array([[248.1442, -0.263, 308.4223], [0.0, 244.0496, 255.108], [0.0, 0.0, 1.0]])
 D_THESIS = np.array([0.2141, -0.2542, -0.0035, 0.0015, -0.0708])
 
 DARK, BRIGHT = 30.0, 220.0
@@ -66,11 +67,11 @@ def render_square(
 
 
 def _distort(q: F64) -> F64:
-    """Undistorted normalised points -> thesis-camera pixels (OpenCV's model)."""
+    """Undistorted normalised points -> thesis-camera pixels (OpenCV's Brown model, full K)."""
     pts, _ = cv2.projectPoints(
-        np.column_stack([q, np.ones(len(q))]), np.zeros(3), np.zeros(3), K_THESIS, D_THESIS
+        np.column_stack([q, np.ones(len(q))]), np.zeros(3), np.zeros(3), np.eye(3), D_THESIS
     )
-    return pts.reshape(-1, 2)
+    return (np.column_stack([pts.reshape(-1, 2), np.ones(len(q))]) @ K_THESIS.T)[:, :2]
 
 
 def render_square_through_lens(
@@ -85,9 +86,11 @@ def render_square_through_lens(
     xs = np.arange(x0 * ss, x1 * ss) / ss - 0.5 + 0.5 / ss
     ys = np.arange(y0 * ss, y1 * ss) / ss - 0.5 + 0.5 / ss
     X, Y = np.meshgrid(xs, ys)
+    pix = np.column_stack([X.ravel(), Y.ravel(), np.ones(X.size)])
+    dist_norm = np.linalg.solve(K_THESIS, pix.T).T[:, :2]
     und = cv2.undistortPoints(
-        np.column_stack([X.ravel(), Y.ravel()]).reshape(-1, 1, 2),
-        K_THESIS,
+        dist_norm.reshape(-1, 1, 2),
+        np.eye(3),
         D_THESIS,
         criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15),
     ).reshape(-1, 2)

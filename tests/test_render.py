@@ -31,7 +31,12 @@ def renderer() -> Renderer:
 
 
 def measure_corners(
-    image: np.ndarray, approx: np.ndarray, dark: float, white: float, half_px: float
+    image: np.ndarray,
+    approx: np.ndarray,
+    dark: float,
+    white: float,
+    half_px: float,
+    cal: CameraCalibration = CAL,
 ) -> np.ndarray:
     """The marker's outer corners measured on the image alone: along each side, edge points
     from the area under the normalised profile across the edge (exact for any symmetric
@@ -51,7 +56,7 @@ def measure_corners(
             prof = cv2.remap(img, xy[None, :, 0], xy[None, :, 1], cv2.INTER_LINEAR).ravel()
             p = (prof - dark) / (white - dark)
             points.append(c + (half_px - np.trapezoid(p, t)) * normal)
-        xy_n, ok = CAL.normalized_from_pixels(np.array(points))
+        xy_n, ok = cal.normalized_from_pixels(np.array(points))
         assert ok.all()
         mean = xy_n.mean(axis=0)
         line_normal = np.linalg.svd(xy_n - mean)[2][1]
@@ -60,13 +65,25 @@ def measure_corners(
         np.linalg.solve(np.array([lines[k - 1][0], lines[k][0]]), [lines[k - 1][1], lines[k][1]])
         for k in range(4)
     ]
-    return CAL.pixels_from_normalized(np.array(corners))
+    return cal.pixels_from_normalized(np.array(corners))
 
 
-def opencv_corners(R_C_O: np.ndarray, t_C_O: np.ndarray, marker: MarkerSpec) -> np.ndarray:
+def opencv_project(
+    points: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, cal: CameraCalibration = CAL
+) -> np.ndarray:
+    """OpenCV's projection under cfvision's camera model: projectPoints with an identity K
+    gives the distorted normalised points, then the full K (with its skew, which OpenCV's
+    projectPoints would drop) is applied by hand."""
+    xd, _ = cv2.projectPoints(points, rvec, tvec, np.eye(3), cal.dist_coeffs)
+    homog = np.column_stack([xd.reshape(-1, 2), np.ones(len(points))])
+    return (homog @ cal.camera_matrix.T)[:, :2]
+
+
+def opencv_corners(
+    R_C_O: np.ndarray, t_C_O: np.ndarray, marker: MarkerSpec, cal: CameraCalibration = CAL
+) -> np.ndarray:
     rvec, _ = cv2.Rodrigues(R_C_O)
-    px, _ = cv2.projectPoints(marker.corners_O(), rvec, t_C_O, CAL.camera_matrix, CAL.dist_coeffs)
-    return px.reshape(4, 2)
+    return opencv_project(marker.corners_O(), rvec, t_C_O, cal)
 
 
 def profile_half_px(corners: np.ndarray, marker: MarkerSpec) -> float:
@@ -199,8 +216,38 @@ def test_lens_model_matches_opencv_inside_its_exact_region() -> None:
     r = rng.uniform(0.0, lens.exact_radius, 2000)
     phi = rng.uniform(0.0, 2 * math.pi, 2000)
     pts = np.column_stack([r * np.cos(phi), r * np.sin(phi), np.ones(2000)])
-    ref, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), CAL.camera_matrix, CAL.dist_coeffs)
-    np.testing.assert_allclose(lens.project(pts), ref.reshape(-1, 2), atol=1e-9)
+    ref = opencv_project(pts, np.zeros(3), np.zeros(3))
+    np.testing.assert_allclose(lens.project(pts), ref, atol=1e-9)
+    # the skew is in: OpenCV's own projection (which drops it) is off by skew * yd
+    plain, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), CAL.camera_matrix, CAL.dist_coeffs)
+    yd = (ref[:, 1] - CAL.cy) / CAL.fy
+    np.testing.assert_allclose(ref[:, 0] - plain.reshape(-1, 2)[:, 0], CAL.skew * yd, atol=1e-9)
+
+
+def test_rendered_corners_follow_a_strong_skew() -> None:
+    """A camera matrix with an exaggerated skew (12 px): the rendered marker lands on the
+    full-K projection, not on OpenCV's skew-free one (which misses by 12 yd px)."""
+    K = CAL.camera_matrix.copy()
+    K[0, 1] = 12.0
+    cal = CameraCalibration(K, CAL.dist_coeffs, CAL.image_size)
+    R_C_O, t_C_O = marker_pose_facing(0.6, 15.0, 5.0, 3.0, (0.03, -0.12))
+    frame, corners = render_marker_view(R_C_O, t_C_O, calibration=cal)
+    marker = MarkerSpec()
+    truth = opencv_corners(R_C_O, t_C_O, marker, cal)
+    np.testing.assert_allclose(corners, truth, atol=1e-9)
+    scene = Scene()
+    measured = measure_corners(
+        frame,
+        truth,
+        255 * scene.marker_black,
+        255 * scene.board_white,
+        profile_half_px(truth, marker),
+        cal,
+    )
+    assert np.abs(measured - truth).max() < 0.1
+    rvec, _ = cv2.Rodrigues(R_C_O)
+    plain, _ = cv2.projectPoints(marker.corners_O(), rvec, t_C_O, K, cal.dist_coeffs)
+    assert np.abs(measured - plain.reshape(4, 2)).max() > 2.0
 
 
 def test_lens_rays_invert_every_pixel_and_stay_one_to_one() -> None:

@@ -15,14 +15,16 @@ How a frame is made (all in numpy and OpenCV, no per-pixel Python):
 - Then the optical and sensor effects (blur, motion blur, glare, exposure, noise, contrast,
   interference lines) and the 8-bit quantisation.
 
-The lens model is OpenCV's (what `cv2.projectPoints` computes): fx, fy, cx, cy and the Brown
-coefficients k1 k2 p1 p2 k3; OpenCV's projection ignores the skew K[0, 1], and so does this
-renderer, so that OpenCV's projection of the true corners lands on the rendered corners.
+The lens model is cfvision's (`vision.calibration`, docs/frames.md "Camera model"): the full
+camera matrix fx, fy, skew, cx, cy and the Brown coefficients k1 k2 p1 p2 k3, so u = fx xd +
+skew yd + cx. That is OpenCV's `projectPoints` with the skew K[0, 1] applied as well (OpenCV
+drops it): the detector, refinement and pose, which use the full K, see the scene exactly.
 A strongly distorting polynomial (the thesis calibration is one) stops growing with the radius
 and folds back; out there it describes no lens. From the radius where the radial curve's slope
 has fallen to `BLEND_SLOPE` on, the renderer continues it as a straight line (and holds the
 tangential terms), so every pixel still sees one direction and the periphery looks like a
-wide-angle lens. Inside that radius (`LensModel.exact_radius`) the model is OpenCV's exactly.
+wide-angle lens. Inside that radius (`LensModel.exact_radius`) the model is the calibration's
+exactly.
 """
 
 from __future__ import annotations
@@ -71,12 +73,12 @@ NEWTON_ITERATIONS = 25
 
 # --- the lens ------------------------------------------------------------------------------
 class LensModel:
-    """OpenCV's pinhole + Brown model (skew ignored, as cv2.projectPoints does), continued
-    linearly beyond `exact_radius` when the polynomial folds back."""
+    """The pinhole with skew + Brown model of `CameraCalibration`, continued linearly beyond
+    `exact_radius` when the polynomial folds back."""
 
     def __init__(self, calibration: CameraCalibration) -> None:
         self.calibration = calibration
-        self.fx, self.fy = calibration.fx, calibration.fy
+        self.fx, self.fy, self.skew = calibration.fx, calibration.fy, calibration.skew
         self.cx, self.cy = calibration.cx, calibration.cy
         k1, k2, p1, p2, k3 = (float(c) for c in calibration.dist_coeffs)
         self.k1, self.k2, self.p1, self.p2, self.k3 = k1, k2, p1, p2, k3
@@ -103,7 +105,7 @@ class LensModel:
     @property
     def exact_radius_px(self) -> float:
         """Approximate pixel radius around the principal point inside which the model is
-        OpenCV's exactly (inf when the polynomial never folds)."""
+        the calibration's exactly (inf when the polynomial never folds)."""
         if not math.isfinite(self.exact_radius):
             return math.inf
         return self._g_b * min(self.fx, self.fy)
@@ -129,7 +131,7 @@ class LensModel:
 
     def pixels(self, x: npt.NDArray, y: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray]:
         xd, yd = self.distort(x, y)
-        return self.fx * xd + self.cx, self.fy * yd + self.cy
+        return self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy
 
     def project(self, points_C: npt.ArrayLike) -> F64:
         """Pixels (N, 2) of camera-frame points (N, 3) with z > 0."""
@@ -139,8 +141,8 @@ class LensModel:
 
     def rays(self, u: npt.NDArray, v: npt.NDArray) -> tuple[F64, F64]:
         """Pixels -> undistorted normalised coordinates (the inverse of `pixels`)."""
-        xd = (np.asarray(u, dtype=np.float64) - self.cx) / self.fx
         yd = (np.asarray(v, dtype=np.float64) - self.cy) / self.fy
+        xd = (np.asarray(u, dtype=np.float64) - self.cx - self.skew * yd) / self.fx
         # Start from the inverse of the radial curve alone (monotone by construction).
         rd = np.hypot(xd, yd)
         r_max = max(4.0, float(rd.max()) * 4.0) if rd.size else 4.0

@@ -10,6 +10,18 @@ Files are read in the two forms the project meets:
   arbitrary object.
 
 Anything wrong with a file becomes a `CalibrationError` naming the file and the key.
+
+The camera model of all of cfvision (renderer, detector, refinement, pose, both backends) is
+the full camera matrix with its skew and the Brown coefficients:
+
+    (xd, yd) = brown(x, y; k1, k2, p1, p2, k3)       x = X/Z, y = Y/Z in the camera frame
+    u = fx xd + skew yd + cx,   v = fy yd + cy
+
+OpenCV's own point functions (`projectPoints`, `undistortPoints`, `solvePnP`) read only fx,
+fy, cx, cy and drop K[0, 1]; with the thesis calibration (skew -0.263 px) that moves a point
+by up to about 0.27 px at the top and bottom of the image. Where OpenCV is the reference
+(tests), its projection with an identity K gives the distorted normalised (xd, yd), and the
+full K is applied by hand. See docs/frames.md, "Camera model".
 """
 
 from __future__ import annotations
@@ -124,15 +136,21 @@ class CameraCalibration:
         )
 
     # --- the lens model ------------------------------------------------------------------
-    # OpenCV's projectPoints/undistortPoints ignore K[0, 1] (skew), and the vision pipeline and
-    # the renderer follow OpenCV so that they agree with it exactly; `skew` is kept for
-    # reference and written back to files.
+    # The full K, skew included, as everywhere in cfvision (module docstring); OpenCV's point
+    # functions drop the skew, so they match these only for skew = 0.
     def pixels_from_normalized(self, xy: npt.ArrayLike) -> F64:
-        """Distorted pixels (N, 2) of normalised image points (x/z, y/z) (N, 2); the same
-        numbers as cv2.projectPoints."""
+        """Distorted pixels (N, 2) of normalised image points (x/z, y/z) (N, 2):
+        u = fx xd + skew yd + cx, v = fy yd + cy with (xd, yd) the Brown-distorted point."""
         pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         xd, yd = _brown(pts[:, 0], pts[:, 1], self.dist_coeffs)
-        return np.stack([self.fx * xd + self.cx, self.fy * yd + self.cy], axis=1)
+        return np.stack([self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy], axis=1)
+
+    def distorted_normalized_from_pixels(self, pixels: npt.ArrayLike) -> F64:
+        """K^-1 (with skew) of pixels (N, 2): the distorted normalised points (xd, yd)."""
+        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        yd = (px[:, 1] - self.cy) / self.fy
+        xd = (px[:, 0] - self.cx - self.skew * yd) / self.fx
+        return np.stack([xd, yd], axis=1)
 
     def project(self, points_C: npt.ArrayLike) -> F64:
         """Pixels (N, 2) of 3D points (N, 3) in the camera frame (z > 0)."""
@@ -145,9 +163,8 @@ class CameraCalibration:
         """Inverts the Brown model by Newton's method: normalised points (N, 2) and whether
         each converged to a point where the model is still one-to-one (a strongly distorting
         polynomial folds back beyond some radius; pixels out there have no ray)."""
-        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        xd = (px[:, 0] - self.cx) / self.fx
-        yd = (px[:, 1] - self.cy) / self.fy
+        dn = self.distorted_normalized_from_pixels(pixels)
+        xd, yd = dn[:, 0], dn[:, 1]
         x, y = xd.copy(), yd.copy()
         k1, k2, p1, p2, k3 = (float(c) for c in self.dist_coeffs)
         det = np.ones_like(x)

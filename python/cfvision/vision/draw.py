@@ -14,6 +14,8 @@ U8 = npt.NDArray[np.uint8]
 OUTLINE_BGR = (0, 255, 0)
 FIRST_CORNER_BGR = (0, 0, 255)
 TEXT_BGR = (255, 0, 0)
+AXES_BGR = ((0, 0, 255), (0, 255, 0), (255, 0, 0))  # x red, y green, z blue
+AXIS_THICKNESS_PX = 3
 
 
 def annotate(
@@ -36,12 +38,22 @@ def annotate(
         org = tuple(int(v) for v in det.corners.mean(axis=0))
         cv2.putText(out, str(det.id), org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, TEXT_BGR, 1, cv2.LINE_AA)
         if camera is not None and det.pose is not None:
-            cv2.drawFrameAxes(
-                out,
-                camera.camera_matrix,
-                camera.dist_coeffs,
-                det.pose.rvec,
-                det.pose.tvec,
-                marker_length_m / 2,
-            )
+            _draw_axes(out, camera, det.pose.rvec, det.pose.tvec, marker_length_m / 2)
     return out
+
+
+def _draw_axes(
+    out: U8, camera: CameraCalibration, rvec: npt.ArrayLike, tvec: npt.ArrayLike, length_m: float
+) -> None:
+    """The marker's axes through the calibration's own model (cv2.drawFrameAxes would drop the
+    camera matrix's skew, see `vision.calibration`)."""
+    R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3))
+    t = np.asarray(tvec, dtype=np.float64).reshape(3)
+    pts_C = np.vstack([np.zeros(3), np.eye(3) * length_m]) @ R.T + t
+    if np.any(pts_C[:, 2] <= 0.0):
+        return  # an axis reaches behind the camera: no line to draw
+    px = np.round(camera.project(pts_C) * 16).astype(np.int64)
+    origin = (int(px[0, 0]), int(px[0, 1]))
+    for k in range(3):
+        end = (int(px[k + 1, 0]), int(px[k + 1, 1]))
+        cv2.line(out, origin, end, AXES_BGR[k], AXIS_THICKNESS_PX, cv2.LINE_AA, shift=4)
