@@ -73,8 +73,9 @@ def step_metrics(samples: list[float], start: float, end: float) -> tuple[float,
 
 
 def airborne(v: Vehicle, clock: Clock, z: float = 0.5) -> None:
-    run(v, hover(z=z), 4.0, clock)
-    assert not v.on_ground and v.z == pytest.approx(z, abs=0.01)
+    # A step from the floor: the height integrator settles slowly after it.
+    run(v, hover(z=z), 6.0, clock)
+    assert not v.on_ground and v.z == pytest.approx(z, abs=0.02)
 
 
 def test_velocity_step_matches_the_fitted_response() -> None:

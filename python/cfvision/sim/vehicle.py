@@ -7,8 +7,8 @@ order system with the fitted natural frequency, damping and loop delay:
 - horizontal velocity (hover and velocity setpoints): the commanded acceleration a_c obeys
   a_c' = wn^2 (v_sp - v_est) - 2 zeta wn a_c, limited by the maximum tilt; position setpoints
   feed v_sp = k (p_sp - p_est) + v_ff first, limited to the firmware's velocity cap;
-- height: a_z = kv (clamp(kz (z_sp - z_est) + vz_ff) - vz_est), kv and kz chosen so that the
-  loop has the fitted wn and zeta;
+- height: vz_sp = clamp(kp e + ki integral(e) + vz_ff) with e = z_sp - z_est, then a vertical
+  velocity loop of the same second-order form; together they give the fitted z step;
 - yaw rate: r'' = wn^2 (r_sp - r) - 2 zeta wn r'; absolute yaw feeds r_sp = k wrap(yaw_sp - yaw).
 
 The controllers act on the on-board estimate, not the truth: the estimate integrates the flow
@@ -42,6 +42,10 @@ _FLOW_MIN_HEIGHT_M = 0.02
 # A vehicle whose motors stop spins its yaw down with this time constant.
 _SPIN_DOWN_TAU_S = 0.3
 _NOISE_BLOCK = 4096
+# The height integrator contributes at most this vertical speed (the firmware's iLimit).
+_Z_INTEGRAL_LIMIT_MPS = 0.5
+# ... and integrates only near the setpoint, so a take-off step does not wind it up.
+_Z_INTEGRAL_BAND_M = 0.25
 
 
 @dataclass(frozen=True)
@@ -64,8 +68,12 @@ class VehicleConfig:
     yaw_rate_wn_rad_s: float = 10.7
     yaw_rate_zeta: float = 0.7
     yaw_rate_delay_s: float = 0.06
-    height_wn_rad_s: float = 3.3
-    height_zeta: float = 0.56
+    # Height: the firmware's z position PI (kp 2, ki 0.5) over a fast vertical velocity loop;
+    # together they give the fitted z step (t63 about 0.47 s, 9 % overshoot).
+    height_gain_per_s: float = 2.0
+    height_integral_per_s2: float = 0.5
+    vertical_wn_rad_s: float = 15.0
+    vertical_zeta: float = 0.7
     position_gain_per_s: float = 2.0
     max_speed_xy_mps: float = 1.1
     max_speed_z_mps: float = 1.1
@@ -270,9 +278,8 @@ class Vehicle:
         self.motor_command = 0.0  # 0..65535, as stabilizer.thrust logs it
         self._vel_delay = _Delay(round(c.velocity_delay_s / dt_s), (0.0, 0.0))
         self._yaw_delay = _Delay(round(c.yaw_rate_delay_s / dt_s), (0.0,))
-        # Height loop gains giving the fitted second order: wn^2 = kv kz, 2 zeta wn = kv.
-        self._kv = 2.0 * c.height_zeta * c.height_wn_rad_s
-        self._kz = c.height_wn_rad_s / (2.0 * c.height_zeta)
+        self._az_c = 0.0  # commanded vertical acceleration
+        self._z_integral = 0.0
         # Sensors and estimator. The gyro bias is fixed per flight (per seed).
         self._gyro_bias = math.radians(c.gyro_bias_deg_s) * self._noise()
         self._flow_bias_x = c.flow_bias_mps * self._noise()
@@ -407,12 +414,32 @@ class Vehicle:
 
         # Vertical specific force.
         if setpoint.mode_z in (Mode.ABS, Mode.VELOCITY):
-            if setpoint.mode_z == Mode.ABS:
-                vz_sp = self._kz * (setpoint.z_m - est.z_m) + setpoint.vz_mps
+            if setpoint.mode_z == Mode.ABS and motors_on:
+                err = setpoint.z_m - est.z_m
+                vz_sp = (
+                    c.height_gain_per_s * err
+                    + c.height_integral_per_s2 * self._z_integral
+                    + setpoint.vz_mps
+                )
+                # Integrate only in the air, near the setpoint and below the speed limit (no
+                # wind-up on the floor or during a long climb).
+                if (
+                    not self.on_ground
+                    and abs(vz_sp) < c.max_speed_z_mps
+                    and abs(err) < _Z_INTEGRAL_BAND_M
+                ):
+                    self._z_integral += err * dt
+                    limit = _Z_INTEGRAL_LIMIT_MPS / max(c.height_integral_per_s2, 1e-9)
+                    self._z_integral = max(-limit, min(limit, self._z_integral))
             else:
+                self._z_integral = 0.0
                 vz_sp = setpoint.vz_mps
             vz_sp = max(-c.max_speed_z_mps, min(c.max_speed_z_mps, vz_sp))
-            f_z = G_MPS2 + self._kv * (vz_sp - est.vz_mps)
+            wn, zeta = c.vertical_wn_rad_s, c.vertical_zeta
+            self._az_c += (wn * wn * (vz_sp - est.vz_mps) - 2.0 * zeta * wn * self._az_c) * dt
+            f_cap_now = self.max_thrust_now_n() / mass
+            self._az_c = max(-G_MPS2, min(f_cap_now - G_MPS2, self._az_c))
+            f_z = G_MPS2 + self._az_c
             f_x, f_y = self._ax_c, self._ay_c
         else:
             thrust = c.max_thrust_n * setpoint.thrust / THRUST_FULL_SCALE
@@ -493,6 +520,7 @@ class Vehicle:
             else:
                 self.vx = self.vy = self.vz = 0.0
                 self._ax_c = self._ay_c = 0.0
+                self._az_c = min(self._az_c, 0.0)  # the floor holds it up: no wind-up
                 self.z = ground
                 return
         # The fitted responses already contain the vehicle's own drag in still air; wind adds
@@ -526,6 +554,7 @@ class Vehicle:
         self.z = ground
         self.vx = self.vy = self.vz = 0.0
         self._ax_c = self._ay_c = 0.0
+        self._az_c = min(self._az_c, 0.0)
         self.on_ground = True
 
     def crash(self, reason: str) -> None:
