@@ -81,19 +81,35 @@ def render_approach(n: int, seed: int = 3) -> tuple[list[BenchFrame], CameraCali
     return frames, calibration
 
 
+def _sequence(frames: Sequence[BenchFrame], passes: int) -> list[BenchFrame]:
+    """The approach flown back and forth `passes` times, stamped at the frame rate: the pose
+    stays continuous and capture times keep increasing, as in flight."""
+    out: list[BenchFrame] = []
+    for p in range(passes):
+        ordered = frames if p % 2 == 0 else frames[::-1]
+        for f in ordered:
+            out.append(BenchFrame(f.image, len(out) * FRAME_PERIOD_S))
+    return out
+
+
 def _time_loop(
-    step: Callable[[BenchFrame], Any], frames: Sequence[BenchFrame], repeats: int
+    step: Callable[[BenchFrame], bool], frames: Sequence[BenchFrame], repeats: int
 ) -> dict[str, Any]:
-    """Runs `step` on every frame `repeats` times; the first pass over the frames warms up."""
-    for f in frames[: min(5, len(frames))]:
-        step(f)
+    """Runs `step` (True when it saw the marker) over the approach `repeats` times after a
+    few warm-up frames."""
+    warm = min(5, len(frames))
+    sequence = _sequence(frames, repeats)
+    # the warm-up frames come first and are stamped before the timed ones
+    shifted = [BenchFrame(f.image, f.t_capture_s + warm * FRAME_PERIOD_S) for f in sequence]
+    for k in range(warm):
+        step(BenchFrame(frames[k].image, k * FRAME_PERIOD_S))
     latencies: list[float] = []
+    detected = 0
     t0 = time.perf_counter()
-    for _ in range(repeats):
-        for f in frames:
-            t_in = time.perf_counter()
-            step(f)
-            latencies.append(time.perf_counter() - t_in)
+    for f in shifted:
+        t_in = time.perf_counter()
+        detected += bool(step(f))
+        latencies.append(time.perf_counter() - t_in)
     total = time.perf_counter() - t0
     lat_ms = 1000.0 * np.asarray(latencies)
     return {
@@ -103,6 +119,7 @@ def _time_loop(
             "p99": float(np.percentile(lat_ms, 99)),
         },
         "frames": len(latencies),
+        "detected": detected,
     }
 
 
@@ -159,8 +176,15 @@ class ThesisLoop:
         self.xs: F64 = np.array([])
         self.ys: F64 = np.array([])
         self.nf = THESIS_NF_MAX + 1
+        self.measured = False
+        self.command = (0.0, 0.0)  # (yaw, lateral) PID outputs of the last frame
 
-    def step(self, frame: BenchFrame) -> tuple[float, float]:
+    def step(self, frame: BenchFrame) -> bool:
+        """One frame through the thesis loop; True when the marker was measured."""
+        self.command = self._step(frame)
+        return self.measured
+
+    def _step(self, frame: BenchFrame) -> tuple[float, float]:
         img = cv2.undistort(frame.image, self.K, self.dist)
         corners, ids, _ = self.detector.detectMarkers(img)
         meas: tuple[float, float, float, float] | None = None
@@ -175,6 +199,7 @@ class ThesisLoop:
                 psi = 180.0 - yaw if yaw > 0 else abs(yaw) - 180.0
                 tx, ty, tz = (float(v) for v in np.asarray(tvec).ravel())
                 meas = (psi, tz, tx, ty)
+        self.measured = meas is not None
         if meas is not None:
             self.zs = np.append(self.zs, meas[0])
             self.ds = np.append(self.ds, meas[1])
@@ -206,7 +231,7 @@ class ThesisLoop:
 
 
 # --- cfvision's loop ------------------------------------------------------------------------
-def _cfvision_step(backend: str, calibration: CameraCalibration) -> Callable[[BenchFrame], Any]:
+def _cfvision_step(backend: str, calibration: CameraCalibration) -> Callable[[BenchFrame], bool]:
     """Detector -> core -> state machine command, as `MissionRunner._tick` calls them."""
     from cfvision.mission.build import FrameCoreAdapter, VisionDetector  # the runner's own
     from cfvision.mission.config import MissionConfig
@@ -219,7 +244,7 @@ def _cfvision_step(backend: str, calibration: CameraCalibration) -> Callable[[Be
     mission.start(0.0)
     t0 = time.perf_counter()
 
-    def step(frame: BenchFrame) -> Any:
+    def step(frame: BenchFrame) -> bool:
         sighting = detector.locate(frame.image)
         now = time.perf_counter() - t0
         result = core.process(
@@ -229,7 +254,7 @@ def _cfvision_step(backend: str, calibration: CameraCalibration) -> Callable[[Be
             mission.forward_enabled,
         )
         est: Estimate | None = result.estimate
-        return mission.step(
+        mission.step(
             TickInputs(
                 t_s=now,
                 frame=FrameEvent.NEW,
@@ -239,6 +264,7 @@ def _cfvision_step(backend: str, calibration: CameraCalibration) -> Callable[[Be
                 filter_lost=result.lost,
             )
         )
+        return sighting is not None
 
     return step
 

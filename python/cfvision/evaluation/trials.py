@@ -20,6 +20,8 @@ import numpy as np
 # The thesis set-up (5.6): 1.5 m from the marker at 30 deg, facing the marker.
 THESIS_DISTANCE_M = 1.5
 THESIS_ANGLE_DEG = 30.0
+# The simulated vehicle's default flow-deck bias (sim.vehicle.VehicleConfig.flow_bias_mps).
+THESIS_FLOW_BIAS_MPS = 0.0025
 
 
 @dataclass(frozen=True)
@@ -36,8 +38,9 @@ class TrialRanges:
     contrast: tuple[float, float] = (0.75, 1.0)
     # Sensor noise: standard deviation of the pixel noise, grey levels.
     noise_sigma: tuple[float, float] = (1.0, 5.0)
-    # Flow-deck drift: a constant velocity bias of the on-board estimate, m/s per axis.
-    drift_mps: tuple[float, float] = (-0.01, 0.01)
+    # Flow-deck drift: the size of the flow deck's wandering velocity bias, m/s (the
+    # simulator's `vehicle.flow_bias_mps`; its default is 0.0025).
+    flow_bias_mps: tuple[float, float] = (0.0, 0.01)
 
     def __post_init__(self) -> None:
         for name, (lo, hi) in asdict(self).items():
@@ -61,8 +64,7 @@ class TrialSpec:
     exposure: float
     contrast: float
     noise_sigma: float
-    drift_x_mps: float
-    drift_y_mps: float
+    flow_bias_mps: float
 
     def start_pose_W(self) -> tuple[float, float, float]:
         """(x_m, y_m, yaw_rad) of the vehicle on the floor, world frame."""
@@ -100,8 +102,7 @@ def make_trial(index: int, seed: int, ranges: TrialRanges | None = None) -> Tria
         exposure=_uniform(rng, r.exposure),
         contrast=_uniform(rng, r.contrast),
         noise_sigma=_uniform(rng, r.noise_sigma),
-        drift_x_mps=_uniform(rng, r.drift_mps),
-        drift_y_mps=_uniform(rng, r.drift_mps),
+        flow_bias_mps=_uniform(rng, r.flow_bias_mps),
     )
 
 
@@ -125,6 +126,5 @@ def thesis_trial(index: int = 0, seed: int = 0) -> TrialSpec:
         exposure=1.0,
         contrast=1.0,
         noise_sigma=2.0,
-        drift_x_mps=0.0,
-        drift_y_mps=0.0,
+        flow_bias_mps=THESIS_FLOW_BIAS_MPS,
     )
