@@ -162,3 +162,44 @@ def test_closed_link_raises_connection_lost(sim: Simulator) -> None:
         scf.cf.connection_lost.add_callback(lambda uri, msg: lost.set())
         sim.world.faults.add(Fault("link_drop", at_s=sim.clock.now_s() + 0.1))
         assert lost.wait(timeout=3.0)
+
+
+def test_silent_link_stops_answering_but_keeps_the_connection(sim: Simulator) -> None:
+    stamps: list[int] = []
+    lost = threading.Event()
+    with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
+        scf.cf.connection_lost.add_callback(lambda uri, msg: lost.set())
+        config = LogConfig("t", period_in_ms=20)
+        config.add_variable("pm.vbat")
+        config.data_received_cb.add_callback(lambda ts, _d, _c: stamps.append(ts))
+        scf.cf.log.add_config(config)
+        config.start()
+        assert _wait_for(lambda: len(stamps) >= 5)
+        t0 = sim.world.t_s
+        sim.faults.add(Fault("link_silent", at_s=t0 + 0.1, duration_s=0.5))
+        sim.wait_until(t0 + 0.3)
+        scf.cf.commander.send_hover_setpoint(0.0, 0.0, 0.0, 0.0)  # lost in the silence
+        sim.wait_until(t0 + 0.9)
+        assert sim.world.firmware.commander.priority < 2  # no low-level setpoint arrived
+        config.stop()
+    gaps = [b - a for a, b in itertools.pairwise(stamps)]
+    assert max(gaps) >= 480  # nothing came for the half second of silence
+    assert stamps[-1] >= round((t0 + 0.7) * 1000)  # and data came back after it
+    assert not lost.is_set()  # the UDP driver cannot tell
+
+
+def test_packet_loss_drops_the_given_fraction(sim: Simulator) -> None:
+    stamps: list[int] = []
+    with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
+        config = LogConfig("t", period_in_ms=10)
+        config.add_variable("pm.vbat")
+        config.data_received_cb.add_callback(lambda ts, _d, _c: stamps.append(ts))
+        scf.cf.log.add_config(config)
+        config.start()
+        assert _wait_for(lambda: len(stamps) >= 3)
+        t0 = sim.world.t_s
+        sim.faults.add(Fault("packet_loss", at_s=t0, duration_s=1.0, params={"probability": 0.5}))
+        sim.wait_until(t0 + 1.05)
+        config.stop()
+    window = [s for s in stamps if t0 * 1000 + 20 < s <= (t0 + 1.0) * 1000]
+    assert 0.3 <= len(window) / 98 <= 0.7  # about half of the 100 packets of that second

@@ -1,18 +1,100 @@
-"""`cfvision sim` (not available yet)."""
+"""`cfvision sim`: the simulated Crazyflie on loopback, for any cflib program, until Ctrl-C."""
 
 from __future__ import annotations
 
 import argparse
+import math
+import signal
 import sys
+import threading
+from types import FrameType
+from typing import TYPE_CHECKING
 
-HELP = "sim (not available yet)"
+if TYPE_CHECKING:
+    from cfvision.sim.simulator import Simulator
+
+HELP = "run the simulated Crazyflie (CRTP over UDP) until Ctrl-C"
+DEFAULT_PORT = 19850  # the first port cflib's udp driver scans
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    del parser
+    parser.add_argument(
+        "--port",
+        type=int,
+        default=DEFAULT_PORT,
+        help=f"UDP port (default {DEFAULT_PORT}, which `cflib` scans; 0 picks a free one)",
+    )
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument(
+        "--scenario", metavar="FILE", help="scenario TOML (docs/scenario.md); default: thesis"
+    )
+    parser.add_argument(
+        "--status-every",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="print the vehicle's state every S seconds (0: never; default 5)",
+    )
+
+
+def _status_line(sim: Simulator) -> str:
+    pose = sim.truth()
+    world = sim.world
+    state = world.firmware.supervisor.state.name.lower().replace("_", " ")
+    crash = f", crashed: {sim.crash_reason}" if sim.crashed else ""
+    return (
+        f"t={pose.t_s:7.1f} s  x={pose.x_m:+.2f} y={pose.y_m:+.2f} z={pose.z_m:.2f} m  "
+        f"yaw={math.degrees(pose.yaw_rad):+6.1f} deg  vbat={world.vbat_v:.2f} V  {state}{crash}"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    del args
-    print("cfvision sim: not available yet", file=sys.stderr)
-    return 2
+    from cfvision.sim.scenario import Scenario
+    from cfvision.sim.simulator import Simulator
+
+    if not 0 <= args.port <= 65535:
+        print(f"cfvision sim: --port must be 0..65535, got {args.port}", file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.status_every) and args.status_every >= 0.0):
+        print(
+            f"cfvision sim: --status-every must be >= 0, got {args.status_every}", file=sys.stderr
+        )
+        return 2
+    try:
+        scenario = Scenario.from_file(args.scenario) if args.scenario else Scenario()
+    except (OSError, ValueError) as exc:
+        print(f"cfvision sim: {exc}", file=sys.stderr)
+        return 2
+    sim = Simulator(scenario, seed=args.seed)
+    try:
+        port = sim.start(port=args.port, host=args.host)
+    except OSError as exc:
+        print(f"cfvision sim: cannot bind {args.host}:{args.port}: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        del signum, frame
+        stop.set()
+
+    previous = signal.signal(signal.SIGTERM, on_signal)
+    print(
+        f"cfvision sim: simulated Crazyflie at udp://{args.host}:{port} "
+        f"(scenario {scenario.name!r}, seed {args.seed}); Ctrl-C to stop",
+        flush=True,
+    )
+    try:
+        while not stop.wait(args.status_every if args.status_every > 0 else 1.0):
+            if sim.error is not None:
+                print(f"cfvision sim: simulator failed: {sim.error!r}", file=sys.stderr)
+                return 1
+            if args.status_every > 0:
+                print(_status_line(sim), flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sim.stop()
+        signal.signal(signal.SIGTERM, previous)
+    print("cfvision sim: stopped", flush=True)
+    return 0

@@ -25,6 +25,8 @@ _THESIS_START_ANGLE_DEG = 30.0
 # The marker stand as a slab: its thickness behind the marker face.
 _STAND_THICKNESS_M = 0.05
 _MIN_PHYSICS_RATE_HZ = 200.0
+# Cells across an ARUCO_MIP_36h12 marker (6 bits and the border), when OpenCV is not at hand.
+_FALLBACK_MODULES = 8
 
 
 def _thesis_start() -> tuple[float, float, float]:
@@ -44,8 +46,21 @@ class MarkerConfig:
     id: int = 24
     size_m: float = 0.2
     height_m: float = 0.3  # marker centre above the floor
-    yaw_deg: float = 0.0  # the stand turned about its vertical axis from facing +x
-    margin_m: float = 0.03  # white board around the marker (the quiet zone)
+    yaw_deg: float = 0.0  # the marker turned about its vertical axis from facing +x
+    quiet_zone_cells: int = 2  # white board around the marker, in marker cells
+
+    def modules(self) -> int:
+        """Cells across the marker (bits plus border), from the dictionary if OpenCV knows it."""
+        try:
+            from cfvision.sim.scene import MarkerSpec
+        except ImportError:
+            return _FALLBACK_MODULES
+        spec = MarkerSpec(dictionary=self.dictionary, marker_id=self.id, size_m=self.size_m)
+        return spec.modules
+
+    @property
+    def board_half_m(self) -> float:
+        return self.size_m / 2.0 + self.quiet_zone_cells * self.size_m / self.modules()
 
 
 @dataclass(frozen=True)
@@ -136,9 +151,31 @@ class Scenario:
         """A fresh schedule for one run (tests may add faults to it while it runs)."""
         return FaultSchedule(list(self.faults))
 
+    def scene(self) -> Any:
+        """The renderer's `sim.scene.Scene` with this scenario's marker and room (the same
+        numbers the physics collides with)."""
+        from cfvision.sim.scene import MarkerSpec, Scene
+
+        marker, room = self.marker, self.room
+        return Scene(
+            marker=MarkerSpec(
+                dictionary=marker.dictionary, marker_id=marker.id, size_m=marker.size_m
+            ),
+            marker_height_m=marker.height_m,
+            quiet_zone_cells=marker.quiet_zone_cells,
+            room_back_x_m=room.back_x_m,
+            room_front_x_m=room.front_x_m,
+            room_half_width_m=room.half_width_m,
+            room_height_m=room.height_m,
+        )
+
     def geometry(self) -> Geometry:
+        marker = self.marker
         stand = marker_stand(
-            self.marker.height_m, self.marker.size_m, self.marker.margin_m, _STAND_THICKNESS_M
+            marker.height_m,
+            marker.size_m,
+            marker.board_half_m - marker.size_m / 2.0,
+            _STAND_THICKNESS_M,
         )
         surfaces: tuple[Box, ...] = ()
         if self.start.z_m > 0.0:
@@ -203,14 +240,21 @@ def _wrapped(table: str, build: Any) -> Any:
 def _check_marker(marker: MarkerConfig) -> None:
     if not 0.005 <= marker.size_m <= 5.0:
         raise ValueError(f"scenario.marker.size_m: must be in [0.005, 5] m, got {marker.size_m}")
-    if marker.margin_m < 0.0:
-        raise ValueError(f"scenario.marker.margin_m: must be >= 0, got {marker.margin_m}")
-    if marker.height_m - marker.size_m / 2.0 - marker.margin_m <= 0.0:
+    if not 0 <= marker.quiet_zone_cells <= 16:
         raise ValueError(
-            f"scenario.marker.height_m: the board must clear the floor, got {marker.height_m}"
+            f"scenario.marker.quiet_zone_cells: must be in [0, 16], got {marker.quiet_zone_cells}"
         )
     if marker.id < 0:
         raise ValueError(f"scenario.marker.id: must be >= 0, got {marker.id}")
+    _check_dictionary(marker)
+    if marker.height_m - marker.board_half_m <= 0.0:
+        raise ValueError(
+            f"scenario.marker.height_m: the board must clear the floor, got {marker.height_m}"
+        )
+
+
+def _check_dictionary(marker: MarkerConfig) -> None:
+    """Dictionary and id, checked by the renderer's marker model when it is there."""
     try:
         from cfvision.sim.scene import MarkerSpec
     except ImportError:  # the renderer is optional for the flight simulation
