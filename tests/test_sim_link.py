@@ -203,3 +203,26 @@ def test_packet_loss_drops_the_given_fraction(sim: Simulator) -> None:
         config.stop()
     window = [s for s in stamps if t0 * 1000 + 20 < s <= (t0 + 1.0) * 1000]
     assert 0.3 <= len(window) / 98 <= 0.7  # about half of the 100 packets of that second
+
+
+def test_dropped_link_comes_back_for_a_new_connection(sim: Simulator) -> None:
+    lost = threading.Event()
+    with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
+        scf.cf.connection_lost.add_callback(lambda uri, msg: lost.set())
+        t0 = sim.clock.now_s()
+        sim.faults.add(Fault("link_drop", at_s=t0 + 0.05, duration_s=0.4))
+        assert lost.wait(timeout=3.0)
+    sim.wait_until(t0 + 0.5)
+    assert _wait_for(lambda: sim.server.is_open)
+    with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:  # same port, answering again
+        scf.wait_for_params()
+        assert scf.cf.param.get_value("deck.bcFlow2") == "1"
+
+
+def test_supervisor_port_answers_cflib(sim: Simulator) -> None:
+    with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
+        supervisor = scf.cf.supervisor
+        assert supervisor.can_fly
+        assert supervisor.is_armed and supervisor.is_auto_armed
+        assert not supervisor.is_flying and not supervisor.is_locked
+        assert supervisor.read_bitfield() == sim.world.firmware.info_bits()
