@@ -245,3 +245,33 @@ def test_landing_error_against_a_target(world: World) -> None:
     # The thesis start faces the marker centre from 30 degrees off its axis: the body is
     # turned 30 degrees from facing the marker face square on.
     assert err.yaw_rel_rad == pytest.approx(math.radians(30.0), abs=0.02)
+
+
+def test_position_and_world_velocity_setpoints_in_the_estimate_frame(world: World) -> None:
+    radio = Radio(world)
+    start = world.truth()
+    heading = (math.cos(start.yaw_rad), math.sin(start.yaw_rad))
+    left = (-heading[1], heading[0])
+    for _ in range(150):  # 3 s: position (0, 0.3, 0.4), yaw 0 in E
+        radio.commander.send_position_setpoint(0.0, 0.3, 0.4, 0.0)
+        world.run_for(0.02)
+    p = world.truth()
+    dx, dy = p.x_m - start.x_m, p.y_m - start.y_m
+    assert dx * left[0] + dy * left[1] == pytest.approx(0.3, abs=0.03)  # E's y is the start's left
+    assert p.z_m == pytest.approx(0.4, abs=0.03)
+    for _ in range(50):  # 1 s at 0.2 m/s along E's x (the start heading)
+        radio.commander.send_velocity_world_setpoint(0.2, 0.0, 0.0, 0.0)
+        world.run_for(0.02)
+    q = world.truth()
+    along = (q.x_m - p.x_m) * heading[0] + (q.y_m - p.y_m) * heading[1]
+    assert along == pytest.approx(0.2, abs=0.04)
+
+
+def test_high_level_stop_cuts_the_motors(world: World) -> None:
+    radio = Radio(world)
+    radio.hl.takeoff(0.3, 1.0)
+    world.run_for(2.0)
+    assert world.vehicle.motor_command > 0.0
+    radio.hl.stop()
+    world.run_for(1.0)
+    assert world.vehicle.motor_command == 0.0 and world.truth().on_ground
