@@ -126,5 +126,7 @@ def result_from_output(out: Any) -> CoreResult:
         nis=float(out.nis),
         accepted=bool(out.accepted),
         lost=bool(out.lost),
+        ambiguous=bool(out.ambiguous),
+        reprojection_px=float(out.reprojection_error_px),
         pid=pid,
     )

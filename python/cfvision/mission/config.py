@@ -20,6 +20,21 @@ from typing import Any, TypeVar
 
 MAX_CONFIG_BYTES = 1 << 20
 
+# `[control]` defaults the mission tuned in simulation where they differ from the per-frame
+# core's own (cfvision.core.frame.FrameCoreConfig). Far from a 20 cm marker its orientation,
+# and with it the lateral offset, is the poorly measured part of the pose (at 1.3 m about 3 deg
+# and 6 cm per frame in flight, mostly from 0.1 px corner errors; ten times less at 0.3 m), so
+# the filter trusts single frames less and the pose changes more smoothly than the core's
+# generic defaults assume; a stiffer forward loop closes the last centimetres sooner.
+DEFAULT_CONTROL: dict[str, float] = {
+    "yaw_meas_std_rad": 0.05,
+    "lateral_meas_std_m": 0.05,
+    "yaw_accel_std_rad_s2": 1.0,
+    "lateral_accel_std_mps2": 0.5,
+    "forward_accel_std_mps2": 0.5,
+    "forward_kp": 1.2,
+}
+
 
 class ConfigError(ValueError):
     """A configuration key is unknown, of the wrong type or out of range."""
@@ -72,7 +87,12 @@ class SearchConfig:
 class AlignConfig:
     """Align (yaw and lateral) and lock (stay within tolerance for the lock time)."""
 
-    yaw_tol_deg: float = _num(3.0, 0.1, 30.0, "relative yaw within this counts as aligned")
+    yaw_tol_deg: float = _num(
+        2.0, 0.1, 30.0, "relative yaw within this (plus the next) counts as aligned"
+    )
+    yaw_tol_per_m_deg: float = _num(
+        3.0, 0.0, 30.0, "added per metre from the marker (its orientation blurs with distance)"
+    )
     lateral_tol_m: float = _num(
         0.02, 0.005, 0.5, "lateral offset within this (plus the next) counts as aligned"
     )
@@ -83,6 +103,9 @@ class AlignConfig:
         "added per metre from the marker: a single marker's lateral error grows with distance",
     )
     lock_time_s: float = _num(1.0, 0.0, 10.0, "aligned this long locks on (thesis 5.6: 1.0)")
+    lock_break_factor: float = _num(
+        2.0, 1.0, 10.0, "once locked, only errors beyond this many tolerances break the lock"
+    )
     timeout_s: float = _num(30.0, 1.0, 300.0, "align and lock within this, else land")
 
 
@@ -214,7 +237,7 @@ class MissionConfig:
     camera: CameraConfig = field(default_factory=CameraConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
     # Passed to FrameCoreConfig unchanged (gains, limits, filter noise); checked on load.
-    control: Mapping[str, Any] = field(default_factory=dict)
+    control: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_CONTROL))
     # Keys the file set explicitly ("marker.length_m"), so a caller can tell a default from
     # a choice (the simulator's world fills in what the file left open).
     explicit: frozenset[str] = field(default_factory=frozenset)
@@ -344,11 +367,12 @@ def config_from_mapping(data: Mapping[str, Any]) -> MissionConfig:
             raise ConfigError(f"{name}: expected a table [{name}], got {table!r}")
         if name == "control":
             control = dict(table)
+            explicit.update(f"control.{key}" for key in control)
             continue
         sections[name] = _build_section(name, SECTIONS[name], table)
         explicit.update(f"{name}.{key}" for key in table)
+    control = {**DEFAULT_CONTROL, **control}
     check_control(control)
-    explicit.update(f"control.{key}" for key in control)
     config = MissionConfig(**sections, control=control, explicit=frozenset(explicit))
     cross_check(config)
     return config
@@ -397,7 +421,9 @@ def _control_markdown() -> list[str]:
         "Passed through to the per-frame core (`cfvision.core.frame.FrameCoreConfig`, where",
         "each default is explained): Kalman filter, PID loops and limits. Unlike the other",
         "sections, its angles are in radians (`_rad`, `_rad_s`), as the core takes them; the",
-        "stand-off is `approach.standoff_m`.",
+        "core's forward setpoint is `approach.standoff_m + approach.blind_final_m`. Defaults",
+        "marked *mission* were tuned in simulation (see `DEFAULT_CONTROL` in",
+        "`cfvision.mission.config`); the others are the core's.",
         "",
         "| key | default | range | meaning |",
         "| --- | --- | --- | --- |",
@@ -405,13 +431,14 @@ def _control_markdown() -> list[str]:
     for f in dataclasses.fields(FrameCoreConfig):
         if f.name in CONTROL_KEYS_ELSEWHERE:
             continue
-        default = f.default
+        default = DEFAULT_CONTROL.get(f.name, f.default)
+        mark = " *mission*" if f.name in DEFAULT_CONTROL else ""
         if isinstance(default, str):
             shown, rng = f'"{default}"', ""
         else:
             shown = f"{default:.6g}" if isinstance(default, float) else repr(default)
             lo_bracket = "(" if f.metadata.get("lo_open") else "["
             rng = f"{lo_bracket}{f.metadata['lo']:.6g}, {f.metadata['hi']:.6g}]"
-        lines.append(f"| `{f.name}` | `{shown}` | {rng} | {f.metadata['doc']} |")
+        lines.append(f"| `{f.name}` | `{shown}`{mark} | {rng} | {f.metadata['doc']} |")
     lines.append("")
     return lines

@@ -85,13 +85,8 @@ class SimRig:
 
 
 def scene_for(scenario: Any) -> Any:
-    """The renderer's scene for a scenario's marker (dictionary, id, size, height)."""
-    from cfvision.sim.scene import MarkerSpec, Scene
-
-    m = scenario.marker
-    spec = MarkerSpec(dictionary=m.dictionary, marker_id=m.id, size_m=m.size_m)
-    quiet = max(1, round(m.margin_m / spec.module_m))
-    return Scene(marker=spec, marker_height_m=m.height_m, quiet_zone_cells=quiet)
+    """The renderer's scene for a scenario (its marker, stand and board)."""
+    return scenario.scene()
 
 
 def pose_source_for(world: Any) -> Callable[[float], tuple[F64, F64, F64, float]]:

@@ -51,6 +51,8 @@ class CoreResult:
     nis: float = math.nan
     accepted: bool = False
     lost: bool = True
+    ambiguous: bool = False  # the two planar pose solutions were too close to tell apart
+    reprojection_px: float = math.nan
     # (p, i, d) of the yaw, lateral and forward loops
     pid: dict[str, tuple[float, float, float]] = field(default_factory=dict)
 

@@ -426,7 +426,13 @@ class MissionRunner:
                     est_forward_mps=est.forward_mps,
                     est_up_mps=result.up_mps,
                 )
-            row.update(nis=result.nis, accepted=result.accepted, lost=result.lost)
+            row.update(
+                nis=result.nis,
+                accepted=result.accepted,
+                lost=result.lost,
+                ambiguous=result.ambiguous,
+                reprojection_px=result.reprojection_px,
+            )
             for loop in ("yaw", "lateral", "forward"):
                 if loop in result.pid:
                     p, i, d = result.pid[loop]

@@ -359,9 +359,14 @@ class Mission:
             est.forward_m - self.cfg.approach.vision_standoff_m,
         )
 
-    def _lateral_tol_m(self, est: Estimate) -> float:
+    def _within_align(self, est: Estimate, factor: float = 1.0) -> bool:
+        """Yaw and lateral within the alignment tolerances (which grow with distance)."""
         a = self.cfg.align
-        return a.lateral_tol_m + a.lateral_tol_per_m * max(est.forward_m, 0.0)
+        d = max(est.forward_m, 0.0)
+        yaw_err_deg, lat_err_m, _ = self._errors(est)
+        return yaw_err_deg <= factor * (
+            a.yaw_tol_deg + a.yaw_tol_per_m_deg * d
+        ) and lat_err_m <= factor * (a.lateral_tol_m + a.lateral_tol_per_m * d)
 
     def _flying_step(self, inp: TickInputs) -> Command:
         c = self.cfg
@@ -426,7 +431,7 @@ class Mission:
             return self._hover()
         yaw_err_deg, lat_err_m, fwd_err_m = self._errors(est)
         a = c.align
-        within = yaw_err_deg <= a.yaw_tol_deg and lat_err_m <= self._lateral_tol_m(est)
+        within = self._within_align(est)
         if st in (State.ALIGN, State.LOCK) and t - self._t_align > a.timeout_s:
             self._begin_landing(f"not locked on within {a.timeout_s:g} s", t, False)
             return self._landing_step(inp)
@@ -435,7 +440,7 @@ class Mission:
                 self._go(State.LOCK, t, "within tolerance: locking on")
             return self._servo(inp)
         if st is State.LOCK:
-            if not within:
+            if not self._within_align(est, a.lock_break_factor):
                 self._go(State.ALIGN, t, "out of tolerance")
                 return self._servo(inp)
             if t - self._t_state >= a.lock_time_s:
