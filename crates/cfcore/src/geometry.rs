@@ -287,35 +287,65 @@ impl CameraModel {
         })
     }
 
-    /// Brown distortion in normalised coordinates: (x, y) -> (xd, yd).
-    #[inline]
-    pub fn distort_norm(&self, x: f64, y: f64) -> (f64, f64) {
+    /// Brown distortion in normalised coordinates, (x, y) -> (xd, yd), and with `jacobian`
+    /// also its Jacobian [[dxd/dx, dxd/dy], [dyd/dx, dyd/dy]]: the one implementation of the
+    /// lens polynomial that every other method (and quad refinement) goes through.
+    #[inline(always)]
+    fn brown(&self, x: f64, y: f64, jacobian: bool) -> (f64, f64, [f64; 4]) {
         let r2 = x * x + y * y;
         let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
         let xy2 = 2.0 * x * y;
         let xd = x * radial + self.p1 * xy2 + self.p2 * (r2 + 2.0 * x * x);
         let yd = y * radial + self.p1 * (r2 + 2.0 * y * y) + self.p2 * xy2;
-        (xd, yd)
-    }
-
-    /// Jacobian [[dxd/dx, dxd/dy], [dyd/dx, dyd/dy]] of [`Self::distort_norm`].
-    #[inline]
-    fn distort_jacobian(&self, x: f64, y: f64) -> [f64; 4] {
-        let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
+        if !jacobian {
+            return (xd, yd, [0.0; 4]);
+        }
         // d(radial)/d(r2), times 2 for d/dx = 2x d/d(r2).
         let dradial = 2.0 * (self.k1 + r2 * (2.0 * self.k2 + r2 * 3.0 * self.k3));
         let j00 = radial + x * x * dradial + 2.0 * self.p1 * y + 6.0 * self.p2 * x;
         let j01 = x * y * dradial + 2.0 * self.p1 * x + 2.0 * self.p2 * y;
-        let j10 = x * y * dradial + 2.0 * self.p1 * x + 2.0 * self.p2 * y;
         let j11 = radial + y * y * dradial + 6.0 * self.p1 * y + 2.0 * self.p2 * x;
-        [j00, j01, j10, j11]
+        // The mixed derivatives are equal: dxd/dy = dyd/dx.
+        (xd, yd, [j00, j01, j01, j11])
     }
 
-    /// Normalised undistorted point -> distorted pixel (the forward model, as projectPoints).
+    /// Brown distortion in normalised coordinates: (x, y) -> (xd, yd).
+    #[inline]
+    pub fn distort_norm(&self, x: f64, y: f64) -> (f64, f64) {
+        let (xd, yd, _) = self.brown(x, y, false);
+        (xd, yd)
+    }
+
+    /// Jacobian [[dxd/dx, dxd/dy], [dyd/dx, dyd/dy]] of [`Self::distort_norm`] (row-major).
+    #[inline]
+    pub fn distort_jacobian(&self, x: f64, y: f64) -> [f64; 4] {
+        self.brown(x, y, true).2
+    }
+
+    /// Normalised undistorted point -> distorted pixel (the forward model, as projectPoints
+    /// but with the skew).
     #[inline]
     pub fn distort(&self, x: f64, y: f64) -> [f64; 2] {
         let (xd, yd) = self.distort_norm(x, y);
+        self.pixel_from_distorted_norm(xd, yd)
+    }
+
+    /// Normalised undistorted point -> (distorted pixel, Jacobian d(u, v)/d(x, y) row-major).
+    #[inline]
+    pub fn distort_with_jacobian(&self, x: f64, y: f64) -> ([f64; 2], [f64; 4]) {
+        let (xd, yd, [j00, j01, j10, j11]) = self.brown(x, y, true);
+        let jac = [
+            self.fx * j00 + self.skew * j10,
+            self.fx * j01 + self.skew * j11,
+            self.fy * j10,
+            self.fy * j11,
+        ];
+        (self.pixel_from_distorted_norm(xd, yd), jac)
+    }
+
+    /// Normalised distorted coordinates -> pixel (K, with skew).
+    #[inline]
+    pub fn pixel_from_distorted_norm(&self, xd: f64, yd: f64) -> [f64; 2] {
         [
             self.fx * xd + self.skew * yd + self.cx,
             self.fy * yd + self.cy,
@@ -330,15 +360,40 @@ impl CameraModel {
         (xd, yd)
     }
 
-    /// Distorted pixel -> normalised undistorted point: Newton's method on the 2-D lens map,
-    /// with backtracking, iterated to convergence.
+    /// Distorted pixel -> normalised undistorted point: Newton's method on the 2-D lens map
+    /// from (xd, yd), with backtracking, iterated to convergence.
     pub fn undistort(&self, u: f64, v: f64) -> Result<[f64; 2], UndistortFailure> {
         let (xd, yd) = self.pixel_to_distorted_norm(u, v);
+        self.invert(xd, yd, [xd, yd], MIN_LENS_JACOBIAN_DET)
+    }
+
+    /// As [`Self::undistort`], starting from `guess` (normalised undistorted) and refusing
+    /// solutions where the lens map's Jacobian determinant is below `min_det` (a margin from
+    /// the fold; at least the fold test of `undistort`).
+    pub fn undistort_near(
+        &self,
+        u: f64,
+        v: f64,
+        guess: [f64; 2],
+        min_det: f64,
+    ) -> Result<[f64; 2], UndistortFailure> {
+        let (xd, yd) = self.pixel_to_distorted_norm(u, v);
+        self.invert(xd, yd, guess, min_det.max(MIN_LENS_JACOBIAN_DET))
+    }
+
+    /// Solves distort_norm(x, y) = (xd, yd) by backtracking Newton from `start`.
+    fn invert(
+        &self,
+        xd: f64,
+        yd: f64,
+        start: [f64; 2],
+        min_det: f64,
+    ) -> Result<[f64; 2], UndistortFailure> {
         let residual = |x: f64, y: f64| {
             let (px, py) = self.distort_norm(x, y);
             (px - xd, py - yd)
         };
-        let (mut x, mut y) = (xd, yd);
+        let [mut x, mut y] = start;
         let (mut ex, mut ey) = residual(x, y);
         let mut err2 = ex * ex + ey * ey;
         for _ in 0..UNDISTORT_MAX_ITER {
@@ -347,7 +402,7 @@ impl CameraModel {
             }
             let [j00, j01, j10, j11] = self.distort_jacobian(x, y);
             let det = j00 * j11 - j01 * j10;
-            if det.is_nan() || det <= MIN_LENS_JACOBIAN_DET {
+            if det.is_nan() || det <= min_det {
                 return Err(UndistortFailure::Folded);
             }
             let dx = -(j11 * ex - j01 * ey) / det;
@@ -384,7 +439,7 @@ impl CameraModel {
         }
         let [j00, j01, j10, j11] = self.distort_jacobian(x, y);
         let det = j00 * j11 - j01 * j10;
-        if det.is_nan() || det <= MIN_LENS_JACOBIAN_DET {
+        if det.is_nan() || det <= min_det {
             return Err(UndistortFailure::Folded);
         }
         Ok([x, y])
@@ -566,6 +621,45 @@ mod tests {
         assert!(cam.undistort(0.0, 0.0).is_err());
         let err = undistort_points("points_px", &[[300.0, 250.0], [0.0, 0.0]], &cam).unwrap_err();
         assert!(err.to_string().contains("point 1"), "{err}");
+    }
+
+    #[test]
+    fn pixel_jacobian_matches_finite_differences() {
+        let cam = thesis_camera();
+        let (x, y) = (0.31, -0.42);
+        let (p, jac) = cam.distort_with_jacobian(x, y);
+        assert_eq!(p, cam.distort(x, y));
+        let h = 1e-6;
+        for col in 0..2 {
+            let (dx, dy) = if col == 0 { (h, 0.0) } else { (0.0, h) };
+            let plus = cam.distort(x + dx, y + dy);
+            let minus = cam.distort(x - dx, y - dy);
+            for row in 0..2 {
+                let fd = (plus[row] - minus[row]) / (2.0 * h);
+                assert!((fd - jac[2 * row + col]).abs() < 1e-5, "{row},{col}: {fd}");
+            }
+        }
+        // The normalised Jacobian is the pixel one without K.
+        let j = cam.distort_jacobian(x, y);
+        assert_relative_eq!(jac[3], cam.fy * j[3], epsilon = 1e-12);
+        assert_relative_eq!(jac[0], cam.fx * j[0] + cam.skew * j[2], epsilon = 1e-12);
+    }
+
+    #[test]
+    fn undistort_near_starts_from_the_guess_and_keeps_a_fold_margin() {
+        let cam = thesis_camera();
+        let q = [0.42, -0.35];
+        let p = cam.distort(q[0], q[1]);
+        let from_guess = cam
+            .undistort_near(p[0], p[1], [0.4, -0.3], MIN_LENS_JACOBIAN_DET)
+            .unwrap();
+        assert_relative_eq!(from_guess[0], q[0], epsilon = 1e-12);
+        assert_relative_eq!(from_guess[1], q[1], epsilon = 1e-12);
+        // Near the fold (r ~ 0.9) the determinant is small: a margin of 0.5 refuses it.
+        let near_fold = cam.distort(0.9, 0.0);
+        assert!(cam.undistort(near_fold[0], near_fold[1]).is_ok());
+        let refused = cam.undistort_near(near_fold[0], near_fold[1], [0.9, 0.0], 0.5);
+        assert_eq!(refused, Err(UndistortFailure::Folded));
     }
 
     #[test]

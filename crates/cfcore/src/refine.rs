@@ -23,6 +23,7 @@
 //! Pixel coordinates follow OpenCV: the centre of pixel (col, row) is at (col, row).
 
 use crate::error::{CoreError, CoreResult};
+use crate::geometry::CameraModel;
 
 /// Spacing of the intensity samples along an edge normal, in pixels.
 pub const PROFILE_STEP_PX: f64 = 0.25;
@@ -63,16 +64,10 @@ pub const SHIFT_SLACK_PX: f64 = 1.0;
 pub const MIN_SIDE_PX: f64 = 6.0;
 /// Neighbouring edge lines must cross at an angle whose sine exceeds this.
 pub const MIN_LINE_SINE: f64 = 0.05;
-/// Newton iterations and step tolerance (normalised units) of the point undistortion.
-pub const NEWTON_MAX_ITER: usize = 30;
-pub const NEWTON_TOL: f64 = 1e-13;
-/// Residual (normalised units) below which an undistortion counts as converged.
-pub const NEWTON_RESIDUAL: f64 = 1e-10;
-/// Smallest determinant of the distortion Jacobian: past the fold of a polynomial model the
-/// mapping is no longer one-to-one and no point is undistorted there.
+/// Smallest determinant of the distortion Jacobian an edge point may sit at: a margin before
+/// the fold of a polynomial model (where it stops being one-to-one), in which the normals
+/// and pixel scales of the fit would be ill-conditioned.
 pub const MIN_DISTORTION_DET: f64 = 1e-3;
-/// Largest undistorted radius (normalised) the lens model is evaluated at.
-pub const MAX_NORM_RADIUS: f64 = 10.0;
 
 type P2 = [f64; 2];
 type M2 = [[f64; 2]; 2];
@@ -148,157 +143,6 @@ impl<'a> GrayImage<'a> {
         let top = at(y0, x0) + fx * (at(y0, x1) - at(y0, x0));
         let bottom = at(y1, x0) + fx * (at(y1, x1) - at(y1, x0));
         Some(top + fy * (bottom - top))
-    }
-}
-
-/// OpenCV's pinhole camera with the 5-coefficient Brown model (k1, k2, p1, p2, k3).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Lens {
-    fx: f64,
-    fy: f64,
-    skew: f64,
-    cx: f64,
-    cy: f64,
-    k1: f64,
-    k2: f64,
-    p1: f64,
-    p2: f64,
-    k3: f64,
-}
-
-impl Lens {
-    /// `camera_matrix` row-major 3x3 [[fx, s, cx], [0, fy, cy], [0, 0, 1]]; `dist_coeffs`
-    /// (k1, k2, p1, p2[, k3]).
-    pub fn new(camera_matrix: &[f64; 9], dist_coeffs: &[f64]) -> CoreResult<Self> {
-        crate::error::ensure_finite("camera_matrix", camera_matrix)?;
-        crate::error::ensure_finite("dist_coeffs", dist_coeffs)?;
-        let k = camera_matrix;
-        if k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
-            return Err(CoreError::invalid(
-                "camera_matrix",
-                format!(
-                    "must have the last row (0, 0, 1) and K[1, 0] = 0, got {:?}",
-                    &k[3..]
-                ),
-            ));
-        }
-        if k[0] <= 0.0 || k[4] <= 0.0 {
-            return Err(CoreError::invalid(
-                "camera_matrix",
-                format!(
-                    "focal lengths must be positive, got fx {} fy {}",
-                    k[0], k[4]
-                ),
-            ));
-        }
-        if !(dist_coeffs.len() == 4 || dist_coeffs.len() == 5) {
-            return Err(CoreError::invalid(
-                "dist_coeffs",
-                format!(
-                    "expected 4 or 5 coefficients (k1, k2, p1, p2[, k3]), got {}",
-                    dist_coeffs.len()
-                ),
-            ));
-        }
-        let d = |i: usize| dist_coeffs.get(i).copied().unwrap_or(0.0);
-        Ok(Self {
-            fx: k[0],
-            fy: k[4],
-            skew: k[1],
-            cx: k[2],
-            cy: k[5],
-            k1: d(0),
-            k2: d(1),
-            p1: d(2),
-            p2: d(3),
-            k3: d(4),
-        })
-    }
-
-    /// Undistorted normalised point -> distorted normalised point.
-    fn distort_norm(&self, q: P2) -> P2 {
-        let [x, y] = q;
-        let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
-        [
-            x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x),
-            y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y,
-        ]
-    }
-
-    /// Jacobian of `distort_norm` at q, rows (d xd, d yd), columns (d x, d y).
-    fn distort_jacobian(&self, q: P2) -> M2 {
-        let [x, y] = q;
-        let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
-        // d radial / d x = dr * x, d radial / d y = dr * y
-        let dr = 2.0 * self.k1 + r2 * (4.0 * self.k2 + 6.0 * self.k3 * r2);
-        [
-            [
-                radial + dr * x * x + 2.0 * self.p1 * y + 6.0 * self.p2 * x,
-                dr * x * y + 2.0 * self.p1 * x + 2.0 * self.p2 * y,
-            ],
-            [
-                dr * x * y + 2.0 * self.p1 * x + 2.0 * self.p2 * y,
-                radial + dr * y * y + 6.0 * self.p1 * y + 2.0 * self.p2 * x,
-            ],
-        ]
-    }
-
-    /// Undistorted normalised point -> distorted pixel.
-    pub fn pixel_from_norm(&self, q: P2) -> P2 {
-        let [xd, yd] = self.distort_norm(q);
-        [
-            self.fx * xd + self.skew * yd + self.cx,
-            self.fy * yd + self.cy,
-        ]
-    }
-
-    /// Jacobian of `pixel_from_norm` at q.
-    fn pixel_jacobian(&self, q: P2) -> M2 {
-        let j = self.distort_jacobian(q);
-        [
-            [
-                self.fx * j[0][0] + self.skew * j[1][0],
-                self.fx * j[0][1] + self.skew * j[1][1],
-            ],
-            [self.fy * j[1][0], self.fy * j[1][1]],
-        ]
-    }
-
-    /// Distorted pixel -> undistorted normalised point by Newton's method from `guess`; None
-    /// where the model does not invert (past its fold, or no convergence).
-    pub fn norm_from_pixel(&self, p: P2, guess: P2) -> Option<P2> {
-        let yd = (p[1] - self.cy) / self.fy;
-        let xd = (p[0] - self.cx - self.skew * yd) / self.fx;
-        let mut q = guess;
-        for _ in 0..NEWTON_MAX_ITER {
-            let f = self.distort_norm(q);
-            let j = self.distort_jacobian(q);
-            let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
-            if det < MIN_DISTORTION_DET {
-                return None;
-            }
-            let ex = f[0] - xd;
-            let ey = f[1] - yd;
-            let dx = (j[1][1] * ex - j[0][1] * ey) / det;
-            let dy = (j[0][0] * ey - j[1][0] * ex) / det;
-            q = [q[0] - dx, q[1] - dy];
-            if q[0].hypot(q[1]) > MAX_NORM_RADIUS {
-                return None;
-            }
-            if dx.hypot(dy) < NEWTON_TOL {
-                break;
-            }
-        }
-        let f = self.distort_norm(q);
-        let j = self.distort_jacobian(q);
-        let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
-        if (f[0] - xd).hypot(f[1] - yd) < NEWTON_RESIDUAL && det >= MIN_DISTORTION_DET {
-            Some(q)
-        } else {
-            None
-        }
     }
 }
 
@@ -422,28 +266,34 @@ struct Line {
 #[derive(Debug, Clone, Copy)]
 enum Space<'l> {
     Pixel,
-    Undistorted(&'l Lens),
+    Undistorted(&'l CameraModel),
 }
 
 impl Space<'_> {
     fn pixel_of(&self, q: P2) -> P2 {
         match self {
             Space::Pixel => q,
-            Space::Undistorted(lens) => lens.pixel_from_norm(q),
+            Space::Undistorted(lens) => lens.distort(q[0], q[1]),
         }
     }
 
-    fn jacobian(&self, q: P2) -> M2 {
+    /// The pixel of q and the Jacobian d(pixel)/dq there.
+    fn pixel_and_jacobian(&self, q: P2) -> (P2, M2) {
         match self {
-            Space::Pixel => [[1.0, 0.0], [0.0, 1.0]],
-            Space::Undistorted(lens) => lens.pixel_jacobian(q),
+            Space::Pixel => (q, [[1.0, 0.0], [0.0, 1.0]]),
+            Space::Undistorted(lens) => {
+                let (p, [j00, j01, j10, j11]) = lens.distort_with_jacobian(q[0], q[1]);
+                (p, [[j00, j01], [j10, j11]])
+            }
         }
     }
 
     fn point_of_pixel(&self, p: P2, guess: P2) -> Option<P2> {
         match self {
             Space::Pixel => Some(p),
-            Space::Undistorted(lens) => lens.norm_from_pixel(p, guess),
+            Space::Undistorted(lens) => lens
+                .undistort_near(p[0], p[1], guess, MIN_DISTORTION_DET)
+                .ok(),
         }
     }
 }
@@ -539,8 +389,7 @@ fn sample_edge(
     for k in 0..n_samples {
         let t = t0 + (t1 - t0) * (k as f64 + 0.5) / n_samples as f64;
         let q = [a[0] + t * dir[0], a[1] + t * dir[1]];
-        let p = space.pixel_of(q);
-        let j = space.jacobian(q);
+        let (p, j) = space.pixel_and_jacobian(q);
         let tan_p = mat_vec(&j, t_w);
         let tan_len = norm(tan_p);
         let out_p = mat_vec(&j, out);
@@ -690,7 +539,7 @@ fn failed(rough: &[P2; 4], status: RefineStatus, rms: [f64; 4], pts: [usize; 4])
 pub fn refine_quad(
     image: &GrayImage<'_>,
     rough_px: &[P2; 4],
-    lens: Option<&Lens>,
+    lens: Option<&CameraModel>,
     config: &RefineConfig,
 ) -> CoreResult<RefineOutput> {
     crate::error::ensure_finite("corners_px", rough_px.as_flattened())?;
@@ -723,9 +572,8 @@ pub fn refine_quad(
         match lens {
             None => *c = rough_px[i],
             Some(l) => {
-                let yd = (rough_px[i][1] - l.cy) / l.fy;
-                let guess = [(rough_px[i][0] - l.cx - l.skew * yd) / l.fx, yd];
-                match l.norm_from_pixel(rough_px[i], guess) {
+                let (xd, yd) = l.pixel_to_distorted_norm(rough_px[i][0], rough_px[i][1]);
+                match space.point_of_pixel(rough_px[i], [xd, yd]) {
                     Some(q) => *c = q,
                     None => {
                         let status = RefineStatus::CornerOutsideLens { corner: i };
@@ -944,54 +792,11 @@ mod tests {
         assert!(refine_quad(&image, &quad, None, &config).is_err());
     }
 
-    fn thesis_lens() -> Lens {
-        Lens::new(
-            &[
-                248.1442, -0.263, 308.4223, 0.0, 244.0496, 255.108, 0.0, 0.0, 1.0,
-            ],
-            &[0.2141, -0.2542, -0.0035, 0.0015, -0.0708],
-        )
-        .unwrap()
-    }
-
-    #[test]
-    fn lens_round_trips_points() {
-        let lens = thesis_lens();
-        for q in [[0.0, 0.0], [0.3, -0.2], [-0.5, 0.4], [0.6, 0.1]] {
-            let p = lens.pixel_from_norm(q);
-            let back = lens.norm_from_pixel(p, [0.0, 0.0]).unwrap();
-            assert!(norm(sub(back, q)) < 1e-12, "{q:?} -> {back:?}");
-        }
-    }
-
-    #[test]
-    fn lens_jacobian_matches_finite_differences() {
-        let lens = thesis_lens();
-        let q = [0.31, -0.42];
-        let j = lens.pixel_jacobian(q);
-        let e = 1e-6;
-        for col in 0..2 {
-            let mut qp = q;
-            let mut qm = q;
-            qp[col] += e;
-            qm[col] -= e;
-            let (pp, pm) = (lens.pixel_from_norm(qp), lens.pixel_from_norm(qm));
-            for row in 0..2 {
-                let fd = (pp[row] - pm[row]) / (2.0 * e);
-                assert!(
-                    (fd - j[row][col]).abs() < 1e-4,
-                    "{row},{col}: {fd} vs {}",
-                    j[row][col]
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn lens_refuses_points_past_the_fold() {
-        let lens = thesis_lens();
-        // The thesis model folds back near r = 0.98; its image corner has no preimage.
-        assert!(lens.norm_from_pixel([0.0, 0.0], [0.0, 0.0]).is_none());
+    fn thesis_lens() -> CameraModel {
+        let k = nalgebra::Matrix3::new(
+            248.1442, -0.263, 308.4223, 0.0, 244.0496, 255.108, 0.0, 0.0, 1.0,
+        );
+        CameraModel::new(&k, &[0.2141, -0.2542, -0.0035, 0.0015, -0.0708]).unwrap()
     }
 
     #[test]
@@ -1002,7 +807,7 @@ mod tests {
         let (w, h) = (640usize, 480usize);
         let ss = 4;
         let mut img = vec![0u8; w * h];
-        let bbox: Vec<P2> = sq.iter().map(|q| lens.pixel_from_norm(*q)).collect();
+        let bbox: Vec<P2> = sq.iter().map(|q| lens.distort(q[0], q[1])).collect();
         let (x_lo, x_hi) = (
             bbox.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min) as usize - 4,
             bbox.iter().map(|p| p[0]).fold(0.0, f64::max) as usize + 4,
@@ -1022,7 +827,7 @@ mod tests {
                     for sx in 0..ss {
                         let x = c as f64 - 0.5 + (sx as f64 + 0.5) / ss as f64;
                         let y = r as f64 - 0.5 + (sy as f64 + 0.5) / ss as f64;
-                        let q = lens.norm_from_pixel([x, y], [0.3, 0.0]).unwrap();
+                        let q = lens.undistort(x, y).unwrap();
                         let inside =
                             (0..4).all(|i| cross(sub(sq[(i + 1) % 4], sq[i]), sub(q, sq[i])) > 0.0);
                         acc += if inside { 30.0 } else { 220.0 };

@@ -26,6 +26,7 @@ full K is applied by hand. See docs/frames.md, "Camera model".
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Mapping
@@ -37,6 +38,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 import yaml
+
+from cfvision.core.twin.geometry import CameraModel
 
 F64 = npt.NDArray[np.float64]
 
@@ -138,18 +141,24 @@ class CameraCalibration:
     # --- the lens model ------------------------------------------------------------------
     # The full K, skew included, as everywhere in cfvision (module docstring); OpenCV's point
     # functions drop the skew, so they match these only for skew = 0.
+    # The polynomial itself is the core's (its numpy twin, which takes arrays).
+    @functools.cached_property
+    def _lens(self) -> CameraModel:
+        return CameraModel.from_arrays(
+            np.array(self.camera_matrix), np.array(self.dist_coeffs, dtype=np.float64)
+        )
+
     def pixels_from_normalized(self, xy: npt.ArrayLike) -> F64:
         """Distorted pixels (N, 2) of normalised image points (x/z, y/z) (N, 2):
         u = fx xd + skew yd + cx, v = fy yd + cy with (xd, yd) the Brown-distorted point."""
         pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        xd, yd = _brown(pts[:, 0], pts[:, 1], self.dist_coeffs)
-        return np.stack([self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy], axis=1)
+        u, v = self._lens.distort(pts[:, 0], pts[:, 1])
+        return np.stack([u, v], axis=1)
 
     def distorted_normalized_from_pixels(self, pixels: npt.ArrayLike) -> F64:
         """K^-1 (with skew) of pixels (N, 2): the distorted normalised points (xd, yd)."""
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        yd = (px[:, 1] - self.cy) / self.fy
-        xd = (px[:, 0] - self.cx - self.skew * yd) / self.fx
+        xd, yd = self._lens.distorted_norm_of_pixel(px[:, 0], px[:, 1])
         return np.stack([xd, yd], axis=1)
 
     def project(self, points_C: npt.ArrayLike) -> F64:
@@ -166,17 +175,11 @@ class CameraCalibration:
         dn = self.distorted_normalized_from_pixels(pixels)
         xd, yd = dn[:, 0], dn[:, 1]
         x, y = xd.copy(), yd.copy()
-        k1, k2, p1, p2, k3 = (float(c) for c in self.dist_coeffs)
+        lens = self._lens
         det = np.ones_like(x)
         for _ in range(iterations):
-            fx_, fy_ = _brown(x, y, self.dist_coeffs)
-            r2 = x * x + y * y
-            rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-            j00 = rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
-            j01 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
-            j10 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
-            j11 = rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
+            fx_, fy_ = lens.distort_norm(x, y)
+            j00, j01, j10, j11 = lens.distort_jacobian(x, y)
             det = j00 * j11 - j01 * j10
             safe = np.where(np.abs(det) > 1e-12, det, 1e-12)
             ex, ey = fx_ - xd, fy_ - yd
@@ -185,7 +188,7 @@ class CameraCalibration:
             # keep diverging points bounded; they are flagged below
             np.clip(x, -1e3, 1e3, out=x)
             np.clip(y, -1e3, 1e3, out=y)
-        fx_, fy_ = _brown(x, y, self.dist_coeffs)
+        fx_, fy_ = lens.distort_norm(x, y)
         err = np.hypot(fx_ - xd, fy_ - yd)
         ok = (err < 1e-9) & (det > 0.0) & (np.hypot(x, y) <= self.max_valid_radius())
         return np.stack([x, y], axis=1), ok
@@ -246,17 +249,6 @@ class CameraCalibration:
                 fs.write("name", self.name)
         finally:
             fs.release()
-
-
-def _brown(x: F64, y: F64, D: F64) -> tuple[F64, F64]:
-    """OpenCV's 5-coefficient Brown model on normalised coordinates."""
-    k1, k2, p1, p2, k3 = (float(c) for c in D)
-    r2 = x * x + y * y
-    rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xy2 = 2.0 * x * y
-    xd = x * rad + p1 * xy2 + p2 * (r2 + 2.0 * x * x)
-    yd = y * rad + p1 * (r2 + 2.0 * y * y) + p2 * xy2
-    return xd, yd
 
 
 # --- parsing ------------------------------------------------------------------------------

@@ -1,5 +1,6 @@
 //! Bindings for quad refinement.
 
+use nalgebra::Matrix3;
 use numpy::ndarray::{Array1, Array2};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArrayDescrMethods, PyArrayMethods, PyUntypedArray,
@@ -9,7 +10,8 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
 use super::{f64_array, finite_scalar, guard};
-use crate::refine::{self, GrayImage, Lens, RefineConfig, RefineOutput};
+use crate::geometry::CameraModel;
+use crate::refine::{self, GrayImage, RefineConfig, RefineOutput};
 
 /// The outcome of `refine_quad`.
 #[pyclass(name = "RefineResult", module = "cfvision._cfcore", frozen)]
@@ -70,7 +72,7 @@ impl PyRefineResult {
 fn lens_from_args(
     camera_matrix: Option<&Bound<'_, PyAny>>,
     dist_coeffs: Option<&Bound<'_, PyAny>>,
-) -> PyResult<Option<Lens>> {
+) -> PyResult<Option<CameraModel>> {
     match (camera_matrix, dist_coeffs) {
         (None, None) => Ok(None),
         (Some(k), d) => {
@@ -79,9 +81,16 @@ fn lens_from_args(
                 Some(d) => f64_array("dist_coeffs", d, &[None])?.0,
                 None => vec![0.0; 5],
             };
-            let mut km = [0.0; 9];
-            km.copy_from_slice(&kv);
-            Ok(Some(Lens::new(&km, &dv)?))
+            if !(dv.len() == 4 || dv.len() == 5) {
+                return Err(PyValueError::new_err(format!(
+                    "dist_coeffs: expected 4 or 5 coefficients (k1, k2, p1, p2[, k3]), got {}",
+                    dv.len()
+                )));
+            }
+            let mut d = [0.0; 5];
+            d[..dv.len()].copy_from_slice(&dv);
+            let km = Matrix3::from_row_slice(&kv);
+            Ok(Some(CameraModel::new(&km, &d)?))
         }
         (None, Some(_)) => Err(PyValueError::new_err(
             "dist_coeffs: given without camera_matrix",

@@ -12,11 +12,14 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
 
 F64 = npt.NDArray[np.float64]
+# A float or a float64 array: the lens polynomial takes either.
+T = TypeVar("T", float, F64)
 
 # Same constants as geometry.rs (see there for why each has its value).
 SMALL_ANGLE_RAD = 1e-4
@@ -246,44 +249,102 @@ class CameraModel:
             fx, fy, float(k[0, 1]), float(k[0, 2]), float(k[1, 2]), k1, k2, p1, p2, k3
         )
 
-    def distort_norm(self, x: float, y: float) -> tuple[float, float]:
+    # The lens polynomial is written once, for Python floats and numpy arrays alike (the same
+    # element-wise operations in the same order as geometry.rs, so the same bits).
+    def _brown(self, x: T, y: T, jacobian: bool) -> tuple[T, T, tuple[T, T, T, T] | None]:
+        """(xd, yd) and, when asked, the Jacobian (dxd/dx, dxd/dy, dyd/dx, dyd/dy)."""
         r2 = x * x + y * y
         radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
         xy2 = 2.0 * x * y
         xd = x * radial + self.p1 * xy2 + self.p2 * (r2 + 2.0 * x * x)
         yd = y * radial + self.p1 * (r2 + 2.0 * y * y) + self.p2 * xy2
-        return xd, yd
-
-    def _jacobian(self, x: float, y: float) -> tuple[float, float, float, float]:
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
+        if not jacobian:
+            return xd, yd, None
+        # d(radial)/d(r2), times 2 for d/dx = 2x d/d(r2).
         dradial = 2.0 * (self.k1 + r2 * (2.0 * self.k2 + r2 * 3.0 * self.k3))
         j00 = radial + x * x * dradial + 2.0 * self.p1 * y + 6.0 * self.p2 * x
         j01 = x * y * dradial + 2.0 * self.p1 * x + 2.0 * self.p2 * y
-        j10 = x * y * dradial + 2.0 * self.p1 * x + 2.0 * self.p2 * y
         j11 = radial + y * y * dradial + 6.0 * self.p1 * y + 2.0 * self.p2 * x
-        return j00, j01, j10, j11
+        # The mixed derivatives are equal: dxd/dy = dyd/dx.
+        return xd, yd, (j00, j01, j01, j11)
 
-    def distort(self, x: float, y: float) -> tuple[float, float]:
-        """Normalised undistorted point -> distorted pixel."""
+    def distort_norm(self, x: T, y: T) -> tuple[T, T]:
+        """Brown distortion in normalised coordinates: (x, y) -> (xd, yd)."""
+        xd, yd, _ = self._brown(x, y, False)
+        return xd, yd
+
+    def distort_jacobian(self, x: T, y: T) -> tuple[T, T, T, T]:
+        """Jacobian (dxd/dx, dxd/dy, dyd/dx, dyd/dy) of `distort_norm`."""
+        jac = self._brown(x, y, True)[2]
+        assert jac is not None
+        return jac
+
+    def distort(self, x: T, y: T) -> tuple[T, T]:
+        """Normalised undistorted point -> distorted pixel (floats or arrays)."""
         xd, yd = self.distort_norm(x, y)
         return self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy
+
+    def distort_with_jacobian(self, x: T, y: T) -> tuple[T, T, tuple[T, T, T, T]]:
+        """(u, v) and the pixel Jacobian (du/dx, du/dy, dv/dx, dv/dy) at (x, y)."""
+        xd, yd, jac = self._brown(x, y, True)
+        assert jac is not None
+        j00, j01, j10, j11 = jac
+        pix_jac = (
+            self.fx * j00 + self.skew * j10,
+            self.fx * j01 + self.skew * j11,
+            self.fy * j10,
+            self.fy * j11,
+        )
+        return self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy, pix_jac
+
+    def distorted_norm_of_pixel(self, u: T, v: T) -> tuple[T, T]:
+        """Pixel -> normalised distorted coordinates (K^-1, with skew)."""
+        yd = (v - self.cy) / self.fy
+        xd = (u - self.cx - self.skew * yd) / self.fx
+        return xd, yd
 
     def undistort(self, u: float, v: float) -> tuple[float, float] | str:
         """Distorted pixel -> normalised point by Newton's method with backtracking, to
         convergence; on failure a short reason instead."""
-        yd = (v - self.cy) / self.fy
-        xd = (u - self.cx - self.skew * yd) / self.fx
-        x, y = xd, yd
-        px, py = self.distort_norm(x, y)
+        xd, yd = self.distorted_norm_of_pixel(u, v)
+        return self._invert(xd, yd, xd, yd, MIN_LENS_JACOBIAN_DET)
+
+    def undistort_near(
+        self, u: F64, v: F64, guess_x: F64, guess_y: F64, min_det: float
+    ) -> tuple[F64, F64, npt.NDArray[np.bool_]]:
+        """Many pixels at once from guesses (normalised undistorted), refusing solutions with
+        a lens Jacobian determinant below `min_det`: (x, y, ok). Each point takes exactly
+        the steps `undistort` (and geometry.rs's `undistort_near`) would take."""
+        xd, yd = self.distorted_norm_of_pixel(u, v)
+        min_det = max(min_det, MIN_LENS_JACOBIAN_DET)
+        n = len(xd)
+        x, y = np.empty(n), np.empty(n)
+        ok = np.zeros(n, dtype=bool)
+        for i, (a, b, c, d) in enumerate(
+            zip(xd.tolist(), yd.tolist(), guess_x.tolist(), guess_y.tolist(), strict=True)
+        ):
+            out = self._invert(a, b, c, d, min_det)
+            if not isinstance(out, str):
+                x[i], y[i] = out
+                ok[i] = True
+        return x, y, ok
+
+    def _invert(
+        self, xd: float, yd: float, x: float, y: float, min_det: float
+    ) -> tuple[float, float] | str:
+        """Solves distort_norm(x, y) = (xd, yd) by backtracking Newton from (x, y)."""
+        brown = self._brown  # bound once: this loop is the twin refinement's inner loop
+        px, py, _ = brown(x, y, False)
         ex, ey = px - xd, py - yd
         err2 = ex * ex + ey * ey
         for _ in range(UNDISTORT_MAX_ITER):
             if err2 == 0.0:
                 break
-            j00, j01, j10, j11 = self._jacobian(x, y)
+            _, _, jac = brown(x, y, True)
+            assert jac is not None
+            j00, j01, j10, j11 = jac
             det = j00 * j11 - j01 * j10
-            if math.isnan(det) or det <= MIN_LENS_JACOBIAN_DET:
+            if math.isnan(det) or det <= min_det:
                 return "it lies beyond the fold of the lens model"
             dx = -(j11 * ex - j01 * ey) / det
             dy = -(j00 * ey - j10 * ex) / det
@@ -291,7 +352,7 @@ class CameraModel:
             accepted = False
             for _ in range(UNDISTORT_MAX_HALVINGS):
                 nx, ny = x + step * dx, y + step * dy
-                px, py = self.distort_norm(nx, ny)
+                px, py, _ = brown(nx, ny, False)
                 nex, ney = px - xd, py - yd
                 nerr2 = nex * nex + ney * ney
                 if nerr2 <= err2:
@@ -309,9 +370,9 @@ class CameraModel:
         worst = max(abs(ex), abs(ey))
         if math.isnan(worst) or worst > UNDISTORT_RESIDUAL_TOL:
             return "the lens model does not reach it"
-        j00, j01, j10, j11 = self._jacobian(x, y)
+        j00, j01, j10, j11 = self.distort_jacobian(x, y)
         det = j00 * j11 - j01 * j10
-        if math.isnan(det) or det <= MIN_LENS_JACOBIAN_DET:
+        if math.isnan(det) or det <= min_det:
             return "it lies beyond the fold of the lens model"
         return x, y
 
@@ -341,11 +402,5 @@ def distort_points(points_norm: F64, camera_matrix: F64, dist_coeffs: F64) -> F6
     """(N, 2) normalised undistorted points -> (N, 2) distorted pixels (the forward model)."""
     pts = f64_array("points_norm", points_norm, (None, 2))
     cam = CameraModel.from_arrays(camera_matrix, dist_coeffs)
-    x, y = pts[:, 0], pts[:, 1]
-    # The same element-wise operations as CameraModel.distort, vectorised.
-    r2 = x * x + y * y
-    radial = 1.0 + r2 * (cam.k1 + r2 * (cam.k2 + r2 * cam.k3))
-    xy2 = 2.0 * x * y
-    xd = x * radial + cam.p1 * xy2 + cam.p2 * (r2 + 2.0 * x * x)
-    yd = y * radial + cam.p1 * (r2 + 2.0 * y * y) + cam.p2 * xy2
-    return np.stack([cam.fx * xd + cam.skew * yd + cam.cx, cam.fy * yd + cam.cy], axis=1)
+    u, v = cam.distort(pts[:, 0], pts[:, 1])
+    return np.stack([u, v], axis=1)

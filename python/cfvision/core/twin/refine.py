@@ -4,8 +4,9 @@ Rough corners of a dark-bordered quad are refined from its four border edges: po
 edge, the derivative profile across the edge (squared positive part as weights) locates the edge,
 a weighted total-least-squares line per edge with one round of outlier removal, neighbouring
 lines intersected, two cycles. With a lens model the lines are fitted in undistorted
-normalised coordinates (a straight border is curved in the distorted image). The constants and
-the order of operations follow the Rust module so that corners agree to far below 1e-6 px.
+normalised coordinates (a straight border is curved in the distorted image), through the one
+lens model of `twin.geometry` (as refine.rs uses geometry.rs's). The constants and the order of
+operations follow the Rust module so that corners agree to far below 1e-6 px.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
+from cfvision.core.twin.geometry import CameraModel
 
 F64 = npt.NDArray[np.float64]
 
@@ -39,11 +42,7 @@ MAX_SEARCH_PX = 16.0
 SHIFT_SLACK_PX = 1.0
 MIN_SIDE_PX = 6.0
 MIN_LINE_SINE = 0.05
-NEWTON_MAX_ITER = 30
-NEWTON_TOL = 1e-13
-NEWTON_RESIDUAL = 1e-10
 MIN_DISTORTION_DET = 1e-3
-MAX_NORM_RADIUS = 10.0
 MAX_PROFILE = 160
 
 
@@ -93,110 +92,18 @@ class RefineResult:
         )
 
 
-@dataclass(frozen=True)
-class _Lens:
-    """OpenCV's pinhole camera with the 5-coefficient Brown model."""
-
-    fx: float
-    fy: float
-    skew: float
-    cx: float
-    cy: float
-    k1: float
-    k2: float
-    p1: float
-    p2: float
-    k3: float
-
-    def distort_norm(self, x: F64, y: F64) -> tuple[F64, F64]:
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
-        xd = x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y
-        return xd, yd
-
-    def distort_jacobian(self, x: F64, y: F64) -> tuple[F64, F64, F64, F64]:
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
-        dr = 2.0 * self.k1 + r2 * (4.0 * self.k2 + 6.0 * self.k3 * r2)
-        j00 = radial + dr * x * x + 2.0 * self.p1 * y + 6.0 * self.p2 * x
-        j01 = dr * x * y + 2.0 * self.p1 * x + 2.0 * self.p2 * y
-        j10 = dr * x * y + 2.0 * self.p1 * x + 2.0 * self.p2 * y
-        j11 = radial + dr * y * y + 6.0 * self.p1 * y + 2.0 * self.p2 * x
-        return j00, j01, j10, j11
-
-    def pixel_from_norm(self, q: F64) -> F64:
-        xd, yd = self.distort_norm(q[..., 0], q[..., 1])
-        return np.stack([self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy], -1)
-
-    def pixel_jacobian(self, q: F64) -> F64:
-        j00, j01, j10, j11 = self.distort_jacobian(q[..., 0], q[..., 1])
-        out = np.empty((*q.shape[:-1], 2, 2))
-        out[..., 0, 0] = self.fx * j00 + self.skew * j10
-        out[..., 0, 1] = self.fx * j01 + self.skew * j11
-        out[..., 1, 0] = self.fy * j10
-        out[..., 1, 1] = self.fy * j11
-        return out
-
-    def norm_from_pixel(self, p: F64, guess: F64) -> tuple[F64, npt.NDArray[np.bool_]]:
-        """Newton inversion per point; returns the points and which of them inverted."""
-        yd = (p[:, 1] - self.cy) / self.fy
-        xd = (p[:, 0] - self.cx - self.skew * yd) / self.fx
-        qx = guess[:, 0].copy()
-        qy = guess[:, 1].copy()
-        valid = np.ones(len(p), dtype=bool)
-        active = valid.copy()
-        for _ in range(NEWTON_MAX_ITER):
-            if not active.any():
-                break
-            fx_, fy_ = self.distort_norm(qx, qy)
-            j00, j01, j10, j11 = self.distort_jacobian(qx, qy)
-            det = j00 * j11 - j01 * j10
-            bad = active & (det < MIN_DISTORTION_DET)
-            valid &= ~bad
-            active &= ~bad
-            safe_det = np.where(active, det, 1.0)
-            ex = fx_ - xd
-            ey = fy_ - yd
-            dx = (j11 * ex - j01 * ey) / safe_det
-            dy = (j00 * ey - j10 * ex) / safe_det
-            qx = np.where(active, qx - dx, qx)
-            qy = np.where(active, qy - dy, qy)
-            far = active & (np.hypot(qx, qy) > MAX_NORM_RADIUS)
-            valid &= ~far
-            active &= ~far
-            active &= ~(np.hypot(dx, dy) < NEWTON_TOL)
-        fx_, fy_ = self.distort_norm(qx, qy)
-        j00, j01, j10, j11 = self.distort_jacobian(qx, qy)
-        det = j00 * j11 - j01 * j10
-        valid &= (np.hypot(fx_ - xd, fy_ - yd) < NEWTON_RESIDUAL) & (det >= MIN_DISTORTION_DET)
-        return np.stack([qx, qy], -1), valid
-
-
-def _lens_from_args(camera_matrix: object, dist_coeffs: object) -> _Lens | None:
+def _lens_from_args(camera_matrix: object, dist_coeffs: object) -> CameraModel | None:
     if camera_matrix is None:
         if dist_coeffs is not None:
             raise ValueError("dist_coeffs: given without camera_matrix")
         return None
     k = _f64(camera_matrix, "camera_matrix", (3, 3))
     d = np.zeros(5) if dist_coeffs is None else _f64(dist_coeffs, "dist_coeffs", (None,))
-    if k[1, 0] != 0.0 or k[2, 0] != 0.0 or k[2, 1] != 0.0 or k[2, 2] != 1.0:
-        raise ValueError(
-            "camera_matrix: must have the last row (0, 0, 1) and K[1, 0] = 0, got "
-            f"{k.ravel()[3:].tolist()}"
-        )
-    if k[0, 0] <= 0.0 or k[1, 1] <= 0.0:
-        raise ValueError(
-            f"camera_matrix: focal lengths must be positive, got fx {k[0, 0]} fy {k[1, 1]}"
-        )
     if len(d) not in (4, 5):
         raise ValueError(
             f"dist_coeffs: expected 4 or 5 coefficients (k1, k2, p1, p2[, k3]), got {len(d)}"
         )
-    dd = [float(v) for v in d] + [0.0] * (5 - len(d))
-    return _Lens(
-        float(k[0, 0]), float(k[1, 1]), float(k[0, 1]), float(k[0, 2]), float(k[1, 2]), *dd
-    )
+    return CameraModel.from_arrays(k, np.concatenate([d, np.zeros(5 - len(d))]))
 
 
 def _f64(obj: object, name: str, shape: tuple[int | None, ...]) -> F64:
@@ -258,21 +165,31 @@ class _Points:
 class _Space:
     """Image pixels (no lens) or undistorted normalised coordinates."""
 
-    def __init__(self, lens: _Lens | None) -> None:
+    def __init__(self, lens: CameraModel | None) -> None:
         self.lens = lens
 
     def pixel_of(self, q: F64) -> F64:
-        return q.copy() if self.lens is None else self.lens.pixel_from_norm(q)
-
-    def jacobian(self, q: F64) -> F64:
         if self.lens is None:
-            return np.broadcast_to(np.eye(2), (*q.shape[:-1], 2, 2)).copy()
-        return self.lens.pixel_jacobian(q)
+            return q.copy()
+        u, v = self.lens.distort(q[..., 0], q[..., 1])
+        return np.stack([u, v], -1)
+
+    def pixel_and_jacobian(self, q: F64) -> tuple[F64, F64]:
+        """Pixels (n, 2) of q (n, 2) and the Jacobians d(pixel)/dq (n, 2, 2)."""
+        if self.lens is None:
+            return q.copy(), np.broadcast_to(np.eye(2), (*q.shape[:-1], 2, 2)).copy()
+        u, v, (j00, j01, j10, j11) = self.lens.distort_with_jacobian(q[..., 0], q[..., 1])
+        jac = np.empty((*q.shape[:-1], 2, 2))
+        jac[..., 0, 0], jac[..., 0, 1], jac[..., 1, 0], jac[..., 1, 1] = j00, j01, j10, j11
+        return np.stack([u, v], -1), jac
 
     def point_of_pixel(self, p: F64, guess: F64) -> tuple[F64, npt.NDArray[np.bool_]]:
         if self.lens is None:
             return p.copy(), np.ones(len(p), dtype=bool)
-        return self.lens.norm_from_pixel(p, guess)
+        x, y, ok = self.lens.undistort_near(
+            p[:, 0], p[:, 1], guess[:, 0], guess[:, 1], MIN_DISTORTION_DET
+        )
+        return np.stack([x, y], -1), ok
 
 
 def _edge_offsets(
@@ -319,8 +236,7 @@ def _sample_edge(
     k = np.arange(n_samples, dtype=np.float64)
     t = t0 + (t1 - t0) * (k + 0.5) / n_samples
     q = np.stack([a[0] + t * direction[0], a[1] + t * direction[1]], -1)
-    p = space.pixel_of(q)
-    j = space.jacobian(q)
+    p, j = space.pixel_and_jacobian(q)
     tan_p = np.stack(
         [j[:, 0, 0] * t_w[0] + j[:, 0, 1] * t_w[1], j[:, 1, 0] * t_w[0] + j[:, 1, 1] * t_w[1]], -1
     )
@@ -470,9 +386,8 @@ def refine_quad(
     if lens is None:
         corners = rough.copy()
     else:
-        yd = (rough[:, 1] - lens.cy) / lens.fy
-        guess = np.stack([(rough[:, 0] - lens.cx - lens.skew * yd) / lens.fx, yd], -1)
-        corners, valid = lens.norm_from_pixel(rough, guess)
+        xd, yd = lens.distorted_norm_of_pixel(rough[:, 0], rough[:, 1])
+        corners, valid = space.point_of_pixel(rough, np.stack([xd, yd], -1))
         if not valid.all():
             bad = int(np.flatnonzero(~valid)[0])
             return failed(f"corner {bad} lies outside the lens model's invertible region")
