@@ -36,6 +36,7 @@ def sim() -> Iterator[Simulator]:
     simulator.start(port=0)
     yield simulator
     simulator.stop()
+    assert simulator.error is None
 
 
 def _wait_for(predicate: object, timeout_s: float = 3.0) -> bool:
