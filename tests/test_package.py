@@ -23,3 +23,15 @@ def test_cli_lists_subcommands(capsys: pytest.CaptureFixture[str]) -> None:
     out = capsys.readouterr().out
     for name in cli.SUBCOMMANDS:
         assert name in out
+
+
+def test_backends_expose_the_same_names() -> None:
+    rust = {n for n in dir(load_backend("rust")) if not n.startswith("_")}
+    python = {n for n in dir(load_backend("python")) if not n.startswith("_")}
+    from cfvision.core import twin
+
+    assert set(twin.__all__) - {"__version__"} <= python
+    missing_in_python = rust - python
+    missing_in_rust = set(twin.__all__) - rust - {"__version__"}
+    assert not missing_in_python, f"twin lacks {sorted(missing_in_python)}"
+    assert not missing_in_rust, f"Rust core lacks {sorted(missing_in_rust)}"
