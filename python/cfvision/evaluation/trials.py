@@ -38,9 +38,11 @@ class TrialRanges:
     contrast: tuple[float, float] = (0.75, 1.0)
     # Sensor noise: standard deviation of the pixel noise, grey levels.
     noise_sigma: tuple[float, float] = (1.0, 5.0)
-    # Flow-deck drift: the size of the flow deck's wandering velocity bias, m/s (the
-    # simulator's `vehicle.flow_bias_mps`; its default is 0.0025).
-    flow_bias_mps: tuple[float, float] = (0.0, 0.01)
+    # Flow-deck drift: the size (standard deviation) of the flow deck's wandering velocity
+    # bias, m/s (the simulator's `vehicle.flow_bias_mps`, default 0.0025). Measured drift on
+    # carpet was 0.06-0.17 m per minute (1-3 mm/s) in two flights of three
+    # (../shared/docs/crazyflie-dynamics-notes.md): up to 5 mm/s covers those with margin.
+    flow_bias_mps: tuple[float, float] = (0.0, 0.005)
 
     def __post_init__(self) -> None:
         for name, (lo, hi) in asdict(self).items():
