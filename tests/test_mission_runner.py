@@ -106,7 +106,9 @@ class Feed:
                 continue
             self.seq += 1
             self.received += 1
-            img = self.rng.integers(0, 255, (48, 64), dtype=np.uint8)
+            # a smooth picture with sensor noise (pure noise would count as corrupt)
+            ramp = np.add.outer(np.arange(48), np.arange(64)).astype(np.uint8)
+            img = ramp + self.rng.integers(0, 4, (48, 64), dtype=np.uint8)
             return Frame(img, t_cap, t_arrival, self.seq)
 
     def _advance_to(self, t: float) -> None:
@@ -272,3 +274,27 @@ def test_link_lost_in_flight_lands_and_stops(tmp_path: Path) -> None:
     assert result.outcome is Outcome.ABORTED
     assert result.reason == "link lost: connection lost (socket closed)"
     assert link.names()[-2:] == ["land", "stop"]
+
+
+def test_frame_checks_name_what_is_wrong(tmp_path: Path) -> None:
+    runner, *_ = make(tmp_path)
+    runner.image_size = (64, 48)
+    rng = np.random.default_rng(5)
+    ramp = np.add.outer(np.arange(48), np.arange(64)).astype(np.uint8)
+    good = ramp + rng.integers(0, 4, (48, 64), dtype=np.uint8)
+    truncated = good.copy()
+    truncated[30:] = 0
+    cases = [
+        (good, "new", ""),
+        (good.copy(), "frozen", "identical to the previous frame"),
+        (rng.integers(0, 256, (48, 64), dtype=np.uint8), "corrupt", "noise, no picture"),
+        (truncated, "corrupt", "truncated frame"),
+        (np.zeros((48, 64), np.uint8), "corrupt", "blank frame"),
+        (good[::2, ::2].copy(), "corrupt", "size 32x24, expected 64x48"),
+        (np.repeat(good[:, :, None], 3, axis=2), "corrupt", "not a gray uint8 image"),
+        (np.zeros((0, 64), np.uint8), "corrupt", "size 64x0"),
+    ]
+    for i, (img, event, why) in enumerate(cases):
+        got_event, got_why = runner._check_frame(Frame(img, float(i), float(i), i))
+        assert (got_event.value, got_why[: len(why)]) == (event, why), i
+    runner.flight_log.close()  # type: ignore[union-attr]

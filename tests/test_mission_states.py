@@ -230,7 +230,7 @@ def test_marker_removed_lands_after_the_lost_timeout() -> None:
         ({"battery_v": 3.0}, "low battery"),
         ({"health": LinkHealth(False, "link silent: no telemetry for 0.60 s")}, "link lost"),
         ({"frames": FrameEvent.NONE}, "camera: no frame"),
-        ({"frames": FrameEvent.CORRUPT}, "corrupt frames in a row (truncated)"),
+        ({"frames": FrameEvent.CORRUPT}, "10 corrupt frames in the last 30, last: truncated"),
         ({"frames": FrameEvent.FROZEN}, "camera: frozen"),
         ({"climb_m": 2.0}, "left the allowed volume"),
     ],

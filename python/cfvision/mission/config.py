@@ -179,7 +179,10 @@ class SafetyConfig:
         0.5, 0.05, 10.0, "telemetry older than this means the link is lost (silent link)"
     )
     frame_timeout_s: float = _num(1.0, 0.1, 30.0, "no new camera frame this long (blackout): land")
-    corrupt_frames_max: int = _int(10, 1, 1000, "this many corrupt frames in a row: land")
+    corrupt_frames_max: int = _int(
+        10, 1, 1000, "this many corrupt frames among the last `corrupt_window_frames`: land"
+    )
+    corrupt_window_frames: int = _int(30, 1, 10000, "the window of frames counted above")
     frozen_frames_max: int = _int(15, 2, 1000, "this many identical frames in a row: land")
     max_height_m: float = _num(1.2, 0.2, 10.0, "allowed volume: height above the take-off point")
     max_radius_m: float = _num(
@@ -243,16 +246,20 @@ class MissionConfig:
     explicit: frozenset[str] = field(default_factory=frozenset)
 
     def replace(self, section: str, **values: Any) -> MissionConfig:
-        """A copy with some keys of one section changed (validated like a file)."""
+        """A copy with some keys of one section changed (validated like a file, and counted as
+        set explicitly)."""
+        explicit = self.explicit | {f"{section}.{key}" for key in values}
         if section == "control":
             merged = {**self.control, **values}
             check_control(merged)
-            return dataclasses.replace(self, control=merged)
+            return dataclasses.replace(self, control=merged, explicit=explicit)
         current = getattr(self, section, None)
         if current is None or section not in SECTIONS:
             raise ConfigError(f"{section}: unknown section; one of {sorted(SECTIONS)}")
         new = _build_section(section, type(current), {**_as_dict(current), **values})
-        return dataclasses.replace(self, **{section: new})
+        config = dataclasses.replace(self, **{section: new}, explicit=explicit)
+        cross_check(config)
+        return config
 
 
 SECTIONS: dict[str, type] = {
@@ -345,6 +352,11 @@ def cross_check(config: MissionConfig) -> None:
         raise ConfigError(
             f"safety.min_forward_m: {s.min_forward_m} must be below "
             f"approach.standoff_m + approach.blind_final_m ({a.vision_standoff_m:g})"
+        )
+    if s.corrupt_frames_max > s.corrupt_window_frames:
+        raise ConfigError(
+            f"safety.corrupt_frames_max: {s.corrupt_frames_max} must not exceed "
+            f"safety.corrupt_window_frames ({s.corrupt_window_frames})"
         )
     if config.lost.hold_s >= config.lost.timeout_s:
         raise ConfigError(

@@ -50,6 +50,12 @@ MAX_CONSECUTIVE_ERRORS = 3
 # A frame whose sampled pixels span fewer grey levels than this is blank (a dead camera).
 BLANK_SPAN_LEVELS = 3
 BLANK_SAMPLE_STEP = 8
+# Mean absolute difference of horizontally adjacent pixels above which a frame is noise (a
+# camera image, even a noisy one, is mostly smooth; a broken capture or snow is not).
+GARBAGE_MEAN_DIFF_LEVELS = 40.0
+GARBAGE_SAMPLE_ROWS = 16
+# A frame whose last rows are one flat value never arrived in full (truncated transfer).
+TRUNCATED_ROWS = 4
 # Weight of the newest sample in the running estimate of the core's cost (for prediction).
 COST_EWMA = 0.1
 
@@ -179,6 +185,7 @@ class MissionRunner:
             reason = "interrupted by the user (Ctrl-C)"
         if reason:
             self.mission.refuse(reason, self._t())
+            self.stats.ticks += 1  # the refusal is the one row of a flight that never flew
             self._log_tick(None, FrameEvent.NONE, None, None, None, None, LinkHealth(False))
             return False
         self.mission.start(self._t())
@@ -265,6 +272,12 @@ class MissionRunner:
         sample = img[::BLANK_SAMPLE_STEP, ::BLANK_SAMPLE_STEP]
         if sample.size == 0 or int(sample.max()) - int(sample.min()) < BLANK_SPAN_LEVELS:
             return FrameEvent.CORRUPT, "blank frame"
+        rows = img[:: max(1, h // GARBAGE_SAMPLE_ROWS)].astype(np.int16)
+        if float(np.abs(np.diff(rows, axis=1)).mean()) > GARBAGE_MEAN_DIFF_LEVELS:
+            return FrameEvent.CORRUPT, "noise, no picture"
+        tail = img[-TRUNCATED_ROWS:]
+        if h > 2 * TRUNCATED_ROWS and int(tail.max()) == int(tail.min()):
+            return FrameEvent.CORRUPT, "truncated frame"
         prev, self._prev_image = self._prev_image, img
         if prev is not None and prev.shape == img.shape and np.array_equal(prev, img):
             return FrameEvent.FROZEN, "identical to the previous frame"

@@ -155,7 +155,9 @@ class Mission:
         self._t_last_frame = 0.0
         self._t_in_tol = math.nan  # lock / arrival timers
         self._confirm = 0
-        self._corrupt_run = 0
+        self._corrupt_run = 0  # corrupt frames among the recent ones
+        self._recent_frames: deque[bool] = deque()
+        self._corrupt_why = ""
         self._frozen_run = 0
         self._battery: deque[tuple[float, float]] = deque()
         self._sweep_sign = 1.0
@@ -247,12 +249,17 @@ class Mission:
         self._go(State.DONE, t_s, reason)
 
     def _track_frames(self, inp: TickInputs) -> None:
+        if inp.frame is FrameEvent.NONE:
+            return
+        self._recent_frames.append(inp.frame is FrameEvent.CORRUPT)
+        if len(self._recent_frames) > self.cfg.safety.corrupt_window_frames:
+            self._recent_frames.popleft()
+        self._corrupt_run = sum(self._recent_frames)
+        if inp.frame is FrameEvent.CORRUPT and inp.frame_problem:
+            self._corrupt_why = inp.frame_problem
         if inp.frame is FrameEvent.NEW:
             self._t_last_frame = inp.t_s
-            self._corrupt_run = 0
             self._frozen_run = 0
-        elif inp.frame is FrameEvent.CORRUPT:
-            self._corrupt_run += 1
         elif inp.frame is FrameEvent.FROZEN:
             self._frozen_run += 1
 
@@ -300,8 +307,11 @@ class Mission:
         if inp.t_s - self._t_last_frame > s.frame_timeout_s:
             return f"camera: no frame for {inp.t_s - self._t_last_frame:.2f} s"
         if self._corrupt_run >= s.corrupt_frames_max:
-            detail = f" ({inp.frame_problem})" if inp.frame_problem else ""
-            return f"camera: {self._corrupt_run} corrupt frames in a row{detail}"
+            detail = f", last: {self._corrupt_why}" if self._corrupt_why else ""
+            return (
+                f"camera: {self._corrupt_run} corrupt frames in the last "
+                f"{len(self._recent_frames)}{detail}"
+            )
         if self._frozen_run >= s.frozen_frames_max:
             return f"camera: frozen, {self._frozen_run} identical frames in a row"
         if tel is not None and self.state is not State.TAKEOFF:

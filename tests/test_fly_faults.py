@@ -1,0 +1,151 @@
+"""`cfvision fly` against the simulator's faults, through cflib over UDP, in real time.
+
+Each fault is injected a few seconds into the flight (while aligning), so a flight takes
+about ten seconds; each must end as issue 4 specifies (landed or motors stopped, with the
+reason) and leave a complete log: every tick a row, the last one `done`, and a summary.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import pytest
+
+from cfvision.mission.config import load_config
+from cfvision.mission.flight import FlightOptions, SimRig, fly
+from cfvision.sim.faults import Fault
+
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
+
+# Simulated time of the injection: after take-off (2 s) and settling, while aligning.
+T_FAULT_S = 4.0
+
+
+def run_flight(
+    tmp_path: Path,
+    faults: list[Fault] = (),  # type: ignore[assignment]
+    config: Any = None,
+    during: Callable[[SimRig], None] | None = None,
+    record: bool = False,
+) -> tuple[dict[str, Any], Any, SimRig]:
+    rigs: list[SimRig] = []
+
+    def on_start(rig: SimRig) -> None:
+        for fault in faults:
+            rig.sim.faults.add(fault)
+        rigs.append(rig)
+        if during is not None:
+            during(rig)
+
+    out = fly(
+        FlightOptions(
+            log_dir=tmp_path,
+            config=config or load_config(),
+            on_sim_start=on_start,
+            record=record,
+        )
+    )
+    return out["json"], out["result"], rigs[0]
+
+
+def assert_complete_log(tmp_path: Path, summary: dict[str, Any], result: Any) -> None:
+    with (tmp_path / "flight.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == result.log_rows > 0
+    assert rows[-1]["state"] == "done"
+    assert [int(r["tick"]) for r in rows] == list(range(1, len(rows) + 1))
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved["outcome"] == summary["outcome"] and saved["reason"] == summary["reason"]
+    assert saved["log_rows"] == len(rows) and saved["log_error"] == ""
+
+
+def assert_down_and_stopped(rig: SimRig) -> None:
+    truth = rig.sim.truth()
+    assert truth.on_ground
+    assert math.hypot(truth.vx_mps, truth.vy_mps) < 0.01
+
+
+@pytest.mark.parametrize(
+    ("kind", "reason"),
+    [
+        ("link_drop", "link lost: connection lost"),
+        ("link_silent", "link lost: link silent: no telemetry for"),
+        ("camera_blackout", "camera: 10 corrupt frames in the last"),
+        ("corrupt_frames", "camera: 10 corrupt frames in the last"),
+    ],
+)
+def test_faults_end_on_the_ground_and_say_why(tmp_path: Path, kind: str, reason: str) -> None:
+    summary, result, rig = run_flight(tmp_path, [Fault(kind, at_s=T_FAULT_S)])
+    assert summary["outcome"] in ("aborted", "crashed"), summary
+    assert reason in summary["reason"], summary["reason"]
+    if kind.startswith("camera") or kind == "corrupt_frames":
+        # the link still works: a real landing, not a fall
+        assert summary["outcome"] == "aborted" and not rig.sim.crashed
+    assert_down_and_stopped(rig)
+    assert_complete_log(tmp_path, summary, result)
+
+
+def test_low_battery_lands(tmp_path: Path) -> None:
+    summary, result, rig = run_flight(
+        tmp_path, [Fault("battery_sag", at_s=T_FAULT_S, params={"volts": 0.8})]
+    )
+    assert summary["outcome"] == "aborted"
+    assert summary["reason"].startswith("low battery:"), summary["reason"]
+    assert not rig.sim.crashed
+    assert_down_and_stopped(rig)
+    assert_complete_log(tmp_path, summary, result)
+
+
+def test_marker_removed_lands_after_the_lost_timeout(tmp_path: Path) -> None:
+    config = load_config().replace("lost", hold_s=1.0, timeout_s=3.0)
+    summary, result, rig = run_flight(
+        tmp_path, [Fault("marker_occluded", at_s=T_FAULT_S)], config=config
+    )
+    assert summary["outcome"] == "aborted"
+    assert summary["reason"].startswith("marker lost for"), summary["reason"]
+    states = [t["to"] for t in result.transitions]
+    assert "hold" in states and "research" in states
+    assert not rig.sim.crashed
+    assert_down_and_stopped(rig)
+    assert_complete_log(tmp_path, summary, result)
+
+
+def test_ctrl_c_lands(tmp_path: Path) -> None:
+    def interrupt_later(rig: SimRig) -> None:
+        # SIGINT to this process, as a terminal's Ctrl-C: KeyboardInterrupt in the loop
+        threading.Timer(T_FAULT_S, os.kill, (os.getpid(), signal.SIGINT)).start()
+
+    summary, result, rig = run_flight(tmp_path, during=interrupt_later, record=True)
+    assert summary["outcome"] == "aborted"
+    assert summary["reason"] == "interrupted by the user (Ctrl-C)"
+    # --record: the annotated video was written off the loop, one frame per processed frame
+    cap = cv2.VideoCapture(str(tmp_path / "flight.avi"))
+    n_video = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, frame = cap.read()
+    cap.release()
+    assert ok and frame.shape == (480, 640, 3)
+    assert 0.8 * summary["frames"]["processed"] <= n_video <= summary["frames"]["received"]
+    assert not rig.sim.crashed
+    assert_down_and_stopped(rig)
+    assert_complete_log(tmp_path, summary, result)
+
+
+def test_malformed_calibration_stops_preflight(tmp_path: Path) -> None:
+    bad = tmp_path / "calibration.yaml"
+    bad.write_text("camera_matrix: [[1, 2], [3]]\ndist_coeff: oops\n", encoding="utf-8")
+    config = load_config().replace("camera", calibration_file=str(bad))
+    log_dir = tmp_path / "log"
+    summary, result, rig = run_flight(log_dir, config=config)
+    assert summary["outcome"] == "aborted"
+    assert summary["reason"].startswith("preflight: calibration:"), summary["reason"]
+    assert rig.sim.touchdown is None and rig.sim.truth().z_m == 0.0  # never took off
+    assert_complete_log(log_dir, summary, result)
