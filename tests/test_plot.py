@@ -1,9 +1,10 @@
-"""`cfvision plot`: a flight log written by the real FlightLogWriter becomes a PNG report."""
+"""`cfvision plot`: the log of a real (lockstep-simulated) flight becomes a PNG report."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,8 @@ from cfvision.flightlog.plot import (
     render_report,
     state_spans,
 )
-from cfvision.flightlog.writer import COLUMNS, FlightLogWriter, write_summary
+from cfvision.flightlog.writer import COLUMNS
+from lockstep_flights import thesis_flight
 
 
 def main(argv: list[str]) -> int:
@@ -29,81 +31,52 @@ def main(argv: list[str]) -> int:
 
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-FPS = 30.0
-STATES = (("takeoff", 2.5), ("search", 1.0), ("align", 3.0), ("lock", 1.0), ("approach", 6.0),
-          ("land", 2.0))  # fmt: skip
+FPS = 30.0  # the simulated camera's frame rate: one tick per frame
 
 
-def write_flight(log_dir: Path, with_summary: bool = True) -> int:
-    """A short flight through the writer: ticks at the frame rate, states in order, the
-    estimate converging, a few ticks without a detection."""
-    rng = np.random.default_rng(5)
-    w = FlightLogWriter(log_dir)
-    t, tick, yaw, lat, fwd = 0.0, 0, math.radians(25.0), 0.3, 1.2
-    for state, duration in STATES:
-        t_end = t + duration
-        first = True
-        while t < t_end:
-            servo = state in ("align", "lock", "approach")
-            seen = servo and tick % 17 != 0
-            if servo:
-                yaw, lat = 0.9 * yaw, 0.93 * lat
-            if state == "approach":
-                fwd = max(0.15, fwd - 0.15 / FPS)
-            row: dict[str, object] = {
-                "tick": tick, "t_s": t, "state": state, "event": f"->{state}" if first else "",
-                "frame_seq": tick, "t_capture_s": t - 0.1, "t_arrival_s": t - 0.002,
-                "t_send_s": t, "video_latency_ms": 100.0, "loop_latency_ms": 2.0,
-                "processing_ms": 1.5, "battery_v": 4.0 - 0.005 * t, "odo_z_m": 0.3,
-                "cmd_z_m": 0.3, "yaw_deg": 5.0,
-            }  # fmt: skip
-            if servo:
-                if seen:
-                    row.update(detected=True, meas_yaw_rad=yaw + 0.01 * rng.standard_normal(),
-                               meas_lateral_m=lat, meas_forward_m=fwd, meas_up_m=0.0)  # fmt: skip
-                row.update(
-                    est_yaw_rad=yaw, est_lateral_m=lat, est_forward_m=fwd, est_up_m=0.0,
-                    nis=float(rng.chisquare(4)), accepted=seen, lost=False,
-                    pid_yaw_p=-yaw, pid_yaw_i=0.0, pid_yaw_d=0.0, pid_lateral_p=-lat,
-                    pid_lateral_i=0.0, pid_lateral_d=0.0, pid_forward_p=0.15 - fwd,
-                    pid_forward_i=0.0, pid_forward_d=0.0,
-                    forward_enabled=state == "approach", cmd_vx_body_mps=0.05,
-                    cmd_vy_body_mps=-0.02, cmd_yaw_rate_deg_s=-math.degrees(yaw),
-                )  # fmt: skip
-            assert set(row) <= set(COLUMNS)
-            w.write(row)
-            t += 1.0 / FPS
-            tick += 1
-            first = False
-    w.close()
-    if with_summary:
-        landing = {"x_m": 0.01, "y_m": -0.005, "error_m": 0.0112}
-        write_summary(log_dir, {"outcome": "landed", "reason": "ok", "landing": landing})
-    return tick
-
-
-def test_report_has_every_panel(tmp_path: Path) -> None:
-    n = write_flight(tmp_path)
-    log = load_flight_log(tmp_path)
-    assert len(log) == n
-    assert log.landing_xy_m() == pytest.approx((0.16, -0.005))
-    assert [s for s, _, _ in state_spans(log)] == [s for s, _ in STATES]
+def test_report_of_a_lockstep_flight() -> None:
+    """The report of a real flight: the thesis scenario flown in lockstep, logged by the
+    mission's own FlightLogWriter, with the simulator's ground truth in its summary."""
+    flight = thesis_flight()
+    assert flight.log_dir is not None and flight.landing is not None
+    log = load_flight_log(flight.log_dir)
+    assert len(log) == flight.result.log_rows
+    assert set(log.data) | set(log.text) <= set(COLUMNS)
+    # the landing spot in the marker frame: the target (stand-off, 0) plus the true error
+    assert log.standoff_m == pytest.approx(0.15)
+    assert log.landing_xy_m() == pytest.approx(
+        (0.15 + flight.landing.dx_m, flight.landing.dy_m), abs=1e-9
+    )
+    states = [s for s, _, _ in state_spans(log)]
+    assert states[0] in ("preflight", "takeoff")
+    assert states[-1] in ("land", "done")
+    for expected in ("takeoff", "search", "align", "lock", "approach", "land"):
+        assert expected in states
     _, rate = loop_rate_hz(log)
-    assert np.nanmedian(rate) == pytest.approx(FPS, rel=0.01)
+    assert np.nanmedian(rate) == pytest.approx(FPS, rel=0.02)
     fig = render_report(log)
     titles = " | ".join(ax.get_title() for ax in fig.axes)
     for panel in ("top-down trajectory", "yaw", "lateral and forward", "PID yaw",
                   "PID lateral", "PID forward", "normalised innovation", "loop rate",
                   "battery", "state timeline"):  # fmt: skip
         assert panel in titles, panel
-    # the trajectory ends at the stand-off and shows the landing spot
     traj = next(ax for ax in fig.axes if ax.get_title().startswith("top-down"))
     labels = [line.get_label() for line in traj.get_lines()]
     assert "landed (truth)" in labels and "target spot" in labels
+    # the filtered trajectory (vision, up to the blind final stretch) ends near the landing
+    filtered = next(line for line in traj.get_lines() if line.get_label() == "filtered")
+    xs, ys = np.asarray(filtered.get_xdata()), np.asarray(filtered.get_ydata())
+    seen = np.isfinite(xs) & np.isfinite(ys)
+    x_end, y_end = xs[seen][-1], ys[seen][-1]
+    lx, ly = log.landing_xy_m() or (math.nan, math.nan)
+    assert math.hypot(x_end - lx, y_end - ly) < 0.15
 
 
 def test_plot_command_writes_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    write_flight(tmp_path, with_summary=False)  # a crashed mission may leave no summary
+    flight = thesis_flight()
+    assert flight.log_dir is not None
+    # a crashed mission may leave no summary: the CSV alone must do
+    shutil.copy(flight.log_dir / "flight.csv", tmp_path / "flight.csv")
     assert main(["plot", str(tmp_path)]) == 0
     out = Path(capsys.readouterr().out.strip())
     assert out == tmp_path / "report.png"

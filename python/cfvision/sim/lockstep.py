@@ -398,6 +398,7 @@ class LockstepFlight:
     sim_work_s: float  # of which stepping the world and rendering (not charged)
     charged_s: float  # processing time charged to simulated time
     log_dir: Path | None
+    config: Any = None  # the mission.config.MissionConfig flown (marker from the scenario)
 
     @property
     def crashed(self) -> bool:
@@ -491,6 +492,7 @@ def fly_lockstep(
         sim_work_s=feed.sim_work_s,
         charged_s=clock.charged_s,
         log_dir=None if log_dir is None else Path(log_dir),
+        config=config,
     )
     if log_dir is not None:
         write_summary(Path(log_dir), flight_summary(flight, backend, seed, scenario))
@@ -533,7 +535,26 @@ def flight_summary(
         "landing": landing,
         "transitions": r.transitions,
         "log_dir": None if flight.log_dir is None else str(flight.log_dir),
+        "config": _config_dict(flight.config),
     }
+
+
+def _config_dict(config: Any) -> dict[str, Any]:
+    """The mission configuration as plain tables (what `cfvision plot` reads back)."""
+    import dataclasses
+
+    if config is None:
+        return {}
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            out[f.name] = dataclasses.asdict(value)
+        elif f.name == "explicit":
+            out[f.name] = sorted(value)
+        else:
+            out[f.name] = dict(value)
+    return out
 
 
 # --- trials ---------------------------------------------------------------------------------
