@@ -1,0 +1,87 @@
+"""`cfvision eval` end to end: lockstep trials, the JSON of issue 5 item 2, the files it
+writes, and the loop-rate sweep. A few short trials only (each is a whole simulated flight)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from cfvision.commands import eval as eval_command
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+SUMMARY_KEYS = {"trials", "landed", "aborted", "crashed", "within_5cm", "within_10cm",
+                "error_m", "x_m", "y_m", "yaw_deg", "time_to_land_s"}  # fmt: skip
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser()
+    eval_command.add_arguments(parser)
+    return eval_command.run(parser.parse_args(argv))
+
+
+def test_one_trial_lands_and_is_reported(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["--trials", "1", "--seed", "1", "--workers", "1", "--start", "scenario",
+            "--fixed-processing-ms", "3", "--json", "--out", str(tmp_path)]  # fmt: skip
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert set(summary) == SUMMARY_KEYS
+    assert (summary["trials"], summary["landed"], summary["within_5cm"]) == (1, 1, 1)
+    assert "trials [" in captured.err  # the progress bar, on stderr
+    trials = json.loads((tmp_path / "trials.json").read_text(encoding="utf-8"))
+    (trial,) = trials
+    assert trial["outcome"] == "landed"
+    assert summary["error_m"]["mean"] == pytest.approx(trial["error_m"])
+    assert summary["x_m"]["mean"] == pytest.approx(trial["x_m"])
+    assert trial["error_m"] == pytest.approx(math.hypot(trial["x_m"], trial["y_m"]))
+    # the thesis scenario's own start, with this trial's lighting, noise and drift
+    assert trial["spec"]["index"] == 0
+    assert trial["rate_hz_mean"] == pytest.approx(30.0, rel=0.02)
+    saved = json.loads((tmp_path / "summary.json").read_text(encoding="utf-8"))
+    assert saved["meta"]["start"] == "scenario" and saved["trials"] == 1
+    table = (tmp_path / "table.txt").read_text(encoding="utf-8")
+    assert "sigma" in table and "thesis 5.6" in table
+    assert (tmp_path / "landing.png").read_bytes()[:8] == PNG_MAGIC
+
+
+def test_sweep_runs_the_same_trials_at_each_rate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Two rates on one short trial (the mission times out and lands before approaching):
+    each rate's trials are flown at that loop rate and the sweep is plotted."""
+    config = tmp_path / "short.toml"
+    config.write_text("[flight]\nmission_timeout_s = 6.0\n", encoding="utf-8")
+    out = tmp_path / "sweep"
+    args = ["--trials", "1", "--seed", "2", "--workers", "1", "--sweep-rate", "10,30",
+            "--config", str(config), "--fixed-processing-ms", "3", "--json",
+            "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["thesis_rate_hz"] == 10.0
+    assert [e["rate_hz"] for e in doc["sweep"]] == [10.0, 30.0]
+    for e in doc["sweep"]:
+        assert set(e["summary"]) == SUMMARY_KEYS
+        assert e["summary"]["trials"] == 1
+    per_rate = json.loads((out / "sweep_trials.json").read_text(encoding="utf-8"))
+    for entry in per_rate:
+        (trial,) = entry["trials"]
+        assert trial["outcome"] == "aborted" and "timeout" in trial["reason"]
+        assert trial["rate_hz_mean"] == pytest.approx(entry["rate_hz"], rel=0.03)
+        assert trial["spec"] == per_rate[0]["trials"][0]["spec"]  # the same trial
+    assert (out / "sweep.png").read_bytes()[:8] == PNG_MAGIC
+    assert (out / "landing_10hz.png").is_file() and (out / "landing_30hz.png").is_file()
+
+
+def test_bad_arguments_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--trials", "0", "--out", str(tmp_path)]) == 2
+    assert "--trials" in capsys.readouterr().err
+    assert main(["--sweep-rate", "5,abc", "--out", str(tmp_path)]) == 2
+    assert "'abc' is not a number" in capsys.readouterr().err
+    assert main(["--scenario", str(tmp_path / "missing.toml"), "--out", str(tmp_path)]) == 2
+    assert "--scenario: no such file" in capsys.readouterr().err
