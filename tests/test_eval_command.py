@@ -40,6 +40,7 @@ def test_one_trial_lands_and_is_reported(
     assert summary["error_m"]["mean"] == pytest.approx(trial["error_m"])
     assert summary["x_m"]["mean"] == pytest.approx(trial["x_m"])
     assert trial["error_m"] == pytest.approx(math.hypot(trial["x_m"], trial["y_m"]))
+    assert 5.0 < trial["time_to_land_s"] < trial["sim_time_s"]
     # the thesis scenario's own start, with this trial's lighting, noise and drift
     assert trial["spec"]["index"] == 0
     assert trial["rate_hz_mean"] == pytest.approx(30.0, rel=0.02)

@@ -8,10 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from cfvision.evaluation.runner import EvalOptions
 from cfvision.evaluation.trials import thesis_trial
 from cfvision.mission.config import MissionConfig, load_config
-from cfvision.sim.lockstep import LockstepFlight, fly_lockstep, fly_trial, trial_scenario
+from cfvision.sim.lockstep import LockstepFlight, fly_lockstep, trial_scenario
 from cfvision.sim.scenario import Scenario
 from lockstep_flights import FIXED_PROCESSING_S, THESIS_SEED, thesis_flight
 
@@ -100,21 +99,24 @@ def test_rate_limit_spaces_the_processed_frames(tmp_path: Path) -> None:
     assert flight.result.frames["received"] > 2.5 * flight.result.frames["processed"]
 
 
-def test_trial_result_is_read_from_ground_truth() -> None:
+def test_trial_scenario_applies_the_trial() -> None:
+    """A trial's start, lighting, noise and drift reach the world it is flown in (the flight
+    itself and its result are tested through `cfvision eval` in test_eval_command)."""
     spec = thesis_trial(seed=THESIS_SEED)
-    scenario = trial_scenario(spec, Scenario(), random_start=True)
+    base = Scenario()
+    scenario = trial_scenario(spec, base, random_start=True)
     # the thesis start: 1.5 m from the marker at 30 deg, facing its centre
     assert math.hypot(scenario.start.x_m, scenario.start.y_m) == pytest.approx(1.5)
     assert math.degrees(math.atan2(scenario.start.y_m, scenario.start.x_m)) == pytest.approx(30.0)
+    assert math.degrees(math.atan2(-scenario.start.y_m, -scenario.start.x_m)) == pytest.approx(
+        scenario.start.yaw_deg
+    )
     assert scenario.camera.noise_sigma == spec.noise_sigma
+    assert scenario.camera.exposure == pytest.approx(spec.exposure)
     assert scenario.vehicle.flow_bias_mps == spec.flow_bias_mps
-    options = EvalOptions(charge_processing=False, fixed_processing_s=FIXED_PROCESSING_S)
-    result = fly_trial(spec, options)
-    assert result.outcome == "landed", result.reason
-    assert result.error_m == pytest.approx(math.hypot(result.x_m, result.y_m))
-    assert result.error_m < 0.05
-    assert 5.0 < result.time_to_land_s < result.sim_time_s
-    assert result.spec["seed"] == spec.seed
+    kept = trial_scenario(spec, base, random_start=False)
+    assert kept.start == base.start
+    assert kept.camera.noise_sigma == spec.noise_sigma
 
 
 def test_scenario_faults_reach_the_lockstep_link(tmp_path: Path) -> None:
