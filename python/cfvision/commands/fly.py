@@ -53,6 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--record", action="store_true", help="write an annotated video")
     parser.add_argument("--json", action="store_true", help="print one JSON object at the end")
+    parser.add_argument(
+        "--plot", action="store_true", help="write the flight report PNG (cfvision plot) at the end"
+    )
 
 
 class StatusLine:
@@ -108,6 +111,16 @@ def _human_summary(summary: dict[str, Any], out: TextIO) -> None:
     out.write(f"  log: {summary['log_dir']}\n")
 
 
+def _write_report(log_dir: str) -> None:
+    """The flight report next to the log (stderr names it: stdout may be the JSON)."""
+    from cfvision.flightlog.plot import FlightLogError, plot_flight
+
+    try:
+        print(f"report: {plot_flight(log_dir)}", file=sys.stderr)
+    except (FlightLogError, OSError) as exc:  # the flight is over either way
+        print(f"cfvision fly: --plot: {exc}", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     # cflib warns about its TOC cache on every connect; only its errors matter here.
@@ -137,5 +150,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary["json"], allow_nan=False, default=str))
     else:
         _human_summary(summary["json"], sys.stdout)
+    if getattr(args, "plot", False):
+        _write_report(summary["json"]["log_dir"])
     outcome = summary["json"]["outcome"]
     return {"landed": EXIT_LANDED, "aborted": EXIT_ABORTED}.get(outcome, EXIT_CRASHED)
