@@ -240,3 +240,21 @@ def test_annotated_axes_follow_the_calibration_with_skew() -> None:
     mid = CAM.project(det.pose.rotation @ np.array([0.05, 0.0, 0.0]) + det.pose.tvec)[0]
     b, g, r = out[round(mid[1]), round(mid[0])].astype(int)
     assert r > 150 and g < 60 and b < 60
+
+
+def test_far_small_marker_keeps_its_distance() -> None:
+    """At 3 m the 0.2 m marker is ~16 px wide and its border one 2 px module: white code
+    modules blurred into the border must not push the edges outward (the marker would look
+    larger and nearer: a -1.5 % distance error with the edges located by their gradient)."""
+    rng = np.random.default_rng(4)
+    errors = []
+    det = MarkerDetector(camera=CAM, tracking=False)
+    for k in range(8):
+        R, t = marker_pose_facing(
+            3.0, float(rng.uniform(-30, 30)), float(rng.uniform(-10, 10)), 0.0, (0.1, -0.1)
+        )
+        img, _ = render_marker_view(R, t, CAM, effects=FX, seed=40 + k)
+        d = only(det.detect(img))
+        assert d.pose is not None
+        errors.append(d.pose.distance_m / float(np.linalg.norm(t)) - 1.0)
+    assert abs(float(np.median(errors))) < 0.0075, errors

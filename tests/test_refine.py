@@ -137,6 +137,53 @@ def test_refines_rotated_squares_to_hundredths_of_a_pixel(core: ModuleType, side
     assert float(np.median(errors)) < limit, errors
 
 
+def render_marker_pattern(
+    corners: F64, bits: npt.NDArray[np.bool_], blur: float, noise: float, seed: int
+) -> U8:
+    """A marker-like square: a black border one module wide around `bits` (True = white
+    module), in a white quiet zone; supersampled 8 x 8 per pixel, then blur and noise.
+    `corners` must be a square (as random_square makes), corner 0 the marker's top-left."""
+    ss = 8
+    modules = bits.shape[0] + 2
+    h, w = 240, 240
+    xs = np.arange(w * ss) / ss - 0.5 + 0.5 / ss
+    X, Y = np.meshgrid(xs, xs)
+    ex, ey = corners[1] - corners[0], corners[3] - corners[0]
+    side2 = float(ex @ ex)
+    # Local coordinates in [0, 1] along the top and left sides.
+    u = ((X - corners[0][0]) * ex[0] + (Y - corners[0][1]) * ex[1]) / side2
+    v = ((X - corners[0][0]) * ey[0] + (Y - corners[0][1]) * ey[1]) / side2
+    inside = (u >= 0) & (u < 1) & (v >= 0) & (v < 1)
+    col = np.clip(np.floor(u * modules).astype(int), 0, modules - 1)
+    row = np.clip(np.floor(v * modules).astype(int), 0, modules - 1)
+    padded = np.zeros((modules, modules), dtype=bool)
+    padded[1:-1, 1:-1] = bits
+    white = ~inside | padded[row, col]
+    img = np.where(white, BRIGHT, DARK).reshape(h, ss, w, ss).mean(axis=(1, 3))
+    return _finish(img, blur, noise, np.random.default_rng(seed))
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_small_blurred_marker_edges_are_not_pushed_outward(core: ModuleType) -> None:
+    """On a marker whose modules are ~2 px (a 0.2 m marker at 3 m), the white code modules
+    next to the thin border blur into it; the edges must still be found where they are, not
+    pushed outward (which makes the marker look larger and the pose too close)."""
+    rng = np.random.default_rng(11)
+    scale_errors, errors = [], []
+    for trial in range(8):
+        truth = random_square(rng, 17.0, (120 + rng.uniform(-3, 3), 120 + rng.uniform(-3, 3)))
+        bits = rng.random((6, 6)) < 0.5
+        img = render_marker_pattern(truth, bits, blur=0.8, noise=2.0, seed=trial)
+        res = core.refine_quad(img, truth + rng.uniform(-1.0, 1.0, truth.shape))
+        assert res.ok, res.reason
+        errors.append(corner_rms(res.corners, truth))
+        sides = np.linalg.norm(np.roll(res.corners, -1, axis=0) - res.corners, axis=1)
+        scale_errors.append(float(sides.mean()) / 17.0 - 1.0)
+    # Pushed outward by 0.1 px per edge would be +1.2 % here.
+    assert abs(float(np.mean(scale_errors))) < 0.004, scale_errors
+    assert float(np.median(errors)) < 0.08, errors
+
+
 def test_backends_agree_to_1e_6_px_on_many_quads() -> None:
     rng = np.random.default_rng(7)
     worst = 0.0
@@ -154,6 +201,21 @@ def test_backends_agree_to_1e_6_px_on_many_quads() -> None:
         np.testing.assert_array_equal(a.edge_points, b.edge_points)
         np.testing.assert_allclose(a.edge_rms_px, b.edge_rms_px, rtol=1e-6, atol=1e-9)
     assert worst < 1e-6
+
+
+def test_backends_agree_on_small_marker_patterns() -> None:
+    rng = np.random.default_rng(5)
+    for trial in range(12):
+        side = rng.uniform(12, 40)
+        truth = random_square(rng, side, (120 + rng.uniform(-8, 8), 120 + rng.uniform(-8, 8)))
+        bits = rng.random((6, 6)) < 0.5
+        img = render_marker_pattern(truth, bits, rng.uniform(0.3, 1.2), rng.uniform(0, 4), trial)
+        rough = truth + rng.uniform(-1.5, 1.5, truth.shape)
+        a = RUST.refine_quad(img, rough)
+        b = PY.refine_quad(img, rough)
+        assert (a.ok, a.reason) == (b.ok, b.reason), trial
+        assert float(np.abs(a.corners - b.corners).max()) < 1e-6
+        np.testing.assert_array_equal(a.edge_points, b.edge_points)
 
 
 def test_backends_agree_through_the_lens() -> None:

@@ -282,9 +282,11 @@ def refine_quad(
 ) -> RefineResult:
     """Sub-pixel corners of a dark-bordered quad on a brighter background from rough corners
     (4, 2) in either winding. image: (H, W) uint8 C-contiguous, borrowed (never copied), the
-    GIL released meanwhile. Along each whole edge the derivative profile across the edge is
-    sampled (bilinear, pixel centres at integer coordinates), a weighted line is fitted per
-    edge with outliers removed, neighbouring lines are intersected; two cycles. With
+    GIL released meanwhile. Along each whole edge the profile across the edge is sampled
+    (bilinear, pixel centres at integer coordinates) and the edge located (first cycle: the
+    derivative's centroid; second: the crossing of the midpoint between the quad's dark level
+    and the local bright level), a weighted line is fitted per edge with outliers removed,
+    neighbouring lines are intersected; two cycles. With
     camera_matrix (3, 3) and dist_coeffs (4,) or (5,) (OpenCV's Brown model) the lines are
     fitted in undistorted normalised coordinates, where a straight border stays straight.
     search_px: half-width of the first search across each edge, in [0.5, 16] px (about the

@@ -6,13 +6,19 @@
 //! 1. points are spread along each whole edge (leaving out the corner zones, where two edges
 //!    mix);
 //! 2. at each point the intensity profile across the edge is sampled (bilinear) along the
-//!    edge normal; the squared positive part of its derivative (dark inside, bright outside)
-//!    weights the offsets, whose weighted mean is the edge crossing and whose total weight is
-//!    the point's weight in the fit (inverse variance: the offset's noise falls with contrast);
+//!    edge normal. The first cycle locates the edge by the derivative: the squared positive
+//!    part of it (dark inside, bright outside) weights the offsets, whose weighted mean is the
+//!    edge, robust to a search window well off the edge. The later cycles, centred on the
+//!    edge, take the offset where the profile rises through the midpoint between the quad's
+//!    dark level (pooled over all edges) and the point's bright level: exact for any
+//!    symmetric blur, where the derivative's centroid is pushed outward on small markers by
+//!    the white code cells that blur into a thin border (0.1-0.2 px at 2 px per module). The
+//!    sum of squared derivatives is the point's weight in the fit (inverse variance: the
+//!    offset's noise falls with contrast);
 //! 3. a weighted total-least-squares line is fitted per edge, points further than a robust
 //!    threshold from it are dropped and the line refitted;
 //! 4. neighbouring lines are intersected; the whole cycle runs again around the new quad with a
-//!    narrow search window, which removes the bias of a window that is off-centre.
+//!    narrow search window.
 //!
 //! With a lens model the lines are fitted in undistorted normalised coordinates, where the
 //! marker's straight border stays straight (in the distorted image it is a curve): points are
@@ -64,6 +70,24 @@ pub const SHIFT_SLACK_PX: f64 = 1.0;
 pub const MIN_SIDE_PX: f64 = 6.0;
 /// Neighbouring edge lines must cross at an angle whose sine exceeds this.
 pub const MIN_LINE_SINE: f64 = 0.05;
+/// In the final cycle the levels either side of an edge are read from the profile samples
+/// LEVEL_NEAR_STEPS..=LEVEL_FAR_STEPS (1.5 to 3 px) from the window centre.
+pub const LEVEL_NEAR_STEPS: usize = 6;
+pub const LEVEL_FAR_STEPS: usize = 12;
+/// The noise is read from the bright samples NOISE_NEAR_STEPS..=LEVEL_FAR_STEPS (2.25 to
+/// 3 px) outside, clear of the edge's own blur.
+pub const NOISE_NEAR_STEPS: usize = 9;
+/// The dark level starts from this quantile of the pooled inner samples: low enough to come
+/// from the few black cells untouched by the blur of a white neighbour on a small marker...
+pub const DARK_QUANTILE: f64 = 0.02;
+/// ...and is moved up by this many noise sigmas, the standard normal quantile of
+/// 1 - DARK_QUANTILE (where that quantile of clean black samples lies below their centre).
+pub const DARK_NOISE_Z: f64 = 2.054;
+/// A profile whose bright level is less than this (grey levels) above the dark level has no
+/// midpoint to cross.
+pub const MIN_LEVEL_CONTRAST: f64 = 8.0;
+/// Longest profile sampled across an edge, in samples.
+const MAX_PROFILE: usize = 160;
 /// Smallest determinant of the distortion Jacobian an edge point may sit at: a margin before
 /// the fold of a polynomial model (where it stops being one-to-one), in which the normals
 /// and pixel scales of the fit would be ill-conditioned.
@@ -328,26 +352,60 @@ fn median(values: &mut [f64]) -> f64 {
     }
 }
 
-/// Searches across the edge at pixel `p` along unit normal `n` (pointing from dark to bright)
-/// within +-`range_px`; returns the offset of the edge and its weight (sum of squared positive
-/// derivatives), or None if a sample falls outside the image or the edge is too weak.
-fn edge_offset(image: &GrayImage<'_>, p: P2, n: P2, range_px: f64) -> Option<(f64, f64)> {
+/// One place sampled across an edge: where, which way, and how the intensity runs there.
+#[derive(Debug, Clone, Copy)]
+struct Probe {
+    /// Fitting-space point on the current edge line, its pixel, and d(pixel)/dq there.
+    q: P2,
+    p: P2,
+    j: M2,
+    /// Unit pixel normal, dark -> bright.
+    n_p: P2,
+    /// Pixels per fitting-space unit across the edge.
+    scale: f64,
+    /// Sum of squared positive derivatives across the edge (the fit weight before scaling).
+    strength: f64,
+    /// Derivative-weighted mean offset (the first cycle's estimate), pixels.
+    centroid: f64,
+    /// Inside the image with a strong enough edge.
+    ok: bool,
+    /// The profile is `profiles[start..start + 2 reach + 1]`, sample k at
+    /// s = (k - reach) PROFILE_STEP_PX.
+    start: usize,
+    reach: usize,
+}
+
+/// Derivative offsets -half..=half and profile samples -reach..=reach for a search range.
+fn reach_for(range_px: f64, final_cycle: bool) -> (usize, usize) {
     let half = (range_px / PROFILE_STEP_PX).ceil() as usize;
-    let count = 2 * half + 1 + 2 * DIFF_STEPS;
-    // Profile buffer on the stack for the usual window sizes.
-    let mut buf = [0.0f64; 160];
-    if count > buf.len() {
-        return None;
+    let reach = half + DIFF_STEPS;
+    if final_cycle {
+        (half, reach.max(LEVEL_FAR_STEPS))
+    } else {
+        (half, reach)
     }
-    for (k, slot) in buf.iter_mut().take(count).enumerate() {
-        let s = (k as f64 - (half + DIFF_STEPS) as f64) * PROFILE_STEP_PX;
+}
+
+/// Samples the profile across the edge at pixel `p` along unit normal `n` into `profile`
+/// (false if a sample falls outside the image), and returns (strength, centroid, strong).
+fn profile_at(
+    image: &GrayImage<'_>,
+    p: P2,
+    n: P2,
+    half: usize,
+    reach: usize,
+    profile: &mut [f64],
+) -> Option<(f64, f64, bool)> {
+    for (k, slot) in profile.iter_mut().enumerate() {
+        let s = (k as f64 - reach as f64) * PROFILE_STEP_PX;
         *slot = image.bilinear(p[0] + s * n[0], p[1] + s * n[1])?;
     }
+    let lo = reach - half;
     let mut sum_w = 0.0;
     let mut sum_ws = 0.0;
     let mut peak = 0.0f64;
     for j in 0..(2 * half + 1) {
-        let g = buf[j + 2 * DIFF_STEPS] - buf[j];
+        let g = profile[lo + j + DIFF_STEPS] - profile[lo + j - DIFF_STEPS];
         if g > 0.0 {
             let s = (j as f64 - half as f64) * PROFILE_STEP_PX;
             let w = g * g;
@@ -358,23 +416,25 @@ fn edge_offset(image: &GrayImage<'_>, p: P2, n: P2, range_px: f64) -> Option<(f6
     }
     // g spans 2 h = 1 px, so it is already in grey levels per pixel.
     let h2 = 2.0 * DIFF_STEPS as f64 * PROFILE_STEP_PX;
-    if sum_w <= 0.0 || peak / h2 < MIN_EDGE_GRADIENT {
-        return None;
-    }
-    Some((sum_ws / sum_w, sum_w))
+    let strong = sum_w > 0.0 && peak / h2 >= MIN_EDGE_GRADIENT;
+    let centroid = if strong { sum_ws / sum_w } else { 0.0 };
+    Some((sum_w, centroid, strong))
 }
 
-/// Finds edge points along the segment a -> b (fitting space) with outward unit normal `out`.
-fn sample_edge(
+/// Probes along the segment a -> b (fitting space) with outward unit normal `out`: appends
+/// them to `probes` and their profiles to `profiles`; returns how many points were placed.
+#[allow(clippy::too_many_arguments)]
+fn probe_edge(
     image: &GrayImage<'_>,
     space: Space<'_>,
     a: P2,
     b: P2,
     out: P2,
     range_px: f64,
-    points: &mut Vec<EdgePoint>,
+    final_cycle: bool,
+    probes: &mut Vec<Probe>,
+    profiles: &mut Vec<f64>,
 ) -> usize {
-    points.clear();
     let pa = space.pixel_of(a);
     let pb = space.pixel_of(b);
     let len_px = norm(sub(pb, pa));
@@ -386,6 +446,8 @@ fn sample_edge(
     let dir = sub(b, a);
     let len_w = norm(dir);
     let t_w = [dir[0] / len_w, dir[1] / len_w];
+    let (half, reach) = reach_for(range_px, final_cycle);
+    let count = 2 * reach + 1;
     for k in 0..n_samples {
         let t = t0 + (t1 - t0) * (k as f64 + 0.5) / n_samples as f64;
         let q = [a[0] + t * dir[0], a[1] + t * dir[1]];
@@ -399,27 +461,116 @@ fn sample_edge(
         }
         // Pixels per fitting-space unit across the edge: area scale over tangent stretch.
         let scale = (j[0][0] * j[1][1] - j[0][1] * j[1][0]).abs() / tan_len;
-        let Some((offset, strength)) = edge_offset(image, p, n_p, range_px) else {
-            continue;
+        let start = profiles.len();
+        profiles.resize(start + count, 0.0);
+        let sampled = if count > MAX_PROFILE {
+            None
+        } else {
+            profile_at(image, p, n_p, half, reach, &mut profiles[start..])
         };
-        let e_p = [p[0] + offset * n_p[0], p[1] + offset * n_p[1]];
-        // First-order guess q + J^-1 (offset n_p): Newton then needs one or two steps.
-        let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
-        let (sx, sy) = (offset * n_p[0], offset * n_p[1]);
-        let guess = [
-            q[0] + (j[1][1] * sx - j[0][1] * sy) / det,
-            q[1] + (j[0][0] * sy - j[1][0] * sx) / det,
-        ];
-        let Some(e_q) = space.point_of_pixel(e_p, guess) else {
-            continue;
-        };
-        points.push(EdgePoint {
-            q: e_q,
-            weight: strength * scale * scale,
+        let (strength, centroid, ok) = sampled.unwrap_or((0.0, 0.0, false));
+        probes.push(Probe {
+            q,
+            p,
+            j,
+            n_p,
             scale,
+            strength,
+            centroid,
+            ok,
+            start,
+            reach,
         });
     }
     n_samples
+}
+
+/// A probe's bright level: the median of its samples LEVEL_NEAR..LEVEL_FAR outside the edge.
+fn bright_level(profile: &[f64], reach: usize) -> f64 {
+    let mut outside = [0.0f64; LEVEL_FAR_STEPS - LEVEL_NEAR_STEPS + 1];
+    outside.copy_from_slice(&profile[reach + LEVEL_NEAR_STEPS..=reach + LEVEL_FAR_STEPS]);
+    outside.sort_by(f64::total_cmp);
+    outside[(LEVEL_FAR_STEPS - LEVEL_NEAR_STEPS) / 2]
+}
+
+/// The quad's dark level. A thin border next to white code cells never reaches its black
+/// once blurred, so the level is pooled over the whole quad: a low quantile of the samples
+/// LEVEL_NEAR..LEVEL_FAR inside every edge (where black cells next to the border lie),
+/// moved up by the amount a low quantile of clean, noisy black samples lies below their
+/// centre (the noise measured on the flat bright side, NOISE_NEAR..LEVEL_FAR outside).
+/// None without usable probes.
+fn dark_level(
+    probes: &[Probe],
+    brights: &[f64],
+    profiles: &[f64],
+    pool: &mut Vec<f64>,
+    devs: &mut Vec<f64>,
+) -> Option<f64> {
+    pool.clear();
+    devs.clear();
+    for (pr, bright) in probes.iter().zip(brights).filter(|(pr, _)| pr.ok) {
+        let c = pr.start + pr.reach;
+        pool.extend_from_slice(&profiles[c - LEVEL_FAR_STEPS..=c - LEVEL_NEAR_STEPS]);
+        devs.extend(
+            profiles[c + NOISE_NEAR_STEPS..=c + LEVEL_FAR_STEPS]
+                .iter()
+                .map(|v| (v - bright).abs()),
+        );
+    }
+    if pool.is_empty() {
+        return None;
+    }
+    let k = (DARK_QUANTILE * (pool.len() - 1) as f64).floor() as usize;
+    let (_, low, _) = pool.select_nth_unstable_by(k, f64::total_cmp);
+    let low = *low;
+    // The lower median (an O(n) selection; the count is even and large).
+    let m = (devs.len() - 1) / 2;
+    let (_, mad, _) = devs.select_nth_unstable_by(m, f64::total_cmp);
+    Some(low + DARK_NOISE_Z * (MAD_TO_SIGMA * *mad))
+}
+
+/// The offset (pixels) where the profile rises through the midpoint between the dark level
+/// and the probe's bright level, nearest the window centre. For a symmetric blur of a step
+/// that is the step, however wide the blur, and the code cells next to a narrow border do
+/// not pull it outward as they pull the derivative's centroid.
+fn crossing(profile: &[f64], reach: usize, bright: f64, dark: f64) -> Option<f64> {
+    if bright - dark < MIN_LEVEL_CONTRAST {
+        return None;
+    }
+    let level = 0.5 * (dark + bright);
+    let mut best: Option<f64> = None;
+    let mut best_dist = f64::INFINITY;
+    for k in 0..2 * reach {
+        let (lo, hi) = (profile[k], profile[k + 1]);
+        if lo < level && level <= hi {
+            let s = (k as f64 - reach as f64) * PROFILE_STEP_PX;
+            let x = s + (level - lo) / (hi - lo) * PROFILE_STEP_PX;
+            if x.abs() < best_dist {
+                best_dist = x.abs();
+                best = Some(x);
+            }
+        }
+    }
+    best
+}
+
+/// The edge point a probe finds at `offset` along its normal, in the fitting space.
+fn edge_point(space: Space<'_>, pr: &Probe, offset: f64) -> Option<EdgePoint> {
+    let (q, j, n_p) = (pr.q, pr.j, pr.n_p);
+    let e_p = [pr.p[0] + offset * n_p[0], pr.p[1] + offset * n_p[1]];
+    // First-order guess q + J^-1 (offset n_p): Newton then needs one or two steps.
+    let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+    let (sx, sy) = (offset * n_p[0], offset * n_p[1]);
+    let guess = [
+        q[0] + (j[1][1] * sx - j[0][1] * sy) / det,
+        q[1] + (j[0][0] * sy - j[1][0] * sx) / det,
+    ];
+    let e_q = space.point_of_pixel(e_p, guess)?;
+    Some(EdgePoint {
+        q: e_q,
+        weight: pr.strength * pr.scale * pr.scale,
+        scale: pr.scale,
+    })
 }
 
 /// Weighted total-least-squares line through the points flagged in `keep`.
@@ -596,6 +747,11 @@ pub fn refine_quad(
 
     let mut points: Vec<EdgePoint> = Vec::with_capacity(MAX_SAMPLES);
     let mut keep: Vec<bool> = Vec::with_capacity(MAX_SAMPLES);
+    let mut probes: Vec<Probe> = Vec::with_capacity(4 * MAX_SAMPLES);
+    let mut profiles: Vec<f64> = Vec::new();
+    let mut pool: Vec<f64> = Vec::new();
+    let mut devs: Vec<f64> = Vec::new();
+    let mut brights: Vec<f64> = Vec::with_capacity(4 * MAX_SAMPLES);
     let mut rms = nan4;
     let mut inliers = [0usize; 4];
     for pass in 0..PASSES {
@@ -604,10 +760,13 @@ pub fn refine_quad(
         } else {
             LATER_SEARCH_PX.min(search_px)
         };
-        let mut lines = [Line {
-            n: [0.0, 0.0],
-            d: 0.0,
-        }; 4];
+        // The first cycle locates each edge by its derivative (robust to a window off the
+        // edge); later cycles, centred on it, take the midpoint crossing (unbiased).
+        let final_cycle = pass > 0;
+        probes.clear();
+        profiles.clear();
+        let mut edge_start = [0usize; 5];
+        let mut counts = [0usize; 4];
         for edge in 0..4 {
             let a = corners[edge];
             let b = corners[(edge + 1) % 4];
@@ -615,7 +774,51 @@ pub fn refine_quad(
             let len = norm(dir);
             // Right of travel for a counter-clockwise quad, left for a clockwise one.
             let out = [orientation * dir[1] / len, -orientation * dir[0] / len];
-            let n_samples = sample_edge(image, space, a, b, out, range_px, &mut points);
+            counts[edge] = probe_edge(
+                image,
+                space,
+                a,
+                b,
+                out,
+                range_px,
+                final_cycle,
+                &mut probes,
+                &mut profiles,
+            );
+            edge_start[edge + 1] = probes.len();
+        }
+        brights.clear();
+        let dark = if final_cycle {
+            brights.extend(probes.iter().map(|pr| {
+                bright_level(&profiles[pr.start..pr.start + 2 * pr.reach + 1], pr.reach)
+            }));
+            dark_level(&probes, &brights, &profiles, &mut pool, &mut devs)
+        } else {
+            None
+        };
+        let mut lines = [Line {
+            n: [0.0, 0.0],
+            d: 0.0,
+        }; 4];
+        for edge in 0..4 {
+            points.clear();
+            for i in edge_start[edge]..edge_start[edge + 1] {
+                let pr = &probes[i];
+                if !pr.ok {
+                    continue;
+                }
+                let offset = match dark {
+                    None => Some(pr.centroid),
+                    Some(level) => {
+                        let profile = &profiles[pr.start..pr.start + 2 * pr.reach + 1];
+                        crossing(profile, pr.reach, brights[i], level)
+                    }
+                };
+                if let Some(point) = offset.and_then(|o| edge_point(space, pr, o)) {
+                    points.push(point);
+                }
+            }
+            let n_samples = counts[edge];
             let needed =
                 MIN_EDGE_POINTS.max((MIN_INLIER_FRACTION * n_samples as f64).ceil() as usize);
             match robust_fit(&points, needed, &mut keep) {
@@ -717,6 +920,26 @@ mod tests {
 
     fn max_err(a: &[P2; 4], b: &[P2; 4]) -> f64 {
         (0..4).map(|i| norm(sub(a[i], b[i]))).fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn crossing_finds_the_midpoint_nearest_the_centre() {
+        // A step from 20 to 200 blurred into a linear ramp over s in [-0.5, 0.5] around
+        // s = 0.3, sampled every PROFILE_STEP_PX from -3 to 3 px.
+        let reach = LEVEL_FAR_STEPS;
+        let edge = 0.3;
+        let profile: Vec<f64> = (0..=2 * reach)
+            .map(|k| {
+                let s = (k as f64 - reach as f64) * PROFILE_STEP_PX;
+                20.0 + 180.0 * (s - edge + 0.5).clamp(0.0, 1.0)
+            })
+            .collect();
+        let bright = bright_level(&profile, reach);
+        assert_eq!(bright, 200.0);
+        let x = crossing(&profile, reach, bright, 20.0).unwrap();
+        assert!((x - edge).abs() < 1e-12, "{x}");
+        // Too little contrast: no crossing.
+        assert!(crossing(&profile, reach, bright, 195.0).is_none());
     }
 
     #[test]

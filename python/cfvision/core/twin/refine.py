@@ -1,9 +1,11 @@
 """Quad refinement in numpy: the twin of `crates/cfcore/src/refine.rs`, same steps, same answers.
 
 Rough corners of a dark-bordered quad are refined from its four border edges: points along each
-edge, the derivative profile across the edge (squared positive part as weights) locates the edge,
-a weighted total-least-squares line per edge with one round of outlier removal, neighbouring
-lines intersected, two cycles. With a lens model the lines are fitted in undistorted
+edge, the profile across the edge locates it (first cycle: centroid of the squared positive
+derivative; later cycles: where the profile crosses the midpoint between the quad's pooled dark
+level and the point's bright level, which thin blurred borders do not push outward), a weighted
+total-least-squares line per edge with one round of outlier removal, neighbouring lines
+intersected, two cycles. With a lens model the lines are fitted in undistorted
 normalised coordinates (a straight border is curved in the distorted image), through the one
 lens model of `twin.geometry` (as refine.rs uses geometry.rs's). The constants and the order of
 operations follow the Rust module so that corners agree to far below 1e-6 px.
@@ -43,6 +45,12 @@ SHIFT_SLACK_PX = 1.0
 MIN_SIDE_PX = 6.0
 MIN_LINE_SINE = 0.05
 MIN_DISTORTION_DET = 1e-3
+LEVEL_NEAR_STEPS = 6
+LEVEL_FAR_STEPS = 12
+NOISE_NEAR_STEPS = 9
+DARK_QUANTILE = 0.02
+DARK_NOISE_Z = 2.054
+MIN_LEVEL_CONTRAST = 8.0
 MAX_PROFILE = 160
 
 
@@ -192,35 +200,34 @@ class _Space:
         return np.stack([x, y], -1), ok
 
 
-def _edge_offsets(
-    image: _Image, p: F64, n: F64, range_px: float
-) -> tuple[F64, F64, npt.NDArray[np.bool_]]:
+@dataclass
+class _Probes:
+    """The points sampled across one edge: where, which way, and the intensity profiles."""
+
+    q: F64  # (n, 2) fitting-space points on the current edge line
+    p: F64  # (n, 2) their pixels
+    n_p: F64  # (n, 2) unit pixel normals, dark -> bright
+    j: F64  # (n, 2, 2) d(pixel)/dq
+    scale: F64  # pixels per fitting-space unit across the edge
+    profile: F64  # (n, 2 * reach + 1) samples at s = (k - reach) * PROFILE_STEP_PX
+    strength: F64  # sum of squared positive derivatives (the fit weight before scaling)
+    centroid: F64  # the derivative-weighted mean offset (first cycle)
+    ok: npt.NDArray[np.bool_]  # inside the image, with a strong enough edge
+    reach: int
+
+
+def _reach(range_px: float, final: bool) -> tuple[int, int]:
+    """(half, reach): derivative offsets -half..half, profile samples -reach..reach."""
     half = math.ceil(range_px / PROFILE_STEP_PX)
-    count = 2 * half + 1 + 2 * DIFF_STEPS
-    if count > MAX_PROFILE:
-        z = np.zeros(len(p))
-        return z, z, np.zeros(len(p), dtype=bool)
-    s = (np.arange(count, dtype=np.float64) - float(half + DIFF_STEPS)) * PROFILE_STEP_PX
-    xs = p[:, 0:1] + s[None, :] * n[:, 0:1]
-    ys = p[:, 1:2] + s[None, :] * n[:, 1:2]
-    prof, valid = image.bilinear(xs, ys)
-    ok = valid.all(axis=1)
-    g = prof[:, 2 * DIFF_STEPS :] - prof[:, : 2 * half + 1]
-    sj = (np.arange(2 * half + 1, dtype=np.float64) - float(half)) * PROFILE_STEP_PX
-    pos = g > 0.0
-    w = np.where(pos, g * g, 0.0)
-    sum_w = w.sum(axis=1)
-    sum_ws = (w * sj[None, :]).sum(axis=1)
-    peak = np.where(pos, g, 0.0).max(axis=1)
-    h2 = 2.0 * DIFF_STEPS * PROFILE_STEP_PX
-    ok &= (sum_w > 0.0) & (peak / h2 >= MIN_EDGE_GRADIENT)
-    offset = np.where(ok, sum_ws / np.where(sum_w > 0.0, sum_w, 1.0), 0.0)
-    return offset, sum_w, ok
+    reach = half + DIFF_STEPS
+    if final:
+        reach = max(reach, LEVEL_FAR_STEPS)
+    return half, reach
 
 
-def _sample_edge(
-    image: _Image, space: _Space, a: F64, b: F64, out: F64, range_px: float
-) -> tuple[_Points, int]:
+def _probe_edge(
+    image: _Image, space: _Space, a: F64, b: F64, out: F64, range_px: float, final: bool
+) -> tuple[_Probes, int]:
     pa = space.pixel_of(a)
     pb = space.pixel_of(b)
     len_px = float(np.hypot(*(pb - pa)))
@@ -248,8 +255,88 @@ def _sample_edge(
     flip = n_p[:, 0] * out_p[:, 0] + n_p[:, 1] * out_p[:, 1] < 0.0
     n_p[flip] = -n_p[flip]
     scale = np.abs(j[:, 0, 0] * j[:, 1, 1] - j[:, 0, 1] * j[:, 1, 0]) / tan_len
-    offset, strength, ok = _edge_offsets(image, p, n_p, range_px)
-    e_p = np.stack([p[:, 0] + offset * n_p[:, 0], p[:, 1] + offset * n_p[:, 1]], -1)
+
+    half, reach = _reach(range_px, final)
+    count = 2 * reach + 1
+    n = len(p)
+    if count > MAX_PROFILE:
+        zeros = np.zeros(n)
+        prof = np.zeros((n, count))
+        none = np.zeros(n, dtype=bool)
+        return _Probes(q, p, n_p, j, scale, prof, zeros, zeros, none, reach), n_samples
+    s_all = (np.arange(count, dtype=np.float64) - float(reach)) * PROFILE_STEP_PX
+    xs = p[:, 0:1] + s_all[None, :] * n_p[:, 0:1]
+    ys = p[:, 1:2] + s_all[None, :] * n_p[:, 1:2]
+    prof, valid = image.bilinear(xs, ys)
+    ok = valid.all(axis=1)
+    lo = reach - half
+    g = (
+        prof[:, lo + DIFF_STEPS : lo + DIFF_STEPS + 2 * half + 1]
+        - prof[:, lo - DIFF_STEPS : lo - DIFF_STEPS + 2 * half + 1]
+    )
+    sj = (np.arange(2 * half + 1, dtype=np.float64) - float(half)) * PROFILE_STEP_PX
+    pos = g > 0.0
+    w = np.where(pos, g * g, 0.0)
+    sum_w = w.sum(axis=1)
+    sum_ws = (w * sj[None, :]).sum(axis=1)
+    peak = np.where(pos, g, 0.0).max(axis=1)
+    h2 = 2.0 * DIFF_STEPS * PROFILE_STEP_PX
+    ok &= (sum_w > 0.0) & (peak / h2 >= MIN_EDGE_GRADIENT)
+    centroid = np.where(ok, sum_ws / np.where(sum_w > 0.0, sum_w, 1.0), 0.0)
+    return _Probes(q, p, n_p, j, scale, prof, sum_w, centroid, ok, reach), n_samples
+
+
+def _bright_levels(pr: _Probes) -> F64:
+    """Each probe's bright level: the median of its samples LEVEL_NEAR..LEVEL_FAR outside."""
+    r = pr.reach
+    outside = np.sort(pr.profile[:, r + LEVEL_NEAR_STEPS : r + LEVEL_FAR_STEPS + 1], axis=1)
+    return outside[:, (LEVEL_FAR_STEPS - LEVEL_NEAR_STEPS) // 2]
+
+
+def _dark_level(probes: list[_Probes], brights: list[F64]) -> float | None:
+    """The quad's dark level (see refine.rs `dark_level`): a low quantile of the samples
+    LEVEL_NEAR..LEVEL_FAR inside every edge, pooled over the quad, moved up by the noise
+    that a low quantile of clean black samples sits below their centre."""
+    inner = []
+    devs = []
+    for pr, bright in zip(probes, brights, strict=True):
+        r = pr.reach
+        inner.append(pr.profile[pr.ok, r - LEVEL_FAR_STEPS : r - LEVEL_NEAR_STEPS + 1].ravel())
+        far_out = pr.profile[pr.ok, r + NOISE_NEAR_STEPS : r + LEVEL_FAR_STEPS + 1]
+        devs.append(np.abs(far_out - bright[pr.ok][:, None]).ravel())
+    values = np.concatenate(inner)
+    if values.size == 0:
+        return None
+    k = math.floor(DARK_QUANTILE * (values.size - 1))
+    low = float(np.partition(values, k)[k])
+    dev = np.concatenate(devs)
+    m = (dev.size - 1) // 2  # the lower median, as refine.rs selects it
+    return low + DARK_NOISE_Z * (MAD_TO_SIGMA * float(np.partition(dev, m)[m]))
+
+
+def _crossings(pr: _Probes, bright: F64, dark: float) -> tuple[F64, npt.NDArray[np.bool_]]:
+    """Offsets where each profile rises through the midpoint between the dark level and its
+    own bright level, nearest the window centre."""
+    r = pr.reach
+    level = 0.5 * (dark + bright)
+    a = pr.profile[:, :-1]
+    b = pr.profile[:, 1:]
+    lv = level[:, None]
+    rising = (a < lv) & (lv <= b)
+    s = (np.arange(2 * r, dtype=np.float64) - float(r)) * PROFILE_STEP_PX
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = s[None, :] + (lv - a) / (b - a) * PROFILE_STEP_PX
+    dist = np.where(rising, np.abs(x), np.inf)
+    best = np.argmin(dist, axis=1)
+    rows = np.arange(len(best))
+    found = np.isfinite(dist[rows, best]) & (bright - dark >= MIN_LEVEL_CONTRAST)
+    return np.where(found, x[rows, best], 0.0), found
+
+
+def _edge_points(space: _Space, pr: _Probes, offset: F64, use: npt.NDArray[np.bool_]) -> _Points:
+    """The edge points found at `offset` along each probe's normal, in the fitting space."""
+    q, j, n_p = pr.q, pr.j, pr.n_p
+    e_p = np.stack([pr.p[:, 0] + offset * n_p[:, 0], pr.p[:, 1] + offset * n_p[:, 1]], -1)
     # First-order guess q + J^-1 (offset n_p): Newton then needs one or two steps.
     det = j[:, 0, 0] * j[:, 1, 1] - j[:, 0, 1] * j[:, 1, 0]
     sx = offset * n_p[:, 0]
@@ -261,11 +348,10 @@ def _sample_edge(
         ],
         -1,
     )
-    e_q, inv_ok = space.point_of_pixel(e_p[ok], guess[ok])
-    sel_strength = strength[ok][inv_ok]
-    sel_scale = scale[ok][inv_ok]
-    pts = _Points(e_q[inv_ok], sel_strength * sel_scale * sel_scale, sel_scale)
-    return pts, n_samples
+    e_q, inv_ok = space.point_of_pixel(e_p[use], guess[use])
+    sel_strength = pr.strength[use][inv_ok]
+    sel_scale = pr.scale[use][inv_ok]
+    return _Points(e_q[inv_ok], sel_strength * sel_scale * sel_scale, sel_scale)
 
 
 def _fit_line(pts: _Points, keep: npt.NDArray[np.bool_]) -> tuple[F64, float] | None:
@@ -399,14 +485,29 @@ def refine_quad(
     inliers = zeros.copy()
     for pass_ in range(PASSES):
         range_px = search_px if pass_ == 0 else min(LATER_SEARCH_PX, search_px)
-        lines: list[tuple[F64, float]] = []
+        final = pass_ > 0
+        probes: list[_Probes] = []
+        counts: list[int] = []
         for edge in range(4):
             a = corners[edge]
             b = corners[(edge + 1) % 4]
             d = b - a
             length = float(np.hypot(*d))
             out = np.array([orientation * d[1] / length, -orientation * d[0] / length])
-            pts, n_samples = _sample_edge(img, space, a, b, out, range_px)
+            pr, n_samples = _probe_edge(img, space, a, b, out, range_px, final)
+            probes.append(pr)
+            counts.append(n_samples)
+        brights = [_bright_levels(pr) for pr in probes] if final else []
+        dark = _dark_level(probes, brights) if final else None
+        lines: list[tuple[F64, float]] = []
+        for edge in range(4):
+            pr, n_samples = probes[edge], counts[edge]
+            if dark is None:
+                offset, use = pr.centroid, pr.ok
+            else:
+                offset, found = _crossings(pr, brights[edge], dark)
+                use = pr.ok & found
+            pts = _edge_points(space, pr, offset, use)
             needed = max(MIN_EDGE_POINTS, math.ceil(MIN_INLIER_FRACTION * n_samples))
             line, edge_rms, n_in = _robust_fit(pts, needed)
             if line is None:
