@@ -28,6 +28,8 @@ pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 # Simulated time of the injection: after take-off (2 s) and settling, while aligning.
 T_FAULT_S = 4.0
+# A bound on each flight, so a starved CI machine fails a test instead of stalling the suite.
+MISSION_TIMEOUT_S = 40.0
 
 
 def run_flight(
@@ -49,7 +51,7 @@ def run_flight(
     out = fly(
         FlightOptions(
             log_dir=tmp_path,
-            config=config or load_config(),
+            config=(config or load_config()).replace("flight", mission_timeout_s=MISSION_TIMEOUT_S),
             on_sim_start=on_start,
             record=record,
         )

@@ -33,6 +33,8 @@ JSON_KEYS = {
 LOOP_KEYS = {"rate_hz_mean", "rate_hz_p5", "latency_ms_p50", "latency_ms_p99", "video_latency_ms"}
 FRAME_KEYS = {"received", "processed", "detected", "dropped"}
 LANDING_KEYS = {"x_m", "y_m", "error_m", "yaw_error_deg"}
+# A bound on each flight (a nominal one lands in about 27 s), so a starved machine fails fast.
+MISSION_TIMEOUT_S = 90.0
 
 
 def log_rows(log_dir: Path) -> list[dict[str, str]]:
@@ -61,9 +63,22 @@ def check_flight(summary: dict[str, Any], log_dir: Path, backend: str) -> None:
 
 
 def test_thesis_scenario_lands_within_5cm_rust_through_the_cli(tmp_path: Path) -> None:
+    config = tmp_path / "mission.toml"
+    config.write_text(f"[flight]\nmission_timeout_s = {MISSION_TIMEOUT_S}\n", encoding="utf-8")
+    log_dir = tmp_path / "log"
+    argv = [
+        "fly",
+        "--json",
+        "--backend",
+        "rust",
+        "--config",
+        str(config),
+        "--log-dir",
+        str(log_dir),
+    ]
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        code = main(["fly", "--json", "--backend", "rust", "--log-dir", str(tmp_path)])
+        code = main(argv)
     summary = json.loads(out.getvalue())
     assert code == 0
     assert set(summary) == JSON_KEYS
@@ -71,10 +86,10 @@ def test_thesis_scenario_lands_within_5cm_rust_through_the_cli(tmp_path: Path) -
     assert set(summary["landing"]) == LANDING_KEYS
     assert summary["uri"].startswith("udp://127.0.0.1:")
     assert summary["sim"] == {"scenario": "thesis", "seed": 0}
-    assert summary["log_dir"] == str(tmp_path)
+    assert summary["log_dir"] == str(log_dir)
     # the simulated video link's own latency, which the filter compensates (100 ms)
     assert 95.0 <= summary["loop"]["video_latency_ms"] <= 150.0
-    check_flight(summary, tmp_path, "rust")
+    check_flight(summary, log_dir, "rust")
 
 
 def test_thesis_scenario_lands_within_5cm_python_through_a_3s_occlusion(tmp_path: Path) -> None:
@@ -85,7 +100,10 @@ def test_thesis_scenario_lands_within_5cm_python_through_a_3s_occlusion(tmp_path
 
     out = fly(
         FlightOptions(
-            backend="python", log_dir=tmp_path, config=load_config(), on_sim_start=occlude
+            backend="python",
+            log_dir=tmp_path,
+            config=load_config().replace("flight", mission_timeout_s=MISSION_TIMEOUT_S),
+            on_sim_start=occlude,
         )
     )
     summary, result = out["json"], out["result"]
