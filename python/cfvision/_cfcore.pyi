@@ -270,7 +270,7 @@ class RefineResult:
         """(4,) inlier points of each edge's final line fit."""
     @property
     def reason(self) -> str:
-        """"ok", or why the refinement was refused (edge cut by the image border or without
+        """Either "ok" or why the refinement was refused (edge cut by the image border or without
         contrast, edge not straight, corner moved too far, outside the lens model...)."""
 
 def refine_quad(
