@@ -11,6 +11,7 @@ from __future__ import annotations
 import random
 import select
 import socket
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -92,6 +93,11 @@ class UdpCrtpServer:
         self._apply_drop(link)
         sock = self._sock
         if sock is None:
+            # Closed by a link_drop: wait as select would. Returning at once would spin the
+            # simulator thread and starve cflib's threads of the GIL; its receive thread then
+            # misses the refused-connection error, and cflib's ping thread takes it instead and
+            # dies holding the send lock (cflib 0.1.34), so connection_lost never fires.
+            time.sleep(max(0.0, timeout_s))
             return
         readable, _, _ = select.select([sock], [], [], max(0.0, timeout_s))
         if not readable:
