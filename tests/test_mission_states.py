@@ -290,3 +290,29 @@ def test_takeoff_waits_for_the_trajectory_then_hovers() -> None:
     run.until(lambda r: r.mission.state is State.SEARCH)
     assert run.t >= cfg.flight.takeoff_duration_s + cfg.flight.takeoff_settle_s - DT
     assert set(run.kinds()[1:]) == {CommandKind.HOVER}
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_research_sweeps_toward_where_the_marker_was_last_seen(side: float) -> None:
+    # Lost at the image edge: a small yaw error (whose yaw command turns one way) but a large
+    # lateral offset, so the marker centre lies the other way. The sweep must turn toward it.
+    run = start()
+    run.until(lambda r: r.mission.state is State.ALIGN)
+    w = run.world
+    w.yaw_rel_rad, w.lateral_m, w.forward_m = side * math.radians(3.0), side * 0.6, 1.0
+    last_seen = w.estimate(False, 0.5)
+    assert math.copysign(1.0, last_seen.cmd_yaw_rate_rad_s) == -side  # the old rule's choice
+    # the marker centre in the body frame: on the +y (left) side for a positive turn
+    yaw_M_B = w.yaw_rel_rad + math.pi
+    c, s = math.cos(yaw_M_B), math.sin(yaw_M_B)
+    y_B = -s * (0.0 - w.forward_m) + c * (0.0 - w.lateral_m)
+    assert math.copysign(1.0, y_B) == side
+    run.tick()
+    w.visible = False
+    run.until(lambda r: r.mission.state is State.RESEARCH, max_s=30.0)
+    assert run.mission.state is State.RESEARCH
+    yaw0 = w.yaw_rel_rad
+    for _ in range(10):
+        run.tick()
+    assert run.mission.state is State.RESEARCH
+    assert (w.yaw_rel_rad - yaw0) * side > math.radians(5.0)

@@ -135,6 +135,16 @@ def _without_forward(
     return body_velocity_from_marker_velocity(0.0, vy_M, yaw_rel_rad)
 
 
+def turn_to_marker_rad(est: Estimate) -> float:
+    """The yaw turn that points the body x axis (the camera) at the marker centre.
+
+    The body sits at (forward_m, lateral_m) in M and the marker centre at M's origin, so the
+    heading toward it is atan2(-lateral, -forward) = atan2(lateral, forward) + pi (mod 2 pi);
+    the body heading is yaw_rel + pi (docs/frames.md). A positive yaw rate increases yaw_rel,
+    so a positive result means "turn counter-clockwise"."""
+    return wrap_angle(math.atan2(est.lateral_m, est.forward_m) - est.yaw_rel_rad)
+
+
 class Mission:
     """The state machine. Call `start(t)` once after preflight, then `step` every tick until
     `finished`. `abort(reason, t)` lands from anywhere (Ctrl-C, an exception)."""
@@ -161,6 +171,9 @@ class Mission:
         self._frozen_run = 0
         self._battery: deque[tuple[float, float]] = deque()
         self._sweep_sign = 1.0
+        # The yaw turn (rad, positive: counter-clockwise) that would have put the marker in
+        # the image centre at the last accepted measurement: a re-search sweeps that way.
+        self._turn_to_marker_rad = math.nan
         self._last_servo = Command(CommandKind.HOVER)
         self._t_last_servo = -math.inf
         self._forward_enabled = False
@@ -268,6 +281,8 @@ class Mission:
             self._confirm = self._confirm + 1 if inp.detected else 0
         if inp.accepted:
             self._t_last_accepted = inp.t_s
+            if inp.estimate is not None:
+                self._turn_to_marker_rad = turn_to_marker_rad(inp.estimate)
         tel = inp.telemetry
         if tel is not None and math.isfinite(tel.battery_v):
             self._battery.append((inp.t_s, tel.battery_v))
@@ -434,8 +449,12 @@ class Mission:
         est = inp.estimate
         if est is None or self._marker_lost(inp):
             self._t_lost = t
-            if est is not None and est.cmd_yaw_rate_rad_s != 0.0:
-                # Search again toward where the marker was going out of view.
+            # Search again toward the side where the marker was last seen. Not the sign of
+            # the last yaw command: that drives yaw_rel to zero, which with a large lateral
+            # offset turns the camera away from a marker leaving at the image edge.
+            if math.isfinite(self._turn_to_marker_rad) and self._turn_to_marker_rad != 0.0:
+                self._sweep_sign = math.copysign(1.0, self._turn_to_marker_rad)
+            elif est is not None and est.cmd_yaw_rate_rad_s != 0.0:
                 self._sweep_sign = math.copysign(1.0, est.cmd_yaw_rate_rad_s)
             self._go(State.HOLD, t, "marker lost: holding position")
             return self._hover()
