@@ -70,13 +70,26 @@ def _print_table(report: dict[str, Any]) -> None:
             print(f"  {name:<22}{rust:>10.2f}{py:>12.2f}{speedup:>9.1f}x")
     pipelines = report.get("pipelines")
     if pipelines:
-        print("vision pipelines, 640x480 gray -> pose (ms per frame)")
+        print("vision pipelines, 640x480 gray -> pose (ms per frame, one thread)")
+        base = pipelines.get("thesis_baseline", {}).get("frame_ms", {}).get("p50")
         for name, entry in pipelines.items():
-            fm = entry.get("frame_ms", {})
+            if not isinstance(entry, dict) or "frame_ms" not in entry:
+                continue
+            fm = entry["frame_ms"]
+            ratio = f"{base / fm['p50']:6.1f}x vs thesis" if base and fm.get("p50") else ""
             print(
                 f"  {name:<22}p50 {fm.get('p50', float('nan')):8.3f}   p99 "
-                f"{fm.get('p99', float('nan')):8.3f}"
+                f"{fm.get('p99', float('nan')):8.3f}   {ratio}"
             )
+    summary = report.get("vision", {}).get("summary")
+    if summary:
+        print("vision accuracy (rendered frames, thesis camera), ours vs OpenCV SUBPIX + IPPE")
+        for key, value in summary.items():
+            if isinstance(value, dict):
+                pairs = "   ".join(f"{k} {_fmt(v)}" for k, v in value.items())
+                print(f"  {key:<50}{pairs}")
+            else:
+                print(f"  {key:<50}{_fmt(value)}")
     loop = report.get("loop")
     if loop:
         print("whole loop, frame in -> setpoint out")
@@ -89,6 +102,13 @@ def _print_table(report: dict[str, Any]) -> None:
                 f"{lat.get('p50', float('nan')):7.3f} ms"
                 f"  p99 {lat.get('p99', float('nan')):7.3f} ms"
             )
+        for key in ("rust_vs_baseline", "rust_vs_python"):
+            if key in loop:
+                print(f"  {key:<22}{loop[key]:8.1f}x")
+
+
+def _fmt(value: object) -> str:
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
 
 
 def run(args: argparse.Namespace) -> int:
