@@ -107,3 +107,27 @@ def test_commands_need_a_connection() -> None:
     link = CflibLink("udp://127.0.0.1:1")
     with pytest.raises(LinkError, match="not connected"):
         link.send_hover(0.0, 0.0, 0.0, 0.3)
+
+
+def test_hover_setpoints_reach_the_vehicle_through_the_sender_thread(sim: Simulator) -> None:
+    link = CflibLink(sim.uri)
+    commander = sim.world.firmware.commander
+
+    def at_vehicle() -> tuple[float, float, float]:
+        with sim.world.lock:
+            sp = commander.setpoint
+            return (sp.vx_mps, sp.vy_mps, sp.yaw_rate_deg_s)
+
+    try:
+        link.connect(5.0)
+        link.preflight(3.0)
+        for i in range(1, 21):
+            link.send_hover(0.05, -0.02, float(i), 0.3)  # stores and returns
+            time.sleep(0.01)
+        # the newest setpoint arrives as cflib packed it
+        assert poll(lambda: at_vehicle() == pytest.approx((0.05, -0.02, 20.0)), 3.0)
+        assert link.setpoints_sent >= 1
+        assert poll(lambda: link.setpoints_sent + link.setpoints_dropped == 20, 1.0)
+        assert link.health().ok
+    finally:
+        link.close()

@@ -5,6 +5,15 @@ kept as one latest snapshot; the control thread only reads it (never a `SyncLogg
 the thesis's main source of delay). Link loss is noticed two ways: cflib's `connection_lost`
 (socket or radio error) and log data older than `stale_s` (a link that is up but silent, which
 the UDP driver never reports).
+
+Nothing the control thread calls blocks on I/O. cflib's `Crazyflie.send_packet` holds a send
+lock and, on a Crazyradio, may wait up to 2 s for room in its queue; with cflib 0.1.34 over UDP
+a ping thread that dies on a refused connection keeps that lock forever. So every command goes
+through one sender thread: `send_hover` only stores the newest setpoint in a one-slot mailbox
+(an older unsent one is dropped: only the newest matters) and returns; take-off, landing and the
+motor stop are queued in order and the caller waits for them at most `command_wait_s`. The stop
+pre-empts everything still queued. A call stuck inside cflib for longer than `send_timeout_s`
+marks the link unhealthy, and the mission's exits (land, or stop the motors) take over.
 """
 
 from __future__ import annotations
@@ -14,6 +23,9 @@ import logging
 import math
 import threading
 import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 from cfvision.link.base import Clock, LinkError, LinkHealth, Preflight, Telemetry
@@ -42,6 +54,24 @@ FLOW_DECK_PARAM = "deck.bcFlow2"
 RESET_ESTIMATOR_PARAM = "kalman.resetEstimation"
 # Poll period while waiting for the first telemetry in preflight (not on the control path).
 PREFLIGHT_POLL_S = 0.01
+# How long take_off/land/stop_motors wait for the sender to hand their packets to cflib.
+COMMAND_WAIT_S = 0.1
+# A cflib call blocked this long means the link is stuck (the firmware's commander watchdog
+# levels the vehicle after 0.5 s without setpoints: the mission must land before that).
+SEND_TIMEOUT_S = 0.3
+# How long close() lets the sender finish what is queued (a final stop) before closing.
+CLOSE_WAIT_S = 0.5
+
+
+@dataclass
+class _Job:
+    """One queued high-level command for the sender thread."""
+
+    name: str
+    run: Callable[[Any], None]
+    done: threading.Event = field(default_factory=threading.Event)
+    error: BaseException | None = None
+
 
 _drivers_lock = threading.Lock()
 _drivers_ready = False
@@ -74,6 +104,8 @@ class CflibLink:
         clock: Clock | None = None,
         log_period_ms: int = 20,
         stale_s: float = 0.5,
+        send_timeout_s: float = SEND_TIMEOUT_S,
+        command_wait_s: float = COMMAND_WAIT_S,
     ) -> None:
         if not isinstance(uri, str) or not uri.startswith(SCHEMES):
             raise ValueError(f"uri: expected one of {SCHEMES}..., got {uri!r}")
@@ -81,6 +113,10 @@ class CflibLink:
             raise ValueError(f"log_period_ms: must be in [10, 2550], got {log_period_ms}")
         if not (math.isfinite(stale_s) and stale_s > 0.0):
             raise ValueError(f"stale_s: must be positive, got {stale_s}")
+        if not (math.isfinite(send_timeout_s) and send_timeout_s > 0.0):
+            raise ValueError(f"send_timeout_s: must be positive, got {send_timeout_s}")
+        if not (math.isfinite(command_wait_s) and command_wait_s >= 0.0):
+            raise ValueError(f"command_wait_s: must be >= 0, got {command_wait_s}")
         self.uri = uri
         self._clock: Clock = clock or MonotonicClock()
         self._log_period_ms = int(log_period_ms)
@@ -94,6 +130,21 @@ class CflibLink:
         self._cf: Any = None
         self._log_configs: list[Any] = []
         self.telemetry_packets = 0
+        self._send_timeout_s = float(send_timeout_s)
+        self._command_wait_s = float(command_wait_s)
+        # The sender's state, all under _cv: the newest hover setpoint not yet sent, the
+        # queued commands, and when the call now inside cflib began (real time: a blocked
+        # thread is blocked in real time whatever the mission's clock).
+        self._cv = threading.Condition()
+        self._hover: tuple[float, float, float, float] | None = None
+        self._hover_seq = 0  # setpoints stored
+        self._jobs: deque[_Job] = deque()
+        self._busy_since: float | None = None
+        self._busy_what = ""
+        self._closing = False
+        self._sender: threading.Thread | None = None
+        self.setpoints_sent = 0
+        self.setpoints_dropped = 0  # replaced by a newer one before the sender got to them
 
     # --- connection -------------------------------------------------------------------
     def connect(self, timeout_s: float) -> None:
@@ -110,6 +161,7 @@ class CflibLink:
             reason = self._failed or f"no answer within {timeout_s:g} s"
             self.close()
             raise LinkError(f"connect to {self.uri}: {reason}")
+        self._start_sender()
         self._start_logging()
 
     def _on_fully_connected(self, uri: str) -> None:
@@ -166,6 +218,7 @@ class CflibLink:
 
     def health(self) -> LinkHealth:
         now = self._clock.now_s()
+        self._check_stuck()
         with self._lock:
             age = math.inf if self._t_last_s is None else now - self._t_last_s
             if self._lost_reason:
@@ -194,19 +247,106 @@ class CflibLink:
                 flow = False
         return Preflight(battery_v=tel.battery_v, flow_deck=flow, link_alive=self.health().ok)
 
-    # --- commands ---------------------------------------------------------------------
+    # --- commands (all sent by the sender thread) --------------------------------------
     def _require(self) -> Any:
         if self._cf is None:
             raise LinkError("link: not connected")
         return self._cf
 
+    def _mark_lost(self, reason: str) -> None:
+        with self._lock:
+            if not self._lost_reason:  # the first cause is the one to report
+                self._lost_reason = reason
+
+    def _check_stuck(self) -> None:
+        with self._cv:
+            since, what = self._busy_since, self._busy_what
+        if since is not None:
+            blocked_s = time.monotonic() - since
+            if blocked_s > self._send_timeout_s:
+                self._mark_lost(f"link stuck: {what} blocked in cflib for {blocked_s:.2f} s")
+
+    def _start_sender(self) -> None:
+        with self._cv:
+            self._closing = False
+        # A daemon: a sender stuck in cflib for good must not keep the process alive.
+        self._sender = threading.Thread(
+            target=self._send_loop, args=(self._cf,), name="cfvision-sender", daemon=True
+        )
+        self._sender.start()
+
+    def _send_loop(self, cf: Any) -> None:
+        sent_seq = 0
+        job: _Job | None
+        setpoint: tuple[float, float, float, float] | None
+        while True:
+            with self._cv:
+                while not (self._jobs or self._closing or self._hover_seq != sent_seq):
+                    self._cv.wait()
+                if self._jobs:
+                    job, setpoint = self._jobs.popleft(), None
+                elif self._closing:
+                    return
+                else:
+                    job, setpoint = None, self._hover
+                    sent_seq = self._hover_seq
+                    self._hover = None
+                if job is None and setpoint is None:
+                    continue
+                self._busy_since = time.monotonic()
+                self._busy_what = job.name if job is not None else "hover setpoint"
+            try:
+                if job is not None:
+                    job.run(cf)
+                else:
+                    assert setpoint is not None
+                    cf.commander.send_hover_setpoint(*setpoint)
+            except Exception as exc:  # cflib's errors vary by driver: any of them is a lost link
+                log.error("%s: %s", self._busy_what, exc)
+                self._mark_lost(f"send failed: {self._busy_what}: {type(exc).__name__}: {exc}")
+                if job is not None:
+                    job.error = exc
+            self._check_stuck()  # a call that came back late still counts as stuck
+            with self._cv:
+                self._busy_since = None
+                if job is None:
+                    self.setpoints_sent += 1
+            if job is not None:
+                job.done.set()
+
+    def _submit(self, job: _Job, preempt: bool = False) -> None:
+        """Queues a command after everything queued before it (or, with `preempt`, instead of
+        it) and waits a short bounded time for the sender to pass it to cflib."""
+        self._require()
+        with self._cv:
+            if self._sender is None or self._closing:
+                raise LinkError(f"{job.name}: link closed")
+            # A command supersedes the unsent hover setpoint (a hover sent after a landing
+            # request would take control back from the high-level commander).
+            if self._hover is not None:
+                self._hover = None
+                self.setpoints_dropped += 1
+            if preempt:
+                for old in self._jobs:
+                    old.error = LinkError(f"{old.name}: pre-empted by {job.name}")
+                    old.done.set()
+                self._jobs.clear()
+            self._jobs.append(job)
+            self._cv.notify()
+        if job.done.wait(self._command_wait_s) and job.error is not None:
+            raise LinkError(f"{job.name}: {job.error}") from job.error
+
     def take_off(self, height_m: float, duration_s: float) -> None:
-        cf = self._require()
-        if self._param_present(RESET_ESTIMATOR_PARAM):
-            # A fresh on-board estimate so the take-off point is the origin of x_m, y_m.
-            cf.param.set_value(RESET_ESTIMATOR_PARAM, "1")
-            cf.param.set_value(RESET_ESTIMATOR_PARAM, "0")
-        cf.high_level_commander.takeoff(float(height_m), float(duration_s), yaw=None)
+        h, d = float(height_m), float(duration_s)
+
+        def run(cf: Any) -> None:
+            if cf.param.toc.get_element_by_complete_name(RESET_ESTIMATOR_PARAM) is not None:
+                # A fresh on-board estimate so the take-off point is the origin of x_m, y_m.
+                cf.param.set_value(RESET_ESTIMATOR_PARAM, "1")
+                cf.param.set_value(RESET_ESTIMATOR_PARAM, "0")
+            cf.high_level_commander.takeoff(h, d, yaw=None)
+
+        self._submit(_Job("take_off", run))
 
     def send_hover(
         self, vx_body_mps: float, vy_body_mps: float, yaw_rate_deg_s: float, z_m: float
@@ -214,23 +354,44 @@ class CflibLink:
         values = (vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
         if not all(math.isfinite(v) for v in values):
             raise ValueError(f"send_hover: non-finite setpoint {values}")
-        self._require().commander.send_hover_setpoint(*(float(v) for v in values))
+        self._require()
+        with self._cv:
+            if self._hover is not None:
+                self.setpoints_dropped += 1
+            self._hover = (float(vx_body_mps), float(vy_body_mps), float(yaw_rate_deg_s),
+                           float(z_m))  # fmt: skip
+            self._hover_seq += 1
+            self._cv.notify()
 
     def land(self, duration_s: float) -> None:
-        cf = self._require()
-        # Low-level setpoints outrank the high-level commander: hand control back first.
-        cf.commander.send_notify_setpoint_stop()
-        cf.high_level_commander.land(0.0, float(duration_s), yaw=None)
+        d = float(duration_s)
+
+        def run(cf: Any) -> None:
+            # Low-level setpoints outrank the high-level commander: hand control back first.
+            cf.commander.send_notify_setpoint_stop()
+            cf.high_level_commander.land(0.0, d, yaw=None)
+
+        self._submit(_Job("land", run))
 
     def stop_motors(self) -> None:
-        cf = self._require()
-        cf.commander.send_stop_setpoint()
-        cf.high_level_commander.stop()
+        def run(cf: Any) -> None:
+            cf.commander.send_stop_setpoint()
+            cf.high_level_commander.stop()
+
+        self._submit(_Job("stop_motors", run), preempt=True)
 
     def close(self) -> None:
         cf, self._cf = self._cf, None
         if cf is None:
             return
+        with self._cv:
+            # Unsent hover setpoints are dropped; a queued landing or stop still goes out.
+            self._closing = True
+            self._hover = None
+            self._cv.notify()
+        sender, self._sender = self._sender, None
+        if sender is not None:
+            sender.join(CLOSE_WAIT_S)
         for conf in self._log_configs:
             with contextlib.suppress(ValueError):
                 conf.data_received_cb.remove_callback(self._on_log_data)

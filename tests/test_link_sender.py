@@ -1,0 +1,174 @@
+"""CflibLink's sender thread with a fake cflib `Crazyflie` whose sends can block."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from cfvision.link.base import LinkError
+from cfvision.link.cflib_link import CflibLink
+
+
+class FakeCrazyflie:
+    """Records the calls cflib would turn into packets; `gate` closed makes them block, like
+    cflib's send lock held by a dead ping thread."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[Any, ...]] = []
+        self.gate = threading.Event()
+        self.gate.set()
+        self.entered = threading.Event()  # a call is inside "cflib"
+        self.caller_threads: set[str] = set()
+        self._lock = threading.Lock()
+        self.commander = _Part(self, "commander")
+        self.high_level_commander = _Part(self, "hl")
+        self.param = _Params(self)
+
+    def record(self, *call: Any) -> None:
+        self.caller_threads.add(threading.current_thread().name)
+        self.entered.set()
+        self.gate.wait(10.0)  # bounded: a wrong link fails the test instead of hanging it
+        with self._lock:
+            self.calls.append(call)
+
+    def names(self) -> list[str]:
+        with self._lock:
+            return [c[0] for c in self.calls]
+
+
+class _Part:
+    def __init__(self, cf: FakeCrazyflie, prefix: str) -> None:
+        self._cf, self._prefix = cf, prefix
+
+    def __getattr__(self, name: str) -> Any:
+        return lambda *args, **kwargs: self._cf.record(f"{self._prefix}.{name}", *args)
+
+
+class _Toc:
+    def get_element_by_complete_name(self, name: str) -> object | None:
+        return object() if name == "kalman.resetEstimation" else None
+
+
+class _Params:
+    def __init__(self, cf: FakeCrazyflie) -> None:
+        self._cf = cf
+        self.toc = _Toc()
+
+    def set_value(self, name: str, value: str) -> None:
+        self._cf.record("param.set_value", name, value)
+
+
+def poll(pred: Any, timeout_s: float = 3.0) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.002)
+    return False
+
+
+@pytest.fixture
+def fake() -> Iterator[tuple[CflibLink, FakeCrazyflie]]:
+    cf = FakeCrazyflie()
+    link = CflibLink("udp://127.0.0.1:1", send_timeout_s=0.2, command_wait_s=0.5)
+    # What connect() does once cflib reports the link up, without the socket.
+    link._cf = cf
+    link._start_sender()
+    link._t_last_s = time.monotonic() + 3600.0  # fresh telemetry: only the sender can fail
+    yield link, cf
+    cf.gate.set()
+    link.close()
+
+
+def test_setpoints_are_sent_in_order_each_newest_once(
+    fake: tuple[CflibLink, FakeCrazyflie],
+) -> None:
+    link, cf = fake
+    link.take_off(0.3, 2.0)
+    for i in range(5):
+        link.send_hover(0.0, 0.0, float(i), 0.3)
+    assert poll(lambda: ("commander.send_hover_setpoint", 0.0, 0.0, 4.0, 0.3) in cf.calls)
+    names = cf.names()
+    assert names[:3] == ["param.set_value", "param.set_value", "hl.takeoff"]
+    hovers = [c[3] for c in cf.calls if c[0] == "commander.send_hover_setpoint"]
+    assert hovers == sorted(set(hovers)) and hovers[-1] == 4.0  # none twice, newest last
+    assert poll(lambda: link.setpoints_sent + link.setpoints_dropped == 5)
+    link.land(2.0)
+    assert poll(lambda: cf.names()[-1:] == ["hl.land"])
+    assert cf.names()[-2] == "commander.send_notify_setpoint_stop"
+    assert link.health().ok
+
+
+def test_a_blocked_send_never_blocks_the_caller_and_turns_health_bad(
+    fake: tuple[CflibLink, FakeCrazyflie],
+) -> None:
+    link, cf = fake
+    cf.gate.clear()
+    link.send_hover(0.1, 0.0, 0.0, 0.3)
+    assert cf.entered.wait(3.0)  # the sender is now stuck inside "cflib"
+    # The control thread goes on: setpoints only replace the slot, commands wait briefly.
+    for i in range(50):
+        link.send_hover(0.0, 0.0, float(i), 0.3)
+    link.land(2.0)  # queued behind the stuck call; returns after command_wait_s
+    assert poll(lambda: not link.health().ok)
+    health = link.health()
+    assert health.reason.startswith("link stuck: hover setpoint blocked in cflib for")
+    # Unsent setpoints were replaced, never queued up: the land superseded the last one.
+    assert link.setpoints_dropped == 50
+    cf.gate.set()
+    assert poll(lambda: cf.names()[-1:] == ["hl.land"])
+    assert "commander.send_hover_setpoint" not in cf.names()[1:]
+    assert not link.health().ok  # a stuck link stays reported: the mission is landing
+    assert cf.caller_threads == {"cfvision-sender"}  # nothing reached cflib from the caller
+
+
+def test_stop_motors_preempts_queued_commands_and_setpoints(
+    fake: tuple[CflibLink, FakeCrazyflie],
+) -> None:
+    link, cf = fake
+    cf.gate.clear()
+    link.send_hover(0.1, 0.0, 0.0, 0.3)
+    assert cf.entered.wait(3.0)
+    link.take_off(0.3, 2.0)  # queued, waits command_wait_s, returns
+    link.send_hover(0.2, 0.0, 0.0, 0.3)
+    link.stop_motors()
+    cf.gate.set()
+    assert poll(lambda: cf.names()[-1:] == ["hl.stop"])
+    assert cf.names() == [
+        "commander.send_hover_setpoint",
+        "commander.send_stop_setpoint",
+        "hl.stop",
+    ]
+
+
+def test_a_failing_send_reports_the_link_lost(fake: tuple[CflibLink, FakeCrazyflie]) -> None:
+    link, cf = fake
+
+    def broken(*args: Any, **kwargs: Any) -> None:
+        raise OSError("radio unplugged")
+
+    cf.high_level_commander = type("HL", (), {"land": staticmethod(broken)})()
+    cf.commander = type("C", (), {"send_notify_setpoint_stop": staticmethod(lambda: None)})()
+    with pytest.raises(LinkError, match="land: radio unplugged"):
+        link.land(2.0)  # the failure is back well within command_wait_s
+    assert link.health().reason == "send failed: land: OSError: radio unplugged"
+
+
+def test_commands_after_close_are_refused(fake: tuple[CflibLink, FakeCrazyflie]) -> None:
+    link, _ = fake
+    link.close()
+    with pytest.raises(LinkError, match="not connected"):
+        link.stop_motors()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [({"send_timeout_s": 0.0}, "send_timeout_s"), ({"command_wait_s": -1.0}, "command_wait_s")],
+)
+def test_bad_sender_arguments_are_refused(kwargs: dict[str, float], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        CflibLink("udp://127.0.0.1:1", **kwargs)  # type: ignore[arg-type]
