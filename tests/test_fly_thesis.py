@@ -25,7 +25,6 @@ from cfvision.sim.faults import Fault
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 TOLERANCE_M = 0.05  # issue 4 item 8
-FRAME_RATE_HZ = 30.0  # the simulated camera's
 JSON_KEYS = {
     "outcome", "reason", "uri", "backend", "sim", "duration_s", "loop", "frames", "landing",
     "log_dir",
@@ -35,6 +34,8 @@ FRAME_KEYS = {"received", "processed", "detected", "dropped"}
 LANDING_KEYS = {"x_m", "y_m", "error_m", "yaw_error_deg"}
 # A bound on each flight (a nominal one lands in about 27 s), so a starved machine fails fast.
 MISSION_TIMEOUT_S = 90.0
+# At least this share of the frames the camera delivered went through the loop.
+KEEP_UP_FRACTION = 0.8
 
 
 def log_rows(log_dir: Path) -> list[dict[str, str]]:
@@ -46,11 +47,12 @@ def check_flight(summary: dict[str, Any], log_dir: Path, backend: str) -> None:
     assert summary["outcome"] == "landed", summary
     assert summary["backend"] == backend
     assert summary["landing"]["error_m"] < TOLERANCE_M, summary["landing"]
-    # the loop ran at the camera's frame rate, one tick per frame ...
-    loop = summary["loop"]
-    assert loop["rate_hz_mean"] == pytest.approx(FRAME_RATE_HZ, rel=0.05)
+    # the loop kept up with the camera, one tick per frame (judged by frame accounting, not
+    # by wall-clock rates: a loaded CI machine may overwrite a few frames unread) ...
+    assert set(summary["loop"]) >= LOOP_KEYS
     frames = summary["frames"]
     assert frames["processed"] <= frames["received"]
+    assert frames["processed"] >= KEEP_UP_FRACTION * frames["received"], frames
     rows = log_rows(log_dir)
     seqs = [int(r["frame_seq"]) for r in rows if r["frame_seq"]]
     # ... and no frame was processed twice

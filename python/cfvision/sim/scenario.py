@@ -246,6 +246,13 @@ def _check_marker(marker: MarkerConfig) -> None:
         )
     if marker.id < 0:
         raise ValueError(f"scenario.marker.id: must be >= 0, got {marker.id}")
+    if marker.yaw_deg != 0.0:
+        # The world frame is the marker's own, and neither the renderer nor the stand's
+        # collision box turns yet: refuse rather than fly a world that disagrees with itself.
+        raise ValueError(
+            "scenario.marker.yaw_deg: only 0 is supported (the world frame is the marker's; "
+            f"turn the start pose instead), got {marker.yaw_deg}"
+        )
     _check_dictionary(marker)
     if marker.height_m - marker.board_half_m <= 0.0:
         raise ValueError(
