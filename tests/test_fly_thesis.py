@@ -58,9 +58,12 @@ def check_flight(summary: dict[str, Any], log_dir: Path, backend: str) -> None:
     # ... and no frame was processed twice
     assert len(seqs) == len(set(seqs)) and seqs == sorted(seqs)
     assert sum(r["nis"] != "" or r["lost"] != "" for r in rows) == frames["processed"]
-    # setpoints streamed at least every 100 ms between take-off and landing
+    # setpoints reached cflib at least every 100 ms between take-off and landing (a slow tick
+    # is bridged by the link's hold keep-alive), and the control thread itself never went
+    # silent for long enough to stop the keep-alive
     saved = json.loads((log_dir / "summary.json").read_text())
-    assert saved["max_setpoint_gap_s"] <= 0.1 + 0.02
+    assert saved["link_max_setpoint_gap_s"] <= 0.1 + 0.02
+    assert saved["max_setpoint_gap_s"] < 0.45
     assert rows[-1]["state"] == "done" and saved["log_rows"] == len(rows)
 
 

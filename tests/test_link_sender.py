@@ -95,6 +95,7 @@ def test_setpoints_are_sent_in_order_each_newest_once(
     names = cf.names()
     assert names[:3] == ["param.set_value", "param.set_value", "hl.takeoff"]
     hovers = [c[3] for c in cf.calls if c[0] == "commander.send_hover_setpoint"]
+    hovers = hovers[: hovers.index(4.0) + 1]  # hold keep-alives may follow the last one
     assert hovers == sorted(set(hovers)) and hovers[-1] == 4.0  # none twice, newest last
     assert poll(lambda: link.setpoints_sent + link.setpoints_dropped == 5)
     link.land(2.0)
@@ -172,3 +173,30 @@ def test_commands_after_close_are_refused(fake: tuple[CflibLink, FakeCrazyflie])
 def test_bad_sender_arguments_are_refused(kwargs: dict[str, float], message: str) -> None:
     with pytest.raises(ValueError, match=message):
         CflibLink("udp://127.0.0.1:1", **kwargs)  # type: ignore[arg-type]
+
+
+def test_a_late_control_thread_is_bridged_by_hold_setpoints(
+    fake: tuple[CflibLink, FakeCrazyflie],
+) -> None:
+    link, cf = fake
+    link.send_hover(0.1, 0.0, 5.0, 0.3)
+    # Nothing new for longer than the keep-alive period: the sender repeats a hold.
+    assert poll(lambda: link.keepalives_sent >= 2)
+    hovers = [c for c in cf.calls if c[0] == "commander.send_hover_setpoint"]
+    assert hovers[0][1:] == (0.1, 0.0, 5.0, 0.3)
+    assert all(c[1:] == (0.0, 0.0, 0.0, 0.3) for c in hovers[1:])
+    assert link.max_setpoint_gap_s <= 0.1 + 0.05
+    # ... but not for ever: a control thread gone for good leaves it to the watchdog.
+    time.sleep(0.6)
+    settled = link.keepalives_sent
+    time.sleep(0.3)
+    assert link.keepalives_sent == settled <= 5
+
+
+def test_no_hold_setpoints_after_a_command(fake: tuple[CflibLink, FakeCrazyflie]) -> None:
+    link, cf = fake
+    link.send_hover(0.0, 0.0, 0.0, 0.3)
+    link.land(1.0)
+    time.sleep(0.3)
+    assert link.keepalives_sent == 0
+    assert cf.names()[-1] == "hl.land"

@@ -61,6 +61,13 @@ COMMAND_WAIT_S = 0.1
 SEND_TIMEOUT_S = 0.3
 # How long close() lets the sender finish what is queued (a final stop) before closing.
 CLOSE_WAIT_S = 0.5
+# While hovering, the sender repeats a hold setpoint (zero velocity and yaw rate, the last
+# height) when the control thread has sent nothing for this long, so a slow tick (a long
+# detection, a garbage-collector pause) never leaves the commander without setpoints ...
+KEEPALIVE_S = 0.1
+# ... but only this long after the last fresh setpoint: a control thread that has stopped
+# for good lets the firmware's watchdog level the vehicle out and then stop it.
+KEEPALIVE_LIMIT_S = 0.45
 
 
 @dataclass
@@ -145,6 +152,8 @@ class CflibLink:
         self._sender: threading.Thread | None = None
         self.setpoints_sent = 0
         self.setpoints_dropped = 0  # replaced by a newer one before the sender got to them
+        self.keepalives_sent = 0  # hold setpoints repeated for a late control thread
+        self.max_setpoint_gap_s = 0.0  # longest wait between hover packets handed to cflib
 
     # --- connection -------------------------------------------------------------------
     def connect(self, timeout_s: float) -> None:
@@ -279,20 +288,44 @@ class CflibLink:
         sent_seq = 0
         job: _Job | None
         setpoint: tuple[float, float, float, float] | None
+        # The last hover height sent, when fresh setpoints last came and when any hover packet
+        # last went out (None outside hover streaming: after a command or before the first).
+        hold_z: float | None = None
+        t_fresh = t_sent = 0.0
         while True:
+            keepalive = False
             with self._cv:
                 while not (self._jobs or self._closing or self._hover_seq != sent_seq):
-                    self._cv.wait()
+                    now = time.monotonic()
+                    if hold_z is None or now - t_fresh >= KEEPALIVE_LIMIT_S:
+                        self._cv.wait()
+                        continue
+                    due = t_sent + KEEPALIVE_S - now
+                    if due <= 0.0:
+                        keepalive = True
+                        break
+                    self._cv.wait(due)
                 if self._jobs:
-                    job, setpoint = self._jobs.popleft(), None
+                    job, setpoint, keepalive = self._jobs.popleft(), None, False
+                    hold_z = None  # the high-level commander flies from here
                 elif self._closing:
                     return
+                elif keepalive and hold_z is not None:
+                    job, setpoint = None, (0.0, 0.0, 0.0, hold_z)
                 else:
-                    job, setpoint = None, self._hover
+                    job, setpoint, keepalive = None, self._hover, False
                     sent_seq = self._hover_seq
                     self._hover = None
                 if job is None and setpoint is None:
                     continue
+                if setpoint is not None:
+                    now = time.monotonic()
+                    if hold_z is not None:
+                        self.max_setpoint_gap_s = max(self.max_setpoint_gap_s, now - t_sent)
+                    t_sent = now
+                    if not keepalive:
+                        t_fresh = now
+                    hold_z = setpoint[3]
                 self._busy_since = time.monotonic()
                 self._busy_what = job.name if job is not None else "hover setpoint"
             try:
@@ -309,7 +342,9 @@ class CflibLink:
             self._check_stuck()  # a call that came back late still counts as stuck
             with self._cv:
                 self._busy_since = None
-                if job is None:
+                if keepalive:
+                    self.keepalives_sent += 1
+                elif job is None:
                     self.setpoints_sent += 1
             if job is not None:
                 job.done.set()

@@ -280,6 +280,9 @@ def fly(options: FlightOptions) -> dict[str, Any]:
             **summary,
             "transitions": result.transitions,
             "max_setpoint_gap_s": _finite_or_none(result.max_setpoint_gap_s),
+            # what reached cflib, the sender's hold keep-alives included
+            "link_max_setpoint_gap_s": link.max_setpoint_gap_s,
+            "link_keepalives_sent": link.keepalives_sent,
             "log_rows": flight_log.rows_written,
             "log_error": flight_log.error,
             "config": _config_dict(config),
