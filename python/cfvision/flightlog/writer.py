@@ -124,17 +124,20 @@ class FlightLogWriter:
                 except queue.Empty:
                     break
             stop = False
+            written = 0
             for row in batch:
                 if row is _STOP:
                     stop = True
                     continue
                 try:
                     self._csv.writerow([_cell(row.get(c)) for c in self.columns])
-                    self.rows_written += 1
+                    written += 1
                 except (OSError, ValueError) as exc:
                     self.error = self.error or f"{type(exc).__name__}: {exc}"
             try:
                 self._file.flush()
+                # Counted only once flushed: rows_written is what a crash now would leave.
+                self.rows_written += written
             except OSError as exc:
                 self.error = self.error or f"OSError: {exc}"
             if stop:

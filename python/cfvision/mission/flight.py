@@ -10,6 +10,7 @@ summary.json in the log folder.
 
 from __future__ import annotations
 
+import gc
 import itertools
 import logging
 import math
@@ -247,7 +248,7 @@ def fly(options: FlightOptions) -> dict[str, Any]:
             on_status=options.on_status,
             preflight_problems=problems,
         )
-        result = runner.run()
+        result = _run_without_gc_pauses(runner)
         landing = None
         if rig is not None:
             landing = _settle_and_measure(rig, runner, result)
@@ -289,6 +290,18 @@ def fly(options: FlightOptions) -> dict[str, Any]:
         },
     )
     return {"json": summary, "result": result}
+
+
+def _run_without_gc_pauses(runner: MissionRunner) -> MissionResult:
+    """Runs the mission with everything allocated so far frozen out of the collector: a full
+    collection over a large heap (a test process, a long session) can stall every thread for
+    over 100 ms, longer than the setpoint deadline."""
+    gc.collect()
+    gc.freeze()
+    try:
+        return runner.run()
+    finally:
+        gc.unfreeze()
 
 
 def _settle_and_measure(
