@@ -12,16 +12,15 @@ from cfvision.link.base import LinkError
 from cfvision.link.cflib_link import CflibLink
 from cfvision.sim.faults import Fault
 from cfvision.sim.simulator import Simulator
+from sim_fixtures import running_simulator
 
 pytestmark = pytest.mark.sim
 
 
 @pytest.fixture
 def sim() -> Iterator[Simulator]:
-    s = Simulator(seed=3)
-    s.start()
-    yield s
-    s.stop()
+    with running_simulator(seed=3) as simulator:
+        yield simulator
 
 
 def poll(pred: object, timeout_s: float) -> bool:

@@ -7,7 +7,6 @@ import math
 import time
 from collections.abc import Iterator
 
-import cflib.crtp
 import pytest
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
@@ -16,22 +15,15 @@ from cflib.positioning.motion_commander import MotionCommander
 
 from cfvision.sim.simulator import Simulator
 from cfvision.sim.supervisor import INFO_IS_FLYING, INFO_IS_LOCKED, SupervisorState
+from sim_fixtures import running_simulator
 
 pytestmark = pytest.mark.sim
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _drivers() -> None:
-    cflib.crtp.init_drivers()
-
-
 @pytest.fixture
 def sim() -> Iterator[Simulator]:
-    simulator = Simulator(seed=11)
-    simulator.start(port=0)
-    yield simulator
-    simulator.stop()
-    assert simulator.error is None
+    with running_simulator(seed=11) as simulator:
+        yield simulator
 
 
 def test_motion_commander_flies_as_commanded(sim: Simulator) -> None:

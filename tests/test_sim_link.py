@@ -11,7 +11,6 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-import cflib.crtp
 import pytest
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
@@ -21,22 +20,15 @@ from cfvision.sim.crtp import Port
 from cfvision.sim.faults import Fault
 from cfvision.sim.simulator import Simulator
 from cfvision.sim.toc import TOC_CMD_ITEM_V2
+from sim_fixtures import running_simulator
 
 pytestmark = pytest.mark.sim
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _drivers() -> None:
-    cflib.crtp.init_drivers()
-
-
 @pytest.fixture
 def sim() -> Iterator[Simulator]:
-    simulator = Simulator(seed=3)
-    simulator.start(port=0)
-    yield simulator
-    simulator.stop()
-    assert simulator.error is None
+    with running_simulator(seed=3) as simulator:
+        yield simulator
 
 
 def _wait_for(predicate: object, timeout_s: float = 3.0) -> bool:

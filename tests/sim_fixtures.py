@@ -1,0 +1,24 @@
+"""A simulated Crazyflie on a free loopback port for the cflib tests, shared by their fixtures."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import cflib.crtp
+
+from cfvision.sim.simulator import Simulator
+
+
+@contextmanager
+def running_simulator(seed: int) -> Iterator[Simulator]:
+    """Starts the simulator (and cflib's drivers), stops it after, and fails the test if its
+    thread raised meanwhile."""
+    cflib.crtp.init_drivers()
+    simulator = Simulator(seed=seed)
+    simulator.start(port=0)
+    try:
+        yield simulator
+    finally:
+        simulator.stop()
+    assert simulator.error is None
