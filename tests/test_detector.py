@@ -215,17 +215,19 @@ def test_strided_gray_input_is_accepted() -> None:
     assert corner_rms(d.corners, truth) < 0.15
 
 
-def test_marker_past_the_lens_model_keeps_corner_accuracy() -> None:
+@pytest.mark.parametrize("backend", ["rust", "python"])
+def test_marker_past_the_lens_model_keeps_corner_accuracy(backend: str) -> None:
     # At 15 cm the corners lie where the thesis polynomial has folded back: no straight
-    # edges and no pose there, but the detection stays, with corner-based sub-pixel corners.
+    # edges and no pose there, but the corners come from curved edges in the image.
     R, t = marker_pose_facing(0.15, yaw_deg=10, pitch_deg=5)
     img, truth = render_marker_view(R, t, CAM, effects=FX, seed=8)
-    det = only(MarkerDetector(camera=CAM).detect(img))
+    det = only(MarkerDetector(camera=CAM, backend=backend).detect(img))
     assert det.id == 24
-    assert not det.quality.refined
-    assert "outside the lens model" in det.quality.refine_reason
+    assert det.quality.refined
+    assert det.quality.refine_method == "curves"
     assert det.pose is None
-    assert corner_rms(det.corners, truth) < 0.4
+    # OpenCV's own corner refinement (cornerSubPix) is at about 0.17 px here.
+    assert corner_rms(det.corners, truth) < 0.15
 
 
 def test_annotated_axes_follow_the_calibration_with_skew() -> None:

@@ -104,6 +104,43 @@ def render_square_through_lens(
     return _finish(img, blur, noise, np.random.default_rng(seed)), truth
 
 
+# A smooth warp standing in for a lens beyond the calibration's fold: flat coordinates
+# f = c + (p - c)(1 + WARP_K |p - c|^2) of pixel p, so straight flat edges are curves in the
+# image, bowing by a few pixels along a 300 px edge.
+WARP_CENTRE = np.array([308.4223, 255.108])
+WARP_K = 1.5e-6
+
+
+def _unwarp(points: F64) -> F64:
+    """Pixels of flat points (Newton on the radius of the warp)."""
+    d = points - WARP_CENTRE
+    big_r = np.hypot(d[:, 0], d[:, 1])
+    r = big_r.copy()
+    for _ in range(50):
+        r -= (r * (1.0 + WARP_K * r * r) - big_r) / (1.0 + 3.0 * WARP_K * r * r)
+    return WARP_CENTRE + d * (r / np.where(big_r > 0, big_r, 1.0))[:, None]
+
+
+def render_warped_square(
+    flat: F64, ss: int = 4, blur: float = 0.0, noise: float = 0.0, seed: int = 0
+) -> tuple[U8, F64]:
+    """A quad straight in flat coordinates, seen through the warp (curved edges) on a 640x480
+    image; returns the image and the true corners in pixels."""
+    h, w = 480, 640
+    xs = np.arange(w * ss) / ss - 0.5 + 0.5 / ss
+    ys = np.arange(h * ss) / ss - 0.5 + 0.5 / ss
+    X, Y = np.meshgrid(xs, ys)
+    dx, dy = X - WARP_CENTRE[0], Y - WARP_CENTRE[1]
+    g = 1.0 + WARP_K * (dx * dx + dy * dy)
+    FX, FY = WARP_CENTRE[0] + dx * g, WARP_CENTRE[1] + dy * g
+    inside = np.ones(X.shape, dtype=bool)
+    for i in range(4):
+        a, b = flat[i], flat[(i + 1) % 4]
+        inside &= (b[0] - a[0]) * (FY - a[1]) - (b[1] - a[1]) * (FX - a[0]) > 0
+    img = np.where(inside, DARK, BRIGHT).reshape(h, ss, w, ss).mean(axis=(1, 3))
+    return _finish(img, blur, noise, np.random.default_rng(seed)), _unwarp(flat)
+
+
 def random_square(rng: np.random.Generator, side_px: float, centre: tuple[float, float]) -> F64:
     a = rng.uniform(0.0, math.pi / 2)
     R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
@@ -323,10 +360,57 @@ def test_argument_errors_name_the_argument(core: ModuleType) -> None:
         core.refine_quad(img, quad, np.eye(3) * 2.0, D_THESIS)
 
 
+# Corners about 250-270 px from the principal point: beyond the thesis polynomial's fold.
+FLAT_PAST_THE_FOLD = np.array([[95.0, 70.0], [505.0, 58.0], [520.0, 445.0], [110.0, 450.0]])
+
+
 @pytest.mark.parametrize("core", BACKENDS)
-def test_corner_past_the_lens_fold_is_refused(core: ModuleType) -> None:
+def test_corners_past_the_lens_fold_come_from_curved_edges(core: ModuleType) -> None:
+    img, truth = render_warped_square(FLAT_PAST_THE_FOLD, blur=0.7, noise=2.0, seed=1)
+    rough = truth + np.array([[1.2, -0.8], [-0.9, 1.0], [0.7, 1.1], [-1.1, -0.6]])
+    res = core.refine_quad(img, rough, K_THESIS, D_THESIS, search_px=2.5)
+    assert res.ok, res.reason
+    assert res.method == "curves"
+    err = corner_rms(res.corners, truth)
+    assert err < 0.1
+    # Straight whole-edge lines in the image miss the corners of the bowed edges.
+    plain = core.refine_quad(img, rough, search_px=2.5)
+    assert plain.method == "lines"
+    assert not plain.ok or corner_rms(plain.corners, truth) > 3 * err
+
+
+def test_backends_agree_on_curved_edges() -> None:
+    rng = np.random.default_rng(11)
+    for trial in range(6):
+        flat = FLAT_PAST_THE_FOLD + rng.uniform(-15, 15, (4, 2))
+        img, truth = render_warped_square(flat, blur=rng.uniform(0.4, 1.0), noise=2.0, seed=trial)
+        rough = truth + rng.uniform(-1.5, 1.5, truth.shape)
+        a = RUST.refine_quad(img, rough, K_THESIS, D_THESIS, search_px=2.5)
+        b = PY.refine_quad(img, rough, K_THESIS, D_THESIS, search_px=2.5)
+        assert (a.ok, a.method, a.reason) == (b.ok, b.method, b.reason), trial
+        assert a.ok, a.reason
+        assert float(np.abs(a.corners - b.corners).max()) < 1e-6
+        np.testing.assert_array_equal(a.edge_points, b.edge_points)
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_curved_quad_cut_by_the_image_border_is_refused(core: ModuleType) -> None:
+    flat = FLAT_PAST_THE_FOLD - np.array([200.0, 0.0])
+    img, truth = render_warped_square(flat, blur=0.7)
+    assert truth[0, 0] < -20 and truth[3, 0] < -20  # the left edge is out of the image
+    rough = truth.copy()
+    rough[:, 0] = np.maximum(rough[:, 0], 0.0)  # what a detector sees: corners on the border
+    res = core.refine_quad(img, rough, K_THESIS, D_THESIS, search_px=2.5)
+    assert res.method == "curves"
+    assert not res.ok
+    np.testing.assert_array_equal(res.corners, rough)
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_corner_past_the_lens_fold_on_a_flat_image_is_refused(core: ModuleType) -> None:
     img = np.full((480, 640), 200, np.uint8)
     quad = np.array([[2.0, 2.0], [40.0, 2.0], [40.0, 40.0], [2.0, 40.0]])
     res = core.refine_quad(img, quad, K_THESIS, D_THESIS)
     assert not res.ok
-    assert "lens" in res.reason
+    assert res.method == "curves"
+    assert "usable points" in res.reason

@@ -267,11 +267,17 @@ class RefineResult:
         for an edge never fitted); edge i runs from corner i to corner i + 1."""
     @property
     def edge_points(self) -> npt.NDArray[np.int64]:
-        """(4,) inlier points of each edge's final line fit."""
+        """(4,) inlier points of each edge's final fit (both arms of a curved edge)."""
+    @property
+    def method(self) -> str:
+        """Either "lines" (straight lines along whole edges, in undistorted coordinates with a lens
+        model) or "curves" (a parabola along each edge near each corner, in image pixels: used
+        when a rough corner lies beyond the lens model's fold, where nothing can be
+        undistorted)."""
     @property
     def reason(self) -> str:
         """Either "ok" or why the refinement was refused (edge cut by the image border or without
-        contrast, edge not straight, corner moved too far, outside the lens model...)."""
+        contrast, edge not straight, corner moved too far...)."""
 
 def refine_quad(
     image: npt.NDArray[np.uint8],
@@ -288,7 +294,10 @@ def refine_quad(
     and the local bright level), a weighted line is fitted per edge with outliers removed,
     neighbouring lines are intersected; two cycles. With
     camera_matrix (3, 3) and dist_coeffs (4,) or (5,) (OpenCV's Brown model) the lines are
-    fitted in undistorted normalised coordinates, where a straight border stays straight.
+    fitted in undistorted normalised coordinates, where a straight border stays straight; when
+    a rough corner lies beyond the model's fold, each corner comes instead from the two curved
+    edges meeting there, fitted as parabolas in the image over up to 24 px and located by the
+    profile's integral (method "curves"; the corners then have no undistortion, so no pose).
     search_px: half-width of the first search across each edge, in [0.5, 16] px (about the
     rough corners' error: decimation factor + 1)."""
 

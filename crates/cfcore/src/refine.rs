@@ -26,7 +26,12 @@
 //! edge's image, and mapped back. Residuals are scaled to pixels with the local Jacobian so that
 //! thresholds and weights are in image terms everywhere in the frame.
 //!
+//! A quad with a corner beyond the fold of the lens model (where it has no inverse) cannot be
+//! straightened: its corners are refined from curved edges in the image instead (`curves`).
+//!
 //! Pixel coordinates follow OpenCV: the centre of pixel (col, row) is at (col, row).
+
+mod curves;
 
 use crate::error::{CoreError, CoreResult};
 use crate::geometry::CameraModel;
@@ -188,10 +193,6 @@ impl Default for RefineConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub enum RefineStatus {
     Refined,
-    /// A rough corner cannot be undistorted (outside the lens model's valid region).
-    CornerOutsideLens {
-        corner: usize,
-    },
     /// The rough quad has a side shorter than MIN_SIDE_PX or crosses itself.
     BadQuad {
         reason: String,
@@ -229,9 +230,6 @@ impl RefineStatus {
     pub fn describe(&self) -> String {
         match self {
             Self::Refined => "ok".to_string(),
-            Self::CornerOutsideLens { corner } => {
-                format!("corner {corner} lies outside the lens model's invertible region")
-            }
             Self::BadQuad { reason } => format!("bad rough quad: {reason}"),
             Self::TooFewPoints {
                 edge,
@@ -239,7 +237,7 @@ impl RefineStatus {
                 needed,
             } => format!("edge {edge}: {inliers} usable points, need {needed}"),
             Self::EdgeNotStraight { edge, rms_px } => {
-                format!("edge {edge}: points scatter {rms_px:.3} px RMS about the line")
+                format!("edge {edge}: points scatter {rms_px:.3} px RMS about the fitted edge")
             }
             Self::ParallelEdges { corner } => {
                 format!("corner {corner}: neighbouring edges are nearly parallel")
@@ -252,11 +250,30 @@ impl RefineStatus {
     }
 }
 
+/// How the edges were fitted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RefineMethod {
+    /// Straight lines along whole edges (in undistorted coordinates with a lens model).
+    Lines,
+    /// Parabolas near each corner in image pixels (a corner beyond the lens model's fold).
+    Curves,
+}
+
+impl RefineMethod {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Lines => "lines",
+            Self::Curves => "curves",
+        }
+    }
+}
+
 /// Result of `refine_quad`. When not ok, `corners` are the rough corners unchanged.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RefineOutput {
     pub corners: [P2; 4],
     pub status: RefineStatus,
+    pub method: RefineMethod,
     /// RMS distance of each edge's inliers from its line, pixels (NaN if never fitted).
     pub edge_rms_px: [f64; 4],
     /// Inlier points of each edge's final fit.
@@ -678,6 +695,7 @@ fn failed(rough: &[P2; 4], status: RefineStatus, rms: [f64; 4], pts: [usize; 4])
     RefineOutput {
         corners: *rough,
         status,
+        method: RefineMethod::Lines,
         edge_rms_px: rms,
         edge_points: pts,
     }
@@ -685,7 +703,9 @@ fn failed(rough: &[P2; 4], status: RefineStatus, rms: [f64; 4], pts: [usize; 4])
 
 /// Refines the rough corners (distorted image pixels) of a quad with a dark border on a
 /// brighter background. Corner order is kept (either winding); edge i runs from corner i to
-/// corner i + 1. With `lens`, edges are fitted as straight lines in undistorted coordinates.
+/// corner i + 1. With `lens`, edges are fitted as straight lines in undistorted coordinates,
+/// or, when a rough corner lies beyond the lens model's fold, as curves near each corner in
+/// the image (`curves`; `method` says which).
 /// A refinement that fails a check returns the rough corners with a status saying why.
 pub fn refine_quad(
     image: &GrayImage<'_>,
@@ -726,9 +746,11 @@ pub fn refine_quad(
                 let (xd, yd) = l.pixel_to_distorted_norm(rough_px[i][0], rough_px[i][1]);
                 match space.point_of_pixel(rough_px[i], [xd, yd]) {
                     Some(q) => *c = q,
+                    // Beyond the fold: no straight edges to fit, curved ones in the image.
                     None => {
-                        let status = RefineStatus::CornerOutsideLens { corner: i };
-                        return Ok(failed(rough_px, status, nan4, [0; 4]));
+                        let mut out = curves::refine_curved(image, rough_px, search_px);
+                        out.method = RefineMethod::Curves;
+                        return Ok(out);
                     }
                 }
             }
@@ -875,6 +897,7 @@ pub fn refine_quad(
     Ok(RefineOutput {
         corners: out_px,
         status: RefineStatus::Refined,
+        method: RefineMethod::Lines,
         edge_rms_px: rms,
         edge_points: inliers,
     })

@@ -87,6 +87,7 @@ def _record(path: Path, index: int, detections: list[Any]) -> dict[str, Any]:
             "id": d.id,
             "corners": np.round(d.corners, 4).tolist(),
             "refined": d.quality.refined,
+            "refine_method": d.quality.refine_method,
         }
         if d.pose is not None:
             item["pose"] = {

@@ -9,8 +9,10 @@ Per frame (no full-frame undistort, no copy of a C-contiguous frame):
    tracking (a view of the frame), else on the whole frame, decimated by a factor chosen from
    the expected marker size in the searched image;
 2. `refine_quad` of the chosen backend at full resolution, fitting the border edges in
-   undistorted coordinates when a calibration is given; candidates whose refinement fails
-   (edge cut by the image border, occluded, not straight) are dropped unless asked otherwise;
+   undistorted coordinates when a calibration is given (a marker with a corner beyond the
+   calibration's fold gets corners from curved edges in the image, and no pose); candidates
+   whose refinement fails (edge cut by the image border, occluded, not straight) are dropped
+   unless asked otherwise;
 3. with a calibration: `solve_square_pose` (both IPPE solutions) and `select_pose`: when the
    two solutions' reprojection errors are close, the one nearest the previous (or a given
    predicted) rotation wins and the detection is flagged ambiguous.
@@ -52,10 +54,6 @@ REFINE_SEARCH_BASE_PX = 1.5
 # minDistanceToBorder: corners of markers cut by the image border are wrong (vision-notes).
 MIN_DISTANCE_TO_BORDER_PX = 3
 DEFAULT_AMBIGUITY_RATIO = 0.6
-# cv2.cornerSubPix settings of the fallback for corners outside the lens model.
-SUBPIX_WINDOW_PX = 5
-SUBPIX_ITERATIONS = 30
-SUBPIX_EPS_PX = 0.01
 # OpenCV's adaptive-threshold window (pixels of the searched image) for a full search, and the
 # largest used while tracking a big marker.
 FULL_SEARCH_WINDOW_PX = 7
@@ -97,6 +95,9 @@ class DetectionQuality:
     decimation: int
     roi: tuple[int, int, int, int] | None
     """(x0, y0, x1, y1) of the tracking region searched, None for a full-frame search."""
+    refine_method: str = "lines"
+    """Either "lines" (straight whole edges, undistorted with a calibration) or "curves" (curved
+    edges near each corner in the image: a corner beyond the calibration's fold, no pose)."""
     ambiguous: bool = False
     """The two IPPE solutions were too close in reprojection error to tell apart by it."""
     error_ratio: float = math.nan
@@ -405,27 +406,14 @@ class MarkerDetector:
         n_found: int,
     ) -> Detection | None:
         search = REFINE_SEARCH_BASE_PX + d
-        outside_lens = False
         if self.camera is not None:
             res = self._core.refine_quad(frame, rough, self._K, self._D, search_px=search)
-            # Past the lens model's valid region (a very close marker under a strongly
-            # distorting calibration) the edges cannot be straightened, and straight lines in
-            # the distorted image miss the corners by pixels: see the fallback below.
-            outside_lens = not res.ok and "lens" in res.reason
         else:
             res = self._core.refine_quad(frame, rough, search_px=search)
-        # An OpenCV-decoded marker whose corners lie outside the lens model is still reported,
-        # with corner-based sub-pixel corners, flagged unrefined.
-        keep = self.keep_unrefined or outside_lens
-        if not res.ok and (mid is None or not keep):
+        if not res.ok and (mid is None or not self.keep_unrefined):
             return None
         corners = res.corners
         reason = str(res.reason)
-        if outside_lens and not res.ok:
-            # Curved edges and no lens model to straighten them: OpenCV's corner-based
-            # sub-pixel search, which needs no straight edges.
-            corners = _corner_subpix(frame, rough)
-            reason = f"outside the lens model; corner sub-pixel fallback ({reason})"
         if mid is None:
             read = read_code(frame, corners, self._dictionary)
             if read is None or (self.target_id is not None and read[0] != self.target_id):
@@ -434,7 +422,10 @@ class MarkerDetector:
             # The rough corners follow the same turn as the refined ones.
             shift = int(np.argmin(np.linalg.norm(rough - corners[0], axis=1)))
             rough = np.roll(rough, -shift, axis=0)
-        if res.ok:
+        # The check samples straight rows a module outside and inside each edge: it does not
+        # apply to curved edges (they bow away from the rows), nor to a marker that close
+        # (the outer row leaves the frame); there the arms' own outlier checks must do.
+        if res.ok and res.method == "lines":
             contrast = edge_contrasts(frame, corners, self._dictionary.markerSize + 2)
             if contrast is None or contrast.min() < MIN_EDGE_CONTRAST_RATIO * contrast.max():
                 return None
@@ -445,13 +436,14 @@ class MarkerDetector:
             edge_rms_px=(rms[0], rms[1], rms[2], rms[3]),
             decimation=d,
             roi=roi,
+            refine_method=str(res.method),
         )
         if self.camera is None:
             return Detection(mid, corners, rough, quality)
         try:
             sols = self._core.solve_square_pose(corners, self._K, self._D, self.marker_length_m)
         except ValueError:
-            # A corner outside the lens model's invertible region: corners without a pose.
+            # A corner beyond the calibration's fold has no ray: corners without a pose.
             return Detection(mid, corners, rough, quality)
         poses = tuple(
             MarkerPose(
@@ -480,6 +472,7 @@ class MarkerDetector:
             ambiguous=bool(ambiguous),
             error_ratio=float(ratio),
             resolved_by=resolved,
+            refine_method=quality.refine_method,
         )
         return Detection(mid, corners, rough, quality, poses[int(index)], poses)
 
@@ -491,14 +484,6 @@ class MarkerDetector:
                 velocity = (det.corners - prev.corners) / (self._frame - prev.frame)
             rotation = det.pose.rotation if det.pose is not None else None
             self._tracks[det.id] = _Track(det.corners.copy(), velocity, rotation, self._frame)
-
-
-def _corner_subpix(frame: U8, rough: F64) -> F64:
-    pts = rough.astype(np.float32).reshape(-1, 1, 2)
-    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, SUBPIX_ITERATIONS, SUBPIX_EPS_PX)
-    win = (SUBPIX_WINDOW_PX, SUBPIX_WINDOW_PX)
-    out = cv2.cornerSubPix(frame, pts, win, (-1, -1), criteria)
-    return np.asarray(out, dtype=np.float64).reshape(4, 2)
 
 
 def _check_gray(gray: Any) -> U8:

@@ -53,6 +53,13 @@ impl PyRefineResult {
         Array1::from(counts).into_pyarray(py)
     }
 
+    /// Either "lines" (straight whole edges) or "curves" (curved edges near each corner, for a
+    /// corner beyond the lens model's fold).
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.inner.method.name()
+    }
+
     /// "ok", or why the refinement was refused.
     #[getter]
     fn reason(&self) -> String {
@@ -61,8 +68,9 @@ impl PyRefineResult {
 
     fn __repr__(&self) -> String {
         format!(
-            "RefineResult(ok={}, reason={:?}, edge_rms_px={:?})",
+            "RefineResult(ok={}, method={:?}, reason={:?}, edge_rms_px={:?})",
             self.inner.ok(),
+            self.inner.method.name(),
             self.inner.status.describe(),
             self.inner.edge_rms_px
         )

@@ -6,7 +6,9 @@ derivative; later cycles: where the profile crosses the midpoint between the qua
 level and the point's bright level, which thin blurred borders do not push outward), a weighted
 total-least-squares line per edge with one round of outlier removal, neighbouring lines
 intersected, two cycles. With a lens model the lines are fitted in undistorted
-normalised coordinates (a straight border is curved in the distorted image), through the one
+normalised coordinates (a straight border is curved in the distorted image; a quad with a
+corner beyond the model's fold is refined from curved edges in the image by
+`refine_curves`), through the one
 lens model of `twin.geometry` (as refine.rs uses geometry.rs's). The constants and the order of
 operations follow the Rust module so that corners agree to far below 1e-6 px.
 """
@@ -57,7 +59,7 @@ MAX_PROFILE = 160
 class RefineResult:
     """The outcome of `refine_quad` (same properties as the Rust class)."""
 
-    __slots__ = ("_corners", "_edge_points", "_edge_rms_px", "_ok", "_reason")
+    __slots__ = ("_corners", "_edge_points", "_edge_rms_px", "_method", "_ok", "_reason")
 
     def __init__(
         self,
@@ -66,12 +68,14 @@ class RefineResult:
         edge_rms_px: F64,
         edge_points: npt.NDArray[np.int64],
         reason: str,
+        method: str = "lines",
     ) -> None:
         self._corners = corners
         self._ok = ok
         self._edge_rms_px = edge_rms_px
         self._edge_points = edge_points
         self._reason = reason
+        self._method = method
 
     @property
     def corners(self) -> F64:
@@ -90,12 +94,17 @@ class RefineResult:
         return self._edge_points.copy()
 
     @property
+    def method(self) -> str:
+        return self._method
+
+    @property
     def reason(self) -> str:
         return self._reason
 
     def __repr__(self) -> str:
         return (
-            f"RefineResult(ok={str(self._ok).lower()}, reason={self._reason!r}, "
+            f"RefineResult(ok={str(self._ok).lower()}, method={self._method!r}, "
+            f"reason={self._reason!r}, "
             f"edge_rms_px={self._edge_rms_px.tolist()})"
         )
 
@@ -256,6 +265,14 @@ def _probe_edge(
     n_p[flip] = -n_p[flip]
     scale = np.abs(j[:, 0, 0] * j[:, 1, 1] - j[:, 0, 1] * j[:, 1, 0]) / tan_len
 
+    return _sample(image, q, p, n_p, j, scale, range_px, final), n_samples
+
+
+def _sample(
+    image: _Image, q: F64, p: F64, n_p: F64, j: F64, scale: F64, range_px: float, final: bool
+) -> _Probes:
+    """Profiles across the edge at pixels p (n, 2) along unit normals n_p, with the
+    derivative's strength and centroid (see refine.rs `profile_at`)."""
     half, reach = _reach(range_px, final)
     count = 2 * reach + 1
     n = len(p)
@@ -263,7 +280,7 @@ def _probe_edge(
         zeros = np.zeros(n)
         prof = np.zeros((n, count))
         none = np.zeros(n, dtype=bool)
-        return _Probes(q, p, n_p, j, scale, prof, zeros, zeros, none, reach), n_samples
+        return _Probes(q, p, n_p, j, scale, prof, zeros, zeros, none, reach)
     s_all = (np.arange(count, dtype=np.float64) - float(reach)) * PROFILE_STEP_PX
     xs = p[:, 0:1] + s_all[None, :] * n_p[:, 0:1]
     ys = p[:, 1:2] + s_all[None, :] * n_p[:, 1:2]
@@ -283,7 +300,7 @@ def _probe_edge(
     h2 = 2.0 * DIFF_STEPS * PROFILE_STEP_PX
     ok &= (sum_w > 0.0) & (peak / h2 >= MIN_EDGE_GRADIENT)
     centroid = np.where(ok, sum_ws / np.where(sum_w > 0.0, sum_w, 1.0), 0.0)
-    return _Probes(q, p, n_p, j, scale, prof, sum_w, centroid, ok, reach), n_samples
+    return _Probes(q, p, n_p, j, scale, prof, sum_w, centroid, ok, reach)
 
 
 def _bright_levels(pr: _Probes) -> F64:
@@ -475,8 +492,11 @@ def refine_quad(
         xd, yd = lens.distorted_norm_of_pixel(rough[:, 0], rough[:, 1])
         corners, valid = space.point_of_pixel(rough, np.stack([xd, yd], -1))
         if not valid.all():
-            bad = int(np.flatnonzero(~valid)[0])
-            return failed(f"corner {bad} lies outside the lens model's invertible region")
+            # Beyond the fold: no straight edges to fit, curved ones in the image. (Imported
+            # here: refine_curves builds on this module.)
+            from cfvision.core.twin.refine_curves import refine_curved
+
+            return refine_curved(img, rough, search_px)
     orientation = math.copysign(1.0, _area2(corners)) if _area2(corners) != 0.0 else 0.0
     if orientation == 0.0 or not _is_convex(corners, orientation):
         return failed("bad rough quad: the rough corners do not form a convex quad")
@@ -528,7 +548,9 @@ def refine_quad(
     for edge in range(4):
         if rms[edge] > MAX_EDGE_RMS_PX:
             return failed(
-                f"edge {edge}: points scatter {rms[edge]:.3f} px RMS about the line", rms, inliers
+                f"edge {edge}: points scatter {rms[edge]:.3f} px RMS about the fitted edge",
+                rms,
+                inliers,
             )
     out_px = space.pixel_of(corners)
     for i in range(4):
