@@ -245,12 +245,12 @@ def refine_curved(image: lines._Image, rough: F64, search_px: float) -> lines.Re
             t = pl.t[use] - o * pl.m[use] / pl.h[use]
             s = pl.s[use] + o / pl.h[use]
             needed = max(lines.MIN_EDGE_POINTS, math.ceil(lines.MIN_INLIER_FRACTION * pl.count))
-            a, rms, n_in = _robust_poly(t, s, pr.strength[use], degree, needed)
+            a, fit_rms, n_in = _robust_poly(t, s, pr.strength[use], degree, needed)
             arm_inliers[k] = n_in
             if a is None:
                 return failed(f"edge {_edge_of(k)}: {n_in} usable points, need {needed}")
             arms[k].a = a
-            arm_rms[k] = rms
+            arm_rms[k] = fit_rms
         if cycle + 1 >= n_grow:
             nxt = np.empty((4, 2))
             for i in range(4):
