@@ -185,3 +185,20 @@ def test_pose_does_not_flip_where_opencv_flips() -> None:
     assert frames_cv >= 25 and frames_ours == 30
     assert flips_cv >= 3, "the sequence should make OpenCV's pose flip"
     assert flips_ours == 0
+
+
+def test_near_marker_across_the_lens_fold_gives_no_wrong_corners() -> None:
+    # Close up, the corners of a marker sliding sideways cross the region where the thesis
+    # polynomial is about to fold (squeezed, not trusted) and then fold itself.
+    det = MarkerDetector(camera=CAM, tracking=False)
+    found = 0
+    for k, (dist, shift) in enumerate(
+        (d, s) for d in (0.16, 0.2) for s in (-0.04, -0.02, 0.0, 0.02, 0.04)
+    ):
+        R, t = marker_pose_facing(dist, yaw_deg=5, offset_C_m=(shift * dist / 0.16, 0.0))
+        img, truth = render_marker_view(R, t, CAM, effects=FX, seed=40 + k)
+        for d in det.detect(img):
+            assert d.id == 24
+            assert corner_rms(d.corners, truth) < WRONG_CORNERS_PX, (dist, shift)
+            found += 1
+    assert found >= 5

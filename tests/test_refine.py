@@ -414,3 +414,20 @@ def test_corner_past_the_lens_fold_on_a_flat_image_is_refused(core: ModuleType) 
     assert not res.ok
     assert res.method == "curves"
     assert "usable points" in res.reason
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_corners_close_to_the_fold_are_not_straightened(core: ModuleType) -> None:
+    # Right of the principal point the thesis polynomial has squeezed the image to half its
+    # area by ~215 px and folds at ~222 px: a corner in between can still be undistorted, but
+    # is not trusted to straighten the edges (curves); well inside, lines.
+    img = np.full((480, 640), 200, np.uint8)
+    centre = K_THESIS[:2, 2]
+    for right, method in ((200.0, "lines"), (218.0, "curves")):
+        quad = np.array([[150.0, -4.0], [right, -4.0], [right, 4.0], [150.0, 4.0]]) + centre
+        np.testing.assert_allclose(  # the corners have a ray
+            _distort(core.undistort_points(quad, K_THESIS, D_THESIS)), quad, atol=1e-6
+        )
+        res = core.refine_quad(img, quad, K_THESIS, D_THESIS)
+        assert res.method == method, right
+        assert not res.ok

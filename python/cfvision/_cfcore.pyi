@@ -272,8 +272,8 @@ class RefineResult:
     def method(self) -> str:
         """Either "lines" (straight lines along whole edges, in undistorted coordinates with a lens
         model) or "curves" (a parabola along each edge near each corner, in image pixels: used
-        when a rough corner lies beyond the lens model's fold, where nothing can be
-        undistorted)."""
+        when a rough corner lies beyond the lens model's fold, where nothing can be undistorted,
+        or close to it, where the model has squeezed the image to less than half its area)."""
     @property
     def reason(self) -> str:
         """Either "ok" or why the refinement was refused (edge cut by the image border or without
@@ -295,9 +295,11 @@ def refine_quad(
     neighbouring lines are intersected; two cycles. With
     camera_matrix (3, 3) and dist_coeffs (4,) or (5,) (OpenCV's Brown model) the lines are
     fitted in undistorted normalised coordinates, where a straight border stays straight; when
-    a rough corner lies beyond the model's fold, each corner comes instead from the two curved
+    a rough corner lies beyond or close to the model's fold (the determinant of the distortion
+    Jacobian below 0.5), each corner comes instead from the two curved
     edges meeting there, fitted as parabolas in the image over up to 24 px and located by the
-    profile's integral (method "curves"; the corners then have no undistortion, so no pose).
+    profile's integral (method "curves"; beyond the fold the corners have no undistortion,
+    so no pose).
     search_px: half-width of the first search across each edge, in [0.5, 16] px (about the
     rough corners' error: decimation factor + 1)."""
 

@@ -26,8 +26,9 @@
 //! edge's image, and mapped back. Residuals are scaled to pixels with the local Jacobian so that
 //! thresholds and weights are in image terms everywhere in the frame.
 //!
-//! A quad with a corner beyond the fold of the lens model (where it has no inverse) cannot be
-//! straightened: its corners are refined from curved edges in the image instead (`curves`).
+//! A quad with a corner beyond the fold of the lens model (where it has no inverse), or close
+//! to it (MIN_STRAIGHTENING_DET), is not straightened: its corners are refined from curved
+//! edges in the image instead (`curves`).
 //!
 //! Pixel coordinates follow OpenCV: the centre of pixel (col, row) is at (col, row).
 
@@ -97,6 +98,12 @@ const MAX_PROFILE: usize = 160;
 /// the fold of a polynomial model (where it stops being one-to-one), in which the normals
 /// and pixel scales of the fit would be ill-conditioned.
 pub const MIN_DISTORTION_DET: f64 = 1e-3;
+/// Below this determinant of the (normalised) distortion Jacobian at a rough corner the lens
+/// model is not trusted to straighten the edges, and the curved-edge refinement is used: where
+/// a polynomial model squeezes the image to half its area it is close to folding, and an error
+/// of a few percent in its coefficients moves the undistorted corner by pixels (a polynomial
+/// that folds describes no real lens there; the renderer leaves it at the same slope).
+pub const MIN_STRAIGHTENING_DET: f64 = 0.5;
 
 type P2 = [f64; 2];
 type M2 = [[f64; 2]; 2];
@@ -255,7 +262,8 @@ impl RefineStatus {
 pub enum RefineMethod {
     /// Straight lines along whole edges (in undistorted coordinates with a lens model).
     Lines,
-    /// Parabolas near each corner in image pixels (a corner beyond the lens model's fold).
+    /// Parabolas near each corner in image pixels (a corner beyond or close to the lens
+    /// model's fold).
     Curves,
 }
 
@@ -704,7 +712,7 @@ fn failed(rough: &[P2; 4], status: RefineStatus, rms: [f64; 4], pts: [usize; 4])
 /// Refines the rough corners (distorted image pixels) of a quad with a dark border on a
 /// brighter background. Corner order is kept (either winding); edge i runs from corner i to
 /// corner i + 1. With `lens`, edges are fitted as straight lines in undistorted coordinates,
-/// or, when a rough corner lies beyond the lens model's fold, as curves near each corner in
+/// or, when a rough corner lies beyond or close to the lens model's fold, as curves near each corner in
 /// the image (`curves`; `method` says which).
 /// A refinement that fails a check returns the rough corners with a status saying why.
 pub fn refine_quad(
@@ -744,9 +752,14 @@ pub fn refine_quad(
             None => *c = rough_px[i],
             Some(l) => {
                 let (xd, yd) = l.pixel_to_distorted_norm(rough_px[i][0], rough_px[i][1]);
-                match space.point_of_pixel(rough_px[i], [xd, yd]) {
+                // Beyond the fold (or close to it): no straight edges to fit, curved ones in
+                // the image.
+                let straight = space.point_of_pixel(rough_px[i], [xd, yd]).filter(|q| {
+                    let [a, b, c, d] = l.distort_jacobian(q[0], q[1]);
+                    a * d - b * c >= MIN_STRAIGHTENING_DET
+                });
+                match straight {
                     Some(q) => *c = q,
-                    // Beyond the fold: no straight edges to fit, curved ones in the image.
                     None => {
                         let mut out = curves::refine_curved(image, rough_px, search_px);
                         out.method = RefineMethod::Curves;

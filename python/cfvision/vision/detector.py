@@ -9,8 +9,8 @@ Per frame (no full-frame undistort, no copy of a C-contiguous frame):
    tracking (a view of the frame), else on the whole frame, decimated by a factor chosen from
    the expected marker size in the searched image;
 2. `refine_quad` of the chosen backend at full resolution, fitting the border edges in
-   undistorted coordinates when a calibration is given (a marker with a corner beyond the
-   calibration's fold gets corners from curved edges in the image, and no pose); candidates
+   undistorted coordinates when a calibration is given (a marker with a corner beyond or close
+   to the calibration's fold gets corners from curved edges in the image); candidates
    whose refinement fails (edge cut by the image border, occluded, not straight) are dropped
    unless asked otherwise;
 3. with a calibration: `solve_square_pose` (both IPPE solutions) and `select_pose`: when the
@@ -97,7 +97,8 @@ class DetectionQuality:
     """(x0, y0, x1, y1) of the tracking region searched, None for a full-frame search."""
     refine_method: str = "lines"
     """Either "lines" (straight whole edges, undistorted with a calibration) or "curves" (curved
-    edges near each corner in the image: a corner beyond the calibration's fold, no pose)."""
+    edges near each corner in the image: a corner beyond or close to the calibration's fold,
+    where it cannot be trusted to straighten edges; beyond the fold there is no pose)."""
     ambiguous: bool = False
     """The two IPPE solutions were too close in reprojection error to tell apart by it."""
     error_ratio: float = math.nan

@@ -54,7 +54,7 @@ impl PyRefineResult {
     }
 
     /// Either "lines" (straight whole edges) or "curves" (curved edges near each corner, for a
-    /// corner beyond the lens model's fold).
+    /// corner beyond or close to the lens model's fold).
     #[getter]
     fn method(&self) -> &'static str {
         self.inner.method.name()

@@ -1,9 +1,10 @@
 //! Corner refinement along curved edges in image pixels, for quads the lens model cannot
 //! straighten.
 //!
-//! A polynomial lens model that folds back (the thesis calibration does ~210 px from the
-//! principal point) has no inverse beyond the fold, so a marker with a corner out there
-//! cannot have its border fitted as straight lines in undistorted coordinates; straight lines
+//! A polynomial lens model that folds back (the thesis calibration does ~220 px from the
+//! principal point) has no inverse beyond the fold, and close to it is not to be trusted, so
+//! a marker with a corner out there cannot have its border fitted as straight lines in
+//! undistorted coordinates; straight lines
 //! in the distorted image miss the corners of such a curved border by pixels. Near a corner
 //! any smooth curve is close to a parabola, so each corner is refined from the two edges that
 //! meet there, fitted locally in the image:

@@ -7,7 +7,7 @@ level and the point's bright level, which thin blurred borders do not push outwa
 total-least-squares line per edge with one round of outlier removal, neighbouring lines
 intersected, two cycles. With a lens model the lines are fitted in undistorted
 normalised coordinates (a straight border is curved in the distorted image; a quad with a
-corner beyond the model's fold is refined from curved edges in the image by
+corner beyond or close to the model's fold is refined from curved edges in the image by
 `refine_curves`), through the one
 lens model of `twin.geometry` (as refine.rs uses geometry.rs's). The constants and the order of
 operations follow the Rust module so that corners agree to far below 1e-6 px.
@@ -47,6 +47,7 @@ SHIFT_SLACK_PX = 1.0
 MIN_SIDE_PX = 6.0
 MIN_LINE_SINE = 0.05
 MIN_DISTORTION_DET = 1e-3
+MIN_STRAIGHTENING_DET = 0.5
 LEVEL_NEAR_STEPS = 6
 LEVEL_FAR_STEPS = 12
 NOISE_NEAR_STEPS = 9
@@ -491,9 +492,12 @@ def refine_quad(
     else:
         xd, yd = lens.distorted_norm_of_pixel(rough[:, 0], rough[:, 1])
         corners, valid = space.point_of_pixel(rough, np.stack([xd, yd], -1))
+        j00, j01, j10, j11 = lens.distort_jacobian(corners[:, 0], corners[:, 1])
+        valid &= j00 * j11 - j01 * j10 >= MIN_STRAIGHTENING_DET
         if not valid.all():
-            # Beyond the fold: no straight edges to fit, curved ones in the image. (Imported
-            # here: refine_curves builds on this module.)
+            # Beyond the fold (or close to it, see refine.rs MIN_STRAIGHTENING_DET): no straight
+            # edges to fit, curved ones in the image. (Imported here: refine_curves builds on
+            # this module.)
             from cfvision.core.twin.refine_curves import refine_curved
 
             return refine_curved(img, rough, search_px)

@@ -1,11 +1,12 @@
 """Corner refinement along curved edges in image pixels: the twin of
 `crates/cfcore/src/refine/curves.rs` (why and how: its module docstring).
 
-For a quad with a corner beyond the lens model's fold, each corner is refined from two arms,
-parabolas s = a0 + a1 t + a2 t^2 fitted in the image along the two edges that meet there:
-grown in stages from the rough corner (derivative centroid), intersected, then located again
-along the fitted curves by the profile's integral between the dark and bright levels (free of
-the pixel-phase bias a short arm cannot average out). Constants and order follow the Rust.
+For a quad with a corner beyond or close to the lens model's fold, each corner is refined
+from two arms, parabolas s = a0 + a1 t + a2 t^2 fitted in the image along the two edges that
+meet there: grown in stages from the rough corner (derivative centroid), intersected, then
+located again along the fitted curves by the profile's integral between the dark and bright
+levels (free of the pixel-phase bias a short arm cannot average out). Constants and order
+follow the Rust.
 """
 
 from __future__ import annotations
