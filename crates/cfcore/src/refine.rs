@@ -472,7 +472,6 @@ fn probe_edge(
     let len_w = norm(dir);
     let t_w = [dir[0] / len_w, dir[1] / len_w];
     let (half, reach) = reach_for(range_px, final_cycle);
-    let count = 2 * reach + 1;
     for k in 0..n_samples {
         let t = t0 + (t1 - t0) * (k as f64 + 0.5) / n_samples as f64;
         let q = [a[0] + t * dir[0], a[1] + t * dir[1]];
@@ -486,28 +485,42 @@ fn probe_edge(
         }
         // Pixels per fitting-space unit across the edge: area scale over tangent stretch.
         let scale = (j[0][0] * j[1][1] - j[0][1] * j[1][0]).abs() / tan_len;
-        let start = profiles.len();
-        profiles.resize(start + count, 0.0);
-        let sampled = if count > MAX_PROFILE {
-            None
-        } else {
-            profile_at(image, p, n_p, half, reach, &mut profiles[start..])
-        };
-        let (strength, centroid, ok) = sampled.unwrap_or((0.0, 0.0, false));
-        probes.push(Probe {
-            q,
-            p,
-            j,
-            n_p,
-            scale,
-            strength,
-            centroid,
-            ok,
-            start,
-            reach,
-        });
+        push_probe(image, (q, p, j, n_p, scale), half, reach, probes, profiles);
     }
     n_samples
+}
+
+/// Samples the profile across the edge at pixel `p` along unit normal `n_p` (the probe's
+/// place: fitting-space point q, pixel p, Jacobian j, normal, scale) and appends the probe.
+fn push_probe(
+    image: &GrayImage<'_>,
+    (q, p, j, n_p, scale): (P2, P2, M2, P2, f64),
+    half: usize,
+    reach: usize,
+    probes: &mut Vec<Probe>,
+    profiles: &mut Vec<f64>,
+) {
+    let count = 2 * reach + 1;
+    let start = profiles.len();
+    profiles.resize(start + count, 0.0);
+    let sampled = if count > MAX_PROFILE {
+        None
+    } else {
+        profile_at(image, p, n_p, half, reach, &mut profiles[start..])
+    };
+    let (strength, centroid, ok) = sampled.unwrap_or((0.0, 0.0, false));
+    probes.push(Probe {
+        q,
+        p,
+        j,
+        n_p,
+        scale,
+        strength,
+        centroid,
+        ok,
+        start,
+        reach,
+    });
 }
 
 /// A probe's bright level: the median of its samples LEVEL_NEAR..LEVEL_FAR outside the edge.

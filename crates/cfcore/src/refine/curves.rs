@@ -28,9 +28,9 @@
 //! pose (the caller cannot undistort them either).
 
 use super::{
-    area2, bright_level, dark_level, failed, is_convex, median, norm, profile_at, reach_for, sub,
+    area2, bright_level, dark_level, failed, is_convex, median, norm, push_probe, reach_for, sub,
     GrayImage, Probe, RefineMethod, RefineOutput, RefineStatus, CORNER_MARGIN_PX, LATER_SEARCH_PX,
-    MAD_TO_SIGMA, MAX_EDGE_RMS_PX, MAX_PROFILE, MAX_SAMPLES, MIN_EDGE_POINTS, MIN_INLIER_FRACTION,
+    MAD_TO_SIGMA, MAX_EDGE_RMS_PX, MAX_SAMPLES, MIN_EDGE_POINTS, MIN_INLIER_FRACTION,
     MIN_LEVEL_CONTRAST, MIN_LINE_SINE, MIN_SAMPLES, OUTLIER_FLOOR_PX, OUTLIER_MADS,
     PROFILE_STEP_PX, SAMPLE_SPACING_PX, SHIFT_SLACK_PX,
 };
@@ -126,7 +126,6 @@ fn probe_arm(
     let wanted = (span / SAMPLE_SPACING_PX).round();
     let n_samples = (wanted.max(0.0) as usize).clamp(MIN_SAMPLES, MAX_SAMPLES);
     let (half, reach) = reach_for(range_px, final_cycle);
-    let count = 2 * reach + 1;
     for k in 0..n_samples {
         let t = arm.t0 + margin + span * (k as f64 + 0.5) / n_samples as f64;
         let s = arm.offset(t);
@@ -134,27 +133,16 @@ fn probe_arm(
         let h = (1.0 + m * m).sqrt();
         let p = arm.point(t);
         let n_p = [(arm.n[0] - m * arm.u[0]) / h, (arm.n[1] - m * arm.u[1]) / h];
-        let start = profiles.len();
-        profiles.resize(start + count, 0.0);
-        let sampled = if count > MAX_PROFILE {
-            None
-        } else {
-            profile_at(image, p, n_p, half, reach, &mut profiles[start..])
-        };
-        let (strength, centroid, ok) = sampled.unwrap_or((0.0, 0.0, false));
-        places.push(Place { t, s, m, h });
-        probes.push(Probe {
-            q: p,
-            p,
-            j: [[1.0, 0.0], [0.0, 1.0]],
-            n_p,
-            scale: 1.0,
-            strength,
-            centroid,
-            ok,
-            start,
+        let identity = [[1.0, 0.0], [0.0, 1.0]];
+        push_probe(
+            image,
+            (p, p, identity, n_p, 1.0),
+            half,
             reach,
-        });
+            probes,
+            profiles,
+        );
+        places.push(Place { t, s, m, h });
     }
     n_samples
 }
