@@ -202,3 +202,21 @@ def test_near_marker_across_the_lens_fold_gives_no_wrong_corners() -> None:
             assert corner_rms(d.corners, truth) < WRONG_CORNERS_PX, (dist, shift)
             found += 1
     assert found >= 5
+
+
+def test_small_marker_at_the_frame_edge_past_the_fold_gives_no_wrong_corners() -> None:
+    # 1-2 m away, near the corner of the frame: a small marker (20-40 px, squeezed by the lens)
+    # whose thin border has the code's white cells right behind it.
+    det = MarkerDetector(camera=CAM, tracking=False)
+    curved = 0
+    for k, (dist, angle_deg) in enumerate(
+        (d, a) for d in (1.0, 1.5, 2.0) for a in (38.0, 40.0, 42.0)
+    ):
+        off = math.tan(math.radians(angle_deg)) * dist
+        R, t = marker_pose_facing(dist, offset_C_m=(0.8 * off, 0.6 * off))
+        img, truth = render_marker_view(R, t, CAM, effects=FX, seed=60 + k)
+        for d in det.detect(img):
+            assert d.id == 24
+            assert corner_rms(d.corners, truth) < WRONG_CORNERS_PX, (dist, angle_deg)
+            curved += d.quality.refine_method == "curves"
+    assert curved >= 4

@@ -19,8 +19,9 @@
 //! - the two arms of each corner are intersected (Newton on the two curve parameters);
 //! - FINAL_CYCLES more cycles sample along the fitted curves from the new corners and locate
 //!   each edge point by the profile's integral between the quad's dark level and the point's
-//!   bright level: for a step with any blur that integral is exactly the bright part of the
-//!   window, whatever the pixel phase, where the midpoint crossing of a bilinear profile is
+//!   bright level, over a window that shrinks with the marker (a small marker's border is
+//!   thin, with white code cells behind it): for a step with any blur that fits in the window
+//!   the integral is exactly its bright part, whatever the pixel phase, where the midpoint crossing of a bilinear profile is
 //!   biased by up to ~0.1 px with the phase. The whole-edge line fit averages that bias out
 //!   over many phases; a short arm on a nearly axis-aligned edge sees only one.
 //!
@@ -46,9 +47,13 @@ pub const ARM_FRACTION: f64 = 0.5;
 pub const GROW_STAGES_PX: [f64; 1] = [12.0];
 /// Cycles along the fitted curves that locate the edge by the profile's integral.
 pub const FINAL_CYCLES: usize = 2;
-/// Half-width of the window the profile is integrated over, pixels (the blur of the edge must
-/// fit inside it; the dark and bright levels are read further out).
-pub const INTEGRAL_HALF_PX: f64 = 2.0;
+/// Half-width of the window the profile is integrated over: the marker's extent across the
+/// edge times INTEGRAL_HALF_PER_EXTENT (a quarter of an 8-module border, so that the white
+/// code cells behind a small marker's thin border stay out of it), within MIN..MAX pixels (the
+/// blur of the edge must fit inside; the dark and bright levels are read further out).
+pub const INTEGRAL_HALF_PER_EXTENT: f64 = 1.0 / 30.0;
+pub const MIN_INTEGRAL_HALF_PX: f64 = 0.75;
+pub const MAX_INTEGRAL_HALF_PX: f64 = 2.0;
 /// The corner zone left out at the corner end of an arm is at most this fraction of it.
 pub const MAX_ARM_MARGIN_FRACTION: f64 = 0.5;
 /// Newton iterations intersecting two arms, and the step that ends them, pixels.
@@ -66,6 +71,8 @@ struct Arm {
     a: [f64; 3],
     /// The corner's parameter t on this arm (0 at the rough corner).
     t0: f64,
+    /// Half-width of the integral across the edge, profile samples.
+    window: usize,
 }
 
 impl Arm {
@@ -147,22 +154,28 @@ fn probe_arm(
     n_samples
 }
 
-/// The edge's offset from the window centre by the profile's integral: with g the profile
-/// scaled to 0 at `dark` and 1 at `bright`, a step at s0 has integral W - s0 over [-W, W].
-fn integral_offset(profile: &[f64], reach: usize, bright: f64, dark: f64) -> Option<f64> {
-    if bright - dark < MIN_LEVEL_CONTRAST {
+/// Half-width in profile samples of the integral across an edge of a marker whose extent
+/// across that edge is `across_px`.
+fn integral_window(across_px: f64) -> usize {
+    let half_px =
+        (INTEGRAL_HALF_PER_EXTENT * across_px).clamp(MIN_INTEGRAL_HALF_PX, MAX_INTEGRAL_HALF_PX);
+    (half_px / PROFILE_STEP_PX).round() as usize
+}
+
+/// The edge's offset from the window centre by the profile's integral over `w` samples either
+/// side: with g the profile scaled to 0 at `dark` and 1 at `bright`, a step at s0 has
+/// integral W - s0 over [-W, W].
+fn integral_offset(profile: &[f64], reach: usize, w: usize, bright: f64, dark: f64) -> Option<f64> {
+    if bright - dark < MIN_LEVEL_CONTRAST || w > reach {
         return None;
     }
-    let w = (INTEGRAL_HALF_PX / PROFILE_STEP_PX).round() as usize;
-    if w > reach {
-        return None;
-    }
+    let half_px = w as f64 * PROFILE_STEP_PX;
     let g = |k: usize| (profile[k] - dark) / (bright - dark);
     let (lo, hi) = (reach - w, reach + w);
     let sum: f64 = (lo..=hi).map(g).sum();
     let integral = PROFILE_STEP_PX * (sum - 0.5 * (g(lo) + g(hi)));
-    let offset = INTEGRAL_HALF_PX - integral;
-    (offset.abs() <= INTEGRAL_HALF_PX).then_some(offset)
+    let offset = half_px - integral;
+    (offset.abs() <= half_px).then_some(offset)
 }
 
 /// Weighted least-squares polynomial of the given degree (1 or 2) through the kept points.
@@ -325,6 +338,7 @@ pub(super) fn refine_curved(
         len: 0.0,
         a: [0.0; 3],
         t0: 0.0,
+        window: 0,
     }; 8];
     for (k, arm) in arms.iter_mut().enumerate() {
         let i = k / 2;
@@ -339,6 +353,8 @@ pub(super) fn refine_curved(
         } else {
             orientation
         };
+        // The marker's extent across this edge, near this corner: the corner's other edge.
+        let other = if k % 2 == 0 { (i + 1) % 4 } else { (i + 3) % 4 };
         *arm = Arm {
             c: rough_px[i],
             u,
@@ -346,6 +362,7 @@ pub(super) fn refine_curved(
             len: ARM_PX.min(ARM_FRACTION * len),
             a: [0.0; 3],
             t0: 0.0,
+            window: integral_window(norm(sub(rough_px[other], rough_px[i]))),
         };
     }
 
@@ -423,7 +440,7 @@ pub(super) fn refine_curved(
                     None => Some(pr.centroid),
                     Some(level) => {
                         let profile = &profiles[pr.start..pr.start + 2 * pr.reach + 1];
-                        integral_offset(profile, pr.reach, brights[i], level)
+                        integral_offset(profile, pr.reach, arms[k].window, brights[i], level)
                     }
                 };
                 if let Some(o) = offset {
@@ -584,10 +601,19 @@ mod tests {
                     20.0 + 180.0 * (s - edge + 0.5).clamp(0.0, 1.0)
                 })
                 .collect();
-            let got = integral_offset(&profile, reach, 200.0, 20.0).unwrap();
-            assert!((got - edge).abs() < 1e-12, "{edge}: {got}");
+            // Exact while the ramp lies inside the window.
+            for w in [4, 8]
+                .into_iter()
+                .filter(|w| edge.abs() + 0.5 <= *w as f64 * PROFILE_STEP_PX)
+            {
+                let got = integral_offset(&profile, reach, w, 200.0, 20.0).unwrap();
+                assert!((got - edge).abs() < 1e-12, "{edge}, {w}: {got}");
+            }
         }
         let flat = vec![100.0; 2 * reach + 1];
-        assert!(integral_offset(&flat, reach, 104.0, 100.0).is_none());
+        assert!(integral_offset(&flat, reach, 8, 104.0, 100.0).is_none());
+        assert_eq!(integral_window(20.0), 3);
+        assert_eq!(integral_window(45.0), 6);
+        assert_eq!(integral_window(300.0), 8);
     }
 }

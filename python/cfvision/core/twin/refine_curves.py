@@ -25,7 +25,9 @@ ARM_PX = 24.0
 ARM_FRACTION = 0.5
 GROW_STAGES_PX = (12.0,)
 FINAL_CYCLES = 2
-INTEGRAL_HALF_PX = 2.0
+MAX_INTEGRAL_HALF_PX = 2.0
+MIN_INTEGRAL_HALF_PX = 0.75
+INTEGRAL_HALF_PER_EXTENT = 1.0 / 30.0
 MAX_ARM_MARGIN_FRACTION = 0.5
 MEET_ITERATIONS = 20
 MEET_TOLERANCE_PX = 1e-12
@@ -38,6 +40,7 @@ class _Arm:
     n: F64
     length: float
     a: F64
+    window: int
     t0: float = 0.0
 
     def offset(self, t: F64 | float) -> F64 | float:
@@ -88,11 +91,21 @@ def _probe_arm(
     return _Placed(t, s, m, h, probes, n)
 
 
+def _integral_window(across_px: float) -> int:
+    """Half-width in profile samples of the integral across an edge of a marker whose extent
+    across that edge is `across_px` (refine/curves.rs `integral_window`)."""
+    half_px = min(
+        max(INTEGRAL_HALF_PER_EXTENT * across_px, MIN_INTEGRAL_HALF_PX), MAX_INTEGRAL_HALF_PX
+    )
+    return math.floor(half_px / lines.PROFILE_STEP_PX + 0.5)
+
+
 def _integral_offsets(
-    pr: lines._Probes, bright: F64, dark: float
+    pr: lines._Probes, bright: F64, dark: float, w: int
 ) -> tuple[F64, npt.NDArray[np.bool_]]:
-    """Edge offsets from the window centre by the profile's integral (refine/curves.rs)."""
-    w = round(INTEGRAL_HALF_PX / lines.PROFILE_STEP_PX)
+    """Edge offsets from the window centre by the profile's integral over w samples either
+    side (refine/curves.rs)."""
+    half_px = w * lines.PROFILE_STEP_PX
     r = pr.reach
     n = len(bright)
     if w > r:
@@ -101,8 +114,8 @@ def _integral_offsets(
     safe = np.where(contrast >= lines.MIN_LEVEL_CONTRAST, contrast, 1.0)
     g = (pr.profile[:, r - w : r + w + 1] - dark) / safe[:, None]
     integral = lines.PROFILE_STEP_PX * (g.sum(axis=1) - 0.5 * (g[:, 0] + g[:, -1]))
-    offset = INTEGRAL_HALF_PX - integral
-    found = (contrast >= lines.MIN_LEVEL_CONTRAST) & (np.abs(offset) <= INTEGRAL_HALF_PX)
+    offset = half_px - integral
+    found = (contrast >= lines.MIN_LEVEL_CONTRAST) & (np.abs(offset) <= half_px)
     return offset, found
 
 
@@ -204,6 +217,9 @@ def refine_curved(image: lines._Image, rough: F64, search_px: float) -> lines.Re
         length = float(np.hypot(*d))
         u = d / length
         sign = -orientation if k % 2 == 0 else orientation
+        # The marker's extent across this edge, near this corner: the corner's other edge.
+        other = (i + 1) % 4 if k % 2 == 0 else (i + 3) % 4
+        across = float(np.hypot(*(rough[other] - rough[i])))
         arms.append(
             _Arm(
                 rough[i].copy(),
@@ -211,6 +227,7 @@ def refine_curved(image: lines._Image, rough: F64, search_px: float) -> lines.Re
                 np.array([sign * u[1], -sign * u[0]]),
                 min(ARM_PX, ARM_FRACTION * length),
                 np.zeros(3),
+                _integral_window(across),
             )
         )
 
@@ -240,7 +257,7 @@ def refine_curved(image: lines._Image, rough: F64, search_px: float) -> lines.Re
             if dark is None:
                 offset, use = pr.centroid, pr.ok
             else:
-                offset, found = _integral_offsets(pr, brights[k], dark)
+                offset, found = _integral_offsets(pr, brights[k], dark, arms[k].window)
                 use = pr.ok & found
             o = offset[use]
             t = pl.t[use] - o * pl.m[use] / pl.h[use]
