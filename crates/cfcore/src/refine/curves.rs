@@ -2,12 +2,11 @@
 //! straighten.
 //!
 //! A polynomial lens model that folds back (the thesis calibration does ~220 px from the
-//! principal point) has no inverse beyond the fold, and close to it is not to be trusted, so
-//! a marker with a corner out there cannot have its border fitted as straight lines in
-//! undistorted coordinates; straight lines
-//! in the distorted image miss the corners of such a curved border by pixels. Near a corner
-//! any smooth curve is close to a parabola, so each corner is refined from the two edges that
-//! meet there, fitted locally in the image:
+//! principal point) has no inverse beyond the fold and is not to be trusted close to it, so a
+//! marker with a corner out there cannot have its border fitted as straight lines in
+//! undistorted coordinates, and straight lines in the distorted image miss the corners of
+//! such a curved border by pixels. Near a corner any smooth curve is close to a parabola, so
+//! each corner is refined from the two edges that meet there, fitted locally in the image:
 //!
 //! - an *arm* runs from the corner along each of its two edges, at most ARM_PX long; in its
 //!   own frame (t along the edge from the corner, s across it, outward) the edge is
@@ -20,13 +19,14 @@
 //! - FINAL_CYCLES more cycles sample along the fitted curves from the new corners and locate
 //!   each edge point by the profile's integral between the quad's dark level and the point's
 //!   bright level, over a window that shrinks with the marker (a small marker's border is
-//!   thin, with white code cells behind it): for a step with any blur that fits in the window
-//!   the integral is exactly its bright part, whatever the pixel phase, where the midpoint crossing of a bilinear profile is
-//!   biased by up to ~0.1 px with the phase. The whole-edge line fit averages that bias out
-//!   over many phases; a short arm on a nearly axis-aligned edge sees only one.
+//!   thin, with white code cells behind it). For a step with any blur that fits in the window
+//!   the integral is exactly its bright part, whatever the pixel phase; the midpoint crossing
+//!   of a bilinear profile is biased by up to ~0.1 px with the phase, which a whole-edge line
+//!   fit averages out over many phases, but a short arm on a nearly axis-aligned edge sees
+//!   only one.
 //!
-//! The corners found this way carry no lens model: they are the corners in the image, not a
-//! pose (the caller cannot undistort them either).
+//! The corners found this way need no lens model: they are the corners in the image (whether
+//! they have a ray, and so a pose, is the caller's question).
 
 use super::{
     area2, bright_level, dark_level, failed, is_convex, median, norm, push_probe, reach_for, sub,
