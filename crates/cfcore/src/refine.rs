@@ -950,6 +950,17 @@ mod tests {
             }
             true
         };
+        supersample(w, h, ss, inside)
+    }
+
+    /// A w x h image, 30 where `inside(x, y)` and 220 elsewhere, each pixel the mean of
+    /// ss x ss point samples (pixel centres at integer coordinates).
+    pub(super) fn supersample(
+        w: usize,
+        h: usize,
+        ss: usize,
+        inside: impl Fn(f64, f64) -> bool,
+    ) -> Vec<u8> {
         let mut img = vec![0u8; w * h];
         for r in 0..h {
             for c in 0..w {

@@ -538,26 +538,13 @@ mod tests {
     }
 
     fn render(flat: &[P2; 4], w: usize, h: usize, ss: usize) -> Vec<u8> {
-        let mut img = vec![0u8; w * h];
-        for r in 0..h {
-            for c in 0..w {
-                let mut acc = 0.0;
-                for sy in 0..ss {
-                    for sx in 0..ss {
-                        let x = c as f64 - 0.5 + (sx as f64 + 0.5) / ss as f64;
-                        let y = r as f64 - 0.5 + (sy as f64 + 0.5) / ss as f64;
-                        let f = warp([x, y]);
-                        let inside = (0..4).all(|i| {
-                            let (a, b) = (flat[i], flat[(i + 1) % 4]);
-                            (b[0] - a[0]) * (f[1] - a[1]) - (b[1] - a[1]) * (f[0] - a[0]) > 0.0
-                        });
-                        acc += if inside { 30.0 } else { 220.0 };
-                    }
-                }
-                img[r * w + c] = (acc / (ss * ss) as f64).round() as u8;
-            }
-        }
-        img
+        super::super::tests::supersample(w, h, ss, |x, y| {
+            let f = warp([x, y]);
+            (0..4).all(|i| {
+                let (a, b) = (flat[i], flat[(i + 1) % 4]);
+                (b[0] - a[0]) * (f[1] - a[1]) - (b[1] - a[1]) * (f[0] - a[0]) > 0.0
+            })
+        })
     }
 
     #[test]
