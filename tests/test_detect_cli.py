@@ -71,6 +71,7 @@ def test_image_with_calibration_gives_corners_and_pose(
     assert det["id"] == 24
     truth = np.load(scene_files["image"].parent / "truth.npy")
     assert np.abs(np.array(det["corners"]) - truth).max() < 0.3
+    assert det["refined"] and det["refine_method"] == "lines"
     assert abs(det["pose"]["distance_m"] - 0.8) < 0.01
 
 
