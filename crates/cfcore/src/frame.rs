@@ -16,10 +16,6 @@ use crate::kalman::{KalmanConfig, PoseKalman};
 use crate::pid::{AntiWindup, Pid, PidConfig};
 use crate::pose::{select_pose, solve_square_pose};
 
-/// The filter's axes, in the thesis's order.
-pub const AXES: [&str; 4] = ["yaw_rel_rad", "lateral_m", "forward_m", "up_m"];
-/// The control loops, in the order of `FrameOutput::pid` rows.
-pub const LOOPS: [&str; 3] = ["yaw", "lateral", "forward"];
 const YAW: usize = 0;
 const LATERAL: usize = 1;
 const FORWARD: usize = 2;
@@ -48,7 +44,6 @@ fn rot_z(angle_rad: f64) -> Matrix3<f64> {
 /// axis up; `t_b_c` is the camera centre in the body frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraMount {
-    pub pitch_up_rad: f64,
     pub t_b_c: Vector3<f64>,
     pub r_b_c: Matrix3<f64>,
 }
@@ -57,7 +52,6 @@ impl CameraMount {
     pub fn new(pitch_up_rad: f64, t_b_c: Vector3<f64>) -> Self {
         // Pitching the camera up is a rotation about body y by -pitch (y is left).
         Self {
-            pitch_up_rad,
             t_b_c,
             r_b_c: rot_y(-pitch_up_rad) * r_b_c_level(),
         }
@@ -298,9 +292,6 @@ impl FrameCore {
 
     pub fn config(&self) -> &FrameCoreConfig {
         &self.config
-    }
-    pub fn kalman(&self) -> &PoseKalman {
-        &self.kalman
     }
 
     /// Forgets the filter, the loops and the time history.

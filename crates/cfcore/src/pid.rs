@@ -205,9 +205,6 @@ impl Pid {
         })
     }
 
-    pub fn config(&self) -> &PidConfig {
-        &self.config
-    }
     pub fn components(&self) -> PidComponents {
         self.components
     }

@@ -645,47 +645,59 @@ fn fit_line(points: &[EdgePoint], keep: &[bool]) -> Option<Line> {
     })
 }
 
-struct EdgeFit {
-    line: Line,
+/// A fitted model with the RMS distance of its inliers (pixels) and their count.
+struct Fit<M> {
+    model: M,
     rms_px: f64,
     inliers: usize,
 }
 
-/// Fits a line, drops outliers, refits; None when too few inliers remain.
-fn robust_fit(points: &[EdgePoint], needed: usize, keep: &mut Vec<bool>) -> Option<EdgeFit> {
+/// Fits `model` to all points, drops those further than max(OUTLIER_FLOOR_PX, OUTLIER_MADS
+/// sigma from the MAD) from it, refits (the straight lines here and the curved arms of
+/// `curves` share it). `residual` is in pixels; `keep` ends up flagging the inliers and
+/// `scratch` is reused for the residuals. Err(points available) when fewer than `needed`
+/// remain.
+fn fit_robustly<P, M>(
+    points: &[P],
+    needed: usize,
+    keep: &mut Vec<bool>,
+    scratch: &mut Vec<f64>,
+    model: impl Fn(&[P], &[bool]) -> Option<M>,
+    residual: impl Fn(&M, &P) -> f64,
+) -> Result<Fit<M>, usize> {
     keep.clear();
     keep.resize(points.len(), true);
     if points.len() < needed {
-        return None;
+        return Err(points.len());
     }
-    let first = fit_line(points, keep)?;
-    let residual = |line: &Line, pt: &EdgePoint| {
-        (line.n[0] * pt.q[0] + line.n[1] * pt.q[1] - line.d) * pt.scale
-    };
-    let mut abs_res: Vec<f64> = points.iter().map(|p| residual(&first, p).abs()).collect();
-    let limit = {
-        let mut sorted = abs_res.clone();
-        (OUTLIER_MADS * MAD_TO_SIGMA * median(&mut sorted)).max(OUTLIER_FLOOR_PX)
-    };
-    for (k, r) in keep.iter_mut().zip(&abs_res) {
-        *k = *r <= limit;
+    let first = model(points, keep).ok_or(points.len())?;
+    scratch.clear();
+    scratch.extend(points.iter().map(|p| residual(&first, p).abs()));
+    let limit = (OUTLIER_MADS * MAD_TO_SIGMA * median(scratch)).max(OUTLIER_FLOOR_PX);
+    for (k, p) in keep.iter_mut().zip(points) {
+        *k = residual(&first, p).abs() <= limit;
     }
     let inliers = keep.iter().filter(|k| **k).count();
     if inliers < needed {
-        return None;
+        return Err(inliers);
     }
-    let line = fit_line(points, keep)?;
-    abs_res.clear();
-    let mut sum_sq = 0.0;
-    for (pt, _) in points.iter().zip(keep.iter()).filter(|(_, k)| **k) {
-        let r = residual(&line, pt);
-        sum_sq += r * r;
-    }
-    Some(EdgeFit {
-        line,
+    let fitted = model(points, keep).ok_or(inliers)?;
+    let sum_sq: f64 = points
+        .iter()
+        .zip(keep.iter())
+        .filter(|(_, k)| **k)
+        .map(|(p, _)| residual(&fitted, p).powi(2))
+        .sum();
+    Ok(Fit {
+        model: fitted,
         rms_px: (sum_sq / inliers as f64).sqrt(),
         inliers,
     })
+}
+
+/// Distance of an edge point from a line, in pixels.
+fn line_residual(line: &Line, pt: &EdgePoint) -> f64 {
+    (line.n[0] * pt.q[0] + line.n[1] * pt.q[1] - line.d) * pt.scale
 }
 
 fn intersect(a: &Line, b: &Line) -> Option<P2> {
@@ -712,11 +724,17 @@ fn is_convex(c: &[P2; 4], sign: f64) -> bool {
     })
 }
 
-fn failed(rough: &[P2; 4], status: RefineStatus, rms: [f64; 4], pts: [usize; 4]) -> RefineOutput {
+fn failed(
+    method: RefineMethod,
+    rough: &[P2; 4],
+    status: RefineStatus,
+    rms: [f64; 4],
+    pts: [usize; 4],
+) -> RefineOutput {
     RefineOutput {
         corners: *rough,
         status,
-        method: RefineMethod::Lines,
+        method,
         edge_rms_px: rms,
         edge_points: pts,
     }
@@ -748,6 +766,7 @@ pub fn refine_quad(
         if side < MIN_SIDE_PX {
             let reason = format!("side {i} is {side:.2} px, shorter than {MIN_SIDE_PX} px");
             return Ok(failed(
+                RefineMethod::Lines,
                 rough_px,
                 RefineStatus::BadQuad { reason },
                 nan4,
@@ -773,11 +792,7 @@ pub fn refine_quad(
                 });
                 match straight {
                     Some(q) => *c = q,
-                    None => {
-                        let mut out = curves::refine_curved(image, rough_px, search_px);
-                        out.method = RefineMethod::Curves;
-                        return Ok(out);
-                    }
+                    None => return Ok(curves::refine_curved(image, rough_px, search_px)),
                 }
             }
         }
@@ -786,6 +801,7 @@ pub fn refine_quad(
     if orientation == 0.0 || !is_convex(&corners, orientation) {
         let reason = "the rough corners do not form a convex quad".to_string();
         return Ok(failed(
+            RefineMethod::Lines,
             rough_px,
             RefineStatus::BadQuad { reason },
             nan4,
@@ -795,6 +811,7 @@ pub fn refine_quad(
 
     let mut points: Vec<EdgePoint> = Vec::with_capacity(MAX_SAMPLES);
     let mut keep: Vec<bool> = Vec::with_capacity(MAX_SAMPLES);
+    let mut scratch: Vec<f64> = Vec::with_capacity(MAX_SAMPLES);
     let mut probes: Vec<Probe> = Vec::with_capacity(4 * MAX_SAMPLES);
     let mut profiles: Vec<f64> = Vec::new();
     let mut pool: Vec<f64> = Vec::new();
@@ -869,21 +886,27 @@ pub fn refine_quad(
             let n_samples = counts[edge];
             let needed =
                 MIN_EDGE_POINTS.max((MIN_INLIER_FRACTION * n_samples as f64).ceil() as usize);
-            match robust_fit(&points, needed, &mut keep) {
-                Some(fit) => {
-                    lines[edge] = fit.line;
+            match fit_robustly(
+                &points,
+                needed,
+                &mut keep,
+                &mut scratch,
+                fit_line,
+                line_residual,
+            ) {
+                Ok(fit) => {
+                    lines[edge] = fit.model;
                     rms[edge] = fit.rms_px;
                     inliers[edge] = fit.inliers;
                 }
-                None => {
-                    let got = keep.iter().filter(|k| **k).count().min(points.len());
+                Err(got) => {
                     inliers[edge] = got;
                     let status = RefineStatus::TooFewPoints {
                         edge,
                         inliers: got,
                         needed,
                     };
-                    return Ok(failed(rough_px, status, rms, inliers));
+                    return Ok(failed(RefineMethod::Lines, rough_px, status, rms, inliers));
                 }
             }
         }
@@ -893,19 +916,25 @@ pub fn refine_quad(
                 Some(p) => *c = p,
                 None => {
                     let status = RefineStatus::ParallelEdges { corner: i };
-                    return Ok(failed(rough_px, status, rms, inliers));
+                    return Ok(failed(RefineMethod::Lines, rough_px, status, rms, inliers));
                 }
             }
         }
         if !is_convex(&next, orientation) {
-            return Ok(failed(rough_px, RefineStatus::NotConvex, rms, inliers));
+            return Ok(failed(
+                RefineMethod::Lines,
+                rough_px,
+                RefineStatus::NotConvex,
+                rms,
+                inliers,
+            ));
         }
         corners = next;
     }
     for (edge, r) in rms.iter().enumerate() {
         if *r > MAX_EDGE_RMS_PX {
             let status = RefineStatus::EdgeNotStraight { edge, rms_px: *r };
-            return Ok(failed(rough_px, status, rms, inliers));
+            return Ok(failed(RefineMethod::Lines, rough_px, status, rms, inliers));
         }
     }
     let mut out_px = [[0.0; 2]; 4];
@@ -917,7 +946,7 @@ pub fn refine_quad(
                 corner: i,
                 shift_px,
             };
-            return Ok(failed(rough_px, status, rms, inliers));
+            return Ok(failed(RefineMethod::Lines, rough_px, status, rms, inliers));
         }
     }
     Ok(RefineOutput {
@@ -1088,37 +1117,23 @@ mod tests {
         // A square in undistorted normalised coordinates, rendered through the lens.
         let sq = [[0.15, -0.25], [0.55, -0.22], [0.52, 0.18], [0.12, 0.15]];
         let (w, h) = (640usize, 480usize);
-        let ss = 4;
-        let mut img = vec![0u8; w * h];
         let bbox: Vec<P2> = sq.iter().map(|q| lens.distort(q[0], q[1])).collect();
         let (x_lo, x_hi) = (
-            bbox.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min) as usize - 4,
-            bbox.iter().map(|p| p[0]).fold(0.0, f64::max) as usize + 4,
+            bbox.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min) - 4.5,
+            bbox.iter().map(|p| p[0]).fold(0.0, f64::max) + 4.5,
         );
         let (y_lo, y_hi) = (
-            bbox.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min) as usize - 4,
-            bbox.iter().map(|p| p[1]).fold(0.0, f64::max) as usize + 4,
+            bbox.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min) - 4.5,
+            bbox.iter().map(|p| p[1]).fold(0.0, f64::max) + 4.5,
         );
-        for r in 0..h {
-            for c in 0..w {
-                if r < y_lo || r > y_hi || c < x_lo || c > x_hi {
-                    img[r * w + c] = 220;
-                    continue;
-                }
-                let mut acc = 0.0;
-                for sy in 0..ss {
-                    for sx in 0..ss {
-                        let x = c as f64 - 0.5 + (sx as f64 + 0.5) / ss as f64;
-                        let y = r as f64 - 0.5 + (sy as f64 + 0.5) / ss as f64;
-                        let q = lens.undistort(x, y).unwrap();
-                        let inside =
-                            (0..4).all(|i| cross(sub(sq[(i + 1) % 4], sq[i]), sub(q, sq[i])) > 0.0);
-                        acc += if inside { 30.0 } else { 220.0 };
-                    }
-                }
-                img[r * w + c] = (acc / (ss * ss) as f64).round() as u8;
+        // Only samples near the square are undistorted (the rest of the frame is bright).
+        let img = supersample(w, h, 4, |x, y| {
+            if x < x_lo || x > x_hi || y < y_lo || y > y_hi {
+                return false;
             }
-        }
+            let q = lens.undistort(x, y).unwrap();
+            (0..4).all(|i| cross(sub(sq[(i + 1) % 4], sq[i]), sub(q, sq[i])) > 0.0)
+        });
         let image = GrayImage::new(&img, w, h, w).unwrap();
         let truth: [P2; 4] = [bbox[0], bbox[1], bbox[2], bbox[3]];
         let rough = [

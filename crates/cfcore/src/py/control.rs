@@ -507,7 +507,6 @@ impl FrameCore {
     #[pyo3(signature = (corners_px, t_capture_s, t_now_s, enable_forward = true))]
     fn process(
         &mut self,
-        py: Python<'_>,
         corners_px: Option<&Bound<'_, PyAny>>,
         t_capture_s: f64,
         t_now_s: f64,
@@ -515,9 +514,12 @@ impl FrameCore {
     ) -> PyResult<FrameOutput> {
         guard("FrameCore.process", || {
             let corners = corners_px.map(|c| quad("corners_px", c)).transpose()?;
-            let inner = &mut self.inner;
-            let out = py
-                .detach(|| inner.process(corners.as_ref(), t_capture_s, t_now_s, enable_forward))?;
+            // A few microseconds of work: the GIL is kept. Releasing it would let any other
+            // runnable Python thread (capture, link, log writer) hold the control loop up for
+            // a switch interval (5 ms) on the way back.
+            let out = self
+                .inner
+                .process(corners.as_ref(), t_capture_s, t_now_s, enable_forward)?;
             Ok(FrameOutput { inner: out })
         })
     }

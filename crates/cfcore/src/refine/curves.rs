@@ -29,11 +29,11 @@
 //! they have a ray, and so a pose, is the caller's question).
 
 use super::{
-    area2, bright_level, dark_level, failed, is_convex, median, norm, push_probe, reach_for, sub,
-    GrayImage, Probe, RefineMethod, RefineOutput, RefineStatus, CORNER_MARGIN_PX, LATER_SEARCH_PX,
-    MAD_TO_SIGMA, MAX_EDGE_RMS_PX, MAX_SAMPLES, MIN_EDGE_POINTS, MIN_INLIER_FRACTION,
-    MIN_LEVEL_CONTRAST, MIN_LINE_SINE, MIN_SAMPLES, OUTLIER_FLOOR_PX, OUTLIER_MADS,
-    PROFILE_STEP_PX, SAMPLE_SPACING_PX, SHIFT_SLACK_PX,
+    area2, bright_level, dark_level, failed, fit_robustly, is_convex, norm, push_probe, reach_for,
+    sub, GrayImage, Probe, RefineMethod, RefineOutput, RefineStatus, CORNER_MARGIN_PX,
+    LATER_SEARCH_PX, MAX_EDGE_RMS_PX, MAX_SAMPLES, MIN_EDGE_POINTS, MIN_INLIER_FRACTION,
+    MIN_LEVEL_CONTRAST, MIN_LINE_SINE, MIN_SAMPLES, PROFILE_STEP_PX, SAMPLE_SPACING_PX,
+    SHIFT_SLACK_PX,
 };
 
 type P2 = [f64; 2];
@@ -234,49 +234,6 @@ fn residual(a: &[f64; 3], pt: &ArmPoint) -> f64 {
     (pt.s - (a[0] + pt.t * (a[1] + pt.t * a[2]))) / (1.0 + m * m).sqrt()
 }
 
-struct ArmFit {
-    a: [f64; 3],
-    rms_px: f64,
-    inliers: usize,
-}
-
-/// Fits the curve, drops outliers, refits (as the straight-line `robust_fit` does).
-fn robust_poly(
-    points: &[ArmPoint],
-    degree: usize,
-    needed: usize,
-    keep: &mut Vec<bool>,
-) -> Result<ArmFit, usize> {
-    keep.clear();
-    keep.resize(points.len(), true);
-    if points.len() < needed {
-        return Err(points.len());
-    }
-    let first = fit_poly(points, keep, degree).ok_or(points.len())?;
-    let mut abs_res: Vec<f64> = points.iter().map(|p| residual(&first, p).abs()).collect();
-    let limit = (OUTLIER_MADS * MAD_TO_SIGMA * median(&mut abs_res.clone())).max(OUTLIER_FLOOR_PX);
-    for (k, r) in keep.iter_mut().zip(&abs_res) {
-        *k = *r <= limit;
-    }
-    let inliers = keep.iter().filter(|k| **k).count();
-    if inliers < needed {
-        return Err(inliers);
-    }
-    let a = fit_poly(points, keep, degree).ok_or(inliers)?;
-    abs_res.clear();
-    let sum_sq: f64 = points
-        .iter()
-        .zip(keep.iter())
-        .filter(|(_, k)| **k)
-        .map(|(pt, _)| residual(&a, pt).powi(2))
-        .sum();
-    Ok(ArmFit {
-        a,
-        rms_px: (sum_sq / inliers as f64).sqrt(),
-        inliers,
-    })
-}
-
 /// The point where two arms of one corner meet, with its parameter on each; None when they
 /// cross at too shallow an angle or Newton does not settle.
 fn meet(a: &Arm, b: &Arm) -> Option<(P2, f64, f64)> {
@@ -326,7 +283,13 @@ pub(super) fn refine_curved(
     let orientation = area2(rough_px).signum();
     if orientation == 0.0 || !is_convex(rough_px, orientation) {
         let reason = "the rough corners do not form a convex quad".to_string();
-        return failed(rough_px, RefineStatus::BadQuad { reason }, nan4, [0; 4]);
+        return failed(
+            RefineMethod::Curves,
+            rough_px,
+            RefineStatus::BadQuad { reason },
+            nan4,
+            [0; 4],
+        );
     }
     // Arm 2 i runs from corner i toward corner i - 1 (along edge i - 1), arm 2 i + 1 toward
     // corner i + 1 (along edge i); `edge_of` maps an arm to its edge.
@@ -371,6 +334,7 @@ pub(super) fn refine_curved(
     let mut profiles: Vec<f64> = Vec::new();
     let mut points: Vec<ArmPoint> = Vec::with_capacity(MAX_SAMPLES);
     let mut keep: Vec<bool> = Vec::with_capacity(MAX_SAMPLES);
+    let mut scratch: Vec<f64> = Vec::with_capacity(MAX_SAMPLES);
     let mut brights: Vec<f64> = Vec::with_capacity(8 * MAX_SAMPLES);
     let mut pool: Vec<f64> = Vec::new();
     let mut devs: Vec<f64> = Vec::new();
@@ -454,9 +418,10 @@ pub(super) fn refine_curved(
             }
             let needed =
                 MIN_EDGE_POINTS.max((MIN_INLIER_FRACTION * counts[k] as f64).ceil() as usize);
-            match robust_poly(&points, degree, needed, &mut keep) {
+            let fit_arm = |pts: &[ArmPoint], keep: &[bool]| fit_poly(pts, keep, degree);
+            match fit_robustly(&points, needed, &mut keep, &mut scratch, fit_arm, residual) {
                 Ok(fit) => {
-                    arms[k].a = fit.a;
+                    arms[k].a = fit.model;
                     arm_rms[k] = fit.rms_px;
                     arm_inliers[k] = fit.inliers;
                 }
@@ -468,7 +433,7 @@ pub(super) fn refine_curved(
                         inliers: got,
                         needed,
                     };
-                    return failed(rough_px, status, rms, pts);
+                    return failed(RefineMethod::Curves, rough_px, status, rms, pts);
                 }
             }
         }
@@ -478,11 +443,23 @@ pub(super) fn refine_curved(
             match intersect_arms(&mut arms) {
                 Ok(next) => corners = next,
                 Err(corner) => {
-                    return failed(rough_px, RefineStatus::ParallelEdges { corner }, rms, pts);
+                    return failed(
+                        RefineMethod::Curves,
+                        rough_px,
+                        RefineStatus::ParallelEdges { corner },
+                        rms,
+                        pts,
+                    );
                 }
             }
             if !is_convex(&corners, orientation) {
-                return failed(rough_px, RefineStatus::NotConvex, rms, pts);
+                return failed(
+                    RefineMethod::Curves,
+                    rough_px,
+                    RefineStatus::NotConvex,
+                    rms,
+                    pts,
+                );
             }
         }
     }
@@ -490,7 +467,7 @@ pub(super) fn refine_curved(
     for (edge, r) in rms.iter().enumerate() {
         if *r > MAX_EDGE_RMS_PX {
             let status = RefineStatus::EdgeNotStraight { edge, rms_px: *r };
-            return failed(rough_px, status, rms, pts);
+            return failed(RefineMethod::Curves, rough_px, status, rms, pts);
         }
     }
     for (i, c) in corners.iter().enumerate() {
@@ -500,7 +477,7 @@ pub(super) fn refine_curved(
                 corner: i,
                 shift_px,
             };
-            return failed(rough_px, status, rms, pts);
+            return failed(RefineMethod::Curves, rough_px, status, rms, pts);
         }
     }
     RefineOutput {
@@ -567,13 +544,15 @@ mod tests {
             assert!(err < 0.05, "corner {i}: {err} px");
         }
         // The edges bow by pixels, so lines through the whole edges miss the corners.
+        // (Here they refuse the edges as not straight; were they to pass, they must miss.)
         let lines = super::super::refine_quad(&image, &rough, None, &Default::default()).unwrap();
-        if lines.ok() {
-            let worst = (0..4)
-                .map(|i| norm(sub(lines.corners[i], truth[i])))
-                .fold(0.0, f64::max);
-            assert!(worst > 0.2, "{worst}");
-        }
+        let worst = (0..4)
+            .map(|i| norm(sub(lines.corners[i], truth[i])))
+            .fold(0.0, f64::max);
+        assert!(
+            !lines.ok() || worst > 0.2,
+            "lines found the corners to {worst} px"
+        );
     }
 
     #[test]
