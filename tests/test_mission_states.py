@@ -207,6 +207,23 @@ def test_marker_lost_briefly_holds_then_resumes_and_lands() -> None:
     assert seq[i + 2] is State.ALIGN
 
 
+def test_a_lock_that_keeps_breaking_lands_at_the_align_timeout() -> None:
+    cfg = load_config().replace("align", timeout_s=10.0)
+    run = start(cfg)
+    run.until(lambda r: r.mission.state is State.ALIGN)
+    t_align = run.t
+    while not run.mission.finished and run.t < 60.0:
+        # A gust every 0.8 s, shorter than the lock time: the lock breaks before it holds.
+        if run.mission.state is State.LOCK and run.t % 0.8 < DT:
+            run.world.yaw_rel_rad = math.radians(15.0)
+        run.tick()
+    m = run.mission
+    assert State.LOCK in states_visited(m)
+    assert "not locked on within 10 s" in m.reason
+    t_landing = next(tr.t_s for tr in m.transitions if tr.to_state is State.LAND)
+    assert t_landing - t_align == pytest.approx(10.0, abs=2 * DT)
+
+
 def test_marker_removed_lands_after_the_lost_timeout() -> None:
     run = start()
     run.until(lambda r: r.mission.state is State.LOCK)

@@ -197,10 +197,6 @@ class Mission:
         """Whether the core may command forward motion on the next frame."""
         return self._forward_enabled
 
-    @property
-    def time_in_state_s(self) -> float:
-        return self._t_state
-
     def start(self, t_s: float) -> None:
         self._t_start = t_s
         self._t_last_frame = t_s
@@ -248,9 +244,10 @@ class Mission:
     def _go(self, state: State, t_s: float, reason: str) -> None:
         self.transitions.append(Transition(t_s, self.state, state, reason))
         self.event = f"{self.state.value}->{state.value}: {reason}"
-        self.state = state
+        # The align timeout runs from the first ALIGN: a lock that breaks does not restart it.
         if state is State.ALIGN and self.state is not State.LOCK:
             self._t_align = t_s
+        self.state = state
         self._t_state = t_s
         self._t_in_tol = math.nan
         self._confirm = 0 if state in (State.SEARCH, State.RESEARCH, State.HOLD) else self._confirm
