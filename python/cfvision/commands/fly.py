@@ -12,7 +12,7 @@ import json
 import logging
 import math
 import sys
-import time
+import threading
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -59,19 +59,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 class StatusLine:
-    """A live one-line status on a terminal, at most every STATUS_PERIOD_S."""
+    """A live one-line status on a terminal, every STATUS_PERIOD_S. The control loop only
+    drops its latest Status here; a daemon thread writes it, so a paused terminal or a full
+    pipe never blocks a tick."""
 
     def __init__(self, out: TextIO) -> None:
         self._out = out
-        self._t_last = -math.inf
         self._tty = out.isatty()
         self._width = 0
+        self._latest: Status | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="cfvision-status", daemon=True)
+        self._thread.start()
 
     def __call__(self, s: Status) -> None:
-        now = time.monotonic()
-        if now - self._t_last < STATUS_PERIOD_S:
-            return
-        self._t_last = now
+        self._latest = s
+
+    def _run(self) -> None:
+        shown: Status | None = None
+        while not self._stop.wait(STATUS_PERIOD_S):
+            s = self._latest
+            if s is not None and s is not shown:
+                self._write(s)
+                shown = s
+
+    def _write(self, s: Status) -> None:
         dist = f"{s.distance_m:5.2f} m" if math.isfinite(s.distance_m) else "  --  "
         rate = f"{s.rate_hz:5.1f} Hz" if math.isfinite(s.rate_hz) else "  --  "
         batt = f"{s.battery_v:4.2f} V" if math.isfinite(s.battery_v) else " -- "
@@ -84,6 +96,8 @@ class StatusLine:
         self._out.flush()
 
     def end(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
         if self._tty and self._width:
             self._out.write("\n")
             self._out.flush()

@@ -48,8 +48,6 @@ DEFAULT_STANDOFF_M = 0.15
 DEFAULT_MARKER_LENGTH_M = 0.2
 # The firmware's low-battery threshold (issue 6, item 3).
 BATTERY_LOW_V = 3.2
-# Chi-square 95 % quantile for 4 degrees of freedom: the usual NIS gate of a 4-D measurement.
-NIS_CHI2_95_DOF4 = 9.488
 # Window for the loop-rate estimate: the mean rate over this many processed frames.
 RATE_WINDOW_FRAMES = 15
 
@@ -60,6 +58,7 @@ STATE_COLOURS: dict[str, str] = {
     "align": "#bebada",
     "lock": "#fb8072",
     "approach": "#80b1d3",
+    "final": "#a6cee3",
     "hold": "#fdb462",
     "research": "#fccde5",
     "land": "#b3de69",
@@ -97,6 +96,15 @@ class FlightLog:
             self.summary, (("config", "approach", "standoff_m"), ("standoff_m",)),
             DEFAULT_STANDOFF_M,
         )  # fmt: skip
+
+    @property
+    def gate_nis(self) -> float:
+        """The filter's NIS gate (the flight's `[control] gate_nis`)."""
+        from cfvision.core.frame import FrameCoreConfig
+
+        return _nested_float(
+            self.summary, (("config", "control", "gate_nis"),), FrameCoreConfig().gate_nis
+        )
 
     @property
     def marker_length_m(self) -> float:
@@ -336,7 +344,8 @@ def _panel_nis(ax: Axes, log: FlightLog) -> None:
             t[rejected], np.maximum(nis[rejected], 1e-3), "x", ms=5, color="tab:red",
             label="rejected",
         )  # fmt: skip
-    ax.axhline(NIS_CHI2_95_DOF4, color="tab:red", ls="--", lw=0.8, label="chi2 95 % (4 dof)")
+    gate = log.gate_nis
+    ax.axhline(gate, color="tab:red", ls="--", lw=0.8, label=f"gate {gate:g}")
     lost = log.col("lost") > 0.5
     if lost.any():
         ax.fill_between(t, 1e-3, 1e4, where=lost, color="tab:red", alpha=0.08, lw=0, label="lost")

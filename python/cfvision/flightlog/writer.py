@@ -245,5 +245,11 @@ class VideoRecorder:
         self.frames_written += 1
 
     def close(self, timeout_s: float = 10.0) -> None:
-        self._queue.put(_STOP)
+        # Bounded wait: an encoder that died leaves the queue full, and the end of a flight
+        # must not hang on its video.
+        try:
+            self._queue.put(_STOP, timeout=timeout_s)
+        except queue.Full:
+            self.error = self.error or "encoder stopped; the video is incomplete"
+            return
         self._thread.join(timeout_s)

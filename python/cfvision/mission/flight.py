@@ -10,7 +10,6 @@ summary.json in the log folder.
 
 from __future__ import annotations
 
-import gc
 import itertools
 import logging
 import math
@@ -218,6 +217,11 @@ def fly(options: FlightOptions) -> dict[str, Any]:
         source = open_source(options.camera if options.camera is not None else "0")
         capture = CaptureThread(source, slot, clock, config.camera.video_latency_s).start()
 
+    # The recording plays at the camera's own rate (a device that does not say: 30 fps).
+    if rig is not None:
+        frame_period_s = rig.camera.config.frame_period_s
+    else:
+        frame_period_s = source.frame_period_s() or 1.0 / 30.0
     flight_log = FlightLogWriter(log_dir)
     recorder = None
     link = CflibLink(
@@ -233,8 +237,7 @@ def fly(options: FlightOptions) -> dict[str, Any]:
             detector = VisionDetector(config, calibration, options.backend)
             core = FrameCoreAdapter(config, calibration, options.backend)
             if options.record:
-                fps = 1.0 / rig.camera.config.frame_period_s if rig else 30.0
-                recorder = VideoRecorder(log_dir / VIDEO_NAME, fps)
+                recorder = VideoRecorder(log_dir / VIDEO_NAME, 1.0 / frame_period_s)
         runner = MissionRunner(
             config,
             link,
@@ -248,7 +251,7 @@ def fly(options: FlightOptions) -> dict[str, Any]:
             on_status=options.on_status,
             preflight_problems=problems,
         )
-        result = _run_without_gc_pauses(runner)
+        result = runner.run()
         landing = None
         if rig is not None:
             landing = _settle_and_measure(rig, runner, result)
@@ -290,18 +293,6 @@ def fly(options: FlightOptions) -> dict[str, Any]:
         },
     )
     return {"json": summary, "result": result}
-
-
-def _run_without_gc_pauses(runner: MissionRunner) -> MissionResult:
-    """Runs the mission with everything allocated so far frozen out of the collector: a full
-    collection over a large heap (a test process, a long session) can stall every thread for
-    over 100 ms, longer than the setpoint deadline."""
-    gc.collect()
-    gc.freeze()
-    try:
-        return runner.run()
-    finally:
-        gc.unfreeze()
 
 
 def _settle_and_measure(

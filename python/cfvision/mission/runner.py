@@ -18,6 +18,7 @@ backend sees the latency it causes. It may drive `preflight`, `tick` and `finish
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import traceback
@@ -84,7 +85,6 @@ class LoopStats:
     frame_ticks: list[float] = field(default_factory=list)  # arrival times of processed frames
     latency_s: list[float] = field(default_factory=list)  # arrival -> setpoint sent
     video_latency_s: list[float] = field(default_factory=list)  # exposure -> arrival
-    processing_s: list[float] = field(default_factory=list)
     send_times: list[float] = field(default_factory=list)  # hover setpoints streamed
     processed: int = 0
     detected: int = 0
@@ -174,7 +174,6 @@ class MissionRunner:
         self._core_cost_s = 0.0
         self._errors = 0
         self._t_end = math.nan
-        self._connected = False
 
     # --- preflight ----------------------------------------------------------------------
     def preflight(self) -> bool:
@@ -197,7 +196,6 @@ class MissionRunner:
         s = self.cfg.safety
         try:
             self.link.connect(self.cfg.link.connect_timeout_s)
-            self._connected = True
             pf = self.link.preflight(self.cfg.link.preflight_timeout_s)
         except LinkError as exc:
             return str(exc)
@@ -222,9 +220,18 @@ class MissionRunner:
 
     # --- the loop -----------------------------------------------------------------------
     def run(self) -> MissionResult:
-        if self.preflight():
-            while self.tick():
-                pass
+        """Preflight, ticks until the mission is over, finish. Everything allocated so far is
+        frozen out of the garbage collector meanwhile: a full collection over a large heap (a
+        test process, a long session) can stall every thread for over 100 ms, longer than the
+        setpoint deadline (and lockstep flights would be charged the pause)."""
+        gc.collect()
+        gc.freeze()
+        try:
+            if self.preflight():
+                while self.tick():
+                    pass
+        finally:
+            gc.unfreeze()
         return self.finish()
 
     def tick(self) -> bool:
@@ -338,8 +345,9 @@ class MissionRunner:
             self.stats.frame_ticks.append(frame.t_arrival_s)
             self.stats.latency_s.append(t_sent - frame.t_arrival_s)
             self.stats.video_latency_s.append(frame.latency_s)
-            self.stats.processing_s.append(t_sent - t_start)
-        self._log_tick(frame, event, sighting, result, command, telemetry, health, t_sent)
+        self._log_tick(
+            frame, event, sighting, result, command, telemetry, health, t_sent, t_sent - t_start
+        )
         if self.recorder is not None and frame is not None and event is FrameEvent.NEW:
             est = inputs.estimate
             self.recorder.submit(
@@ -393,6 +401,7 @@ class MissionRunner:
         telemetry: Telemetry | None,
         health: LinkHealth,
         t_sent: float = math.nan,
+        processing_s: float = math.nan,
     ) -> None:
         if self.flight_log is None:
             return
@@ -416,8 +425,8 @@ class MissionRunner:
             row["detected"] = sighting is not None
             if sighting is not None:
                 row["quality"] = sighting.quality
-        if self.stats.processing_s and result is not None:
-            row["processing_ms"] = 1000.0 * self.stats.processing_s[-1]
+        if result is not None:
+            row["processing_ms"] = 1000.0 * processing_s
         if result is not None:
             if result.measured is not None:
                 mm = result.measured
@@ -504,6 +513,7 @@ class MissionRunner:
                 "processed": self.stats.processed,
                 "detected": self.stats.detected,
                 "dropped": counts.dropped,
+                "repeated": self.stats.duplicates,
             },
             max_setpoint_gap_s=self.stats.max_setpoint_gap_s(),
             log_rows=self.stats.ticks,
