@@ -75,39 +75,58 @@ def test_glare_spot_on_an_edge() -> None:
         glare_position_px=(float(spot[0]), float(spot[1])),
     )
     img, truth = render_marker_view(R, t, CAM, effects=glare, seed=3)
-    for det in MarkerDetector(camera=CAM).detect(img):
+    dets = MarkerDetector(camera=CAM).detect(img)
+    assert [d.id for d in dets] == [24]
+    for det in dets:
         assert det.id == 24
         assert corner_rms(det.corners, truth) < WRONG_CORNERS_PX
 
 
 def test_partial_occlusion_never_gives_wrong_corners() -> None:
     R, t = marker_pose_facing(1.0, yaw_deg=30)
-    found = 0
+    # The renderer's occluder is a sheet over the board's left side: it hides both left
+    # corners at every fraction, so nothing may be reported (any corners would be wrong).
     for k, frac in enumerate((0.05, 0.15, 0.3)):
         img, truth = render_marker_view(R, t, CAM, effects=FX, seed=4 + k, occlusion_fraction=frac)
         for det in MarkerDetector(camera=CAM).detect(img):
             assert det.id == 24
             assert corner_rms(det.corners, truth) < WRONG_CORNERS_PX, frac
+    # A bright object over a fifth of the top edge, corners in view: found, corners right.
+    found = 0
+    for k, along in enumerate((0.3, 0.5, 0.7)):
+        img, truth = render_marker_view(R, t, CAM, effects=FX, seed=7 + k)
+        centre = truth[0] + along * (truth[1] - truth[0])
+        half = 0.1 * float(np.linalg.norm(truth[1] - truth[0]))
+        x, y = round(float(centre[0])), round(float(centre[1]))
+        h = max(2, round(half))
+        img[y - 4 : y + 5, x - h : x + h + 1] = 235
+        for det in MarkerDetector(camera=CAM).detect(img):
+            assert det.id == 24
+            assert corner_rms(det.corners, truth) < WRONG_CORNERS_PX, along
             found += 1
-    del found  # how many survive occlusion is measured by the bench, not asserted here
+    assert found >= 2
 
 
 def test_marker_cut_by_the_image_border_gives_no_wrong_corners() -> None:
     # Slide the marker across the left image border (the lens model holds out to about
     # 220 px from the centre; the marker stays inside it here).
     det = MarkerDetector(camera=CAM, tracking=False)
-    for k, shift_px in enumerate(np.linspace(-60, 40, 11)):
-        x_m = (shift_px - CAM.cx) / CAM.fx * 0.6
+    # Crop so that the image border cuts the marker where the lens is still exact.
+    x0 = 150
+    whole = 0
+    for k, shift_px in enumerate(np.linspace(-60, 100, 9)):
+        # The marker's centre shift_px right of the crop's left border.
+        x_m = (x0 + shift_px - CAM.cx) / CAM.fx * 0.6
         R, t = marker_pose_facing(0.6, yaw_deg=10, offset_C_m=(x_m, 0.0))
         img, truth = render_marker_view(R, t, CAM, effects=FX, seed=20 + k)
-        # Crop so that the image border cuts the marker where the lens is still exact.
-        x0 = 150
         crop = np.ascontiguousarray(img[:, x0:])
         inside = truth[:, 0] - x0
         for d in det.detect(crop):
             assert d.id == 24
             assert inside.min() >= 0, f"marker cut at {inside.min():.1f} px was reported"
             assert corner_rms(d.corners, truth - [x0, 0]) < WRONG_CORNERS_PX
+            whole += 1
+    assert whole >= 3
 
 
 def test_other_markers_in_view_and_target_id() -> None:

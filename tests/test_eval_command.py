@@ -70,6 +70,7 @@ def test_sweep_runs_the_same_trials_at_each_rate(
         assert set(e["summary"]) == SUMMARY_KEYS
         assert e["summary"]["trials"] == 1
     per_rate = json.loads((out / "sweep_trials.json").read_text(encoding="utf-8"))
+    assert [entry["rate_hz"] for entry in per_rate] == [10.0, 30.0]
     for entry in per_rate:
         (trial,) = entry["trials"]
         assert trial["outcome"] == "aborted" and "timeout" in trial["reason"]

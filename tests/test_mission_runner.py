@@ -206,6 +206,7 @@ def test_the_core_predicts_to_the_send_time_from_the_capture_time(tmp_path: Path
     pairs = runner.core.predicted_to  # type: ignore[attr-defined]
     # measured at capture, predicted over the video latency to "now" (the fake clock stands
     # still during a tick, so the send time is the arrival time)
+    assert pairs
     assert all(now - cap == pytest.approx(LATENCY_S) for cap, now in pairs)
 
 

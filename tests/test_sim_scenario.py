@@ -82,7 +82,7 @@ at_s = 20
     assert s.battery.initial_charge == 0.4 and s.room.front_x_m == 5.0
     assert [f.kind for f in s.faults] == ["gust", "link_drop"]
     assert s.faults[0].param("vy_mps") == 0.4 and s.faults[1].duration_s == math.inf
-    assert getattr(s.camera, "frame_rate_hz", None) == 25 or s.camera == {"frame_rate_hz": 25}
+    assert s.camera.frame_rate_hz == 25
     assert s.source_dir == tmp_path
     world = World(s, seed=1)
     assert world.dt_s == pytest.approx(1 / 400)
@@ -147,10 +147,8 @@ def test_every_key_is_documented_with_its_default() -> None:
         assert f"| `{kind}` |" in doc
         for name in params:
             assert f"`{name}`" in doc
-    try:
-        from cfvision.sim.camera import SimCameraConfig
-    except ImportError:
-        return
+    from cfvision.sim.camera import SimCameraConfig
+
     section = doc.split("## `[camera]`", 1)[1].split("\n## ", 1)[0]
     for f in fields(SimCameraConfig):
         assert f"| `{f.name}` |" in section, f"camera.{f.name} is not documented"

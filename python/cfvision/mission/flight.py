@@ -104,11 +104,10 @@ def pose_source_for(world: Any) -> Callable[[float], tuple[F64, F64, F64, float]
 
 def sim_camera_for(world: Any, scenario: Any, seed: int) -> Any:
     """The simulated on-board camera of `scenario`, looking at `world`'s vehicle."""
-    from cfvision.sim.camera import SimCamera, SimCameraConfig
+    from cfvision.sim.camera import SimCamera
     from cfvision.sim.render import Renderer
 
-    cam_cfg = scenario.camera if isinstance(scenario.camera, SimCameraConfig) else None
-    cam_cfg = cam_cfg or SimCameraConfig()
+    cam_cfg = scenario.camera
     renderer = Renderer(cam_cfg.calibration(scenario.source_dir), scene_for(scenario), seed=seed)
     return SimCamera(cam_cfg, renderer, pose_source_for(world), faults=world.faults, seed=seed)
 

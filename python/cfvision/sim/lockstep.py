@@ -562,10 +562,9 @@ def trial_scenario(spec: Any, scenario: Any, random_start: bool = True) -> Any:
     """`scenario` with the trial's start (when `random_start`), lighting, sensor noise and
     flow-deck drift. Exposure and contrast scale the scenario camera's own values; the trial's
     noise and flow-deck bias replace the scenario's."""
-    from cfvision.sim.camera import SimCameraConfig
     from cfvision.sim.scenario import StartPose
 
-    cam = scenario.camera if isinstance(scenario.camera, SimCameraConfig) else SimCameraConfig()
+    cam = scenario.camera
     cam = replace(
         cam,
         exposure=cam.exposure * spec.exposure,

@@ -16,8 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from cfvision.sim.battery import BatteryConfig
+from cfvision.sim.camera import SimCameraConfig
 from cfvision.sim.faults import Fault, FaultSchedule
 from cfvision.sim.geometry import Box, Geometry, Room, marker_stand, takeoff_platform
+from cfvision.sim.scene import MarkerSpec
 from cfvision.sim.vehicle import VehicleConfig
 
 _THESIS_START_DISTANCE_M = 1.5
@@ -26,7 +28,6 @@ _THESIS_START_ANGLE_DEG = 30.0
 _STAND_THICKNESS_M = 0.05
 _MIN_PHYSICS_RATE_HZ = 200.0
 # Cells across an ARUCO_MIP_36h12 marker (6 bits and the border), when OpenCV is not at hand.
-_FALLBACK_MODULES = 8
 
 
 def _thesis_start() -> tuple[float, float, float]:
@@ -50,11 +51,7 @@ class MarkerConfig:
     quiet_zone_cells: int = 2  # white board around the marker, in marker cells
 
     def modules(self) -> int:
-        """Cells across the marker (bits plus border), from the dictionary if OpenCV knows it."""
-        try:
-            from cfvision.sim.scene import MarkerSpec
-        except ImportError:
-            return _FALLBACK_MODULES
+        """Cells across the marker (bits plus border), from the dictionary."""
         spec = MarkerSpec(dictionary=self.dictionary, marker_id=self.id, size_m=self.size_m)
         return spec.modules
 
@@ -76,7 +73,7 @@ class Scenario:
     name: str = "thesis"
     physics_rate_hz: float = 500.0
     marker: MarkerConfig = field(default_factory=MarkerConfig)
-    camera: Any = None  # SimCameraConfig when cfvision.sim.camera is there, else the raw table
+    camera: SimCameraConfig = field(default_factory=SimCameraConfig)
     start: StartPose = field(default_factory=StartPose)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     battery: BatteryConfig = field(default_factory=BatteryConfig)
@@ -132,7 +129,8 @@ class Scenario:
         if not isinstance(faults_raw, list) or not all(isinstance(f, dict) for f in faults_raw):
             raise ValueError("scenario.faults: must be an array of tables ([[faults]])")
         schedule = _wrapped("faults", lambda: FaultSchedule.from_list(faults_raw))
-        camera = _camera_config(_table(data, "camera"))
+        # SimCameraConfig's errors already say "scenario.camera.<key>".
+        camera = SimCameraConfig.from_mapping(_table(data, "camera"))
         out = replace(
             out,
             marker=marker,
@@ -261,11 +259,7 @@ def _check_marker(marker: MarkerConfig) -> None:
 
 
 def _check_dictionary(marker: MarkerConfig) -> None:
-    """Dictionary and id, checked by the renderer's marker model when it is there."""
-    try:
-        from cfvision.sim.scene import MarkerSpec
-    except ImportError:  # the renderer is optional for the flight simulation
-        return
+    """Dictionary and id, checked by the renderer's marker model."""
     try:
         MarkerSpec(dictionary=marker.dictionary, marker_id=marker.id, size_m=marker.size_m)
     except ValueError as exc:
@@ -286,12 +280,3 @@ def _check_start(scenario: Scenario) -> None:
         raise ValueError(
             f"scenario.start.x_m: the vehicle would start inside the marker stand, got {start.x_m}"
         )
-
-
-def _camera_config(data: Mapping[str, Any]) -> Any:
-    """The renderer's camera configuration; its errors already say "scenario.camera.<key>"."""
-    try:
-        from cfvision.sim.camera import SimCameraConfig
-    except ImportError:
-        return dict(data)
-    return SimCameraConfig.from_mapping(data)
