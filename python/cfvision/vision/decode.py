@@ -53,28 +53,36 @@ def _bilinear(image: U8, pts: F64) -> F64 | None:
     return out
 
 
+_UNIT_SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], dtype=np.float32)
+
+
+@lru_cache(maxsize=8)
+def _code_grid(m: int) -> F64:
+    """Unit-square sample points of `read_code` for m modules across: 3x3 points around each
+    module centre (row-major), then a ring WHITE_RING_MODULES outside the border."""
+    centres = (np.arange(m) + 0.5) / m
+    gu, gv = np.meshgrid(centres, centres)  # gv: row, gu: column
+    ou, ov = np.meshgrid(_OFFSETS / m, _OFFSETS / m)
+    su = (gu[:, :, None] + ou.ravel()[None, None, :]).ravel()
+    sv = (gv[:, :, None] + ov.ravel()[None, None, :]).ravel()
+    ring = np.linspace(0.0, 1.0, 4 * m, endpoint=False)
+    out = WHITE_RING_MODULES / m
+    wu = np.concatenate([ring, np.full_like(ring, 1 + out), 1 - ring, np.full_like(ring, -out)])
+    wv = np.concatenate([np.full_like(ring, -out), ring, np.full_like(ring, 1 + out), 1 - ring])
+    uv = np.column_stack([np.concatenate([su, wu]), np.concatenate([sv, wv])]).reshape(-1, 1, 2)
+    uv.setflags(write=False)
+    return uv
+
+
 def read_code(
     image: U8, corners_px: F64, dictionary: cv2.aruco.Dictionary
 ) -> tuple[int, F64] | None:
     """(id, corners rotated into OpenCV's order) if the quad's modules spell a code of
     `dictionary` exactly, else None. corners_px: (4, 2) in any rotation, clockwise in the image
     (as OpenCV orders candidates)."""
-    n = int(dictionary.markerSize)
-    m = n + 2
-    unit = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], dtype=np.float32)
-    H = cv2.getPerspectiveTransform(unit, corners_px.astype(np.float32))
-    # Module centres and the 3x3 sample offsets, in unit-square coordinates.
-    centres = (np.arange(m) + 0.5) / m
-    gu, gv = np.meshgrid(centres, centres)  # gv: row, gu: column
-    ou, ov = np.meshgrid(_OFFSETS / m, _OFFSETS / m)
-    su = (gu[:, :, None] + ou.ravel()[None, None, :]).ravel()
-    sv = (gv[:, :, None] + ov.ravel()[None, None, :]).ravel()
-    # White reference: points on a ring outside the border.
-    ring = np.linspace(0.0, 1.0, 4 * m, endpoint=False)
-    out = WHITE_RING_MODULES / m
-    wu = np.concatenate([ring, np.full_like(ring, 1 + out), 1 - ring, np.full_like(ring, -out)])
-    wv = np.concatenate([np.full_like(ring, -out), ring, np.full_like(ring, 1 + out), 1 - ring])
-    uv = np.column_stack([np.concatenate([su, wu]), np.concatenate([sv, wv])])
+    m = int(dictionary.markerSize) + 2
+    H = cv2.getPerspectiveTransform(_UNIT_SQUARE, corners_px.astype(np.float32))
+    uv = _code_grid(m)
     px = cv2.perspectiveTransform(uv.reshape(-1, 1, 2), H).reshape(-1, 2).astype(np.float64)
     values = _bilinear(image, px)
     if values is None:
@@ -141,12 +149,11 @@ def edge_contrasts(image: U8, corners_px: F64, modules: int) -> F64 | None:
     edge of the grey level one module outside minus half a module inside. An occluder or a
     shadow over the quiet zone next to one edge lowers that edge's contrast; None if the
     samples leave the image."""
-    unit = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], dtype=np.float32)
-    H = cv2.getPerspectiveTransform(unit, corners_px.astype(np.float32))
+    H = cv2.getPerspectiveTransform(_UNIT_SQUARE, corners_px.astype(np.float32))
     px = cv2.perspectiveTransform(_contrast_grid(modules), H).reshape(-1, 2).astype(np.float64)
     values = _bilinear(image, px)
     if values is None:
         return None
-    v = values.reshape(8, -1)
-    result: F64 = np.median(v[:4], axis=1) - np.median(v[4:], axis=1)
+    rows = np.median(values.reshape(8, -1), axis=1)
+    result: F64 = rows[:4] - rows[4:]
     return result

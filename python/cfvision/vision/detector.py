@@ -21,7 +21,7 @@ Per frame (no full-frame undistort, no copy of a C-contiguous frame):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import ModuleType
 from typing import Any
 
@@ -462,18 +462,15 @@ class MarkerDetector:
             reference = self._tracks[mid].rotation
         index, ambiguous = self._core.select_pose(list(sols), reference, self.ambiguity_ratio)
         errs = [p.reprojection_error_px for p in poses]
-        ratio = errs[0] / errs[1] if len(errs) > 1 and errs[1] > 0 else 0.0
-        resolved = "reference" if (ambiguous and reference is not None) else "error"
-        quality = DetectionQuality(
-            refined=quality.refined,
-            refine_reason=quality.refine_reason,
-            edge_rms_px=quality.edge_rms_px,
-            decimation=d,
-            roi=roi,
+        # As select_pose counts it: equal errors (both zero included) are a ratio of 1.
+        ratio = math.nan
+        if len(errs) > 1:
+            ratio = 1.0 if errs[0] == errs[1] else errs[0] / errs[1]
+        quality = replace(
+            quality,
             ambiguous=bool(ambiguous),
             error_ratio=float(ratio),
-            resolved_by=resolved,
-            refine_method=quality.refine_method,
+            resolved_by="reference" if (ambiguous and reference is not None) else "error",
         )
         return Detection(mid, corners, rough, quality, poses[int(index)], poses)
 
