@@ -24,6 +24,17 @@ class Clock(Protocol):
     def now_s(self) -> float: ...
 
 
+def hover_setpoint(
+    vx_body_mps: float, vy_body_mps: float, yaw_rate_deg_s: float, z_m: float
+) -> tuple[float, float, float, float]:
+    """The four values of a hover setpoint as floats; ValueError if one is not finite (every
+    Link refuses those before anything reaches the vehicle)."""
+    values = (vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"send_hover: non-finite setpoint {values}")
+    return (float(vx_body_mps), float(vy_body_mps), float(yaw_rate_deg_s), float(z_m))
+
+
 @dataclass(frozen=True)
 class Telemetry:
     """The latest log data from the vehicle. `t_s` is when it arrived, on the link's clock."""

@@ -28,7 +28,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from cfvision.link.base import Clock, LinkError, LinkHealth, Preflight, Telemetry
+from cfvision.link.base import (
+    Clock,
+    LinkError,
+    LinkHealth,
+    Preflight,
+    Telemetry,
+    hover_setpoint,
+)
 
 log = logging.getLogger(__name__)
 
@@ -386,15 +393,12 @@ class CflibLink:
     def send_hover(
         self, vx_body_mps: float, vy_body_mps: float, yaw_rate_deg_s: float, z_m: float
     ) -> None:
-        values = (vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
-        if not all(math.isfinite(v) for v in values):
-            raise ValueError(f"send_hover: non-finite setpoint {values}")
+        values = hover_setpoint(vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
         self._require()
         with self._cv:
             if self._hover is not None:
                 self.setpoints_dropped += 1
-            self._hover = (float(vx_body_mps), float(vy_body_mps), float(yaw_rate_deg_s),
-                           float(z_m))  # fmt: skip
+            self._hover = values
             self._hover_seq += 1
             self._cv.notify()
 

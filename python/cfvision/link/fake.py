@@ -5,7 +5,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from cfvision.link.base import Clock, LinkError, LinkHealth, Preflight, Telemetry
+from cfvision.link.base import (
+    Clock,
+    LinkError,
+    LinkHealth,
+    Preflight,
+    Telemetry,
+    hover_setpoint,
+)
 
 
 @dataclass
@@ -64,9 +71,7 @@ class FakeLink:
     def send_hover(
         self, vx_body_mps: float, vy_body_mps: float, yaw_rate_deg_s: float, z_m: float
     ) -> None:
-        values = (vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
-        if not all(math.isfinite(v) for v in values):
-            raise ValueError(f"send_hover: non-finite setpoint {values}")
+        values = hover_setpoint(vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
         self._record("hover", *values)
         self._z_m = z_m
 

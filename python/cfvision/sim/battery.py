@@ -14,8 +14,9 @@ import numpy as np
 
 # Resting voltage against state of charge: the firmware's LiPo charge curve (pm_stm32f4.c,
 # 0 % .. 90 % in steps of 10 %) and a full cell at 4.2 V.
+FIRMWARE_CHARGE_CURVE_V = (3.00, 3.78, 3.83, 3.87, 3.89, 3.92, 3.96, 4.00, 4.04, 4.10)
 _SOC_POINTS = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0])
-_OCV_POINTS_V = np.array([3.00, 3.78, 3.83, 3.87, 3.89, 3.92, 3.96, 4.00, 4.04, 4.10, 4.20])
+_OCV_POINTS_V = np.array([*FIRMWARE_CHARGE_CURVE_V, 4.20])
 # Below empty the cell collapses quickly; the curve is extended down to this at -5 %.
 _DEAD_V = 2.5
 _DEAD_SOC = -0.05

@@ -43,12 +43,6 @@ class PlatformChannel(IntEnum):
     APP = 2
 
 
-class TocChannel(IntEnum):
-    """Log and param ports share the TOC channel 0."""
-
-    TOC = 0
-
-
 class LogChannel(IntEnum):
     TOC = 0
     CONTROL = 1

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cfvision.sim.battery import FIRMWARE_CHARGE_CURVE_V as _CHARGE_CURVE_V
 from cfvision.sim.crtp import CrtpPacket, GenericChannel, Port, SupervisorChannel
 from cfvision.sim.params import ParamStore
 from cfvision.sim.planner import Planner, PlanState, TrajectoryPoint, shortest_yaw_goal
@@ -62,7 +63,6 @@ _PLATFORM_REQUEST_CRASH_RECOVERY = 2
 
 # Power monitor (pm_stm32f4.c): thresholds must hold this long; firmware charge curve.
 _BATTERY_LOW_DURATION_S = 5.0
-_CHARGE_CURVE_V = (3.00, 3.78, 3.83, 3.87, 3.89, 3.92, 3.96, 4.00, 4.04, 4.10)
 PM_BATTERY = 0
 PM_LOW_POWER = 3
 

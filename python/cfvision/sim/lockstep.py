@@ -30,15 +30,19 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from cfvision.camera.slot import Frame, FrameCounts
-from cfvision.link.base import LinkError, LinkHealth, Preflight, Telemetry
+from cfvision.link.base import LinkError, LinkHealth, Preflight, Telemetry, hover_setpoint
+from cfvision.link.cflib_link import (
+    FAST_BLOCK,
+    FLOW_DECK_PARAM,
+    POSE_BLOCK,
+    RESET_ESTIMATOR_PARAM,
+)
 from cfvision.sim.crtp import CrtpPacket
+from cfvision.sim.protocol import PROTOCOL_VERSION
 
 # cflib's log block period the real link asks for (LinkConfig.log_period_ms default).
 DEFAULT_LOG_PERIOD_S = 0.02
 # The CRTP protocol version the simulated firmware announces (modern generic setpoints).
-PROTOCOL_VERSION = 12
-FLOW_DECK_PARAM = "deck.bcFlow2"
-RESET_ESTIMATOR_PARAM = "kalman.resetEstimation"
 
 
 class LockstepClock:
@@ -115,18 +119,7 @@ class _PacketSink:
 
 
 # Telemetry variables read from the world, as CflibLink's two log blocks hold them.
-TELEMETRY_VARIABLES: dict[str, str] = {
-    "pm.vbat": "battery_v",
-    "stabilizer.roll": "roll_deg",
-    "stabilizer.pitch": "pitch_deg",
-    "stabilizer.yaw": "yaw_deg",
-    "stateEstimate.x": "x_m",
-    "stateEstimate.y": "y_m",
-    "stateEstimate.z": "z_m",
-    "stateEstimate.vx": "vx_mps",
-    "stateEstimate.vy": "vy_mps",
-    "stateEstimate.vz": "vz_mps",
-}
+TELEMETRY_VARIABLES: dict[str, str] = {**FAST_BLOCK, **POSE_BLOCK}
 
 
 class LockstepLink:
@@ -158,11 +151,9 @@ class LockstepLink:
         self._telemetry: Telemetry | None = None
         self.silent = False  # set by the feed while a link_silent fault is active
         self.dropped = False  # set by the feed while a link_drop fault is active
-        self.packets_sent = 0
 
     def _queue(self, packet: CrtpPacket) -> None:
         self._pending.append((self._clock.now_s(), packet))
-        self.packets_sent += 1
 
     def take_pending(self) -> list[tuple[float, CrtpPacket]]:
         out = list(self._pending)
@@ -221,11 +212,9 @@ class LockstepLink:
     def send_hover(
         self, vx_body_mps: float, vy_body_mps: float, yaw_rate_deg_s: float, z_m: float
     ) -> None:
-        values = (vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
-        if not all(math.isfinite(v) for v in values):
-            raise ValueError(f"send_hover: non-finite setpoint {values}")
+        values = hover_setpoint(vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
         self._require()
-        self._commander.send_hover_setpoint(*(float(v) for v in values))
+        self._commander.send_hover_setpoint(*values)
 
     def land(self, duration_s: float) -> None:
         self._require()
@@ -281,7 +270,6 @@ class LockstepFeed:
         self._t_last_taken = -math.inf
         self._t_next_log = 0.0
         self._t_captured = world.t_s
-        self.sim_work_s = 0.0  # wall time spent stepping and rendering (not charged)
 
     # --- stepping -----------------------------------------------------------------------
     def _step_world_to(self, t_end: float) -> None:
@@ -336,7 +324,6 @@ class LockstepFeed:
 
     # --- FrameFeed ----------------------------------------------------------------------
     def wait(self, timeout_s: float) -> Frame | None:
-        wall0 = time.perf_counter()
         t_now = self._clock.now_s()
         self._apply_commands()
         t_now = max(t_now, self._world.t_s)
@@ -369,7 +356,6 @@ class LockstepFeed:
             self._taken += 1
             self._t_last_taken = t_end
             break
-        self.sim_work_s += time.perf_counter() - wall0
         self._clock.hold(t_end)
         return frame
 
@@ -395,7 +381,6 @@ class LockstepFlight:
     landing: Any  # sim.world.LandingError, None if the vehicle never touched down
     touchdown_t_s: float  # simulated time of the last touchdown (NaN: none)
     wall_s: float  # wall time of the whole flight
-    sim_work_s: float  # of which stepping the world and rendering (not charged)
     charged_s: float  # processing time charged to simulated time
     log_dir: Path | None
     config: Any = None  # the mission.config.MissionConfig flown (marker from the scenario)
@@ -489,7 +474,6 @@ def fly_lockstep(
         landing=landing,
         touchdown_t_s=math.nan if touchdown is None else float(touchdown.t_s),
         wall_s=time.perf_counter() - wall0,
-        sim_work_s=feed.sim_work_s,
         charged_s=clock.charged_s,
         log_dir=None if log_dir is None else Path(log_dir),
         config=config,

@@ -393,9 +393,6 @@ class Renderer:
         self._atlas = _room_atlas(self.scene)
         self._rng = np.random.default_rng(seed)
         self._noise: F32 | None = None
-        # what the last render chose (for tests and benchmarks)
-        self.last_supersample = 0
-        self.last_level = 0
 
     # --- geometry ------------------------------------------------------------------------
     def marker_pose_W(self, offset: MarkerOffset | None = None) -> tuple[F64, F64]:
@@ -575,8 +572,6 @@ class Renderer:
         footprint = self._footprint(tex.homography(0) @ M_inv, t_C_O, box)
         level = math.floor(math.log2(max(footprint / n, 1e-6)) + LEVEL_BIAS)
         level = int(np.clip(level, 0, len(tex.levels) - 1))
-        if supersample:
-            self.last_supersample, self.last_level = n, level
         H = tex.homography(level) @ M_inv
         rays = self._rays[y0:y1, x0:x1]
         # Where the plane's horizon crosses the box, rays beyond it meet the plane behind the

@@ -8,6 +8,7 @@ so one driver thread can interleave it with the physics.
 
 from __future__ import annotations
 
+import contextlib
 import random
 import select
 import socket
@@ -52,7 +53,6 @@ class UdpCrtpServer:
         self._sock: socket.socket | None = None
         self._client: Address | None = None
         self.packets_in = 0
-        self.packets_out = 0
 
     @property
     def port(self) -> int:
@@ -61,10 +61,6 @@ class UdpCrtpServer:
     @property
     def is_open(self) -> bool:
         return self._sock is not None
-
-    @property
-    def client(self) -> Address | None:
-        return self._client
 
     def open(self) -> int:
         """Binds the socket (port 0 picks a free one); returns the bound port."""
@@ -148,8 +144,5 @@ class UdpCrtpServer:
         return link.loss_probability > 0.0 and self._rng.random() < link.loss_probability
 
     def _send_to(self, sock: socket.socket, datagram: bytes, address: Address) -> None:
-        try:
+        with contextlib.suppress(OSError):  # the client is gone; cflib will notice on its side
             sock.sendto(datagram, address)
-            self.packets_out += 1
-        except OSError:
-            pass  # the client is gone; cflib will notice on its side

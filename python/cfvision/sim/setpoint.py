@@ -55,15 +55,6 @@ class Setpoint:
     yaw_rate_deg_s: float = 0.0
     thrust: float = 0.0  # raw motor command 0..65535 when mode_z is DISABLE
 
-    @property
-    def is_null(self) -> bool:
-        return (
-            self.mode_xy == Mode.DISABLE
-            and self.mode_z == Mode.DISABLE
-            and self.mode_yaw == Mode.DISABLE
-            and self.thrust <= 0.0
-        )
-
     def levelled_out(self) -> Setpoint:
         """The supervisor's level-out: attitude zero, yaw rate zero, z as it was."""
         return replace(

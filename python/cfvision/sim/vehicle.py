@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from cfvision.frames import wrap_angle
 from cfvision.sim.battery import Battery
 from cfvision.sim.geometry import Geometry
 from cfvision.sim.setpoint import THRUST_FULL_SCALE, Mode, Setpoint
@@ -231,10 +232,6 @@ def electrical_power_w(config: VehicleConfig, thrust_n: float) -> float:
     return motors + config.electronics_power_w + camera
 
 
-def _wrap(angle_rad: float) -> float:
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _rotate(angle_rad: float, x: float, y: float) -> tuple[float, float]:
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     return (c * x - s * y, s * x + c * y)
@@ -309,7 +306,7 @@ class Vehicle:
 
     def _update_estimate(self, dt: float) -> None:
         c, est, n = self.config, self.estimate, self._noise
-        est.yaw_rad = _wrap(est.yaw_rad + (self.yaw_rate + self._gyro_bias) * dt)
+        est.yaw_rad = wrap_angle(est.yaw_rad + (self.yaw_rate + self._gyro_bias) * dt)
         height = self.height_above_ground_m()
         # Flow bias wanders (Ornstein-Uhlenbeck); the noise is short-correlated and grows with
         # height, as the flow deck's does.
@@ -366,7 +363,7 @@ class Vehicle:
 
         # Yaw: rate command (absolute yaw through a proportional loop), delayed.
         if setpoint.mode_yaw == Mode.ABS:
-            err = _wrap(math.radians(setpoint.yaw_deg) - est.yaw_rad)
+            err = wrap_angle(math.radians(setpoint.yaw_deg) - est.yaw_rad)
             r_max = math.radians(c.max_yaw_rate_deg_s)
             r_sp = max(-r_max, min(r_max, c.yaw_gain_per_s * err))
         elif setpoint.mode_yaw == Mode.VELOCITY:
@@ -497,7 +494,7 @@ class Vehicle:
         else:
             self.yaw_rate -= self.yaw_rate * dt / _SPIN_DOWN_TAU_S
             self._yaw_acc = 0.0
-        self.yaw = _wrap(self.yaw + self.yaw_rate * dt)
+        self.yaw = wrap_angle(self.yaw + self.yaw_rate * dt)
 
         # Attitude from the thrust direction, in the body's yaw frame.
         fbx, fby = _rotate(-self.yaw, fwx, fwy)

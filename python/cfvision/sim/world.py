@@ -204,11 +204,6 @@ class World:
         return _interpolate(a, b, t_s)
 
     @property
-    def touchdowns(self) -> list[Touchdown]:
-        with self.lock:
-            return list(self.vehicle.touchdowns)
-
-    @property
     def touchdown(self) -> Touchdown | None:
         """The latest touchdown (time, position, speed), if the vehicle has touched down."""
         with self.lock:
