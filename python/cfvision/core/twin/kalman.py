@@ -14,18 +14,13 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.core.twin.geometry import _wrap, f64_array
+
 F64 = npt.NDArray[np.float64]
 
 # Relative size of the smallest Cholesky pivot of S (against the largest diagonal entry of S
 # or P) below which the innovation covariance counts as singular (same as the Rust core).
 SINGULAR_PIVOT_REL = 1e-14
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """Wraps to [-pi, pi) (floored modulo, as the Rust core's geometry::wrap_angle)."""
-    wrapped = (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
-    # The modulo can round up to exactly 2 pi for tiny negative inputs.
-    return wrapped - 2.0 * math.pi if wrapped >= math.pi else wrapped
 
 
 def subset_gates(gate_nis: float, n_axes: int) -> list[float]:
@@ -45,28 +40,6 @@ def subset_gates(gate_nis: float, n_axes: int) -> list[float]:
         base = 1.0 - 2.0 / (9.0 * k) + z * math.sqrt(2.0 / (9.0 * k))
         gates.append(k * max(base, 0.0) ** 3)
     return gates
-
-
-def f64_array(name: str, obj: object, shape: tuple[int | None, ...]) -> F64:
-    """The twin of the Rust binding's `f64_array`: a float64 numpy array of `shape` (None = any
-    length), all finite; TypeError for a non-array or wrong dtype, ValueError otherwise."""
-    want = "(" + ", ".join("N" if d is None else str(d) for d in shape) + ")"
-    if not isinstance(obj, np.ndarray) or obj.dtype != np.float64:
-        got = (
-            f"dtype {obj.dtype} shape {obj.shape}"
-            if isinstance(obj, np.ndarray)
-            else type(obj).__name__
-        )
-        raise TypeError(f"{name}: expected a float64 numpy array of shape {want}, got {got}")
-    if obj.ndim != len(shape) or any(
-        w is not None and w != d for d, w in zip(obj.shape, shape, strict=False)
-    ):
-        raise ValueError(f"{name}: expected shape {want}, got {list(obj.shape)}")
-    flat = obj.ravel()
-    bad = np.flatnonzero(~np.isfinite(flat))
-    if bad.size:
-        raise ValueError(f"{name}: must be finite, element {bad[0]} is {flat[bad[0]]}")
-    return np.array(obj, dtype=np.float64)
 
 
 def _cholesky_checked(S: F64, p_scale: float) -> F64:
@@ -212,7 +185,7 @@ class PoseKalman:
 
     # --- operations ------------------------------------------------------------------------
     def _wrap_axis(self, axis: int, value: float) -> float:
-        return wrap_pi(value) if self._angular[axis] else value
+        return _wrap(value) if self._angular[axis] else value
 
     def reset(self, z: npt.ArrayLike | None = None) -> None:
         zv = None if z is None else f64_array("z", z, (self._n,))
@@ -283,7 +256,7 @@ class PoseKalman:
         pos = [2 * a for a in axes]
         y = np.array(
             [
-                wrap_pi(float(zv[a] - self._x[2 * a]))
+                _wrap(float(zv[a] - self._x[2 * a]))
                 if self._angular[a]
                 else float(zv[a] - self._x[2 * a])
                 for a in axes

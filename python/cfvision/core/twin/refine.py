@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.core.twin.geometry import CameraModel
+from cfvision.core.twin.geometry import CameraModel, f64_array
 
 F64 = npt.NDArray[np.float64]
 
@@ -115,33 +115,13 @@ def _lens_from_args(camera_matrix: object, dist_coeffs: object) -> CameraModel |
         if dist_coeffs is not None:
             raise ValueError("dist_coeffs: given without camera_matrix")
         return None
-    k = _f64(camera_matrix, "camera_matrix", (3, 3))
-    d = np.zeros(5) if dist_coeffs is None else _f64(dist_coeffs, "dist_coeffs", (None,))
+    k = f64_array("camera_matrix", camera_matrix, (3, 3))
+    d = np.zeros(5) if dist_coeffs is None else f64_array("dist_coeffs", dist_coeffs, (None,))
     if len(d) not in (4, 5):
         raise ValueError(
             f"dist_coeffs: expected 4 or 5 coefficients (k1, k2, p1, p2[, k3]), got {len(d)}"
         )
     return CameraModel.from_arrays(k, np.concatenate([d, np.zeros(5 - len(d))]))
-
-
-def _f64(obj: object, name: str, shape: tuple[int | None, ...]) -> F64:
-    if not isinstance(obj, np.ndarray) or obj.dtype != np.float64:
-        got = (
-            f"dtype {obj.dtype} shape {obj.shape}"
-            if isinstance(obj, np.ndarray)
-            else type(obj).__name__
-        )
-        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-        raise TypeError(f"{name}: expected a float64 numpy array of shape {want}, got {got}")
-    if obj.ndim != len(shape) or any(
-        w is not None and w != d for w, d in zip(shape, obj.shape, strict=True)
-    ):
-        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name}: expected shape {want}, got {list(obj.shape)}")
-    if not np.isfinite(obj).all():
-        i = int(np.flatnonzero(~np.isfinite(obj.ravel()))[0])
-        raise ValueError(f"{name}: must be finite, element {i} is {obj.ravel()[i]}")
-    return obj
 
 
 class _Image:
@@ -465,7 +445,7 @@ def refine_quad(
 ) -> RefineResult:
     """Sub-pixel corners of a dark-bordered quad from rough corners (see `_cfcore.pyi`)."""
     img = _Image(_check_image(image))
-    rough = _f64(corners_px, "corners_px", (4, 2)).copy()
+    rough = f64_array("corners_px", corners_px, (4, 2)).copy()
     lens = _lens_from_args(camera_matrix, dist_coeffs)
     search_px = float(search_px)
     if not math.isfinite(search_px) or search_px <= 0.0:
