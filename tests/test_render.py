@@ -19,8 +19,9 @@ from cfvision.sim.render import (
     marker_pose_facing,
     render_marker_view,
 )
-from cfvision.sim.scene import MarkerSpec, Scene, aruco_dictionary_id
+from cfvision.sim.scene import MarkerSpec, Scene
 from cfvision.vision.calibration import CameraCalibration
+from cfvision.vision.dictionaries import dictionary_id
 
 CAL = CameraCalibration.thesis_default()
 
@@ -194,7 +195,7 @@ def test_opencv_detects_the_rendered_marker(dictionary: str) -> None:
     frame, corners = render_marker_view(
         R_C_O, t_C_O, calibration=CAL, marker=marker, effects=Effects(noise_sigma=2.0)
     )
-    aruco = cv2.aruco.getPredefinedDictionary(aruco_dictionary_id(dictionary))
+    aruco = cv2.aruco.getPredefinedDictionary(dictionary_id(dictionary))
     found, ids, _ = cv2.aruco.ArucoDetector(aruco).detectMarkers(frame)
     assert ids is not None and ids.ravel().tolist() == [7]
     # right id, right orientation: OpenCV's corner order matches ours
@@ -204,7 +205,7 @@ def test_opencv_detects_the_rendered_marker(dictionary: str) -> None:
 def test_scene_without_marker_has_no_detection(renderer: Renderer) -> None:
     R_W_C, p_W_C = camera_in_world(np.array([1.0, 0.0, 0.3]), rotation_zyx(0.0))  # facing away
     frame = renderer.render(R_W_C, p_W_C, effects=Effects(noise_sigma=2.0))
-    aruco = cv2.aruco.getPredefinedDictionary(aruco_dictionary_id("ARUCO_MIP_36h12"))
+    aruco = cv2.aruco.getPredefinedDictionary(dictionary_id("ARUCO_MIP_36h12"))
     _, ids, _ = cv2.aruco.ArucoDetector(aruco).detectMarkers(frame)
     assert ids is None or len(ids) == 0
     assert 40 < float(frame.mean()) < 220  # the room is there
@@ -337,7 +338,7 @@ def test_interference_lines_change_whole_rows() -> None:
 
 def test_occlusion_and_moved_marker(renderer: Renderer) -> None:
     R_W_C, p_W_C = camera_in_world(np.array([1.0, 0.0, 0.3]), rotation_zyx(math.pi))
-    aruco = cv2.aruco.getPredefinedDictionary(aruco_dictionary_id("ARUCO_MIP_36h12"))
+    aruco = cv2.aruco.getPredefinedDictionary(dictionary_id("ARUCO_MIP_36h12"))
     det = cv2.aruco.ArucoDetector(aruco)
     _, ids, _ = det.detectMarkers(renderer.render(R_W_C, p_W_C))
     assert ids is not None and ids.ravel().tolist() == [24]

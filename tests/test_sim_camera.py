@@ -14,8 +14,8 @@ from cfvision.frames import camera_in_world, rotation_zyx
 from cfvision.sim.camera import SimCamera, SimCameraConfig, scaled_calibration
 from cfvision.sim.faults import Fault, FaultSchedule
 from cfvision.sim.render import Renderer
-from cfvision.sim.scene import aruco_dictionary_id
 from cfvision.vision.calibration import CameraCalibration
+from cfvision.vision.dictionaries import dictionary_id
 
 CLEAN = {"noise_sigma": 0.0, "exposure_time_s": 0.0}
 
@@ -53,7 +53,7 @@ def make_camera(
 
 
 def detect_ids(image: np.ndarray) -> list[int]:
-    aruco = cv2.aruco.getPredefinedDictionary(aruco_dictionary_id("ARUCO_MIP_36h12"))
+    aruco = cv2.aruco.getPredefinedDictionary(dictionary_id("ARUCO_MIP_36h12"))
     _, ids, _ = cv2.aruco.ArucoDetector(aruco).detectMarkers(image)
     return [] if ids is None else ids.ravel().tolist()
 
@@ -186,7 +186,7 @@ def test_world_faults_reach_the_image(renderer: Renderer) -> None:
     assert detect_ids(cam.frame_at(1.5).image) == []
     assert detect_ids(cam.frame_at(2.5).image) == [24]
     home = renderer.true_corners(*camera_in_world(*Approach().pose(2.5)[1::-1]))[0]
-    aruco = cv2.aruco.getPredefinedDictionary(aruco_dictionary_id("ARUCO_MIP_36h12"))
+    aruco = cv2.aruco.getPredefinedDictionary(dictionary_id("ARUCO_MIP_36h12"))
     found, ids, _ = cv2.aruco.ArucoDetector(aruco).detectMarkers(cam.frame_at(3.5).image)
     assert ids is not None
     # moved 0.3 m to the viewer's right: the marker shows up well right of where it was

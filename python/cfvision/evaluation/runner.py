@@ -20,6 +20,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from cfvision.core import BACKENDS
 from cfvision.evaluation.stats import TrialResult, summarise
 from cfvision.evaluation.trials import TrialSpec
 
@@ -40,7 +41,7 @@ class EvalOptions:
     log_root: str | None = None  # write each trial's flight log under this folder
 
     def __post_init__(self) -> None:
-        if self.backend not in ("rust", "python"):
+        if self.backend not in BACKENDS:
             raise ValueError(f"backend: expected 'rust' or 'python', got {self.backend!r}")
         if self.start not in START_MODES:
             raise ValueError(f"start: expected one of {START_MODES}, got {self.start!r}")

@@ -17,11 +17,13 @@ from typing import Any
 
 import numpy as np
 
+from cfvision.sim.vehicle import VehicleConfig
+
 # The thesis set-up (5.6): 1.5 m from the marker at 30 deg, facing the marker.
 THESIS_DISTANCE_M = 1.5
 THESIS_ANGLE_DEG = 30.0
-# The simulated vehicle's default flow-deck bias (sim.vehicle.VehicleConfig.flow_bias_mps).
-THESIS_FLOW_BIAS_MPS = 0.0025
+# The simulated vehicle's default flow-deck bias.
+THESIS_FLOW_BIAS_MPS = VehicleConfig().flow_bias_mps
 
 
 @dataclass(frozen=True)

@@ -28,11 +28,6 @@ YAW, LATERAL, FORWARD, UP = 0, 1, 2, 3
 PID_LOOPS = ("yaw", "lateral", "forward")
 
 
-def dictionary_for_detector(name: str) -> str:
-    """The config spells OpenCV's constant (DICT_ARUCO_MIP_36H12); the detector takes either."""
-    return name[5:] if name.upper().startswith("DICT_") else name
-
-
 class VisionDetector:
     """The target marker in a gray frame, or None."""
 
@@ -41,7 +36,7 @@ class VisionDetector:
 
         self.marker_id = config.marker.id
         self._detector = MarkerDetector(
-            dictionary_for_detector(config.marker.dictionary),
+            config.marker.dictionary,  # DICT_ prefix and case are the detector's concern
             config.marker.length_m,
             calibration,
             backend,

@@ -24,6 +24,7 @@ import numpy.typing as npt
 
 from cfvision.camera.capture import CaptureThread, open_source
 from cfvision.camera.slot import Frame, LatestFrameSlot
+from cfvision.core import BACKENDS
 from cfvision.flightlog.writer import (
     VIDEO_NAME,
     FlightLogWriter,
@@ -161,7 +162,7 @@ def _finite_or_none(value: Any) -> Any:
 def fly(options: FlightOptions) -> dict[str, Any]:
     """Flies one mission; returns {"json": the --json object, "result": MissionResult}."""
     config = options.config or load_config(options.config_path)
-    if options.backend not in ("rust", "python"):
+    if options.backend not in BACKENDS:
         raise ValueError(f"backend: expected 'rust' or 'python', got {options.backend!r}")
     log_dir = Path(options.log_dir) if options.log_dir else new_log_dir()
     log_dir.mkdir(parents=True, exist_ok=True)

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from cfvision.camera.slot import Frame, FrameCounts
+from cfvision.core import BACKENDS
 from cfvision.link.base import LinkError, LinkHealth, Preflight, Telemetry, hover_setpoint
 from cfvision.link.cflib_link import (
     FAST_BLOCK,
@@ -414,7 +415,7 @@ def fly_lockstep(
     from cfvision.mission.states import Outcome
     from cfvision.sim.world import World
 
-    if backend not in ("rust", "python"):
+    if backend not in BACKENDS:
         raise ValueError(f"backend: expected 'rust' or 'python', got {backend!r}")
     wall0 = time.perf_counter()
     world = World(scenario, seed=seed)

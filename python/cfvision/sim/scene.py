@@ -18,25 +18,13 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.vision.dictionaries import aruco_dictionary
+
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
 
 # The marker's black border, in modules (cv2.aruco's default, and what detectors expect).
 MARKER_BORDER_BITS = 1
-
-
-def aruco_dictionary_id(name: str) -> int:
-    """cv2.aruco's constant for a predefined dictionary, by name ("ARUCO_MIP_36h12",
-    "DICT_4X4_50", "APRILTAG_36h11", ...; the DICT_ prefix and case are optional)."""
-    key = name.strip()
-    if not key.upper().startswith("DICT_"):
-        key = "DICT_" + key
-    for candidate in (key, key.upper()):
-        value = getattr(cv2.aruco, candidate, None)
-        if isinstance(value, int):
-            return value
-    known = sorted(n[5:] for n in dir(cv2.aruco) if n.startswith("DICT_"))
-    raise ValueError(f"marker.dictionary: unknown dictionary {name!r}; one of {known}")
 
 
 @dataclass(frozen=True)
@@ -59,7 +47,11 @@ class MarkerSpec:
             raise ValueError(f"marker.size_m: must be in [0.005, 5] m, got {self.size_m}")
 
     def aruco(self) -> cv2.aruco.Dictionary:
-        return cv2.aruco.getPredefinedDictionary(aruco_dictionary_id(self.dictionary))
+        """The dictionary (cached by vision.dictionaries; read-only)."""
+        try:
+            return aruco_dictionary(self.dictionary)
+        except ValueError as exc:  # "dictionary: unknown ..." -> "marker.dictionary: ..."
+            raise ValueError(f"marker.{exc}") from None
 
     @property
     def modules(self) -> int:
