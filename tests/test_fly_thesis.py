@@ -30,7 +30,7 @@ JSON_KEYS = {
     "log_dir",
 }  # fmt: skip
 LOOP_KEYS = {"rate_hz_mean", "rate_hz_p5", "latency_ms_p50", "latency_ms_p99", "video_latency_ms"}
-FRAME_KEYS = {"received", "processed", "detected", "dropped"}
+FRAME_KEYS = {"received", "processed", "detected", "dropped", "repeated"}
 LANDING_KEYS = {"x_m", "y_m", "error_m", "yaw_error_deg"}
 # A bound on each flight (a nominal one lands in about 27 s), so a starved machine fails fast.
 MISSION_TIMEOUT_S = 90.0
