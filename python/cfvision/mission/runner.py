@@ -123,17 +123,6 @@ class MissionResult:
     max_setpoint_gap_s: float
     log_rows: int
 
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "outcome": self.outcome.value,
-            "reason": self.reason,
-            "duration_s": self.duration_s,
-            "loop": self.loop,
-            "frames": self.frames,
-            "max_setpoint_gap_s": self.max_setpoint_gap_s,
-            "transitions": self.transitions,
-        }
-
 
 class MissionRunner:
     """Runs one mission: `run()` = `preflight()`, `tick()` until it returns False, `finish()`."""
