@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import cv2
 import numpy as np
 import pytest
 
 from cfvision.frames import camera_in_world, rotation_zyx
+from cfvision.sim.analog import FPV_RECEIVER
 from cfvision.sim.render import CameraMotion, Effects, Renderer
 
 DISTANCES_M = (3.0, 2.0, 1.0, 0.6, 0.35, 0.25)
@@ -26,6 +28,13 @@ HEAVY = Effects(
     glare_amplitude=80.0,
     interference_probability=0.2,
 )
+# TYPICAL through the analog FPV link at a receiver's levels (scenarios/analog-fpv.toml), with
+# every random artefact forced on so each frame pays for all of them.
+ANALOG = Effects(
+    noise_sigma=2.0,
+    analog=replace(FPV_RECEIVER, bands_probability=1.0, bursts_probability=1.0),
+)
+YAWING = CameraMotion(v_W_mps=(0.0, 0.15, 0.0), omega_W_radps=(0.0, 0.0, 0.35))
 
 
 def _pose(distance_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -54,6 +63,12 @@ def test_bench_render_heavy_effects(benchmark, renderer: Renderer) -> None:  # t
     assert frame.shape == (480, 640)
 
 
+def test_bench_render_analog_link(benchmark, renderer: Renderer) -> None:  # type: ignore[no-untyped-def]
+    R_W_C, p_W_C = _pose(1.0)
+    frame = benchmark(renderer.render, R_W_C, p_W_C, ANALOG, YAWING)
+    assert frame.shape == (480, 640)
+
+
 def main() -> None:
     cv2.setNumThreads(1)
     r = Renderer(seed=1)
@@ -61,6 +76,8 @@ def main() -> None:
     cases.append(
         ("1.0 m, all effects", _pose(1.0), HEAVY, CameraMotion(omega_W_radps=(0.0, 0.0, 0.5)))
     )
+    cases.append(("1.0 m, noise, moving", _pose(1.0), TYPICAL, YAWING))
+    cases.append(("1.0 m, analog FPV link", _pose(1.0), ANALOG, YAWING))
     for name, (R_W_C, p_W_C), fx, motion in cases:
         r.render(R_W_C, p_W_C, fx, motion)
         times = []

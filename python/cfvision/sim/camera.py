@@ -27,6 +27,7 @@ import numpy.typing as npt
 
 from cfvision.camera.slot import Frame
 from cfvision.frames import CameraMount, camera_in_world
+from cfvision.sim.analog import NO_ANALOG, AnalogLink
 from cfvision.sim.faults import FaultSchedule
 from cfvision.sim.render import CameraMotion, Effects, MarkerOffset, Renderer
 from cfvision.sim.scene import Scene
@@ -42,7 +43,9 @@ BLACKOUT_MODES = ("black", "snow", "none")
 CORRUPT_KINDS = ("garbage", "wrong_size", "partial")
 # Exposure times are k / rate: compare them with a little slack so 0.1 * 3 counts as 0.3.
 TIME_EPS_S = 1e-9
-_EFFECT_KEYS = tuple(f.name for f in fields(Effects) if f.name != "glare_position_px")
+_EFFECT_KEYS = tuple(
+    f.name for f in fields(Effects) if f.name not in ("glare_position_px", "analog")
+)
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,8 @@ class SimCameraConfig:
     glare_radius_px: float = 40.0
     interference_probability: float = 0.0
     interference_amplitude: float = 40.0
+    # the analog FPV link's artefacts, the `[camera.analog]` table (sim.analog), all off
+    analog: AnalogLink = NO_ANALOG
 
     def __post_init__(self) -> None:
         def bad(key: str, rule: str) -> ValueError:
@@ -124,6 +129,8 @@ class SimCameraConfig:
             raise bad("calibration_file", "must be a path string")
         for key in _EFFECT_KEYS:
             finite(key)
+        if not isinstance(self.analog, AnalogLink):
+            raise bad("analog", "must be a table ([camera.analog])")
         try:
             self.effects()
         except ValueError as exc:
@@ -140,6 +147,16 @@ class SimCameraConfig:
         for key in ("resolution", "mount_offset_m"):
             if isinstance(values.get(key), list):
                 values[key] = tuple(values[key])
+        if "analog" in values:
+            table = values["analog"]
+            if not isinstance(table, Mapping):
+                raise ValueError(
+                    f"scenario.camera.analog: must be a table ([camera.analog]), got {table!r}"
+                )
+            try:
+                values["analog"] = AnalogLink.from_mapping(table)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"scenario.camera.{exc}") from None
         return cls(**values)
 
     @property
@@ -154,7 +171,7 @@ class SimCameraConfig:
         )
 
     def effects(self) -> Effects:
-        return Effects(**{key: getattr(self, key) for key in _EFFECT_KEYS})
+        return Effects(**{key: getattr(self, key) for key in _EFFECT_KEYS}, analog=self.analog)
 
     def calibration(self, base_dir: Path | None = None) -> CameraCalibration:
         """The calibration file's (or the thesis's), scaled to `resolution` if it differs."""
@@ -287,7 +304,7 @@ class SimCamera:
         p_W_B = np.asarray(p_W_B, dtype=np.float64)
         R_W_C, p_W_C = camera_in_world(p_W_B, R_W_B, self._mount)
         motion = None
-        if self._effects.exposure_time_s > 0.0:
+        if self._effects.exposure_time_s > 0.0 or self._effects.analog.needs_motion:
             v = np.asarray(v_W_B, dtype=np.float64)
             motion = CameraMotion(
                 v_W_mps=(float(v[0]), float(v[1]), float(v[2])),

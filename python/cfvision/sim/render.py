@@ -13,7 +13,9 @@ How a frame is made (all in numpy and OpenCV, no per-pixel Python):
   averaged), so each pixel is close to the area integral of the sharp scene over it and the
   marker's edges are where the geometry says, to a few hundredths of a pixel.
 - Then the optical and sensor effects (blur, motion blur, glare, exposure, noise, contrast,
-  interference lines) and the 8-bit quantisation.
+  interference lines) and the 8-bit quantisation, and the analog video link's artefacts when
+  `Effects.analog` turns them on (`sim.analog`: rolling shutter and interlacing before the
+  sensor noise, bleed, bands and bursts after it, the receiver's JPEG after the quantisation).
 
 The lens model is cfvision's (`vision.calibration`, docs/frames.md "Camera model"): the full
 camera matrix fx, fy, skew, cx, cy and the Brown coefficients k1 k2 p1 p2 k3, so u = fx xd +
@@ -38,6 +40,8 @@ import numpy as np
 import numpy.typing as npt
 
 from cfvision.frames import R_M_O, rot_x, rot_y, rot_z
+from cfvision.sim import analog
+from cfvision.sim.analog import NO_ANALOG, AnalogLink
 from cfvision.sim.scene import MarkerSpec, Scene, floor_texture, wall_texture
 from cfvision.vision.calibration import CameraCalibration
 
@@ -69,6 +73,8 @@ WALL_TEXEL_M = 0.02
 POST_TEXEL_M = 0.002
 FLOOR_TEXEL_M = 0.01
 NEWTON_ITERATIONS = 25
+# Second word of the analog artefacts' generator seed (any constant apart from the noise's).
+ANALOG_STREAM = 0xA7A1
 
 
 # --- the lens ------------------------------------------------------------------------------
@@ -314,6 +320,7 @@ class Effects:
     glare_amplitude: float = 0.0  # added at the glare spot's centre
     glare_radius_px: float = 40.0
     glare_position_px: tuple[float, float] | None = None  # None: on the marker's centre
+    analog: AnalogLink = NO_ANALOG  # the FPV link's artefacts (sim.analog), all off by default
     interference_probability: float = 0.0  # chance per frame of analog interference lines
     interference_amplitude: float = 40.0
 
@@ -335,6 +342,10 @@ class Effects:
                 raise ValueError(f"effects.{name}: must be positive and finite, got {value!r}")
         if not math.isfinite(self.brightness):
             raise ValueError(f"effects.brightness: must be finite, got {self.brightness!r}")
+        if not isinstance(self.analog, AnalogLink):
+            raise ValueError(
+                f"effects.analog: must be a sim.analog.AnalogLink, got {self.analog!r}"
+            )
         if not 0.0 <= self.interference_probability <= 1.0:
             raise ValueError(
                 "effects.interference_probability: must be in [0, 1], "
@@ -393,6 +404,10 @@ class Renderer:
         self._atlas = _room_atlas(self.scene)
         self._rng = np.random.default_rng(seed)
         self._noise: F32 | None = None
+        self._seed = seed
+        # The analog artefacts draw from their own stream, so turning one on leaves the
+        # sensor noise of every frame as it was.
+        self._analog_rng: np.random.Generator | None = None
 
     # --- geometry ------------------------------------------------------------------------
     def marker_pose_W(self, offset: MarkerOffset | None = None) -> tuple[F64, F64]:
@@ -681,6 +696,10 @@ class Renderer:
                 cv2.GaussianBlur(img, (0, 0), fx.blur_sigma_px, borderType=cv2.BORDER_REFLECT),
                 np.float32,
             )
+        link = fx.analog
+        arng = self._analog_generator() if link.active else None
+        if link.rolling_shutter or link.interlace:
+            img = self._analog_geometry(img, link, R_W_C, p_W_C, motion, offset, arng)
         img = img * np.float32(255.0 * fx.exposure)
         if fx.glare_amplitude > 0.0:
             self._add_glare(img, fx, R_W_C, p_W_C, offset)
@@ -694,12 +713,83 @@ class Renderer:
             img += np.float32(fx.noise_sigma) * self._noise_field()
         if fx.contrast != 1.0 or fx.brightness != 0.0:
             img = (img - 127.5) * np.float32(fx.contrast) + np.float32(127.5 + fx.brightness)
+        if arng is not None:
+            if link.bleed:
+                kernel = analog.bleed_kernel(
+                    link.bleed_smear_px, link.bleed_ringing, link.bleed_ringing_period_px
+                )
+                img = analog.bleed(img, kernel)
+            if link.bands_probability > 0.0 and arng.random() < link.bands_probability:
+                analog.add_bands(img, link, arng)
+            if link.bursts_probability > 0.0 and arng.random() < link.bursts_probability:
+                analog.add_burst(img, link, arng)
         if fx.interference_probability > 0.0 and self._rng.random() < fx.interference_probability:
             self._add_interference(img, fx.interference_amplitude)
         out = np.empty(img.shape, np.uint8)
         np.clip(img + 0.5, 0.0, 255.0, out=img)
         out[...] = img
+        if link.jpeg_quality > 0:
+            out = analog.jpeg(out, link.jpeg_quality)
         return out
+
+    def _analog_generator(self) -> np.random.Generator:
+        if self._analog_rng is None:
+            self._analog_rng = np.random.default_rng([abs(self._seed), ANALOG_STREAM])
+        return self._analog_rng
+
+    def _analog_geometry(
+        self,
+        img: F32,
+        link: AnalogLink,
+        R_W_C: F64,
+        p_W_C: F64,
+        motion: CameraMotion | None,
+        offset: MarkerOffset | None,
+        rng: np.random.Generator | None,
+    ) -> F32:
+        """Rolling shutter, then the later odd field (sim.analog)."""
+        velocity = (0.0, 0.0)
+        if motion is not None and link.needs_motion:
+            velocity = self.image_velocity(R_W_C, p_W_C, motion, offset)
+        if link.rolling_shutter:
+            img = analog.rolling_shutter(img, velocity, link.rolling_shutter_readout_s)
+        if link.interlace:
+            jitter = 0.0
+            if link.interlace_jitter_px > 0.0 and rng is not None:
+                jitter = link.interlace_jitter_px * float(rng.standard_normal())
+            period = link.interlace_field_period_s
+            shift = (
+                velocity[0] * period + link.interlace_shift_px[0] + jitter,
+                velocity[1] * period + link.interlace_shift_px[1],
+            )
+            img = analog.interlace(img, shift)
+        return img
+
+    def image_velocity(
+        self,
+        R_W_C: F64,
+        p_W_C: F64,
+        motion: CameraMotion,
+        offset: MarkerOffset | None = None,
+    ) -> tuple[float, float]:
+        """Pixels per second of the marker centre's image (a point 2 m ahead when the marker
+        is not in front) under `motion`, by a central difference over +-1 ms."""
+        _, p_W_O = self.marker_pose_W(offset)
+        target = p_W_O
+        if (R_W_C.T @ (target - p_W_C))[2] <= 0.05:
+            target = p_W_C + 2.0 * R_W_C[:, 2]
+        v = np.asarray(motion.v_W_mps, dtype=np.float64)
+        w = np.asarray(motion.omega_W_radps, dtype=np.float64)
+        h = 1e-3
+        ends = []
+        for dt in (-h, h):
+            R_step = _axis_angle(w, float(np.linalg.norm(w)) * dt) @ R_W_C
+            X = R_step.T @ (target - (p_W_C + v * dt))
+            if X[2] <= 1e-3:
+                return (0.0, 0.0)
+            ends.append(self.lens.project(X.reshape(1, 3))[0])
+        d = (ends[1] - ends[0]) / (2.0 * h)
+        return (float(d[0]), float(d[1]))
 
     def _motion_kernel(
         self,
@@ -839,12 +929,14 @@ def render_marker_view(
     seed: int = 0,
     occlusion_fraction: float = 0.0,
     scene: Scene | None = None,
+    motion: CameraMotion | None = None,
 ) -> tuple[U8, F64]:
     """A frame showing the marker at pose (R_C_O, t_C_O) in the camera frame (the rest of
     the scene around it), and the true corner pixels (4, 2) in OpenCV order.
 
     The renderer for (calibration, scene, seed) is cached, so sweeps are cheap; its noise
-    generator carries on between calls."""
+    generator carries on between calls. `motion` is the camera's (world frame), for motion
+    blur and the analog link's rolling shutter and interlacing."""
     calibration = calibration or CameraCalibration.thesis_default()
     if scene is None:
         scene = Scene(marker=marker or MarkerSpec())
@@ -856,6 +948,8 @@ def render_marker_view(
     R_W_O, p_W_O = renderer.marker_pose_W()
     R_W_C = R_W_O @ R_C_O.T
     p_W_C = p_W_O - R_W_C @ t_C_O
-    image = renderer.render(R_W_C, p_W_C, effects=effects, occlusion_fraction=occlusion_fraction)
+    image = renderer.render(
+        R_W_C, p_W_C, effects=effects, motion=motion, occlusion_fraction=occlusion_fraction
+    )
     corners, _ = corners_in_view(renderer.lens, scene.marker, R_C_O, t_C_O)
     return image, corners
