@@ -382,3 +382,20 @@ def test_the_sim_camera_passes_its_motion_for_the_geometric_artefacts() -> None:
     a, b = still.capture(0.0), skew.capture(0.0)
     assert a is not None and b is not None
     assert not np.array_equal(a[0], b[0])
+
+
+def test_the_bench_section_reports_every_artefact_against_the_truth(monkeypatch) -> None:
+    from cfvision.benchmarks import artefacts
+
+    monkeypatch.setattr(artefacts, "DISTANCES_M", (1.0,))
+    monkeypatch.setattr(artefacts, "QUICK_FRAMES_PER_DISTANCE", 1)
+    monkeypatch.setattr(artefacts, "QUICK_TIMING_FRAMES", 1)
+    out = artefacts.run_artefacts_bench(CAL, quick=True)
+    assert set(out["rows"]) == {"none", *MODERATE, "fpv_receiver"}
+    assert out["levels"]["none"] == {} and out["levels"]["jpeg"] == {"jpeg_quality": 60}
+    for row in out["rows"].values():
+        assert row["frames"] == 1 and 0.0 <= row["recall"] <= 1.0 and row["render_ms_p50"] > 0
+    none, fpv = out["rows"]["none"], out["rows"]["fpv_receiver"]
+    assert none["recall"] == 1.0 and none["corner_rms_px_p50"] < 0.1
+    # the receiver's mix moves the image (interlacing, smear): its corners are further off
+    assert fpv["corner_rms_px_p50"] > 2 * none["corner_rms_px_p50"]
