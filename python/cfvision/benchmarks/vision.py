@@ -287,6 +287,9 @@ def run_vision_bench(quick: bool) -> dict[str, Any]:
         distance = _sweep(camera, _distance_poses(quick), seed=10)
         tilt = _sweep(camera, _tilt_poses(quick), seed=500)
         pipelines = _pipelines(camera, quick)
+        from cfvision.benchmarks.artefacts import run_artefacts_bench
+
+        artefacts = run_artefacts_bench(camera, quick)
     finally:
         cv2.setNumThreads(threads)
     return {
@@ -297,6 +300,7 @@ def run_vision_bench(quick: bool) -> dict[str, Any]:
             "summary": _summary(distance, tilt),
             "distance": distance,
             "tilt_at_0_75m": tilt,
+            "artefacts": artefacts,
         },
         "pipelines": pipelines,
     }

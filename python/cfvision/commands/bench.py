@@ -90,6 +90,17 @@ def _print_table(report: dict[str, Any]) -> None:
                 print(f"  {key:<50}{pairs}")
             else:
                 print(f"  {key:<50}{_fmt(value)}")
+    artefacts = report.get("vision", {}).get("artefacts")
+    if artefacts:
+        print("vision through the analog FPV link's artefacts (rendered, camera moving), ours")
+        for name, row in artefacts.get("rows", {}).items():
+            p50, p90 = row["corner_rms_px_p50"], row["corner_rms_px_p90"]
+            print(
+                f"  {name:<18}recall {row['recall']:5.2f}   corner RMS p50 "
+                f"{p50 if p50 is not None else float('nan'):6.3f} px  p90 "
+                f"{p90 if p90 is not None else float('nan'):6.3f} px"
+                f"   render {row['render_ms_p50']:6.2f} ms"
+            )
     loop = report.get("loop")
     if loop:
         print("whole loop, frame in -> setpoint out")
