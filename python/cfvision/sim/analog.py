@@ -227,15 +227,18 @@ def rolling_shutter(img: F32, velocity_px_s: tuple[float, float], readout_s: flo
 
 
 def interlace(img: F32, shift_px: tuple[float, float]) -> F32:
-    """The odd rows replaced by the image moved by `shift_px` (the later field)."""
+    """The odd rows replaced by the image moved by `shift_px` (the later field): only those
+    rows are resampled."""
     dx, dy = shift_px
     if dx == 0.0 and dy == 0.0:
         return img
     h, w = img.shape
-    M = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy]], dtype=np.float64)
-    later = cv2.warpAffine(img, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    ys = np.arange(1, h, 2, dtype=np.float32) - np.float32(dy)
+    xs = np.arange(w, dtype=np.float32) - np.float32(dx)
+    map_x = np.ascontiguousarray(np.broadcast_to(xs, (ys.size, w)))
+    map_y = np.ascontiguousarray(np.broadcast_to(ys[:, None], (ys.size, w)))
     out = img.copy()
-    out[1::2] = later[1::2]
+    out[1::2] = cv2.remap(img, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
     return out
 
 
