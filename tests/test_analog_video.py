@@ -180,6 +180,14 @@ def test_rolling_shutter_shift_is_readout_time_times_motion_per_row() -> None:
     np.testing.assert_allclose(measured, predicted, atol=0.1)
 
 
+def test_rolling_shutter_and_interlace_together_add_up() -> None:
+    rs = AnalogLink(rolling_shutter_readout_s=0.05)
+    both = replace(rs, interlace=True, interlace_field_period_s=0.0, interlace_shift_px=(3.0, 0.0))
+    a, b = frame(rs, motion=YAW), frame(both, motion=YAW)
+    assert np.array_equal(a[0::2], b[0::2])
+    assert np.abs(b[1::2, 8:-8].astype(int) - a[1::2, 5:-11]).max() <= 1
+
+
 def test_bleed_kernel_smears_right_and_rings_with_flat_areas_kept() -> None:
     step = np.zeros((4, 120), np.float32)
     step[:, 60:] = 200.0

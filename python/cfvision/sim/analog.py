@@ -200,25 +200,32 @@ FPV_RECEIVER = AnalogLink(
 
 
 # --- the stages (each vectorised; `img` is float32 in digital numbers unless said) ----------
-def rolling_shutter(img: F32, velocity_px_s: tuple[float, float], readout_s: float) -> F32:
+def rolling_shutter(
+    img: F32,
+    velocity_px_s: tuple[float, float],
+    readout_s: float,
+    odd_shift_px: tuple[float, float] = (0.0, 0.0),
+) -> F32:
     """Row r shows the scene `readout_s * (r / (h - 1) - 1/2)` seconds after the middle row:
-    moved by the image velocity times that."""
+    moved by the image velocity times that. With interlacing as well, the odd rows move by
+    `odd_shift_px` more (the later field), in the same single resampling."""
     h, w = img.shape
     vx, vy = velocity_px_s
-    if vx == 0.0 and vy == 0.0:
-        return img
     dt = ((np.arange(h, dtype=np.float32) / np.float32(max(h - 1, 1))) - np.float32(0.5)) * (
         np.float32(readout_s)
     )
-    map_x = np.arange(w, dtype=np.float32)[None, :] - (np.float32(vx) * dt)[:, None]
-    map_y = np.arange(h, dtype=np.float32) - np.float32(vy) * dt
-    map_y2 = np.broadcast_to(map_y[:, None], (h, w))
-    map_x2 = np.broadcast_to(map_x, (h, w))
+    ox, oy = np.float32(vx) * dt, np.float32(vy) * dt
+    ox[1::2] += np.float32(odd_shift_px[0])
+    oy[1::2] += np.float32(odd_shift_px[1])
+    if not (np.any(ox) or np.any(oy)):
+        return img
+    map_x = np.arange(w, dtype=np.float32)[None, :] - ox[:, None]
+    map_y = np.broadcast_to((np.arange(h, dtype=np.float32) - oy)[:, None], (h, w))
     return np.asarray(
         cv2.remap(
             img,
-            np.ascontiguousarray(map_x2),
-            np.ascontiguousarray(map_y2),
+            np.ascontiguousarray(map_x),
+            np.ascontiguousarray(map_y),
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REFLECT,
         ),

@@ -747,12 +747,11 @@ class Renderer:
         offset: MarkerOffset | None,
         rng: np.random.Generator | None,
     ) -> F32:
-        """Rolling shutter, then the later odd field (sim.analog)."""
+        """Rolling shutter and the later odd field (sim.analog), in one resampling."""
         velocity = (0.0, 0.0)
         if motion is not None and link.needs_motion:
             velocity = self.image_velocity(R_W_C, p_W_C, motion, offset)
-        if link.rolling_shutter:
-            img = analog.rolling_shutter(img, velocity, link.rolling_shutter_readout_s)
+        shift = (0.0, 0.0)
         if link.interlace:
             jitter = 0.0
             if link.interlace_jitter_px > 0.0 and rng is not None:
@@ -762,8 +761,9 @@ class Renderer:
                 velocity[0] * period + link.interlace_shift_px[0] + jitter,
                 velocity[1] * period + link.interlace_shift_px[1],
             )
-            img = analog.interlace(img, shift)
-        return img
+        if link.rolling_shutter:
+            return analog.rolling_shutter(img, velocity, link.rolling_shutter_readout_s, shift)
+        return analog.interlace(img, shift)
 
     def image_velocity(
         self,
