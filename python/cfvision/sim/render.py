@@ -320,9 +320,9 @@ class Effects:
     glare_amplitude: float = 0.0  # added at the glare spot's centre
     glare_radius_px: float = 40.0
     glare_position_px: tuple[float, float] | None = None  # None: on the marker's centre
-    analog: AnalogLink = NO_ANALOG  # the FPV link's artefacts (sim.analog), all off by default
     interference_probability: float = 0.0  # chance per frame of analog interference lines
     interference_amplitude: float = 40.0
+    analog: AnalogLink = NO_ANALOG  # the FPV link's artefacts (sim.analog), all off by default
 
     def __post_init__(self) -> None:
         for name in (
