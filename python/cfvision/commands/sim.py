@@ -43,14 +43,18 @@ def _status_line(sim: Simulator) -> str:
     world = sim.world
     state = world.firmware.supervisor.state.name.lower().replace("_", " ")
     crash = f", crashed: {sim.crash_reason}" if sim.crashed else ""
+    foreign = sim.server.packets_foreign
+    ignored = f"  ignored {foreign} packets from other senders" if foreign else ""
     return (
         f"t={pose.t_s:7.1f} s  x={pose.x_m:+.2f} y={pose.y_m:+.2f} z={pose.z_m:.2f} m  "
         f"yaw={math.degrees(pose.yaw_rad):+6.1f} deg  vbat={world.vbat_v:.2f} V  {state}{crash}"
+        f"{ignored}"
     )
 
 
 def run(args: argparse.Namespace) -> int:
     from cfvision.sim.scenario import Scenario
+    from cfvision.sim.server import is_loopback
     from cfvision.sim.simulator import Simulator
 
     if not 0 <= args.port <= 65535:
@@ -72,6 +76,12 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"cfvision sim: cannot bind {args.host}:{args.port}: {exc}", file=sys.stderr)
         return 2
+    if not is_loopback(args.host):
+        print(
+            f"cfvision sim: warning: --host {args.host} is not loopback: the link has no "
+            "authentication, and whoever on the network sends first owns the vehicle",
+            file=sys.stderr,
+        )
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

@@ -25,6 +25,7 @@ from cfvision.sim.setpoint import (
     LegacyDecoder,
     Mode,
     Setpoint,
+    all_finite,
     decode_generic,
 )
 from cfvision.sim.supervisor import Supervisor, SupervisorInputs, SupervisorState
@@ -148,6 +149,8 @@ class Firmware:
         self._last_estimate = Estimate()
         self.t_s = 0.0
         self.active_setpoint: Setpoint = NULL_SETPOINT
+        # Setpoints and trajectory commands dropped for non-finite numbers.
+        self.setpoints_dropped = 0
         params.on_change(self._param_changed)
 
     # -- parameters ----------------------------------------------------------------------------
@@ -196,7 +199,10 @@ class Firmware:
                 self.supervisor.request_crash_recovery()
         return []
 
-    def _offer_crtp(self, setpoint: Setpoint, t_s: float) -> None:
+    def _offer_crtp(self, setpoint: Setpoint | None, t_s: float) -> None:
+        if setpoint is None:  # non-finite: dropped before the commander sees it
+            self.setpoints_dropped += 1
+            return
         # Accepted even when flying is not allowed (the stabilizer then flies the null
         # setpoint instead), which keeps the commander's timestamp fresh.
         if self.commander.offer(setpoint, PRIORITY_CRTP, t_s):
@@ -276,10 +282,14 @@ class Firmware:
             return  # EBUSY
         if cmd in (_HL_TAKEOFF, _HL_TAKEOFF_2, _HL_TAKEOFF_WITH_VELOCITY):
             height, yaw, duration, group = self._takeoff_args(cmd, body, landing=False)
+            if not self._plannable(height, yaw, duration):
+                return
             if self._in_group(group) and planner.state == PlanState.IDLE:
                 self._plan_vertical(height, yaw, duration, t_s, PlanState.FLYING)
         elif cmd in (_HL_LAND, _HL_LAND_2, _HL_LAND_WITH_VELOCITY):
             height, yaw, duration, group = self._takeoff_args(cmd, body, landing=True)
+            if not self._plannable(height, yaw, duration):
+                return
             if self._in_group(group) and planner.state != PlanState.LANDING:
                 self._plan_vertical(height, yaw, duration, t_s, PlanState.LANDING)
         elif cmd in (_HL_GO_TO, _HL_GO_TO_2):
@@ -290,7 +300,7 @@ class Firmware:
                 group, relative, linear, x, y, z, yaw, duration = struct.unpack_from(
                     "<BBBfffff", body
                 )
-            if not self._in_group(group):
+            if not self._in_group(group) or not self._plannable(x, y, z, yaw, duration):
                 return
             start = self._start_point()
             if planner.state in (PlanState.FLYING, PlanState.LANDING):
@@ -303,6 +313,15 @@ class Firmware:
             else:
                 goal[3] = shortest_yaw_goal(float(start.pos[3]), float(yaw))
             planner.plan(start, goal, duration, t_s, state=PlanState.FLYING, linear=bool(linear))
+
+    def _plannable(self, *values: float) -> bool:
+        """Whether a trajectory command's numbers can be planned: all finite and a positive
+        duration (the last). The firmware plans whatever it gets (planner.c); a NaN or a zero
+        duration there is a NaN or infinite setpoint, so the simulator drops the command."""
+        if all_finite(*values) and values[-1] > 0.0:
+            return True
+        self.setpoints_dropped += 1
+        return False
 
     def _takeoff_args(
         self, cmd: int, body: bytes, *, landing: bool

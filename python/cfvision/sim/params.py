@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable
 
@@ -46,13 +47,18 @@ class ParamStore:
             listener(full_name, stored)
 
     def set_from_wire(self, ident: int, raw: bytes) -> bool:
-        """A write from the link; False if the id is unknown or the param is read-only."""
+        """A write from the link; False if the id is unknown, the param is read-only, the value
+        is short, or it is NaN or infinite. The firmware would store a non-finite float; here
+        one NaN initial position would make the estimator's state NaN for good."""
         if not 0 <= ident < len(self.toc):
             return False
         entry = self.toc.entries[ident]
         if entry.read_only or len(raw) < entry.var_type.size:
             return False
-        self.set(entry.full_name, entry.var_type.unpack(raw))
+        value = entry.var_type.unpack(raw)
+        if not math.isfinite(value):
+            return False
+        self.set(entry.full_name, value)
         return True
 
     def on_change(self, listener: Callable[[str, float], None]) -> None:

@@ -206,8 +206,14 @@ class CrazyflieProtocol:
                 return [
                     CrtpPacket(Port.PARAM, ParamChannel.WRITE, data[:2] + bytes((errno.ENOENT,)))
                 ]
+            if params.toc.entries[ident].read_only:
+                return []  # the firmware stays silent
             if not params.set_from_wire(ident, data[2:]):
-                return []  # read-only: the firmware stays silent
+                # Refused (short or non-finite): answered with the value it still holds, so
+                # cflib's one-at-a-time param writer is not left waiting for a reply.
+                return [
+                    CrtpPacket(Port.PARAM, ParamChannel.WRITE, data[:2] + params.get_by_id(ident))
+                ]
             return [packet]  # acknowledged by echoing the write
         return []
 
@@ -234,6 +240,8 @@ class CrazyflieProtocol:
                     err = errno.EINVAL
                 elif params.set_from_wire(params.toc.id_of(full_name), rest[1:]):
                     err = 0
+                else:
+                    err = errno.EINVAL  # short or non-finite
             head = data[: 1 + len(parts[0]) + 1 + len(parts[1]) + 1]
             return [CrtpPacket(Port.PARAM, ParamChannel.MISC, head + bytes((err,)))]
         if data[0] == _PARAM_MISC_GET_DEFAULT_V2 and len(data) >= 3:

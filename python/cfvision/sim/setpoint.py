@@ -7,6 +7,7 @@ attitude convention: `pitch_deg` positive nose-up (the negative of the ZYX pitch
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass, replace
 from enum import IntEnum
@@ -70,15 +71,26 @@ class Setpoint:
 NULL_SETPOINT = Setpoint()
 
 
-def decode_generic(data: bytes) -> Setpoint:
+def all_finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def decode_generic(data: bytes) -> Setpoint | None:
     """A port 7 channel 0 packet. Unknown or malformed types decode to the null setpoint, as the
-    firmware's zero-initialised setpoint does."""
+    firmware's zero-initialised setpoint does.
+
+    A setpoint with a NaN or infinite field is None: dropped, as if it never came, so the
+    commander keeps the last good one and its watchdog runs on. The firmware does not check
+    (only its PID zeroes a NaN derivative, pid.c), and one NaN velocity would poison the
+    simulated state for good; a ground station that sends NaN should meet the watchdog."""
     if not data:
         return NULL_SETPOINT
     kind, body = data[0], data[1:]
     if kind == TYPE_STOP or len(body) < _FOUR_FLOATS.size:
         return NULL_SETPOINT
     a, b, c, d = _FOUR_FLOATS.unpack_from(body)
+    if not all_finite(a, b, c, d):
+        return None
     if kind == TYPE_POSITION:
         return Setpoint(
             mode_xy=Mode.ABS, mode_z=Mode.ABS, mode_yaw=Mode.ABS, x_m=a, y_m=b, z_m=c, yaw_deg=d
@@ -127,10 +139,14 @@ class LegacyDecoder:
     def lock(self) -> None:
         self.thrust_locked = True
 
-    def decode(self, data: bytes) -> Setpoint:
+    def decode(self, data: bytes) -> Setpoint | None:
+        """The setpoint, or None for one with a non-finite angle (dropped, see
+        `decode_generic`)."""
         if len(data) < _LEGACY.size:
             return NULL_SETPOINT
         roll, pitch, yaw_rate, raw_thrust = _LEGACY.unpack_from(data)
+        if not all_finite(roll, pitch, yaw_rate):
+            return None
         if raw_thrust == 0:
             self.thrust_locked = False
         if self.thrust_locked or raw_thrust < _RPYT_MIN_THRUST:
