@@ -171,7 +171,7 @@ class Firmware:
         return (
             self.params.get("kalman.initialX"),
             self.params.get("kalman.initialY"),
-            math.radians(self.params.get("kalman.initialYaw")),
+            self.params.get("kalman.initialYaw"),  # radians (estimator_kalman.c)
         )
 
     # -- packets -------------------------------------------------------------------------------

@@ -21,6 +21,9 @@ class ParamStore:
         self._lock = threading.Lock()
         self._values: dict[str, float] = {}
         self._listeners: list[Callable[[str, float], None]] = []
+        # The EEPROM's persistent params ("prm/group.name" in the firmware's storage), kept for
+        # the simulator's lifetime.
+        self._stored: dict[str, float] = {}
         defaults = {f"{s.group}.{s.name}": float(s.default) for s in PARAM_SPECS}
         for entry in self.toc.entries:
             self._values[entry.full_name] = defaults.get(entry.full_name, 0.0)
@@ -60,6 +63,28 @@ class ParamStore:
             return False
         self.set(entry.full_name, value)
         return True
+
+    def store(self, ident: int) -> bool:
+        """Stores a persistent param's current value; False if it is not persistent."""
+        entry = self.toc.entries[ident]
+        if not entry.persistent:
+            return False
+        value = self.get(entry.full_name)
+        with self._lock:
+            self._stored[entry.full_name] = value
+        return True
+
+    def clear_stored(self, ident: int) -> bool:
+        """Forgets a stored value; False if none was stored (the firmware's storageDelete)."""
+        with self._lock:
+            return self._stored.pop(self.toc.entries[ident].full_name, None) is not None
+
+    def stored(self, ident: int) -> bytes | None:
+        """The stored value as the wire type packs it, or None."""
+        entry = self.toc.entries[ident]
+        with self._lock:
+            value = self._stored.get(entry.full_name)
+        return None if value is None else entry.var_type.pack(value)
 
     def on_change(self, listener: Callable[[str, float], None]) -> None:
         with self._lock:

@@ -48,8 +48,16 @@ _LOG_START_V2 = 8
 
 _MEM_CMD_INFO_NBR = 1
 
+# param.h MISC_* commands.
 _PARAM_MISC_SET_BY_NAME = 0
+_PARAM_MISC_GET_EXTENDED_TYPE = 2
+_PARAM_MISC_PERSISTENT_STORE = 3
+_PARAM_MISC_PERSISTENT_GET_STATE = 4
+_PARAM_MISC_PERSISTENT_CLEAR = 5
+_PARAM_MISC_GET_DEFAULT = 6
+_PARAM_MISC_GET_EXTENDED_TYPE_V2 = 7
 _PARAM_MISC_GET_DEFAULT_V2 = 8
+_EXTENDED_PERSISTENT = 1  # PARAM_PERSISTENT >> 8
 
 
 class Onboard(Protocol):
@@ -244,13 +252,36 @@ class CrazyflieProtocol:
                     err = errno.EINVAL  # short or non-finite
             head = data[: 1 + len(parts[0]) + 1 + len(parts[1]) + 1]
             return [CrtpPacket(Port.PARAM, ParamChannel.MISC, head + bytes((err,)))]
-        if data[0] == _PARAM_MISC_GET_DEFAULT_V2 and len(data) >= 3:
-            (ident,) = struct.unpack_from("<H", data, 1)
-            if not 0 <= ident < len(params.toc):
-                return [
-                    CrtpPacket(Port.PARAM, ParamChannel.MISC, data[:3] + bytes((errno.ENOENT,)))
-                ]
-            entry = params.toc.entries[ident]
-            value = entry.var_type.pack(self._defaults.get(entry.full_name, 0.0))
-            return [CrtpPacket(Port.PARAM, ParamChannel.MISC, data[:3] + b"\0" + value)]
+        if len(data) < 3:
+            return []
+        cmd = data[0]
+        (ident,) = struct.unpack_from("<H", data, 1)
+        head = data[:3]
+
+        def reply(*body: bytes) -> list[CrtpPacket]:
+            return [CrtpPacket(Port.PARAM, ParamChannel.MISC, head + b"".join(body))]
+
+        if not 0 <= ident < len(params.toc):
+            return reply(bytes((errno.ENOENT,)))  # PARAM_NOT_FOUND is ENOENT's value, 2
+        entry = params.toc.entries[ident]
+        default = entry.var_type.pack(self._defaults.get(entry.full_name, 0.0))
+        if cmd in (_PARAM_MISC_GET_EXTENDED_TYPE, _PARAM_MISC_GET_EXTENDED_TYPE_V2):
+            if not entry.persistent:
+                return reply(bytes((errno.ENOENT,)))
+            if cmd == _PARAM_MISC_GET_EXTENDED_TYPE:
+                return reply(bytes((_EXTENDED_PERSISTENT,)))
+            return reply(b"\0", bytes((_EXTENDED_PERSISTENT,)))
+        if cmd in (_PARAM_MISC_GET_DEFAULT, _PARAM_MISC_GET_DEFAULT_V2):
+            if entry.read_only:  # read-only params have no default (param_logic.c)
+                return reply(bytes((errno.ENOENT,)))
+            return reply(default) if cmd == _PARAM_MISC_GET_DEFAULT else reply(b"\0", default)
+        if cmd == _PARAM_MISC_PERSISTENT_STORE:
+            return reply(bytes((0 if params.store(ident) else errno.ENOENT,)))
+        if cmd == _PARAM_MISC_PERSISTENT_CLEAR:
+            return reply(bytes((0 if params.clear_stored(ident) else errno.ENOENT,)))
+        if cmd == _PARAM_MISC_PERSISTENT_GET_STATE:
+            stored = params.stored(ident)
+            if stored is None:
+                return reply(b"\0", default)
+            return reply(b"\1", default, stored)
         return []

@@ -1,6 +1,10 @@
 """Tables of contents (TOC) of the simulated firmware: which log variables and parameters exist,
 their types, and the TOC v2 replies cflib downloads (and caches by CRC).
 
+The TOCs are the firmware's own (`firmware_toc`, generated from its sources), so a cflib
+program finds every name it would find on a Crazyflie 2.1; the simulator computes the values
+of `SIMULATED_LOG` and acts on `SIMULATED_PARAMS`, the rest hold their defaults.
+
 The values live elsewhere (`firmware.Firmware` holds the params, `protocol` reads the log
 variables from a telemetry snapshot); this module only names and types them.
 """
@@ -13,6 +17,8 @@ import zlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+from cfvision.sim import firmware_toc
+
 # Firmware limits the log TOC info reply announces (log.c: LOG_MAX_BLOCKS, LOG_MAX_OPS).
 LOG_MAX_BLOCKS = 16
 LOG_MAX_OPS = 128
@@ -21,6 +27,7 @@ _MAX_NAME_BYTES = 26
 TOC_CMD_ITEM_V2 = 2
 TOC_CMD_INFO_V2 = 3
 PARAM_READ_ONLY_FLAG = 0x40
+PARAM_EXTENDED_FLAG = 0x10  # param.h PARAM_EXTENDED
 
 
 @dataclass(frozen=True)
@@ -99,6 +106,15 @@ class TocEntry:
     name: str
     var_type: VarType
     read_only: bool = False
+    persistent: bool = False  # params: storable in EEPROM (the firmware's PARAM_PERSISTENT)
+
+    @property
+    def flags(self) -> int:
+        """The TOC item's flag bits: read-only, and "extended" for a persistent param (cflib
+        then asks for its extended type)."""
+        return (PARAM_READ_ONLY_FLAG if self.read_only else 0) | (
+            PARAM_EXTENDED_FLAG if self.persistent else 0
+        )
 
     @property
     def full_name(self) -> str:
@@ -126,8 +142,10 @@ class Toc:
         # and param TOCs must differ because cflib keeps both in one cache directory.
         crc = zlib.crc32(bytes((self._port,)))
         for entry in self.entries:
-            flags = PARAM_READ_ONLY_FLAG if entry.read_only else 0
-            item = bytes((entry.var_type.code | flags,)) + f"{entry.group}\0{entry.name}".encode()
+            item = (
+                bytes((entry.var_type.code | entry.flags,))
+                + f"{entry.group}\0{entry.name}".encode()
+            )
             crc = zlib.crc32(item, crc)
         return crc & 0xFFFFFFFF
 
@@ -149,9 +167,10 @@ class Toc:
         if not 0 <= ident < len(self.entries):
             return bytes((TOC_CMD_ITEM_V2,))
         entry = self.entries[ident]
-        flags = PARAM_READ_ONLY_FLAG if entry.read_only else 0
         names = f"{entry.group}\0{entry.name}\0".encode("ascii")
-        return struct.pack("<BHB", TOC_CMD_ITEM_V2, ident, entry.var_type.code | flags) + names
+        return (
+            struct.pack("<BHB", TOC_CMD_ITEM_V2, ident, entry.var_type.code | entry.flags) + names
+        )
 
 
 @dataclass(frozen=True)
@@ -162,15 +181,20 @@ class ParamSpec:
     default: float
     read_only: bool = False
     doc: str = ""
+    persistent: bool = False
+
+    @property
+    def full_name(self) -> str:
+        return f"{self.group}.{self.name}"
 
 
 def _log(group: str, names: Sequence[str], type_name: str) -> list[TocEntry]:
     return [TocEntry(group, name, LOG_TYPE_BY_NAME[type_name]) for name in names]
 
 
-# Every log variable the simulated firmware offers, with the firmware's own names and types.
-# Angles in degrees and stabilizer.pitch positive nose-up, as the firmware logs them.
-LOG_ENTRIES: tuple[TocEntry, ...] = tuple(
+# The log variables the simulator computes (world.World.telemetry), with the firmware's names and
+# types. Angles in degrees and stabilizer.pitch positive nose-up, as the firmware logs them.
+SIMULATED_LOG: tuple[TocEntry, ...] = tuple(
     _log("stabilizer", ("roll", "pitch", "yaw", "thrust"), "float")
     + _log(
         "stateEstimate",
@@ -190,28 +214,64 @@ LOG_ENTRIES: tuple[TocEntry, ...] = tuple(
     + _log("sys", ("canfly", "isFlying", "isTumbled"), "uint8_t")
 )
 
-# Every parameter, with its firmware default.
-PARAM_SPECS: tuple[ParamSpec, ...] = (
+# The params the simulator acts on, with the defaults it flies with (where the firmware's
+# default comes from a config it cannot see, e.g. the estimator a flow deck selects).
+SIMULATED_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("deck", "bcFlow2", "uint8_t", 1, read_only=True, doc="Flow deck v2 present"),
     ParamSpec("deck", "bcZRanger2", "uint8_t", 0, read_only=True),
     ParamSpec("kalman", "resetEstimation", "uint8_t", 0, doc="1 resets the estimator"),
     ParamSpec("kalman", "initialX", "float", 0.0),
     ParamSpec("kalman", "initialY", "float", 0.0),
     ParamSpec("kalman", "initialZ", "float", 0.0),
-    ParamSpec("kalman", "initialYaw", "float", 0.0),
+    ParamSpec("kalman", "initialYaw", "float", 0.0, doc="radians, as the firmware documents"),
     ParamSpec("commander", "enHighLevel", "uint8_t", 0, doc="deprecated, no effect"),
     ParamSpec("stabilizer", "estimator", "uint8_t", 2, doc="2 = Kalman"),
     ParamSpec("stabilizer", "controller", "uint8_t", 1, doc="1 = PID"),
     ParamSpec("stabilizer", "stop", "uint8_t", 0, doc="nonzero: emergency stop"),
-    ParamSpec("pm", "lowVoltage", "float", 3.2),
-    ParamSpec("pm", "criticalLowVoltage", "float", 3.0),
+    ParamSpec("pm", "lowVoltage", "float", 3.2, persistent=True),
+    ParamSpec("pm", "criticalLowVoltage", "float", 3.0, persistent=True),
     ParamSpec("hlCommander", "vtoff", "float", 0.5),
     ParamSpec("hlCommander", "vland", "float", 0.5),
     ParamSpec("supervisor", "tmblChckEn", "uint8_t", 1),
 )
 
+
+def _merged_log() -> tuple[TocEntry, ...]:
+    """The firmware's log TOC (values the simulator does not compute read as 0), then any
+    simulated variable the firmware list lacks."""
+    entries = [TocEntry(g, n, LOG_TYPE_BY_NAME[t]) for g, n, t in firmware_toc.LOG]
+    names = {e.full_name for e in entries}
+    entries += [e for e in SIMULATED_LOG if e.full_name not in names]
+    return tuple(entries)
+
+
+def _merged_params() -> tuple[ParamSpec, ...]:
+    """The firmware's params with their flags and source defaults, the simulated ones' defaults
+    and docs taking precedence."""
+    simulated = {s.full_name: s for s in SIMULATED_PARAMS}
+    specs = []
+    for group, name, type_name, read_only, persistent, default in firmware_toc.PARAM:
+        spec = ParamSpec(
+            group, name, type_name, default if default is not None else 0.0, read_only,
+            persistent=persistent,
+        )  # fmt: skip
+        own = simulated.pop(spec.full_name, None)
+        if own is not None:
+            spec = ParamSpec(
+                group, name, type_name, own.default, read_only, own.doc, persistent=persistent
+            )
+        specs.append(spec)
+    specs += simulated.values()
+    return tuple(specs)
+
+
+# Every log variable and param, in TOC order.
+LOG_ENTRIES: tuple[TocEntry, ...] = _merged_log()
+PARAM_SPECS: tuple[ParamSpec, ...] = _merged_params()
+
 PARAM_ENTRIES: tuple[TocEntry, ...] = tuple(
-    TocEntry(s.group, s.name, PARAM_TYPE_BY_NAME[s.type_name], s.read_only) for s in PARAM_SPECS
+    TocEntry(s.group, s.name, PARAM_TYPE_BY_NAME[s.type_name], s.read_only, s.persistent)
+    for s in PARAM_SPECS
 )
 
 
