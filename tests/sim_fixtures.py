@@ -11,12 +11,12 @@ from cfvision.sim.simulator import Simulator
 
 
 @contextmanager
-def running_simulator(seed: int) -> Iterator[Simulator]:
+def running_simulator(seed: int, port: int = 0) -> Iterator[Simulator]:
     """Starts the simulator (and cflib's drivers), stops it after, and fails the test if its
     thread raised meanwhile."""
     cflib.crtp.init_drivers()
     simulator = Simulator(seed=seed)
-    simulator.start(port=0)
+    simulator.start(port=port)
     try:
         yield simulator
     finally:

@@ -275,3 +275,20 @@ def test_high_level_stop_cuts_the_motors(world: World) -> None:
     radio.hl.stop()
     world.run_for(1.0)
     assert world.vehicle.motor_command == 0.0 and world.truth().on_ground
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 30.0, -120.0, 179.0])
+def test_full_state_setpoints_fly_position_and_the_quaternions_yaw(
+    world: World, yaw_deg: float
+) -> None:
+    radio = Radio(world)
+    half = math.radians(yaw_deg) / 2
+    orientation = [0.0, 0.0, math.sin(half), math.cos(half)]  # x, y, z, w
+    for _ in range(300):  # 6 s at 50 Hz
+        radio.commander.send_full_state_setpoint(
+            [0.3, -0.2, 0.5], [0, 0, 0], [0, 0, 0], orientation, 0, 0, 0
+        )
+        world.run_for(0.02)
+    est = world.vehicle.estimate  # setpoints are in the estimator's frame, as on hardware
+    assert (est.x_m, est.y_m, est.z_m) == pytest.approx((0.3, -0.2, 0.5), abs=0.03)
+    assert math.degrees(est.yaw_rad) == pytest.approx(yaw_deg, abs=2.0)

@@ -14,6 +14,7 @@ from enum import IntEnum
 
 # Generic setpoint types (crtp_commander_generic.c, packetDecoders).
 TYPE_STOP = 0
+TYPE_FULL_STATE = 6
 TYPE_POSITION = 7
 TYPE_VELOCITY_WORLD = 8
 TYPE_ZDISTANCE = 9
@@ -26,6 +27,9 @@ _RPYT_MAX_THRUST = 60000
 THRUST_FULL_SCALE = 65535.0
 
 _FOUR_FLOATS = struct.Struct("<ffff")
+# fullStatePacket_s: position mm, velocity mm/s, acceleration mm/s^2 (int16 each), the
+# compressed quaternion (uint32), body rates mrad/s (int16).
+_FULL_STATE = struct.Struct("<9hI3h")
 _LEGACY = struct.Struct("<fffH")
 
 
@@ -86,6 +90,8 @@ def decode_generic(data: bytes) -> Setpoint | None:
     if not data:
         return NULL_SETPOINT
     kind, body = data[0], data[1:]
+    if kind == TYPE_FULL_STATE and len(body) >= _FULL_STATE.size:
+        return _full_state(body)
     if kind == TYPE_STOP or len(body) < _FOUR_FLOATS.size:
         return NULL_SETPOINT
     a, b, c, d = _FOUR_FLOATS.unpack_from(body)
@@ -126,6 +132,44 @@ def decode_generic(data: bytes) -> Setpoint | None:
             velocity_body=True,
         )
     return NULL_SETPOINT
+
+
+def quat_decompress(comp: int) -> tuple[float, float, float, float]:
+    """(x, y, z, w) from the firmware's "smallest three" 32-bit quaternion (quatcompress.h):
+    the index of the largest component in the top two bits, then three 10-bit fields of
+    sign and 9-bit magnitude scaled to 1/sqrt(2), the last component first."""
+    mask = (1 << 9) - 1
+    largest = comp >> 30
+    q = [0.0, 0.0, 0.0, 0.0]
+    for i in (3, 2, 1, 0):
+        if i == largest:
+            continue
+        magnitude = math.sqrt(0.5) * (comp & mask) / mask
+        q[i] = -magnitude if (comp >> 9) & 1 else magnitude
+        comp >>= 10
+    q[largest] = math.sqrt(max(0.0, 1.0 - sum(v * v for i, v in enumerate(q) if i != largest)))
+    return q[0], q[1], q[2], q[3]
+
+
+def _full_state(body: bytes) -> Setpoint:
+    """A full-state setpoint flown as the simulated controller can: position with its
+    velocity, and the yaw of the attitude quaternion (the firmware's PID controller also flies
+    position and yaw of it; acceleration and rates are feed-forward it does not model)."""
+    x, y, z, vx, vy, vz, _ax, _ay, _az, quat, _p, _q, _r = _FULL_STATE.unpack_from(body)
+    qx, qy, qz, qw = quat_decompress(quat)
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return Setpoint(
+        mode_xy=Mode.ABS,
+        mode_z=Mode.ABS,
+        mode_yaw=Mode.ABS,
+        x_m=x / 1000.0,
+        y_m=y / 1000.0,
+        z_m=z / 1000.0,
+        vx_mps=vx / 1000.0,
+        vy_mps=vy / 1000.0,
+        vz_mps=vz / 1000.0,
+        yaw_deg=math.degrees(yaw),
+    )
 
 
 class LegacyDecoder:

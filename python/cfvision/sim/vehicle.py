@@ -91,10 +91,11 @@ class VehicleConfig:
     range_bias_m: float = 0.01
     body_radius_m: float = 0.05
     hard_landing_mps: float = 0.5
-    # Touchdown speed that counts as a crash. The firmware defines none; 1.5 m/s is a free
-    # fall from about 12 cm: the drop a MotionCommander landing ends with (its stop setpoint
-    # comes a few centimetres up) stays below it, a motor cut at hover height does not.
-    crash_speed_mps: float = 1.5
+    # Touchdown speed that counts as a crash. The firmware defines none; 2.5 m/s is a free
+    # fall from about 32 cm. A 27 g Crazyflie takes the drops cflib's own examples end with
+    # (a stop setpoint at 0.1-0.2 m, positioning/initial_position.py), not a motor cut at
+    # hover height (0.5 m and up).
+    crash_speed_mps: float = 2.5
 
     def __post_init__(self) -> None:
         for f in fields(self):
