@@ -2,7 +2,8 @@
 
 With no `--uri` the built-in simulator is started in-process on a free UDP port and flown
 through cflib exactly as a real Crazyflie would be (`--scenario`, `--seed` choose its world);
-with `--uri radio://0/80/2M --camera N` the same code flies the real vehicle. Ctrl-C lands.
+with `--uri radio://0/80/2M --camera N` the same code flies the real vehicle. Ctrl-C, SIGTERM
+or SIGHUP lands (a second one cuts the motors); every ending is in the summary.
 """
 
 from __future__ import annotations
@@ -11,12 +12,15 @@ import argparse
 import json
 import logging
 import math
+import os
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
-from cfvision.mission.flight import FlightOptions, fly
+from cfvision.commands.errors import EXIT_INTERRUPTED, debug_requested, one_line
+from cfvision.mission.flight import FlightInterrupt, FlightOptions, fly
 from cfvision.mission.runner import Status
 
 HELP = "fly the mission: take off, find the marker, approach and land (simulator by default)"
@@ -49,7 +53,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="per-frame core: the Rust core (default) or its pure-Python twin",
     )
     parser.add_argument(
-        "--log-dir", type=Path, help="flight log folder (default: a new one under flights/)"
+        "--log-dir",
+        type=Path,
+        help="flight log folder, new or empty (one that holds anything is refused, so no"
+        " flight is overwritten; default: a new timestamped one under flights/)",
     )
     parser.add_argument("--record", action="store_true", help="write an annotated video")
     parser.add_argument("--json", action="store_true", help="print one JSON object at the end")
@@ -95,34 +102,88 @@ class StatusLine:
             self._out.write(line + "\n")
         self._out.flush()
 
+    @property
+    def mid_line(self) -> bool:
+        """Whether the terminal's cursor is after a status line (a notice starts a new one)."""
+        return self._tty and self._width > 0
+
     def end(self) -> None:
         self._stop.set()
         self._thread.join(timeout=1.0)
         if self._tty and self._width:
             self._out.write("\n")
             self._out.flush()
+            self._width = 0
+
+
+def _num(value: Any, fmt: str, unit: str = "") -> str:
+    """A number for the summary, or "--" where there is none (a flight that never flew has
+    no loop rate)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        return f"{value:{fmt}}{unit}"
+    return "--"
+
+
+# What the summary says of where the vehicle came down, by how the flight ended.
+_CAME_DOWN = {
+    "landed": "landed",
+    "landed_early": "landed early",
+    "motors_stopped": "motors stopped; came down",
+    "crashed": "crashed; came down",
+}
 
 
 def _human_summary(summary: dict[str, Any], out: TextIO) -> None:
-    loop, frames = summary["loop"], summary["frames"]
+    loop = summary.get("loop") or {}
+    frames = summary.get("frames") or {}
+    ending = summary.get("ending", "")
     out.write(f"{summary['outcome']}: {summary['reason']}\n")
-    out.write(
-        f"  {summary['duration_s']:.1f} s; loop {loop['rate_hz_mean']:.1f} Hz mean"
-        f" ({loop['rate_hz_p5']:.1f} Hz p5), latency {loop['latency_ms_p50']:.1f} ms p50"
-        f" / {loop['latency_ms_p99']:.1f} ms p99, video latency {loop['video_latency_ms']:.0f} ms\n"
-    )
-    out.write(
-        f"  frames: {frames['received']} received, {frames['processed']} processed,"
-        f" {frames['detected']} with the marker, {frames['dropped']} dropped\n"
-    )
-    landing = summary.get("landing")
-    if landing:
+    if ending == "not_flown":
+        out.write("  did not take off\n")
+    else:
         out.write(
-            f"  landed {100 * landing['error_m']:.1f} cm from the target spot"
-            f" (x {100 * landing['x_m']:+.1f} cm, y {100 * landing['y_m']:+.1f} cm,"
-            f" yaw {landing['yaw_error_deg']:+.1f} deg)\n"
+            f"  {_num(summary.get('duration_s'), '.1f')} s;"
+            f" loop {_num(loop.get('rate_hz_mean'), '.1f', ' Hz')} mean"
+            f" ({_num(loop.get('rate_hz_p5'), '.1f', ' Hz')} p5),"
+            f" latency {_num(loop.get('latency_ms_p50'), '.1f', ' ms')} p50"
+            f" / {_num(loop.get('latency_ms_p99'), '.1f', ' ms')} p99,"
+            f" video latency {_num(loop.get('video_latency_ms'), '.0f', ' ms')}\n"
         )
-    out.write(f"  log: {summary['log_dir']}\n")
+        out.write(
+            f"  frames: {frames.get('received', 0)} received,"
+            f" {frames.get('processed', 0)} processed,"
+            f" {frames.get('detected', 0)} with the marker, {frames.get('dropped', 0)} dropped\n"
+        )
+    landing = summary.get("landing")
+    if landing and ending in _CAME_DOWN:
+        where = "the target spot" if ending == "landed" else "the target spot (not reached)"
+        out.write(
+            f"  {_CAME_DOWN[ending]} {_num(100 * landing['error_m'], '.1f', ' cm')} from {where}"
+            f" (x {_num(100 * landing['x_m'], '+.1f', ' cm')},"
+            f" y {_num(100 * landing['y_m'], '+.1f', ' cm')},"
+            f" yaw {_num(landing['yaw_error_deg'], '+.1f', ' deg')})\n"
+        )
+    elif ending in _CAME_DOWN and ending != "landed":
+        out.write(f"  {_CAME_DOWN[ending].split(';')[0]}\n")
+    log_info = summary.get("log") or {}
+    incomplete = "" if log_info.get("complete", True) else " (incomplete)"
+    out.write(f"  log: {summary['log_dir']}{incomplete}\n")
+
+
+def _log_problem(summary: dict[str, Any]) -> str:
+    """One line on what the flight log is missing, "" if it is whole."""
+    info = summary.get("log") or {}
+    if info.get("complete", True):
+        return ""
+    parts = []
+    if info.get("error"):
+        parts.append(
+            f"{info['error']} ({info.get('rows', 0)} whole rows kept,"
+            f" {info.get('rows_lost', 0)} lost)"
+        )
+    if not info.get("summary_written", True):
+        parts.append(f"summary.json not written: {info.get('summary_error') or 'unknown error'}")
+    return f"the flight log in {summary['log_dir']} is incomplete: " + "; ".join(parts)
 
 
 def _write_report(log_dir: str) -> None:
@@ -135,10 +196,27 @@ def _write_report(log_dir: str) -> None:
         print(f"cfvision fly: --plot: {exc}", file=sys.stderr)
 
 
+def _notice(status: StatusLine | None) -> Callable[[str], None]:
+    """One stderr line per signal notice. Written straight to the descriptor: the caller is a
+    signal handler, which must not re-enter the buffered stream the main thread may be in."""
+
+    def notice(msg: str) -> None:
+        lead = "\n" if status is not None and status.mid_line else ""
+        line = f"{lead}cfvision fly: {one_line(msg)}\n"
+        try:
+            os.write(sys.stderr.fileno(), line.encode("utf-8", "replace"))
+        except (OSError, ValueError, AttributeError):  # no descriptor (a captured stream)
+            sys.stderr.write(line)
+
+    return notice
+
+
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    # cflib warns about its TOC cache on every connect; only its errors matter here.
-    logging.getLogger("cflib").setLevel(logging.ERROR)
+    # cflib logs a failed connect with its traceback, and warns about its TOC cache on every
+    # connect; the link's own errors say what matters in one line (--debug shows cflib's).
+    debug = getattr(args, "debug", False) or debug_requested([])
+    logging.getLogger("cflib").setLevel(logging.ERROR if debug else logging.CRITICAL)
     status = None if args.json else StatusLine(sys.stderr)
     options = FlightOptions(
         uri=args.uri,
@@ -150,21 +228,32 @@ def run(args: argparse.Namespace) -> int:
         log_dir=args.log_dir,
         record=args.record,
         on_status=status,
+        handle_signals=True,
+        on_notice=_notice(status),
     )
     try:
-        summary = fly(options)
+        try:
+            summary = fly(options)
+        finally:
+            if status is not None:
+                status.end()
+    except FlightInterrupt:  # a signal before take-off: its notice said so, nothing flew
+        return EXIT_INTERRUPTED
     except ValueError as exc:  # configuration, scenario or arguments: nothing flew
-        if status is not None:
-            status.end()
         print(f"cfvision fly: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    if status is not None:
-        status.end()
+    js = summary["json"]
     if args.json:
-        print(json.dumps(summary["json"], allow_nan=False, default=str))
+        print(json.dumps(js, allow_nan=False, default=str), flush=True)
     else:
-        _human_summary(summary["json"], sys.stdout)
-    if getattr(args, "plot", False):
-        _write_report(summary["json"]["log_dir"])
-    outcome = summary["json"]["outcome"]
+        _human_summary(js, sys.stdout)
+        sys.stdout.flush()
+    if js.get("ending") == "not_flown":
+        print(f"cfvision fly: not flown: {one_line(js['reason'])}", file=sys.stderr)
+    problem = _log_problem(js)
+    if problem:
+        print(f"cfvision fly: {one_line(problem)}", file=sys.stderr)
+    if getattr(args, "plot", False) and js.get("log", {}).get("summary_written", True):
+        _write_report(js["log_dir"])
+    outcome = js["outcome"]
     return {"landed": EXIT_LANDED, "aborted": EXIT_ABORTED}.get(outcome, EXIT_CRASHED)

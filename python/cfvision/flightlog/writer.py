@@ -9,7 +9,10 @@ bound.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
+import io
 import json
 import logging
 import math
@@ -59,6 +62,10 @@ COLUMNS: tuple[str, ...] = (
 _STOP = object()
 
 
+class LogDirError(ValueError):
+    """The flight log folder cannot be used; the message names it and why."""
+
+
 def new_log_dir(root: str | Path = "flights") -> Path:
     """A fresh timestamped folder under `root` (never reuses an existing one)."""
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -71,6 +78,42 @@ def new_log_dir(root: str | Path = "flights") -> Path:
     return path
 
 
+def prepare_log_dir(path: str | Path | None, root: str | Path = "flights") -> tuple[Path, bool]:
+    """(folder, created): the flight's log folder, checked before anything flies.
+
+    None makes a new timestamped folder under `root`. A given folder is made if missing
+    (with its parents) or used if it exists and is empty; one that holds anything is refused
+    (an earlier flight's log is never overwritten), and so is a path that is a file, lies under
+    a file, or cannot be written. `created` says whether the folder is new (for clean-up when
+    the flight never starts)."""
+    try:
+        if path is None:
+            folder = new_log_dir(root)
+            created = True
+        else:
+            folder = Path(path)
+            created = not folder.exists()
+            if created:
+                folder.mkdir(parents=True)
+            elif not folder.is_dir():
+                raise LogDirError(f"--log-dir: {str(folder)!r} is not a folder")
+            elif any(folder.iterdir()):
+                raise LogDirError(
+                    f"--log-dir: {str(folder)!r} is not empty (it may hold an earlier flight);"
+                    " give a new or empty folder"
+                )
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise LogDirError(f"--log-dir: cannot write to {str(folder)!r}")
+    except LogDirError:
+        raise
+    except OSError as exc:
+        where = exc.filename if exc.filename is not None else path
+        raise LogDirError(
+            f"--log-dir: cannot create {str(where)!r}: {exc.strerror or exc}"
+        ) from exc
+    return folder, created
+
+
 def _cell(value: Any) -> str:
     if value is None:
         return ""
@@ -81,8 +124,32 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
+@dataclass(frozen=True)
+class LogStatus:
+    """What reached flight.csv: `complete` is False once anything was lost."""
+
+    complete: bool
+    rows: int  # whole rows on disk, the header not counted
+    rows_lost: int  # rows handed to the writer that are not on disk
+    error: str  # the first error, "" if none
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "complete": self.complete,
+            "rows": self.rows,
+            "rows_lost": self.rows_lost,
+            "error": self.error or None,
+        }
+
+
 class FlightLogWriter:
-    """Writes rows with the columns above into `log_dir/flight.csv` from a background thread."""
+    """Writes rows with the columns above into `log_dir/flight.csv` from a background thread.
+
+    Each row is formatted in full, then written, unbuffered, so flight.csv only ever ends
+    after a whole row: a write that fails part-way (a full disk, a file size limit) is cut
+    back to the last whole row, and from then on rows are counted as lost rather than
+    written. No error on that path reaches the control loop or `close`; `status()` says what
+    happened."""
 
     def __init__(self, log_dir: str | Path, columns: Sequence[str] = COLUMNS) -> None:
         self.log_dir = Path(log_dir)
@@ -90,12 +157,24 @@ class FlightLogWriter:
         self.columns = tuple(columns)
         self._known = frozenset(self.columns)
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
-        self._file = open(self.log_dir / CSV_NAME, "w", newline="", encoding="utf-8")  # noqa: SIM115
-        self._csv = csv.writer(self._file)
-        self._csv.writerow(self.columns)
-        self._file.flush()
+        self._buf = io.StringIO()
+        self._csv = csv.writer(self._buf)
+        # Raw (unbuffered) binary: every write goes to the OS at once and its byte count is
+        # known, so a failed write can be cut back exactly to the last whole row.
+        self._file: Any = open(self.log_dir / CSV_NAME, "wb", buffering=0)  # noqa: SIM115
+        self._size = 0  # bytes of whole lines on disk
         self.rows_written = 0
+        self.rows_lost = 0
         self.error = ""
+        self._broken = False
+        try:
+            self._append([self._format(self.columns)])
+        except BaseException:
+            self._file.close()
+            raise
+        if self._broken:  # the header itself did not fit: nothing can be logged here
+            self._file.close()
+            raise OSError(self.error)
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="cfvision-log", daemon=True)
         self._thread.start()
@@ -113,44 +192,96 @@ class FlightLogWriter:
             raise ValueError(f"row: unknown flight log columns {sorted(unknown)}")
         self._queue.put(dict(row))
 
+    def _format(self, cells: Sequence[str]) -> bytes:
+        self._buf.seek(0)
+        self._buf.truncate()
+        self._csv.writerow(cells)
+        return self._buf.getvalue().encode("utf-8")
+
+    def _fail(self, what: str, exc: BaseException) -> None:
+        self.error = self.error or f"{what}: {type(exc).__name__}: {exc}"
+
+    def _append(self, lines: list[bytes]) -> int:
+        """Writes whole lines; returns how many are on disk. On a failed write the file is
+        cut back to the last whole line and the writer stops writing."""
+        if self._broken:
+            return 0
+        data = memoryview(b"".join(lines))
+        done = 0
+        try:
+            while done < len(data):
+                n = self._file.write(data[done:])
+                if not n:  # a raw write that writes nothing would loop for ever
+                    raise OSError(errno.EIO, "write wrote nothing")
+                done += n
+            return len(lines)
+        except Exception as exc:
+            whole, kept = 0, 0
+            for line in lines:
+                if kept + len(line) > done:
+                    break
+                kept += len(line)
+                whole += 1
+            self._broken = True
+            self._fail(f"{CSV_NAME} write", exc)
+            try:
+                self._file.truncate(self._size + kept)
+                self._file.seek(self._size + kept)
+            except Exception as exc2:  # the file may now end mid-row; say so
+                self._fail(f"{CSV_NAME} truncate", exc2)
+            self._size += kept
+            return whole
+
     def _run(self) -> None:
         while True:
             item = self._queue.get()
             batch = [item]
-            # Drain what is waiting, write it all, then flush once.
+            # Drain what is waiting and write it in one go.
             while True:
                 try:
                     batch.append(self._queue.get_nowait())
                 except queue.Empty:
                     break
             stop = False
-            written = 0
+            lines: list[bytes] = []
             for row in batch:
                 if row is _STOP:
                     stop = True
                     continue
+                if self._broken:
+                    self.rows_lost += 1
+                    continue
                 try:
-                    self._csv.writerow([_cell(row.get(c)) for c in self.columns])
-                    written += 1
-                except (OSError, ValueError) as exc:
-                    self.error = self.error or f"{type(exc).__name__}: {exc}"
-            try:
-                self._file.flush()
-                # Counted only once flushed: rows_written is what a crash now would leave.
-                self.rows_written += written
-            except OSError as exc:
-                self.error = self.error or f"OSError: {exc}"
+                    lines.append(self._format([_cell(row.get(c)) for c in self.columns]))
+                except Exception as exc:  # a row that cannot be formatted is lost, not the log
+                    self.rows_lost += 1
+                    self._fail("row", exc)
+            if lines:
+                whole = self._append(lines)
+                # Counted once on disk: rows_written is what a crash now would leave.
+                self.rows_written += whole
+                self.rows_lost += len(lines) - whole
             if stop:
                 return
 
+    def status(self) -> LogStatus:
+        return LogStatus(not self.error, self.rows_written, self.rows_lost, self.error)
+
     def close(self, timeout_s: float = 5.0) -> None:
-        """Writes out everything queued and closes the file; safe to call twice."""
+        """Writes out everything queued and closes the file; safe to call twice, never
+        raises (a failure is in `status()`)."""
         if self._closed:
             return
         self._closed = True
         self._queue.put(_STOP)
         self._thread.join(timeout_s)
-        self._file.close()
+        if self._thread.is_alive():  # a write hangs (a dead network drive): leave it
+            self.error = self.error or f"{CSV_NAME}: writer still busy after {timeout_s:g} s"
+            return
+        try:
+            self._file.close()
+        except Exception as exc:
+            self._fail(f"{CSV_NAME} close", exc)
 
 
 def _json_default(value: Any) -> Any:
@@ -162,11 +293,18 @@ def _json_default(value: Any) -> Any:
 
 
 def write_summary(log_dir: str | Path, summary: Mapping[str, Any]) -> Path:
-    """Writes summary.json atomically (a reader never sees half a file)."""
+    """Writes summary.json atomically (a reader never sees half a file); on an OSError
+    (a full disk) nothing is left behind and the error is raised."""
     path = Path(log_dir) / SUMMARY_NAME
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    text = json.dumps(summary, indent=2, default=_json_default) + "\n"
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
     return path
 
 

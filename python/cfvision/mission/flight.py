@@ -10,35 +10,44 @@ summary.json in the log folder.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import math
+import os
+import signal
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.camera.capture import CaptureThread, open_source
-from cfvision.camera.slot import Frame, LatestFrameSlot
+from cfvision.camera.capture import CaptureThread, VideoCaptureSource, open_source
+from cfvision.camera.slot import Frame, FrameCounts, LatestFrameSlot
 from cfvision.core import BACKENDS
 from cfvision.flightlog.writer import (
+    CSV_NAME,
+    SUMMARY_NAME,
     VIDEO_NAME,
     FlightLogWriter,
+    LogDirError,
     VideoRecorder,
-    new_log_dir,
+    prepare_log_dir,
     write_summary,
 )
 from cfvision.frames import rotation_zyx, wrap_angle
 from cfvision.link.base import Clock
-from cfvision.link.cflib_link import CflibLink, MonotonicClock
+from cfvision.link.cflib_link import SCHEMES, CflibLink, MonotonicClock
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig, load_config
 from cfvision.mission.runner import MissionResult, MissionRunner, Status
-from cfvision.mission.states import Outcome
+from cfvision.mission.states import Mission, Outcome, State
 from cfvision.vision.calibration import CalibrationError, CameraCalibration
 
 log = logging.getLogger(__name__)
@@ -68,6 +77,10 @@ class FlightOptions:
     config: MissionConfig | None = None
     scenario_obj: Any = None
     on_sim_start: Callable[[SimRig], None] | None = None  # e.g. to inject faults, read truth
+    # SIGINT, SIGTERM and SIGHUP land (the main thread only; see FlightSignals), and what it
+    # does is said through on_notice (one line each)
+    handle_signals: bool = False
+    on_notice: Callable[[str], None] | None = None
 
 
 @dataclass
@@ -159,78 +172,224 @@ def _finite_or_none(value: Any) -> Any:
     return value
 
 
+class FlightInterrupt(KeyboardInterrupt):
+    """A signal (SIGINT, SIGTERM, SIGHUP) asked the flight to end; str() says which. A
+    KeyboardInterrupt, so whatever already treats Ctrl-C as "land now" treats it so."""
+
+
+# The signals that end a flight: the same landing for each (a terminal closing sends SIGHUP, a
+# service manager or `timeout` SIGTERM).
+END_SIGNALS = tuple(
+    getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n)
+)
+
+
+def _signal_label(signum: int) -> str:
+    name = signal.Signals(signum).name
+    return "Ctrl-C" if name == "SIGINT" else name
+
+
+class FlightSignals:
+    """Ends a flight safely on SIGINT, SIGTERM or SIGHUP, and says what it does.
+
+    Before take-off a signal raises FlightInterrupt at once (nothing flies: the preflight
+    refuses, or setup stops). In flight the handler only counts: the interrupt is delivered at
+    the start of the next tick (`deliver`, called from the feed's wait), never in the middle
+    of a send or a state change. The first lands; the second cuts the motors (the vehicle
+    drops); a third restores the default action and re-raises it, for a process stuck where no
+    tick runs (the firmware's commander watchdog stops motors that get no setpoints). Once the
+    mission is over, signals are noted and ignored so its summary is still written.
+
+    SIGXFSZ is ignored meanwhile: a log outgrowing a file size limit must fail its write (the
+    log writer handles that), not kill the process mid-flight."""
+
+    def __init__(self, notice: Callable[[str], None] | None = None) -> None:
+        self._notice = notice or (lambda msg: log.warning("%s", msg))
+        self.mission: Mission | None = None
+        self.received: list[str] = []
+        self._delivered = 0
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> FlightSignals:
+        if threading.current_thread() is not threading.main_thread():
+            return self  # signal handlers can only be set from the main thread
+        for signum in END_SIGNALS:
+            self._previous[signum] = signal.signal(signum, self._handle)
+        if hasattr(signal, "SIGXFSZ"):
+            self._previous[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous if previous is not None else signal.SIG_DFL)
+        self._previous.clear()
+
+    @property
+    def reason(self) -> str:
+        return f"interrupted by {self.received[0]}" if self.received else ""
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        del frame
+        label = _signal_label(signum)
+        self.received.append(label)
+        n = len(self.received)
+        m = self.mission
+        if m is not None and m.finished:
+            self._notice(f"{label}: the flight is over; finishing its log")
+            return
+        if m is None or m.state is State.PREFLIGHT:
+            if n == 1:
+                self._notice(f"{label}: stopping before take-off")
+            raise FlightInterrupt(self.reason)
+        if n == 1:
+            doing = "already landing" if m.state is State.LAND else "landing"
+            self._notice(f"{label}: {doing}; press Ctrl-C again to cut the motors (it drops)")
+        elif n == 2:
+            self._notice(f"{label} again: cutting the motors")
+        else:
+            self._notice(f"{label} a third time: quitting now")
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+
+    def deliver(self) -> None:
+        """Raises the next undelivered interrupt (at most two: land, then cut); called where
+        the runner catches KeyboardInterrupt at the top of a tick."""
+        m = self.mission
+        pending = min(len(self.received), 2)
+        if m is None or self._delivered >= pending or m.finished:
+            return
+        self._delivered += 1
+        if self._delivered == 1 and m.state is State.LAND:
+            return  # already landing: the first signal changes nothing
+        again = " again" if self._delivered == 2 else ""
+        raise FlightInterrupt(f"interrupted by {self.received[self._delivered - 1]}{again}")
+
+
+class _SignalledFeed:
+    """The runner's frame feed, with FlightSignals' interrupts delivered at its wait (the
+    first thing a tick does, inside the runner's KeyboardInterrupt handling)."""
+
+    def __init__(self, feed: LatestFrameSlot, signals: FlightSignals) -> None:
+        self._feed = feed
+        self._signals = signals
+
+    def wait(self, timeout_s: float) -> Frame | None:
+        self._signals.deliver()
+        frame = self._feed.wait(timeout_s)
+        self._signals.deliver()
+        return frame
+
+    def counts(self) -> FrameCounts:
+        return self._feed.counts()
+
+
 def fly(options: FlightOptions) -> dict[str, Any]:
-    """Flies one mission; returns {"json": the --json object, "result": MissionResult}."""
+    """Flies one mission; returns {"json": the --json object, "result": MissionResult}.
+
+    Raises ValueError (LogDirError for the log folder) for what the user can mend, before
+    anything flies; FlightInterrupt for a signal before take-off. Every other way it ends
+    (a refused preflight included) is a result."""
     config = options.config or load_config(options.config_path)
     if options.backend not in BACKENDS:
         raise ValueError(f"backend: expected 'rust' or 'python', got {options.backend!r}")
-    log_dir = Path(options.log_dir) if options.log_dir else new_log_dir()
-    log_dir.mkdir(parents=True, exist_ok=True)
+    signals = FlightSignals(options.on_notice)
+    with contextlib.ExitStack() as stack:
+        if options.handle_signals:
+            stack.enter_context(signals)
+        return _fly(options, config, signals)
+    raise AssertionError("unreachable")  # for mypy: ExitStack may swallow
+
+
+def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) -> dict[str, Any]:
     problems: list[str] = []
     rig: SimRig | None = None
     capture: CaptureThread | None = None
+    source: VideoCaptureSource | None = None
     slot = LatestFrameSlot()
     clock: Clock
     calibration: CameraCalibration | None
+    scenario: Any = None
 
+    # Everything the user can get wrong is checked before the log folder is made or anything
+    # starts: a bad argument leaves nothing behind.
     if options.uri is None:
         from cfvision.sim.scenario import Scenario
-        from cfvision.sim.simulator import Simulator
 
         if options.camera is not None:
             raise ValueError("camera: --camera needs --uri (the simulator has its own camera)")
         scenario = options.scenario_obj
         if scenario is None:
             scenario = Scenario.from_file(options.scenario) if options.scenario else Scenario()
-        sim = Simulator(scenario, seed=options.seed)
-        camera = sim_camera_for(sim.world, scenario, options.seed)
-        sim_cal = camera.renderer.calibration
-        if "camera.calibration_file" in config.explicit:
+    else:
+        if not options.uri.startswith(SCHEMES):
+            raise ValueError(f"--uri: expected radio://, usb:// or udp://..., got {options.uri!r}")
+    log_dir, created = prepare_log_dir(options.log_dir)
+    try:
+        flight_log = FlightLogWriter(log_dir)
+    except OSError as exc:
+        _remove_new_log_dir(log_dir, created)
+        raise LogDirError(f"--log-dir: cannot write {str(log_dir / CSV_NAME)!r}: {exc}") from exc
+
+    link: CflibLink | None = None
+    recorder: VideoRecorder | None = None
+    runner: MissionRunner | None = None
+    result: MissionResult | None = None
+    landing: dict[str, float] | None = None
+    truth: dict[str, Any] | None = None
+    try:
+        if scenario is not None:
+            from cfvision.sim.simulator import Simulator
+
+            sim = Simulator(scenario, seed=options.seed)
+            camera = sim_camera_for(sim.world, scenario, options.seed)
+            sim_cal = camera.renderer.calibration
+            if "camera.calibration_file" in config.explicit:
+                calibration, problem = load_calibration(config)
+                if problem:
+                    problems.append(problem)
+            else:
+                calibration = sim_cal
+            config = config_for_sim(config, scenario)
+            sim.start()
+            clock = sim.clock
+            rig = SimRig(
+                sim, camera, scenario, target_for(scenario, config.approach.standoff_m), sim_cal
+            )
+            uri = sim.uri
+            if options.on_sim_start is not None:
+                options.on_sim_start(rig)
+
+            counter = itertools.count()
+
+            def on_frame(image: U8, t_capture_s: float) -> None:
+                # the camera's delivery thread: stamp arrival on the mission clock, hand over
+                slot.put(Frame(image, t_capture_s, clock.now_s(), next(counter)))
+
+            camera.start(on_frame, clock=sim.clock.now_s)
+        else:
+            assert options.uri is not None
+            uri = options.uri
+            clock = MonotonicClock()
             calibration, problem = load_calibration(config)
             if problem:
                 problems.append(problem)
+            # OpenCV logs its failed backends as several WARN lines; the ValueError says it.
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+            source = open_source(options.camera if options.camera is not None else "0")
+            capture = CaptureThread(source, slot, clock, config.camera.video_latency_s).start()
+
+        # The recording plays at the camera's own rate (a device that does not say: 30 fps).
+        if rig is not None:
+            frame_period_s = rig.camera.config.frame_period_s
         else:
-            calibration = sim_cal
-        config = config_for_sim(config, scenario)
-        sim.start()
-        clock = sim.clock
-        rig = SimRig(
-            sim, camera, scenario, target_for(scenario, config.approach.standoff_m), sim_cal
+            assert source is not None
+            frame_period_s = source.frame_period_s() or 1.0 / 30.0
+        link = CflibLink(
+            uri,
+            clock=clock,
+            log_period_ms=config.link.log_period_ms,
+            stale_s=config.safety.link_stale_s,
         )
-        uri = sim.uri
-        if options.on_sim_start is not None:
-            options.on_sim_start(rig)
-
-        counter = itertools.count()
-
-        def on_frame(image: U8, t_capture_s: float) -> None:
-            # the camera's delivery thread: stamp arrival on the mission clock and hand over
-            slot.put(Frame(image, t_capture_s, clock.now_s(), next(counter)))
-
-        camera.start(on_frame, clock=sim.clock.now_s)
-    else:
-        uri = options.uri
-        clock = MonotonicClock()
-        calibration, problem = load_calibration(config)
-        if problem:
-            problems.append(problem)
-        source = open_source(options.camera if options.camera is not None else "0")
-        capture = CaptureThread(source, slot, clock, config.camera.video_latency_s).start()
-
-    # The recording plays at the camera's own rate (a device that does not say: 30 fps).
-    if rig is not None:
-        frame_period_s = rig.camera.config.frame_period_s
-    else:
-        frame_period_s = source.frame_period_s() or 1.0 / 30.0
-    flight_log = FlightLogWriter(log_dir)
-    recorder = None
-    link = CflibLink(
-        uri,
-        clock=clock,
-        log_period_ms=config.link.log_period_ms,
-        stale_s=config.safety.link_stale_s,
-    )
-    try:
         detector: Any = None
         core: Any = None
         if calibration is not None:
@@ -241,7 +400,7 @@ def fly(options: FlightOptions) -> dict[str, Any]:
         runner = MissionRunner(
             config,
             link,
-            slot,
+            _SignalledFeed(slot, signals),
             detector,
             core,
             clock,
@@ -251,48 +410,129 @@ def fly(options: FlightOptions) -> dict[str, Any]:
             on_status=options.on_status,
             preflight_problems=problems,
         )
-        result = runner.run()
-        landing = None
+        signals.mission = runner.mission
+        try:
+            result = runner.run()
+        except KeyboardInterrupt:
+            # A signal between the preflight's own handling and take-off: end it as the
+            # runner ends a loop that stopped early (motors stopped, link closed).
+            result = runner.finish()
         if rig is not None:
             landing = _settle_and_measure(rig, runner, result)
+            truth = _sim_truth(rig)
+    except BaseException:
+        if runner is None:
+            # Setup failed (a camera that does not open, a signal): nothing flew and the
+            # error says why; the log folder is not left half-made.
+            flight_log.close()
+            _remove_new_log_dir(log_dir, created)
+        raise
     finally:
         if rig is not None:
             rig.stop()
         if capture is not None:
             capture.stop()
+        elif source is not None:
+            source.release()
         slot.close()
         flight_log.close()
         if recorder is not None:
             recorder.close()
+        if link is not None and runner is None:
+            link.close()
 
+    assert result is not None and link is not None
+    took_off = any(tr["to"] == State.TAKEOFF.value for tr in result.transitions)
+    ending = _ending(result, took_off)
+    log_status = flight_log.status()
     summary = {
         "outcome": result.outcome.value,
         "reason": result.reason,
         "uri": uri,
         "backend": options.backend,
-        "sim": ({"scenario": rig.scenario.name, "seed": options.seed} if rig is not None else None),
+        "sim": (
+            {"scenario": rig.scenario.name, "seed": options.seed, "truth": truth}
+            if rig is not None
+            else None
+        ),
         "duration_s": result.duration_s,
         "loop": result.loop,
         "frames": result.frames,
-        "landing": landing,
+        "landing": landing if took_off else None,
         "log_dir": str(log_dir),
+        # how it ended, in words the summary can speak of (fields added, none renamed)
+        "ending": ending,
+        "took_off": took_off,
+        "landed": ending in ("landed", "landed_early"),
+        "signals": list(signals.received),
+        "log": {**log_status.as_dict(), "summary_written": False},
     }
     summary = _finite_or_none(summary)
-    write_summary(
-        log_dir,
-        {
-            **summary,
-            "transitions": result.transitions,
-            "max_setpoint_gap_s": _finite_or_none(result.max_setpoint_gap_s),
-            # what reached cflib, the sender's hold keep-alives included
-            "link_max_setpoint_gap_s": link.max_setpoint_gap_s,
-            "link_keepalives_sent": link.keepalives_sent,
-            "log_rows": flight_log.rows_written,
-            "log_error": flight_log.error,
-            "config": _config_dict(config),
-        },
-    )
+    try:
+        write_summary(
+            log_dir,
+            {
+                **summary,
+                "log": {**summary["log"], "summary_written": True},
+                "transitions": result.transitions,
+                "max_setpoint_gap_s": _finite_or_none(result.max_setpoint_gap_s),
+                # what reached cflib, the sender's hold keep-alives included
+                "link_max_setpoint_gap_s": link.max_setpoint_gap_s,
+                "link_keepalives_sent": link.keepalives_sent,
+                "log_rows": flight_log.rows_written,
+                "log_error": flight_log.error,
+                "config": _config_dict(config),
+            },
+        )
+        summary["log"]["summary_written"] = True
+    except OSError as exc:  # a full disk: the --json line (and one stderr line) must say it
+        summary["log"]["complete"] = False
+        summary["log"]["summary_error"] = f"{SUMMARY_NAME}: {type(exc).__name__}: {exc}"
     return {"json": summary, "result": result}
+
+
+# How a flight ended, for the summary: "not_flown" (the preflight refused), "landed" (at the
+# target after the approach), "landed_early" (an aborted flight that landed under control),
+# "motors_stopped" (cut in the air: a second interrupt, a tumble, a loop that gave up),
+# "crashed" (the vehicle's tilt or the simulator says so).
+ENDINGS = ("not_flown", "landed", "landed_early", "motors_stopped", "crashed")
+
+
+def _ending(result: MissionResult, took_off: bool) -> str:
+    if not took_off:
+        return "not_flown"
+    if result.outcome is Outcome.CRASHED:
+        return "crashed"
+    # Every path that cuts the motors (the mission's stop, the runner's give-up) ends its
+    # reason so.
+    if result.reason.endswith("motors stopped"):
+        return "motors_stopped"
+    return "landed" if result.outcome is Outcome.LANDED else "landed_early"
+
+
+def _sim_truth(rig: SimRig) -> dict[str, Any]:
+    """The simulator's ground truth at the end: at rest on the ground? crashed? how hard the
+    last touchdown was."""
+    sim = rig.sim
+    pose = sim.truth()
+    touchdowns = list(sim.world.vehicle.touchdowns)
+    last = touchdowns[-1] if touchdowns else None
+    return {
+        "on_ground": bool(pose.on_ground),
+        "z_m": float(pose.z_m),
+        "crashed": bool(sim.crashed),
+        "crash_reason": sim.crash_reason or None,
+        "touchdowns": len(touchdowns),
+        "touchdown_vertical_mps": float(last.vertical_speed_mps) if last else None,
+    }
+
+
+def _remove_new_log_dir(log_dir: Path, created: bool) -> None:
+    """Undoes a log folder this flight made, when the flight never started."""
+    with contextlib.suppress(OSError):
+        (log_dir / CSV_NAME).unlink(missing_ok=True)
+        if created:
+            log_dir.rmdir()
 
 
 def _settle_and_measure(

@@ -169,8 +169,8 @@ class MissionRunner:
         """Checks everything before take-off; on failure the mission ends, never flown."""
         try:
             reason = self._preflight()
-        except KeyboardInterrupt:
-            reason = "interrupted by the user (Ctrl-C)"
+        except KeyboardInterrupt as exc:  # a FlightInterrupt names its signal
+            reason = str(exc) or "interrupted by the user (Ctrl-C)"
         if reason:
             self.mission.refuse(reason, self._t())
             self.stats.ticks += 1  # the refusal is the one row of a flight that never flew
@@ -232,8 +232,8 @@ class MissionRunner:
             frame = self.feed.wait(max(0.0, timeout))
             self._tick(frame)
             self._errors = 0
-        except KeyboardInterrupt:
-            self.mission.abort("interrupted by the user (Ctrl-C)", self._t())
+        except KeyboardInterrupt as exc:  # a FlightInterrupt names its signal
+            self.mission.abort(str(exc) or "interrupted by the user (Ctrl-C)", self._t())
         except Exception as exc:
             self._errors += 1
             log.error("tick failed:\n%s", traceback.format_exc())
