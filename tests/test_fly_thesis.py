@@ -27,7 +27,7 @@ pytestmark = [pytest.mark.sim, pytest.mark.slow]
 TOLERANCE_M = 0.05  # issue 4 item 8
 JSON_KEYS = {
     "outcome", "reason", "uri", "backend", "sim", "duration_s", "loop", "frames", "landing",
-    "log_dir",
+    "log_dir", "ending", "took_off", "landed", "signals", "log",
 }  # fmt: skip
 LOOP_KEYS = {"rate_hz_mean", "rate_hz_p5", "latency_ms_p50", "latency_ms_p99", "video_latency_ms"}
 FRAME_KEYS = {"received", "processed", "detected", "dropped", "repeated"}
@@ -94,7 +94,9 @@ def test_thesis_scenario_lands_within_5cm_rust_through_the_cli(tmp_path: Path) -
     assert set(summary["loop"]) == LOOP_KEYS and set(summary["frames"]) == FRAME_KEYS
     assert set(summary["landing"]) == LANDING_KEYS
     assert summary["uri"].startswith("udp://127.0.0.1:")
-    assert summary["sim"] == {"scenario": "thesis", "seed": 0}
+    assert {k: summary["sim"][k] for k in ("scenario", "seed")} == {"scenario": "thesis", "seed": 0}
+    assert summary["sim"]["truth"]["on_ground"] and not summary["sim"]["truth"]["crashed"]
+    assert summary["ending"] == "landed" and summary["landed"] and summary["log"]["complete"]
     assert summary["log_dir"] == str(log_dir)
     # the simulated video link's own latency, which the filter compensates (100 ms)
     assert 95.0 <= summary["loop"]["video_latency_ms"] <= 150.0

@@ -156,10 +156,10 @@ def _human_summary(summary: dict[str, Any], out: TextIO) -> None:
         )
     landing = summary.get("landing")
     if landing and ending in _CAME_DOWN:
-        where = "the target spot" if ending == "landed" else "the target spot (not reached)"
+        reached = "" if ending == "landed" else "not reached: "
         out.write(
-            f"  {_CAME_DOWN[ending]} {_num(100 * landing['error_m'], '.1f', ' cm')} from {where}"
-            f" (x {_num(100 * landing['x_m'], '+.1f', ' cm')},"
+            f"  {_CAME_DOWN[ending]} {_num(100 * landing['error_m'], '.1f', ' cm')} from the"
+            f" target spot ({reached}x {_num(100 * landing['x_m'], '+.1f', ' cm')},"
             f" y {_num(100 * landing['y_m'], '+.1f', ' cm')},"
             f" yaw {_num(landing['yaw_error_deg'], '+.1f', ' deg')})\n"
         )

@@ -214,6 +214,7 @@ class FlightLogWriter:
                 if not n:  # a raw write that writes nothing would loop for ever
                     raise OSError(errno.EIO, "write wrote nothing")
                 done += n
+            self._size += done
             return len(lines)
         except Exception as exc:
             whole, kept = 0, 0

@@ -47,7 +47,7 @@ from cfvision.link.cflib_link import SCHEMES, CflibLink, MonotonicClock
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig, load_config
 from cfvision.mission.runner import MissionResult, MissionRunner, Status
-from cfvision.mission.states import Mission, Outcome, State
+from cfvision.mission.states import FLYING, Mission, Outcome, State
 from cfvision.vision.calibration import CalibrationError, CameraCalibration
 
 log = logging.getLogger(__name__)
@@ -265,18 +265,32 @@ class FlightSignals:
         raise FlightInterrupt(f"interrupted by {self.received[self._delivered - 1]}{again}")
 
 
-class _SignalledFeed:
-    """The runner's frame feed, with FlightSignals' interrupts delivered at its wait (the
-    first thing a tick does, inside the runner's KeyboardInterrupt handling)."""
+class _GuardedFeed:
+    """The runner's frame feed, ending the flight from its wait (the first thing a tick does,
+    inside the runner's KeyboardInterrupt handling, so never mid-send): FlightSignals'
+    interrupts, and a flight log that stopped writing (a full disk, a file size limit: the
+    vehicle lands rather than fly on unrecorded)."""
 
-    def __init__(self, feed: LatestFrameSlot, signals: FlightSignals) -> None:
+    def __init__(
+        self, feed: LatestFrameSlot, signals: FlightSignals, flight_log: FlightLogWriter
+    ) -> None:
         self._feed = feed
         self._signals = signals
+        self._flight_log = flight_log
+        self._log_fault_delivered = False
+
+    def _check(self) -> None:
+        self._signals.deliver()
+        m = self._signals.mission
+        error = self._flight_log.error
+        if error and not self._log_fault_delivered and m is not None and m.state in FLYING:
+            self._log_fault_delivered = True
+            raise FlightInterrupt(f"flight log: {error}")
 
     def wait(self, timeout_s: float) -> Frame | None:
-        self._signals.deliver()
+        self._check()
         frame = self._feed.wait(timeout_s)
-        self._signals.deliver()
+        self._check()
         return frame
 
     def counts(self) -> FrameCounts:
@@ -400,7 +414,7 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
         runner = MissionRunner(
             config,
             link,
-            _SignalledFeed(slot, signals),
+            _GuardedFeed(slot, signals, flight_log),
             detector,
             core,
             clock,
