@@ -228,6 +228,57 @@ def clip(tmp_path: Path) -> Path:
     return path
 
 
+def textured_clip(path: Path, frames: int) -> Path:
+    """A video that passes the mission's frame checks (not blank, not noise, no flat rows) and
+    shows no marker: a camera whose picture is fine until it ends."""
+    yy, xx = np.mgrid[0:480, 0:640]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), 30.0, (640, 480))
+    for i in range(frames):
+        gray = (60 + 0.2 * xx + 0.1 * yy + 10 * np.sin((xx + 3 * i) / 20.0)).astype(np.uint8)
+        writer.write(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR))
+    writer.release()
+    return path
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_a_camera_that_ends_mid_flight_lands_a_cflib_vehicle(tmp_path: Path) -> None:
+    # The real-vehicle path: cflib to a separate simulator process (`cfvision sim`, as a
+    # Crazyflie would be) and frames from a capture device (a video file) that stops.
+    clip = textured_clip(tmp_path / "clip.avi", frames=240)
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "cfvision.cli", "sim", "--port", "0", "--status-every", "0.25"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=_env(),
+    )
+    try:
+        assert sim.stdout is not None
+        first = sim.stdout.readline()
+        uri = first.split(" at ")[1].split()[0]
+        assert uri.startswith("udp://127.0.0.1:"), first
+        log_dir = tmp_path / "log"
+        code, err, out = run_fly(
+            "--uri", uri, "--camera", str(clip), "--json", "--log-dir", str(log_dir), cwd=tmp_path
+        )
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        status, _ = sim.communicate(timeout=WAIT_S)
+    summary = json.loads(out)
+    assert code == 1 and err == [], (summary, err)
+    assert summary["reason"].startswith("camera: no frame for"), summary["reason"]
+    assert summary["took_off"] and summary["ending"] == "landed_early" and summary["landed"]
+    # a closed camera does not spin the loop: about one tick per setpoint period after it
+    rows = csv_rows(log_dir)
+    assert len(rows) < 40 * summary["duration_s"], len(rows)
+    # the simulator's own status lines: it flew, and rests on the ground uncrashed
+    lines = [ln for ln in status.splitlines() if ln.startswith("t=")]
+    heights = [float(ln.split(" z=")[1].split()[0]) for ln in lines]
+    assert max(heights) > 0.2 and heights[-1] == 0.0, lines[-3:]
+    assert not any("crashed" in ln for ln in lines), lines[-3:]
+
+
 def test_no_radio_is_one_line_naming_the_link(tmp_path: Path, clip: Path) -> None:
     log_dir = tmp_path / "log"
     code, err, out = run_fly(

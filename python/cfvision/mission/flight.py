@@ -289,7 +289,13 @@ class _GuardedFeed:
 
     def wait(self, timeout_s: float) -> Frame | None:
         self._check()
+        t0 = time.monotonic()
         frame = self._feed.wait(timeout_s)
+        if frame is None and self._feed.closed:
+            # A camera that ended (unplugged, a file at its end) closes the slot, whose wait
+            # then returns at once: keep the tick rate, not thousands of empty ticks a second,
+            # while the mission lands for want of frames.
+            time.sleep(max(0.0, timeout_s - (time.monotonic() - t0)))
         self._check()
         return frame
 
