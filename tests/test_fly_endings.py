@@ -27,6 +27,9 @@ import pytest
 
 from cfvision.commands.fly import _human_summary
 from cfvision.flightlog.writer import COLUMNS, FlightLogWriter, LogDirError, prepare_log_dir
+from cfvision.mission.config import load_config
+from cfvision.mission.flight import FlightInterrupt, FlightSignals
+from cfvision.mission.states import Mission, State
 
 # Under a second of flight after take-off: enough to be airborne and servoing.
 AIRBORNE_STATES = {"search", "align", "lock", "approach", "hold", "research"}
@@ -416,3 +419,46 @@ def test_the_summary_never_speaks_of_a_landing_that_did_not_happen() -> None:
     assert "crashed; came down 116.6 cm" in texts["crashed"]
     for ending in ("landed_early", "motors_stopped", "crashed"):
         assert "  landed 116.6 cm from the target spot (x" not in texts[ending]
+
+
+def _signals_at(state: State) -> tuple[FlightSignals, list[str]]:
+    notices: list[str] = []
+    signals = FlightSignals(notices.append)
+    signals.mission = Mission(load_config())
+    signals.mission.state = state
+    return signals, notices
+
+
+def test_signals_in_flight_land_first_then_cut_at_a_tick_boundary() -> None:
+    signals, notices = _signals_at(State.ALIGN)
+    signals._handle(signal.SIGTERM, None)  # the handler itself never raises in flight
+    with pytest.raises(FlightInterrupt, match=r"^interrupted by SIGTERM$"):
+        signals.deliver()
+    signals.deliver()  # delivered once only
+    assert signals.mission is not None
+    signals.mission.state = State.LAND
+    signals._handle(signal.SIGINT, None)
+    with pytest.raises(FlightInterrupt, match=r"^interrupted by Ctrl-C again$"):
+        signals.deliver()
+    assert notices == [
+        "SIGTERM: landing; press Ctrl-C again to cut the motors (it drops)",
+        "Ctrl-C again: cutting the motors",
+    ]
+
+
+def test_a_first_signal_while_already_landing_does_not_cut() -> None:
+    signals, notices = _signals_at(State.LAND)
+    signals._handle(signal.SIGHUP, None)
+    signals.deliver()  # nothing: the landing goes on
+    assert notices == ["SIGHUP: already landing; press Ctrl-C again to cut the motors (it drops)"]
+
+
+def test_a_signal_before_take_off_stops_at_once_and_after_the_end_is_ignored() -> None:
+    signals, notices = _signals_at(State.PREFLIGHT)
+    with pytest.raises(FlightInterrupt, match=r"^interrupted by SIGTERM$"):
+        signals._handle(signal.SIGTERM, None)
+    assert notices == ["SIGTERM: stopping before take-off"]
+    signals, notices = _signals_at(State.DONE)
+    signals._handle(signal.SIGINT, None)
+    signals.deliver()
+    assert notices == ["Ctrl-C: the flight is over; finishing its log"]
