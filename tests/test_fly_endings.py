@@ -133,8 +133,8 @@ def test_second_ctrl_c_cuts_the_motors(tmp_path: Path) -> None:
         "cfvision fly: Ctrl-C again: cutting the motors",
     ]
     assert summary["ending"] in ("motors_stopped", "crashed"), summary
-    assert summary["landed"] is False and summary["signals"] == ["Ctrl-C", "Ctrl-C"]
-    assert "interrupted by Ctrl-C again" in summary["reason"], summary["reason"]
+    assert summary["landed"] is False and summary["signals"] == ["SIGINT", "SIGINT"]
+    assert "interrupted by the user (Ctrl-C) again" in summary["reason"], summary["reason"]
     assert code in (1, 3)
     # ground truth: it came down, and faster than any controlled landing does
     truth = summary["sim"]["truth"]
@@ -438,7 +438,7 @@ def test_signals_in_flight_land_first_then_cut_at_a_tick_boundary() -> None:
     assert signals.mission is not None
     signals.mission.state = State.LAND
     signals._handle(signal.SIGINT, None)
-    with pytest.raises(FlightInterrupt, match=r"^interrupted by Ctrl-C again$"):
+    with pytest.raises(FlightInterrupt, match=r"^interrupted by the user \(Ctrl-C\) again$"):
         signals.deliver()
     assert notices == [
         "SIGTERM: landing; press Ctrl-C again to cut the motors (it drops)",

@@ -9,6 +9,7 @@ or SIGHUP lands (a second one cuts the motors); every ending is in the summary.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
@@ -206,7 +207,8 @@ def _notice(status: StatusLine | None) -> Callable[[str], None]:
         try:
             os.write(sys.stderr.fileno(), line.encode("utf-8", "replace"))
         except (OSError, ValueError, AttributeError):  # no descriptor (a captured stream)
-            sys.stderr.write(line)
+            with contextlib.suppress(OSError, ValueError):
+                sys.stderr.write(line)
 
     return notice
 

@@ -184,9 +184,13 @@ END_SIGNALS = tuple(
 )
 
 
-def _signal_label(signum: int) -> str:
-    name = signal.Signals(signum).name
+def _signal_label(name: str) -> str:
     return "Ctrl-C" if name == "SIGINT" else name
+
+
+def _interrupted_by(name: str) -> str:
+    # SIGINT keeps the runner's own words for Ctrl-C
+    return "interrupted by the user (Ctrl-C)" if name == "SIGINT" else f"interrupted by {name}"
 
 
 class FlightSignals:
@@ -206,7 +210,7 @@ class FlightSignals:
     def __init__(self, notice: Callable[[str], None] | None = None) -> None:
         self._notice = notice or (lambda msg: log.warning("%s", msg))
         self.mission: Mission | None = None
-        self.received: list[str] = []
+        self.received: list[str] = []  # signal names, in order
         self._delivered = 0
         self._previous: dict[int, Any] = {}
 
@@ -224,30 +228,33 @@ class FlightSignals:
             signal.signal(signum, previous if previous is not None else signal.SIG_DFL)
         self._previous.clear()
 
-    @property
-    def reason(self) -> str:
-        return f"interrupted by {self.received[0]}" if self.received else ""
+    def _say(self, msg: str) -> None:
+        try:
+            self._notice(msg)
+        except Exception as exc:  # a hung-up terminal: the handler must not raise for it
+            log.debug("notice: %s", exc)
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         del frame
-        label = _signal_label(signum)
-        self.received.append(label)
+        name = signal.Signals(signum).name
+        label = _signal_label(name)
+        self.received.append(name)
         n = len(self.received)
         m = self.mission
         if m is not None and m.finished:
-            self._notice(f"{label}: the flight is over; finishing its log")
+            self._say(f"{label}: the flight is over; finishing its log")
             return
         if m is None or m.state is State.PREFLIGHT:
             if n == 1:
-                self._notice(f"{label}: stopping before take-off")
-            raise FlightInterrupt(self.reason)
+                self._say(f"{label}: stopping before take-off")
+            raise FlightInterrupt(_interrupted_by(self.received[0]))
         if n == 1:
             doing = "already landing" if m.state is State.LAND else "landing"
-            self._notice(f"{label}: {doing}; press Ctrl-C again to cut the motors (it drops)")
+            self._say(f"{label}: {doing}; press Ctrl-C again to cut the motors (it drops)")
         elif n == 2:
-            self._notice(f"{label} again: cutting the motors")
+            self._say(f"{label} again: cutting the motors")
         else:
-            self._notice(f"{label} a third time: quitting now")
+            self._say(f"{label} a third time: quitting now")
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
 
@@ -262,7 +269,7 @@ class FlightSignals:
         if self._delivered == 1 and m.state is State.LAND:
             return  # already landing: the first signal changes nothing
         again = " again" if self._delivered == 2 else ""
-        raise FlightInterrupt(f"interrupted by {self.received[self._delivered - 1]}{again}")
+        raise FlightInterrupt(_interrupted_by(self.received[self._delivered - 1]) + again)
 
 
 class _GuardedFeed:
