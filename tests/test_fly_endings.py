@@ -462,3 +462,11 @@ def test_a_signal_before_take_off_stops_at_once_and_after_the_end_is_ignored() -
     signals._handle(signal.SIGINT, None)
     signals.deliver()
     assert notices == ["Ctrl-C: the flight is over; finishing its log"]
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux /proc")
+def test_a_log_dir_that_cannot_be_made_is_one_line(tmp_path: Path) -> None:
+    # /proc refuses new folders, even to root
+    code, err, _ = run_fly("--log-dir", "/proc/cfvision-flight-log", cwd=tmp_path)
+    assert code == 2 and len(err) == 1
+    assert err[0].startswith("cfvision fly: --log-dir: cannot create '/proc/cfvision-flight-log'")
