@@ -17,6 +17,7 @@ import resource
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -470,3 +471,58 @@ def test_a_log_dir_that_cannot_be_made_is_one_line(tmp_path: Path) -> None:
     code, err, _ = run_fly("--log-dir", "/proc/cfvision-flight-log", cwd=tmp_path)
     assert code == 2 and len(err) == 1
     assert err[0].startswith("cfvision fly: --log-dir: cannot create '/proc/cfvision-flight-log'")
+
+
+@pytest.mark.sim
+def test_sigterm_before_take_off_flies_nothing(tmp_path: Path) -> None:
+    log_dir = tmp_path / "log"
+    proc = start_flight(tmp_path, log_dir)
+    deadline = time.monotonic() + WAIT_S
+    while not (log_dir / "flight.csv").exists():  # the log is made first, then the simulator
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=FLIGHT_TIMEOUT_S)
+    lines = err.splitlines()
+    assert "Traceback" not in err and lines[0] == "cfvision fly: SIGTERM: stopping before take-off"
+    if proc.returncode == 130:  # still starting up: stopped, and the log folder not left
+        assert lines == lines[:1] and out == "" and not log_dir.exists()
+    else:  # in the preflight: refused, and the simulator never left the ground
+        summary = json.loads(out)
+        assert proc.returncode == 1, (summary, lines)
+        assert lines[1:] == ["cfvision fly: not flown: preflight: interrupted by SIGTERM"]
+        assert summary["ending"] == "not_flown" and not summary["took_off"]
+        truth = summary["sim"]["truth"]
+        assert truth["touchdowns"] == 0 and truth["z_m"] == 0.0, truth
+
+
+@pytest.mark.sim
+def test_sigterm_in_the_preflight_refuses_the_flight(tmp_path: Path) -> None:
+    from cfvision.mission.flight import FlightOptions, SimRig, fly
+
+    def when_cflib_connects(rig: SimRig) -> None:
+        def watch() -> None:
+            deadline = time.monotonic() + WAIT_S
+            while rig.sim.server.packets_in == 0 and time.monotonic() < deadline:
+                time.sleep(0.001)
+            os.kill(os.getpid(), signal.SIGTERM)  # the preflight's connect is under way
+
+        threading.Thread(target=watch, daemon=True).start()
+
+    before = signal.getsignal(signal.SIGTERM)
+    notices: list[str] = []
+    out = fly(
+        FlightOptions(
+            log_dir=tmp_path / "log",
+            handle_signals=True,
+            on_notice=notices.append,
+            on_sim_start=when_cflib_connects,
+        )
+    )
+    summary = out["json"]
+    assert summary["reason"] == "preflight: interrupted by SIGTERM", summary["reason"]
+    assert summary["ending"] == "not_flown" and summary["signals"] == ["SIGTERM"]
+    assert notices == ["SIGTERM: stopping before take-off"]
+    truth = summary["sim"]["truth"]
+    assert truth["touchdowns"] == 0 and truth["z_m"] == 0.0, truth
+    assert signal.getsignal(signal.SIGTERM) is before  # the handlers are put back

@@ -382,11 +382,12 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             else:
                 calibration = sim_cal
             config = config_for_sim(config, scenario)
-            sim.start()
-            clock = sim.clock
+            # The rig first, so that a signal during start-up still stops what started.
             rig = SimRig(
                 sim, camera, scenario, target_for(scenario, config.approach.standoff_m), sim_cal
             )
+            sim.start()
+            clock = sim.clock
             uri = sim.uri
             if options.on_sim_start is not None:
                 options.on_sim_start(rig)
