@@ -420,6 +420,9 @@ def test_the_summary_never_speaks_of_a_landing_that_did_not_happen() -> None:
     assert "crashed; came down 116.6 cm" in texts["crashed"]
     for ending in ("landed_early", "motors_stopped", "crashed"):
         assert "  landed 116.6 cm from the target spot (x" not in texts[ending]
+    out = io.StringIO()  # a measurement that was not finite (None in the JSON)
+    _human_summary({**base, "ending": "landed", "landing": dict.fromkeys(landing)}, out)
+    assert "landed -- from the target spot (x --, y --, yaw --)" in out.getvalue()
 
 
 def _signals_at(state: State) -> tuple[FlightSignals, list[str]]:

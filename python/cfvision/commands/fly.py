@@ -125,6 +125,12 @@ def _num(value: Any, fmt: str, unit: str = "") -> str:
     return "--"
 
 
+def _cm(value_m: Any, fmt: str) -> str:
+    if isinstance(value_m, (int, float)) and not isinstance(value_m, bool):
+        return _num(100.0 * value_m, fmt, " cm")
+    return "--"
+
+
 # What the summary says of where the vehicle came down, by how the flight ended.
 _CAME_DOWN = {
     "landed": "landed",
@@ -159,10 +165,10 @@ def _human_summary(summary: dict[str, Any], out: TextIO) -> None:
     if landing and ending in _CAME_DOWN:
         reached = "" if ending == "landed" else "not reached: "
         out.write(
-            f"  {_CAME_DOWN[ending]} {_num(100 * landing['error_m'], '.1f', ' cm')} from the"
-            f" target spot ({reached}x {_num(100 * landing['x_m'], '+.1f', ' cm')},"
-            f" y {_num(100 * landing['y_m'], '+.1f', ' cm')},"
-            f" yaw {_num(landing['yaw_error_deg'], '+.1f', ' deg')})\n"
+            f"  {_CAME_DOWN[ending]} {_cm(landing.get('error_m'), '.1f')} from the"
+            f" target spot ({reached}x {_cm(landing.get('x_m'), '+.1f')},"
+            f" y {_cm(landing.get('y_m'), '+.1f')},"
+            f" yaw {_num(landing.get('yaw_error_deg'), '+.1f', ' deg')})\n"
         )
     elif ending in _CAME_DOWN and ending != "landed":
         out.write(f"  {_CAME_DOWN[ending].split(';')[0]}\n")
