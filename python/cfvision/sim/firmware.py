@@ -1,5 +1,6 @@
 """The on-board firmware around the controllers: the commander and its priorities, the
-high-level commander, the supervisor, the power monitor, and the estimator reset.
+high-level commander (with its uploaded trajectories), the supervisor, the power monitor, the
+memory subsystem, and the estimator reset.
 
 `Firmware.step` runs once per physics step with the simulated time and the vehicle's current
 estimate, and returns the setpoint the controllers follow and whether the motors may run.
@@ -17,8 +18,17 @@ import numpy as np
 
 from cfvision.sim.battery import FIRMWARE_CHARGE_CURVE_V as _CHARGE_CURVE_V
 from cfvision.sim.crtp import CrtpPacket, GenericChannel, Port, SupervisorChannel
+from cfvision.sim.memory import MemorySubsystem
 from cfvision.sim.params import ParamStore
-from cfvision.sim.planner import Planner, PlanState, TrajectoryPoint, shortest_yaw_goal
+from cfvision.sim.planner import (
+    PiecewiseTrajectory,
+    Planner,
+    PlanState,
+    TrajectoryPoint,
+    shortest_yaw_goal,
+    unpack_compressed,
+    unpack_poly4d,
+)
 from cfvision.sim.setpoint import (
     META_NOTIFY_SETPOINT_STOP,
     NULL_SETPOINT,
@@ -43,12 +53,21 @@ _HL_TAKEOFF = 1
 _HL_LAND = 2
 _HL_STOP = 3
 _HL_GO_TO = 4
+_HL_START_TRAJECTORY = 5
+_HL_DEFINE_TRAJECTORY = 6
 _HL_TAKEOFF_2 = 7
 _HL_LAND_2 = 8
 _HL_TAKEOFF_WITH_VELOCITY = 9
 _HL_LAND_WITH_VELOCITY = 10
 _HL_GO_TO_2 = 12
+_HL_START_TRAJECTORY_2 = 13
 _ALL_GROUPS = 0
+# Uploaded trajectories (crtp_commander_high_level.h): 31 definitions, each in the trajectory
+# memory (location 1) as poly4d pieces (type 0) or compressed (type 1).
+NUM_TRAJECTORY_DEFINITIONS = 31
+TRAJECTORY_LOCATION_MEM = 1
+TRAJECTORY_TYPE_POLY4D = 0
+TRAJECTORY_TYPE_POLY4D_COMPRESSED = 1
 
 # Supervisor port commands (crtp_supervisor.c) and the reply flag.
 _SUP_ARM = 0x01
@@ -128,11 +147,24 @@ class VehicleStatus:
     battery_v: float
 
 
+@dataclass(frozen=True)
+class TrajectoryDescription:
+    """A define_trajectory entry: where the trajectory lies and in which format. Stored as sent;
+    checked only when a trajectory is started."""
+
+    location: int
+    trajectory_type: int
+    offset: int
+    n_pieces: int
+
+
 class Firmware:
-    def __init__(self, params: ParamStore) -> None:
+    def __init__(self, params: ParamStore, memory: MemorySubsystem | None = None) -> None:
         self.params = params
+        self.memory = memory if memory is not None else MemorySubsystem.crazyflie_21()
         self.commander = Commander()
         self.planner = Planner()
+        self.trajectories: list[TrajectoryDescription | None] = [None] * NUM_TRAJECTORY_DEFINITIONS
         self.supervisor = Supervisor()
         self.power = PowerMonitor()
         self._legacy = LegacyDecoder()
@@ -192,6 +224,8 @@ class Firmware:
             self._high_level(packet.data, now_s)
         elif packet.port == Port.SUPERVISOR:
             return self._supervisor_packet(packet, now_s)
+        elif packet.port == Port.MEM:
+            return self.memory.handle(packet)
         elif packet.port == Port.PLATFORM and packet.channel == 0 and packet.data:
             if packet.data[0] == _PLATFORM_REQUEST_ARMING and len(packet.data) > 1:
                 self._arm(bool(packet.data[1]))
@@ -278,8 +312,14 @@ class Firmware:
             if self._in_group(body[0]):
                 planner.stop()
             return
+        if cmd == _HL_DEFINE_TRAJECTORY:  # not blocked by the supervisor
+            self._define_trajectory(body)
+            return
         if self._hl_blocked:
             return  # EBUSY
+        if cmd in (_HL_START_TRAJECTORY, _HL_START_TRAJECTORY_2):
+            self._start_trajectory(cmd, body, t_s)
+            return
         if cmd in (_HL_TAKEOFF, _HL_TAKEOFF_2, _HL_TAKEOFF_WITH_VELOCITY):
             height, yaw, duration, group = self._takeoff_args(cmd, body, landing=False)
             if not self._plannable(height, yaw, duration):
@@ -313,6 +353,57 @@ class Firmware:
             else:
                 goal[3] = shortest_yaw_goal(float(start.pos[3]), float(yaw))
             planner.plan(start, goal, duration, t_s, state=PlanState.FLYING, linear=bool(linear))
+
+    def _define_trajectory(self, body: bytes) -> None:
+        trajectory_id, location, trajectory_type, offset, n_pieces = struct.unpack_from(
+            "<BBBIB", body
+        )
+        if trajectory_id < NUM_TRAJECTORY_DEFINITIONS:  # else ENOEXEC
+            self.trajectories[trajectory_id] = TrajectoryDescription(
+                location, trajectory_type, offset, n_pieces
+            )
+
+    def _start_trajectory(self, cmd: int, body: bytes, t_s: float) -> None:
+        if cmd == _HL_START_TRAJECTORY:
+            group, relative, reversed_, trajectory_id, timescale = struct.unpack_from(
+                "<BBBBf", body
+            )
+            relative_yaw = 0
+        else:
+            group, relative, relative_yaw, reversed_, trajectory_id, timescale = struct.unpack_from(
+                "<BBBBBf", body
+            )
+        if not self._in_group(group) or trajectory_id >= NUM_TRAJECTORY_DEFINITIONS:
+            return
+        description = self.trajectories[trajectory_id]
+        if description is None or description.location != TRAJECTORY_LOCATION_MEM:
+            return
+        memory = bytes(self.memory.trajectory.data)  # a snapshot: later uploads do not change it
+        if description.trajectory_type == TRAJECTORY_TYPE_POLY4D:
+            pieces = unpack_poly4d(memory, description.offset, description.n_pieces)
+        elif description.trajectory_type == TRAJECTORY_TYPE_POLY4D_COMPRESSED:
+            if timescale != 1.0 or reversed_:
+                return  # ENOEXEC: compressed trajectories fly forwards at their own pace
+            pieces = unpack_compressed(memory, description.offset)
+            relative_yaw = 0  # the compressed form has no relative yaw
+        else:
+            return
+        # Pieces out of the memory or with non-finite numbers, or a time scale that is not a
+        # positive number: the firmware would fly NaN or garbage, the simulator drops it.
+        if pieces is None or not (math.isfinite(timescale) and timescale > 0.0):
+            self.setpoints_dropped += 1
+            return
+        trajectory = PiecewiseTrajectory(
+            pieces, t_s, timescale=timescale, reversed_=bool(reversed_)
+        )
+        # The last setpoint is the start (the firmware's `pos` and `yaw`).
+        self.planner.start_trajectory(
+            trajectory,
+            relative_position=bool(relative),
+            relative_yaw=bool(relative_yaw),
+            start_pos=self._hl_pos,
+            start_yaw=self._hl_yaw,
+        )
 
     def _plannable(self, *values: float) -> bool:
         """Whether a trajectory command's numbers can be planned: all finite and a positive

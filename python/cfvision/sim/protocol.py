@@ -129,10 +129,9 @@ class CrazyflieProtocol:
         return [CrtpPacket(Port.PLATFORM, PlatformChannel.VERSION, payload)]
 
     def _mem(self, packet: CrtpPacket, now_s: float) -> list[CrtpPacket]:
-        # No memories (no EEPROM, no decks with memory): cflib only asks how many there are.
-        if packet.channel == 0 and packet.data[:1] == bytes((_MEM_CMD_INFO_NBR,)):
-            return [CrtpPacket(Port.MEM, 0, bytes((_MEM_CMD_INFO_NBR, 0)))]
-        return []
+        # The memory subsystem is the firmware's (sim/memory.py): the trajectory memory belongs
+        # to the high-level commander, so memory packets go on board with the commands.
+        return self._onboard.handle_command(packet, now_s)
 
     # -- TOCs --------------------------------------------------------------------------------
 
