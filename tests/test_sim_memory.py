@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import errno
 import math
+import random
 import struct
 import threading
 import time
@@ -345,6 +346,47 @@ def test_malformed_memory_packets_answer_eio_or_nothing(world: World) -> None:
     assert reply[5] == 0
     reply = mem_packet(world, 1, struct.pack("<BIB", 1, TRAJECTORY_MEMORY_SIZE - 4, 4))
     assert reply[5] == 0 and reply[6:] == b"abcd"
+
+
+def test_fuzzed_memory_packets_and_trajectories(world: World) -> None:
+    """Random memory-port packets are answered on the memory port or ignored; random trajectory
+    definitions and starts over random memory never make a non-finite setpoint."""
+    rng = random.Random(13)
+    protocol = CrazyflieProtocol(world)
+    replies = 0
+    for _ in range(3000):
+        data = bytes(rng.randrange(256) for _ in range(rng.randrange(31)))
+        if data and rng.random() < 0.5:
+            data = bytes((rng.randrange(6),)) + data[1:]
+        for reply in protocol.handle(CrtpPacket(Port.MEM, rng.randrange(4), data), world.t_s):
+            assert reply.port == Port.MEM
+            replies += 1
+    assert replies > 1000
+    world.firmware.memory.trajectory.data[:] = bytes(rng.randrange(256) for _ in range(4096))
+    radio = Radio(world)
+    radio.hl.takeoff(1.0, 2.0)
+    world.run_for(2.5)
+    for _ in range(300):
+        cmd = rng.choice((5, 6, 13))
+        if cmd == 6:
+            body = struct.pack(
+                "<BBBIB",
+                rng.randrange(31),
+                1,
+                rng.randrange(2),
+                rng.randrange(4096),
+                rng.randrange(40),
+            )
+        else:
+            scale = rng.choice((1.0, 0.5, 2.0, 0.0, -1.0, math.nan, 1e30))
+            body = struct.pack(
+                "<BBBBBf", 0, *(rng.randrange(2) for _ in range(3)), rng.randrange(31), scale
+            )
+        body = body[: rng.randrange(len(body) + 1)] if rng.random() < 0.2 else body
+        world.handle_command(CrtpPacket(Port.SETPOINT_HL, 0, bytes((cmd,)) + body), world.t_s)
+        world.run_for(0.01)
+        sp = world.firmware.active_setpoint
+        assert all(math.isfinite(v) for v in (sp.x_m, sp.y_m, sp.z_m, sp.vx_mps, sp.yaw_deg))
 
 
 # -- unmodified cflib over UDP ----------------------------------------------------------------

@@ -458,6 +458,12 @@ class Firmware:
         if goal is None:
             planner.disable()
             return
+        if not (np.all(np.isfinite(goal.pos)) and np.all(np.isfinite(goal.vel))):
+            # An uploaded trajectory that evaluates to NaN (or, in the simulator, inf): the
+            # firmware disables the planner on an invalid evaluation.
+            self.setpoints_dropped += 1
+            planner.disable()
+            return
         self._hl_pos, self._hl_vel, self._hl_acc = goal.pos[:3], goal.vel[:3], goal.acc[:3]
         self._hl_yaw = float(goal.pos[3])
         setpoint = Setpoint(

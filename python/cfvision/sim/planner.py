@@ -70,17 +70,21 @@ _POWERS = np.arange(8)
 
 def _evaluate(coeffs: F64, tau: float) -> tuple[F64, F64, F64]:
     """Value, first and second derivative at `tau` of each row of `coeffs` (ascending powers)."""
-    powers = float(tau) ** _POWERS
-    d1 = np.zeros(8)
-    d1[1:] = _POWERS[1:] * powers[:-1]
-    d2 = np.zeros(8)
-    d2[2:] = _POWERS[2:] * _POWERS[1:-1] * powers[:-2]
-    return coeffs @ powers, coeffs @ d1, coeffs @ d2
+    # Uploaded coefficients and time scales are the client's: they may overflow to inf or NaN,
+    # which the caller treats as an invalid evaluation, as the firmware does.
+    with np.errstate(over="ignore", invalid="ignore"):
+        powers = float(tau) ** _POWERS
+        d1 = np.zeros(8)
+        d1[1:] = _POWERS[1:] * powers[:-1]
+        d2 = np.zeros(8)
+        d2[2:] = _POWERS[2:] * _POWERS[1:-1] * powers[:-2]
+        return coeffs @ powers, coeffs @ d1, coeffs @ d2
 
 
 def _stretch(coeffs: F64, scale: float) -> F64:
     """The polynomials stretched in time: p(t / scale) (polystretchtime)."""
-    return coeffs / float(scale) ** _POWERS
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        return coeffs / float(scale) ** _POWERS
 
 
 def normalize_radians(angle: float) -> float:
