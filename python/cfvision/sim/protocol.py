@@ -1,6 +1,6 @@
-"""The CRTP services of the simulated firmware: link, platform, log, param and memory, answered
-as crtpservice.c, platformservice.c, log.c and param_logic.c answer them. Commander, high-level
-commander and supervisor packets go on to the on-board side (`Onboard`).
+"""The CRTP services of the simulated firmware: link, platform, log and param, answered as
+crtpservice.c, platformservice.c, log.c and param_logic.c answer them. Commander, high-level
+commander, supervisor and memory packets go on to the on-board side (`Onboard`).
 
 Nothing here knows about sockets or wall time: `handle` takes a packet and the simulated time,
 and returns the replies; `poll` returns the log data that fell due.
@@ -46,7 +46,6 @@ _LOG_CREATE_V2 = 6
 _LOG_APPEND_V2 = 7
 _LOG_START_V2 = 8
 
-_MEM_CMD_INFO_NBR = 1
 
 # param.h MISC_* commands.
 _PARAM_MISC_SET_BY_NAME = 0
