@@ -71,7 +71,8 @@ CASES = (
     Example("memory/read_ow.py", r"Found 1 1-wire memories"),
     Example("memory/write_ow.py", r"Found 1 1-wire memories"),
     Example("memory/erase_ow.py", r"Found 1 1-wire memories", stdin="\n"),
-    Example("memory/read_deck_mem.py", r"Name: bcFlow2"),
+    # The flow deck's driver maps no deck memory, so a real one prints this too.
+    Example("memory/read_deck_mem.py", r"No memories to read"),
     Example("motors/ramp.py", r"Disconnected"),
     Example("parameters/basicparam.py", r"stabilizer\.estimator"),
     Example("parameters/persistent_params.py", r"The new state is"),
