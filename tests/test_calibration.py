@@ -126,7 +126,7 @@ def test_unsafe_yaml_tag_is_refused(tmp_path: Path) -> None:
 
 
 def test_missing_file(tmp_path: Path) -> None:
-    with pytest.raises(CalibrationError, match=r"nope\.yaml: not found"):
+    with pytest.raises(CalibrationError, match=r"nope\.yaml: no such file"):
         CameraCalibration.load(tmp_path / "nope.yaml")
 
 

@@ -3,7 +3,6 @@ errors that do not stop the run."""
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -11,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from cfvision.commands import detect
+from cfvision import cli
 from cfvision.sim.render import Effects, marker_pose_facing, render_marker_view
 from cfvision.vision.calibration import CameraCalibration
 
@@ -19,11 +18,9 @@ CAM = CameraCalibration.thesis_default()
 
 
 def main(argv: list[str]) -> int:
-    """The `cfvision detect` subcommand alone (as cfvision.cli wires it up)."""
+    """`cfvision detect ...` in this process, through the command line's error handling."""
     assert argv[0] == "detect"
-    parser = argparse.ArgumentParser(prog="cfvision detect")
-    detect.add_arguments(parser)
-    return detect.run(parser.parse_args(argv[1:]))
+    return cli.main(argv)
 
 
 FX = Effects(noise_sigma=2.0, blur_sigma_px=0.7)
@@ -126,7 +123,7 @@ def test_bad_inputs_are_reported_and_the_rest_still_runs(
         scene_files["image"],
     ]
     code = main(["detect", *map(str, paths), "--json"])
-    assert code == 1
+    assert code == 2
     cap = capsys.readouterr()
     recs = lines(cap.out)
     assert [Path(r["path"]).name for r in recs] == ["empty.png", "marker.png"]

@@ -78,7 +78,7 @@ def test_control_keys_pass_through_to_the_core(tmp_path: Path) -> None:
 
 
 def test_missing_file_is_refused(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="cannot read"):
+    with pytest.raises(ConfigError, match=r"nope\.toml: no such file"):
         load_config(tmp_path / "nope.toml")
 
 

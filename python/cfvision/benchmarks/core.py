@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cfvision import frames
+from cfvision.benchmarks.extras import baseline_skip_reason
 from cfvision.core import load_backend
 from cfvision.core.frame import FrameCoreConfig, make_frame_core
 
@@ -138,11 +139,11 @@ def _stage_steps(backend: str, corners: list[F64]) -> dict[str, Callable[[int], 
     }
 
 
-def _baselines(corners: list[F64], rounds: int) -> dict[str, float]:
+def _baselines(corners: list[F64], rounds: int) -> dict[str, Any]:
     """The thesis's libraries for the same steps, when installed (cv2 always is)."""
     import cv2
 
-    out: dict[str, float] = {}
+    out: dict[str, Any] = {}
     h = MARKER_LENGTH_M / 2
     obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
 
@@ -155,7 +156,7 @@ def _baselines(corners: list[F64], rounds: int) -> dict[str, float]:
     try:
         from filterpy.kalman import KalmanFilter
     except ImportError:
-        pass
+        out["filterpy_kalman_step_skipped"] = baseline_skip_reason(["filterpy"])
     else:
         kf = KalmanFilter(dim_x=8, dim_z=4)
         kf.F = np.kron(np.eye(4), np.array([[1.0, 1 / 30], [0.0, 1.0]]))
@@ -174,7 +175,7 @@ def _baselines(corners: list[F64], rounds: int) -> dict[str, float]:
     try:
         from simple_pid import PID
     except ImportError:
-        pass
+        out["simple_pid_step_skipped"] = baseline_skip_reason(["simple-pid"])
     else:
         clock = [0.0]
         spid = PID(1.0, 0.1, 0.045, setpoint=0.0, sample_time=None, time_fn=lambda: clock[0])

@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.benchmarks.extras import baseline_skip_reason, missing_baseline_modules
 from cfvision.sim.render import Effects, marker_pose_facing, render_marker_view
 from cfvision.sim.scene import MarkerSpec
 from cfvision.vision.calibration import CameraCalibration
@@ -279,22 +280,26 @@ def run_loop_bench(quick: bool = False) -> dict[str, Any]:
         loop: dict[str, Any] = {}
         for backend in ("rust", "python"):
             loop[backend] = _time_loop(_cfvision_step(backend, calibration), frames, repeats)
-        baseline = ThesisLoop(calibration, MarkerSpec())
-        # the baseline is slow: one pass is plenty to time it
-        loop["thesis_baseline"] = _time_loop(baseline.step, frames, max(1, repeats // 2))
+        missing = missing_baseline_modules()
+        if missing:
+            loop["thesis_baseline"] = {"skipped": baseline_skip_reason(missing)}
+        else:
+            baseline = ThesisLoop(calibration, MarkerSpec())
+            # the baseline is slow: one pass is plenty to time it
+            loop["thesis_baseline"] = _time_loop(baseline.step, frames, max(1, repeats // 2))
     finally:
         cv2.setNumThreads(threads)
-    rust, py, base = (
-        loop["rust"]["rate_hz"],
-        loop["python"]["rate_hz"],
-        loop["thesis_baseline"]["rate_hz"],
-    )
-    loop["rust_vs_baseline"] = rust / base
+    rust, py = loop["rust"]["rate_hz"], loop["python"]["rate_hz"]
+    base = loop["thesis_baseline"].get("rate_hz")
     loop["rust_vs_python"] = rust / py
-    loop["python_vs_baseline"] = py / base
+    met: bool | None = None  # unknown without the baseline
+    if base is not None:
+        loop["rust_vs_baseline"] = rust / base
+        loop["python_vs_baseline"] = py / base
+        met = bool(rust >= TARGET_RUST_RATE_HZ and rust / base >= TARGET_RATIO_VS_BASELINE)
     loop["targets"] = {
         "rust_rate_hz_min": TARGET_RUST_RATE_HZ,
         "rust_vs_baseline_min": TARGET_RATIO_VS_BASELINE,
-        "met": bool(rust >= TARGET_RUST_RATE_HZ and rust / base >= TARGET_RATIO_VS_BASELINE),
+        "met": met,
     }
     return {"loop": loop}

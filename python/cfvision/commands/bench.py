@@ -9,6 +9,9 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+from cfvision.benchmarks.extras import baseline_skip_reason, missing_baseline_modules
+from cfvision.commands.errors import EXIT_FAILED, EXIT_INTERRUPTED, InputError, one_line
+
 HELP = "time the core stages, the vision pipelines and the whole loop, Rust vs pure Python"
 
 SECTIONS = ("core", "vision", "loop")
@@ -42,19 +45,40 @@ def _runner(section: str) -> Callable[[bool], dict[str, Any]]:
 
 
 def collect(sections: list[str], quick: bool) -> dict[str, Any]:
-    """Runs the sections and merges their results into one report."""
+    """Runs the sections and merges their results into one report. A section that fails is
+    named in `failed` (with its error) and the others still run; Ctrl-C stops the run and
+    leaves what was measured so far in `report`, marked `interrupted`."""
     report: dict[str, Any] = {
         "machine": {"python": platform.python_version(), "processor": platform.machine()},
         "quick": quick,
     }
     for section in sections:
-        result = _runner(section)(quick)
+        try:
+            result = _runner(section)(quick)
+        except KeyboardInterrupt:
+            report["interrupted"] = section
+            break
+        except Exception as exc:  # one section's fault must not lose the others' numbers
+            report.setdefault("failed", {})[section] = f"{type(exc).__name__}: {exc}"
+            continue
         for key, value in result.items():
             if key in report and isinstance(report[key], dict) and isinstance(value, dict):
                 report[key].update(value)
             else:
                 report[key] = value
     return report
+
+
+def skipped_parts(report: dict[str, Any]) -> dict[str, str]:
+    """Baseline parts left out for a missing optional library: name -> why."""
+    out: dict[str, str] = {}
+    for key, value in report.get("baselines", {}).items():
+        if key.endswith("_skipped"):
+            out[f"core {key.removesuffix('_skipped')}"] = value
+    for name, entry in report.get("loop", {}).items():
+        if isinstance(entry, dict) and "skipped" in entry:
+            out[f"loop {name}"] = entry["skipped"]
+    return out
 
 
 def _print_table(report: dict[str, Any]) -> None:
@@ -94,6 +118,9 @@ def _print_table(report: dict[str, Any]) -> None:
     if loop:
         print("whole loop, frame in -> setpoint out")
         for name, entry in loop.items():
+            if isinstance(entry, dict) and "skipped" in entry:
+                print(f"  {name:<22}skipped ({entry['skipped']})")
+                continue
             if not isinstance(entry, dict) or "rate_hz" not in entry:
                 continue
             lat = entry.get("latency_ms", {})
@@ -114,14 +141,27 @@ def _fmt(value: object) -> str:
 def run(args: argparse.Namespace) -> int:
     sections = [s.strip() for s in str(args.only).split(",") if s.strip()]
     unknown = [s for s in sections if s not in SECTIONS]
-    if unknown:
-        print(
-            f"cfvision bench: --only: unknown section(s) {unknown}; of {SECTIONS}", file=sys.stderr
+    if unknown or not sections:
+        raise InputError(
+            f"--only: unknown section(s) {', '.join(unknown) or repr(args.only)}; "
+            f"of {','.join(SECTIONS)}"
         )
-        return 2
     report = collect(sections, quick=bool(args.quick))
     if args.json:
         print(json.dumps(report, indent=2, sort_keys=False))
     else:
         _print_table(report)
-    return 0
+    sys.stdout.flush()
+    skipped = skipped_parts(report)
+    if skipped:
+        print(
+            f"skipped: {', '.join(skipped)} ({baseline_skip_reason(missing_baseline_modules())})",
+            file=sys.stderr,
+        )
+    failed = report.get("failed", {})
+    for section, error in failed.items():
+        print(f"cfvision bench: section {section} failed: {one_line(error)}", file=sys.stderr)
+    if "interrupted" in report:
+        print(f"cfvision bench: interrupted in section {report['interrupted']}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return EXIT_FAILED if failed else 0

@@ -11,14 +11,29 @@ landing.png; with --sweep-rate: sweep.json and sweep.png (plus one landing diagr
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import math
-import sys
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+from cfvision.commands.errors import InputError
+from cfvision.commands.inputs import (
+    config_arg,
+    config_calibration,
+    int_arg,
+    number_arg,
+    scenario_arg,
+    seed_arg,
+)
+
+if TYPE_CHECKING:
+    from cfvision.evaluation.runner import EvalOptions
 
 HELP = "fly many randomised simulated landings (lockstep) and report their accuracy"
+
+MAX_TRIALS = 100_000
+MAX_WORKERS = 256
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,18 +68,103 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
+def _check_out(arg: str | None) -> None:
+    """--out must be a folder or a name for a new one (checked before any trial)."""
+    if arg is None:
+        return
+    path = Path(arg)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"--out {path}: exists and is not a directory")
+    parent = path
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise InputError(f"--out {path}: {parent} is not a directory")
+
+
 def _out_dir(arg: str | None) -> Path:
-    if arg is not None:
-        path = Path(arg)
-        path.mkdir(parents=True, exist_ok=True)
+    try:
+        if arg is not None:
+            path = Path(arg)
+            path.mkdir(parents=True, exist_ok=True)
+            return path
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        path, n = Path("evals") / stamp, 1
+        while path.exists():
+            path = Path("evals") / f"{stamp}-{n}"
+            n += 1
+        path.mkdir(parents=True)
         return path
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    path, n = Path("evals") / stamp, 1
-    while path.exists():
-        path = Path("evals") / f"{stamp}-{n}"
-        n += 1
-    path.mkdir(parents=True)
-    return path
+    except OSError as exc:
+        where = arg if arg is not None else "evals/"
+        raise InputError(f"--out {where}: cannot create ({exc.strerror or exc})") from None
+
+
+def validate(args: argparse.Namespace) -> tuple[EvalOptions, list[float] | None]:
+    """Every argument and file checked, and the first trial's world, camera, detector and
+    core built once, before any trial runs or any file is written: what a trial would
+    refuse is refused here, in one line."""
+    from cfvision.evaluation.runner import EvalOptions, parse_rates
+    from cfvision.evaluation.trials import generate_trials
+
+    int_arg(args.trials, "--trials", 1, MAX_TRIALS)
+    seed_arg(args.seed)
+    if args.workers is not None:
+        int_arg(args.workers, "--workers", 1, MAX_WORKERS)
+    fixed = args.fixed_processing_ms
+    if fixed is not None:
+        number_arg(fixed, "--fixed-processing-ms", 0.0, 1000.0)
+    if args.rate_limit is not None:
+        number_arg(args.rate_limit, "--rate-limit", 0.5, 1000.0)
+    rates = None
+    if args.sweep_rate is not None:
+        try:
+            rates = parse_rates(args.sweep_rate)
+        except ValueError as exc:
+            raise InputError(f"--{exc}") from None
+    _check_out(args.out)
+    scenario = scenario_arg(args.scenario)
+    config = config_arg(args.config)
+    # The simulator's camera does not use it, but a file named must be a good one.
+    config_calibration(config, args.config)
+    try:
+        options = EvalOptions(
+            scenario=args.scenario,
+            config=args.config,
+            backend=args.backend,
+            rate_limit_hz=args.rate_limit,
+            start=args.start,
+            charge_processing=fixed is None,
+            fixed_processing_s=0.0 if fixed is None else fixed / 1000.0,
+        )
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    spec = generate_trials(1, args.seed)[0]
+    try:
+        _dry_build(spec, options, scenario, config)
+    except ValueError as exc:
+        files = " and ".join(
+            f"{flag} {path}"
+            for flag, path in (("--scenario", args.scenario), ("--config", args.config))
+            if path is not None
+        )
+        raise InputError(f"{files or 'the defaults'}: {exc}") from None
+    return options, rates
+
+
+def _dry_build(spec: Any, options: Any, scenario: Any, config: Any) -> None:
+    """What a trial builds before it flies (sim.lockstep.fly_trial and fly_lockstep)."""
+    from cfvision.mission.build import FrameCoreAdapter, VisionDetector
+    from cfvision.mission.flight import config_for_sim, sim_camera_for
+    from cfvision.sim.lockstep import trial_scenario
+    from cfvision.sim.world import World
+
+    scenario = trial_scenario(spec, scenario, random_start=options.start == "random")
+    world = World(scenario, seed=spec.seed)
+    calibration = sim_camera_for(world, scenario, spec.seed).renderer.calibration
+    config = config_for_sim(config, scenario)
+    VisionDetector(config, calibration, options.backend)
+    FrameCoreAdapter(config, calibration, options.backend)
 
 
 def _dump(path: Path, obj: Any) -> None:
@@ -80,39 +180,14 @@ def run(args: argparse.Namespace) -> int:
         landing_diagram,
         sweep_plot,
     )
-    from cfvision.evaluation.runner import EvalOptions, parse_rates, run_sweep, run_trials
+    from cfvision.evaluation.runner import run_sweep, run_trials
     from cfvision.evaluation.stats import check_goal, format_table, summarise
     from cfvision.evaluation.trials import generate_trials
 
-    prog = "cfvision eval"
-    try:
-        if args.trials < 1:
-            raise ValueError(f"--trials: must be >= 1, got {args.trials}")
-        if args.seed < 0:
-            raise ValueError(f"--seed: must be >= 0, got {args.seed}")
-        if args.workers is not None and args.workers < 1:
-            raise ValueError(f"--workers: must be >= 1, got {args.workers}")
-        fixed = args.fixed_processing_ms
-        if fixed is not None and not (math.isfinite(fixed) and 0.0 <= fixed <= 1000.0):
-            raise ValueError(f"--fixed-processing-ms: must be in [0, 1000], got {fixed}")
-        rates = parse_rates(args.sweep_rate) if args.sweep_rate else None
-        for path, name in ((args.scenario, "--scenario"), (args.config, "--config")):
-            if path is not None and not Path(path).is_file():
-                raise ValueError(f"{name}: no such file {path}")
-        out = _out_dir(args.out)
-        options = EvalOptions(
-            scenario=args.scenario,
-            config=args.config,
-            backend=args.backend,
-            rate_limit_hz=args.rate_limit,
-            start=args.start,
-            charge_processing=fixed is None,
-            fixed_processing_s=0.0 if fixed is None else fixed / 1000.0,
-            log_root=str(out / "logs") if args.logs else None,
-        )
-    except ValueError as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return 2
+    options, rates = validate(args)
+    out = _out_dir(args.out)
+    if args.logs:
+        options = dataclasses.replace(options, log_root=str(out / "logs"))
 
     specs = generate_trials(args.trials, args.seed)
     thesis = {"mean_x_y_yaw": THESIS_MEAN_X_Y_YAW, "std_x_y_yaw": THESIS_STD_X_Y_YAW}

@@ -14,10 +14,23 @@ import math
 import sys
 import threading
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
+from cfvision.commands.errors import InputError
+from cfvision.commands.inputs import (
+    camera_arg,
+    config_arg,
+    config_calibration,
+    scenario_arg,
+    seed_arg,
+    uri_arg,
+)
+from cfvision.mission.config import MissionConfig
 from cfvision.mission.flight import FlightOptions, fly
 from cfvision.mission.runner import Status
+
+if TYPE_CHECKING:
+    from cfvision.sim.scenario import Scenario
 
 HELP = "fly the mission: take off, find the marker, approach and land (simulator by default)"
 
@@ -39,7 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="camera index, video file or stream URL (default with --uri: 0;"
         " without --uri: the simulator's camera)",
     )
-    parser.add_argument("--scenario", type=Path, help="simulator scenario TOML (no --uri)")
+    parser.add_argument(
+        "--scenario", type=Path, help="simulator scenario TOML (docs/scenario.md; no --uri)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="simulator seed (default 0)")
     parser.add_argument("--config", type=Path, help="mission configuration TOML")
     parser.add_argument(
@@ -135,10 +150,29 @@ def _write_report(log_dir: str) -> None:
         print(f"cfvision fly: --plot: {exc}", file=sys.stderr)
 
 
+def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | None]:
+    """Every argument checked and every file read before anything starts: the mission
+    configuration (and the calibration it names) and, for the simulator, the scenario."""
+    if args.uri is not None:
+        uri_arg(args.uri)
+        if args.scenario is not None:
+            raise InputError("--scenario: only for the simulator (leave out --uri)")
+        if args.camera is not None:
+            camera_arg(args.camera)
+    elif args.camera is not None:
+        raise InputError("--camera: needs --uri (the simulator has its own camera)")
+    seed_arg(args.seed)
+    config = config_arg(args.config)
+    config_calibration(config, args.config)
+    scenario = scenario_arg(args.scenario) if args.uri is None else None
+    return config, scenario
+
+
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     # cflib warns about its TOC cache on every connect; only its errors matter here.
     logging.getLogger("cflib").setLevel(logging.ERROR)
+    config, scenario = load_inputs(args)
     status = None if args.json else StatusLine(sys.stderr)
     options = FlightOptions(
         uri=args.uri,
@@ -150,6 +184,8 @@ def run(args: argparse.Namespace) -> int:
         log_dir=args.log_dir,
         record=args.record,
         on_status=status,
+        config=config,
+        scenario_obj=scenario,
     )
     try:
         summary = fly(options)

@@ -10,6 +10,9 @@ import threading
 from types import FrameType
 from typing import TYPE_CHECKING
 
+from cfvision.commands.errors import InputError
+from cfvision.commands.inputs import int_arg, number_arg, scenario_arg, seed_arg
+
 if TYPE_CHECKING:
     from cfvision.sim.simulator import Simulator
 
@@ -50,28 +53,19 @@ def _status_line(sim: Simulator) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cfvision.sim.scenario import Scenario
     from cfvision.sim.simulator import Simulator
 
-    if not 0 <= args.port <= 65535:
-        print(f"cfvision sim: --port must be 0..65535, got {args.port}", file=sys.stderr)
-        return 2
-    if not (math.isfinite(args.status_every) and args.status_every >= 0.0):
-        print(
-            f"cfvision sim: --status-every must be >= 0, got {args.status_every}", file=sys.stderr
-        )
-        return 2
-    try:
-        scenario = Scenario.from_file(args.scenario) if args.scenario else Scenario()
-    except (OSError, ValueError) as exc:
-        print(f"cfvision sim: {exc}", file=sys.stderr)
-        return 2
+    int_arg(args.port, "--port", 0, 65535)
+    number_arg(args.status_every, "--status-every", 0.0, 86400.0)
+    seed_arg(args.seed)
+    scenario = scenario_arg(args.scenario)
     sim = Simulator(scenario, seed=args.seed)
     try:
         port = sim.start(port=args.port, host=args.host)
     except OSError as exc:
-        print(f"cfvision sim: cannot bind {args.host}:{args.port}: {exc}", file=sys.stderr)
-        return 2
+        raise InputError(
+            f"--host/--port: cannot bind {args.host}:{args.port}: {exc.strerror or exc}"
+        ) from None
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-MAX_CONFIG_BYTES = 1 << 20
+from cfvision.config_files import MAX_FILE_BYTES, load_toml
+
+MAX_CONFIG_BYTES = MAX_FILE_BYTES
 
 # `[control]` defaults the mission tuned in simulation where they differ from the per-frame
 # core's own (cfvision.core.frame.FrameCoreConfig). Far from a 20 cm marker its orientation,
@@ -391,21 +392,19 @@ def config_from_mapping(data: Mapping[str, Any]) -> MissionConfig:
 
 
 def load_config(path: str | Path | None = None) -> MissionConfig:
-    """The defaults, or the defaults overridden by the TOML file at `path`."""
+    """The defaults, or the defaults overridden by the TOML file at `path`. Any error (a
+    missing, unreadable or malformed file, a bad key) is a ConfigError whose message starts
+    with the path."""
     if path is None:
         return config_from_mapping({})
     p = Path(path)
     try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"config: cannot read {str(p)!r}: {exc.strerror}") from exc
-    if len(raw) > MAX_CONFIG_BYTES:
-        raise ConfigError(f"config: {str(p)!r} is larger than {MAX_CONFIG_BYTES} bytes")
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"config: {str(p)!r} is not valid TOML: {exc}") from exc
-    return config_from_mapping(data)
+        return config_from_mapping(load_toml(p, MAX_CONFIG_BYTES))
+    except ValueError as exc:
+        message = str(exc)
+        if not message.startswith(f"{p}: "):
+            message = f"{p}: {message}"
+        raise ConfigError(message) from None
 
 
 def render_markdown() -> str:

@@ -9,12 +9,12 @@ it). Unknown keys and bad values are refused with a ValueError naming the key, f
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from cfvision.config_files import FileInputError, load_toml, parse_toml
 from cfvision.sim.battery import BatteryConfig
 from cfvision.sim.camera import SimCameraConfig
 from cfvision.sim.faults import Fault, FaultSchedule
@@ -83,20 +83,18 @@ class Scenario:
 
     @classmethod
     def from_file(cls, path: str | Path) -> Scenario:
+        """The scenario in the TOML file at `path`; any error (a missing, unreadable or
+        malformed file, a bad key) is a ValueError whose message starts with the path."""
         path = Path(path)
+        data = load_toml(path)
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"scenario: {path} is not valid TOML: {exc}") from None
-        return cls.from_mapping(data, base_dir=path.parent)
+            return cls.from_mapping(data, base_dir=path.parent)
+        except ValueError as exc:
+            raise FileInputError(f"{path}: {exc}") from None
 
     @classmethod
     def from_text(cls, text: str) -> Scenario:
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"scenario: not valid TOML: {exc}") from None
-        return cls.from_mapping(data)
+        return cls.from_mapping(parse_toml(text, "scenario"))
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], base_dir: Path | None = None) -> Scenario:
@@ -131,6 +129,12 @@ class Scenario:
         schedule = _wrapped("faults", lambda: FaultSchedule.from_list(faults_raw))
         # SimCameraConfig's errors already say "scenario.camera.<key>".
         camera = SimCameraConfig.from_mapping(_table(data, "camera"))
+        if camera.calibration_file is not None:
+            # Read now, so a bad file is refused before anything starts, not by the camera.
+            try:
+                camera.calibration(base_dir)
+            except ValueError as exc:
+                raise ValueError(f"scenario.camera.calibration_file: {exc}") from None
         out = replace(
             out,
             marker=marker,

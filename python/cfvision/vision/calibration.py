@@ -29,7 +29,7 @@ from __future__ import annotations
 import functools
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,6 +39,7 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
+from cfvision.config_files import FileInputError, read_text
 from cfvision.core.twin.geometry import CameraModel
 
 F64 = npt.NDArray[np.float64]
@@ -217,17 +218,34 @@ class CameraCalibration:
         """Reads an OpenCV FileStorage file (YAML/XML/JSON) or a thesis-style YAML."""
         p = Path(path)
         src = str(p)
-        if not p.is_file():
-            raise CalibrationError(f"calibration file {src}: not found")
-        data = p.read_bytes()
-        if len(data) > MAX_FILE_BYTES:
-            raise CalibrationError(f"calibration file {src}: too large ({len(data)} bytes)")
         try:
-            text = data.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise CalibrationError(f"calibration file {src}: not UTF-8 text ({exc})") from None
-        entries = _parse(text, src)
+            text = read_text(p, MAX_FILE_BYTES)
+        except FileInputError as exc:
+            raise CalibrationError(f"calibration file {exc}") from None
+        try:
+            entries = _parse(text, src)
+        except RecursionError:  # the YAML, JSON and FileStorage readers recurse per level
+            raise CalibrationError(f"calibration file {src}: nested too deeply") from None
         return _from_entries(entries, src)
+
+    @classmethod
+    def builtin(cls, name: str) -> CameraCalibration:
+        """A calibration shipped with cfvision, by name (`BUILTIN_CALIBRATIONS`)."""
+        try:
+            make = BUILTIN_CALIBRATIONS[name][0]
+        except KeyError:
+            raise CalibrationError(
+                f"no built-in calibration {name!r}; one of {sorted(BUILTIN_CALIBRATIONS)}"
+            ) from None
+        return make()
+
+    @classmethod
+    def from_name_or_file(cls, value: str | Path) -> CameraCalibration:
+        """A built-in calibration's name, or else a calibration file's path (a file that
+        happens to share a built-in's name is read as ./NAME)."""
+        if isinstance(value, str) and value in BUILTIN_CALIBRATIONS:
+            return cls.builtin(value)
+        return cls.load(value)
 
     def save(self, path: str | Path) -> None:
         """Writes an OpenCV FileStorage file; the format follows the extension (.yaml/.yml,
@@ -249,6 +267,15 @@ class CameraCalibration:
                 fs.write("name", self.name)
         finally:
             fs.release()
+
+
+# Calibrations shipped with cfvision: name -> (constructor, one-line description).
+BUILTIN_CALIBRATIONS: dict[str, tuple[Callable[[], CameraCalibration], str]] = {
+    "thesis": (
+        CameraCalibration.thesis_default,
+        "the thesis camera, 640x480 (section 5.1; the simulator's default lens)",
+    ),
+}
 
 
 # --- parsing ------------------------------------------------------------------------------

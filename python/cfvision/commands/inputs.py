@@ -1,0 +1,167 @@
+"""Command-line values checked once, for every command: files and numbers.
+
+Each function raises `InputError` whose message names the option (`--scenario my.toml: no
+such file`), so a command reads its files and checks its numbers before it starts anything.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING
+from urllib.parse import urlparse
+
+from cfvision.commands.errors import InputError
+
+if TYPE_CHECKING:
+    from cfvision.mission.config import MissionConfig
+    from cfvision.sim.scenario import Scenario
+    from cfvision.vision.calibration import CameraCalibration
+
+# The largest seed: numpy's generators take any non-negative int, but seeds are written to
+# JSON and CSV, where a 64-bit integer is what other tools read back.
+MAX_SEED = 2**63 - 1
+
+# The link schemes cflib has drivers for (cflib/crtp/*driver.py) and the forms its radio, USB
+# and UDP drivers parse: radio://DEVICE/CHANNEL[/RATE[/ADDRESS]][?rate_limit=N] (DEVICE an
+# index or a dongle serial), usb://N, udp://HOST:PORT.
+URI_SCHEMES = ("radio", "usb", "udp", "serial", "tcp", "prrt")
+_RADIO_URI = re.compile(
+    r"^radio://(\d{1,9}|[0-9A-Fa-f]{10,})(/\d{1,3}(/(250K|1M|2M)(/[0-9A-Fa-f]{1,10})?)?)?/?"
+    r"(\?rate_limit=\d+)?$"
+)
+_USB_URI = re.compile(r"^usb://\d{1,9}$")
+
+
+def scenario_arg(path: str | Path | None, flag: str = "--scenario") -> Scenario:
+    """The scenario file `path` (the thesis scenario for None)."""
+    from cfvision.sim.scenario import Scenario
+
+    if path is None:
+        return Scenario()
+    try:
+        return Scenario.from_file(path)
+    except ValueError as exc:
+        raise InputError(f"{flag} {exc}") from None
+
+
+def config_arg(path: str | Path | None, flag: str = "--config") -> MissionConfig:
+    """The mission configuration file `path` (the defaults for None)."""
+    from cfvision.mission.config import load_config
+
+    try:
+        return load_config(path)
+    except ValueError as exc:
+        raise InputError(f"{flag} {exc}") from None
+
+
+def config_calibration(
+    config: MissionConfig, path: str | Path | None = None, flag: str = "--config"
+) -> CameraCalibration | None:
+    """The calibration file the mission configuration (from `path`) names, read now (None:
+    none named)."""
+    from cfvision.vision.calibration import CameraCalibration
+
+    calibration_file = config.camera.calibration_file
+    if not calibration_file:
+        return None
+    try:
+        return CameraCalibration.load(calibration_file)
+    except ValueError as exc:
+        where = flag if path is None else f"{flag} {path}"
+        raise InputError(f"{where}: camera.calibration_file: {exc}") from None
+
+
+def calibration_arg(value: str, flag: str = "--calib") -> CameraCalibration:
+    """A built-in calibration's name or a calibration file."""
+    from cfvision.vision.calibration import BUILTIN_CALIBRATIONS, CameraCalibration
+
+    try:
+        return CameraCalibration.from_name_or_file(value)
+    except ValueError as exc:
+        hint = ""
+        if not Path(value).exists():
+            hint = f" (built-in calibrations: {', '.join(sorted(BUILTIN_CALIBRATIONS))})"
+        raise InputError(f"{flag}: {exc}{hint}") from None
+
+
+def seed_arg(value: int, flag: str = "--seed") -> int:
+    if not 0 <= value <= MAX_SEED:
+        raise InputError(f"{flag}: must be in [0, 2^63 - 1], got {value}")
+    return value
+
+
+def number_arg(
+    value: float,
+    flag: str,
+    lo: float = -math.inf,
+    hi: float = math.inf,
+    *,
+    lo_open: bool = False,
+) -> float:
+    """`value` if finite and in [lo, hi] ((lo, hi] with lo_open)."""
+    ok = math.isfinite(value) and (lo < value if lo_open else lo <= value) and value <= hi
+    if not ok:
+        left = "(" if lo_open else "["
+        raise InputError(f"{flag}: must be a finite number in {left}{lo:g}, {hi:g}], got {value}")
+    return value
+
+
+def int_arg(value: int, flag: str, lo: int, hi: int | None = None) -> int:
+    if value < lo or (hi is not None and value > hi):
+        shown = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise InputError(f"{flag}: must be {shown}, got {value}")
+    return value
+
+
+def uri_arg(uri: str, flag: str = "--uri") -> str:
+    """A cflib URI of a known scheme; radio, USB and UDP URIs checked for their drivers' form
+    (cflib raises bare Exceptions, or worse, on a malformed one)."""
+    scheme, sep, rest = uri.partition("://")
+    if not sep or scheme not in URI_SCHEMES or not rest:
+        raise InputError(
+            f"{flag}: {uri!r} is not a Crazyflie URI; expected one of "
+            + ", ".join(f"{s}://..." for s in URI_SCHEMES)
+            + " (e.g. radio://0/80/2M)"
+        )
+    if scheme == "radio":
+        if not _RADIO_URI.match(uri):
+            raise InputError(
+                f"{flag}: {uri!r} is not a radio URI; expected radio://DEVICE/CHANNEL/RATE"
+                "[/ADDRESS], e.g. radio://0/80/2M or radio://0/80/2M/E7E7E7E7E7"
+            )
+        parts = uri.split("?")[0].split("/")
+        if len(parts) > 3 and parts[3] and not 0 <= int(parts[3]) <= 125:
+            raise InputError(f"{flag}: {uri!r}: the radio channel must be in [0, 125]")
+    elif scheme == "usb" and not _USB_URI.match(uri):
+        raise InputError(f"{flag}: {uri!r} is not a USB URI; expected usb://N, e.g. usb://0")
+    elif scheme == "udp":
+        parsed = urlparse(uri)
+        try:
+            port = parsed.port
+        except ValueError:
+            port = None
+        if not parsed.hostname or port is None or port == 0:
+            raise InputError(
+                f"{flag}: {uri!r} is not a UDP URI; expected udp://HOST:PORT,"
+                " e.g. udp://127.0.0.1:19850"
+            )
+    return uri
+
+
+def camera_arg(spec: str, flag: str = "--camera") -> str:
+    """A camera index, a stream URL, or an existing video file or device."""
+    text = spec.strip()
+    if text.lstrip("-").isdigit():
+        if int(text) < 0:
+            raise InputError(f"{flag}: a camera index must be >= 0, got {spec}")
+        return spec
+    if "://" in text:
+        return spec
+    path = Path(text)
+    if not path.exists():
+        raise InputError(f"{flag}: {spec!r} is no camera index, stream URL or existing file")
+    if path.is_dir():
+        raise InputError(f"{flag}: {spec!r} is a directory, not a video file or device")
+    return spec
