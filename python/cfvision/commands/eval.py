@@ -21,6 +21,7 @@ from cfvision.commands.errors import InputError
 from cfvision.commands.inputs import (
     config_arg,
     config_calibration,
+    files_named,
     int_arg,
     number_arg,
     scenario_arg,
@@ -142,13 +143,10 @@ def validate(args: argparse.Namespace) -> tuple[EvalOptions, list[float] | None]
     spec = generate_trials(1, args.seed)[0]
     try:
         _dry_build(spec, options, scenario, config)
-    except ValueError as exc:
-        files = " and ".join(
-            f"{flag} {path}"
-            for flag, path in (("--scenario", args.scenario), ("--config", args.config))
-            if path is not None
-        )
-        raise InputError(f"{files or 'the defaults'}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise InputError(
+            f"{files_named(scenario=args.scenario, config=args.config)}: {exc}"
+        ) from None
     return options, rates
 
 

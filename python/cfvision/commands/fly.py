@@ -19,8 +19,10 @@ from typing import TYPE_CHECKING, Any, TextIO
 from cfvision.commands.errors import InputError
 from cfvision.commands.inputs import (
     camera_arg,
+    check_pipeline,
     config_arg,
     config_calibration,
+    files_named,
     scenario_arg,
     seed_arg,
     uri_arg,
@@ -163,8 +165,10 @@ def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | Non
         raise InputError("--camera: needs --uri (the simulator has its own camera)")
     seed_arg(args.seed)
     config = config_arg(args.config)
-    config_calibration(config, args.config)
+    calibration = config_calibration(config, args.config)
     scenario = scenario_arg(args.scenario) if args.uri is None else None
+    where = files_named(scenario=args.scenario, config=args.config)
+    check_pipeline(config, scenario, args.backend, calibration, where)
     return config, scenario
 
 

@@ -165,3 +165,37 @@ def camera_arg(spec: str, flag: str = "--camera") -> str:
     if path.is_dir():
         raise InputError(f"{flag}: {spec!r} is a directory, not a video file or device")
     return spec
+
+
+def files_named(**paths: str | Path | None) -> str:
+    """ "--scenario a.toml and --config b.toml" for the files given (for errors that come from
+    their combination)."""
+    named = [f"--{flag} {path}" for flag, path in paths.items() if path is not None]
+    return " and ".join(named) or "the defaults"
+
+
+def check_pipeline(
+    config: MissionConfig,
+    scenario: Scenario | None,
+    backend: str,
+    calibration: CameraCalibration | None,
+    where: str,
+) -> None:
+    """Builds the detector and the per-frame core a flight would build (`mission.flight.fly`)
+    for `config` in `scenario` (None: a real vehicle), so what they refuse is refused before
+    anything starts; `calibration` is the one the configuration names (None: none)."""
+    from cfvision.mission.build import FrameCoreAdapter, VisionDetector
+    from cfvision.mission.flight import config_for_sim
+    from cfvision.vision.calibration import CameraCalibration
+
+    try:
+        if scenario is not None:
+            if calibration is None or "camera.calibration_file" not in config.explicit:
+                calibration = scenario.camera.calibration(scenario.source_dir)
+            config = config_for_sim(config, scenario)
+        elif calibration is None:
+            calibration = CameraCalibration.thesis_default()
+        VisionDetector(config, calibration, backend)
+        FrameCoreAdapter(config, calibration, backend)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{where}: {exc}") from None

@@ -359,6 +359,17 @@ def cross_check(config: MissionConfig) -> None:
             f"safety.corrupt_frames_max: {s.corrupt_frames_max} must not exceed "
             f"safety.corrupt_window_frames ({s.corrupt_window_frames})"
         )
+    from cfvision.vision.dictionaries import aruco_dictionary
+
+    try:
+        ids = int(aruco_dictionary(config.marker.dictionary).bytesList.shape[0])
+    except ValueError as exc:  # "dictionary: unknown dictionary ..."
+        raise ConfigError(f"marker.{exc}") from None
+    if config.marker.id >= ids:
+        raise ConfigError(
+            f"marker.id: {config.marker.id} is not in {config.marker.dictionary}"
+            f" (ids 0 .. {ids - 1})"
+        )
     if config.lost.hold_s >= config.lost.timeout_s:
         raise ConfigError(
             f"lost.hold_s: {config.lost.hold_s} must be below lost.timeout_s "
