@@ -126,6 +126,16 @@ class Scenario:
         faults_raw = data.get("faults", [])
         if not isinstance(faults_raw, list) or not all(isinstance(f, dict) for f in faults_raw):
             raise ValueError("scenario.faults: must be an array of tables ([[faults]])")
+        for i, item in enumerate(faults_raw):
+            # every value but the kind is a number (the fault's own checks take floats)
+            for key, value in item.items():
+                if key == "kind":
+                    if not isinstance(value, str):
+                        raise ValueError(
+                            f"scenario.faults[{i}].kind: must be a string, got {value!r}"
+                        )
+                elif not (key == "duration_s" and value == math.inf):  # inf: forever
+                    _number(f"scenario.faults[{i}].{key}", value)
         schedule = _wrapped("faults", lambda: FaultSchedule.from_list(faults_raw))
         # SimCameraConfig's errors already say "scenario.camera.<key>".
         camera = SimCameraConfig.from_mapping(_table(data, "camera"))
