@@ -3,14 +3,13 @@ writes, and the loop-rate sweep. A few short trials only (each is a whole simula
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from pathlib import Path
 
 import pytest
 
-from cfvision.commands import eval as eval_command
+from cfvision import cli
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SUMMARY_KEYS = {"trials", "landed", "aborted", "crashed", "within_5cm", "within_10cm",
@@ -18,9 +17,8 @@ SUMMARY_KEYS = {"trials", "landed", "aborted", "crashed", "within_5cm", "within_
 
 
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser()
-    eval_command.add_arguments(parser)
-    return eval_command.run(parser.parse_args(argv))
+    """`cfvision eval ARGV` in this process, through the command line's error handling."""
+    return cli.main(["eval", *argv])
 
 
 def test_one_trial_lands_and_is_reported(
@@ -86,4 +84,4 @@ def test_bad_arguments_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main(["--sweep-rate", "5,abc", "--out", str(tmp_path)]) == 2
     assert "'abc' is not a number" in capsys.readouterr().err
     assert main(["--scenario", str(tmp_path / "missing.toml"), "--out", str(tmp_path)]) == 2
-    assert "--scenario: no such file" in capsys.readouterr().err
+    assert "missing.toml: no such file" in capsys.readouterr().err

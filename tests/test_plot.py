@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import math
 import shutil
 from pathlib import Path
@@ -10,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cfvision.commands import plot as plot_command
+from cfvision import cli
 from cfvision.flightlog.plot import (
     FlightLogError,
     load_flight_log,
@@ -24,10 +23,8 @@ from lockstep_flights import thesis_flight
 
 
 def main(argv: list[str]) -> int:
-    """The plot subcommand alone (the whole CLI imports every subcommand)."""
-    parser = argparse.ArgumentParser()
-    plot_command.add_arguments(parser)
-    return plot_command.run(parser.parse_args(argv[1:]))
+    """`cfvision plot ...` in this process, through the command line's error handling."""
+    return cli.main(argv)
 
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
