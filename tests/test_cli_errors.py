@@ -122,6 +122,7 @@ CASES = [
     (["eval", "--fixed-processing-ms", "-1"], "--fixed-processing-ms: must be a finite number"),
     (["eval", "--sweep-rate", "5,fast"], "--sweep-rate: 'fast' is not a number"),
     (["eval", "--out", "binary.toml"], "--out binary.toml: exists and is not a directory"),
+    (["eval", "--out", "binary.toml/run"], "--out binary.toml/run: binary.toml is not a dir"),
     # detect: the options and the calibration before any input
     (["detect", "--sample", "--calib", "nope.yaml"], "--calib: calibration file nope.yaml"),
     (["detect", "--sample", "--calib", "malformed.yaml"], "malformed YAML"),
@@ -132,6 +133,7 @@ CASES = [
     (["detect", "--sample", "--id", "-1"], "--id: must be >= 0"),
     (["detect", "--sample", "--id", "100000"], "--id: must be an id in [0, 250)"),
     (["detect", "--sample", "--annotate", "binary.toml"], "--annotate binary.toml: exists"),
+    (["detect", "--sample", "--annotate", "binary.toml/out"], "binary.toml is not a directory"),
     (["detect"], "give at least one PATH, or --sample"),
     (["detect", "huge_header.png"], "huge_header.png: cannot decode (its header claims"),
     (["detect", "not_an_image.png"], "not_an_image.png: not a readable image"),

@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cfvision.commands.errors import EXIT_USAGE, InputError, one_line
-from cfvision.commands.inputs import calibration_arg, number_arg
+from cfvision.commands.inputs import calibration_arg, number_arg, out_dir_arg
 
 if TYPE_CHECKING:
     from cfvision.vision.calibration import CameraCalibration
@@ -313,9 +313,7 @@ def _check_args(args: argparse.Namespace) -> None:
     if args.id is not None and args.id < 0:
         raise InputError(f"--id: must be >= 0, got {args.id}")
     if args.annotate is not None:
-        out = Path(args.annotate)
-        if out.exists() and not out.is_dir():
-            raise InputError(f"--annotate {out}: exists and is not a directory")
+        out_dir_arg(args.annotate, "--annotate")
 
 
 # The detector's argument names -> the options that set them.

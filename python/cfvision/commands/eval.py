@@ -24,6 +24,7 @@ from cfvision.commands.inputs import (
     files_named,
     int_arg,
     number_arg,
+    out_dir_arg,
     scenario_arg,
     seed_arg,
 )
@@ -69,20 +70,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
-def _check_out(arg: str | None) -> None:
-    """--out must be a folder or a name for a new one (checked before any trial)."""
-    if arg is None:
-        return
-    path = Path(arg)
-    if path.exists() and not path.is_dir():
-        raise InputError(f"--out {path}: exists and is not a directory")
-    parent = path
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if parent.exists() and not parent.is_dir():
-        raise InputError(f"--out {path}: {parent} is not a directory")
-
-
 def _out_dir(arg: str | None) -> Path:
     try:
         if arg is not None:
@@ -123,7 +110,8 @@ def validate(args: argparse.Namespace) -> tuple[EvalOptions, list[float] | None]
             rates = parse_rates(args.sweep_rate)
         except ValueError as exc:
             raise InputError(f"--{exc}") from None
-    _check_out(args.out)
+    if args.out is not None:
+        out_dir_arg(args.out, "--out")
     scenario = scenario_arg(args.scenario)
     config = config_arg(args.config)
     # The simulator's camera does not use it, but a file named must be a good one.

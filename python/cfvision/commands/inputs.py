@@ -199,3 +199,17 @@ def check_pipeline(
         FrameCoreAdapter(config, calibration, backend)
     except (TypeError, ValueError) as exc:
         raise InputError(f"{where}: {exc}") from None
+
+
+def out_dir_arg(path: str | Path, flag: str) -> Path:
+    """A folder to write into, existing or to be made: refused if it, or the nearest of its
+    parents that exists, is not a directory (checked before anything is written)."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{flag} {out}: exists and is not a directory")
+    parent = out
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise InputError(f"{flag} {out}: {parent} is not a directory")
+    return out
