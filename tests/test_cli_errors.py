@@ -76,6 +76,7 @@ def bad(tmp_path: Path) -> Path:
     (tmp_path / "deep.json").write_text('{"camera_matrix": ' + "[" * 3000 + "]" * 3000 + "}")
     (tmp_path / "not_an_image.png").write_bytes(b"hello")
     png_claiming(tmp_path / "huge_header.png", 100_000, 100_000)
+    png_claiming(tmp_path / "big_header.png", 20_000, 20_000)  # under OpenCV's own limit
     cv2.imwrite(str(tmp_path / "tiny_10x10.png"), np.zeros((10, 10), np.uint8))
     return tmp_path
 
@@ -136,6 +137,7 @@ CASES = [
     (["detect", "--sample", "--annotate", "binary.toml/out"], "binary.toml is not a directory"),
     (["detect"], "give at least one PATH, or --sample"),
     (["detect", "huge_header.png"], "huge_header.png: cannot decode (its header claims"),
+    (["detect", "big_header.png"], "big_header.png: cannot decode (its header claims"),
     (["detect", "not_an_image.png"], "not_an_image.png: not a readable image"),
     (["detect", "fifo.toml"], "fifo.toml: not a regular file"),
     (["detect", "/dev/zero"], "/dev/zero: not a regular file"),

@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.commands import MAX_IMAGE_PIXELS
 from cfvision.commands.errors import EXIT_USAGE, InputError, one_line
 from cfvision.commands.inputs import calibration_arg, number_arg, out_dir_arg
 
@@ -39,9 +40,6 @@ IMAGE_SUFFIXES = {
     ".png", ".jpg", ".jpeg", ".jpe", ".bmp", ".dib", ".tif", ".tiff", ".webp", ".pgm",
     ".ppm", ".pbm", ".pnm", ".pxm", ".sr", ".ras", ".jp2", ".exr", ".hdr", ".pic", ".avif",
 }  # fmt: skip
-# The largest image decoded: OpenCV's own limit (OPENCV_IO_MAX_IMAGE_PIXELS) is 2^30 pixels,
-# 3 GB for a colour frame, which a header can claim in a 100-byte file.
-MAX_IMAGE_PIXELS = 1 << 26
 MAX_IMAGE_FILE_BYTES = 1 << 28
 SAMPLE_IMAGE_DISTANCE_M = 1.0
 SAMPLE_CLIP_DISTANCES_M = (1.6, 1.4, 1.2, 1.0, 0.8, 0.6, 0.5, 0.4)
@@ -179,7 +177,8 @@ def _read_image(path: Path) -> Any:
 def _cv_reason(exc: cv2.error) -> str:
     text = one_line(str(exc))
     if "validateInputImageSize" in text or "CV_IO_MAX_IMAGE" in text:
-        return f"its header claims an image larger than {MAX_IMAGE_PIXELS} pixels"
+        limit = os.environ.get("OPENCV_IO_MAX_IMAGE_PIXELS", MAX_IMAGE_PIXELS)
+        return f"its header claims more than {limit} pixels"
     return text
 
 
@@ -378,10 +377,8 @@ class _Annotator:
 
 
 def _quiet_opencv() -> None:
-    """OpenCV and its FFmpeg backend print their own warnings for unreadable files; each
-    input's problem is reported here in one line instead."""
-    os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(MAX_IMAGE_PIXELS))
-    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET
+    """OpenCV logs its own warnings for unreadable files; each input's problem is reported
+    here in one line instead (what C libraries print directly: `_native_stderr_quiet`)."""
     with contextlib.suppress(AttributeError):  # an OpenCV built without its logging module
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
 
