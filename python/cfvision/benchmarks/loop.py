@@ -284,9 +284,13 @@ def run_loop_bench(quick: bool = False) -> dict[str, Any]:
         if missing:
             loop["thesis_baseline"] = {"skipped": baseline_skip_reason(missing)}
         else:
-            baseline = ThesisLoop(calibration, MarkerSpec())
-            # the baseline is slow: one pass is plenty to time it
-            loop["thesis_baseline"] = _time_loop(baseline.step, frames, max(1, repeats // 2))
+            try:
+                baseline = ThesisLoop(calibration, MarkerSpec())
+                # the baseline is slow: one pass is plenty to time it
+                timed = _time_loop(baseline.step, frames, max(1, repeats // 2))
+            except Exception as exc:  # a fault of the thesis's libraries: keep our numbers
+                timed = {"skipped": f"failed: {type(exc).__name__}: {exc}"}
+            loop["thesis_baseline"] = timed
     finally:
         cv2.setNumThreads(threads)
     rust, py = loop["rust"]["rate_hz"], loop["python"]["rate_hz"]

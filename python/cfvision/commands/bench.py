@@ -9,7 +9,6 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-from cfvision.benchmarks.extras import baseline_skip_reason, missing_baseline_modules
 from cfvision.commands.errors import EXIT_FAILED, EXIT_INTERRUPTED, InputError, one_line
 
 HELP = "time the core stages, the vision pipelines and the whole loop, Rust vs pure Python"
@@ -152,12 +151,12 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print_table(report)
     sys.stdout.flush()
-    skipped = skipped_parts(report)
-    if skipped:
-        print(
-            f"skipped: {', '.join(skipped)} ({baseline_skip_reason(missing_baseline_modules())})",
-            file=sys.stderr,
-        )
+    by_reason: dict[str, list[str]] = {}
+    for part, reason in skipped_parts(report).items():
+        by_reason.setdefault(reason, []).append(part)
+    if by_reason:
+        notes = "; ".join(f"{', '.join(parts)} ({why})" for why, parts in by_reason.items())
+        print(f"skipped: {notes}", file=sys.stderr)
     failed = report.get("failed", {})
     for section, error in failed.items():
         print(f"cfvision bench: section {section} failed: {one_line(error)}", file=sys.stderr)
