@@ -18,11 +18,25 @@ import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
-from cfvision.commands.errors import EXIT_INTERRUPTED, debug_requested, one_line
+from cfvision.commands.errors import EXIT_INTERRUPTED, InputError, debug_requested, one_line
+from cfvision.commands.inputs import (
+    camera_arg,
+    check_pipeline,
+    config_arg,
+    config_calibration,
+    files_named,
+    scenario_arg,
+    seed_arg,
+    uri_arg,
+)
+from cfvision.mission.config import MissionConfig
 from cfvision.mission.flight import FlightInterrupt, FlightOptions, fly
 from cfvision.mission.runner import Status
+
+if TYPE_CHECKING:
+    from cfvision.sim.scenario import Scenario
 
 HELP = "fly the mission: take off, find the marker, approach and land (simulator by default)"
 
@@ -44,7 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="camera index, video file or stream URL (default with --uri: 0;"
         " without --uri: the simulator's camera)",
     )
-    parser.add_argument("--scenario", type=Path, help="simulator scenario TOML (no --uri)")
+    parser.add_argument(
+        "--scenario", type=Path, help="simulator scenario TOML (docs/scenario.md; no --uri)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="simulator seed (default 0)")
     parser.add_argument("--config", type=Path, help="mission configuration TOML")
     parser.add_argument(
@@ -219,12 +235,33 @@ def _notice(status: StatusLine | None) -> Callable[[str], None]:
     return notice
 
 
+def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | None]:
+    """Every argument checked and every file read before anything starts: the mission
+    configuration (and the calibration it names) and, for the simulator, the scenario."""
+    if args.uri is not None:
+        uri_arg(args.uri)
+        if args.scenario is not None:
+            raise InputError("--scenario: only for the simulator (leave out --uri)")
+        if args.camera is not None:
+            camera_arg(args.camera)
+    elif args.camera is not None:
+        raise InputError("--camera: needs --uri (the simulator has its own camera)")
+    seed_arg(args.seed)
+    config = config_arg(args.config)
+    calibration = config_calibration(config, args.config)
+    scenario = scenario_arg(args.scenario) if args.uri is None else None
+    where = files_named(scenario=args.scenario, config=args.config)
+    check_pipeline(config, scenario, args.backend, calibration, where)
+    return config, scenario
+
+
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     # cflib logs a failed connect with its traceback, and warns about its TOC cache on every
     # connect; the link's own errors say what matters in one line (--debug shows cflib's).
     debug = getattr(args, "debug", False) or debug_requested([])
     logging.getLogger("cflib").setLevel(logging.ERROR if debug else logging.CRITICAL)
+    config, scenario = load_inputs(args)
     status = None if args.json else StatusLine(sys.stderr)
     options = FlightOptions(
         uri=args.uri,
@@ -238,6 +275,8 @@ def run(args: argparse.Namespace) -> int:
         on_status=status,
         handle_signals=True,
         on_notice=_notice(status),
+        config=config,
+        scenario_obj=scenario,
     )
     try:
         try:
