@@ -19,6 +19,24 @@ pub enum CoreError {
 pub type CoreResult<T> = Result<T, CoreError>;
 
 impl CoreError {
+    /// The same error blamed on another argument (a caller's, for an error of a step it
+    /// drives, e.g. a filter prediction whose dt comes from the caller's times).
+    pub fn renamed(self, to: &'static str) -> Self {
+        match self {
+            Self::InvalidArgument { reason, name } => Self::InvalidArgument {
+                name: to,
+                reason: format!("{name}: {reason}"),
+            },
+            Self::Degenerate { reason, name } => Self::Degenerate {
+                name: to,
+                reason: format!("{name}: {reason}"),
+            },
+            Self::Singular { reason, name } => Self::Singular {
+                name: to,
+                reason: format!("{name}: {reason}"),
+            },
+        }
+    }
     pub fn invalid(name: &'static str, reason: impl Into<String>) -> Self {
         Self::InvalidArgument {
             name,
@@ -58,6 +76,19 @@ pub fn ensure_positive(name: &'static str, value: f64) -> CoreResult<()> {
         Err(CoreError::invalid(
             name,
             format!("must be positive and finite, got {value}"),
+        ))
+    }
+}
+
+/// Checks that a computed result is finite: finite inputs can still overflow, and the core
+/// refuses to hand on inf or NaN (`name` is the argument that drove it there).
+pub fn ensure_finite_result(name: &'static str, what: &str, values: &[f64]) -> CoreResult<()> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(CoreError::invalid(
+            name,
+            format!("the {what} overflows the float64 range (inputs too extreme)"),
         ))
     }
 }

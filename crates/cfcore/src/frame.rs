@@ -10,7 +10,7 @@ use std::f64::consts::PI;
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::error::{ensure_finite, ensure_positive, CoreError, CoreResult};
+use crate::error::{ensure_finite, ensure_finite_result, ensure_positive, CoreError, CoreResult};
 use crate::geometry::{wrap_angle, CameraModel};
 use crate::kalman::{KalmanConfig, PoseKalman};
 use crate::pid::{AntiWindup, Pid, PidConfig};
@@ -336,6 +336,8 @@ impl FrameCore {
     /// One frame. `corners_px`: the target's 4 corners (distorted pixels, OpenCV order) or
     /// None when it was not seen. Bad times are errors (and change nothing); corners from
     /// which no pose can be solved count as a frame without a measurement (`pose_error`).
+    /// On error nothing changes (finite times can still overflow the filter or a loop; the
+    /// error then names the time that drove it there).
     pub fn process(
         &mut self,
         corners_px: Option<&[[f64; 2]; 4]>,
@@ -344,13 +346,40 @@ impl FrameCore {
         enable_forward: bool,
     ) -> CoreResult<FrameOutput> {
         self.check_times(t_capture_s, t_now_s)?;
+        let saved = (
+            self.kalman.clone(),
+            self.pids.clone(),
+            self.last_capture_s,
+            self.last_now_s,
+        );
+        let result = self.process_steps(corners_px, t_capture_s, t_now_s, enable_forward);
+        if result.is_err() {
+            (
+                self.kalman,
+                self.pids,
+                self.last_capture_s,
+                self.last_now_s,
+            ) = saved;
+        }
+        result
+    }
+
+    fn process_steps(
+        &mut self,
+        corners_px: Option<&[[f64; 2]; 4]>,
+        t_capture_s: f64,
+        t_now_s: f64,
+        enable_forward: bool,
+    ) -> CoreResult<FrameOutput> {
         if let Some(c) = corners_px {
             ensure_finite("corners_px", c.as_flattened())?;
         }
         // The filter to the capture time of this frame.
         if let Some(prev) = self.last_capture_s {
             if self.kalman.initialized() {
-                self.kalman.predict(t_capture_s - prev)?;
+                self.kalman
+                    .predict(t_capture_s - prev)
+                    .map_err(|e| e.renamed("t_capture_s"))?;
             }
         }
         let tracking = self.kalman.initialized() && !self.kalman.lost();
@@ -389,13 +418,18 @@ impl FrameCore {
                 out.reprojection_error_px = error_px;
                 out.measured = z;
                 if tracking {
-                    let upd = self.kalman.update(&z, None)?;
+                    let upd = self
+                        .kalman
+                        .update(&z, None)
+                        .map_err(|e| e.renamed("corners_px"))?;
                     out.accepted = upd.accepted;
                     out.forced = upd.forced;
                     out.nis = upd.nis;
                 } else {
                     // First sight, or re-acquired after being lost: start from the measurement.
-                    self.kalman.reset(Some(&z))?;
+                    self.kalman
+                        .reset(Some(&z))
+                        .map_err(|e| e.renamed("corners_px"))?;
                     out.accepted = true;
                 }
             }
@@ -409,7 +443,10 @@ impl FrameCore {
         self.last_now_s = Some(t_now_s);
         out.lost = !self.kalman.initialized() || self.kalman.lost();
         if self.kalman.initialized() {
-            let ahead = self.kalman.predicted_state(t_now_s - t_capture_s)?;
+            let ahead = self
+                .kalman
+                .predicted_state(t_now_s - t_capture_s)
+                .map_err(|e| e.renamed("t_now_s"))?;
             out.state.copy_from_slice(ahead.as_slice());
         }
         if out.lost {
@@ -419,7 +456,8 @@ impl FrameCore {
             }
             return Ok(out);
         }
-        self.control(&mut out, t_now_s, enable_forward)?;
+        self.control(&mut out, t_now_s, enable_forward)
+            .map_err(|e| e.renamed("t_now_s"))?;
         Ok(out)
     }
 
@@ -442,6 +480,7 @@ impl FrameCore {
         let choice = select_pose(&solutions, reference.as_ref(), self.config.ambiguity_ratio)?;
         let chosen = &solutions[choice.index];
         let rel = relative_pose_from_marker_pose(&chosen.rotation, &chosen.tvec, &self.mount);
+        ensure_finite_result("corners_px", "relative pose", &rel.as_array())?;
         Ok((
             rel.as_array(),
             choice.ambiguous,

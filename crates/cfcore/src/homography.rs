@@ -36,6 +36,12 @@ fn hartley_normalisation(name: &'static str, points: &[[f64; 2]]) -> CoreResult<
         mean_dist += (dx * dx + dy * dy).sqrt();
     }
     mean_dist /= n;
+    if !(cx.is_finite() && cy.is_finite() && mean_dist.is_finite()) {
+        return Err(CoreError::invalid(
+            name,
+            "coordinates too large: their centroid or spread overflows the float64 range",
+        ));
+    }
     let scale_limit = f64::EPSILON * (cx.abs() + cy.abs()).max(f64::MIN_POSITIVE);
     if mean_dist <= scale_limit {
         return Err(CoreError::degenerate(name, "all points coincide"));
@@ -164,7 +170,9 @@ pub fn homography_dlt(src: &[[f64; 2]], dst: &[[f64; 2]]) -> CoreResult<Matrix3<
             "the homography maps the origin of src to infinity (H[2, 2] = 0)",
         ));
     }
-    Ok(full / h22)
+    let h = full / h22;
+    crate::error::ensure_finite_result("src", "homography", h.as_slice())?;
+    Ok(h)
 }
 
 /// The homography from the marker plane, with corners (-h, h), (h, h), (h, -h), (-h, -h)

@@ -19,6 +19,9 @@ use crate::geometry::wrap_angle as wrap_pi;
 /// caught, not only an ill-conditioned one.
 const SINGULAR_PIVOT_REL: f64 = 1e-14;
 
+/// Most axes of a filter: P is (2 n, 2 n) and an update costs O(n^3); cfvision uses 4.
+pub const MAX_AXES: usize = 64;
+
 /// The filter's tuning. `accel_noise`, `meas_noise` and `angular` have one entry per axis.
 #[derive(Debug, Clone, PartialEq)]
 pub struct KalmanConfig {
@@ -48,8 +51,11 @@ impl KalmanConfig {
     /// Checks lengths and ranges, naming the field at fault.
     pub fn validate(&self) -> CoreResult<()> {
         let n = self.n_axes();
-        if n == 0 {
-            return Err(CoreError::invalid("n_axes", "must be at least 1, got 0"));
+        if n == 0 || n > MAX_AXES {
+            return Err(CoreError::invalid(
+                "n_axes",
+                format!("must be an integer in [1, {MAX_AXES}], got {n}"),
+            ));
         }
         if self.meas_noise.len() != n {
             return Err(CoreError::invalid(
@@ -89,6 +95,12 @@ impl KalmanConfig {
         crate::error::ensure_positive("initial_var", self.initial_var)?;
         Ok(())
     }
+}
+
+/// The filter state after a step must stay finite (finite inputs can still overflow).
+fn ensure_finite_state(name: &'static str, x: &DVector<f64>, p: &DMatrix<f64>) -> CoreResult<()> {
+    crate::error::ensure_finite_result(name, "state", x.as_slice())?;
+    crate::error::ensure_finite_result(name, "covariance", p.as_slice())
 }
 
 fn ensure_non_negative(name: &'static str, values: &[f64]) -> CoreResult<()> {
@@ -244,16 +256,19 @@ impl PoseKalman {
 
     /// Propagates by `dt_s` > 0: x = F x, P = F P F' + Q, Q per axis
     /// `q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]`.
+    /// Finite inputs can overflow (a huge dt_s): then nothing changes and the error names
+    /// dt_s.
     pub fn predict(&mut self, dt_s: f64) -> CoreResult<()> {
         crate::error::ensure_positive("dt_s", dt_s)?;
         let n = self.n_axes();
+        let mut x = self.x.clone();
         for axis in 0..n {
             let (i, j) = (2 * axis, 2 * axis + 1);
-            self.x[i] = self.wrap_axis(axis, self.x[i] + dt_s * self.x[j]);
+            x[i] += dt_s * x[j];
         }
         // F P F' touches only the position rows/columns of each axis: with F = I + dt E,
         // (F P F')[i][*] = P[i][*] + dt P[j][*] for position rows, then the same on columns.
-        let p = &mut self.p;
+        let mut p = self.p.clone();
         for axis in 0..n {
             let (i, j) = (2 * axis, 2 * axis + 1);
             for c in 0..2 * n {
@@ -274,6 +289,12 @@ impl PoseKalman {
             p[(j, i)] += q * dt3 / 2.0;
             p[(j, j)] += q * dt2;
         }
+        ensure_finite_state("dt_s", &x, &p)?;
+        for axis in 0..n {
+            x[2 * axis] = self.wrap_axis(axis, x[2 * axis]);
+        }
+        self.x = x;
+        self.p = p;
         Ok(())
     }
 
@@ -304,7 +325,11 @@ impl PoseKalman {
         let mut x = self.x.clone();
         for axis in 0..self.n_axes() {
             let (i, j) = (2 * axis, 2 * axis + 1);
-            x[i] = self.wrap_axis(axis, x[i] + dt_s * x[j]);
+            x[i] += dt_s * x[j];
+        }
+        crate::error::ensure_finite_result("dt_s", "predicted state", x.as_slice())?;
+        for axis in 0..self.n_axes() {
+            x[2 * axis] = self.wrap_axis(axis, x[2 * axis]);
         }
         Ok(x)
     }
@@ -371,7 +396,7 @@ impl PoseKalman {
         }
         // K = P H' S^-1, computed as (S^-1 H P)'.
         let k = chol.solve(&pht.transpose()).transpose();
-        self.x += &k * &y;
+        let mut x = &self.x + &k * &y;
         // Joseph form: P = (I - K H) P (I - K H)' + K R K'.
         let mut ikh = DMatrix::identity(dim, dim);
         for (c, &a) in axes.iter().enumerate() {
@@ -382,10 +407,13 @@ impl PoseKalman {
         let r_diag = DVector::from_iterator(m, axes.iter().map(|&a| self.config.meas_noise[a]));
         let kr = DMatrix::from_fn(dim, m, |r, c| k[(r, c)] * r_diag[c]);
         let p_new = &ikh * &self.p * ikh.transpose() + kr * k.transpose();
-        self.p = (&p_new + p_new.transpose()) * 0.5;
+        let p = (&p_new + p_new.transpose()) * 0.5;
+        ensure_finite_state("z", &x, &p)?;
         for axis in 0..n {
-            self.x[2 * axis] = self.wrap_axis(axis, self.x[2 * axis]);
+            x[2 * axis] = self.wrap_axis(axis, x[2 * axis]);
         }
+        self.x = x;
+        self.p = p;
         self.initialized = true;
         self.missed = 0;
         self.rejections = 0;
@@ -403,7 +431,7 @@ fn cholesky_checked(
     s: &DMatrix<f64>,
     p_scale: f64,
 ) -> CoreResult<nalgebra::Cholesky<f64, nalgebra::Dyn>> {
-    let singular = |why: String| CoreError::singular("innovation covariance S", why);
+    let singular = |why: String| CoreError::singular("z", format!("innovation covariance S: {why}"));
     let max_diag = s.diagonal().iter().fold(0.0_f64, |acc, v| acc.max(*v));
     if !(max_diag.is_finite() && max_diag > 0.0) {
         return Err(singular(format!("largest diagonal entry is {max_diag}")));

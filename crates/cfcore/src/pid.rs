@@ -296,6 +296,7 @@ impl Pid {
         let v = p + i_candidate + d + feedforward;
         let mut u = self.limit(v, dt);
         let mut i_used = i_candidate;
+        let mut integral = self.integral;
         if let Some(dt) = dt {
             match cfg.anti_windup {
                 AntiWindup::Clamp => {
@@ -305,7 +306,7 @@ impl Pid {
                         i_used = self.integral;
                         u = self.limit(p + i_used + d + feedforward, Some(dt));
                     }
-                    self.integral = i_used;
+                    integral = i_used;
                 }
                 AntiWindup::BackCalculation => {
                     // The correction never exceeds the saturation excess (dt > Tt is stable).
@@ -314,10 +315,18 @@ impl Pid {
                     } else {
                         0.0
                     };
-                    self.integral = i_candidate + (u - v) * gain;
+                    integral = i_candidate + (u - v) * gain;
                 }
             }
         }
+        // Finite inputs can still overflow (huge gains or values, a tiny dt): refuse the
+        // step, unchanged, rather than carry inf or NaN into the next one.
+        crate::error::ensure_finite_result(
+            "measurement",
+            "output (from setpoint, measurement, t_s and the gains)",
+            &[p, i_used, d, v, u, integral],
+        )?;
+        self.integral = integral;
         self.d_state = d;
         self.prev_t_s = Some(t_s);
         self.prev_measurement = measurement;
@@ -337,7 +346,9 @@ impl Pid {
     pub fn hold(&mut self, measurement: f64, t_s: f64) -> CoreResult<()> {
         finite("measurement", measurement)?;
         let dt = self.dt_since_last(t_s)?;
-        self.d_state = self.filtered_derivative(measurement, dt);
+        let d = self.filtered_derivative(measurement, dt);
+        crate::error::ensure_finite_result("measurement", "derivative", &[d])?;
+        self.d_state = d;
         self.prev_t_s = Some(t_s);
         self.prev_measurement = measurement;
         self.last_output = 0.0;

@@ -9,7 +9,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::error::{ensure_positive, CoreError, CoreResult};
+use crate::error::{ensure_finite_result, ensure_positive, CoreError, CoreResult};
 use crate::geometry::{
     check_rotation, rodrigues_from_rotation, rotation_angle_between, undistort_error, CameraModel,
 };
@@ -287,6 +287,21 @@ fn solution(
     }
 }
 
+const OVERFLOW_NAME: &str = "marker_length_m";
+const OVERFLOW_WHAT: &str = "pose from corners_px, camera_matrix and marker_length_m";
+
+/// Finite inputs can still overflow (e.g. marker_length_m = 1e308): such a pose is refused
+/// rather than handed on with inf or NaN in it (the reprojection error may be inf).
+fn ensure_finite_pose(sol: &PoseSolution) -> CoreResult<()> {
+    let values = [
+        sol.rotation.as_slice(),
+        sol.tvec.as_slice(),
+        sol.rvec.as_slice(),
+    ]
+    .concat();
+    ensure_finite_result(OVERFLOW_NAME, OVERFLOW_WHAT, &values)
+}
+
 /// Undistorted, checked corners and the marker-plane-to-normalised-image homography.
 fn prepare(
     corners_px: &[[f64; 2]; 4],
@@ -318,6 +333,8 @@ pub fn solve_square_pose(
     let t_b = translation_for_rotation(&r_b, &model, &norm);
     let a = solution(r_a, t_a, &model, corners_px, camera);
     let b = solution(r_b, t_b, &model, corners_px, camera);
+    ensure_finite_pose(&a)?;
+    ensure_finite_pose(&b)?;
     if b.reprojection_error_px < a.reprojection_error_px {
         Ok([b, a])
     } else {
@@ -345,6 +362,14 @@ pub fn pose_from_homography(
     let r1 = h1 * lambda;
     let r2 = h2 * lambda;
     let r3 = r1.cross(&r2);
+    let tvec = h3 * lambda;
+    // A non-finite scale (the columns' norms underflow for a huge marker) would also stall
+    // the SVD below: refuse it first.
+    ensure_finite_result(
+        OVERFLOW_NAME,
+        OVERFLOW_WHAT,
+        &[r1.as_slice(), r2.as_slice(), r3.as_slice(), tvec.as_slice()].concat(),
+    )?;
     let m = Matrix3::from_columns(&[r1, r2, r3]);
     let svd = m.svd(true, true);
     let (u, v_t) = match (svd.u, svd.v_t) {
@@ -359,8 +384,9 @@ pub fn pose_from_homography(
     // Nearest rotation: flip the weakest direction if U V^T is a reflection.
     let d = (u * v_t).determinant().signum();
     let rotation = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * v_t;
-    let tvec = h3 * lambda;
-    Ok(solution(rotation, tvec, &model, corners_px, camera))
+    let sol = solution(rotation, tvec, &model, corners_px, camera);
+    ensure_finite_pose(&sol)?;
+    Ok(sol)
 }
 
 /// Reprojection-error ratio best/other, with equal errors (0/0, inf/inf) counting as 1.

@@ -2,13 +2,15 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use numpy::ndarray::Array2;
-use numpy::{PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::pose::{matrix3_to_py, quad};
-use super::{f64_array, guard};
+use super::checks::{
+    bool_list, boolean, count, f64_array, integer, or_default, real, real_list, string, MAX_AXES,
+};
+use super::guard;
 use crate::frame::{self, FrameCoreConfig, LoopGains};
 use crate::kalman::{self, KalmanConfig};
 use crate::pid::{self, AntiWindup, PidConfig};
@@ -30,28 +32,6 @@ fn vector_to_py<'py>(py: Python<'py>, v: &DVector<f64>) -> Bound<'py, PyArray1<f
 fn matrix_to_py<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Bound<'py, PyArray2<f64>> {
     let arr = Array2::from_shape_fn((m.nrows(), m.ncols()), |(r, c)| m[(r, c)]);
     PyArray2::from_owned_array(py, arr)
-}
-
-/// A non-negative integer count (u32), named on failure; Python ints only.
-fn count(name: &str, value: i64) -> PyResult<u32> {
-    u32::try_from(value)
-        .map_err(|_| PyValueError::new_err(format!("{name}: must be an integer >= 0, got {value}")))
-}
-
-/// A (n,) numpy bool array.
-fn bool_array(name: &str, obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<bool>> {
-    let arr = obj.cast::<PyArrayDyn<bool>>().map_err(|_| {
-        PyTypeError::new_err(format!(
-            "{name}: expected a bool numpy array of shape ({n},)"
-        ))
-    })?;
-    if arr.shape() != [n] {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected {n} entries (one per axis), got shape {:?}",
-            arr.shape()
-        )));
-    }
-    Ok(arr.readonly().as_array().iter().copied().collect())
 }
 
 // --- Kalman filter ----------------------------------------------------------------------
@@ -101,43 +81,39 @@ pub(crate) struct PoseKalman {
 #[pymethods]
 impl PoseKalman {
     #[new]
-    #[pyo3(signature = (
-        n_axes, accel_noise, meas_noise, angular, gate_nis = 16.0, max_rejections = 3,
-        decay_alpha = 0.85, n_max = 25, initial_var = 1.0
-    ))]
+    #[pyo3(
+        signature = (
+            n_axes, accel_noise, meas_noise, angular, gate_nis = None, max_rejections = None,
+            decay_alpha = None, n_max = None, initial_var = None
+        ),
+        text_signature = "(n_axes, accel_noise, meas_noise, angular, gate_nis=16.0, \
+                          max_rejections=3, decay_alpha=0.85, n_max=25, initial_var=1.0)"
+    )]
     #[allow(clippy::too_many_arguments)]
     fn new(
-        n_axes: i64,
-        accel_noise: Vec<f64>,
-        meas_noise: Vec<f64>,
-        angular: Vec<bool>,
-        gate_nis: f64,
-        max_rejections: i64,
-        decay_alpha: f64,
-        n_max: i64,
-        initial_var: f64,
+        n_axes: &Bound<'_, PyAny>,
+        accel_noise: &Bound<'_, PyAny>,
+        meas_noise: &Bound<'_, PyAny>,
+        angular: &Bound<'_, PyAny>,
+        gate_nis: Option<&Bound<'_, PyAny>>,
+        max_rejections: Option<&Bound<'_, PyAny>>,
+        decay_alpha: Option<&Bound<'_, PyAny>>,
+        n_max: Option<&Bound<'_, PyAny>>,
+        initial_var: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         guard("PoseKalman", || {
-            if n_axes < 1 {
-                return Err(PyValueError::new_err(format!(
-                    "n_axes: must be an integer >= 1, got {n_axes}"
-                )));
-            }
-            if accel_noise.len() as i64 != n_axes {
-                return Err(PyValueError::new_err(format!(
-                    "accel_noise: expected {n_axes} entries (one per axis), got shape ({},)",
-                    accel_noise.len()
-                )));
-            }
+            // Bounded before anything is sized by it: the covariance is (2 n, 2 n).
+            let n = usize::try_from(integer("n_axes", n_axes, 1, MAX_AXES)?)
+                .map_err(|_| pyo3::exceptions::PyValueError::new_err("n_axes: out of range"))?;
             let config = KalmanConfig {
-                accel_noise,
-                meas_noise,
-                angular,
-                gate_nis,
-                max_rejections: count("max_rejections", max_rejections)?,
-                decay_alpha,
-                n_max: count("n_max", n_max)?,
-                initial_var,
+                accel_noise: real_list("accel_noise", accel_noise, n)?,
+                meas_noise: real_list("meas_noise", meas_noise, n)?,
+                angular: bool_list("angular", angular, n)?,
+                gate_nis: or_default("gate_nis", gate_nis, 16.0, real)?,
+                max_rejections: or_default("max_rejections", max_rejections, 3, count)?,
+                decay_alpha: or_default("decay_alpha", decay_alpha, 0.85, real)?,
+                n_max: or_default("n_max", n_max, 25, count)?,
+                initial_var: or_default("initial_var", initial_var, 1.0, real)?,
             };
             Ok(Self {
                 inner: kalman::PoseKalman::new(config)?,
@@ -150,18 +126,20 @@ impl PoseKalman {
         guard("PoseKalman.reset", || {
             let n = self.inner.n_axes();
             match z {
-                Some(z) => {
+                Some(z) if !z.is_none() => {
                     let (values, _) = f64_array("z", z, &[Some(n)])?;
                     self.inner.reset(Some(&values))?;
                 }
-                None => self.inner.reset(None)?,
+                _ => self.inner.reset(None)?,
             }
             Ok(())
         })
     }
 
-    fn predict(&mut self, dt_s: f64) -> PyResult<()> {
-        guard("PoseKalman.predict", || Ok(self.inner.predict(dt_s)?))
+    fn predict(&mut self, dt_s: &Bound<'_, PyAny>) -> PyResult<()> {
+        guard("PoseKalman.predict", || {
+            Ok(self.inner.predict(real("dt_s", dt_s)?)?)
+        })
     }
 
     #[pyo3(signature = (z, mask = None))]
@@ -173,7 +151,10 @@ impl PoseKalman {
         guard("PoseKalman.update", || {
             let n = self.inner.n_axes();
             let (values, _) = f64_array("z", z, &[Some(n)])?;
-            let mask = mask.map(|m| bool_array("mask", m, n)).transpose()?;
+            let mask = mask
+                .filter(|m| !m.is_none())
+                .map(|m| bool_list("mask", m, n))
+                .transpose()?;
             let inner = self.inner.update(&values, mask.as_deref())?;
             Ok(UpdateResult { inner })
         })
@@ -186,10 +167,11 @@ impl PoseKalman {
     fn predicted_state<'py>(
         &self,
         py: Python<'py>,
-        dt_s: f64,
+        dt_s: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         guard("PoseKalman.predicted_state", || {
-            Ok(vector_to_py(py, &self.inner.predicted_state(dt_s)?))
+            let dt = real("dt_s", dt_s)?;
+            Ok(vector_to_py(py, &self.inner.predicted_state(dt)?))
         })
     }
 
@@ -245,36 +227,41 @@ pub(crate) struct Pid {
 #[pymethods]
 impl Pid {
     #[new]
-    #[pyo3(signature = (
-        kp, ki = 0.0, kd = 0.0, beta = 1.0, derivative_tau_s = 0.0,
-        output_min = f64::NEG_INFINITY, output_max = f64::INFINITY, rate_limit = f64::INFINITY,
-        anti_windup = "clamp", tracking_time_s = 0.0
-    ))]
+    #[pyo3(
+        signature = (
+            kp, ki = None, kd = None, beta = None, derivative_tau_s = None, output_min = None,
+            output_max = None, rate_limit = None, anti_windup = None, tracking_time_s = None
+        ),
+        text_signature = "(kp, ki=0.0, kd=0.0, beta=1.0, derivative_tau_s=0.0, \
+                          output_min=-inf, output_max=inf, rate_limit=inf, \
+                          anti_windup='clamp', tracking_time_s=0.0)"
+    )]
     #[allow(clippy::too_many_arguments)]
     fn new(
-        kp: f64,
-        ki: f64,
-        kd: f64,
-        beta: f64,
-        derivative_tau_s: f64,
-        output_min: f64,
-        output_max: f64,
-        rate_limit: f64,
-        anti_windup: &str,
-        tracking_time_s: f64,
+        kp: &Bound<'_, PyAny>,
+        ki: Option<&Bound<'_, PyAny>>,
+        kd: Option<&Bound<'_, PyAny>>,
+        beta: Option<&Bound<'_, PyAny>>,
+        derivative_tau_s: Option<&Bound<'_, PyAny>>,
+        output_min: Option<&Bound<'_, PyAny>>,
+        output_max: Option<&Bound<'_, PyAny>>,
+        rate_limit: Option<&Bound<'_, PyAny>>,
+        anti_windup: Option<&Bound<'_, PyAny>>,
+        tracking_time_s: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         guard("Pid", || {
+            let anti_windup = or_default("anti_windup", anti_windup, "clamp".into(), string)?;
             let config = PidConfig {
-                kp,
-                ki,
-                kd,
-                beta,
-                derivative_tau_s,
-                output_min,
-                output_max,
-                rate_limit,
-                anti_windup: AntiWindup::parse(anti_windup)?,
-                tracking_time_s,
+                kp: real("kp", kp)?,
+                ki: or_default("ki", ki, 0.0, real)?,
+                kd: or_default("kd", kd, 0.0, real)?,
+                beta: or_default("beta", beta, 1.0, real)?,
+                derivative_tau_s: or_default("derivative_tau_s", derivative_tau_s, 0.0, real)?,
+                output_min: or_default("output_min", output_min, f64::NEG_INFINITY, real)?,
+                output_max: or_default("output_max", output_max, f64::INFINITY, real)?,
+                rate_limit: or_default("rate_limit", rate_limit, f64::INFINITY, real)?,
+                anti_windup: AntiWindup::parse(&anti_windup)?,
+                tracking_time_s: or_default("tracking_time_s", tracking_time_s, 0.0, real)?,
             };
             Ok(Self {
                 inner: pid::Pid::new(config)?,
@@ -282,21 +269,32 @@ impl Pid {
         })
     }
 
-    #[pyo3(signature = (setpoint, measurement, t_s, feedforward = 0.0))]
+    #[pyo3(
+        signature = (setpoint, measurement, t_s, feedforward = None),
+        text_signature = "(self, setpoint, measurement, t_s, feedforward=0.0)"
+    )]
     fn step(
         &mut self,
-        setpoint: f64,
-        measurement: f64,
-        t_s: f64,
-        feedforward: f64,
+        setpoint: &Bound<'_, PyAny>,
+        measurement: &Bound<'_, PyAny>,
+        t_s: &Bound<'_, PyAny>,
+        feedforward: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<f64> {
         guard("Pid.step", || {
-            Ok(self.inner.step(setpoint, measurement, t_s, feedforward)?)
+            let r = real("setpoint", setpoint)?;
+            let y = real("measurement", measurement)?;
+            let t = real("t_s", t_s)?;
+            let ff = or_default("feedforward", feedforward, 0.0, real)?;
+            Ok(self.inner.step(r, y, t, ff)?)
         })
     }
 
-    fn hold(&mut self, measurement: f64, t_s: f64) -> PyResult<()> {
-        guard("Pid.hold", || Ok(self.inner.hold(measurement, t_s)?))
+    fn hold(&mut self, measurement: &Bound<'_, PyAny>, t_s: &Bound<'_, PyAny>) -> PyResult<()> {
+        guard("Pid.hold", || {
+            let y = real("measurement", measurement)?;
+            let t = real("t_s", t_s)?;
+            Ok(self.inner.hold(y, t)?)
+        })
     }
 
     fn reset(&mut self) {
@@ -439,28 +437,28 @@ impl FrameCore {
     fn new(
         camera_matrix: &Bound<'_, PyAny>,
         dist_coeffs: &Bound<'_, PyAny>,
-        marker_length_m: f64,
-        standoff_m: f64,
-        mount_pitch_up_rad: f64,
+        marker_length_m: &Bound<'_, PyAny>,
+        standoff_m: &Bound<'_, PyAny>,
+        mount_pitch_up_rad: &Bound<'_, PyAny>,
         t_B_C_m: &Bound<'_, PyAny>,
-        ambiguity_ratio: f64,
+        ambiguity_ratio: &Bound<'_, PyAny>,
         accel_noise: &Bound<'_, PyAny>,
         meas_noise: &Bound<'_, PyAny>,
-        gate_nis: f64,
-        max_rejections: i64,
-        decay_alpha: f64,
-        n_max: i64,
-        initial_var: f64,
+        gate_nis: &Bound<'_, PyAny>,
+        max_rejections: &Bound<'_, PyAny>,
+        decay_alpha: &Bound<'_, PyAny>,
+        n_max: &Bound<'_, PyAny>,
+        initial_var: &Bound<'_, PyAny>,
         kp: &Bound<'_, PyAny>,
         ki: &Bound<'_, PyAny>,
         kd: &Bound<'_, PyAny>,
         beta: &Bound<'_, PyAny>,
         derivative_tau_s: &Bound<'_, PyAny>,
-        anti_windup: &str,
-        max_speed_mps: f64,
-        max_yaw_rate_rad_s: f64,
-        max_accel_mps2: f64,
-        max_yaw_accel_rad_s2: f64,
+        anti_windup: &Bound<'_, PyAny>,
+        max_speed_mps: &Bound<'_, PyAny>,
+        max_yaw_rate_rad_s: &Bound<'_, PyAny>,
+        max_accel_mps2: &Bound<'_, PyAny>,
+        max_yaw_accel_rad_s2: &Bound<'_, PyAny>,
     ) -> PyResult<Self> {
         guard("FrameCore", || {
             let (k, _) = f64_array("camera_matrix", camera_matrix, &[Some(3), Some(3)])?;
@@ -479,24 +477,24 @@ impl FrameCore {
             let config = FrameCoreConfig {
                 camera_matrix: Matrix3::from_row_slice(&k),
                 dist_coeffs: [d[0], d[1], d[2], d[3], d[4]],
-                marker_length_m,
-                standoff_m,
-                mount_pitch_up_rad,
+                marker_length_m: real("marker_length_m", marker_length_m)?,
+                standoff_m: real("standoff_m", standoff_m)?,
+                mount_pitch_up_rad: real("mount_pitch_up_rad", mount_pitch_up_rad)?,
                 t_b_c_m: Vector3::new(t[0], t[1], t[2]),
-                ambiguity_ratio,
+                ambiguity_ratio: real("ambiguity_ratio", ambiguity_ratio)?,
                 accel_noise: array4("accel_noise", accel_noise)?,
                 meas_noise: array4("meas_noise", meas_noise)?,
-                gate_nis,
+                gate_nis: real("gate_nis", gate_nis)?,
                 max_rejections: count("max_rejections", max_rejections)?,
-                decay_alpha,
+                decay_alpha: real("decay_alpha", decay_alpha)?,
                 n_max: count("n_max", n_max)?,
-                initial_var,
+                initial_var: real("initial_var", initial_var)?,
                 gains: [gains(0), gains(1), gains(2)],
-                anti_windup: AntiWindup::parse(anti_windup)?,
-                max_speed_mps,
-                max_yaw_rate_rad_s,
-                max_accel_mps2,
-                max_yaw_accel_rad_s2,
+                anti_windup: AntiWindup::parse(&string("anti_windup", anti_windup)?)?,
+                max_speed_mps: real("max_speed_mps", max_speed_mps)?,
+                max_yaw_rate_rad_s: real("max_yaw_rate_rad_s", max_yaw_rate_rad_s)?,
+                max_accel_mps2: real("max_accel_mps2", max_accel_mps2)?,
+                max_yaw_accel_rad_s2: real("max_yaw_accel_rad_s2", max_yaw_accel_rad_s2)?,
             };
             Ok(Self {
                 inner: frame::FrameCore::new(config)?,
@@ -504,16 +502,22 @@ impl FrameCore {
         })
     }
 
-    #[pyo3(signature = (corners_px, t_capture_s, t_now_s, enable_forward = true))]
+    #[pyo3(
+        signature = (corners_px, t_capture_s, t_now_s, enable_forward = None),
+        text_signature = "(self, corners_px, t_capture_s, t_now_s, enable_forward=True)"
+    )]
     fn process(
         &mut self,
         corners_px: Option<&Bound<'_, PyAny>>,
-        t_capture_s: f64,
-        t_now_s: f64,
-        enable_forward: bool,
+        t_capture_s: &Bound<'_, PyAny>,
+        t_now_s: &Bound<'_, PyAny>,
+        enable_forward: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<FrameOutput> {
         guard("FrameCore.process", || {
             let corners = corners_px.map(|c| quad("corners_px", c)).transpose()?;
+            let t_capture_s = real("t_capture_s", t_capture_s)?;
+            let t_now_s = real("t_now_s", t_now_s)?;
+            let enable_forward = or_default("enable_forward", enable_forward, true, boolean)?;
             // A few microseconds of work: the GIL is kept. Releasing it would let any other
             // runnable Python thread (capture, link, log writer) hold the control loop up for
             // a switch interval (5 ms) on the way back.

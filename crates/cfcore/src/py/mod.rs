@@ -3,12 +3,12 @@
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use numpy::{PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::error::CoreError;
 
+mod checks;
 mod control;
 mod pose;
 mod vision;
@@ -35,88 +35,6 @@ pub(crate) fn guard<T>(what: &str, f: impl FnOnce() -> PyResult<T>) -> PyResult<
             )))
         }
     }
-}
-
-/// Reads a float64 numpy array of the given shape (`None` = any length on that axis) into a
-/// row-major `Vec<f64>`, returning it with its shape. Errors name the argument:
-/// `TypeError` for a non-array or wrong dtype, `ValueError` for a wrong shape or a non-finite
-/// value.
-pub(crate) fn f64_array(
-    name: &str,
-    obj: &Bound<'_, PyAny>,
-    shape: &[Option<usize>],
-) -> PyResult<(Vec<f64>, Vec<usize>)> {
-    let arr = obj.cast::<PyArrayDyn<f64>>().map_err(|_| {
-        let got = describe(obj);
-        PyTypeError::new_err(format!(
-            "{name}: expected a float64 numpy array of shape {}, got {got}",
-            fmt_shape(shape)
-        ))
-    })?;
-    let dims = arr.shape().to_vec();
-    let shape_ok = dims.len() == shape.len()
-        && dims
-            .iter()
-            .zip(shape)
-            .all(|(d, want)| want.is_none_or(|w| w == *d));
-    if !shape_ok {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected shape {}, got {:?}",
-            fmt_shape(shape),
-            dims
-        )));
-    }
-    let ro = arr.readonly();
-    let values: Vec<f64> = ro.as_array().iter().copied().collect();
-    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-        return Err(PyValueError::new_err(format!(
-            "{name}: must be finite, element {i} is {}",
-            values[i]
-        )));
-    }
-    Ok((values, dims))
-}
-
-fn describe(obj: &Bound<'_, PyAny>) -> String {
-    let dtype = obj
-        .getattr("dtype")
-        .and_then(|d| d.str())
-        .map(|s| s.to_string());
-    let shape = obj
-        .getattr("shape")
-        .and_then(|s| s.str())
-        .map(|s| s.to_string());
-    match (dtype, shape) {
-        (Ok(d), Ok(s)) => format!("dtype {d} shape {s}"),
-        _ => obj
-            .get_type()
-            .name()
-            .map(|n| n.to_string())
-            .unwrap_or_else(|_| "an unknown object".into()),
-    }
-}
-
-fn fmt_shape(shape: &[Option<usize>]) -> String {
-    let parts: Vec<String> = shape
-        .iter()
-        .map(|d| d.map_or("N".to_string(), |v| v.to_string()))
-        .collect();
-    format!("({})", parts.join(", "))
-}
-
-/// Checks a scalar is finite (and positive when asked), naming it on failure.
-pub(crate) fn finite_scalar(name: &str, value: f64, positive: bool) -> PyResult<f64> {
-    if !value.is_finite() || (positive && value <= 0.0) {
-        let need = if positive {
-            "positive and finite"
-        } else {
-            "finite"
-        };
-        return Err(PyValueError::new_err(format!(
-            "{name}: must be {need}, got {value}"
-        )));
-    }
-    Ok(value)
 }
 
 #[pymodule]

@@ -4,10 +4,14 @@
 use nalgebra::{Matrix3, Vector3};
 use numpy::ndarray::Array2;
 use numpy::{PyArray1, PyArray2};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::{PyMemoryError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-use super::{f64_array, finite_scalar, guard};
+use super::checks::{
+    f64_array, f64_array_max, finite, or_default, positive, real, MAX_DLT_POINTS, MAX_POINTS,
+    MAX_SOLUTIONS,
+};
+use super::guard;
 use crate::geometry::{self, CameraModel};
 use crate::homography;
 use crate::pose::{self, DEFAULT_AMBIGUITY_RATIO};
@@ -50,10 +54,19 @@ pub(crate) fn vector3(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vector3<f6
     Ok(Vector3::new(v[0], v[1], v[2]))
 }
 
-/// An (N, 2) float64 array as points.
-pub(crate) fn points(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f64; 2]>> {
-    let (v, _) = f64_array(name, obj, &[None, Some(2)])?;
-    Ok(v.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
+/// An (N, 2) float64 array as points, N <= max_len.
+pub(crate) fn points(
+    name: &str,
+    obj: &Bound<'_, PyAny>,
+    max_len: usize,
+) -> PyResult<Vec<[f64; 2]>> {
+    let (v, _) = f64_array_max(name, obj, &[None, Some(2)], max_len)?;
+    let mut out = Vec::new();
+    out.try_reserve_exact(v.len() / 2).map_err(|_| {
+        PyMemoryError::new_err(format!("{name}: cannot allocate {} points", v.len() / 2))
+    })?;
+    out.extend(v.chunks_exact(2).map(|c| [c[0], c[1]]));
+    Ok(out)
 }
 
 /// A (4, 2) float64 array as a quad.
@@ -91,13 +104,9 @@ fn points_to_py<'py>(py: Python<'py>, pts: &[[f64; 2]]) -> Bound<'py, PyArray2<f
 
 /// Wraps an angle to [-pi, pi).
 #[pyfunction]
-fn wrap_angle(angle_rad: f64) -> PyResult<f64> {
+fn wrap_angle(angle_rad: &Bound<'_, PyAny>) -> PyResult<f64> {
     guard("wrap_angle", || {
-        Ok(geometry::wrap_angle(finite_scalar(
-            "angle_rad",
-            angle_rad,
-            false,
-        )?))
+        Ok(geometry::wrap_angle(finite("angle_rad", angle_rad)?))
     })
 }
 
@@ -109,6 +118,12 @@ fn matrix_from_rodrigues<'py>(
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     guard("matrix_from_rodrigues", || {
         let r = vector3("rvec", rvec)?;
+        if !(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).is_finite() {
+            // sin and cos of an infinite angle are NaN: refused, as by the twin.
+            return Err(PyValueError::new_err(
+                "rvec: the rotation matrix overflows the float64 range (angle too large)",
+            ));
+        }
         Ok(matrix3_to_py(py, &geometry::matrix_from_rodrigues(&r)))
     })
 }
@@ -137,16 +152,16 @@ fn euler_zyx_from_matrix(rotation: &Bound<'_, PyAny>) -> PyResult<(f64, f64, f64
 
 /// R = Rz(yaw) Ry(pitch) Rx(roll).
 #[pyfunction]
-fn matrix_from_euler_zyx(
-    py: Python<'_>,
-    yaw_rad: f64,
-    pitch_rad: f64,
-    roll_rad: f64,
-) -> PyResult<Bound<'_, PyArray2<f64>>> {
+fn matrix_from_euler_zyx<'py>(
+    py: Python<'py>,
+    yaw_rad: &Bound<'py, PyAny>,
+    pitch_rad: &Bound<'py, PyAny>,
+    roll_rad: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     guard("matrix_from_euler_zyx", || {
-        let yaw = finite_scalar("yaw_rad", yaw_rad, false)?;
-        let pitch = finite_scalar("pitch_rad", pitch_rad, false)?;
-        let roll = finite_scalar("roll_rad", roll_rad, false)?;
+        let yaw = finite("yaw_rad", yaw_rad)?;
+        let pitch = finite("pitch_rad", pitch_rad)?;
+        let roll = finite("roll_rad", roll_rad)?;
         Ok(matrix3_to_py(
             py,
             &geometry::matrix_from_euler_zyx(yaw, pitch, roll),
@@ -163,7 +178,7 @@ fn undistort_points<'py>(
     dist_coeffs: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     guard("undistort_points", || {
-        let pts = points("points_px", points_px)?;
+        let pts = points("points_px", points_px, MAX_POINTS)?;
         let cam = camera(camera_matrix, dist_coeffs)?;
         let out = if pts.len() >= DETACH_MIN_POINTS {
             py.detach(|| geometry::undistort_points("points_px", &pts, &cam))?
@@ -183,13 +198,18 @@ fn distort_points<'py>(
     dist_coeffs: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     guard("distort_points", || {
-        let pts = points("points_norm", points_norm)?;
+        let pts = points("points_norm", points_norm, MAX_POINTS)?;
         let cam = camera(camera_matrix, dist_coeffs)?;
         let out = if pts.len() >= DETACH_MIN_POINTS {
             py.detach(|| geometry::distort_points(&pts, &cam))
         } else {
             geometry::distort_points(&pts, &cam)
         };
+        crate::error::ensure_finite_result(
+            "points_norm",
+            "distorted points",
+            out.as_flattened(),
+        )?;
         Ok(points_to_py(py, &out))
     })
 }
@@ -204,8 +224,8 @@ fn homography_dlt<'py>(
     dst: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     guard("homography_dlt", || {
-        let s = points("src", src)?;
-        let d = points("dst", dst)?;
+        let s = points("src", src, MAX_DLT_POINTS)?;
+        let d = points("dst", dst, MAX_DLT_POINTS)?;
         let h = if s.len() >= DETACH_MIN_POINTS {
             py.detach(|| homography::homography_dlt(&s, &d))?
         } else {
@@ -235,9 +255,10 @@ impl PoseSolution {
         rvec: &Bound<'_, PyAny>,
         tvec: &Bound<'_, PyAny>,
         rotation: &Bound<'_, PyAny>,
-        reprojection_error_px: f64,
+        reprojection_error_px: &Bound<'_, PyAny>,
     ) -> PyResult<Self> {
         guard("PoseSolution", || {
+            let reprojection_error_px = real("reprojection_error_px", reprojection_error_px)?;
             let rvec = vector3("rvec", rvec)?;
             let tvec = vector3("tvec", tvec)?;
             let rotation = matrix3("rotation", rotation)?;
@@ -286,12 +307,12 @@ fn solve_square_pose(
     corners_px: &Bound<'_, PyAny>,
     camera_matrix: &Bound<'_, PyAny>,
     dist_coeffs: &Bound<'_, PyAny>,
-    marker_length_m: f64,
+    marker_length_m: &Bound<'_, PyAny>,
 ) -> PyResult<Vec<PoseSolution>> {
     guard("solve_square_pose", || {
         let corners = quad("corners_px", corners_px)?;
         let cam = camera(camera_matrix, dist_coeffs)?;
-        let length = finite_scalar("marker_length_m", marker_length_m, true)?;
+        let length = positive("marker_length_m", marker_length_m)?;
         let sols = pose::solve_square_pose(&corners, &cam, length)?;
         Ok(sols.into_iter().map(PoseSolution::from_core).collect())
     })
@@ -303,26 +324,28 @@ fn pose_from_homography(
     corners_px: &Bound<'_, PyAny>,
     camera_matrix: &Bound<'_, PyAny>,
     dist_coeffs: &Bound<'_, PyAny>,
-    marker_length_m: f64,
+    marker_length_m: &Bound<'_, PyAny>,
 ) -> PyResult<PoseSolution> {
     guard("pose_from_homography", || {
         let corners = quad("corners_px", corners_px)?;
         let cam = camera(camera_matrix, dist_coeffs)?;
-        let length = finite_scalar("marker_length_m", marker_length_m, true)?;
-        Ok(PoseSolution::from_core(pose::pose_from_homography(
-            &corners, &cam, length,
-        )?))
+        let length = positive("marker_length_m", marker_length_m)?;
+        let sol = pose::pose_from_homography(&corners, &cam, length)?;
+        Ok(PoseSolution::from_core(sol))
     })
 }
 
 /// Resolves the planar ambiguity: (index of the chosen solution, ambiguous).
 #[pyfunction]
 // The literal keeps the default visible in the text signature (checked against the core).
-#[pyo3(signature = (solutions, reference_rotation=None, ratio_threshold=0.6))]
+#[pyo3(
+    signature = (solutions, reference_rotation=None, ratio_threshold=None),
+    text_signature = "(solutions, reference_rotation=None, ratio_threshold=0.6)"
+)]
 fn select_pose(
     solutions: &Bound<'_, PyAny>,
     reference_rotation: Option<&Bound<'_, PyAny>>,
-    ratio_threshold: f64,
+    ratio_threshold: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<(usize, bool)> {
     guard("select_pose", || {
         let iter = solutions
@@ -330,6 +353,11 @@ fn select_pose(
             .map_err(|_| PyTypeError::new_err("solutions: expected a list of PoseSolution"))?;
         let mut sols = Vec::new();
         for (i, item) in iter.enumerate() {
+            if i >= MAX_SOLUTIONS {
+                return Err(PyValueError::new_err(format!(
+                    "solutions: at most {MAX_SOLUTIONS} are accepted"
+                )));
+            }
             let item = item?;
             let sol = item.cast::<PoseSolution>().map_err(|_| {
                 let got = item
@@ -347,7 +375,12 @@ fn select_pose(
             .filter(|r| !r.is_none())
             .map(|r| matrix3("reference_rotation", r))
             .transpose()?;
-        let threshold = finite_scalar("ratio_threshold", ratio_threshold, false)?;
+        let threshold = or_default(
+            "ratio_threshold",
+            ratio_threshold,
+            DEFAULT_AMBIGUITY_RATIO,
+            finite,
+        )?;
         let choice = pose::select_pose(&sols, reference.as_ref(), threshold)?;
         Ok((choice.index, choice.ambiguous))
     })

@@ -9,7 +9,8 @@ use numpy::{
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-use super::{f64_array, finite_scalar, guard};
+use super::checks::{f64_array, or_default, positive, MAX_IMAGE_SIDE};
+use super::guard;
 use crate::geometry::CameraModel;
 use crate::refine::{self, GrayImage, RefineConfig, RefineOutput};
 
@@ -108,14 +109,17 @@ fn lens_from_args(
 
 /// Sub-pixel corners of a dark-bordered quad from rough corners; see `refine::refine_quad`.
 #[pyfunction]
-#[pyo3(signature = (image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=2.0))]
+#[pyo3(
+    signature = (image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=None),
+    text_signature = "(image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=2.0)"
+)]
 fn refine_quad(
     py: Python<'_>,
     image: &Bound<'_, PyAny>,
     corners_px: &Bound<'_, PyAny>,
     camera_matrix: Option<&Bound<'_, PyAny>>,
     dist_coeffs: Option<&Bound<'_, PyAny>>,
-    search_px: f64,
+    search_px: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyRefineResult> {
     guard("refine_quad", || {
         let untyped = image
@@ -133,6 +137,11 @@ fn refine_quad(
                 untyped.shape()
             )));
         }
+        if let Some(side) = untyped.shape().iter().find(|&&d| d > MAX_IMAGE_SIDE) {
+            return Err(PyValueError::new_err(format!(
+                "image: a side of {side} px is above the limit of {MAX_IMAGE_SIDE} px"
+            )));
+        }
         if !untyped.is_c_contiguous() {
             return Err(PyValueError::new_err(
                 "image: must be C-contiguous (use numpy.ascontiguousarray)",
@@ -148,7 +157,7 @@ fn refine_quad(
         }
         let lens = lens_from_args(camera_matrix, dist_coeffs)?;
         let config = RefineConfig {
-            search_px: finite_scalar("search_px", search_px, true)?,
+            search_px: or_default("search_px", search_px, 2.0, positive)?,
         };
         let ro = arr.readonly();
         let shape = ro.shape().to_vec();

@@ -1,5 +1,8 @@
 """The pure-Python/numpy twin of the Rust core: same names, same answers (see _cfcore.pyi)."""
 
+import numpy as np
+import numpy.typing as npt
+
 from cfvision.core.twin.frame import FrameCore, FrameOutput
 from cfvision.core.twin.geometry import (
     distort_points,
@@ -13,13 +16,44 @@ from cfvision.core.twin.geometry import (
 from cfvision.core.twin.kalman import PoseKalman, UpdateResult
 from cfvision.core.twin.pid import Pid
 from cfvision.core.twin.pose import (
+    F64,
     PoseSolution,
     homography_dlt,
     pose_from_homography,
     select_pose,
     solve_square_pose,
 )
-from cfvision.core.twin.refine import RefineResult, refine_quad
+from cfvision.core.twin import checks as _checks
+from cfvision.core.twin import refine as _refine
+from cfvision.core.twin.refine import RefineResult
+
+
+def refine_quad(
+    image: npt.NDArray[np.uint8],
+    corners_px: F64,
+    camera_matrix: F64 | None = None,
+    dist_coeffs: F64 | None = None,
+    search_px: float | None = 2.0,
+) -> RefineResult:
+    """Sub-pixel corners of a dark-bordered quad from rough corners (see `_cfcore.pyi`).
+
+    The argument checks of the Rust binding (py/vision.rs) come first, then the twin's
+    refinement."""
+    if isinstance(image, np.ndarray):
+        side = max(image.shape, default=0)
+        if image.dtype == np.uint8 and image.ndim == 2 and side > _checks.MAX_IMAGE_SIDE:
+            raise ValueError(
+                f"image: a side of {side} px is above the limit of {_checks.MAX_IMAGE_SIDE} px"
+            )
+    _checks.f64_array("corners_px", corners_px, (4, 2))
+    return _refine.refine_quad(
+        image,
+        corners_px,
+        camera_matrix,
+        dist_coeffs,
+        _checks.or_default("search_px", search_px, 2.0, _checks.positive),
+    )
+
 
 BACKEND = "python"
 __version__ = "0.1.0"

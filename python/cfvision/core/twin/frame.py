@@ -8,6 +8,7 @@ same code a reader can follow step by step (docs/frames.md).
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -15,7 +16,9 @@ import numpy as np
 import numpy.typing as npt
 
 from cfvision import frames
-from cfvision.core.twin.geometry import CameraModel, f64_array, finite_scalar
+from cfvision.core.twin import checks
+from cfvision.core.twin.checks import f64_array
+from cfvision.core.twin.geometry import CameraModel
 from cfvision.core.twin.kalman import PoseKalman
 from cfvision.core.twin.pid import ANTI_WINDUP, Pid
 from cfvision.core.twin.pose import select_pose, solve_square_pose
@@ -87,19 +90,22 @@ class FrameOutput:
         )
 
 
-def _positive_limit(name: str, value: object) -> float:
-    v = float(value)  # type: ignore[arg-type]
+def _positive_limit(name: str, v: float) -> float:
     if math.isnan(v) or v <= 0.0:
         raise ValueError(f"{name}: must be positive (inf = none), got {v}")
     return v
 
 
-def _count(name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise TypeError(f"{name}: expected an integer, got {type(value).__name__}")
-    if value < 0:
-        raise ValueError(f"{name}: must be an integer >= 0, got {value}")
-    return int(value)
+def _positive(name: str, v: float) -> float:
+    if not (math.isfinite(v) and v > 0.0):
+        raise ValueError(f"{name}: must be positive and finite, got {v}")
+    return v
+
+
+def _blamed(name: str, err: ValueError) -> ValueError:
+    """The error of a step this call drives, blamed on the caller's argument (as the Rust
+    core's CoreError::renamed)."""
+    return ValueError(f"{name}: {err}")
 
 
 class FrameCore:
@@ -133,7 +139,7 @@ class FrameCore:
         max_accel_mps2: float,
         max_yaw_accel_rad_s2: float,
     ) -> None:
-        # Shapes first (as the binding), then ranges (as the Rust constructor).
+        # Conversions first (as the binding), then ranges (as the Rust constructor).
         K = f64_array("camera_matrix", camera_matrix, (3, 3)).copy()
         dist = f64_array("dist_coeffs", dist_coeffs, (5,)).copy()
         t_B_C = f64_array("t_B_C_m", t_B_C_m, (3,)).copy()
@@ -147,27 +153,37 @@ class FrameCore:
                 ("derivative_tau_s", derivative_tau_s),
             )
         }
+        marker_length_m = checks.real("marker_length_m", marker_length_m)
+        standoff_m = checks.real("standoff_m", standoff_m)
+        pitch = checks.real("mount_pitch_up_rad", mount_pitch_up_rad)
+        ratio = checks.real("ambiguity_ratio", ambiguity_ratio)
         q = f64_array("accel_noise", accel_noise, (4,)).copy()
         r = f64_array("meas_noise", meas_noise, (4,)).copy()
-        max_rejections = _count("max_rejections", max_rejections)
-        n_max = _count("n_max", n_max)
+        gate_nis = checks.real("gate_nis", gate_nis)
+        max_rejections = checks.count("max_rejections", max_rejections)
+        decay_alpha = checks.real("decay_alpha", decay_alpha)
+        n_max = checks.count("n_max", n_max)
+        initial_var = checks.real("initial_var", initial_var)
+        anti_windup = checks.string("anti_windup", anti_windup)
         if anti_windup not in ANTI_WINDUP:
             raise ValueError(
                 f"anti_windup: expected 'clamp' or 'back_calculation', got '{anti_windup}'"
             )
+        max_speed_mps = checks.real("max_speed_mps", max_speed_mps)
+        max_yaw_rate_rad_s = checks.real("max_yaw_rate_rad_s", max_yaw_rate_rad_s)
+        max_accel_mps2 = checks.real("max_accel_mps2", max_accel_mps2)
+        max_yaw_accel_rad_s2 = checks.real("max_yaw_accel_rad_s2", max_yaw_accel_rad_s2)
         CameraModel.from_arrays(K, dist)  # validates the intrinsics as the Rust core does
-        marker_length_m = finite_scalar("marker_length_m", marker_length_m, positive=True)
-        standoff_m = finite_scalar("standoff_m", standoff_m, positive=True)
-        pitch = float(mount_pitch_up_rad)
+        marker_length_m = _positive("marker_length_m", marker_length_m)
+        standoff_m = _positive("standoff_m", standoff_m)
         if not (math.isfinite(pitch) and -math.pi / 2 <= pitch <= math.pi / 2):
             raise ValueError(
                 f"mount_pitch_up_rad: must be in [{-math.pi / 2}, {math.pi / 2}], got {pitch}"
             )
-        ratio = float(ambiguity_ratio)
         if not (math.isfinite(ratio) and 0.0 <= ratio <= 1.0):
             raise ValueError(f"ambiguity_ratio: must be in [0, 1], got {ratio}")
-        max_speed_mps = finite_scalar("max_speed_mps", max_speed_mps, positive=True)
-        max_yaw_rate_rad_s = finite_scalar("max_yaw_rate_rad_s", max_yaw_rate_rad_s, positive=True)
+        max_speed_mps = _positive("max_speed_mps", max_speed_mps)
+        max_yaw_rate_rad_s = _positive("max_yaw_rate_rad_s", max_yaw_rate_rad_s)
         max_accel_mps2 = _positive_limit("max_accel_mps2", max_accel_mps2)
         max_yaw_accel_rad_s2 = _positive_limit("max_yaw_accel_rad_s2", max_yaw_accel_rad_s2)
         bad = np.flatnonzero(~(r > 0.0))
@@ -219,11 +235,11 @@ class FrameCore:
             ambiguity_ratio=ratio,
             accel_noise=q,
             meas_noise=r,
-            gate_nis=float(gate_nis),
+            gate_nis=gate_nis,
             max_rejections=max_rejections,
-            decay_alpha=float(decay_alpha),
+            decay_alpha=decay_alpha,
             n_max=n_max,
-            initial_var=float(initial_var),
+            initial_var=initial_var,
             **gains,
             anti_windup=anti_windup,
             max_speed_mps=max_speed_mps,
@@ -245,9 +261,7 @@ class FrameCore:
         self._last_capture_s = None
         self._last_now_s = None
 
-    def _check_times(self, t_capture_s: float, t_now_s: float) -> tuple[float, float]:
-        t_cap = float(t_capture_s)
-        t_now = float(t_now_s)
+    def _check_times(self, t_cap: float, t_now: float) -> None:
         if not math.isfinite(t_cap):
             raise ValueError(f"t_capture_s: must be finite, element 0 is {t_cap}")
         if not math.isfinite(t_now):
@@ -263,7 +277,6 @@ class FrameCore:
             raise ValueError(
                 f"t_now_s: must increase from frame to frame, got {t_now} after {self._last_now_s}"
             )
-        return t_cap, t_now
 
     def _measure(self, corners: F64, tracking: bool) -> tuple[F64, bool, float]:
         solutions = solve_square_pose(corners, self._K, self._dist, self._length)
@@ -276,20 +289,45 @@ class FrameCore:
         index, ambiguous = select_pose(solutions, reference, self._ratio)
         chosen = solutions[index]
         rel = frames.relative_pose_from_marker_pose(chosen.rotation, chosen.tvec, self._mount)
-        return rel.as_measurement(), ambiguous, chosen.reprojection_error_px
+        z = rel.as_measurement()
+        checks.finite_result("corners_px", "relative pose", z)
+        return z, ambiguous, chosen.reprojection_error_px
 
     def process(
         self,
         corners_px: F64 | None,
         t_capture_s: float,
         t_now_s: float,
-        enable_forward: bool = True,
+        enable_forward: bool | None = True,
     ) -> FrameOutput:
         corners = None if corners_px is None else f64_array("corners_px", corners_px, (4, 2))
-        t_cap, t_now = self._check_times(t_capture_s, t_now_s)
+        t_cap = checks.real("t_capture_s", t_capture_s)
+        t_now = checks.real("t_now_s", t_now_s)
+        forward = checks.or_default("enable_forward", enable_forward, True, checks.boolean)
+        self._check_times(t_cap, t_now)
+        # On error nothing changes, as in the Rust core (finite times can still overflow the
+        # filter or a loop; the error then names the time that drove it there).
+        saved = (
+            copy.deepcopy(self._kalman),
+            copy.deepcopy(self._pids),
+            self._last_capture_s,
+            self._last_now_s,
+        )
+        try:
+            return self._process_steps(corners, t_cap, t_now, forward)
+        except ValueError:
+            self._kalman, self._pids, self._last_capture_s, self._last_now_s = saved
+            raise
+
+    def _process_steps(
+        self, corners: F64 | None, t_cap: float, t_now: float, enable_forward: bool
+    ) -> FrameOutput:
         kf = self._kalman
         if self._last_capture_s is not None and kf.initialized:
-            kf.predict(t_cap - self._last_capture_s)
+            try:
+                kf.predict(t_cap - self._last_capture_s)
+            except ValueError as err:
+                raise _blamed("t_capture_s", err) from None
         tracking = kf.initialized and not kf.lost
         out = FrameOutput()
         measurement = None
@@ -305,24 +343,36 @@ class FrameCore:
             out.reprojection_error_px = error_px
             out._measured = z
             if tracking:
-                res = kf.update(z)
+                try:
+                    res = kf.update(z)
+                except ValueError as err:
+                    raise _blamed("corners_px", err) from None
                 out.accepted, out.forced, out.nis = res.accepted, res.forced, res.nis
             else:
                 # First sight, or re-acquired after being lost: start from the measurement.
-                kf.reset(z)
+                try:
+                    kf.reset(z)
+                except ValueError as err:
+                    raise _blamed("corners_px", err) from None
                 out.accepted = True
         elif kf.initialized:
             kf.mark_missed()
         self._last_capture_s, self._last_now_s = t_cap, t_now
         out.lost = not kf.initialized or kf.lost
         if kf.initialized:
-            out._state = kf.predicted_state(t_now - t_cap)
+            try:
+                out._state = kf.predicted_state(t_now - t_cap)
+            except ValueError as err:
+                raise _blamed("t_now_s", err) from None
         if out.lost:
             # No estimate to servo on: command nothing and start the loops afresh later.
             for pid in self._pids:
                 pid.reset()
             return out
-        self._control(out, t_now, enable_forward)
+        try:
+            self._control(out, t_now, enable_forward)
+        except ValueError as err:
+            raise _blamed("t_now_s", err) from None
         return out
 
     def _control(self, out: FrameOutput, t_now: float, enable_forward: bool) -> None:

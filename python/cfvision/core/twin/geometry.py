@@ -10,12 +10,14 @@ reason (and because for the 4 corners of a marker it is faster than numpy).
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
+
+from cfvision.core.twin import checks
+from cfvision.core.twin.checks import f64_array
 
 F64 = npt.NDArray[np.float64]
 # A float or a float64 array: the lens polynomial takes either.
@@ -34,45 +36,17 @@ UNDISTORT_RESIDUAL_TOL = 1e-12
 MIN_LENS_JACOBIAN_DET = 1e-9
 
 
-# --- argument checks (the twins of the binding helpers in py/mod.rs) --------------------------
-def f64_array(name: str, obj: object, shape: tuple[int | None, ...]) -> F64:
-    """A float64 numpy array of `shape` (None = any length), all finite. TypeError for a
-    non-array or a wrong dtype, ValueError for a wrong shape or a non-finite value."""
-    want = "(" + ", ".join("N" if d is None else str(d) for d in shape) + ")"
-    if not isinstance(obj, np.ndarray) or obj.dtype != np.float64:
-        got = (
-            f"dtype {obj.dtype} shape {obj.shape}"
-            if isinstance(obj, np.ndarray)
-            else type(obj).__name__
-        )
-        raise TypeError(f"{name}: expected a float64 numpy array of shape {want}, got {got}")
-    ok = obj.ndim == len(shape) and all(
-        w is None or w == d for d, w in zip(obj.shape, shape, strict=True)
-    )
-    if not ok:
-        raise ValueError(f"{name}: expected shape {want}, got {list(obj.shape)}")
-    flat = obj.ravel()
-    bad = np.flatnonzero(~np.isfinite(flat))
-    if bad.size:
-        raise ValueError(f"{name}: must be finite, element {bad[0]} is {flat[bad[0]]}")
-    return obj
-
-
+# --- argument checks (see checks.py, the twin of py/checks.rs) ------------------------------
 def finite_scalar(name: str, value: object, positive: bool = False) -> float:
-    """A real number (int, float, numpy scalar) that is finite, and positive when asked."""
-    if not isinstance(value, numbers.Real):
-        raise TypeError(f"{name}: expected a real number, got {type(value).__name__}")
-    v = float(value)
-    if not math.isfinite(v) or (positive and v <= 0.0):
-        need = "positive and finite" if positive else "finite"
-        raise ValueError(f"{name}: must be {need}, got {v}")
-    return v
+    """A real number that is finite, and positive when asked (see checks.real)."""
+    return checks.positive(name, value) if positive else checks.finite(name, value)
 
 
 def check_rotation(name: str, rotation: F64) -> None:
     """ValueError unless `rotation` is a rotation matrix within ROTATION_TOL."""
-    off = float(np.max(np.abs(rotation.T @ rotation - np.eye(3))))
-    det = float(np.linalg.det(rotation))
+    with np.errstate(all="ignore"):  # huge entries overflow to inf: refused just below
+        off = float(np.max(np.abs(rotation.T @ rotation - np.eye(3))))
+        det = float(np.linalg.det(rotation))
     if not (off <= ROTATION_TOL and abs(det - 1.0) <= ROTATION_TOL):
         raise ValueError(f"{name}: not a rotation matrix: max |R^T R - I| = {off:.3e}, det = {det}")
 
@@ -118,7 +92,11 @@ def _rotation_from_rvec(x: float, y: float, z: float) -> F64:
 def matrix_from_rodrigues(rvec: F64) -> F64:
     """(3,) rotation vector -> (3, 3) rotation matrix."""
     r = f64_array("rvec", rvec, (3,))
-    return _rotation_from_rvec(float(r[0]), float(r[1]), float(r[2]))
+    x, y, z = float(r[0]), float(r[1]), float(r[2])
+    if not math.isfinite(x * x + y * y + z * z):
+        # The angle overflows (the Rust core's sin(inf) is NaN): refused by both.
+        raise ValueError("rvec: the rotation matrix overflows the float64 range (angle too large)")
+    return _rotation_from_rvec(x, y, z)
 
 
 def rvec_from_rotation(rotation: F64) -> F64:
@@ -390,7 +368,7 @@ class CameraModel:
 def undistort_points(points_px: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
     """(N, 2) distorted pixels -> (N, 2) normalised undistorted points (Brown model inverted
     by Newton's method to convergence; camera_matrix may have skew)."""
-    pts = f64_array("points_px", points_px, (None, 2))
+    pts = f64_array("points_px", points_px, (None, 2), checks.MAX_POINTS)
     cam = CameraModel.from_arrays(camera_matrix, dist_coeffs)
     out = np.empty((pts.shape[0], 2))
     for i, (u, v) in enumerate(pts.tolist()):
@@ -400,7 +378,10 @@ def undistort_points(points_px: F64, camera_matrix: F64, dist_coeffs: F64) -> F6
 
 def distort_points(points_norm: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
     """(N, 2) normalised undistorted points -> (N, 2) distorted pixels (the forward model)."""
-    pts = f64_array("points_norm", points_norm, (None, 2))
+    pts = f64_array("points_norm", points_norm, (None, 2), checks.MAX_POINTS)
     cam = CameraModel.from_arrays(camera_matrix, dist_coeffs)
-    u, v = cam.distort(pts[:, 0], pts[:, 1])
-    return np.stack([u, v], axis=1)
+    with np.errstate(all="ignore"):  # an overflow is refused below, as by the Rust core
+        u, v = cam.distort(pts[:, 0], pts[:, 1])
+    out = np.stack([u, v], axis=1)
+    checks.finite_result("points_norm", "distorted points", out)
+    return out

@@ -14,7 +14,9 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.core.twin.geometry import _wrap, f64_array
+from cfvision.core.twin import checks
+from cfvision.core.twin.checks import f64_array
+from cfvision.core.twin.geometry import _wrap
 
 F64 = npt.NDArray[np.float64]
 
@@ -46,19 +48,19 @@ def _cholesky_checked(S: F64, p_scale: float) -> F64:
     max_diag = float(np.max(np.diag(S)))
     if not (math.isfinite(max_diag) and max_diag > 0.0):
         raise ValueError(
-            f"innovation covariance S: singular matrix: largest diagonal entry is {max_diag}"
+            f"z: singular matrix: innovation covariance S: largest diagonal entry is {max_diag}"
         )
     try:
         L = np.asarray(np.linalg.cholesky(S), dtype=np.float64)
     except np.linalg.LinAlgError:
         raise ValueError(
-            "innovation covariance S: singular matrix: not positive definite"
+            "z: singular matrix: innovation covariance S: not positive definite"
         ) from None
     min_pivot_sq = float(np.min(np.diag(L) ** 2))
     scale = max(max_diag, p_scale)
     if not min_pivot_sq > SINGULAR_PIVOT_REL * scale:
         raise ValueError(
-            f"innovation covariance S: singular matrix: smallest pivot {min_pivot_sq:e} "
+            f"z: singular matrix: innovation covariance S: smallest pivot {min_pivot_sq:e} "
             f"against largest variance {scale:e}"
         )
     return L
@@ -108,26 +110,22 @@ class PoseKalman:
         n_max: int = 25,
         initial_var: float = 1.0,
     ) -> None:
-        n_axes = _count("n_axes", n_axes)
-        if n_axes < 1:
-            raise ValueError(f"n_axes: must be an integer >= 1, got {n_axes}")
-        self._q = _non_negative("accel_noise", accel_noise, n_axes)
-        self._r = _non_negative("meas_noise", meas_noise, n_axes)
-        angular_list = [bool(a) for a in angular]
-        if len(angular_list) != n_axes:
-            raise ValueError(
-                f"angular: expected {n_axes} entries (one per axis), got {len(angular_list)}"
-            )
-        self._angular = angular_list
-        gate_nis = float(gate_nis)
+        # Bounded before anything is sized by it: the covariance is (2 n, 2 n).
+        n_axes = checks.integer("n_axes", n_axes, 1, checks.MAX_AXES)
+        q_list = checks.real_list("accel_noise", accel_noise, n_axes)
+        r_list = checks.real_list("meas_noise", meas_noise, n_axes)
+        self._angular = checks.bool_list("angular", angular, n_axes)
+        gate_nis = checks.or_default("gate_nis", gate_nis, 16.0, checks.real)
+        self._max_rejections = checks.or_default("max_rejections", max_rejections, 3, checks.count)
+        decay_alpha = checks.or_default("decay_alpha", decay_alpha, 0.85, checks.real)
+        self._n_max = checks.or_default("n_max", n_max, 25, checks.count)
+        initial_var = checks.or_default("initial_var", initial_var, 1.0, checks.real)
+        self._q = _non_negative("accel_noise", q_list)
+        self._r = _non_negative("meas_noise", r_list)
         if math.isnan(gate_nis) or gate_nis <= 0.0:
             raise ValueError(f"gate_nis: must be positive (inf turns gating off), got {gate_nis}")
-        self._max_rejections = _count("max_rejections", max_rejections)
-        self._n_max = _count("n_max", n_max)
-        decay_alpha = float(decay_alpha)
         if not 0.0 <= decay_alpha <= 1.0:
             raise ValueError(f"decay_alpha: must be in [0, 1], got {decay_alpha}")
-        initial_var = float(initial_var)
         if not (math.isfinite(initial_var) and initial_var > 0.0):
             raise ValueError(f"initial_var: must be positive and finite, got {initial_var}")
         self._n = n_axes
@@ -201,23 +199,31 @@ class PoseKalman:
         self._last_nis = math.nan
 
     def predict(self, dt_s: float) -> None:
-        dt = float(dt_s)
+        dt = checks.real("dt_s", dt_s)
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt_s: must be positive and finite, got {dt}")
         n = self._n
-        for axis in range(n):
-            i = 2 * axis
-            self._x[i] = self._wrap_axis(axis, float(self._x[i] + dt * self._x[i + 1]))
+        x = self._x.copy()
         F = np.eye(2 * n)
         F[0::2, 1::2] = np.eye(n) * dt
         Q = np.zeros((2 * n, 2 * n))
-        dt2, dt3, dt4 = dt * dt, dt**3, dt**4
-        for axis, q in enumerate(self._q):
-            i, j = 2 * axis, 2 * axis + 1
-            Q[i, i] = q * dt4 / 4.0
-            Q[i, j] = Q[j, i] = q * dt3 / 2.0
-            Q[j, j] = q * dt2
-        self._P = F @ self._P @ F.T + Q
+        # Products, not **, which raises OverflowError where Rust's powi gives inf.
+        dt2 = dt * dt
+        dt3, dt4 = dt2 * dt, dt2 * dt2
+        with np.errstate(all="ignore"):  # an overflow is refused below, as by the Rust core
+            for axis in range(n):
+                i = 2 * axis
+                x[i] = x[i] + dt * x[i + 1]
+            for axis, q in enumerate(self._q):
+                i, j = 2 * axis, 2 * axis + 1
+                Q[i, i] = q * dt4 / 4.0
+                Q[i, j] = Q[j, i] = q * dt3 / 2.0
+                Q[j, j] = q * dt2
+            P = F @ self._P @ F.T + Q
+        _check_finite_state("dt_s", x, P)
+        for axis in range(n):
+            x[2 * axis] = self._wrap_axis(axis, float(x[2 * axis]))
+        self._x, self._P = x, P
 
     def mark_missed(self) -> None:
         self._missed += 1
@@ -225,13 +231,17 @@ class PoseKalman:
         self._x[1::2] *= factor
 
     def predicted_state(self, dt_s: float) -> F64:
-        dt = float(dt_s)
+        dt = checks.real("dt_s", dt_s)
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ValueError(f"dt_s: must be finite and >= 0, got {dt}")
         x = self._x.copy()
+        with np.errstate(all="ignore"):
+            for axis in range(self._n):
+                i = 2 * axis
+                x[i] = x[i] + dt * x[i + 1]
+        checks.finite_result("dt_s", "predicted state", x)
         for axis in range(self._n):
-            i = 2 * axis
-            x[i] = self._wrap_axis(axis, float(x[i] + dt * x[i + 1]))
+            x[2 * axis] = self._wrap_axis(axis, float(x[2 * axis]))
         return x
 
     def update(self, z: npt.ArrayLike, mask: npt.ArrayLike | None = None) -> UpdateResult:
@@ -240,14 +250,8 @@ class PoseKalman:
         if mask is None:
             axes = list(range(n))
         else:
-            mask_arr = np.asarray(mask)
-            if mask_arr.dtype != np.bool_:
-                raise TypeError(f"mask: expected a bool array, got dtype {mask_arr.dtype}")
-            if mask_arr.shape != (n,):
-                raise ValueError(
-                    f"mask: expected {n} entries (one per axis), got shape {mask_arr.shape}"
-                )
-            axes = [a for a in range(n) if bool(mask_arr[a])]
+            mask_list = checks.bool_list("mask", mask, n)
+            axes = [a for a in range(n) if mask_list[a]]
         m = len(axes)
         if m == 0:
             raise ValueError(
@@ -275,14 +279,17 @@ class PoseKalman:
                 self._rejections += 1
                 self._last_nis = nis
                 return UpdateResult(False, False, nis)
-        K = _chol_solve(L, PHt.T).T
-        self._x = self._x + K @ y
-        IKH = np.eye(2 * n)
-        IKH[:, pos] -= K
-        P_new = IKH @ self._P @ IKH.T + K @ R @ K.T
-        self._P = 0.5 * (P_new + P_new.T)
+        with np.errstate(all="ignore"):  # an overflow is refused below, as by the Rust core
+            K = _chol_solve(L, PHt.T).T
+            x = self._x + K @ y
+            IKH = np.eye(2 * n)
+            IKH[:, pos] -= K
+            P_new = IKH @ self._P @ IKH.T + K @ R @ K.T
+            P = 0.5 * (P_new + P_new.T)
+        _check_finite_state("z", x, P)
         for axis in range(n):
-            self._x[2 * axis] = self._wrap_axis(axis, float(self._x[2 * axis]))
+            x[2 * axis] = self._wrap_axis(axis, float(x[2 * axis]))
+        self._x, self._P = x, P
         self._initialized = True
         self._missed = 0
         self._rejections = 0
@@ -290,19 +297,15 @@ class PoseKalman:
         return UpdateResult(True, forced, nis)
 
 
-def _non_negative(name: str, values: Sequence[float], n: int) -> F64:
+def _check_finite_state(name: str, x: F64, P: F64) -> None:
+    """The state after a step must stay finite (finite inputs can still overflow)."""
+    checks.finite_result(name, "state", x)
+    checks.finite_result(name, "covariance", P)
+
+
+def _non_negative(name: str, values: Sequence[float]) -> F64:
     arr = np.asarray(values, dtype=np.float64)
-    if arr.shape != (n,):
-        raise ValueError(f"{name}: expected {n} entries (one per axis), got shape {arr.shape}")
     bad = np.flatnonzero(~(np.isfinite(arr) & (arr >= 0.0)))
     if bad.size:
         raise ValueError(f"{name}: must be finite and >= 0, element {bad[0]} is {arr[bad[0]]}")
     return arr
-
-
-def _count(name: str, value: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise TypeError(f"{name}: expected an integer, got {type(value).__name__}")
-    if value < 0:
-        raise ValueError(f"{name}: must be an integer >= 0, got {value}")
-    return int(value)

@@ -13,18 +13,16 @@ from __future__ import annotations
 
 import math
 
+from cfvision.core.twin import checks
+
 ANTI_WINDUP = ("clamp", "back_calculation")
 
 
-def _finite(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name}: must be finite, got {value}")
-    return value
+def _finite(name: str, value: object) -> float:
+    return checks.finite(name, value)
 
 
 def _non_negative(name: str, value: float) -> float:
-    value = float(value)
     if not (math.isfinite(value) and value >= 0.0):
         raise ValueError(f"{name}: must be finite and >= 0, got {value}")
     return value
@@ -36,16 +34,29 @@ class Pid:
     def __init__(
         self,
         kp: float,
-        ki: float = 0.0,
-        kd: float = 0.0,
-        beta: float = 1.0,
-        derivative_tau_s: float = 0.0,
-        output_min: float = -math.inf,
-        output_max: float = math.inf,
-        rate_limit: float = math.inf,
-        anti_windup: str = "clamp",
-        tracking_time_s: float = 0.0,
+        ki: float | None = 0.0,
+        kd: float | None = 0.0,
+        beta: float | None = 1.0,
+        derivative_tau_s: float | None = 0.0,
+        output_min: float | None = -math.inf,
+        output_max: float | None = math.inf,
+        rate_limit: float | None = math.inf,
+        anti_windup: str | None = "clamp",
+        tracking_time_s: float | None = 0.0,
     ) -> None:
+        # Conversions first (TypeError), then ranges (ValueError), as the Rust binding.
+        anti_windup = checks.or_default("anti_windup", anti_windup, "clamp", checks.string)
+        kp = checks.real("kp", kp)
+        ki = checks.or_default("ki", ki, 0.0, checks.real)
+        kd = checks.or_default("kd", kd, 0.0, checks.real)
+        beta = checks.or_default("beta", beta, 1.0, checks.real)
+        derivative_tau_s = checks.or_default(
+            "derivative_tau_s", derivative_tau_s, 0.0, checks.real
+        )
+        output_min = checks.or_default("output_min", output_min, -math.inf, checks.real)
+        output_max = checks.or_default("output_max", output_max, math.inf, checks.real)
+        rate_limit = checks.or_default("rate_limit", rate_limit, math.inf, checks.real)
+        tracking_time_s = checks.or_default("tracking_time_s", tracking_time_s, 0.0, checks.real)
         if anti_windup not in ANTI_WINDUP:
             raise ValueError(
                 f"anti_windup: expected 'clamp' or 'back_calculation', got '{anti_windup}'"
@@ -53,13 +64,12 @@ class Pid:
         self._kp = _non_negative("kp", kp)
         self._ki = _non_negative("ki", ki)
         self._kd = _non_negative("kd", kd)
-        beta = float(beta)
         if not 0.0 <= beta <= 1.0:
             raise ValueError(f"beta: must be in [0, 1], got {beta}")
         self._beta = beta
         self._tau = _non_negative("derivative_tau_s", derivative_tau_s)
         tracking = _non_negative("tracking_time_s", tracking_time_s)
-        lo, hi = float(output_min), float(output_max)
+        lo, hi = output_min, output_max
         for name, value in (("output_min", lo), ("output_max", hi)):
             if math.isnan(value):
                 raise ValueError(f"{name}: must not be NaN")
@@ -68,7 +78,7 @@ class Pid:
                 f"output_min: must be below output_max, got output_min = {lo} >= output_max = {hi}"
             )
         self._lo, self._hi = lo, hi
-        rate = float(rate_limit)
+        rate = rate_limit
         if math.isnan(rate) or rate <= 0.0:
             raise ValueError(f"rate_limit: must be positive (inf = none), got {rate}")
         self._rate = rate
@@ -118,8 +128,9 @@ class Pid:
         return self._tt
 
     # --- steps -----------------------------------------------------------------------------
-    def _dt(self, t_s: float) -> float | None:
-        t = _finite("t_s", t_s)
+    def _dt(self, t: float) -> float | None:
+        if not math.isfinite(t):
+            raise ValueError(f"t_s: must be finite, got {t}")
         if self._prev_t is None:
             return None
         dt = t - self._prev_t
@@ -143,12 +154,21 @@ class Pid:
         return min(max(u, self._lo), self._hi)
 
     def step(
-        self, setpoint: float, measurement: float, t_s: float, feedforward: float = 0.0
+        self,
+        setpoint: float,
+        measurement: float,
+        t_s: float,
+        feedforward: float | None = 0.0,
     ) -> float:
-        r = _finite("setpoint", setpoint)
-        y = _finite("measurement", measurement)
-        ff = _finite("feedforward", feedforward)
-        dt = self._dt(t_s)
+        # Conversions first (TypeError), then the core's checks, as the Rust binding.
+        r = checks.real("setpoint", setpoint)
+        y = checks.real("measurement", measurement)
+        t = checks.real("t_s", t_s)
+        ff = checks.or_default("feedforward", feedforward, 0.0, checks.real)
+        r = _finite("setpoint", r)
+        y = _finite("measurement", y)
+        ff = _finite("feedforward", ff)
+        dt = self._dt(t)
         error = r - y
         p = self._kp * (self._beta * r - y)
         d = self._derivative(y, dt)
@@ -156,6 +176,7 @@ class Pid:
         v = p + i_candidate + d + ff
         u = self._limit(v, dt)
         i_used = i_candidate
+        integral = self._integral
         if dt is not None:
             if not self._back_calculation:
                 push = self._ki * error
@@ -163,23 +184,35 @@ class Pid:
                     # Drop this step's integration: it would only wind up further.
                     i_used = self._integral
                     u = self._limit(p + i_used + d + ff, dt)
-                self._integral = i_used
+                integral = i_used
             else:
                 # The correction never exceeds the saturation excess (dt > Tt is stable).
                 gain = min(dt / self._tt, 1.0) if self._ki > 0.0 else 0.0
-                self._integral = i_candidate + (u - v) * gain
+                integral = i_candidate + (u - v) * gain
+        # Finite inputs can still overflow (huge gains or values, a tiny dt): refuse the
+        # step, unchanged, rather than carry inf or NaN into the next one.
+        checks.finite_result(
+            "measurement",
+            "output (from setpoint, measurement, t_s and the gains)",
+            [p, i_used, d, v, u, integral],
+        )
+        self._integral = integral
         self._d_state = d
-        self._prev_t = float(t_s)
+        self._prev_t = t
         self._prev_y = y
         self._last_output = u
         self._components = (p, i_used, d, ff)
         return u
 
     def hold(self, measurement: float, t_s: float) -> None:
-        y = _finite("measurement", measurement)
-        dt = self._dt(t_s)
-        self._d_state = self._derivative(y, dt)
-        self._prev_t = float(t_s)
+        y = checks.real("measurement", measurement)
+        t = checks.real("t_s", t_s)
+        y = _finite("measurement", y)
+        dt = self._dt(t)
+        d = self._derivative(y, dt)
+        checks.finite_result("measurement", "derivative", [d])
+        self._d_state = d
+        self._prev_t = t
         self._prev_y = y
         self._last_output = 0.0
         self._components = (0.0, 0.0, 0.0, 0.0)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cfvision.core.twin import checks
 from cfvision.core.twin.geometry import (
     F64,
     CameraModel,
@@ -42,10 +43,15 @@ Quad = list[tuple[float, float]]
 # --- homography -------------------------------------------------------------------------------
 def _hartley(name: str, pts: F64) -> tuple[float, float, float]:
     """(scale, cx, cy) moving the centroid to 0 and the mean distance to sqrt(2)."""
-    c = pts.mean(axis=0)
-    cx, cy = float(c[0]), float(c[1])
-    d = pts - c
-    mean_dist = float(np.mean(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])))
+    with np.errstate(all="ignore"):  # an overflow is refused just below
+        c = pts.mean(axis=0)
+        cx, cy = float(c[0]), float(c[1])
+        d = pts - c
+        mean_dist = float(np.mean(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])))
+    if not (math.isfinite(cx) and math.isfinite(cy) and math.isfinite(mean_dist)):
+        raise ValueError(
+            f"{name}: coordinates too large: their centroid or spread overflows the float64 range"
+        )
     if mean_dist <= np.finfo(float).eps * max(abs(cx) + abs(cy), np.finfo(float).tiny):
         raise ValueError(f"{name}: degenerate input: all points coincide")
     scale = math.sqrt(2.0) / mean_dist
@@ -65,8 +71,8 @@ def _hartley(name: str, pts: F64) -> tuple[float, float, float]:
 def homography_dlt(src: F64, dst: F64) -> F64:
     """Normalised DLT from N >= 4 point pairs, (N, 2) each -> (3, 3) with H[2, 2] = 1,
     dst ~ H src."""
-    s = f64_array("src", src, (None, 2))
-    d = f64_array("dst", dst, (None, 2))
+    s = f64_array("src", src, (None, 2), checks.MAX_DLT_POINTS)
+    d = f64_array("dst", dst, (None, 2), checks.MAX_DLT_POINTS)
     if s.shape[0] != d.shape[0]:
         raise ValueError(f"dst: expected as many points as src ({s.shape[0]}), got {d.shape[0]}")
     n = s.shape[0]
@@ -82,7 +88,8 @@ def homography_dlt(src: F64, dst: F64) -> F64:
     zero, one = np.zeros(n), np.ones(n)
     a[0 : 2 * n : 2] = np.stack([zero, zero, zero, -x, -y, -one, v * x, v * y, v], axis=1)
     a[1 : 2 * n : 2] = np.stack([x, y, one, zero, zero, zero, -u * x, -u * y, -u], axis=1)
-    _, sv, vt = np.linalg.svd(a)
+    # Thin SVD: the full U of a (2 N, 9) matrix would be (2 N, 2 N).
+    _, sv, vt = np.linalg.svd(a, full_matrices=False)
     if sv[7] <= NULLSPACE_TOL * sv[0]:
         raise ValueError(
             "src: degenerate input: the homography is not unique (singular value ratio "
@@ -97,13 +104,16 @@ def homography_dlt(src: F64, dst: F64) -> F64:
         )
     t_src = np.array([[s_src, 0.0, -s_src * cx_src], [0.0, s_src, -s_src * cy_src], [0, 0, 1]])
     t_dst_inv = np.array([[1.0 / s_dst, 0.0, cx_dst], [0.0, 1.0 / s_dst, cy_dst], [0, 0, 1]])
-    full = t_dst_inv @ hn @ t_src
-    h22 = float(full[2, 2])
-    if abs(h22) <= MIN_H22 * float(np.linalg.norm(full)):
-        raise ValueError(
-            "src: degenerate input: the homography maps the origin of src to infinity (H[2, 2] = 0)"
-        )
-    out: F64 = full / h22
+    with np.errstate(all="ignore"):  # an overflow is refused below, as by the Rust core
+        full = t_dst_inv @ hn @ t_src
+        h22 = float(full[2, 2])
+        if abs(h22) <= MIN_H22 * float(np.linalg.norm(full)):
+            raise ValueError(
+                "src: degenerate input: the homography maps the origin of src to infinity "
+                "(H[2, 2] = 0)"
+            )
+        out: F64 = full / h22
+    checks.finite_result("src", "homography", out)
     return out
 
 
@@ -161,9 +171,7 @@ class PoseSolution:
         tvec = f64_array("tvec", self.tvec, (3,)).copy()
         rotation = f64_array("rotation", self.rotation, (3, 3)).copy()
         check_rotation("rotation", rotation)
-        err = self.reprojection_error_px
-        if not isinstance(err, int | float):
-            raise TypeError(f"reprojection_error_px: expected a float, got {type(err).__name__}")
+        err = checks.real("reprojection_error_px", self.reprojection_error_px)
         if math.isnan(err) or err < 0.0:
             raise ValueError(f"reprojection_error_px: must be >= 0 (or inf), got {err}")
         for arr in (rvec, tvec, rotation):
@@ -176,6 +184,15 @@ class PoseSolution:
 
 def _square_model(half: float) -> Quad:
     return [(-half, half), (half, half), (half, -half), (-half, -half)]
+
+
+def _ieee_div(a: float, b: float) -> float:
+    """a / b as IEEE 754 (and Rust) divide: +-inf or NaN for b = 0, not ZeroDivisionError."""
+    if b != 0.0:
+        return a / b
+    if a == 0.0 or math.isnan(a):
+        return math.nan
+    return math.copysign(math.inf, a) * math.copysign(1.0, b)
 
 
 def _check_convex_quad(name: str, quad: Quad) -> None:
@@ -193,7 +210,7 @@ def _check_convex_quad(name: str, quad: Quad) -> None:
     sign = 0.0
     for i in range(4):
         a, b = edges[(i + 3) % 4], edges[i]
-        sine = (a[0] * b[1] - a[1] * b[0]) / (lengths[(i + 3) % 4] * lengths[i])
+        sine = _ieee_div(a[0] * b[1] - a[1] * b[0], lengths[(i + 3) % 4] * lengths[i])
         if abs(sine) <= MIN_CORNER_SINE:
             raise ValueError(
                 f"{name}: degenerate input: corners {(i + 3) % 4}, {i}, {(i + 1) % 4} are "
@@ -311,10 +328,24 @@ def _reprojection_error_px(
     return math.sqrt(total / 4.0)
 
 
+_OVERFLOW_NAME = "marker_length_m"
+_OVERFLOW_WHAT = "pose from corners_px, camera_matrix and marker_length_m"
+
+
+def _overflow() -> ValueError:
+    return ValueError(
+        f"{_OVERFLOW_NAME}: the {_OVERFLOW_WHAT} overflows the float64 range (inputs too extreme)"
+    )
+
+
 def _solution(
     r: list[list[float]], t: list[float], model: Quad, corners: Quad, cam: CameraModel
 ) -> PoseSolution:
     rotation = np.array(r)
+    # Finite inputs can still overflow (e.g. marker_length_m = 1e308): such a pose is
+    # refused, as by the Rust core, rather than handed on with inf or NaN in it.
+    if not (np.all(np.isfinite(rotation)) and all(math.isfinite(v) for v in t)):
+        raise _overflow()
     return PoseSolution(
         rvec=rvec_from_rotation(rotation),
         tvec=np.array(t),
@@ -345,9 +376,13 @@ def solve_square_pose(
     corners_px: (4, 2) distorted pixels in OpenCV's order, matching object points
     (-L/2, L/2, 0), (L/2, L/2, 0), (L/2, -L/2, 0), (-L/2, -L/2, 0)."""
     model, corners, norm, h, cam = _prepare(corners_px, camera_matrix, dist_coeffs, marker_length_m)
-    r_a, r_b = _ippe_rotations(h)
-    a = _solution(r_a, _translation(r_a, model, norm), model, corners, cam)
-    b = _solution(r_b, _translation(r_b, model, norm), model, corners, cam)
+    try:
+        r_a, r_b = _ippe_rotations(h)
+        a = _solution(r_a, _translation(r_a, model, norm), model, corners, cam)
+        b = _solution(r_b, _translation(r_b, model, norm), model, corners, cam)
+    except (ZeroDivisionError, OverflowError):
+        # Where the Rust core's IEEE arithmetic gives inf or NaN (and so the same refusal).
+        raise _overflow() from None
     return [b, a] if b.reprojection_error_px < a.reprojection_error_px else [a, b]
 
 
@@ -358,17 +393,24 @@ def pose_from_homography(
     lambda = 2 / (|h1| + |h2|) signed so that t_z > 0, r3 = r1 x r2, R the nearest rotation."""
     model, corners, _, hl, cam = _prepare(corners_px, camera_matrix, dist_coeffs, marker_length_m)
     h = np.array(hl)
-    lam = 2.0 / (float(np.linalg.norm(h[:, 0])) + float(np.linalg.norm(h[:, 1])))
-    if h[2, 2] * lam < 0.0:
-        lam = -lam
-    r1 = h[:, 0] * lam
-    r2 = h[:, 1] * lam
-    m = np.stack([r1, r2, np.cross(r1, r2)], axis=1)
+    with np.errstate(all="ignore"):  # an overflow is refused below, as by the Rust core
+        norms = float(np.linalg.norm(h[:, 0])) + float(np.linalg.norm(h[:, 1]))
+        lam = 2.0 / norms if norms != 0.0 else math.inf
+        if h[2, 2] * lam < 0.0:
+            lam = -lam
+        r1 = h[:, 0] * lam
+        r2 = h[:, 1] * lam
+        m = np.stack([r1, r2, np.cross(r1, r2)], axis=1)
+        t_lam = h[:, 2] * lam
+    if not (np.all(np.isfinite(m)) and np.all(np.isfinite(t_lam))):
+        raise _overflow()
     u, _, vt = np.linalg.svd(m)
     d = math.copysign(1.0, float(np.linalg.det(u @ vt)))
     rotation = u @ np.diag([1.0, 1.0, d]) @ vt
-    t = (h[:, 2] * lam).tolist()
-    return _solution(rotation.tolist(), t, model, corners, cam)
+    try:
+        return _solution(rotation.tolist(), t_lam.tolist(), model, corners, cam)
+    except (ZeroDivisionError, OverflowError):
+        raise _overflow() from None
 
 
 def _error_ratio(best: float, other: float) -> float:
@@ -378,25 +420,31 @@ def _error_ratio(best: float, other: float) -> float:
 def select_pose(
     solutions: Iterable[PoseSolution],
     reference_rotation: F64 | None = None,
-    ratio_threshold: float = DEFAULT_AMBIGUITY_RATIO,
+    ratio_threshold: float | None = DEFAULT_AMBIGUITY_RATIO,
 ) -> tuple[int, bool]:
     """Resolves the planar ambiguity: (index of the chosen solution, ambiguous). Ambiguous
     when err_best / err_second > ratio_threshold; then the solution nearest (geodesic angle)
     to reference_rotation among those within the ratio, if given; else the lowest error."""
     try:
-        items = list(solutions)
+        iterator = iter(solutions)
     except TypeError:
         raise TypeError("solutions: expected a list of PoseSolution") from None
-    for i, s in enumerate(items):
+    items: list[PoseSolution] = []
+    for i, s in enumerate(iterator):
+        if i >= checks.MAX_SOLUTIONS:
+            raise ValueError(f"solutions: at most {checks.MAX_SOLUTIONS} are accepted")
         if not isinstance(s, PoseSolution):
             raise TypeError(
                 f"solutions: element {i} is not a cfvision.core.twin.PoseSolution, got "
                 f"{type(s).__name__}"
             )
+        items.append(s)
     reference = None
     if reference_rotation is not None:
         reference = f64_array("reference_rotation", reference_rotation, (3, 3))
-    threshold = finite_scalar("ratio_threshold", ratio_threshold)
+    threshold = checks.or_default(
+        "ratio_threshold", ratio_threshold, DEFAULT_AMBIGUITY_RATIO, checks.finite
+    )
     if not items:
         raise ValueError("solutions: need at least one pose solution")
     if not 0.0 <= threshold <= 1.0:
