@@ -15,6 +15,7 @@ CFVISION_FUZZ_EXAMPLES) so that the file stays well under a minute on a busy 2-c
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import inspect
 import math
@@ -114,7 +115,7 @@ def weird_array(shape: Sequence[int]) -> st.SearchStrategy[object]:
             base.astype(object),
             base.tolist(),
             np.zeros(bad_shape),
-            np.zeros(shape[::-1] + (2,)) if shape else np.zeros(2),
+            np.zeros((*shape[::-1], 2)) if shape else np.zeros(2),
             np.array(1.0),
             "abc",
             None,
@@ -325,10 +326,16 @@ def compare(
     return True
 
 
-def check_function(name: str, call: Call) -> None:
+def check_function(
+    name: str, call: Call, same: Callable[[Any, Any, Call], None] | None = None
+) -> None:
+    """Calls both backends; `same(rust_result, twin_result, call)` replaces the element-wise
+    comparison of accepted results where it would measure conditioning, not agreement."""
     fr, ft = getattr(RUST, name), getattr(TWIN, name)
     names = param_names(ft)
-    compare((run(fr, call, names), run(ft, call, names)), f"{name}{call!r}")
+    outcomes = (run(fr, call, names), run(ft, call, names))
+    if compare(outcomes, f"{name}{call!r}", results=same is None) and same is not None:
+        same(outcomes[0][1], outcomes[1][1], call)
 
 
 FUZZED: dict[str, Callable[..., None]] = {}
@@ -385,9 +392,7 @@ def test_rotation_readouts(rotation_m: object, name: str) -> None:
 @FUZZ
 @given(
     st.tuples(floats(-4.0, 4.0), floats(-2.0, 2.0), floats(-4.0, 4.0)).flatmap(
-        lambda v: mutated(
-            (v, {}), {"#0": weird_real(), "#1": weird_real(), "#2": weird_real()}
-        )
+        lambda v: mutated((v, {}), {"#0": weird_real(), "#1": weird_real(), "#2": weird_real()})
     )
 )
 def test_matrix_from_euler_zyx(call: Call) -> None:
@@ -427,9 +432,11 @@ def lens_calls(draw: st.DrawFn, which: str) -> Call:
 
 @fuzzes("undistort_points", "distort_points")
 @FUZZ
-@given(st.sampled_from(["undistort_points", "distort_points"]).flatmap(
-    lambda w: st.tuples(st.just(w), lens_calls(w))
-))
+@given(
+    st.sampled_from(["undistort_points", "distort_points"]).flatmap(
+        lambda w: st.tuples(st.just(w), lens_calls(w))
+    )
+)
 def test_lens(case: tuple[str, Call]) -> None:
     check_function(*case)
 
@@ -439,7 +446,11 @@ def test_lens(case: tuple[str, Call]) -> None:
 def homography_calls(draw: st.DrawFn) -> Call:
     n = draw(st.integers(0, 8))
     src = np.array(draw(arrays((n, 2), -100.0, 100.0))).reshape(n, 2)
-    H = np.eye(3) + np.array(draw(arrays((3, 3), -0.2, 0.2))) * [[1, 1, 50], [1, 1, 50], [1e-3, 1e-3, 0]]
+    H = np.eye(3) + np.array(draw(arrays((3, 3), -0.2, 0.2))) * [
+        [1, 1, 50],
+        [1, 1, 50],
+        [1e-3, 1e-3, 0],
+    ]
     hom = np.c_[src, np.ones(n)] @ H.T
     dst = hom[:, :2] / hom[:, 2:] + np.array(draw(arrays((n, 2), -1e-3, 1e-3))).reshape(n, 2)
     return draw(
@@ -461,7 +472,17 @@ def homography_calls(draw: st.DrawFn) -> Call:
 @FUZZ
 @given(homography_calls())
 def test_homography_dlt(call: Call) -> None:
-    check_function("homography_dlt", call)
+    def same_mapping(h_rust: np.ndarray, h_twin: np.ndarray, c: Call) -> None:
+        # Near-degenerate point sets leave H ill-determined (LAPACK's and nalgebra's SVDs then
+        # differ in H itself); both must still map src to the same places.
+        src = c[0][0]
+        hom = np.c_[src, np.ones(len(src))]
+        a, b = hom @ h_rust.T, hom @ h_twin.T
+        pa, pb = a[:, :2] / a[:, 2:], b[:, :2] / b[:, 2:]
+        spread = float(np.ptp(src)) + 1.0
+        assert np.allclose(pa, pb, rtol=0.0, atol=1e-6 * spread), f"{c!r}: {pa!r} vs {pb!r}"
+
+    check_function("homography_dlt", call, same_mapping)
 
 
 @st.composite
@@ -531,17 +552,13 @@ def test_pose_solution(call: Call) -> None:
     st.one_of(st.none(), floats(0.0, 1.0), weird_real(), st.just(1.5)),
     st.sampled_from(["list", "tuple", "generator", "bad element", "not iterable"]),
 )
-def test_select_pose(
-    calls: list[Call], reference: object, ratio: object, container: str
-) -> None:
+def test_select_pose(calls: list[Call], reference: object, ratio: object, container: str) -> None:
     outcomes = []
     for backend in (RUST, TWIN):
         sols: list[object] = []
         for args, _ in calls:
-            try:
+            with contextlib.suppress(TypeError, ValueError):
                 sols.append(backend.PoseSolution(*copy.deepcopy(args)))
-            except (TypeError, ValueError):
-                pass
         if container == "tuple":
             arg: object = tuple(sols)
         elif container == "generator":
@@ -593,7 +610,10 @@ def kalman_calls(draw: st.DrawFn) -> tuple[Call, list[tuple[str, Call]]]:
     }
     ctor = draw(
         mutated(
-            ((n, draw(pos), draw(pos.map(lambda v: [x + 1e-3 for x in v])), [False] * n), ctor_kwargs),
+            (
+                (n, draw(pos), draw(pos.map(lambda v: [x + 1e-3 for x in v])), [False] * n),
+                ctor_kwargs,
+            ),
             {
                 "#0": st.one_of(st.sampled_from(WRONG_INTS), st.sampled_from([65, 30000, 2**62])),
                 "#1": st.one_of(weird_array((n,)), st.just([1.0] * (n + 1)), st.just("1" * n)),
@@ -683,9 +703,7 @@ def pid_calls(draw: st.DrawFn) -> tuple[Call, list[tuple[str, Call]]]:
         return t[0]
 
     value = st.one_of(floats(-5.0, 5.0), floats(-5.0, 5.0), weird_real())
-    when = st.one_of(
-        floats(1e-3, 0.2).map(next_t), st.just(-1.0), st.just(1e308), weird_real()
-    )
+    when = st.one_of(floats(1e-3, 0.2).map(next_t), st.just(-1.0), st.just(1e308), weird_real())
     step = st.one_of(
         st.tuples(
             st.just("step"),
@@ -749,7 +767,9 @@ def frame_core_calls(draw: st.DrawFn) -> tuple[Call, list[tuple[str, Call]]]:
     step = st.one_of(
         st.tuples(
             st.just("process"),
-            st.tuples(corners, timing, st.one_of(st.none(), st.booleans(), st.sampled_from(WRONG_BOOLS))).map(
+            st.tuples(
+                corners, timing, st.one_of(st.none(), st.booleans(), st.sampled_from(WRONG_BOOLS))
+            ).map(
                 lambda v: (
                     (v[0], v[1][0], v[1][1]),
                     {} if v[2] is None else {"enable_forward": v[2]},
@@ -775,9 +795,11 @@ def refine_calls(draw: st.DrawFn) -> Call:
     image = np.full((h, w), 200, dtype=np.uint8)
     x0, y0 = w // 4, h // 4
     image[y0 : h - y0, x0 : w - x0] = 30
-    corners = np.array(
-        [[x0, y0], [w - x0, y0], [w - x0, h - y0], [x0, h - y0]], dtype=np.float64
-    ) - 0.5 + np.array(draw(arrays((4, 2), -0.7, 0.7)))
+    corners = (
+        np.array([[x0, y0], [w - x0, y0], [w - x0, h - y0], [x0, h - y0]], dtype=np.float64)
+        - 0.5
+        + np.array(draw(arrays((4, 2), -0.7, 0.7)))
+    )
     kwargs: dict[str, Any] = {}
     if draw(st.booleans()):
         kwargs["search_px"] = draw(floats(0.5, 4.0))
@@ -818,19 +840,19 @@ def test_sizes_are_bounded_before_allocating(backend: str) -> None:
     core = load_backend(backend)
     with pytest.raises(ValueError, match=r"^n_axes: must be an integer in \[1, 64\]"):
         core.PoseKalman(30000, [1.0] * 30000, [1.0] * 30000, [False] * 30000)
-    with pytest.raises(ValueError, match="^n_axes"):
+    with pytest.raises(ValueError, match=r"^n_axes"):
         core.PoseKalman(2**70, [1.0], [1.0], [False])
     # Zero-stride views: the shapes are huge, the memory is not.
     many = np.broadcast_to(np.array([0.1, 0.2]), ((1 << 20) + 1, 2))
     K = THESIS_K.copy()
     for fn, name in ((core.undistort_points, "points_px"), (core.distort_points, "points_norm")):
-        with pytest.raises(ValueError, match=f"^{name}: axis 0 has 1048577 entries"):
+        with pytest.raises(ValueError, match=rf"^{name}: axis 0 has 1048577 entries"):
             fn(many, K, np.zeros(5))
     pairs = np.broadcast_to(np.array([0.1, 0.2]), (100_001, 2))
-    with pytest.raises(ValueError, match="^src: axis 0 has 100001 entries"):
+    with pytest.raises(ValueError, match=r"^src: axis 0 has 100001 entries"):
         core.homography_dlt(pairs, pairs)
     wide = np.broadcast_to(np.zeros(1, np.uint8), (2, (1 << 16) + 1))
-    with pytest.raises(ValueError, match="^image"):
+    with pytest.raises(ValueError, match=r"^image"):
         core.refine_quad(np.ascontiguousarray(wide), np.zeros((4, 2)))
 
 
@@ -841,11 +863,11 @@ def test_extreme_inputs_get_one_answer(backend: str) -> None:
     core = load_backend(backend)
     corners = np.array([[300.0, 220.0], [340.0, 220.0], [340.0, 260.0], [300.0, 260.0]])
     for fn in (core.pose_from_homography, core.solve_square_pose):
-        with pytest.raises(ValueError, match="^(marker_length_m|corners_px): "):
+        with pytest.raises(ValueError, match=r"^(marker_length_m|corners_px): "):
             fn(corners, THESIS_K, np.zeros(5), 1e308)
-    with pytest.raises(ValueError, match="^marker_length_m: the pose .* overflows"):
+    with pytest.raises(ValueError, match=r"^marker_length_m: the pose .* overflows"):
         core.pose_from_homography(corners, THESIS_K, np.zeros(5), 1e300)
-    with pytest.raises(ValueError, match="^dt_s: the covariance overflows"):
+    with pytest.raises(ValueError, match=r"^dt_s: the covariance overflows"):
         core.PoseKalman(1, [1.0], [1.0], [False]).predict(1e100)
 
 

@@ -3,9 +3,30 @@
 The pure-Python twin `cfvision.core.twin` has exactly these names and signatures; pick one with
 `cfvision.core.load_backend("rust" | "python")`. Units: metres, seconds, radians; image points
 in pixels unless named `_norm` (normalised, undistorted camera coordinates x/z, y/z).
-Errors: `TypeError` for a non-array or a wrong dtype, `ValueError` for a wrong shape, a
-non-finite value, an out-of-range number or degenerate geometry; each message names the
-argument. Arrays are float64 unless stated.
+Arguments, the same rules in both backends (crates/cfcore/src/py/checks.rs and
+cfvision/core/twin/checks.py):
+- real numbers: int, float, bool or a numpy scalar, never a str, bytes or array; integers: int
+  or a numpy integer, never bool or float; booleans: bool or numpy.bool_; arrays: float64
+  numpy arrays of the stated shape (lists are not converted). A defaulted argument given as
+  None takes its default.
+- Errors: `TypeError` for a wrong type or dtype, `ValueError` for a wrong shape, a non-finite
+  value, an out-of-range number or degenerate geometry, `MemoryError` if a copy of an input
+  cannot be allocated; nothing else (no panic, no abort, no ZeroDivisionError or
+  OverflowError). Every message starts with the argument's name ("n_axes: ...").
+- Sizes are bounded before anything is allocated: (N, 2) point arrays N <= 2**20
+  (homography_dlt: N <= 100000 pairs), PoseKalman n_axes in [1, 64], counts (max_rejections,
+  n_max) <= 2**32 - 1, refine_quad images at most 65536 px a side, select_pose at most 65536
+  solutions.
+
+Non-finite policy: inputs must be finite (NaN and inf are refused with a ValueError naming the
+argument) unless a docstring says inf is allowed (Pid limits, gate_nis, a reprojection error).
+Outputs are finite too: when finite inputs overflow (e.g. marker_length_m = 1e308, a Kalman dt
+of 1e100, a huge PID gain), both backends refuse the call with a ValueError naming the
+argument that drove it there ("...: the pose ... overflows the float64 range") and a stateful
+object is left unchanged. The documented NaN readouts (last_nis before an update, FrameOutput
+fields without a measurement) and inf (a reprojection error behind the camera, gates with
+gating off) are the only non-finite results.
+Arrays are float64 unless stated.
 """
 
 from typing import final
@@ -20,10 +41,11 @@ BACKEND: str
 
 # --- geometry ------------------------------------------------------------------------------
 def wrap_angle(angle_rad: float) -> float:
-    """Wraps a finite angle to [-pi, pi)."""
+    """Wraps a finite angle to [-pi, pi). ValueError for a non-finite angle."""
 
 def matrix_from_rodrigues(rvec: F64) -> F64:
-    """(3,) rotation vector (axis times angle, rad) -> (3, 3) rotation matrix (as cv2.Rodrigues)."""
+    """(3,) rotation vector (axis times angle, rad) -> (3, 3) rotation matrix (as cv2.Rodrigues).
+    ValueError if |rvec|^2 overflows (the angle would be inf)."""
 
 def rodrigues_from_matrix(rotation: F64) -> F64:
     """(3, 3) rotation matrix -> (3,) rotation vector with angle in [0, pi], accurate near 0 and
@@ -37,7 +59,7 @@ def euler_zyx_from_matrix(rotation: F64) -> tuple[float, float, float]:
     check as rodrigues_from_matrix."""
 
 def matrix_from_euler_zyx(yaw_rad: float, pitch_rad: float, roll_rad: float) -> F64:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) (thesis eq. 3.12)."""
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (thesis eq. 3.12); finite angles of any size."""
 
 def undistort_points(points_px: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
     """(N, 2) distorted pixels -> (N, 2) normalised undistorted points (x/z, y/z).
@@ -53,13 +75,15 @@ def undistort_points(points_px: F64, camera_matrix: F64, dist_coeffs: F64) -> F6
 
 def distort_points(points_norm: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
     """(N, 2) normalised undistorted points -> (N, 2) distorted pixels (the forward model, as
-    cv2.projectPoints for s = 0)."""
+    cv2.projectPoints for s = 0). ValueError naming points_norm if a distorted point
+    overflows."""
 
 # --- homography and pose -------------------------------------------------------------------
 def homography_dlt(src: F64, dst: F64) -> F64:
     """Hartley-normalised DLT (SVD) from N >= 4 point pairs, (N, 2) each -> (3, 3) with
-    H[2, 2] = 1, dst ~ H src (algebraic least squares for N > 4). ValueError for coincident or
-    collinear points, a non-unique or singular solution, or H[2, 2] = 0."""
+    H[2, 2] = 1, dst ~ H src (algebraic least squares for N > 4); N <= 100000. ValueError for
+    coincident or collinear points, a non-unique or singular solution, H[2, 2] = 0, or
+    coordinates so large that their centroid or H overflows."""
 
 @final
 class PoseSolution:
@@ -95,7 +119,8 @@ def solve_square_pose(
     (see undistort_points), the homography is formed in closed form, the translation of each
     rotation by linear least squares (as OpenCV's IPPE_SQUARE). ValueError for
     marker_length_m <= 0 and for corners that coincide, are collinear or do not form a convex
-    quadrilateral (in pixels or after undistortion)."""
+    quadrilateral (in pixels or after undistortion), and for a pose that overflows (e.g.
+    marker_length_m = 1e308: "marker_length_m: the pose ... overflows")."""
 
 def pose_from_homography(
     corners_px: F64, camera_matrix: F64, dist_coeffs: F64, marker_length_m: float
@@ -103,7 +128,7 @@ def pose_from_homography(
     """The classic decomposition H = K^-1 H~ = [r1 r2 t] (thesis eq. 3.38) on undistorted
     corners: scale lambda = 2 / (|h1| + |h2|), signed so that t_z > 0 (marker in front),
     r3 = r1 x r2, R the nearest rotation by SVD; for comparison with IPPE. Same checks as
-    solve_square_pose."""
+    solve_square_pose (an infinite scale lambda counts as an overflowing pose)."""
 
 def select_pose(
     solutions: list[PoseSolution],
@@ -117,8 +142,8 @@ def select_pose(
     predicted R_cam_marker) is given, the solution nearest to it in geodesic angle among those
     within the ratio wins; otherwise the lowest error (first on ties). One solution gives
     (0, False). ValueError for an empty list, ratio_threshold outside [0, 1] or a
-    reference_rotation that is not a rotation; TypeError for an element that is not this
-    backend's PoseSolution."""
+    reference_rotation that is not a rotation or more than 65536 solutions; TypeError for a
+    non-iterable or an element that is not this backend's PoseSolution."""
 
 # --- Kalman filter -------------------------------------------------------------------------
 class UpdateResult:
@@ -133,7 +158,9 @@ class UpdateResult:
 
 class PoseKalman:
     """Constant-velocity filter over `n_axes` independent axes; state [p0, v0, p1, v1, ...]
-    (the thesis order: yaw, yaw_rate, tx, tx_rate, tz, tz_rate, ty, ty_rate)."""
+    (the thesis order: yaw, yaw_rate, tx, tx_rate, tz, tz_rate, ty, ty_rate). Every step that
+    fails (a bad argument, a singular S, a state that would overflow) leaves the filter as it
+    was."""
 
     def __init__(
         self,
@@ -147,7 +174,9 @@ class PoseKalman:
         n_max: int = 25,
         initial_var: float = 1.0,
     ) -> None:
-        """accel_noise: white-noise acceleration variance per axis ((unit/s^2)^2);
+        """n_axes in [1, 64]; accel_noise, meas_noise: lists (or tuples, 1-D arrays) of n_axes
+        real numbers, angular of n_axes bools;
+        accel_noise: white-noise acceleration variance per axis ((unit/s^2)^2);
         meas_noise: measurement variance per axis; angular: axes whose position wraps to
         [-pi, pi) (innovation too); gate_nis: chi-square gate on the NIS of an update (inf turns
         gating off); decay_alpha: velocity multiplier per prediction without a measurement, for
@@ -157,7 +186,8 @@ class PoseKalman:
         z (velocities 0) and the filter is initialized, else it waits for its first update."""
     def predict(self, dt_s: float) -> None:
         """Propagates by dt_s > 0: x = F x, P = F P F' + Q, with F = [[1, dt], [0, 1]] and
-        Q = q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]] per axis (white-noise acceleration)."""
+        Q = q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]] per axis (white-noise acceleration).
+        ValueError naming dt_s if the state or covariance would overflow."""
     def update(self, z: F64, mask: npt.NDArray[np.bool_] | None = None) -> UpdateResult:
         """Measurement of the axes where mask is True (all if None; an all-False mask is a
         ValueError: use mark_missed). z: finite, length n_axes (masked-out entries are
@@ -166,12 +196,15 @@ class PoseKalman:
         that gate_nis has for all axes (`gates`); a gated-out update changes nothing but
         `rejections`, and after max_rejections in a row the next one is accepted (`forced`).
         The first update of an uninitialized filter is never gated. Joseph-form covariance
-        update. A singular innovation covariance S raises ValueError."""
+        update. A singular innovation covariance S ("z: singular matrix: ...") or an
+        innovation or state that would overflow raises ValueError. mask: a list, tuple or
+        1-D array of n_axes bools."""
     def mark_missed(self) -> None:
         """Records a frame without a measurement: velocities times decay_alpha for the first
         n_max such frames; after that the filter is lost and its velocities are 0."""
     def predicted_state(self, dt_s: float) -> F64:
-        """The state dt_s >= 0 ahead, without changing the filter (latency compensation)."""
+        """The state dt_s >= 0 ahead, without changing the filter (latency compensation).
+        ValueError naming dt_s if it would overflow."""
     @property
     def x(self) -> F64:
         """(2 n_axes,) state [p0, v0, p1, v1, ...] (a copy)."""
@@ -236,7 +269,8 @@ class Pid:
         """One update at time t_s (dt from the previous call; the first call after
         construction or reset has no I/D history and no rate limit). feedforward is added to
         the output (thesis eq. 5.2). Raises ValueError if t_s does not increase or a value is
-        not finite; the controller is then unchanged."""
+        not finite, or if the output or the integrator would overflow (huge gains or values,
+        a tiny dt; the error names measurement); the controller is then unchanged."""
     def hold(self, measurement: float, t_s: float) -> None:
         """A step with the loop switched off: output 0, integrator frozen; time, measurement
         and derivative filter keep tracking, so the next step is rate-limited from 0."""
@@ -301,7 +335,7 @@ def refine_quad(
     profile's integral (method "curves"; beyond the fold the corners have no undistortion,
     so no pose).
     search_px: half-width of the first search across each edge, in [0.5, 16] px (about the
-    rough corners' error: decimation factor + 1)."""
+    rough corners' error: decimation factor + 1). image sides at most 65536 px."""
 
 # --- the per-frame core -------------------------------------------------------------------
 class FrameOutput:
@@ -410,7 +444,9 @@ class FrameCore:
         compensation): yaw to 0, lateral to 0, forward to standoff_m (output 0, integrator
         held while enable_forward is False); the velocity in M is clamped to max_speed_mps
         in norm and turned into body vx, vy. ValueError if t_capture_s or t_now_s does not
-        increase, or t_now_s < t_capture_s (nothing changes then). Corners that give no pose
+        increase, or t_now_s < t_capture_s, or if a step of the filter or the loops would
+        overflow (e.g. times of 1e308; the error names t_capture_s, corners_px or t_now_s);
+        nothing changes then. Corners that give no pose (including a pose that overflows)
         count as a frame without a measurement (see pose_error)."""
     def reset(self) -> None:
         """Forgets the filter, the loops and the time history."""

@@ -354,12 +354,7 @@ impl FrameCore {
         );
         let result = self.process_steps(corners_px, t_capture_s, t_now_s, enable_forward);
         if result.is_err() {
-            (
-                self.kalman,
-                self.pids,
-                self.last_capture_s,
-                self.last_now_s,
-            ) = saved;
+            (self.kalman, self.pids, self.last_capture_s, self.last_now_s) = saved;
         }
         result
     }

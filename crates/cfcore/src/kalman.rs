@@ -361,10 +361,11 @@ impl PoseKalman {
         }
         let dim = 2 * n;
         // Innovation y, its covariance S = H P H' + R and P H' (H selects position rows).
+        let raw: Vec<f64> = axes.iter().map(|&a| z[a] - self.x[2 * a]).collect();
+        crate::error::ensure_finite_result("z", "innovation", &raw)?;
         let y = DVector::from_iterator(
             m,
-            axes.iter().map(|&a| {
-                let r = z[a] - self.x[2 * a];
+            axes.iter().zip(&raw).map(|(&a, &r)| {
                 if self.config.angular[a] {
                     wrap_pi(r)
                 } else {
@@ -431,7 +432,8 @@ fn cholesky_checked(
     s: &DMatrix<f64>,
     p_scale: f64,
 ) -> CoreResult<nalgebra::Cholesky<f64, nalgebra::Dyn>> {
-    let singular = |why: String| CoreError::singular("z", format!("innovation covariance S: {why}"));
+    let singular =
+        |why: String| CoreError::singular("z", format!("innovation covariance S: {why}"));
     let max_diag = s.diagonal().iter().fold(0.0_f64, |acc, v| acc.max(*v));
     if !(max_diag.is_finite() && max_diag > 0.0) {
         return Err(singular(format!("largest diagonal entry is {max_diag}")));
@@ -606,5 +608,47 @@ mod tests {
         let ahead = kf.predicted_state(1.0).unwrap();
         assert_eq!(kf.x(), &before);
         assert_relative_eq!(ahead[0], wrap_pi(before[0] + before[1]), epsilon = 1e-15);
+    }
+}
+
+#[cfg(test)]
+mod robustness_tests {
+    use super::*;
+
+    fn one_axis() -> KalmanConfig {
+        KalmanConfig {
+            accel_noise: vec![1.0],
+            meas_noise: vec![0.01],
+            angular: vec![false],
+            gate_nis: 16.0,
+            max_rejections: 3,
+            decay_alpha: 0.85,
+            n_max: 25,
+            initial_var: 1.0,
+        }
+    }
+
+    #[test]
+    fn too_many_axes_are_refused_before_allocating() {
+        let mut cfg = one_axis();
+        cfg.accel_noise = vec![1.0; MAX_AXES + 1];
+        cfg.meas_noise = vec![1.0; MAX_AXES + 1];
+        cfg.angular = vec![false; MAX_AXES + 1];
+        let err = PoseKalman::new(cfg).unwrap_err();
+        assert!(err.to_string().starts_with("n_axes: "), "{err}");
+    }
+
+    #[test]
+    fn an_overflowing_step_changes_nothing() {
+        let mut kf = PoseKalman::new(one_axis()).unwrap();
+        kf.update(&[1.0], None).unwrap();
+        let (x, p) = (kf.x().clone(), kf.p().clone());
+        let err = kf.predict(1e100).unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("dt_s: the covariance overflows"),
+            "{err}"
+        );
+        assert_eq!((kf.x(), kf.p()), (&x, &p));
     }
 }

@@ -477,3 +477,20 @@ mod tests {
         assert!(AntiWindup::parse("none").is_err());
     }
 }
+
+#[cfg(test)]
+mod robustness_tests {
+    use super::*;
+
+    #[test]
+    fn an_overflowing_step_is_refused_and_changes_nothing() {
+        let mut pid = Pid::new(PidConfig::new(1e300, 1.0, 0.0)).unwrap();
+        assert_eq!(pid.step(0.0, 0.0, 0.0, 0.0).unwrap(), 0.0);
+        let err = pid.step(1e10, 0.0, 1.0, 0.0).unwrap_err();
+        assert!(err.to_string().starts_with("measurement: "), "{err}");
+        assert_eq!(pid.last_output(), 0.0);
+        assert_eq!(pid.integral(), 0.0);
+        // The time was not taken either: the same t_s is still accepted.
+        assert!(pid.step(0.0, 0.0, 1.0, 0.0).is_ok());
+    }
+}

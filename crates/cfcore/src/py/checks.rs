@@ -14,9 +14,7 @@
 //! - arrays: float64 numpy arrays of the stated shape, all finite; the longest axis is bounded
 //!   (`MAX_POINTS`...) and the copy is reserved fallibly (`MemoryError`, never an abort).
 
-use numpy::{
-    PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods,
-};
+use numpy::{PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyMemoryError, PyOverflowError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyByteArray, PyBytes, PyFloat, PyString};
@@ -95,8 +93,7 @@ pub(crate) fn positive(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<f64> {
 
 /// An integer in [lo, hi] (see the module doc).
 pub(crate) fn integer(name: &str, obj: &Bound<'_, PyAny>, lo: i64, hi: i64) -> PyResult<i64> {
-    if obj.is_instance_of::<PyBool>() || obj.is_instance_of::<PyFloat>() || is_text_or_array(obj)
-    {
+    if obj.is_instance_of::<PyBool>() || obj.is_instance_of::<PyFloat>() || is_text_or_array(obj) {
         return Err(PyTypeError::new_err(format!(
             "{name}: expected an integer, got {}",
             type_name(obj)
@@ -166,9 +163,7 @@ fn sequence<T>(
 ) -> PyResult<Vec<T>> {
     let is_seq = obj.is_instance_of::<pyo3::types::PyList>()
         || obj.is_instance_of::<pyo3::types::PyTuple>()
-        || obj
-            .cast::<PyUntypedArray>()
-            .is_ok_and(|a| a.ndim() == 1);
+        || obj.cast::<PyUntypedArray>().is_ok_and(|a| a.ndim() == 1);
     if !is_seq {
         return Err(PyTypeError::new_err(format!(
             "{name}: expected a list of {n} {what}, got {}",

@@ -6,11 +6,11 @@ use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use super::pose::{matrix3_to_py, quad};
 use super::checks::{
     bool_list, boolean, count, f64_array, integer, or_default, real, real_list, string, MAX_AXES,
 };
 use super::guard;
+use super::pose::{matrix3_to_py, quad};
 use crate::frame::{self, FrameCoreConfig, LoopGains};
 use crate::kalman::{self, KalmanConfig};
 use crate::pid::{self, AntiWindup, PidConfig};

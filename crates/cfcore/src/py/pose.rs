@@ -205,11 +205,7 @@ fn distort_points<'py>(
         } else {
             geometry::distort_points(&pts, &cam)
         };
-        crate::error::ensure_finite_result(
-            "points_norm",
-            "distorted points",
-            out.as_flattened(),
-        )?;
+        crate::error::ensure_finite_result("points_norm", "distorted points", out.as_flattened())?;
         Ok(points_to_py(py, &out))
     })
 }

@@ -3,6 +3,8 @@
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.core.twin import checks as _checks
+from cfvision.core.twin import refine as _refine
 from cfvision.core.twin.frame import FrameCore, FrameOutput
 from cfvision.core.twin.geometry import (
     distort_points,
@@ -23,8 +25,6 @@ from cfvision.core.twin.pose import (
     select_pose,
     solve_square_pose,
 )
-from cfvision.core.twin import checks as _checks
-from cfvision.core.twin import refine as _refine
 from cfvision.core.twin.refine import RefineResult
 
 

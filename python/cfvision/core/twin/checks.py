@@ -138,6 +138,4 @@ def f64_array(
 def finite_result(name: str, what: str, values: object) -> None:
     """ValueError naming `name` unless every value is finite (finite inputs can overflow)."""
     if not bool(np.all(np.isfinite(np.asarray(values, dtype=np.float64)))):
-        raise ValueError(
-            f"{name}: the {what} overflows the float64 range (inputs too extreme)"
-        )
+        raise ValueError(f"{name}: the {what} overflows the float64 range (inputs too extreme)")

@@ -258,19 +258,15 @@ class PoseKalman:
                 "mask: selects no axis; use mark_missed for a frame without a measurement"
             )
         pos = [2 * a for a in axes]
-        y = np.array(
-            [
-                _wrap(float(zv[a] - self._x[2 * a]))
-                if self._angular[a]
-                else float(zv[a] - self._x[2 * a])
-                for a in axes
-            ]
-        )
+        raw = [float(zv[a] - self._x[2 * a]) for a in axes]
+        checks.finite_result("z", "innovation", raw)
+        y = np.array([_wrap(r) if self._angular[a] else r for a, r in zip(axes, raw, strict=True)])
         R = np.diag(self._r[axes])
         S = self._P[np.ix_(pos, pos)] + R
         PHt = self._P[:, pos]
         L = _cholesky_checked(S, float(np.max(np.diag(self._P))))
-        nis = float(y @ _chol_solve(L, y))
+        with np.errstate(all="ignore"):  # a huge innovation gives nis = inf, as in Rust
+            nis = float(y @ _chol_solve(L, y))
         forced = False
         if self._initialized and nis > self._gates[m - 1]:
             if self._rejections >= self._max_rejections:

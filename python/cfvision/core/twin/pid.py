@@ -50,9 +50,7 @@ class Pid:
         ki = checks.or_default("ki", ki, 0.0, checks.real)
         kd = checks.or_default("kd", kd, 0.0, checks.real)
         beta = checks.or_default("beta", beta, 1.0, checks.real)
-        derivative_tau_s = checks.or_default(
-            "derivative_tau_s", derivative_tau_s, 0.0, checks.real
-        )
+        derivative_tau_s = checks.or_default("derivative_tau_s", derivative_tau_s, 0.0, checks.real)
         output_min = checks.or_default("output_min", output_min, -math.inf, checks.real)
         output_max = checks.or_default("output_max", output_max, math.inf, checks.real)
         rate_limit = checks.or_default("rate_limit", rate_limit, math.inf, checks.real)
