@@ -38,7 +38,7 @@ TWIN = load_backend("python")
 
 settings.register_profile(
     "core-fuzz",
-    max_examples=int(os.environ.get("CFVISION_FUZZ_EXAMPLES", "25")),
+    max_examples=int(os.environ.get("CFVISION_FUZZ_EXAMPLES", "40")),
     deadline=None,
     database=None,
     suppress_health_check=list(HealthCheck),
@@ -150,7 +150,8 @@ def arrays(shape: Sequence[int], lo: float, hi: float) -> st.SearchStrategy[np.n
 def mutated(draw: st.DrawFn, valid: Call, kinds: dict[str, st.SearchStrategy[object]]) -> Call:
     """`valid` with, most of the time, one argument replaced by a hostile value."""
     args, kwargs = list(valid[0]), dict(valid[1])
-    choice = draw(st.integers(-1, len(kinds) - 1))
+    # Half the calls are valid, so that results get compared too.
+    choice = draw(st.integers(0, len(kinds) - 1)) if draw(st.booleans()) else -1
     if choice >= 0:
         name = sorted(kinds)[choice]
         value = draw(kinds[name])
@@ -751,14 +752,21 @@ def frame_core_calls(draw: st.DrawFn) -> tuple[Call, list[tuple[str, Call]]]:
         t[0] += gap[0]
         return t[0], t[0] + gap[1]
 
+    seen = quads(THESIS_K).map(lambda q: (q - THESIS_K[:2, 2]) * 0.8 + THESIS_K[:2, 2])
     corners = st.one_of(
-        quads(THESIS_K).map(lambda q: (q - THESIS_K[:2, 2]) * 0.8 + THESIS_K[:2, 2]),
+        seen,
+        seen,
+        seen,
         st.none(),
         weird_array((4, 2)),
         st.builds(lambda: np.repeat(np.array([[300.0, 250.0]]), 4, axis=0)),
     )
+    ok_timing = st.tuples(floats(0.01, 0.1), floats(0.0, 0.05)).map(times)
     timing = st.one_of(
-        st.tuples(floats(0.01, 0.1), floats(0.0, 0.05)).map(times),
+        ok_timing,
+        ok_timing,
+        ok_timing,
+        ok_timing,
         st.tuples(weird_real(), st.just(1.0)),
         st.tuples(st.just(1.0), weird_real()),
         st.just((1e308, 1e308)),
@@ -778,7 +786,7 @@ def frame_core_calls(draw: st.DrawFn) -> tuple[Call, list[tuple[str, Call]]]:
         ),
         st.tuples(st.just("reset"), st.just(((), {}))),
     )
-    return ctor, draw(st.lists(step, max_size=6))
+    return ctor, draw(st.lists(step, max_size=8))
 
 
 @fuzzes("FrameCore", "FrameOutput", "FrameCore.process", "FrameCore.reset", "FrameCore.config")
