@@ -22,12 +22,22 @@ from cfvision.commands.errors import (
 SUBCOMMANDS = ("fly", "sim", "detect", "bench", "eval", "plot")
 
 
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every default in --help, but not "(default: None)" (such an option's help says what
+    leaving it out does) nor "(default: False)" on an on/off flag."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.nargs == 0:
+            return action.help
+        return super()._get_help_string(action)
+
+
 class OneLineParser(argparse.ArgumentParser):
     """An argparse parser whose usage errors are one line on stderr, exit 2, and whose help
-    shows every default."""
+    shows every default (subparsers too: they are made with parser_class=OneLineParser)."""
 
     def __init__(self, *args: object, **kwargs: object) -> None:
-        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
 
     def error(self, message: str) -> NoReturn:

@@ -25,11 +25,16 @@ class InputError(ValueError):
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("paths", nargs="+", metavar="PATH", help="images or videos")
-    parser.add_argument("--dict", default="ARUCO_MIP_36h12", help="marker dictionary")
+    parser.add_argument(
+        "--dict", default="ARUCO_MIP_36h12", help="marker dictionary (an OpenCV DICT_ name)"
+    )
     parser.add_argument("--calib", default=None, help="calibration file (pose needs it)")
     parser.add_argument("--marker-length", type=float, default=0.2, help="marker side, metres")
     parser.add_argument("--id", type=int, default=None, help="report only this marker id")
-    parser.add_argument("--backend", choices=("rust", "python"), default="rust")
+    parser.add_argument(
+        "--backend", choices=("rust", "python"), default="rust",
+        help="quad refinement and pose: the Rust core or its pure-Python twin",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="one JSON object per frame")
     parser.add_argument(
         "--annotate", default=None, metavar="OUT", help="directory for annotated frames/videos"

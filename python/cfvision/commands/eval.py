@@ -22,11 +22,14 @@ HELP = "fly many randomised simulated landings (lockstep) and report their accur
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
+    parser.add_argument("--trials", type=int, default=20, help="number of trials")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the trials")
     parser.add_argument("--scenario", metavar="FILE", default=None, help="scenario TOML")
     parser.add_argument("--config", metavar="FILE", default=None, help="mission config TOML")
-    parser.add_argument("--backend", choices=("rust", "python"), default="rust")
+    parser.add_argument(
+        "--backend", choices=("rust", "python"), default="rust",
+        help="per-frame core: the Rust core or its pure-Python twin",
+    )  # fmt: skip
     parser.add_argument(
         "--rate-limit", type=float, default=None, metavar="HZ",
         help="process at most HZ frames per second (the thesis loop: ~10)",
@@ -37,12 +40,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--start", choices=("random", "scenario"), default="random",
-        help="random: distance 1-2 m, angle +-40 deg, lateral offset, yaw (default); "
+        help="random: distance 1-2 m, angle +-40 deg, lateral offset, yaw; "
         "scenario: the scenario's own start pose (lighting, noise, drift still vary)",
     )  # fmt: skip
-    parser.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    parser.add_argument(
+        "--workers", type=int, default=None, help="processes (default: one per core)"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--out", metavar="DIR", default=None, help="folder for the results")
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="folder for the results (default: a new one under evals/)",
+    )
     parser.add_argument(
         "--logs", action="store_true", help="also keep every trial's flight log in DIR/logs"
     )

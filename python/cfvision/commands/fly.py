@@ -40,13 +40,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " without --uri: the simulator's camera)",
     )
     parser.add_argument("--scenario", type=Path, help="simulator scenario TOML (no --uri)")
-    parser.add_argument("--seed", type=int, default=0, help="simulator seed (default 0)")
+    parser.add_argument("--seed", type=int, default=0, help="simulator seed")
     parser.add_argument("--config", type=Path, help="mission configuration TOML")
     parser.add_argument(
         "--backend",
         choices=("rust", "python"),
         default="rust",
-        help="per-frame core: the Rust core (default) or its pure-Python twin",
+        help="per-frame core: the Rust core or its pure-Python twin",
     )
     parser.add_argument(
         "--log-dir", type=Path, help="flight log folder (default: a new one under flights/)"

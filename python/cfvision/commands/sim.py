@@ -22,10 +22,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--port",
         type=int,
         default=DEFAULT_PORT,
-        help=f"UDP port (default {DEFAULT_PORT}, which `cflib` scans; 0 picks a free one)",
+        help="UDP port (the default is the one cflib scans; 0 picks a free one)",
     )
-    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind")
+    parser.add_argument("--seed", type=int, default=0, help="random seed")
     parser.add_argument(
         "--scenario", metavar="FILE", help="scenario TOML (docs/scenario.md); default: thesis"
     )
@@ -34,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=5.0,
         metavar="S",
-        help="print the vehicle's state every S seconds (0: never; default 5)",
+        help="print the vehicle's state every S seconds (0: never)",
     )
 
 
