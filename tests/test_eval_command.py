@@ -33,7 +33,7 @@ def test_one_trial_lands_and_is_reported(
     summary = json.loads(captured.out)
     assert set(summary) == SUMMARY_KEYS
     assert (summary["trials"], summary["landed"], summary["within_5cm"]) == (1, 1, 1)
-    assert "trials [" in captured.err  # the progress bar, on stderr
+    assert "trial 0 started" in captured.err and "1/1 done" in captured.err  # progress
     trials = json.loads((tmp_path / "trials.json").read_text(encoding="utf-8"))
     (trial,) = trials
     assert trial["outcome"] == "landed"

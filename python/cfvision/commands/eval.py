@@ -82,14 +82,7 @@ def _dump(path: Path, obj: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cfvision.evaluation.progress import ProgressBar
-    from cfvision.evaluation.report import (
-        THESIS_LOOP_RATE_HZ,
-        THESIS_MEAN_X_Y_YAW,
-        THESIS_STD_X_Y_YAW,
-        landing_diagram,
-        sweep_plot,
-    )
+    from cfvision.evaluation.progress import EvalProgress
     from cfvision.evaluation.runner import EvalOptions, parse_rates, run_sweep, run_trials
     from cfvision.evaluation.stats import check_goal, format_table, summarise
     from cfvision.evaluation.trials import generate_trials
@@ -125,13 +118,16 @@ def run(args: argparse.Namespace) -> int:
         return 2
 
     specs = generate_trials(args.trials, args.seed)
-    thesis = {"mean_x_y_yaw": THESIS_MEAN_X_Y_YAW, "std_x_y_yaw": THESIS_STD_X_Y_YAW}
     meta = {"seed": args.seed, "backend": args.backend, "scenario": args.scenario,
             "start": args.start, "rate_limit_hz": args.rate_limit}  # fmt: skip
 
     if rates is not None:
-        bar = ProgressBar(len(specs) * len(rates), label="sweep")
-        sweep = run_sweep(specs, options, rates, args.workers, lambda r: bar.update(r.landed))
+        with EvalProgress(len(specs) * len(rates), label="sweep") as progress:
+            sweep = run_sweep(specs, options, rates, args.workers, progress.result, progress.event)
+        # The plots' module after the trials: matplotlib takes seconds to import, and the
+        # progress is to show from the first second.
+        from cfvision.evaluation.report import THESIS_LOOP_RATE_HZ, landing_diagram, sweep_plot
+
         entries = [{"rate_hz": e["rate_hz"], "summary": e["summary"]} for e in sweep]
         doc = {"thesis_rate_hz": THESIS_LOOP_RATE_HZ, **meta, "sweep": entries}
         _dump(out / "sweep.json", doc)
@@ -165,8 +161,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"plot: {out / 'sweep.png'}   data: {out / 'sweep.json'}")
         return 0
 
-    bar = ProgressBar(len(specs))
-    results = run_trials(specs, options, args.workers, lambda r: bar.update(r.landed))
+    with EvalProgress(len(specs)) as progress:
+        results = run_trials(specs, options, args.workers, progress.result, progress.event)
+    from cfvision.evaluation.report import THESIS_MEAN_X_Y_YAW, THESIS_STD_X_Y_YAW, landing_diagram
+
+    thesis = {"mean_x_y_yaw": THESIS_MEAN_X_Y_YAW, "std_x_y_yaw": THESIS_STD_X_Y_YAW}
     summary = summarise(results)
     _dump(out / "summary.json", {**summary, "meta": meta})
     _dump(out / "trials.json", [r.as_dict() for r in results])

@@ -25,6 +25,8 @@ from cfvision.evaluation.stats import TrialResult, summarise
 from cfvision.evaluation.trials import TrialSpec
 
 START_MODES = ("random", "scenario")
+# How often the parent looks at the workers' events (trial started, worker ready).
+EVENT_POLL_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -71,10 +73,41 @@ def run_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
         )
 
 
-def _worker_init() -> None:
+# The events queue of this worker process (set by _worker_init), None in the parent.
+_EVENTS: Any = None
+
+
+def _worker_init(events: Any = None, options: EvalOptions | None = None) -> None:
+    """Does a worker's one-off work before its first trial, then says it is ready: the imports
+    (numpy, OpenCV, the simulator, the mission) and the renderer's per-pixel lens rays, which
+    are cached per calibration and take seconds. Otherwise the first trial of each worker
+    would carry that cost, looking slower than the rest and skewing the first ETA."""
+    global _EVENTS
     import cv2
 
     cv2.setNumThreads(1)
+    if options is not None:
+        _warm_up(options)
+    _EVENTS = events
+    if events is not None:
+        events.put(("ready", os.getpid()))
+
+
+def _warm_up(options: EvalOptions) -> None:
+    from cfvision.sim.render import Renderer
+    from cfvision.sim.scenario import Scenario
+
+    try:
+        scenario = Scenario.from_file(options.scenario) if options.scenario else Scenario()
+        Renderer(scenario.camera.calibration(scenario.source_dir))
+    except Exception:  # a bad scenario is reported by every trial (run_trial), not here
+        return
+
+
+def _run_trial_reporting(spec: TrialSpec, options: EvalOptions) -> TrialResult:
+    if _EVENTS is not None:
+        _EVENTS.put(("started", spec.index))
+    return run_trial(spec, options)
 
 
 def default_workers() -> int:
@@ -91,15 +124,27 @@ def run_trials(
     options: EvalOptions,
     workers: int | None = None,
     on_result: Callable[[TrialResult], None] | None = None,
+    on_event: Callable[[str, float], None] | None = None,
 ) -> list[TrialResult]:
-    """All trials, sorted by index. `workers` 1 runs them in this process."""
+    """All trials, sorted by index. `workers` 1 runs them in this process. `on_result` gets
+    each result as it comes; `on_event(kind, value)` what happens before results do
+    (`evaluation.progress`: "pool" with the number of workers, "ready" with a worker's pid,
+    "started" with a trial's index), called in this thread."""
     n_workers = default_workers() if workers is None else workers
     if n_workers < 1:
         raise ValueError(f"workers: must be >= 1, got {n_workers}")
     results: list[TrialResult] = []
+
+    def event(kind: str, value: float) -> None:
+        if on_event is not None:
+            on_event(kind, value)
+
     if n_workers == 1 or len(specs) <= 1:
-        _worker_init()
+        event("pool", 1)
+        _worker_init(None, options)
+        event("ready", os.getpid())
         for spec in specs:
+            event("started", spec.index)
             r = run_trial(spec, options)
             results.append(r)
             if on_result is not None:
@@ -107,12 +152,27 @@ def run_trials(
         return sorted(results, key=lambda r: r.index)
     # spawn, not fork: the parent may hold threads (log writers, OpenCV's pool).
     ctx = get_context("spawn")
+    n_pool = min(n_workers, len(specs))
+    events = ctx.SimpleQueue() if on_event is not None else None
+
+    def drain() -> None:
+        while events is not None and not events.empty():
+            event(*events.get())
+
+    event("pool", n_pool)
     with ProcessPoolExecutor(
-        max_workers=min(n_workers, len(specs)), mp_context=ctx, initializer=_worker_init
+        max_workers=n_pool,
+        mp_context=ctx,
+        initializer=_worker_init,
+        initargs=(events, options),
     ) as pool:
-        pending: set[Future[TrialResult]] = {pool.submit(run_trial, s, options) for s in specs}
+        pending: set[Future[TrialResult]] = {
+            pool.submit(_run_trial_reporting, s, options) for s in specs
+        }
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            # Wake up now and then for the workers' events: a trial takes tens of seconds.
+            done, pending = wait(pending, timeout=EVENT_POLL_S, return_when=FIRST_COMPLETED)
+            drain()
             for fut in done:
                 r = fut.result()
                 results.append(r)
@@ -127,14 +187,18 @@ def run_sweep(
     rates_hz: Sequence[float],
     workers: int | None = None,
     on_result: Callable[[TrialResult], None] | None = None,
+    on_event: Callable[[str, float], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """The same trials at each loop rate: [{"rate_hz", "summary", "results"}] by rate."""
+    """The same trials at each loop rate: [{"rate_hz", "summary", "results"}] by rate.
+    `on_event` also gets ("rate", Hz) before each rate's trials."""
     out: list[dict[str, Any]] = []
     for rate in rates_hz:
+        if on_event is not None:
+            on_event("rate", float(rate))
         opts = dataclasses.replace(options, rate_limit_hz=float(rate))
         if options.log_root is not None:
             opts = dataclasses.replace(opts, log_root=str(Path(options.log_root) / f"{rate:g}hz"))
-        results = run_trials(specs, opts, workers, on_result)
+        results = run_trials(specs, opts, workers, on_result, on_event)
         out.append({"rate_hz": float(rate), "summary": summarise(results), "results": results})
     return out
 
