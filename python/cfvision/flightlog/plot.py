@@ -20,7 +20,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,7 +34,9 @@ import numpy as np
 import numpy.typing as npt
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle
+from matplotlib.legend import Legend
+from matplotlib.patches import Circle, Patch
+from matplotlib.text import Text
 
 from cfvision.flightlog.writer import COLUMNS, CSV_NAME, SUMMARY_NAME
 
@@ -48,6 +50,23 @@ DEFAULT_STANDOFF_M = 0.15
 DEFAULT_MARKER_LENGTH_M = 0.2
 # The firmware's low-battery threshold (issue 6, item 3).
 BATTERY_LOW_V = 3.2
+REPORT_DPI = 90  # 16 x 20 in: 1440 x 1800 px
+# Legends sit above their plots in up to this many columns.
+LEGEND_COLUMNS = 4
+LEGEND_FONTSIZE = 8
+LEGEND_AXES_PAD = 0.2  # legend to axes, in font sizes
+TITLE_GAP_PT = 5.0
+# The state timeline: event numbers start above the bars, stacked where they would touch.
+EVENT_BASE_Y = 0.5
+EVENT_LEVEL_DY = 0.3
+EVENT_LEVELS = 3
+LABEL_MARGIN_PX = 4.0
+# The event list under it: below the axis label, a line per event, in columns.
+EVENT_LIST_COLUMNS = 2
+MAX_LISTED_EVENTS = 30
+EVENT_FONTSIZE = 8
+EVENT_LINE_PT = 1.25 * 1.2 * EVENT_FONTSIZE  # linespacing x the font's own line height
+EVENT_LIST_OFFSET_PT = 34.0
 # Window for the loop-rate estimate: the mean rate over this many processed frames.
 RATE_WINDOW_FRAMES = 15
 
@@ -231,6 +250,51 @@ def state_spans(log: FlightLog) -> list[tuple[str, float, float]]:
     return spans
 
 
+# --- layout -------------------------------------------------------------------------------
+def _legend_above(ax: Axes, *others: Axes) -> None:
+    """The legend of `ax` (and of its twins) in a band between the title and the plot, so that
+    it never covers data; `_finish_layout` lifts the title above it."""
+    handles, labels = ax.get_legend_handles_labels()
+    for other in others:
+        h, lab = other.get_legend_handles_labels()
+        handles, labels = handles + h, labels + lab
+    if handles:
+        _place_legend(ax, handles, labels, len(handles))
+
+
+def _place_legend(ax: Axes, handles: Sequence[Any], labels: Sequence[str], ncol: int) -> Legend:
+    return ax.legend(
+        handles, labels, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=ncol,
+        fontsize=LEGEND_FONTSIZE, frameon=False, borderaxespad=LEGEND_AXES_PAD, borderpad=0.2,
+        handlelength=1.8, columnspacing=1.2,
+    )  # fmt: skip
+
+
+def _finish_layout(fig: Figure, finishers: Sequence[Callable[[], None]]) -> None:
+    """What needs measured text sizes (the axes themselves stay where the grid put them):
+    a legend wider than its plot goes on more rows, each title is lifted above its legend,
+    then the panels' own finishing (the state timeline's labels)."""
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    to_points = 72.0 / fig.dpi
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        if legend is None:
+            continue
+        width = ax.get_window_extent(renderer).width
+        handles, labels = legend.legend_handles, [t.get_text() for t in legend.get_texts()]
+        ncol = len(handles)
+        while ncol > 1 and legend.get_window_extent(renderer).width > width:
+            ncol -= 1
+            legend = _place_legend(ax, handles, labels, ncol)
+        if ax.get_title():
+            # Above the band and its offset from the axes, with room for the descenders.
+            band = legend.get_window_extent(renderer).height * to_points
+            offset = LEGEND_AXES_PAD * LEGEND_FONTSIZE
+            ax.set_title(ax.get_title(), pad=band + offset + TITLE_GAP_PT)
+    for finish in finishers:
+        finish()
+
+
 # --- panels -------------------------------------------------------------------------------
 def _shade_states(ax: Axes, spans: Sequence[tuple[str, float, float]]) -> None:
     for st, t0, t1 in spans:
@@ -259,10 +323,11 @@ def _panel_trajectory(ax: Axes, log: FlightLog) -> None:
     ax.set_xlabel("x_M: distance in front of the marker [m]")
     ax.set_ylabel("y_M: lateral [m]")
     ax.set_title("top-down trajectory, marker frame")
+    # The marker (x = 0) is in the data, so the limits include it; fixed limits would fight
+    # the equal aspect.
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlim(left=-0.1)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
+    _legend_above(ax)
 
 
 def _panel_yaw(ax: Axes, log: FlightLog, spans: Sequence[tuple[str, float, float]]) -> None:
@@ -281,9 +346,7 @@ def _panel_yaw(ax: Axes, log: FlightLog, spans: Sequence[tuple[str, float, float
     ax2.plot(t, log.col("cmd_yaw_rate_deg_s"), "-", color="tab:pink", lw=0.9, label="cmd rate")
     ax2.set_ylabel("commanded yaw rate [deg/s]", color="tab:pink")
     ax.set_title("relative yaw and commanded yaw rate")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper right")
+    _legend_above(ax, ax2)
     ax.grid(True, alpha=0.3)
 
 
@@ -303,9 +366,7 @@ def _panel_errors(ax: Axes, log: FlightLog, spans: Sequence[tuple[str, float, fl
     ax2.plot(t, log.col("cmd_vy_body_mps"), ":", color="tab:gray", lw=0.9, label="cmd vy body")
     ax2.set_ylabel("commanded velocity [m/s]")
     ax.set_title("lateral and forward errors (dots: measured, lines: filtered)")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper right")
+    _legend_above(ax, ax2)
     ax.grid(True, alpha=0.3)
 
 
@@ -327,7 +388,7 @@ def _panel_pid(ax: Axes, log: FlightLog, axis: str, unit: str) -> None:
     ax.axhline(0.0, color="black", lw=0.5)
     ax.set_ylabel(f"[{unit}]")
     ax.set_title(f"PID {axis}: term contributions")
-    ax.legend(fontsize=7, loc="upper right", ncol=2)
+    _legend_above(ax)
     ax.grid(True, alpha=0.3)
 
 
@@ -352,7 +413,7 @@ def _panel_nis(ax: Axes, log: FlightLog) -> None:
     ax.set_ylim(1e-2, max(100.0, float(np.nanmax(nis)) * 2.0) if ok.any() else 100.0)
     ax.set_ylabel("NIS")
     ax.set_title("filter consistency (normalised innovation squared)")
-    ax.legend(fontsize=7, loc="upper right")
+    _legend_above(ax)
     ax.grid(True, alpha=0.3, which="both")
 
 
@@ -374,9 +435,7 @@ def _panel_loop(ax: Axes, log: FlightLog) -> None:
     ax2.set_ylabel("latency [ms]")
     ax2.set_yscale("symlog", linthresh=1.0)
     ax.set_title("loop rate and latency")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="center right")
+    _legend_above(ax, ax2)
     ax.grid(True, alpha=0.3)
 
 
@@ -390,28 +449,92 @@ def _panel_battery(ax: Axes, log: FlightLog) -> None:
     ax2.plot(t, log.col("cmd_z_m"), ":", color="black", lw=0.8, label="cmd height")
     ax2.set_ylabel("height [m]")
     ax.set_title("battery and height")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="lower left")
+    _legend_above(ax, ax2)
     ax.grid(True, alpha=0.3)
 
 
-def _panel_states(ax: Axes, log: FlightLog, spans: Sequence[tuple[str, float, float]]) -> None:
-    for st, t0, t1 in spans:
-        ax.barh(0, max(t1 - t0, 1e-3), left=t0, color=STATE_COLOURS.get(st, "#eeeeee"),
-                edgecolor="black", lw=0.4)  # fmt: skip
-        if t1 - t0 > 0.6:
-            ax.text((t0 + t1) / 2.0, 0, st, ha="center", va="center", fontsize=8)
+def _events(log: FlightLog) -> list[tuple[float, str]]:
+    """(time, text) of the state machine's events, in order."""
     t = log.col("t_s")
-    events = [(t[i], e) for i, e in enumerate(log.text.get("event", [])) if e]
-    for k, (te, text) in enumerate(events):
-        ax.axvline(te, color="black", lw=0.5, alpha=0.5)
-        ax.text(te, 0.55 + 0.22 * (k % 2), text, fontsize=6, rotation=0, va="bottom",
-                clip_on=True)  # fmt: skip
-    ax.set_ylim(-0.5, 1.2)
+    return [
+        (float(t[i]), e)
+        for i, e in enumerate(log.text.get("event", []))
+        if e and math.isfinite(t[i])
+    ]
+
+
+def _panel_states(
+    ax: Axes, log: FlightLog, spans: Sequence[tuple[str, float, float]]
+) -> Callable[[], None]:
+    """The states as coloured bars (named in the legend, and inside a bar where the name fits)
+    and the events as numbered ticks (their text in the list below). Returns what has to wait
+    for the drawn sizes: dropping the names that do not fit, stacking numbers that would
+    touch."""
+    names: list[Text] = []
+    for st, t0, t1 in spans:
+        width = max(t1 - t0, 1e-3)
+        ax.barh(0, width, left=t0, height=0.8, color=STATE_COLOURS.get(st, "#eeeeee"),
+                edgecolor="black", lw=0.4)  # fmt: skip
+        label = ax.text(t0 + width / 2.0, 0, st, ha="center", va="center", fontsize=8)
+        names.append(label)
+    numbers: list[Text] = []
+    for k, (te, _) in enumerate(_events(log), start=1):
+        ax.vlines(te, -0.4, EVENT_BASE_Y - 0.05, color="black", lw=0.6)
+        numbers.append(ax.text(te, EVENT_BASE_Y, str(k), fontsize=7, ha="center", va="bottom"))
+    seen: dict[str, None] = dict.fromkeys(st for st, _, _ in spans)
+    handles = [
+        Patch(facecolor=STATE_COLOURS.get(st, "#eeeeee"), edgecolor="black", lw=0.4, label=st)
+        for st in seen
+    ]
+    _place_legend(ax, handles, list(seen), len(handles))
+    ax.set_ylim(-0.5, EVENT_BASE_Y + EVENT_LEVEL_DY * EVENT_LEVELS)
     ax.set_yticks([])
     ax.set_xlabel("mission time [s]")
-    ax.set_title("state timeline")
+    ax.set_title("state timeline (numbers: the events listed below)")
+
+    def fit() -> None:
+        renderer = ax.figure.canvas.get_renderer()  # type: ignore[attr-defined]
+        ax.get_xlim()  # applies the pending autoscale: transData is final from here
+        for label, (_, t0, t1) in zip(names, spans, strict=True):
+            x0, x1 = ax.transData.transform([(t0, 0.0), (t1, 0.0)])[:, 0]
+            text_w = label.get_window_extent(renderer).width
+            label.set_visible(text_w + LABEL_MARGIN_PX <= abs(x1 - x0))
+        # Each number on the lowest level where it clears the one before it (or, when none
+        # is free, on the level that frees up first).
+        right_edges = [-math.inf] * EVENT_LEVELS
+        for number in numbers:
+            box = number.get_window_extent(renderer)
+            free = [i for i, edge in enumerate(right_edges) if box.x0 > edge + LABEL_MARGIN_PX]
+            level = free[0] if free else int(np.argmin(right_edges))
+            right_edges[level] = box.x1
+            number.set_y(EVENT_BASE_Y + EVENT_LEVEL_DY * level)
+
+    return fit
+
+
+def _event_lines(log: FlightLog) -> list[str]:
+    """The numbered events as lines of the list under the timeline."""
+    events = _events(log)
+    shown = events if len(events) <= MAX_LISTED_EVENTS else events[: MAX_LISTED_EVENTS - 1]
+    lines = [f"{k:>2}  {te:6.2f} s  {text}" for k, (te, text) in enumerate(shown, 1)]
+    if len(shown) < len(events):
+        lines.append(f"    ... {len(events) - len(shown)} more in {CSV_NAME}")
+    return lines or ["no events"]
+
+
+def _event_list(ax: Axes, lines: Sequence[str]) -> None:
+    """The list in columns under the timeline's axis label (the figure's bottom margin is
+    made for it: EVENT_LIST_OFFSET_PT and EVENT_LINE_PT)."""
+    rows = math.ceil(len(lines) / EVENT_LIST_COLUMNS)
+    for c in range(EVENT_LIST_COLUMNS):
+        chunk = lines[c * rows : (c + 1) * rows]
+        if chunk:
+            ax.annotate(
+                "\n".join(chunk), xy=(c / EVENT_LIST_COLUMNS, 0.0), xycoords="axes fraction",
+                xytext=(0.0, -EVENT_LIST_OFFSET_PT), textcoords="offset points", ha="left",
+                va="top", fontsize=EVENT_FONTSIZE, family="monospace", linespacing=1.25,
+                annotation_clip=False,
+            )  # fmt: skip
 
 
 def _headline(log: FlightLog) -> str:
@@ -437,10 +560,16 @@ def render_report(log: FlightLog) -> Figure:
     if len(log) == 0:
         raise FlightLogError(f"log_dir: {log.log_dir / CSV_NAME} has no rows")
     spans = state_spans(log)
-    fig = plt.figure(figsize=(16, 20), dpi=90)
+    events = _event_lines(log)
+    rows = math.ceil(len(events) / EVENT_LIST_COLUMNS)
+    height_in = 20.0
+    # Below the timeline: its tick labels and axis label, then the event list.
+    list_pt = EVENT_LIST_OFFSET_PT + rows * EVENT_LINE_PT + 8.0
+    fig = plt.figure(figsize=(16, height_in), dpi=REPORT_DPI)
+    # Room between the rows for the tick labels, a legend band and the title.
     gs = fig.add_gridspec(
-        6, 2, height_ratios=[1, 1, 1, 1, 1, 0.45], hspace=0.42, wspace=0.3,
-        left=0.06, right=0.94, top=0.965, bottom=0.035,
+        6, 2, height_ratios=[1, 1, 1, 1, 1, 0.5], hspace=0.62, wspace=0.3, left=0.06,
+        right=0.94, top=0.955, bottom=list_pt / 72.0 / height_in,
     )  # fmt: skip
     _panel_trajectory(fig.add_subplot(gs[0:2, 0]), log)
     ax_yaw = fig.add_subplot(gs[0, 1])
@@ -454,14 +583,17 @@ def render_report(log: FlightLog) -> Figure:
         (gs[3, 1], lambda a: _panel_nis(a, log)),
         (gs[4, 0], lambda a: _panel_loop(a, log)),
         (gs[4, 1], lambda a: _panel_battery(a, log)),
-        (gs[5, :], lambda a: _panel_states(a, log, spans)),
     ):
         ax = fig.add_subplot(cell, sharex=ax_yaw)
         panel(ax)
         time_axes.append(ax)
-    for ax in time_axes[:-1]:
+    ax_states = fig.add_subplot(gs[5, :], sharex=ax_yaw)
+    fit_states = _panel_states(ax_states, log, spans)
+    _event_list(ax_states, events)
+    for ax in time_axes:
         ax.tick_params(labelbottom=True)
     fig.suptitle(_headline(log), fontsize=11, y=0.995)
+    _finish_layout(fig, [fit_states])
     return fig
 
 
@@ -471,7 +603,7 @@ def plot_flight(log_dir: str | Path, out_path: str | Path | None = None) -> Path
     out = Path(out_path) if out_path is not None else log.log_dir / REPORT_NAME
     fig = render_report(log)
     try:
-        fig.savefig(out, dpi=90)
+        fig.savefig(out, dpi=REPORT_DPI)
     finally:
         plt.close(fig)
     return out
