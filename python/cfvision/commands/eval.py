@@ -39,11 +39,14 @@ MAX_WORKERS = 256
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
+    parser.add_argument("--trials", type=int, default=20, help="number of trials")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the trials")
     parser.add_argument("--scenario", metavar="FILE", default=None, help="scenario TOML")
     parser.add_argument("--config", metavar="FILE", default=None, help="mission config TOML")
-    parser.add_argument("--backend", choices=("rust", "python"), default="rust")
+    parser.add_argument(
+        "--backend", choices=("rust", "python"), default="rust",
+        help="per-frame core: the Rust core or its pure-Python twin",
+    )  # fmt: skip
     parser.add_argument(
         "--rate-limit", type=float, default=None, metavar="HZ",
         help="process at most HZ frames per second (the thesis loop: ~10)",
@@ -54,12 +57,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--start", choices=("random", "scenario"), default="random",
-        help="random: distance 1-2 m, angle +-40 deg, lateral offset, yaw (default); "
+        help="random: distance 1-2 m, angle +-40 deg, lateral offset, yaw; "
         "scenario: the scenario's own start pose (lighting, noise, drift still vary)",
     )  # fmt: skip
-    parser.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    parser.add_argument(
+        "--workers", type=int, default=None, help="processes (default: one per core)"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--out", metavar="DIR", default=None, help="folder for the results")
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="folder for the results (default: a new one under evals/)",
+    )
     parser.add_argument(
         "--logs", action="store_true", help="also keep every trial's flight log in DIR/logs"
     )
@@ -158,14 +168,7 @@ def _dump(path: Path, obj: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cfvision.evaluation.progress import ProgressBar
-    from cfvision.evaluation.report import (
-        THESIS_LOOP_RATE_HZ,
-        THESIS_MEAN_X_Y_YAW,
-        THESIS_STD_X_Y_YAW,
-        landing_diagram,
-        sweep_plot,
-    )
+    from cfvision.evaluation.progress import EvalProgress
     from cfvision.evaluation.runner import run_sweep, run_trials
     from cfvision.evaluation.stats import check_goal, format_table, summarise
     from cfvision.evaluation.trials import generate_trials
@@ -176,13 +179,16 @@ def run(args: argparse.Namespace) -> int:
         options = dataclasses.replace(options, log_root=str(out / "logs"))
 
     specs = generate_trials(args.trials, args.seed)
-    thesis = {"mean_x_y_yaw": THESIS_MEAN_X_Y_YAW, "std_x_y_yaw": THESIS_STD_X_Y_YAW}
     meta = {"seed": args.seed, "backend": args.backend, "scenario": args.scenario,
             "start": args.start, "rate_limit_hz": args.rate_limit}  # fmt: skip
 
     if rates is not None:
-        bar = ProgressBar(len(specs) * len(rates), label="sweep")
-        sweep = run_sweep(specs, options, rates, args.workers, lambda r: bar.update(r.landed))
+        with EvalProgress(len(specs) * len(rates), label="sweep") as progress:
+            sweep = run_sweep(specs, options, rates, args.workers, progress.result, progress.event)
+        # The plots' module after the trials: matplotlib takes seconds to import, and the
+        # progress is to show from the first second.
+        from cfvision.evaluation.report import THESIS_LOOP_RATE_HZ, landing_diagram, sweep_plot
+
         entries = [{"rate_hz": e["rate_hz"], "summary": e["summary"]} for e in sweep]
         doc = {"thesis_rate_hz": THESIS_LOOP_RATE_HZ, **meta, "sweep": entries}
         _dump(out / "sweep.json", doc)
@@ -216,8 +222,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"plot: {out / 'sweep.png'}   data: {out / 'sweep.json'}")
         return 0
 
-    bar = ProgressBar(len(specs))
-    results = run_trials(specs, options, args.workers, lambda r: bar.update(r.landed))
+    with EvalProgress(len(specs)) as progress:
+        results = run_trials(specs, options, args.workers, progress.result, progress.event)
+    from cfvision.evaluation.report import THESIS_MEAN_X_Y_YAW, THESIS_STD_X_Y_YAW, landing_diagram
+
+    thesis = {"mean_x_y_yaw": THESIS_MEAN_X_Y_YAW, "std_x_y_yaw": THESIS_STD_X_Y_YAW}
     summary = summarise(results)
     _dump(out / "summary.json", {**summary, "meta": meta})
     _dump(out / "trials.json", [r.as_dict() for r in results])

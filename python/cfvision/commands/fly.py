@@ -61,13 +61,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenario", type=Path, help="simulator scenario TOML (docs/scenario.md; no --uri)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="simulator seed (default 0)")
+    parser.add_argument("--seed", type=int, default=0, help="simulator seed")
     parser.add_argument("--config", type=Path, help="mission configuration TOML")
     parser.add_argument(
         "--backend",
         choices=("rust", "python"),
         default="rust",
-        help="per-frame core: the Rust core (default) or its pure-Python twin",
+        help="per-frame core: the Rust core or its pure-Python twin",
     )
     parser.add_argument(
         "--log-dir",
