@@ -75,11 +75,12 @@ def _code_grid(m: int) -> F64:
 
 
 def read_code(
-    image: U8, corners_px: F64, dictionary: cv2.aruco.Dictionary
+    image: U8, corners_px: F64, dictionary: cv2.aruco.Dictionary, correction_rate: float = 0.0
 ) -> tuple[int, F64] | None:
     """(id, corners rotated into OpenCV's order) if the quad's modules spell a code of
     `dictionary` exactly, else None. corners_px: (4, 2) in any rotation, clockwise in the image
-    (as OpenCV orders candidates)."""
+    (as OpenCV orders candidates). correction_rate: as OpenCV's errorCorrectionRate (0:
+    exact codes only)."""
     m = int(dictionary.markerSize) + 2
     H = cv2.getPerspectiveTransform(_UNIT_SQUARE, corners_px.astype(np.float32))
     uv = _code_grid(m)
@@ -112,7 +113,7 @@ def read_code(
     )
     local = LOCAL_WEIGHT * neighbours + (1.0 - LOCAL_WEIGHT) * threshold
     bits = (modules[1:-1, 1:-1] > local[1:-1, 1:-1]).astype(np.uint8)
-    found, idx, rotation = dictionary.identify(bits, 0.0)
+    found, idx, rotation = dictionary.identify(bits, correction_rate)
     if not found:
         return None
     # identify() reports how many quarter turns the sampled code is from the stored one; the
@@ -157,3 +158,88 @@ def edge_contrasts(image: U8, corners_px: F64, modules: int) -> F64 | None:
     rows = np.median(values.reshape(8, -1), axis=1)
     result: F64 = rows[:4] - rows[4:]
     return result
+
+
+# The border-width check samples each edge's depth profile over this many modules inward, at
+# this many points per module.
+WIDTH_PROFILE_MODULES = 2.0
+WIDTH_STEPS_PER_MODULE = 12
+
+
+@lru_cache(maxsize=64)
+def _width_grid(n: int, bits_key: bytes) -> tuple[F64, tuple[int, ...]]:
+    """Unit-square sample points of `border_widths`: for each edge and each code module next
+    to it that is white, a profile from the edge inward (WIDTH_PROFILE_MODULES deep); and the
+    number of such profiles per edge."""
+    bits = np.frombuffer(bits_key, dtype=np.uint8).reshape(n, n)
+    m = n + 2
+    depth = (
+        np.linspace(
+            0.0, WIDTH_PROFILE_MODULES, round(WIDTH_PROFILE_MODULES * WIDTH_STEPS_PER_MODULE) + 1
+        )
+        / m
+    )
+    # Edge i runs from corner i to i + 1 (clockwise from top-left): the code modules along it,
+    # in the direction of travel.
+    rows = (bits[0, :], bits[:, -1], bits[-1, ::-1], bits[::-1, 0])
+    pts: list[F64] = []
+    counts = []
+    for edge, row in enumerate(rows):
+        k = 0
+        for j, bit in enumerate(row):
+            if not bit:
+                continue
+            a = np.full_like(depth, (j + 1.5) / m)
+            b = depth
+            u, v = [(a, b), (1 - b, a), (1 - a, 1 - b), (b, 1 - a)][edge]
+            pts.append(np.column_stack([u, v]))
+            k += 1
+        counts.append(k)
+    grid = (np.concatenate(pts) if pts else np.zeros((0, 2))).reshape(-1, 1, 2)
+    grid.setflags(write=False)
+    return grid, tuple(counts)
+
+
+def border_widths(
+    image: U8, corners_px: F64, dictionary: cv2.aruco.Dictionary, marker_id: int
+) -> F64 | None:
+    """(4,) width of the black border along each edge, in modules (1 for a whole border), from
+    the code modules next to it that are white: where the profile from the edge inward rises
+    through the midpoint between the border's black and that module's white. NaN for an edge
+    with no white module next to it; None if the samples leave the image. An occluder over the
+    edge leaves a narrower border; glare or a shadow over the quiet zone does not."""
+    n = int(dictionary.markerSize)
+    bits = cv2.aruco.Dictionary.getBitsFromByteList(
+        dictionary.bytesList[marker_id : marker_id + 1], n
+    ).astype(np.uint8)
+    grid, counts = _width_grid(n, bits.tobytes())
+    if not grid.shape[0]:
+        return None
+    H = cv2.getPerspectiveTransform(_UNIT_SQUARE, corners_px.astype(np.float32))
+    px = cv2.perspectiveTransform(grid, H).reshape(-1, 2).astype(np.float64)
+    values = _bilinear(image, px)
+    if values is None:
+        return None
+    steps = WIDTH_STEPS_PER_MODULE
+    profiles = values.reshape(-1, round(WIDTH_PROFILE_MODULES * steps) + 1)
+    out = np.full(4, np.nan)
+    start = 0
+    for edge, k in enumerate(counts):
+        widths = []
+        for prof in profiles[start : start + k]:
+            black = float(np.median(prof[steps // 4 : 3 * steps // 4 + 1]))
+            white = float(np.median(prof[5 * steps // 4 : 7 * steps // 4 + 1]))
+            if white - black < MIN_CONTRAST:
+                continue
+            mid = 0.5 * (black + white)
+            above = np.nonzero(prof[steps // 4 :] > mid)[0]
+            if not above.size:
+                continue
+            i = int(above[0]) + steps // 4
+            # Linear interpolation between the samples either side of the crossing.
+            f = (mid - prof[i - 1]) / (prof[i] - prof[i - 1])
+            widths.append((i - 1 + f) / steps)
+        start += k
+        if widths:
+            out[edge] = float(np.median(widths))
+    return out

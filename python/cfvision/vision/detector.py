@@ -20,6 +20,7 @@ Per frame (no full-frame undistort, no copy of a C-contiguous frame):
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field, replace
 from types import ModuleType
@@ -31,8 +32,8 @@ import numpy.typing as npt
 
 from cfvision.core import load_backend
 from cfvision.vision.calibration import CameraCalibration
-from cfvision.vision.decode import edge_contrasts, read_code
-from cfvision.vision.dictionaries import aruco_dictionary
+from cfvision.vision.decode import border_widths, edge_contrasts, read_code
+from cfvision.vision.dictionaries import aruco_dictionary, safe_error_correction_rate
 
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
@@ -54,17 +55,34 @@ REFINE_SEARCH_BASE_PX = 1.5
 # minDistanceToBorder: corners of markers cut by the image border are wrong (vision-notes).
 MIN_DISTANCE_TO_BORDER_PX = 3
 DEFAULT_AMBIGUITY_RATIO = 0.6
-# OpenCV's adaptive-threshold window (pixels of the searched image) for a full search, and the
-# largest used while tracking a big marker.
+# OpenCV's adaptive-threshold window (pixels of the searched image) while tracking: about one
+# module of the tracked marker, between these.
 FULL_SEARCH_WINDOW_PX = 7
 MAX_WINDOW_PX = 23
+# A full search runs OpenCV's candidate stage in passes, each (extra decimation, threshold
+# windows): one window misses what another finds (a marker set in a checkerboard or a tag
+# array, a tiny one, need a 3 px window to split it from its neighbours; blurred ones a 7 px
+# one), as OpenCV's own default sweeps 3, 13 and 23 px. Separate passes, not one sweep: the
+# first pass's candidate of a marker wins, and OpenCV's merged candidates of a 16 px marker
+# refine worse. With a target id, the passes stop at the first that finds it. (A coarse pass
+# on a 2x decimated frame found nothing more on the development set of real photos.)
+FULL_SEARCH_PASSES: tuple[tuple[int, tuple[int, ...]], ...] = ((1, (7,)), (1, (3,)))
+# A full search decimates the frame to at most this many pixels first (a 12-Mpixel photo
+# is not searched at full resolution).
+FULL_SEARCH_MAX_PIXELS = 1.3e6
 # Every border edge must have at least this fraction of the strongest edge's contrast: an
 # occluder next to an edge (or a marker seen past its quiet zone) lowers it, and the edge found
-# there is the occluder's, not the marker's.
+# there is the occluder's, not the marker's. Glare and shading on real markers leave an edge at
+# a third of another's; an occluder flush with an edge leaves none.
 MIN_EDGE_CONTRAST_RATIO = 0.6
-# A full search that finds nothing with FULL_SEARCH_WINDOW_PX tries this window too (the
-# smallest markers, 2 px per module, threshold better with it).
-SMALL_MARKER_WINDOW_PX = 3
+# An edge below that ratio is kept when the black border behind it is a module wide within
+# this (modules); an occluder over 2 px of a 6.5 px module leaves 0.7.
+MAX_BORDER_WIDTH_ERROR_MODULES = 0.2
+# The refinement searches the rough corners' error: REFINE_SEARCH_BASE_PX plus the decimation,
+# plus this fraction of the marker's side (OpenCV's corners on a large, defocused marker are
+# off by a few percent of the side: its contour follows the blurred threshold).
+REFINE_SEARCH_SIDE_FRACTION = 0.04
+MAX_REFINE_SEARCH_PX = 16.0
 # Undecoded OpenCV candidates read again after refinement: at most this many per search, each
 # with sides of at least MIN_REREAD_SIDE_PX.
 MAX_REREAD = 8
@@ -132,10 +150,15 @@ class Detection:
 
 @dataclass
 class _Track:
+    id: int
     corners: F64
     velocity_px: F64
     rotation: F64 | None
     frame: int
+
+
+Found = tuple[int | None, F64, int, tuple[int, int, int, int] | None, int | None]
+"""(id or None, rough corners, decimation, tracking region, track key or None)."""
 
 
 def _area2(q: F64) -> float:
@@ -169,16 +192,21 @@ class MarkerDetector:
     dictionary: any OpenCV predefined dictionary name. marker_length_m: the black square's
     side. camera: calibration for lens-aware refinement and pose (None: corners only).
     backend: "rust" or "python" (refinement and pose). target_id: report only this id (and
-    track only it). decimation: a factor >= 1, or "auto" (from min_marker_px for a full search
-    and from the tracked marker's size while tracking). min_marker_px: the smallest marker side
+    track only it). decimation: a factor >= 1, or "auto" (a full search: from the image size,
+    and from min_marker_px for a full search of a frame up to FULL_SEARCH_MAX_PIXELS with a
+    target id; tracking: from the tracked marker's size). min_marker_px: the smallest marker side
     a full search must find. tracking: search a region around the predicted marker first.
-    error_correction_rate: OpenCV's bit-error correction (0: exact codes only, no false ids).
+    error_correction_rate: OpenCV's bit-error correction; None (default): the dictionary's
+    safe rate (`dictionaries.safe_correction_bits`: 2 bits on 36h11 and the 6x6 dictionaries,
+    none on the 4x4 and 5x5 ones); 0: exact codes only.
     ambiguity_ratio: IPPE error ratio above which the two solutions count as ambiguous.
     keep_unrefined: also report candidates whose refinement failed (with OpenCV's corners).
     reread_rejected: read the code of quads OpenCV could not decode again from the refined
     corners (exact codes only): this finds small, blurred markers OpenCV misreads.
-    threshold_window_px: OpenCV's adaptive-threshold window (default: from the expected
-    marker size).
+    threshold_window_px: OpenCV's adaptive-threshold window, one for every search (default:
+    FULL_SEARCH_PASSES for a full search, from the tracked marker's size while tracking).
+
+    Several markers of one id in a frame are separate detections, each tracked on its own.
     """
 
     def __init__(
@@ -192,7 +220,7 @@ class MarkerDetector:
         decimation: int | str = "auto",
         min_marker_px: float = MIN_SEARCH_SIDE_PX,
         tracking: bool = True,
-        error_correction_rate: float = 0.0,
+        error_correction_rate: float | None = None,
         ambiguity_ratio: float = DEFAULT_AMBIGUITY_RATIO,
         keep_unrefined: bool = False,
         reread_rejected: bool = True,
@@ -231,9 +259,13 @@ class MarkerDetector:
             raise ValueError(f"min_marker_px: must be at least 8 pixels, got {min_marker_px}")
         self.min_marker_px = float(min_marker_px)
         self.tracking = bool(tracking)
-        if not 0.0 <= error_correction_rate <= 1.0:
+        if error_correction_rate is None:
+            error_correction_rate = safe_error_correction_rate(dictionary)
+        if not (
+            isinstance(error_correction_rate, int | float) and 0.0 <= error_correction_rate <= 1.0
+        ):
             raise ValueError(
-                f"error_correction_rate: must be in [0, 1], got {error_correction_rate}"
+                f"error_correction_rate: must be None or in [0, 1], got {error_correction_rate!r}"
             )
         if not 0.0 <= ambiguity_ratio <= 1.0:
             raise ValueError(f"ambiguity_ratio: must be in [0, 1], got {ambiguity_ratio}")
@@ -242,35 +274,37 @@ class MarkerDetector:
         self.reread_rejected = bool(reread_rejected)
         self._error_correction_rate = float(error_correction_rate)
         self._window = threshold_window_px
-        self._detectors: dict[int, cv2.aruco.ArucoDetector] = {}
+        self._detectors: dict[tuple[int, ...], cv2.aruco.ArucoDetector] = {}
         self._tracks: dict[int, _Track] = {}
+        self._next_track = 0
         self._frame = 0
         if camera is not None:
             self._K = np.ascontiguousarray(camera.camera_matrix, dtype=np.float64)
             self._D = np.ascontiguousarray(camera.dist_coeffs, dtype=np.float64)
 
     # --- OpenCV candidates -------------------------------------------------------------
-    def _aruco(self, window: int) -> cv2.aruco.ArucoDetector:
-        det = self._detectors.get(window)
+    def _aruco(self, windows: tuple[int, ...]) -> cv2.aruco.ArucoDetector:
+        key = tuple(sorted(set(windows)))
+        det = self._detectors.get(key)
         if det is None:
             p = cv2.aruco.DetectorParameters()
-            # One threshold window instead of three: half the time, same accuracy (the
-            # corners are refined afterwards anyway).
-            p.adaptiveThreshWinSizeMin = window
-            p.adaptiveThreshWinSizeMax = window
-            p.adaptiveThreshWinSizeStep = 10
+            # OpenCV sweeps min..max by step: the windows asked for, no others.
+            p.adaptiveThreshWinSizeMin = key[0]
+            p.adaptiveThreshWinSizeMax = key[-1]
+            steps = {b - a for a, b in itertools.pairwise(key)}
+            if len(steps) > 1:
+                raise ValueError(f"threshold windows {key} are not evenly spaced")
+            p.adaptiveThreshWinSizeStep = steps.pop() if steps else 10
             p.errorCorrectionRate = self._error_correction_rate
             p.minDistanceToBorder = MIN_DISTANCE_TO_BORDER_PX
             p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
             det = cv2.aruco.ArucoDetector(self._dictionary, p)
-            self._detectors[window] = det
+            self._detectors[key] = det
         return det
 
-    def _window_for(self, side_px: float | None) -> int:
+    def _window_for(self, side_px: float) -> int:
         if self._window is not None:
             return _odd(self._window)
-        if side_px is None:
-            return FULL_SEARCH_WINDOW_PX
         # About one module of the code (and no less than the full search's window, which
         # copes with blur and low contrast).
         modules = self._dictionary.markerSize + 2
@@ -281,6 +315,17 @@ class MarkerDetector:
             return int(self.decimation)
         return int(max(1, min(MAX_DECIMATION, math.floor(side_px / MIN_SEARCH_SIDE_PX / 1.25))))
 
+    def _full_decimation(self, h: int, w: int) -> int:
+        """The base decimation of a full search: from the image size (at most
+        FULL_SEARCH_MAX_PIXELS searched), and for a target in a frame of that size from the
+        smallest marker it must find."""
+        if self.decimation != "auto":
+            return int(self.decimation)
+        by_size = max(1, math.ceil(math.sqrt(h * w / FULL_SEARCH_MAX_PIXELS) - 1e-9))
+        if self.target_id is not None and by_size == 1:
+            return self._decimation_for(self.min_marker_px)
+        return by_size
+
     def _candidates(
         self,
         gray: U8,
@@ -288,21 +333,21 @@ class MarkerDetector:
         y0: int,
         x1: int,
         y1: int,
-        side_px: float | None,
-        window_px: int | None = None,
-    ) -> tuple[list[tuple[int | None, F64]], int]:
-        """(id, rough corners in full-frame pixels) found in gray[y0:y1, x0:x1]; id None for
-        a quad OpenCV could not decode (read again after refinement)."""
+        d: int,
+        windows: tuple[int, ...],
+        reread: bool = True,
+    ) -> list[tuple[int | None, F64]]:
+        """(id, rough corners in full-frame pixels) found in gray[y0:y1, x0:x1] decimated by
+        d; id None for a quad OpenCV could not decode (read again after refinement)."""
         region = gray[y0:y1, x0:x1]
-        expected = self.min_marker_px if side_px is None else side_px
-        d = self._decimation_for(expected)
         if d > 1:
             h, w = region.shape
+            if h // d < 16 or w // d < 16:
+                return []
             region = np.asarray(
                 cv2.resize(region, (w // d, h // d), interpolation=cv2.INTER_AREA), dtype=np.uint8
             )
-        window = window_px or self._window_for(None if side_px is None else side_px / d)
-        corners, ids, rejected = self._aruco(window).detectMarkers(region)
+        corners, ids, rejected = self._aruco(windows).detectMarkers(region)
         out: list[tuple[int | None, F64]] = []
         got_target = False
         ids_flat = [] if ids is None else [int(i) for i in np.asarray(ids).ravel()]
@@ -311,18 +356,22 @@ class MarkerDetector:
                 continue
             got_target = got_target or mid == self.target_id
             out.append((mid, self._to_frame(c, d, x0, y0)))
-        if got_target or not self.reread_rejected:
-            return out, d
+        if got_target or not (self.reread_rejected and reread):
+            return out
         # Quads OpenCV found but could not decode: the small and blurred markers are among them.
         quads = [self._to_frame(c, d, x0, y0) for c in rejected]
         quads = [q for q in quads if _area2(q) > (MIN_REREAD_SIDE_PX**2) * 2]
         quads.sort(key=lambda q: -_area2(q))
-        for q in quads[:MAX_REREAD]:
+        kept = 0
+        for q in quads:
+            if kept >= MAX_REREAD:
+                break
             centre = q.mean(axis=0)
             if any(_inside(centre, c) for _, c in out):
                 continue
             out.append((None, q))
-        return out, d
+            kept += 1
+        return out
 
     @staticmethod
     def _to_frame(c: Any, d: int, x0: int, y0: int) -> F64:
@@ -345,15 +394,16 @@ class MarkerDetector:
     def detect(self, gray: Any, predicted_rotation: F64 | None = None) -> list[Detection]:
         """Markers in a (H, W) uint8 gray frame. predicted_rotation: R_cam_marker expected now
         (e.g. from a filter); it resolves an ambiguous pose of the target (or only) marker,
-        else the previous frame's pose does."""
+        else the previous frame's pose of the same track does."""
         frame = _check_gray(gray)
         self._frame += 1
         h, w = frame.shape
-        found: list[tuple[int | None, F64, int, tuple[int, int, int, int] | None]] = []
+        detections: list[Detection] = []
         if self.tracking:
-            for mid, track in list(self._tracks.items()):
+            found: list[Found] = []
+            for key, track in list(self._tracks.items()):
                 if self._frame - track.frame > MAX_TRACK_AGE_FRAMES:
-                    del self._tracks[mid]
+                    del self._tracks[key]
                     continue
                 age = self._frame - track.frame
                 pred = track.corners + age * track.velocity_px
@@ -365,35 +415,52 @@ class MarkerDetector:
                 ry1 = min(h, math.ceil(pred[:, 1].max() + margin) + 1)
                 if rx1 - rx0 < 16 or ry1 - ry0 < 16:
                     continue
-                cands, d = self._candidates(frame, rx0, ry0, rx1, ry1, side)
+                d = self._decimation_for(side)
+                cands = self._candidates(
+                    frame, rx0, ry0, rx1, ry1, d, (self._window_for(side / d),)
+                )
                 roi = (rx0, ry0, rx1, ry1)
-                found.extend((m, c, d, roi) for m, c in cands if m in (mid, None))
-        detections = self._finish_all(frame, found, predicted_rotation)
+                found.extend((m, c, d, roi, key) for m, c in cands if m in (track.id, None))
+            detections = self._finish_all(frame, found, predicted_rotation, detections)
         if not detections:
-            cands, d = self._candidates(frame, 0, 0, w, h, None)
-            found = [(m, c, d, None) for m, c in cands]
-            detections = self._finish_all(frame, found, predicted_rotation)
-        if not detections and self._window is None:
-            cands, d = self._candidates(frame, 0, 0, w, h, None, SMALL_MARKER_WINDOW_PX)
-            found = [(m, c, d, None) for m, c in cands]
-            detections = self._finish_all(frame, found, predicted_rotation)
+            base = self._full_decimation(h, w)
+            passes = FULL_SEARCH_PASSES
+            if self._window is not None:
+                passes = ((1, (_odd(self._window),)),)
+            for extra, windows in passes:
+                d = base * extra
+                cands = self._candidates(frame, 0, 0, w, h, d, windows)
+                found = [(m, c, d, None, None) for m, c in cands]
+                detections = self._finish_all(frame, found, predicted_rotation, detections)
+                if self.target_id is not None and any(
+                    det.id == self.target_id for det in detections
+                ):
+                    break
         self._update_tracks(detections)
         return detections
 
     def _finish_all(
         self,
         frame: U8,
-        found: list[tuple[int | None, F64, int, tuple[int, int, int, int] | None]],
+        found: list[Found],
         predicted_rotation: F64 | None,
+        accepted: list[Detection],
     ) -> list[Detection]:
-        detections: list[Detection] = []
-        seen: set[int] = set()
-        for mid, rough, d, roi in found:
-            det = self._finish(frame, mid, rough, d, roi, predicted_rotation, len(found))
-            if det is None or det.id in seen:
+        """`accepted` and the new detections from `found`: a candidate whose centre lies in an
+        accepted marker is the same marker (another window or scale found it again), others
+        of the same id are other markers."""
+        detections = list(accepted)
+        for mid, rough, d, roi, key in found:
+            centre = rough.mean(axis=0)
+            if any(_inside(centre, det.corners) for det in detections):
+                continue
+            det = self._finish(frame, mid, rough, d, roi, predicted_rotation, len(found), key)
+            if det is None:
+                continue
+            centre = det.corners.mean(axis=0)
+            if any(_inside(centre, other.corners) for other in detections):
                 continue
             detections.append(det)
-            seen.add(det.id)
         return detections
 
     def _finish(
@@ -405,18 +472,24 @@ class MarkerDetector:
         roi: tuple[int, int, int, int] | None,
         predicted_rotation: F64 | None,
         n_found: int,
+        key: int | None = None,
     ) -> Detection | None:
         search = REFINE_SEARCH_BASE_PX + d
-        if self.camera is not None:
-            res = self._core.refine_quad(frame, rough, self._K, self._D, search_px=search)
-        else:
-            res = self._core.refine_quad(frame, rough, search_px=search)
+        res = self._refine(frame, rough, search)
+        if not res.ok:
+            # OpenCV's corners on a large or defocused marker are off by more than the base
+            # range: once more with a range that grows with the side. (Not first: a wide
+            # first window lets clutter next to an edge pull the fit.)
+            side = float(np.linalg.norm(np.roll(rough, -1, axis=0) - rough, axis=1).mean())
+            wide = min(MAX_REFINE_SEARCH_PX, search + REFINE_SEARCH_SIDE_FRACTION * side)
+            if wide > search + 0.5:
+                res = self._refine(frame, rough, wide)
         if not res.ok and (mid is None or not self.keep_unrefined):
             return None
         corners = res.corners
         reason = str(res.reason)
         if mid is None:
-            read = read_code(frame, corners, self._dictionary)
+            read = read_code(frame, corners, self._dictionary, self._error_correction_rate)
             if read is None or (self.target_id is not None and read[0] != self.target_id):
                 return None
             mid, corners = read
@@ -426,10 +499,20 @@ class MarkerDetector:
         # The check samples straight rows a module outside and inside each edge: it does not
         # apply to curved edges (they bow away from the rows), nor to a marker that close
         # (the outer row leaves the frame); there the arms' own outlier checks must do.
+        # A low contrast alone is no occluder (glare, a shadow, a neighbour close to a real
+        # marker lower it too): an edge below the ratio must also have a border of the full
+        # width behind it, which an occluder over the edge narrows.
         if res.ok and res.method == "lines":
             contrast = edge_contrasts(frame, corners, self._dictionary.markerSize + 2)
-            if contrast is None or contrast.min() < MIN_EDGE_CONTRAST_RATIO * contrast.max():
+            if contrast is None or contrast.max() <= 0:
                 return None
+            low = contrast < MIN_EDGE_CONTRAST_RATIO * contrast.max()
+            if low.any():
+                widths = border_widths(frame, corners, self._dictionary, mid)
+                if widths is None or not np.all(
+                    np.abs(widths[low] - 1.0) <= MAX_BORDER_WIDTH_ERROR_MODULES
+                ):
+                    return None
         rms = tuple(float(v) for v in res.edge_rms_px)
         quality = DetectionQuality(
             refined=bool(res.ok),
@@ -458,8 +541,10 @@ class MarkerDetector:
         reference = None
         if predicted_rotation is not None and (self.target_id == mid or n_found == 1):
             reference = np.asarray(predicted_rotation, dtype=np.float64)
-        elif mid in self._tracks and self._tracks[mid].rotation is not None:
-            reference = self._tracks[mid].rotation
+        else:
+            track = self._tracks.get(key) if key is not None else self._track_near(mid, corners)
+            if track is not None:
+                reference = track.rotation
         index, ambiguous = self._core.select_pose(list(sols), reference, self.ambiguity_ratio)
         errs = [p.reprojection_error_px for p in poses]
         # As select_pose counts it: equal errors (both zero included) are a ratio of 1.
@@ -474,14 +559,43 @@ class MarkerDetector:
         )
         return Detection(mid, corners, rough, quality, poses[int(index)], poses)
 
+    def _refine(self, frame: U8, rough: F64, search: float) -> Any:
+        if self.camera is not None:
+            return self._core.refine_quad(frame, rough, self._K, self._D, search_px=search)
+        return self._core.refine_quad(frame, rough, search_px=search)
+
+    def _track_near(self, mid: int, corners: F64) -> _Track | None:
+        """The live track of id `mid` whose last centre lies inside `corners`, if any."""
+        for track in self._tracks.values():
+            if track.id == mid and _inside(track.corners.mean(axis=0), corners):
+                return track
+        return None
+
     def _update_tracks(self, detections: list[Detection]) -> None:
+        """Each detection continues the live track of its id whose predicted centre is
+        nearest (within a side of it), or starts a new one."""
+        free = dict(self._tracks)
         for det in detections:
-            prev = self._tracks.get(det.id)
+            centre = det.corners.mean(axis=0)
+            best, best_dist = None, math.inf
+            for key, track in free.items():
+                if track.id != det.id:
+                    continue
+                age = self._frame - track.frame
+                pred = track.corners + age * track.velocity_px
+                dist = float(np.linalg.norm(pred.mean(axis=0) - centre))
+                if dist < best_dist and dist <= det.side_px:
+                    best, best_dist = key, dist
             velocity = np.zeros((4, 2))
-            if prev is not None and self._frame > prev.frame:
-                velocity = (det.corners - prev.corners) / (self._frame - prev.frame)
+            if best is None:
+                best = self._next_track
+                self._next_track += 1
+            else:
+                prev = free.pop(best)
+                if self._frame > prev.frame:
+                    velocity = (det.corners - prev.corners) / (self._frame - prev.frame)
             rotation = det.pose.rotation if det.pose is not None else None
-            self._tracks[det.id] = _Track(det.corners.copy(), velocity, rotation, self._frame)
+            self._tracks[best] = _Track(det.id, det.corners.copy(), velocity, rotation, self._frame)
 
 
 def _check_gray(gray: Any) -> U8:

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import cv2
@@ -39,3 +40,41 @@ def dictionary_id(name: str) -> int:
 def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
     """The cv2.aruco.Dictionary for a name (cached; treat it as read-only)."""
     return cv2.aruco.getPredefinedDictionary(dictionary_id(name))
+
+
+# Bit errors a dictionary may correct are limited twice: by its minimum Hamming distance d
+# (OpenCV's `maxCorrectionBits`, (d - 1) // 2: two codes never within reach of one pattern),
+# and by the chance that a quad which is no marker (a window, a chessboard square) but passes
+# the black-border check reads as one: a random n-bit pattern lies within t bits of one of the
+# N codes in 4 rotations with probability 4 N V(n, t) / 2^n, V the Hamming ball's volume.
+# Correcting t bits is allowed while that stays below this (1 in 10^4 border-passing quads;
+# AprilTag 3's default of 2 bits on 36h11 is 2.3e-5). 36h11 and the 6x6 dictionaries get 2
+# bits, the 4x4 and 5x5 ones none (their codes are too dense to correct without false ids).
+MAX_RANDOM_CODE_RATE = 1e-4
+
+
+@lru_cache(maxsize=32)
+def safe_correction_bits(name: str) -> int:
+    """Bit errors `name`'s codes can be corrected by without false ids (see above)."""
+    d = aruco_dictionary(name)
+    n_bits = int(d.markerSize) ** 2
+    n_codes = int(d.bytesList.shape[0])
+    t_max = int(d.maxCorrectionBits)
+    bits = 0
+    for t in range(1, t_max + 1):
+        volume = sum(math.comb(n_bits, k) for k in range(t + 1))
+        if 4 * n_codes * volume / 2.0**n_bits > MAX_RANDOM_CODE_RATE:
+            break
+        bits = t
+    return bits
+
+
+def safe_error_correction_rate(name: str) -> float:
+    """OpenCV's `errorCorrectionRate` that corrects `safe_correction_bits(name)` bits (OpenCV
+    corrects int(maxCorrectionBits * rate) bits)."""
+    d = aruco_dictionary(name)
+    t_max = int(d.maxCorrectionBits)
+    bits = safe_correction_bits(name)
+    if t_max == 0 or bits == 0:
+        return 0.0
+    return min(1.0, (bits + 0.5) / t_max)
