@@ -12,9 +12,12 @@ estimatePoseSingleMarkers did).
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import cv2
@@ -278,8 +281,9 @@ def _pipelines(camera: CameraCalibration, quick: bool) -> dict[str, Any]:
     return out
 
 
-def run_vision_bench(quick: bool) -> dict[str, Any]:
-    """{"vision": accuracy tables and summary, "pipelines": per-frame times}."""
+def run_vision_bench(quick: bool, real_photos: Path | None = None) -> dict[str, Any]:
+    """{"vision": accuracy tables and summary (and "real_photos" with a folder), "pipelines":
+    per-frame times}."""
     camera = CameraCalibration.thesis_default()
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
@@ -287,6 +291,7 @@ def run_vision_bench(quick: bool) -> dict[str, Any]:
         distance = _sweep(camera, _distance_poses(quick), seed=10)
         tilt = _sweep(camera, _tilt_poses(quick), seed=500)
         pipelines = _pipelines(camera, quick)
+        photos = run_real_photos(real_photos, quick) if real_photos is not None else None
     finally:
         cv2.setNumThreads(threads)
     return {
@@ -297,6 +302,184 @@ def run_vision_bench(quick: bool) -> dict[str, Any]:
             "summary": _summary(distance, tilt),
             "distance": distance,
             "tilt_at_0_75m": tilt,
+            "real_photos": photos
+            if photos is not None
+            else f"skipped: no --real-photos DIR (or ${REAL_PHOTOS_ENV})",
         },
         "pipelines": pipelines,
+    }
+
+
+# --- real photographs -------------------------------------------------------------------------
+REAL_PHOTOS_ENV = "CFVISION_REAL_PHOTOS"
+APRILTAG_FAMILIES = {
+    "APRILTAG_36H11": "tag36h11",
+    "APRILTAG_25H9": "tag25h9",
+    "APRILTAG_16H5": "tag16h5",
+}
+
+
+def real_photos_dir(arg: str | None) -> Path | None:
+    """The folder of real photos: the argument, else $CFVISION_REAL_PHOTOS, else None."""
+    value = arg or os.environ.get(REAL_PHOTOS_ENV)
+    return Path(value) if value else None
+
+
+def load_manifest(root: Path) -> list[dict[str, Any]]:
+    """The images of a folder in the real-photos manifest format (manifest.json with
+    "images": [{"file", "dictionary", "repo", "reference": [{"id", "corners"}]}], files under
+    images/); ValueError naming the file for anything else."""
+    path = root / "manifest.json"
+    try:
+        data = json.loads(path.read_text())
+        images = data["images"]
+        for e in images:
+            if not (isinstance(e["file"], str) and isinstance(e["dictionary"], str)):
+                raise TypeError("file and dictionary must be strings")
+            for r in e["reference"]:
+                if np.asarray(r["corners"], dtype=np.float64).shape != (4, 2):
+                    raise ValueError("reference corners must be 4 x 2")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a real-photos manifest ({exc})") from exc
+    return list(images)
+
+
+def _inside_quad(p: F64, q: F64) -> bool:
+    s = [
+        (q[(i + 1) % 4, 0] - q[i, 0]) * (p[1] - q[i, 1])
+        - (q[(i + 1) % 4, 1] - q[i, 1]) * (p[0] - q[i, 0])
+        for i in range(4)
+    ]
+    return all(v >= 0 for v in s) or all(v <= 0 for v in s)
+
+
+def match_reference(
+    found: list[tuple[int, F64]], reference: list[dict[str, Any]]
+) -> tuple[int, list[tuple[int, list[float]]]]:
+    """(reference markers found, [(id, centre)] of found markers where no reference marker of
+    that id is). A found marker matches a reference one of its id whose quad holds its centre;
+    each reference marker matches once."""
+    used: set[int] = set()
+    outside: list[tuple[int, list[float]]] = []
+    for mid, corners in found:
+        centre = np.asarray(corners, dtype=np.float64).reshape(4, 2).mean(axis=0)
+        hit = None
+        for j, r in enumerate(reference):
+            quad = np.asarray(r["corners"], dtype=np.float64)
+            if j not in used and int(r["id"]) == mid and _inside_quad(centre, quad):
+                hit = j
+                break
+        if hit is None:
+            outside.append((mid, [round(float(v), 1) for v in centre]))
+        else:
+            used.add(hit)
+    return len(used), outside
+
+
+def _real_photo_detectors(dictionary: str) -> dict[str, Callable[[U8], list[tuple[int, F64]]]]:
+    ours = MarkerDetector(dictionary=dictionary, tracking=False)
+    name = dictionary.upper().removeprefix("DICT_")
+    aruco = cv2.aruco.ArucoDetector(
+        cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, "DICT_" + name)),
+        cv2.aruco.DetectorParameters(),
+    )
+
+    def cfvision_detect(gray: U8) -> list[tuple[int, F64]]:
+        return [(d.id, d.corners) for d in ours.detect(gray)]
+
+    def opencv_detect(gray: U8) -> list[tuple[int, F64]]:
+        corners, ids, _ = aruco.detectMarkers(gray)
+        if ids is None:
+            return []
+        return [
+            (int(i), np.asarray(c, dtype=np.float64).reshape(4, 2))
+            for c, i in zip(corners, np.asarray(ids).ravel(), strict=True)
+        ]
+
+    out = {"cfvision": cfvision_detect, "opencv_default": opencv_detect}
+    family = APRILTAG_FAMILIES.get(name)
+    if family is not None:
+        try:
+            import pupil_apriltags
+        except ImportError:
+            return out
+        tags = pupil_apriltags.Detector(families=family, nthreads=1, quad_decimate=1.0)
+
+        def apriltag_detect(gray: U8) -> list[tuple[int, F64]]:
+            # AprilTag's corners run counter-clockwise from bottom-left; only the centre and
+            # id are compared here.
+            return [
+                (int(r.tag_id), np.asarray(r.corners, dtype=np.float64)) for r in tags.detect(gray)
+            ]
+
+        out["apriltag3"] = apriltag_detect
+    return out
+
+
+def run_real_photos(root: Path, quick: bool) -> dict[str, Any]:
+    """Recall, markers outside the reference and time per image, per source and detector, one
+    thread; each image timed `repeats` times (median), the detectors in turn on each image."""
+    images = load_manifest(root)
+    repeats = 1 if quick else 3
+    try:
+        import pupil_apriltags  # noqa: F401
+
+        apriltag = "pupil-apriltags (quad_decimate 1)"
+    except ImportError:
+        apriltag = "skipped: pupil-apriltags is not installed (pip install 'cfvision[bench]')"
+    per: dict[str, dict[str, dict[str, Any]]] = {}
+    times: dict[tuple[str, str], list[float]] = {}
+    for e in images:
+        path = root / "images" / e["file"]
+        gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if gray is None:
+            raise ValueError(f"{path}: not a readable image")
+        source = str(e.get("repo", "unknown"))
+        for name, detect in _real_photo_detectors(e["dictionary"]).items():
+            ts = []
+            found: list[tuple[int, F64]] = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                found = detect(gray)
+                ts.append((time.perf_counter() - t0) * 1e3)
+            hits, outside = match_reference(found, e["reference"])
+            row = per.setdefault(source, {}).setdefault(
+                name, {"found": 0, "reference": 0, "outside_reference": []}
+            )
+            row["found"] += hits
+            row["reference"] += len(e["reference"])
+            row["outside_reference"].extend(
+                {"file": e["file"], "id": mid, "centre": c} for mid, c in outside
+            )
+            times.setdefault((source, name), []).append(float(np.median(ts)))
+    total: dict[str, dict[str, Any]] = {}
+    for source, rows in per.items():
+        for name, row in rows.items():
+            ms = np.asarray(times[(source, name)])
+            row["recall"] = row["found"] / row["reference"] if row["reference"] else None
+            row["false_positives"] = len(row["outside_reference"])
+            row["ms_per_image"] = {
+                "p50": float(np.percentile(ms, 50)),
+                "p99": float(np.percentile(ms, 99)),
+            }
+            t = total.setdefault(name, {"found": 0, "reference": 0, "false_positives": 0, "ms": []})
+            t["found"] += row["found"]
+            t["reference"] += row["reference"]
+            t["false_positives"] += row["false_positives"]
+            t["ms"].extend(ms.tolist())
+    for t in total.values():
+        ms = np.asarray(t.pop("ms"))
+        t["recall"] = t["found"] / t["reference"] if t["reference"] else None
+        t["ms_per_image"] = {
+            "p50": float(np.percentile(ms, 50)),
+            "p99": float(np.percentile(ms, 99)),
+        }
+    return {
+        "folder": str(root),
+        "images": len(images),
+        "apriltag3": apriltag,
+        "note": "false_positives: found markers where no reference marker of that id is "
+        "(some may be real markers the reference lacks: see outside_reference)",
+        "sources": per,
+        "total": total,
     }

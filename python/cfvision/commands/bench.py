@@ -24,31 +24,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=",".join(SECTIONS),
         help=f"comma-separated sections to run, of {','.join(SECTIONS)} (default: all)",
     )
+    parser.add_argument(
+        "--real-photos",
+        default=None,
+        metavar="DIR",
+        help="vision: also recall, false positives and time on real photos in DIR "
+        "(manifest.json + images/, as the development set; default: $CFVISION_REAL_PHOTOS)",
+    )
 
 
-def _runner(section: str) -> Callable[[bool], dict[str, Any]]:
+def _runner(section: str, real_photos: str | None = None) -> Callable[[bool], dict[str, Any]]:
     # Imported lazily: each section pulls in its own heavy dependencies.
     if section == "core":
         from cfvision.benchmarks.core import run_core_bench
 
         return run_core_bench
     if section == "vision":
-        from cfvision.benchmarks.vision import run_vision_bench
+        from cfvision.benchmarks.vision import real_photos_dir, run_vision_bench
 
-        return run_vision_bench
+        folder = real_photos_dir(real_photos)
+        return lambda quick: run_vision_bench(quick, folder)
     from cfvision.benchmarks.loop import run_loop_bench
 
     return run_loop_bench
 
 
-def collect(sections: list[str], quick: bool) -> dict[str, Any]:
+def collect(sections: list[str], quick: bool, real_photos: str | None = None) -> dict[str, Any]:
     """Runs the sections and merges their results into one report."""
     report: dict[str, Any] = {
         "machine": {"python": platform.python_version(), "processor": platform.machine()},
         "quick": quick,
     }
     for section in sections:
-        result = _runner(section)(quick)
+        result = _runner(section, real_photos)(quick)
         for key, value in result.items():
             if key in report and isinstance(report[key], dict) and isinstance(value, dict):
                 report[key].update(value)
@@ -90,6 +98,23 @@ def _print_table(report: dict[str, Any]) -> None:
                 print(f"  {key:<50}{pairs}")
             else:
                 print(f"  {key:<50}{_fmt(value)}")
+    photos = report.get("vision", {}).get("real_photos")
+    if isinstance(photos, str):
+        print(f"real photos: {photos}")
+    elif photos:
+        print(f"real photos ({photos['images']} images; AprilTag 3: {photos['apriltag3']})")
+        print(
+            f"  {'source':<30}{'detector':<16}{'found':>10}{'recall':>8}{'FP':>5}"
+            f"{'ms p50':>9}{'ms p99':>9}"
+        )
+        rows = [*photos["sources"].items(), ("all", photos["total"])]
+        for source, detectors in rows:
+            for name, r in detectors.items():
+                ms = r["ms_per_image"]
+                print(
+                    f"  {source:<30}{name:<16}{r['found']:>5}/{r['reference']:<4}"
+                    f"{r['recall']:>8.3f}{r['false_positives']:>5}{ms['p50']:>9.1f}{ms['p99']:>9.1f}"
+                )
     loop = report.get("loop")
     if loop:
         print("whole loop, frame in -> setpoint out")
@@ -119,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
             f"cfvision bench: --only: unknown section(s) {unknown}; of {SECTIONS}", file=sys.stderr
         )
         return 2
-    report = collect(sections, quick=bool(args.quick))
+    report = collect(sections, quick=bool(args.quick), real_photos=args.real_photos)
     if args.json:
         print(json.dumps(report, indent=2, sort_keys=False))
     else:
