@@ -102,13 +102,23 @@ def _record(path: Path, index: int, detections: list[Any]) -> dict[str, Any]:
 
 
 def _human(rec: dict[str, Any], stream: TextIO) -> None:
+    """One line per frame: how many markers, and each one's id, centre and side in pixels
+    (several of one id are listed each), distance with a pose, "unrefined" for OpenCV's
+    corners."""
     parts = []
     for d in rec["detections"]:
-        s = f"id {d['id']}"
+        c = np.asarray(d["corners"], dtype=np.float64)
+        side = float(np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1).mean())
+        x, y = c.mean(axis=0)
+        s = f"id {d['id']} at ({x:.0f}, {y:.0f}) {side:.0f} px"
         if "pose" in d:
-            s += f" at {d['pose']['distance_m']:.3f} m"
+            s += f" {d['pose']['distance_m']:.3f} m"
+        if not d["refined"]:
+            s += " unrefined"
         parts.append(s)
-    print(f"{rec['path']} [{rec['frame']}]: {', '.join(parts) or 'no marker'}", file=stream)
+    n = len(parts)
+    found = f"{n} marker{'s' if n != 1 else ''}: " + ", ".join(parts) if n else "no marker"
+    print(f"{rec['path']} [{rec['frame']}]: {found}", file=stream)
 
 
 def run(args: argparse.Namespace) -> int:

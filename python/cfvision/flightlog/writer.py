@@ -40,6 +40,8 @@ COLUMNS: tuple[str, ...] = (
     "video_latency_ms", "loop_latency_ms", "processing_ms",
     # vision: detection and the raw (measured) relative pose
     "detected", "quality",
+    # markers of the target id in the frame (when more than one) and the one flown to
+    "candidates", "chosen_x_px", "chosen_y_px",
     "meas_yaw_rad", "meas_lateral_m", "meas_forward_m", "meas_up_m",
     # the filter, predicted to the send time
     "est_yaw_rad", "est_lateral_m", "est_forward_m", "est_up_m",

@@ -42,14 +42,24 @@ class VisionDetector:
             backend,
             target_id=config.marker.id,
         )
+        self._last_centre: F64 | None = None
 
     def locate(self, gray: U8) -> Sighting | None:
-        for det in self._detector.detect(gray):
-            if det.id == self.marker_id:
-                q = det.quality
-                rms = max(q.edge_rms_px) if q.refined else math.nan
-                return Sighting(np.asarray(det.corners, dtype=np.float64), rms)
-        return None
+        """The target marker; of several with its id, the one nearest where the last one
+        flown to was (the filter's prediction in the image), else the largest."""
+        dets = [d for d in self._detector.detect(gray) if d.id == self.marker_id]
+        if not dets:
+            return None
+        if self._last_centre is not None:
+            last = self._last_centre
+            det = min(dets, key=lambda d: float(np.linalg.norm(d.corners.mean(axis=0) - last)))
+        else:
+            det = max(dets, key=lambda d: d.side_px)
+        self._last_centre = det.corners.mean(axis=0)
+        q = det.quality
+        rms = max(q.edge_rms_px) if q.refined else math.nan
+        centre = (float(self._last_centre[0]), float(self._last_centre[1]))
+        return Sighting(np.asarray(det.corners, dtype=np.float64), rms, len(dets), centre)
 
 
 def frame_core_config(config: MissionConfig) -> Any:

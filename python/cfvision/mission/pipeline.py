@@ -27,6 +27,9 @@ class Sighting:
 
     corners_px: F64
     quality: float = math.nan
+    candidates: int = 1
+    """Markers of the target id in the frame (the one flown to is `centre_px`)."""
+    centre_px: tuple[float, float] | None = None
 
 
 class Detector(Protocol):

@@ -414,6 +414,10 @@ class MissionRunner:
             row["detected"] = sighting is not None
             if sighting is not None:
                 row["quality"] = sighting.quality
+                if sighting.candidates > 1 and sighting.centre_px is not None:
+                    # Several markers of the target id: which one was flown to.
+                    row["candidates"] = sighting.candidates
+                    row["chosen_x_px"], row["chosen_y_px"] = sighting.centre_px
         if result is not None:
             row["processing_ms"] = 1000.0 * processing_s
         if result is not None:
