@@ -268,7 +268,9 @@ def _pipelines(camera: CameraCalibration, quick: bool) -> dict[str, Any]:
 
         return step
 
-    full = MarkerDetector(camera=camera, tracking=False)
+    # As the mission runs it: with its target id, a full search stops at the first pass
+    # that finds the target (without one it runs every pass, as on the real photos).
+    full = MarkerDetector(camera=camera, tracking=False, target_id=24)
     out: dict[str, Any] = {
         "rust_tracking": {"frame_ms": _time_frames(tracked("rust"), frames, repeats)},
         "rust_full": {"frame_ms": _time_frames(full.detect, frames, repeats)},

@@ -181,6 +181,16 @@ def _inside(p: F64, q: F64) -> bool:
     return True
 
 
+def _inside_any(p: F64, quads: list[F64]) -> bool:
+    """Whether point p lies inside any of the clockwise convex quads."""
+    if not quads:
+        return False
+    q = np.asarray(quads)
+    e = np.roll(q, -1, axis=1) - q
+    cross = e[:, :, 0] * (p[1] - q[:, :, 1]) - e[:, :, 1] * (p[0] - q[:, :, 0])
+    return bool(np.any(np.all(cross >= 0, axis=1)))
+
+
 def _odd(n: float) -> int:
     k = max(3, round(n))
     return k if k % 2 == 1 else k + 1
@@ -360,17 +370,23 @@ class MarkerDetector:
             return out
         # Quads OpenCV found but could not decode: the small and blurred markers are among them.
         quads = [self._to_frame(c, d, x0, y0) for c in rejected]
-        quads = [q for q in quads if _area2(q) > (MIN_REREAD_SIDE_PX**2) * 2]
-        quads.sort(key=lambda q: -_area2(q))
-        kept = 0
-        for q in quads:
-            if kept >= MAX_REREAD:
+        out.extend((None, q) for q in quads if _area2(q) > (MIN_REREAD_SIDE_PX**2) * 2)
+        return out
+
+    def _rereads(self, found: list[Found], accepted: list[Detection]) -> list[Found]:
+        """The undecoded quads worth reading again: the MAX_REREAD largest, one per place
+        (several windows find the same quad), none where a marker was accepted."""
+        quads = sorted((f for f in found if f[0] is None), key=lambda f: -_area2(f[1]))
+        taken: list[F64] = [det.corners for det in accepted]
+        out: list[Found] = []
+        for f in quads:
+            if len(out) >= MAX_REREAD:
                 break
-            centre = q.mean(axis=0)
-            if any(_inside(centre, c) for _, c in out):
+            centre = f[1].mean(axis=0)
+            if _inside_any(centre, taken):
                 continue
-            out.append((None, q))
-            kept += 1
+            out.append(f)
+            taken.append(f[1])
         return out
 
     @staticmethod
@@ -421,21 +437,30 @@ class MarkerDetector:
                 )
                 roi = (rx0, ry0, rx1, ry1)
                 found.extend((m, c, d, roi, key) for m, c in cands if m in (track.id, None))
-            detections = self._finish_all(frame, found, predicted_rotation, detections)
+            decoded = [f for f in found if f[0] is not None]
+            detections = self._finish_all(frame, decoded, predicted_rotation, detections)
+            rereads = self._rereads(found, detections)
+            detections = self._finish_all(frame, rereads, predicted_rotation, detections)
         if not detections:
             base = self._full_decimation(h, w)
             passes = FULL_SEARCH_PASSES
             if self._window is not None:
                 passes = ((1, (_odd(self._window),)),)
+            undecoded: list[Found] = []
             for extra, windows in passes:
                 d = base * extra
                 cands = self._candidates(frame, 0, 0, w, h, d, windows)
-                found = [(m, c, d, None, None) for m, c in cands]
+                found = [(m, c, d, None, None) for m, c in cands if m is not None]
+                undecoded.extend((m, c, d, None, None) for m, c in cands if m is None)
                 detections = self._finish_all(frame, found, predicted_rotation, detections)
                 if self.target_id is not None and any(
                     det.id == self.target_id for det in detections
                 ):
+                    undecoded = []
                     break
+            # Undecoded quads once after all passes (each pass finds most of them again).
+            rereads = self._rereads(undecoded, detections)
+            detections = self._finish_all(frame, rereads, predicted_rotation, detections)
         self._update_tracks(detections)
         return detections
 
@@ -451,14 +476,12 @@ class MarkerDetector:
         of the same id are other markers."""
         detections = list(accepted)
         for mid, rough, d, roi, key in found:
-            centre = rough.mean(axis=0)
-            if any(_inside(centre, det.corners) for det in detections):
+            if _inside_any(rough.mean(axis=0), [det.corners for det in detections]):
                 continue
             det = self._finish(frame, mid, rough, d, roi, predicted_rotation, len(found), key)
             if det is None:
                 continue
-            centre = det.corners.mean(axis=0)
-            if any(_inside(centre, other.corners) for other in detections):
+            if _inside_any(det.corners.mean(axis=0), [other.corners for other in detections]):
                 continue
             detections.append(det)
         return detections
