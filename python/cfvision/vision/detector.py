@@ -374,8 +374,8 @@ class MarkerDetector:
         return out
 
     def _rereads(self, found: list[Found], accepted: list[Detection]) -> list[Found]:
-        """The undecoded quads worth reading again: the MAX_REREAD largest, one per place
-        (several windows find the same quad), none where a marker was accepted."""
+        """The undecoded quads worth reading again: the MAX_REREAD largest, none where a
+        marker was accepted (a quad inside another may be the marker: both are kept)."""
         quads = sorted((f for f in found if f[0] is None), key=lambda f: -_area2(f[1]))
         taken: list[F64] = [det.corners for det in accepted]
         out: list[Found] = []
@@ -386,7 +386,6 @@ class MarkerDetector:
             if _inside_any(centre, taken):
                 continue
             out.append(f)
-            taken.append(f[1])
         return out
 
     @staticmethod
@@ -446,21 +445,20 @@ class MarkerDetector:
             passes = FULL_SEARCH_PASSES
             if self._window is not None:
                 passes = ((1, (_odd(self._window),)),)
-            undecoded: list[Found] = []
             for extra, windows in passes:
                 d = base * extra
                 cands = self._candidates(frame, 0, 0, w, h, d, windows)
-                found = [(m, c, d, None, None) for m, c in cands if m is not None]
-                undecoded.extend((m, c, d, None, None) for m, c in cands if m is None)
-                detections = self._finish_all(frame, found, predicted_rotation, detections)
+                found = [(m, c, d, None, None) for m, c in cands]
+                decoded = [f for f in found if f[0] is not None]
+                detections = self._finish_all(frame, decoded, predicted_rotation, detections)
                 if self.target_id is not None and any(
                     det.id == self.target_id for det in detections
                 ):
-                    undecoded = []
                     break
-            # Undecoded quads once after all passes (each pass finds most of them again).
-            rereads = self._rereads(undecoded, detections)
-            detections = self._finish_all(frame, rereads, predicted_rotation, detections)
+                # Undecoded quads read again after each pass (another window's quad of the
+                # same marker may read where the first did not).
+                rereads = self._rereads(found, detections)
+                detections = self._finish_all(frame, rereads, predicted_rotation, detections)
         self._update_tracks(detections)
         return detections
 
