@@ -124,3 +124,39 @@ def test_safe_correction_bits_follow_the_dictionary_distance() -> None:
     assert safe_correction_bits("DICT_6X6_250") == 2
     assert safe_correction_bits("DICT_ARUCO_ORIGINAL") == 0
     assert safe_correction_bits("DICT_4X4_50") == 0
+
+
+@pytest.mark.parametrize("backend", ["rust", "python"])
+def test_near_corners_without_calibration_beat_opencv_subpix(backend: str) -> None:
+    """At 0.2-0.5 m the thesis lens bends the border; with no calibration to straighten it
+    the corners must still be no worse than OpenCV's SUBPIX on the same frames (straight
+    lines on the curved edges were 0.68 px median against OpenCV's 0.2)."""
+    from cfvision.sim.render import Effects, marker_pose_facing, render_marker_view
+    from cfvision.vision.calibration import CameraCalibration
+
+    camera = CameraCalibration.thesis_default()
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    opencv = cv2.aruco.ArucoDetector(aruco_dictionary("ARUCO_MIP_36h12"), params)
+    det = MarkerDetector(tracking=False, backend=backend)
+    rng = np.random.default_rng(1)
+    ours, theirs = [], []
+    for k in range(8):
+        R, t = marker_pose_facing(
+            float(rng.uniform(0.2, 0.5)),
+            float(rng.uniform(-30, 30)),
+            float(rng.uniform(-10, 10)),
+            0.0,
+            (float(rng.uniform(-0.05, 0.05)), float(rng.uniform(-0.04, 0.04))),
+        )
+        img, truth = render_marker_view(
+            R, t, camera, effects=Effects(noise_sigma=2.0, blur_sigma_px=0.7), seed=300 + k
+        )
+        corners, ids, _ = opencv.detectMarkers(img)
+        (d,) = det.detect(img)
+        assert ids is not None and d.id == 24
+        ours.append(float(np.sqrt(((d.corners - truth) ** 2).sum(axis=1).mean())))
+        c = np.asarray(corners[0], dtype=np.float64).reshape(4, 2)
+        theirs.append(float(np.sqrt(((c - truth) ** 2).sum(axis=1).mean())))
+    assert np.median(ours) <= np.median(theirs), (ours, theirs)
+    assert max(ours) <= max(theirs), (ours, theirs)

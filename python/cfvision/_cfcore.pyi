@@ -285,6 +285,7 @@ def refine_quad(
     camera_matrix: F64 | None = None,
     dist_coeffs: F64 | None = None,
     search_px: float = 2.0,
+    curved: bool = False,
 ) -> RefineResult:
     """Sub-pixel corners of a dark-bordered quad on a brighter background from rough corners
     (4, 2) in either winding. image: (H, W) uint8 C-contiguous, borrowed (never copied), the
@@ -301,7 +302,10 @@ def refine_quad(
     profile's integral (method "curves"; beyond the fold the corners have no undistortion,
     so no pose).
     search_px: half-width of the first search across each edge, in [0.5, 16] px (about the
-    rough corners' error: decimation factor + 1)."""
+    rough corners' error: decimation factor + 1).
+    curved=True (no camera_matrix): the corners from curved edges near each corner in the
+    image (method "curves"), for a lens that bends the border with no calibration to
+    straighten it."""
 
 # --- the per-frame core -------------------------------------------------------------------
 class FrameOutput:

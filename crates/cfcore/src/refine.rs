@@ -740,6 +740,25 @@ fn failed(
     }
 }
 
+/// Refines the rough corners from curved edges in the image (`curves`), with no lens model:
+/// for a caller without a calibration whose lens bends a near marker's border (straight lines
+/// fitted to it miss the corners by the edges' sagitta). Checks as `refine_quad`.
+pub fn refine_quad_curved(
+    image: &GrayImage<'_>,
+    rough_px: &[P2; 4],
+    config: &RefineConfig,
+) -> CoreResult<RefineOutput> {
+    crate::error::ensure_finite("corners_px", rough_px.as_flattened())?;
+    let search_px = config.search_px;
+    if !(search_px.is_finite() && (MIN_SEARCH_PX..=MAX_SEARCH_PX).contains(&search_px)) {
+        return Err(CoreError::invalid(
+            "search_px",
+            format!("must be in [{MIN_SEARCH_PX}, {MAX_SEARCH_PX}] pixels, got {search_px}"),
+        ));
+    }
+    Ok(curves::refine_curved(image, rough_px, search_px))
+}
+
 /// Refines the rough corners (distorted image pixels) of a quad with a dark border on a
 /// brighter background. Corner order is kept (either winding); edge i runs from corner i to
 /// corner i + 1. With `lens`, edges are fitted as straight lines in undistorted coordinates,

@@ -83,6 +83,11 @@ MAX_BORDER_WIDTH_ERROR_MODULES = 0.2
 # off by a few percent of the side: its contour follows the blurred threshold).
 REFINE_SEARCH_SIDE_FRACTION = 0.04
 MAX_REFINE_SEARCH_PX = 16.0
+# Without a calibration, a marker with every side at least this long (two full arms of the
+# curved-edge refinement, refine/curves.rs ARM_PX) is refined from curved edges: on the
+# thesis lens their corners are better than straight lines' from 0.2 m to 1 m, worse on
+# smaller markers (too short arms), where the edges' curvature matters less.
+CURVES_MIN_SIDE_PX = 48.0
 # Undecoded OpenCV candidates read again after refinement: at most this many per search, each
 # with sides of at least MIN_REREAD_SIDE_PX.
 MAX_REREAD = 8
@@ -523,7 +528,9 @@ class MarkerDetector:
         # A low contrast alone is no occluder (glare, a shadow, a neighbour close to a real
         # marker lower it too): an edge below the ratio must also have a border of the full
         # width behind it, which an occluder over the edge narrows.
-        if res.ok and res.method == "lines":
+        # Without a calibration the curves are those of a mild lens on a marker of at least
+        # CURVES_MIN_SIDE_PX (a sagitta well under the module the rows stand off): checked.
+        if res.ok and (res.method == "lines" or self.camera is None):
             contrast = edge_contrasts(frame, corners, self._dictionary.markerSize + 2)
             if contrast is None or contrast.max() <= 0:
                 return None
@@ -583,6 +590,15 @@ class MarkerDetector:
     def _refine(self, frame: U8, rough: F64, search: float) -> Any:
         if self.camera is not None:
             return self._core.refine_quad(frame, rough, self._K, self._D, search_px=search)
+        side = float(np.linalg.norm(np.roll(rough, -1, axis=0) - rough, axis=1).min())
+        if side >= CURVES_MIN_SIDE_PX:
+            # No calibration to straighten the edges: a lens bends a near marker's border,
+            # and straight lines fitted to it miss the corners (0.5-1 px on the thesis lens
+            # at 0.2-0.5 m); arms fitted near each corner follow the curve. A failed curved
+            # fit falls back to the lines.
+            res = self._core.refine_quad(frame, rough, search_px=search, curved=True)
+            if res.ok:
+                return res
         return self._core.refine_quad(frame, rough, search_px=search)
 
     def _track_near(self, mid: int, corners: F64) -> _Track | None:

@@ -108,7 +108,7 @@ fn lens_from_args(
 
 /// Sub-pixel corners of a dark-bordered quad from rough corners; see `refine::refine_quad`.
 #[pyfunction]
-#[pyo3(signature = (image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=2.0))]
+#[pyo3(signature = (image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=2.0, curved=false))]
 fn refine_quad(
     py: Python<'_>,
     image: &Bound<'_, PyAny>,
@@ -116,6 +116,7 @@ fn refine_quad(
     camera_matrix: Option<&Bound<'_, PyAny>>,
     dist_coeffs: Option<&Bound<'_, PyAny>>,
     search_px: f64,
+    curved: bool,
 ) -> PyResult<PyRefineResult> {
     guard("refine_quad", || {
         let untyped = image
@@ -147,6 +148,11 @@ fn refine_quad(
             *c = [cv[2 * i], cv[2 * i + 1]];
         }
         let lens = lens_from_args(camera_matrix, dist_coeffs)?;
+        if curved && lens.is_some() {
+            return Err(PyValueError::new_err(
+                "curved: the curved-edge refinement takes no camera_matrix (it fits the image)",
+            ));
+        }
         let config = RefineConfig {
             search_px: finite_scalar("search_px", search_px, true)?,
         };
@@ -159,7 +165,11 @@ fn refine_quad(
         // The image is borrowed, not copied; the GIL is released while the edges are fitted.
         let out = py.detach(|| {
             let gray = GrayImage::new(data, width, height, width)?;
-            refine::refine_quad(&gray, &rough, lens.as_ref(), &config)
+            if curved {
+                refine::refine_quad_curved(&gray, &rough, &config)
+            } else {
+                refine::refine_quad(&gray, &rough, lens.as_ref(), &config)
+            }
         })?;
         Ok(PyRefineResult { inner: out })
     })

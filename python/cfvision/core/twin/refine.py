@@ -442,11 +442,16 @@ def refine_quad(
     camera_matrix: F64 | None = None,
     dist_coeffs: F64 | None = None,
     search_px: float = 2.0,
+    curved: bool = False,
 ) -> RefineResult:
     """Sub-pixel corners of a dark-bordered quad from rough corners (see `_cfcore.pyi`)."""
     img = _Image(_check_image(image))
     rough = f64_array("corners_px", corners_px, (4, 2)).copy()
     lens = _lens_from_args(camera_matrix, dist_coeffs)
+    if curved and lens is not None:
+        raise ValueError(
+            "curved: the curved-edge refinement takes no camera_matrix (it fits the image)"
+        )
     search_px = float(search_px)
     if not math.isfinite(search_px) or search_px <= 0.0:
         raise ValueError(f"search_px: must be positive and finite, got {search_px}")
@@ -466,6 +471,10 @@ def refine_quad(
             return failed(
                 f"bad rough quad: side {i} is {side:.2f} px, shorter than {MIN_SIDE_PX:g} px"
             )
+    if curved:
+        from cfvision.core.twin.refine_curves import refine_curved
+
+        return refine_curved(img, rough, search_px)
     space = _Space(lens)
     if lens is None:
         corners = rough.copy()
