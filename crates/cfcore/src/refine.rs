@@ -1169,5 +1169,16 @@ mod tests {
         if plain.ok() {
             assert!(max_err(&plain.corners, &truth) > 2.0 * err_lens);
         }
+        // With no lens model, curved edges fitted in the image find the corners too.
+        let curved = refine_quad_curved(&image, &rough, &RefineConfig::default()).unwrap();
+        assert!(curved.ok(), "{}", curved.status.describe());
+        assert_eq!(curved.method, RefineMethod::Curves);
+        let err_curved = max_err(&curved.corners, &truth);
+        assert!(err_curved < 0.1, "curved, no lens: {err_curved}");
+        if plain.ok() {
+            assert!(err_curved < max_err(&plain.corners, &truth));
+        }
+        let bad = RefineConfig { search_px: 100.0 };
+        assert!(refine_quad_curved(&image, &rough, &bad).is_err());
     }
 }
