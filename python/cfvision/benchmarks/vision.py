@@ -398,7 +398,10 @@ def _real_photo_detectors(dictionary: str) -> dict[str, Callable[[U8], list[tupl
             for c, i in zip(corners, np.asarray(ids).ravel(), strict=True)
         ]
 
-    out = {"cfvision": cfvision_detect, "opencv_default": opencv_detect}
+    out: dict[str, Callable[[U8], list[tuple[int, F64]]]] = {
+        "cfvision": cfvision_detect,
+        "opencv_default": opencv_detect,
+    }
     family = APRILTAG_FAMILIES.get(name)
     if family is not None:
         try:
@@ -433,9 +436,10 @@ def run_real_photos(root: Path, quick: bool) -> dict[str, Any]:
     times: dict[tuple[str, str], list[float]] = {}
     for e in images:
         path = root / "images" / e["file"]
-        gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-        if gray is None:
+        read = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if read is None:
             raise ValueError(f"{path}: not a readable image")
+        gray: U8 = np.asarray(read, dtype=np.uint8)
         source = str(e.get("repo", "unknown"))
         for name, detect in _real_photo_detectors(e["dictionary"]).items():
             ts = []

@@ -421,6 +421,7 @@ class MarkerDetector:
         detections: list[Detection] = []
         if self.tracking:
             found: list[Found] = []
+            searched = 0
             for key, track in list(self._tracks.items()):
                 if self._frame - track.frame > MAX_TRACK_AGE_FRAMES:
                     del self._tracks[key]
@@ -439,12 +440,16 @@ class MarkerDetector:
                 cands = self._candidates(
                     frame, rx0, ry0, rx1, ry1, d, (self._window_for(side / d),)
                 )
+                searched += 1
                 roi = (rx0, ry0, rx1, ry1)
                 found.extend((m, c, d, roi, key) for m, c in cands if m in (track.id, None))
             decoded = [f for f in found if f[0] is not None]
             detections = self._finish_all(frame, decoded, predicted_rotation, detections)
-            rereads = self._rereads(found, detections)
-            detections = self._finish_all(frame, rereads, predicted_rotation, detections)
+            if len(detections) < searched:
+                # A tracked marker not decoded in its region: its quad may read after
+                # refinement.
+                rereads = self._rereads(found, detections)
+                detections = self._finish_all(frame, rereads, predicted_rotation, detections)
         if not detections:
             base = self._full_decimation(h, w)
             passes = FULL_SEARCH_PASSES
