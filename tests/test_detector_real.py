@@ -160,3 +160,24 @@ def test_near_corners_without_calibration_beat_opencv_subpix(backend: str) -> No
         theirs.append(float(np.sqrt(((c - truth) ** 2).sum(axis=1).mean())))
     assert np.median(ours) <= np.median(theirs), (ours, theirs)
     assert max(ours) <= max(theirs), (ours, theirs)
+
+
+def test_the_mission_flies_to_the_target_marker_nearest_the_last_one() -> None:
+    from cfvision.mission.build import VisionDetector
+    from cfvision.mission.config import load_config
+    from cfvision.vision.calibration import CameraCalibration
+
+    config = load_config(None).replace("marker", id=7, dictionary="ARUCO_MIP_36h12")
+    vision = VisionDetector(config, CameraCalibration.thesis_default(), "rust")
+    img, truths = _same_id_scene(np.random.default_rng(3))
+    first = vision.locate(img)
+    assert first is not None and first.candidates == len(truths)
+    # None flown to yet: the largest.
+    largest = max(truths, key=lambda t: float(np.linalg.norm(t[1] - t[0])))
+    assert np.linalg.norm(first.corners_px.mean(axis=0) - largest.mean(axis=0)) < 2.0
+    # Then the one nearest it, as the scene moves.
+    for shift in (3.0, 6.0):
+        moved = np.roll(img, int(shift), axis=1)
+        s = vision.locate(moved)
+        assert s is not None and s.centre_px is not None
+        assert abs(s.centre_px[0] - (largest.mean(axis=0)[0] + shift)) < 2.0
