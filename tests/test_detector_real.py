@@ -37,8 +37,8 @@ def _real_photos() -> Path:
 
 REAL_PHOTOS = _real_photos()
 # The reference is the union of OpenCV's default detector and AprilTag 3 (436 markers); the
-# detector must find all but this many (OpenCV's default finds 423, 13 short).
-RECALL_TOLERANCE = 8
+# detector must find all but this many (it finds 434; OpenCV's default 423, 13 short).
+RECALL_TOLERANCE = 4
 # Markers found outside the reference that are real (looked at): the chessboard's marker 24,
 # set in the board and missed by both reference detectors in these frames.
 REAL_OUTSIDE_REFERENCE = {

@@ -33,7 +33,11 @@ import numpy.typing as npt
 from cfvision.core import load_backend
 from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.decode import border_widths, edge_contrasts, read_code
-from cfvision.vision.dictionaries import aruco_dictionary, safe_error_correction_rate
+from cfvision.vision.dictionaries import (
+    aruco_dictionary,
+    safe_correction_bits,
+    safe_error_correction_rate,
+)
 
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
@@ -88,6 +92,10 @@ MAX_REFINE_SEARCH_PX = 16.0
 # thesis lens their corners are better than straight lines' from 0.2 m to 1 m, worse on
 # smaller markers (too short arms), where the edges' curvature matters less.
 CURVES_MIN_SIDE_PX = 48.0
+# Without a calibration, an OpenCV-decoded marker whose refinement fails is still reported
+# (OpenCV's SUBPIX corners, refined=False) in a dictionary that can safely correct this many
+# bits (dictionaries.safe_correction_bits: 36h11 and the 6x6 ones).
+MIN_BITS_FOR_UNREFINED = 2
 # Undecoded OpenCV candidates read again after refinement: at most this many per search, each
 # with sides of at least MIN_REREAD_SIDE_PX.
 MAX_REREAD = 8
@@ -215,7 +223,9 @@ class MarkerDetector:
     safe rate (`dictionaries.safe_correction_bits`: 2 bits on 36h11 and the 6x6 dictionaries,
     none on the 4x4 and 5x5 ones); 0: exact codes only.
     ambiguity_ratio: IPPE error ratio above which the two solutions count as ambiguous.
-    keep_unrefined: also report candidates whose refinement failed (with OpenCV's corners).
+    keep_unrefined: also report candidates whose refinement failed (with OpenCV's corners);
+    without a calibration this is the default for dictionaries of far-apart codes
+    (MIN_BITS_FOR_UNREFINED).
     reread_rejected: read the code of quads OpenCV could not decode again from the refined
     corners (exact codes only): this finds small, blurred markers OpenCV misreads.
     threshold_window_px: OpenCV's adaptive-threshold window, one for every search (default:
@@ -288,6 +298,7 @@ class MarkerDetector:
         self.keep_unrefined = bool(keep_unrefined)
         self.reread_rejected = bool(reread_rejected)
         self._error_correction_rate = float(error_correction_rate)
+        self._safe_bits = safe_correction_bits(dictionary)
         self._window = threshold_window_px
         self._detectors: dict[tuple[int, ...], cv2.aruco.ArucoDetector] = {}
         self._tracks: dict[int, _Track] = {}
@@ -515,9 +526,22 @@ class MarkerDetector:
             wide = min(MAX_REFINE_SEARCH_PX, search + REFINE_SEARCH_SIDE_FRACTION * side)
             if wide > search + 0.5:
                 res = self._refine(frame, rough, wide)
-        if not res.ok and (mid is None or not self.keep_unrefined):
+        # Without a calibration (corners only, no pose to spoil), a marker OpenCV decoded in a
+        # dictionary whose codes lie far apart is evidence enough without a refined edge; a
+        # dense dictionary's code alone is not (a blurred window frame reads as ARUCO id 0).
+        unrefined_ok = self.keep_unrefined or (
+            self.camera is None and self._safe_bits >= MIN_BITS_FOR_UNREFINED
+        )
+        if not res.ok and (mid is None or not unrefined_ok):
             return None
         corners = res.corners
+        if not res.ok:
+            # Decoded by OpenCV, not refined (a small or blurred marker's edges too few or
+            # too scattered): OpenCV's SUBPIX corners, flagged refined=False with the reason.
+            crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
+            pts = rough.astype(np.float32).reshape(-1, 1, 2)
+            cv2.cornerSubPix(frame, pts, (3, 3), (-1, -1), crit)
+            corners = pts.reshape(4, 2).astype(np.float64)
         reason = str(res.reason)
         if mid is None:
             read = read_code(frame, corners, self._dictionary, self._error_correction_rate)
