@@ -9,7 +9,7 @@ use numpy::{
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-use super::checks::{f64_array, or_default, positive, MAX_IMAGE_SIDE};
+use super::checks::{boolean, f64_array, or_default, positive, MAX_IMAGE_SIDE};
 use super::guard;
 use crate::geometry::CameraModel;
 use crate::refine::{self, GrayImage, RefineConfig, RefineOutput};
@@ -110,8 +110,8 @@ fn lens_from_args(
 /// Sub-pixel corners of a dark-bordered quad from rough corners; see `refine::refine_quad`.
 #[pyfunction]
 #[pyo3(
-    signature = (image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=None),
-    text_signature = "(image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=2.0)"
+    signature = (image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=None, curved=None),
+    text_signature = "(image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=2.0, curved=False)"
 )]
 fn refine_quad(
     py: Python<'_>,
@@ -120,6 +120,7 @@ fn refine_quad(
     camera_matrix: Option<&Bound<'_, PyAny>>,
     dist_coeffs: Option<&Bound<'_, PyAny>>,
     search_px: Option<&Bound<'_, PyAny>>,
+    curved: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyRefineResult> {
     guard("refine_quad", || {
         let untyped = image
@@ -156,6 +157,12 @@ fn refine_quad(
             *c = [cv[2 * i], cv[2 * i + 1]];
         }
         let lens = lens_from_args(camera_matrix, dist_coeffs)?;
+        let curved = or_default("curved", curved, false, boolean)?;
+        if curved && lens.is_some() {
+            return Err(PyValueError::new_err(
+                "curved: the curved-edge refinement takes no camera_matrix (it fits the image)",
+            ));
+        }
         let config = RefineConfig {
             search_px: or_default("search_px", search_px, 2.0, positive)?,
         };
@@ -168,7 +175,11 @@ fn refine_quad(
         // The image is borrowed, not copied; the GIL is released while the edges are fitted.
         let out = py.detach(|| {
             let gray = GrayImage::new(data, width, height, width)?;
-            refine::refine_quad(&gray, &rough, lens.as_ref(), &config)
+            if curved {
+                refine::refine_quad_curved(&gray, &rough, &config)
+            } else {
+                refine::refine_quad(&gray, &rough, lens.as_ref(), &config)
+            }
         })?;
         Ok(PyRefineResult { inner: out })
     })
