@@ -34,6 +34,7 @@ def refine_quad(
     camera_matrix: F64 | None = None,
     dist_coeffs: F64 | None = None,
     search_px: float | None = 2.0,
+    curved: bool | None = False,
 ) -> RefineResult:
     """Sub-pixel corners of a dark-bordered quad from rough corners (see `_cfcore.pyi`).
 
@@ -52,6 +53,7 @@ def refine_quad(
         camera_matrix,
         dist_coeffs,
         _checks.or_default("search_px", search_px, 2.0, _checks.positive),
+        _checks.or_default("curved", curved, False, _checks.boolean),
     )
 
 
