@@ -1,16 +1,20 @@
-"""CflibLink's sender thread with a fake cflib `Crazyflie` whose sends can block."""
+"""CflibLink's sender thread with a fake cflib `Crazyflie` whose sends can block, on a manual
+clock: the keep-alive and stuck limits are judged at times the test sets, never by how fast
+the machine happens to be."""
 
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
 
 from cfvision.link.base import LinkError
-from cfvision.link.cflib_link import CflibLink
+from cfvision.link.cflib_link import KEEPALIVE_LIMIT_S, KEEPALIVE_S, CflibLink
+from clocks import ManualClock, until
+
+SENDER = "cfvision-sender"
 
 
 class FakeCrazyflie:
@@ -62,26 +66,39 @@ class _Params:
         self._cf.record("param.set_value", name, value)
 
 
-def poll(pred: Any, timeout_s: float = 3.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.002)
-    return False
+poll = until
+SEND_TIMEOUT_S = 0.2
 
 
 @pytest.fixture
-def fake() -> Iterator[tuple[CflibLink, FakeCrazyflie]]:
+def clock() -> ManualClock:
+    return ManualClock()
+
+
+@pytest.fixture
+def fake(clock: ManualClock) -> Iterator[tuple[CflibLink, FakeCrazyflie]]:
     cf = FakeCrazyflie()
-    link = CflibLink("udp://127.0.0.1:1", send_timeout_s=0.2, command_wait_s=0.5)
+    link = CflibLink(
+        "udp://127.0.0.1:1", clock=clock, send_timeout_s=SEND_TIMEOUT_S, command_wait_s=0.5
+    )
     # What connect() does once cflib reports the link up, without the socket.
     link._cf = cf
     link._start_sender()
-    link._t_last_s = time.monotonic() + 3600.0  # fresh telemetry: only the sender can fail
+    link._t_last_s = 3600.0  # fresh telemetry for the whole test: only the sender can fail
     yield link, cf
     cf.gate.set()
     link.close()
+
+
+def settled(link: CflibLink, clock: ManualClock) -> bool:
+    """The sender has handed everything to cflib and sleeps, having seen the clock's time."""
+    with link._cv:
+        return link._hover is None and not link._jobs and clock.asleep(SENDER)
+
+
+def advance(link: CflibLink, clock: ManualClock, dt_s: float) -> None:
+    clock.advance(dt_s)
+    assert until(lambda: settled(link, clock))
 
 
 def test_setpoints_are_sent_in_order_each_newest_once(
@@ -105,7 +122,7 @@ def test_setpoints_are_sent_in_order_each_newest_once(
 
 
 def test_a_blocked_send_never_blocks_the_caller_and_turns_health_bad(
-    fake: tuple[CflibLink, FakeCrazyflie],
+    fake: tuple[CflibLink, FakeCrazyflie], clock: ManualClock
 ) -> None:
     link, cf = fake
     cf.gate.clear()
@@ -115,9 +132,14 @@ def test_a_blocked_send_never_blocks_the_caller_and_turns_health_bad(
     for i in range(50):
         link.send_hover(0.0, 0.0, float(i), 0.3)
     link.land(2.0)  # queued behind the stuck call; returns after command_wait_s
-    assert poll(lambda: not link.health().ok)
+    # Stuck is judged on the link's clock: up to send_timeout_s the link is still healthy ...
+    clock.advance(SEND_TIMEOUT_S)
+    assert link.health().ok
+    # ... and past it, reported with how long the call has been blocked.
+    clock.advance(0.05)
     health = link.health()
-    assert health.reason.startswith("link stuck: hover setpoint blocked in cflib for")
+    assert not health.ok
+    assert health.reason == "link stuck: hover setpoint blocked in cflib for 0.25 s"
     # Unsent setpoints were replaced, never queued up: the land superseded the last one.
     assert link.setpoints_dropped == 50
     cf.gate.set()
@@ -176,27 +198,44 @@ def test_bad_sender_arguments_are_refused(kwargs: dict[str, float], message: str
 
 
 def test_a_late_control_thread_is_bridged_by_hold_setpoints(
-    fake: tuple[CflibLink, FakeCrazyflie],
+    fake: tuple[CflibLink, FakeCrazyflie], clock: ManualClock
 ) -> None:
     link, cf = fake
     link.send_hover(0.1, 0.0, 5.0, 0.3)
-    # Nothing new for longer than the keep-alive period: the sender repeats a hold.
-    assert poll(lambda: link.keepalives_sent >= 2)
+    assert until(lambda: settled(link, clock))
+    assert (link.setpoints_sent, link.keepalives_sent) == (1, 0)
+    # Time passes in steps shorter than the keep-alive period (exact in binary, so no rounding
+    # decides a comparison) and the control thread sends nothing: the sender repeats a hold
+    # once a period has passed since the last packet, until KEEPALIVE_LIMIT_S after the last
+    # fresh setpoint; from then on it leaves the vehicle to the firmware's watchdog.
+    step = 0.0625
+    t, t_sent, expected, times = 0.0, 0.0, 0, []
+    while t < 2.0:
+        advance(link, clock, step)
+        t += step
+        if t < KEEPALIVE_LIMIT_S and t - t_sent >= KEEPALIVE_S:
+            expected, t_sent = expected + 1, t
+            times.append(t)
+        assert link.keepalives_sent == expected, t
+    assert 2 <= expected < KEEPALIVE_LIMIT_S / KEEPALIVE_S  # the rule above was exercised
     hovers = [c for c in cf.calls if c[0] == "commander.send_hover_setpoint"]
     assert hovers[0][1:] == (0.1, 0.0, 5.0, 0.3)
-    assert all(c[1:] == (0.0, 0.0, 0.0, 0.3) for c in hovers[1:])
-    assert link.max_setpoint_gap_s <= 0.1 + 0.05
-    # ... but not for ever: a control thread gone for good leaves it to the watchdog.
-    time.sleep(0.6)
-    settled = link.keepalives_sent
-    time.sleep(0.3)
-    assert link.keepalives_sent == settled <= 5
+    assert hovers[1:] == [("commander.send_hover_setpoint", 0.0, 0.0, 0.0, 0.3)] * expected
+    assert link.max_setpoint_gap_s == max(b - a for a, b in zip([0.0, *times], times))
+    # A fresh setpoint starts the keep-alive again.
+    link.send_hover(0.0, 0.0, 1.0, 0.3)
+    assert until(lambda: settled(link, clock))
+    advance(link, clock, KEEPALIVE_S)
+    assert link.keepalives_sent == expected + 1
 
 
-def test_no_hold_setpoints_after_a_command(fake: tuple[CflibLink, FakeCrazyflie]) -> None:
+def test_no_hold_setpoints_after_a_command(
+    fake: tuple[CflibLink, FakeCrazyflie], clock: ManualClock
+) -> None:
     link, cf = fake
     link.send_hover(0.0, 0.0, 0.0, 0.3)
     link.land(1.0)
-    time.sleep(0.3)
+    for _ in range(10):
+        advance(link, clock, KEEPALIVE_S)
     assert link.keepalives_sent == 0
     assert cf.names()[-1] == "hl.land"

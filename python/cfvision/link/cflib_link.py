@@ -14,6 +14,12 @@ through one sender thread: `send_hover` only stores the newest setpoint in a one
 motor stop are queued in order and the caller waits for them at most `command_wait_s`. The stop
 pre-empts everything still queued. A call stuck inside cflib for longer than `send_timeout_s`
 marks the link unhealthy, and the mission's exits (land, or stop the motors) take over.
+
+The sender keeps time on the link's clock (the mission's: real time in a real flight, the
+simulator's in a simulated one, so its keep-alive and stuck limits are in the vehicle's time
+like the firmware's watchdog). It sleeps on a condition variable in real seconds, which is
+right for any clock that runs no faster than real time; a clock with a `wait(cond, timeout_s)`
+method (a test's manual clock) does the sleeping itself.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 from cfvision.link.base import (
     Clock,
@@ -109,6 +115,20 @@ class MonotonicClock:
         return time.monotonic()
 
 
+@runtime_checkable
+class WaitingClock(Protocol):
+    """A clock that also sleeps: `wait` is called with `cond` held and returns when `cond` is
+    notified or `timeout_s` (None: no limit) of this clock's time has passed."""
+
+    def now_s(self) -> float: ...
+
+    def wait(self, cond: threading.Condition, timeout_s: float | None) -> None: ...
+
+
+def _real_wait(cond: threading.Condition, timeout_s: float | None) -> None:
+    cond.wait(timeout_s)
+
+
 class CflibLink:
     """The Link interface over an unmodified cflib `Crazyflie`."""
 
@@ -133,6 +153,7 @@ class CflibLink:
             raise ValueError(f"command_wait_s: must be >= 0, got {command_wait_s}")
         self.uri = uri
         self._clock: Clock = clock or MonotonicClock()
+        self._wait = self._clock.wait if isinstance(self._clock, WaitingClock) else _real_wait
         self._log_period_ms = int(log_period_ms)
         self._stale_s = float(stale_s)
         self._lock = threading.Lock()
@@ -147,8 +168,7 @@ class CflibLink:
         self._send_timeout_s = float(send_timeout_s)
         self._command_wait_s = float(command_wait_s)
         # The sender's state, all under _cv: the newest hover setpoint not yet sent, the
-        # queued commands, and when the call now inside cflib began (real time: a blocked
-        # thread is blocked in real time whatever the mission's clock).
+        # queued commands, and when the call now inside cflib began (on the link's clock).
         self._cv = threading.Condition()
         self._hover: tuple[float, float, float, float] | None = None
         self._hover_seq = 0  # setpoints stored
@@ -278,7 +298,7 @@ class CflibLink:
         with self._cv:
             since, what = self._busy_since, self._busy_what
         if since is not None:
-            blocked_s = time.monotonic() - since
+            blocked_s = self._clock.now_s() - since
             if blocked_s > self._send_timeout_s:
                 self._mark_lost(f"link stuck: {what} blocked in cflib for {blocked_s:.2f} s")
 
@@ -303,15 +323,15 @@ class CflibLink:
             keepalive = False
             with self._cv:
                 while not (self._jobs or self._closing or self._hover_seq != sent_seq):
-                    now = time.monotonic()
+                    now = self._clock.now_s()
                     if hold_z is None or now - t_fresh >= KEEPALIVE_LIMIT_S:
-                        self._cv.wait()
+                        self._wait(self._cv, None)
                         continue
                     due = t_sent + KEEPALIVE_S - now
                     if due <= 0.0:
                         keepalive = True
                         break
-                    self._cv.wait(due)
+                    self._wait(self._cv, due)
                 if self._jobs:
                     job, setpoint, keepalive = self._jobs.popleft(), None, False
                     hold_z = None  # the high-level commander flies from here
@@ -326,14 +346,14 @@ class CflibLink:
                 if job is None and setpoint is None:
                     continue
                 if setpoint is not None:
-                    now = time.monotonic()
+                    now = self._clock.now_s()
                     if hold_z is not None:
                         self.max_setpoint_gap_s = max(self.max_setpoint_gap_s, now - t_sent)
                     t_sent = now
                     if not keepalive:
                         t_fresh = now
                     hold_z = setpoint[3]
-                self._busy_since = time.monotonic()
+                self._busy_since = self._clock.now_s()
                 self._busy_what = job.name if job is not None else "hover setpoint"
             try:
                 if job is not None:

@@ -9,7 +9,11 @@ thread, which also serves cflib over UDP on loopback.
 
 Simulated time is the wall time since `start`; the world steps at its fixed internal rate to
 catch up with it, and the log blocks that fell due on the way are sent with their own
-timestamps.
+timestamps. A simulator that cannot keep up (a busy machine: it shares the CPUs, and the GIL,
+with the ground station) slows simulated time instead of catching up in one long burst, as
+Gazebo does (a real-time factor below 1): no packet is handled during a burst of steps, so the
+firmware would see a gap in the setpoints that the ground station never made (its commander
+watchdog levels the vehicle out after 0.5 s and stops the motors after 2 s).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from __future__ import annotations
 import random
 import threading
 import time
+from collections.abc import Callable
 from types import TracebackType
 
 from cfvision.sim.crtp import CrtpPacket
@@ -31,17 +36,59 @@ from cfvision.sim.world import LandingError, World
 _POLL_INTERVAL_S = 0.004
 
 
-class SimClock:
-    """Simulated time; in real-time mode, the wall time since `start`."""
+# The most the world may lag simulated time: a packet waits at most this long (plus the
+# poll interval) to be handled, far inside the commander watchdog's 0.5 s.
+MAX_LAG_S = 0.02
 
-    def __init__(self) -> None:
+
+class SimClock:
+    """Simulated time; in real-time mode, the wall time since `start` less the time the world
+    fell behind by more than `max_lag_s` (`slowdown_s`), so it is never more than that ahead
+    of the world (`world_t`). Monotonic across threads."""
+
+    def __init__(
+        self, world_t: Callable[[], float] | None = None, max_lag_s: float = MAX_LAG_S
+    ) -> None:
         self._t0: float | None = None
+        self._world_t = world_t
+        self._max_lag_s = max_lag_s
+        self._slip_s = 0.0
+        self._last_s = 0.0
+        self._lock = threading.Lock()
 
     def start(self) -> None:
-        self._t0 = time.monotonic()
+        with self._lock:
+            self._t0 = time.monotonic()
+            self._slip_s = self._last_s = 0.0
+
+    def _read(self, catch_up: bool) -> float:
+        with self._lock:
+            if self._t0 is None:
+                return 0.0
+            t = time.monotonic() - self._t0 - self._slip_s
+            if self._world_t is not None:
+                limit = self._world_t() + self._max_lag_s
+                if t > limit:
+                    if catch_up:  # the world's driver: give up what it cannot catch up
+                        self._slip_s += t - limit
+                    t = limit
+            t = max(t, self._last_s)  # the world may not have reached an earlier reading yet
+            self._last_s = t
+            return t
 
     def now_s(self) -> float:
-        return 0.0 if self._t0 is None else time.monotonic() - self._t0
+        return self._read(catch_up=False)
+
+    def target_s(self) -> float:
+        """The time the world's driver steps to next (simulated time slows down from here if
+        the world lags by more than `max_lag_s`)."""
+        return self._read(catch_up=True)
+
+    @property
+    def slowdown_s(self) -> float:
+        """Wall time by which simulated time has fallen behind (0 on an idle machine)."""
+        with self._lock:
+            return self._slip_s
 
 
 class Simulator:
@@ -50,7 +97,7 @@ class Simulator:
     ) -> None:
         self.seed = seed
         self.world = world if world is not None else World(scenario, seed=seed)
-        self.clock = SimClock()
+        self.clock = SimClock(lambda: self.world.t_s)
         self.protocol = CrazyflieProtocol(self.world)
         self._server: UdpCrtpServer | None = None
         self._thread: threading.Thread | None = None
@@ -171,7 +218,7 @@ class Simulator:
         try:
             while not self._stop.is_set():
                 server.poll(timeout, self.link_condition(world.t_s))
-                target = self.clock.now_s()
+                target = self.clock.target_s()
                 while world.t_s + world.dt_s <= target and not self._stop.is_set():
                     world.step()
                     out = protocol.poll(world.t_s)
