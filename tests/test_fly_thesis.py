@@ -3,7 +3,11 @@ through cflib over UDP to the simulator, in real time, with each backend (the Py
 rides out a 3 s occlusion of the marker).
 
 The landing error comes from the simulator's ground truth. One flight per backend carries all
-of its assertions (landing, loop rate, frames, log, the --json object) to keep the suite short.
+of its assertions (landing, safety, frames, log, the --json object) to keep the suite short.
+They judge what must hold on a busy machine too: the landing, the firmware's watchdog never
+starved of setpoints while the vehicle flew, every frame the loop took the newest one there
+was and none taken twice (late frames dropped, never queued). How fast the loop ran is the
+benchmarks' business (benches/bench_loop.py), not a pass/fail line here.
 """
 
 from __future__ import annotations
@@ -11,16 +15,24 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import itertools
 import json
+import statistics
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from cfvision.cli import main
 from cfvision.mission.config import load_config
 from cfvision.mission.flight import FlightOptions, SimRig, fly
+from cfvision.sim.camera import SimCamera, SimCameraConfig
 from cfvision.sim.faults import Fault
+from cfvision.sim.simulator import Simulator
+from cfvision.sim.supervisor import Supervisor, SupervisorInputs, SupervisorState
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
@@ -32,12 +44,59 @@ JSON_KEYS = {
 LOOP_KEYS = {"rate_hz_mean", "rate_hz_p5", "latency_ms_p50", "latency_ms_p99", "video_latency_ms"}
 FRAME_KEYS = {"received", "processed", "detected", "dropped", "repeated"}
 LANDING_KEYS = {"x_m", "y_m", "error_m", "yaw_error_deg"}
-# A bound on each flight (a nominal one lands in about 27 s), so a starved machine fails fast.
+# A bound on each flight in simulated time (a nominal one lands in about 27 s), so a flight
+# that never lands fails instead of hovering on.
 MISSION_TIMEOUT_S = 90.0
-# At least this share of the frames the camera delivered went through the loop.
-KEEP_UP_FRACTION = 0.8
-# Longest gap between setpoints handed to cflib that a flight may show (see check_flight).
-SETPOINT_GAP_BOUND_S = 0.25
+# The flight log's times have six significant digits (a tenth of a millisecond at 100 s).
+LOG_TIME_TOL_S = 1e-3
+# What the firmware's supervisor does to a vehicle starved of setpoints (level it out, then
+# cut the motors); never while the mission flies it.
+STARVED = {
+    SupervisorState.WARNING_LEVEL_OUT,
+    SupervisorState.EXCEPTION_FREE_FALL,
+    SupervisorState.LOCKED,
+}
+
+
+@dataclass
+class Witness:
+    """What the simulator saw of a flight: the supervisor's states (simulated time, state) and,
+    for every frame the camera delivered (in delivery order, the order of the flight's frame
+    numbers), its exposure time and a simulated time just after the flight had it."""
+
+    sims: list[Simulator] = field(default_factory=list)
+    supervisor: list[tuple[float, SupervisorState]] = field(default_factory=list)
+    delivered: list[tuple[float, float]] = field(default_factory=list)
+
+
+@pytest.fixture
+def witness(monkeypatch: pytest.MonkeyPatch) -> Iterator[Witness]:
+    w = Witness()
+    sim_start, sup_update, cam_start = Simulator.start, Supervisor.update, SimCamera.start
+
+    def start(self: Simulator, *args: Any, **kwargs: Any) -> int:
+        w.sims.append(self)
+        return sim_start(self, *args, **kwargs)
+
+    def update(self: Supervisor, inputs: SupervisorInputs) -> None:
+        before = self.state
+        sup_update(self, inputs)
+        if self.state != before:
+            w.supervisor.append((inputs.t_s, self.state))
+
+    def camera_start(
+        self: SimCamera, callback: Callable[[Any, float], None], clock: Any = None
+    ) -> SimCamera:
+        def delivered(image: Any, t_capture_s: float) -> None:
+            callback(image, t_capture_s)
+            w.delivered.append((t_capture_s, w.sims[-1].clock.now_s()))
+
+        return cam_start(self, delivered, clock)
+
+    monkeypatch.setattr(Simulator, "start", start)
+    monkeypatch.setattr(Supervisor, "update", update)
+    monkeypatch.setattr(SimCamera, "start", camera_start)
+    yield w
 
 
 def log_rows(log_dir: Path) -> list[dict[str, str]]:
@@ -45,33 +104,67 @@ def log_rows(log_dir: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def check_flight(summary: dict[str, Any], log_dir: Path, backend: str) -> None:
+def check_flight(summary: dict[str, Any], log_dir: Path, backend: str, seen: Witness) -> None:
     assert summary["outcome"] == "landed", summary
     assert summary["backend"] == backend
     assert summary["landing"]["error_m"] < TOLERANCE_M, summary["landing"]
-    # the loop kept up with the camera, one tick per frame (judged by frame accounting, not
-    # by wall-clock rates: a loaded CI machine may overwrite a few frames unread) ...
     assert set(summary["loop"]) >= LOOP_KEYS
-    frames = summary["frames"]
-    assert frames["processed"] <= frames["received"]
-    assert frames["processed"] >= KEEP_UP_FRACTION * frames["received"], frames
     rows = log_rows(log_dir)
-    seqs = [int(r["frame_seq"]) for r in rows if r["frame_seq"]]
-    # ... and no frame was processed twice
-    assert len(seqs) == len(set(seqs)) and seqs == sorted(seqs)
-    assert sum(r["nis"] != "" or r["lost"] != "" for r in rows) == frames["processed"]
-    # Setpoints reached cflib every 100 ms by design (a slow tick is bridged by the link's hold
-    # keep-alive). A stall of the whole process is not: inside a long test session one reached
-    # 0.15 s, so this bound is the safety margin to the firmware's 0.5 s watchdog, not the
-    # design target; and the control thread never went silent long enough to stop the
-    # keep-alive.
     saved = json.loads((log_dir / "summary.json").read_text())
-    assert saved["link_max_setpoint_gap_s"] <= SETPOINT_GAP_BOUND_S
-    assert saved["max_setpoint_gap_s"] < 0.45
     assert rows[-1]["state"] == "done" and saved["log_rows"] == len(rows)
 
+    # Safety: from take-off to touchdown the firmware never went without setpoints long enough
+    # for its commander watchdog to level the vehicle out (0.5 s) or cut the motors (2 s): the
+    # simulator's own supervisor says so. (The link's hold keep-alive bridges slow ticks; on a
+    # starved machine simulated time slows with the simulator, as the vehicle's would not, so
+    # this is about the ground station's behaviour, not the machine's speed.)
+    (sim,) = seen.sims
+    touchdown = sim.touchdown
+    assert touchdown is not None
+    starved = [(t, s.name) for t, s in seen.supervisor if t < touchdown.t_s and s in STARVED]
+    assert starved == [], starved
 
-def test_thesis_scenario_lands_within_5cm_rust_through_the_cli(tmp_path: Path) -> None:
+    # Frames: each one the loop took once, in order, and always the newest there was: the frame
+    # after it had not arrived when the tick before ended (the loop takes frames only between
+    # ticks), so a late loop skips frames (counted as dropped) and never works off a queue.
+    frames = summary["frames"]
+    assert frames["repeated"] == 0
+    assert frames["processed"] <= frames["received"] <= len(seen.delivered)
+    seqs = [int(r["frame_seq"]) for r in rows if r["frame_seq"]]
+    assert len(seqs) == len(set(seqs)) and seqs == sorted(seqs)
+    assert sum(r["nis"] != "" or r["lost"] != "" for r in rows) == frames["processed"]
+    skipped = sum(b - a - 1 for a, b in itertools.pairwise(seqs))
+    assert skipped <= frames["dropped"], frames  # every frame skipped in flight was dropped
+    t0 = statistics.median(
+        seen.delivered[int(r["frame_seq"])][0] - float(r["t_capture_s"])
+        for r in rows
+        if r["frame_seq"]
+    )  # the log's time origin on the simulator's clock
+    late, checked = [], 0
+    for prev, row in itertools.pairwise(rows):
+        if row["frame_seq"] and int(row["frame_seq"]) + 1 < len(seen.delivered):
+            checked += 1
+            had_next_s = seen.delivered[int(row["frame_seq"]) + 1][1] - t0
+            if had_next_s < float(prev["t_s"]) - LOG_TIME_TOL_S:
+                late.append((row["tick"], row["frame_seq"]))
+    assert late == [] and checked >= frames["processed"] - 1, late
+
+    # The summary reports the video link's latency as the log has it; a frame never arrives
+    # before its exposure plus the simulated link's latency (the filter compensates it).
+    camera = SimCameraConfig()
+    video_ms = [float(r["video_latency_ms"]) for r in rows if r["video_latency_ms"]]
+    assert min(video_ms) >= 1000.0 * camera.latency_s - LOG_TIME_TOL_S * 1000.0
+    assert summary["loop"]["video_latency_ms"] == pytest.approx(
+        float(np.median([float(r["video_latency_ms"]) for r in rows if r["nis"] or r["lost"]])),
+        rel=1e-3,
+    )
+    # The link's own record is in the summary (what reached cflib, keep-alives included).
+    assert saved["link_keepalives_sent"] >= 0 and saved["link_max_setpoint_gap_s"] > 0.0
+
+
+def test_thesis_scenario_lands_within_5cm_rust_through_the_cli(
+    tmp_path: Path, witness: Witness
+) -> None:
     config = tmp_path / "mission.toml"
     config.write_text(f"[flight]\nmission_timeout_s = {MISSION_TIMEOUT_S}\n", encoding="utf-8")
     log_dir = tmp_path / "log"
@@ -96,12 +189,12 @@ def test_thesis_scenario_lands_within_5cm_rust_through_the_cli(tmp_path: Path) -
     assert summary["uri"].startswith("udp://127.0.0.1:")
     assert summary["sim"] == {"scenario": "thesis", "seed": 0}
     assert summary["log_dir"] == str(log_dir)
-    # the simulated video link's own latency, which the filter compensates (100 ms)
-    assert 95.0 <= summary["loop"]["video_latency_ms"] <= 150.0
-    check_flight(summary, log_dir, "rust")
+    check_flight(summary, log_dir, "rust", witness)
 
 
-def test_thesis_scenario_lands_within_5cm_python_through_a_3s_occlusion(tmp_path: Path) -> None:
+def test_thesis_scenario_lands_within_5cm_python_through_a_3s_occlusion(
+    tmp_path: Path, witness: Witness
+) -> None:
     # One flight for two checks: the Python backend lands the thesis scenario within 5 cm, and
     # a 3 s occlusion of the marker while aligning is ridden out (hold, search again, resume).
     def occlude(rig: SimRig) -> None:
@@ -116,7 +209,7 @@ def test_thesis_scenario_lands_within_5cm_python_through_a_3s_occlusion(tmp_path
         )
     )
     summary, result = out["json"], out["result"]
-    check_flight(summary, tmp_path, "python")
+    check_flight(summary, tmp_path, "python", witness)
     states = [t["to"] for t in result.transitions]
     assert "hold" in states, states
     i = states.index("hold")

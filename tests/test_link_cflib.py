@@ -1,9 +1,13 @@
-"""CflibLink through unmodified cflib over UDP to the simulated Crazyflie."""
+"""CflibLink through unmodified cflib over UDP to the simulated Crazyflie.
+
+The link keeps time on the simulator's clock, as in a simulated flight (`cfvision fly`), so
+staleness is judged in the vehicle's time. Waits here are bounded only to fail instead of
+hanging: a busy machine makes the threads slow, and these tests judge what they do, not when.
+"""
 
 from __future__ import annotations
 
 import socket
-import time
 from collections.abc import Iterator
 
 import pytest
@@ -12,6 +16,7 @@ from cfvision.link.base import LinkError
 from cfvision.link.cflib_link import CflibLink
 from cfvision.sim.faults import Fault
 from cfvision.sim.simulator import Simulator
+from clocks import until
 from sim_fixtures import running_simulator
 
 pytestmark = pytest.mark.sim
@@ -23,27 +28,26 @@ def sim() -> Iterator[Simulator]:
         yield simulator
 
 
-def poll(pred: object, timeout_s: float) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if callable(pred) and pred():
-            return True
-        time.sleep(0.01)
-    return False
+# Generous bounds for a connection and a preflight on a busy machine (a timeout is a failure
+# path of its own, tested below).
+CONNECT_S = 30.0
+PREFLIGHT_S = 30.0
 
 
 def test_connect_preflight_and_streamed_telemetry(sim: Simulator) -> None:
-    link = CflibLink(sim.uri, log_period_ms=20)
+    link = CflibLink(sim.uri, clock=sim.clock, log_period_ms=20)
     try:
-        link.connect(5.0)
-        pf = link.preflight(3.0)
+        link.connect(CONNECT_S)
+        pf = link.preflight(PREFLIGHT_S)
         assert pf.flow_deck and pf.link_alive
         tel = link.telemetry()
-        assert tel is not None and tel.age_s(time.monotonic()) < 0.5
+        assert tel is not None and tel.t_s <= sim.clock.now_s()
+        assert tel.battery_v == pytest.approx(sim.world.vbat_v, abs=0.05)
+        # the log blocks keep coming through cflib's callbacks, never polled for
         n0 = link.telemetry_packets
-        time.sleep(0.3)
-        # two 20 ms blocks for 0.3 s: about 30 callbacks, never polled
-        assert link.telemetry_packets - n0 >= 10
+        assert until(lambda: link.telemetry_packets >= n0 + 10)
+        newer = link.telemetry()
+        assert newer is not None and newer.t_s > tel.t_s
         assert link.health().ok
     finally:
         link.close()
@@ -56,32 +60,32 @@ def test_connect_times_out_without_a_vehicle() -> None:
         port = s.getsockname()[1]
         # bound but never answering: like a radio with no Crazyflie in range
         link = CflibLink(f"udp://127.0.0.1:{port}")
-        t0 = time.monotonic()
-        with pytest.raises(LinkError, match=rf"connect to udp://127\.0\.0\.1:{port}"):
+        # it gives up at its timeout, saying so (not on some other failure)
+        message = rf"connect to udp://127\.0\.0\.1:{port}: no answer within 0\.5 s"
+        with pytest.raises(LinkError, match=message):
             link.connect(0.5)
-        assert time.monotonic() - t0 < 5.0
 
 
 def test_a_dropped_link_is_reported_through_connection_lost(sim: Simulator) -> None:
-    link = CflibLink(sim.uri, stale_s=5.0)  # long stale timeout: only cflib can tell
+    # a stale timeout far beyond the test: only cflib can tell
+    link = CflibLink(sim.uri, clock=sim.clock, stale_s=3600.0)
     try:
-        link.connect(5.0)
-        link.preflight(3.0)
+        link.connect(CONNECT_S)
+        link.preflight(PREFLIGHT_S)
         sim.world.faults.add(Fault("link_drop", at_s=sim.clock.now_s()))
-        assert poll(lambda: not link.health().ok, 3.0)
+        assert until(lambda: not link.health().ok)
         assert link.health().reason.startswith("connection lost")
     finally:
         link.close()
 
 
 def test_a_silent_link_is_caught_by_stale_telemetry(sim: Simulator) -> None:
-    link = CflibLink(sim.uri, stale_s=0.3)
+    link = CflibLink(sim.uri, clock=sim.clock, stale_s=0.3)
     try:
-        link.connect(5.0)
-        link.preflight(3.0)
-        assert link.health().ok
+        link.connect(CONNECT_S)
+        link.preflight(PREFLIGHT_S)
         sim.world.faults.add(Fault("link_silent", at_s=sim.clock.now_s()))
-        assert poll(lambda: not link.health().ok, 3.0)
+        assert until(lambda: not link.health().ok)
         health = link.health()
         assert health.reason.startswith("link silent: no telemetry for")
         assert health.telemetry_age_s > 0.3
@@ -109,7 +113,7 @@ def test_commands_need_a_connection() -> None:
 
 
 def test_hover_setpoints_reach_the_vehicle_through_the_sender_thread(sim: Simulator) -> None:
-    link = CflibLink(sim.uri)
+    link = CflibLink(sim.uri, clock=sim.clock)
     commander = sim.world.firmware.commander
 
     def at_vehicle() -> tuple[float, float, float]:
@@ -118,15 +122,14 @@ def test_hover_setpoints_reach_the_vehicle_through_the_sender_thread(sim: Simula
             return (sp.vx_mps, sp.vy_mps, sp.yaw_rate_deg_s)
 
     try:
-        link.connect(5.0)
-        link.preflight(3.0)
+        link.connect(CONNECT_S)
+        link.preflight(PREFLIGHT_S)
         for i in range(1, 21):
             link.send_hover(0.05, -0.02, float(i), 0.3)  # stores and returns
-            time.sleep(0.01)
         # the newest setpoint arrives as cflib packed it
-        assert poll(lambda: at_vehicle() == pytest.approx((0.05, -0.02, 20.0)), 3.0)
+        assert until(lambda: at_vehicle() == pytest.approx((0.05, -0.02, 20.0)))
         assert link.setpoints_sent >= 1
-        assert poll(lambda: link.setpoints_sent + link.setpoints_dropped == 20, 1.0)
+        assert until(lambda: link.setpoints_sent + link.setpoints_dropped == 20)
         assert link.health().ok
     finally:
         link.close()

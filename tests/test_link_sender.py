@@ -4,6 +4,7 @@ the machine happens to be."""
 
 from __future__ import annotations
 
+import itertools
 import threading
 from collections.abc import Iterator
 from typing import Any
@@ -221,7 +222,7 @@ def test_a_late_control_thread_is_bridged_by_hold_setpoints(
     hovers = [c for c in cf.calls if c[0] == "commander.send_hover_setpoint"]
     assert hovers[0][1:] == (0.1, 0.0, 5.0, 0.3)
     assert hovers[1:] == [("commander.send_hover_setpoint", 0.0, 0.0, 0.0, 0.3)] * expected
-    assert link.max_setpoint_gap_s == max(b - a for a, b in zip([0.0, *times], times))
+    assert link.max_setpoint_gap_s == max(b - a for a, b in itertools.pairwise([0.0, *times]))
     # A fresh setpoint starts the keep-alive again.
     link.send_hover(0.0, 0.0, 1.0, 0.3)
     assert until(lambda: settled(link, clock))

@@ -193,12 +193,19 @@ def test_telemetry_is_sampled_at_the_log_period() -> None:
 
 
 def test_measured_charge_counts_only_processing() -> None:
-    clock = LockstepClock(charge_processing=True)
+    # Processing time as the clock measures it, scripted: the test says how long each piece of
+    # work took instead of timing real work on a machine of unknown load.
+    counter = [100.0]
+    clock = LockstepClock(charge_processing=True, counter=lambda: counter[0])
     clock.hold(1.0)
+    assert clock.now_s() == 1.0  # nothing processed yet
+    counter[0] += 0.25
     t1 = clock.now_s()
-    t2 = clock.now_s()
-    assert 1.0 <= t1 <= t2 < 1.5
-    clock.hold(2.0)
-    assert clock.now_s() >= 2.0
+    counter[0] += 0.125
+    assert (t1, clock.now_s()) == (1.25, 1.375)  # simulated time = hold + processing so far
+    clock.hold(2.0)  # the world stepped to 2 s while no processing was counted
+    assert clock.now_s() == 2.0 and clock.charged_s == 0.375
+    counter[0] += 0.5
+    assert clock.now_s() == 2.5
     with pytest.raises(ValueError, match="fixed_processing_s"):
         LockstepClock(charge_processing=False, fixed_processing_s=-1.0)

@@ -59,6 +59,9 @@ GARBAGE_SAMPLE_ROWS = 16
 TRUNCATED_ROWS = 4
 # Weight of the newest sample in the running estimate of the core's cost (for prediction).
 COST_EWMA = 0.1
+# The least step between the times the core is asked to predict to (it wants them strictly
+# increasing; a clock may stand still, e.g. a simulator's while its world catches up).
+PREDICT_STEP_S = 1e-6
 
 
 class FrameFeed(Protocol):
@@ -161,6 +164,7 @@ class MissionRunner:
         self._prev_image: np.ndarray[Any, Any] | None = None
         self._last_estimate: Estimate | None = None
         self._core_cost_s = 0.0
+        self._t_predict_s = -math.inf
         self._errors = 0
         self._t_end = math.nan
 
@@ -295,10 +299,12 @@ class MissionRunner:
             assert frame is not None
             sighting = self.detector.locate(frame.image)
             t_core = self.clock.now_s()
+            # predicted to when the setpoint goes out
+            self._t_predict_s = max(t_core + self._core_cost_s, self._t_predict_s + PREDICT_STEP_S)
             result = self.core.process(
                 None if sighting is None else sighting.corners_px,
                 frame.t_capture_s,
-                t_core + self._core_cost_s,  # predicted to when the setpoint goes out
+                self._t_predict_s,
                 m.forward_enabled,
             )
             cost = self.clock.now_s() - t_core

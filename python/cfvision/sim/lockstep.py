@@ -48,28 +48,34 @@ DEFAULT_LOG_PERIOD_S = 0.02
 
 class LockstepClock:
     """Simulated time for the mission. `hold(t)` sets it (the world is at `t`); from then on
-    it advances with real processing time (`perf_counter`), or by `fixed_processing_s` at
+    it advances with real processing time (`counter`: perf_counter), or by `fixed_processing_s` at
     once, until the next `hold`."""
 
-    def __init__(self, charge_processing: bool = True, fixed_processing_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        charge_processing: bool = True,
+        fixed_processing_s: float = 0.0,
+        counter: Callable[[], float] = time.perf_counter,
+    ) -> None:
         if not (math.isfinite(fixed_processing_s) and fixed_processing_s >= 0.0):
             raise ValueError(f"fixed_processing_s: must be >= 0, got {fixed_processing_s}")
         self.charge_processing = charge_processing
         self.fixed_processing_s = fixed_processing_s
+        self._counter = counter  # what processing time is measured with (tests: a script)
         self._base_s = 0.0
-        self._wall_base = time.perf_counter()
+        self._wall_base = counter()
         self.charged_s = 0.0  # all processing time charged so far
 
     def now_s(self) -> float:
         if self.charge_processing:
-            return self._base_s + (time.perf_counter() - self._wall_base)
+            return self._base_s + (self._counter() - self._wall_base)
         return self._base_s + self.fixed_processing_s
 
     def hold(self, t_s: float) -> None:
         """The world has been stepped to `t_s`; processing starts counting from here."""
         self.charged_s += self.now_s() - self._base_s
         self._base_s = t_s
-        self._wall_base = time.perf_counter()
+        self._wall_base = self._counter()
 
     @property
     def base_s(self) -> float:
