@@ -55,7 +55,7 @@ w = FlightLogWriter(sys.argv[1])
 for i in range(500):
     w.write({"tick": i, "state": "approach"})
 import time
-deadline = time.monotonic() + 5
+deadline = time.monotonic() + 60  # a hang guard only: a busy machine writes slowly
 while w.rows_written < 500 and time.monotonic() < deadline:
     time.sleep(0.001)
 os._exit(3)  # dies without closing anything

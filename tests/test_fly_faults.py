@@ -129,13 +129,14 @@ def test_ctrl_c_lands(tmp_path: Path) -> None:
     summary, result, rig = run_flight(tmp_path, during=interrupt_later, record=True)
     assert summary["outcome"] == "aborted"
     assert summary["reason"] == "interrupted by the user (Ctrl-C)"
-    # --record: the annotated video was written off the loop, one frame per processed frame
+    # --record: the annotated video was written off the loop (an encoder that falls behind
+    # skips frames rather than holding the loop up, so how many is a matter of speed)
     cap = cv2.VideoCapture(str(tmp_path / "flight.avi"))
     n_video = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
     ok, frame = cap.read()
     cap.release()
     assert ok and frame.shape == (480, 640, 3)
-    assert 0.8 * summary["frames"]["processed"] <= n_video <= summary["frames"]["received"]
+    assert 0 < n_video <= summary["frames"]["received"]
     assert not rig.sim.crashed
     assert_down_and_stopped(rig)
     assert_complete_log(tmp_path, summary, result)

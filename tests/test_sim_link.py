@@ -31,7 +31,12 @@ def sim() -> Iterator[Simulator]:
         yield simulator
 
 
-def _wait_for(predicate: object, timeout_s: float = 3.0) -> bool:
+# Bound on waits for cflib's threads: a guard against a hang, generous for a busy machine (the
+# tests judge what arrives and on which simulated time, never how fast).
+WAIT_S = 30.0
+
+
+def _wait_for(predicate: object, timeout_s: float = WAIT_S) -> bool:
     assert callable(predicate)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -105,7 +110,7 @@ def test_log_streams_at_the_asked_period(sim: Simulator, period_ms: int) -> None
         config.data_received_cb.add_callback(on_data)
         scf.cf.log.add_config(config)
         config.start()
-        assert _wait_for(lambda: len(stamps) >= 9, timeout_s=5.0)
+        assert _wait_for(lambda: len(stamps) >= 9)
         config.stop()
         config.delete()
     gaps = [b - a for a, b in itertools.pairwise(stamps)]
@@ -154,7 +159,7 @@ def test_closed_link_raises_connection_lost(sim: Simulator) -> None:
     with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
         scf.cf.connection_lost.add_callback(lambda uri, msg: lost.set())
         sim.world.faults.add(Fault("link_drop", at_s=sim.clock.now_s() + 0.1))
-        assert lost.wait(timeout=3.0)
+        assert lost.wait(timeout=WAIT_S)
 
 
 def test_silent_link_stops_answering_but_keeps_the_connection(sim: Simulator) -> None:
@@ -174,6 +179,8 @@ def test_silent_link_stops_answering_but_keeps_the_connection(sim: Simulator) ->
         scf.cf.commander.send_hover_setpoint(0.0, 0.0, 0.0, 0.0)  # lost in the silence
         sim.wait_until(t0 + 0.9)
         assert sim.world.firmware.commander.priority < 2  # no low-level setpoint arrived
+        # data comes back after the silence (cflib's thread may hand it over a little later)
+        assert _wait_for(lambda: stamps[-1] >= round((t0 + 0.7) * 1000))
         config.stop()
     gaps = [b - a for a, b in itertools.pairwise(stamps)]
     assert max(gaps) >= 480  # nothing came for the half second of silence
@@ -193,6 +200,8 @@ def test_packet_loss_drops_the_given_fraction(sim: Simulator) -> None:
         t0 = sim.world.t_s
         sim.faults.add(Fault("packet_loss", at_s=t0, duration_s=1.0, params={"probability": 0.5}))
         sim.wait_until(t0 + 1.05)
+        # everything sent in that second has been through cflib (its thread may lag)
+        assert _wait_for(lambda: stamps[-1] > round((t0 + 1.05) * 1000))
         config.stop()
     window = [s for s in stamps if t0 * 1000 + 20 < s <= (t0 + 1.0) * 1000]
     assert 0.3 <= len(window) / 98 <= 0.7  # about half of the 100 packets of that second
@@ -204,7 +213,7 @@ def test_dropped_link_comes_back_for_a_new_connection(sim: Simulator) -> None:
         scf.cf.connection_lost.add_callback(lambda uri, msg: lost.set())
         t0 = sim.clock.now_s()
         sim.faults.add(Fault("link_drop", at_s=t0 + 0.05, duration_s=0.4))
-        assert lost.wait(timeout=3.0)
+        assert lost.wait(timeout=WAIT_S)
     sim.wait_until(t0 + 0.5)
     assert _wait_for(lambda: sim.server.is_open)
     with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:  # same port, answering again
