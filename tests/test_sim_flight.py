@@ -27,25 +27,45 @@ def sim() -> Iterator[Simulator]:
 
 
 def test_motion_commander_flies_as_commanded(sim: Simulator) -> None:
+    # MotionCommander times its moves on the wall clock, and a simulator that cannot keep up
+    # on a busy machine slows simulated time down; so each move runs for a stretch of
+    # simulated time, and the distance expected is the commanded speed over what the world
+    # actually flew between the commands.
     start = sim.truth()
     heading = (math.cos(start.yaw_rad), math.sin(start.yaw_rad))
+
+    def settle(duration_s: float) -> None:
+        sim.wait_until(sim.world.t_s + duration_s)
+
     with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
         with MotionCommander(scf, default_height=0.3) as mc:
-            time.sleep(1.0)  # the climb ends with a ramp; let the height settle
+            settle(1.0)  # the climb ends with a ramp; let the height settle
             up = sim.truth()
             assert up.z_m == pytest.approx(0.3, abs=0.05)
-            mc.forward(0.2)
-            time.sleep(0.3)
+            t0 = sim.world.t_s
+            mc.start_forward(0.2)
+            settle(1.0)
+            mc.stop()
+            forward_m = 0.2 * (sim.world.t_s - t0)
+            settle(0.3)
             moved = sim.truth()
             dx, dy = moved.x_m - start.x_m, moved.y_m - start.y_m
-            assert dx * heading[0] + dy * heading[1] == pytest.approx(0.2, abs=0.04)
+            assert dx * heading[0] + dy * heading[1] == pytest.approx(forward_m, abs=0.04)
             assert abs(dx * heading[1] - dy * heading[0]) < 0.04
-            mc.turn_left(45)
-            time.sleep(0.3)
+            t0 = sim.world.t_s
+            mc.start_turn_left(45.0)
+            settle(1.0)
+            mc.stop()
+            turn_deg = 45.0 * (sim.world.t_s - t0)
+            settle(0.3)
             turned = sim.truth()
             dyaw = (turned.yaw_rad - start.yaw_rad + math.pi) % (2 * math.pi) - math.pi
-            assert math.degrees(dyaw) == pytest.approx(45.0, abs=4.0)
-        time.sleep(0.3)
+            assert math.degrees(dyaw) == pytest.approx(turn_deg, abs=4.0)
+            # Most of the way down first, so the landing's final motor stop (which comes on
+            # the wall clock) finds the vehicle just above the floor.
+            mc.down(0.25, velocity=0.2)
+            settle(1.0)
+        settle(0.3)
     landed = sim.truth()
     assert landed.on_ground and not sim.crashed
     assert sim.touchdown is not None and sim.touchdown.t_s > 3.0
@@ -82,7 +102,8 @@ def test_watchdog_stops_a_vehicle_left_without_setpoints(sim: Simulator) -> None
         log.data_received_cb.add_callback(lambda _t, d, _c: infos.append(d["supervisor.info"]))
         scf.cf.log.add_config(log)
         log.start()
-        for _ in range(100):  # 2 s of hover setpoints at 50 Hz
+        t_end = sim.world.t_s + 2.0
+        while sim.world.t_s < t_end:  # 2 s (simulated) of hover setpoints at about 50 Hz
             scf.cf.commander.send_hover_setpoint(0.0, 0.0, 0.0, 0.4)
             time.sleep(0.02)
         time.sleep(0.05)
