@@ -47,8 +47,12 @@ class SimClock:
     of the world (`world_t`). Monotonic across threads."""
 
     def __init__(
-        self, world_t: Callable[[], float] | None = None, max_lag_s: float = MAX_LAG_S
+        self,
+        world_t: Callable[[], float] | None = None,
+        max_lag_s: float = MAX_LAG_S,
+        wall: Callable[[], float] = time.monotonic,
     ) -> None:
+        self._wall = wall  # real time (tests: a script)
         self._t0: float | None = None
         self._world_t = world_t
         self._max_lag_s = max_lag_s
@@ -58,14 +62,14 @@ class SimClock:
 
     def start(self) -> None:
         with self._lock:
-            self._t0 = time.monotonic()
+            self._t0 = self._wall()
             self._slip_s = self._last_s = 0.0
 
     def _read(self, catch_up: bool) -> float:
         with self._lock:
             if self._t0 is None:
                 return 0.0
-            t = time.monotonic() - self._t0 - self._slip_s
+            t = self._wall() - self._t0 - self._slip_s
             if self._world_t is not None:
                 limit = self._world_t() + self._max_lag_s
                 if t > limit:
