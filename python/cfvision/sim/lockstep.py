@@ -48,8 +48,8 @@ DEFAULT_LOG_PERIOD_S = 0.02
 
 class LockstepClock:
     """Simulated time for the mission. `hold(t)` sets it (the world is at `t`); from then on
-    it advances with real processing time (`counter`: perf_counter), or by `fixed_processing_s` at
-    once, until the next `hold`."""
+    it advances with real processing time (measured with `counter`, perf_counter), or by
+    `fixed_processing_s` at once, until the next `hold`."""
 
     def __init__(
         self,
