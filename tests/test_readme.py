@@ -21,6 +21,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -266,7 +267,8 @@ class ReadmeFiles:
 @pytest.fixture(scope="module")
 def readme_files(tmp_path_factory: pytest.TempPathFactory) -> ReadmeFiles:
     """A folder with the files the README's examples name: a short clip of the marker
-    (flight.avi), the thesis calibration (calib.yaml), two frames (*.png)."""
+    (flight.avi), the thesis calibration (calib.yaml), two frames (*.png), and a folder of
+    them (photos/)."""
     import cv2
 
     from cfvision.sim.render import Effects, marker_pose_facing, render_marker_view
@@ -288,6 +290,9 @@ def readme_files(tmp_path_factory: pytest.TempPathFactory) -> ReadmeFiles:
         if k < 2:
             cv2.imwrite(str(folder / f"frame{k}.png"), frame)
             truth[f"frame{k}.png:0"] = distance
+            (folder / "photos").mkdir(exist_ok=True)
+            cv2.imwrite(str(folder / "photos" / f"frame{k}.png"), frame)
+            truth[f"photos/frame{k}.png:0"] = distance
     video.release()
     return ReadmeFiles(folder, truth)
 
@@ -319,9 +324,7 @@ RUN_COMMANDS = [
 def test_cheap_commands_run(command: str, readme_files: ReadmeFiles, tmp_path: Path) -> None:
     # Each command in its own copy of the folder, so one's output is not another's input.
     work = tmp_path / "work"
-    work.mkdir()
-    for f in readme_files.folder.iterdir():
-        (work / f.name).write_bytes(f.read_bytes())
+    shutil.copytree(readme_files.folder, work)
     # Through bash, as typed: globs such as *.png are expanded by the shell.
     proc = subprocess.run(
         ["bash", "-c", command], cwd=work, env=_env(), capture_output=True, text=True,
