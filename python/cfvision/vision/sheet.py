@@ -104,7 +104,7 @@ def marker_sheet(dictionary: str, marker_id: int, size_mm: float, paper: str = "
         )
     if not (math.isfinite(size_mm) and size_mm > 0):
         raise SheetError(f"--size-mm: must be a positive number, got {size_mm}")
-    width, height = _paper(paper)
+    width = _paper(paper)[0]
     modules = aruco.markerSize + 2
     image = cv2.aruco.generateImageMarker(aruco, marker_id, modules, borderBits=1)
     module_mm = size_mm / modules
@@ -121,29 +121,15 @@ def marker_sheet(dictionary: str, marker_id: int, size_mm: float, paper: str = "
             f"white border {quiet:.1f} mm (less than one module, {module_mm:.1f} mm): "
             "mount the cut-out on a white or plain background"
         )
-    x0 = (width - size_mm) / 2.0
-    top_gap = max(quiet + PRINT_MARGIN_MM, x0)
-    y_top = height - top_gap
-    _check_footer(y_top - size_mm - quiet, paper, f"a {size_mm:g} mm marker")
-    rects = _runs_to_rects(image < 128, module_mm, x0, y_top)
     caption = (
         f"{dictionary}  id {marker_id}  {size_mm:g} mm (outer black square; "
         f"marker_length_m = {size_mm / 1000:g})",
         "print at 100 % / actual size (no fit-to-page); the bar must measure 100 mm; "
         "cut along the dashed line",
     )
-    return Sheet(
-        paper=paper,
-        width_mm=width,
-        height_mm=height,
-        pattern=tuple(rects),
-        pattern_box_mm=(x0, y_top - size_mm, size_mm, size_mm),
-        cut_box_mm=(x0 - quiet, y_top - size_mm - quiet, size_mm + 2 * quiet, size_mm + 2 * quiet),
-        quiet_zone_mm=quiet,
-        scale_bar_mm=(_scale_bar_x(width), y_top - size_mm - quiet - 14.0),
-        caption=caption,
-        notes=tuple(notes),
-    )
+    what = f"a {size_mm:g} mm marker"
+    square = (size_mm, size_mm)
+    return _laid_out(paper, image < 128, module_mm, square, quiet, caption, what, tuple(notes))
 
 
 def charuco_sheet(
@@ -171,7 +157,7 @@ def charuco_sheet(
             f"--charuco: {rows}x{cols} needs {needed} markers, {dictionary} has "
             f"{aruco.bytesList.shape[0]}"
         )
-    width, height = _paper(paper)
+    width = _paper(paper)[0]
     board_w, board_h = cols * square_mm, rows * square_mm
     if board_w + 2 * PRINT_MARGIN_MM > width:
         raise SheetError(
@@ -197,25 +183,46 @@ def charuco_sheet(
         raise SheetError("--square-mm/--marker-mm: choose sizes in whole tenths of a millimetre")
     board = cv2.aruco.CharucoBoard((cols, rows), square_mm / 1000, marker_mm / 1000, aruco)
     image = board.generateImage((px_w, px_h), marginSize=0, borderBits=1)
-    x0 = (width - board_w) / 2.0
-    quiet = min(square_mm / 2, x0 - PRINT_MARGIN_MM)
-    y_top = height - max(x0, quiet + PRINT_MARGIN_MM)
-    _check_footer(y_top - board_h - quiet, paper, f"a {board_h:g} mm tall board")
-    rects = _runs_to_rects(image < 128, float(unit), x0, y_top)
+    quiet = min(square_mm / 2, (width - board_w) / 2.0 - PRINT_MARGIN_MM)
     caption = (
         f"ChArUco {rows}x{cols}  {dictionary}  square {square_mm:g} mm  marker {marker_mm:g} mm",
         "print at 100 % / actual size; glue flat on a rigid board; the bar must measure 100 mm",
     )
+    return _laid_out(
+        paper, image < 128, float(unit), (board_w, board_h), quiet, caption,
+        f"a {board_h:g} mm tall board",
+    )  # fmt: skip
+
+
+def _laid_out(
+    paper: str,
+    black: NDArray[np.bool_],
+    unit_mm: float,
+    size_mm: tuple[float, float],
+    quiet: float,
+    caption: tuple[str, ...],
+    what: str,
+    notes: tuple[str, ...] = (),
+) -> Sheet:
+    """The pattern (`black` cells of `unit_mm`, `size_mm` = w, h in all) centred across the
+    page and as high as its white border and the printer's margin allow, the cut line that
+    border out, the scale bar and caption under it."""
+    width, height = _paper(paper)
+    w, h = size_mm
+    x0 = (width - w) / 2.0
+    y_top = height - max(quiet + PRINT_MARGIN_MM, x0)
+    _check_footer(y_top - h - quiet, paper, what)
     return Sheet(
         paper=paper,
         width_mm=width,
         height_mm=height,
-        pattern=tuple(rects),
-        pattern_box_mm=(x0, y_top - board_h, board_w, board_h),
-        cut_box_mm=(x0 - quiet, y_top - board_h - quiet, board_w + 2 * quiet, board_h + 2 * quiet),
+        pattern=tuple(_runs_to_rects(black, unit_mm, x0, y_top)),
+        pattern_box_mm=(x0, y_top - h, w, h),
+        cut_box_mm=(x0 - quiet, y_top - h - quiet, w + 2 * quiet, h + 2 * quiet),
         quiet_zone_mm=quiet,
-        scale_bar_mm=(_scale_bar_x(width), y_top - board_h - quiet - 14.0),
+        scale_bar_mm=(_scale_bar_x(width), y_top - h - quiet - 14.0),
         caption=caption,
+        notes=notes,
     )
 
 
