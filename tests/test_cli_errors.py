@@ -309,3 +309,22 @@ def test_calib_names_the_built_ins_in_help(tmp_path: Path) -> None:
     proc = cfvision(tmp_path, "detect", "--help")
     assert proc.returncode == 0
     assert "thesis: the thesis camera, 640x480" in " ".join(proc.stdout.split())
+
+
+def test_a_reader_that_goes_away_is_not_an_error_report(tmp_path: Path) -> None:
+    """`cfvision detect ... | head -1`: no traceback and no 'unexpected error' line."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cfvision.cli", "detect", "--sample"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    with proc:
+        assert proc.stdout is not None and proc.stderr is not None
+        first = proc.stdout.readline()
+        proc.stdout.close()  # as head does after its line
+        err = proc.stderr.read()
+        proc.wait(timeout=120)
+    assert "marker" in first
+    assert "Traceback" not in err and "unexpected error" not in err, err
