@@ -279,7 +279,7 @@ def test_bench_keeps_what_it_measured_when_a_section_fails(
     from cfvision import cli
     from cfvision.commands import bench
 
-    def fake_runner(section: str):  # type: ignore[no-untyped-def]
+    def fake_runner(section: str, real_photos: str | None = None):  # type: ignore[no-untyped-def]
         def run(quick: bool) -> dict[str, object]:
             if section == "vision":
                 raise RuntimeError("the renderer broke")
