@@ -5,7 +5,7 @@ detectMarkers, solvePnP, filterpy, simple-pid).
 
 CI runs these once with --benchmark-disable, so each also checks its result;
 `pytest benches/bench_loop.py --benchmark-enable` gives the timings, and
-`cfvision bench --only loop` the side-by-side report with the targets of issue 5."""
+`cfvision bench --only loop` the side-by-side report with its speed targets."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Every command, every bad input, through the real command line (a subprocess): one line on
-stderr naming what is wrong, exit 2, no traceback, nothing written (issue 10, item 2)."""
+stderr naming what is wrong, exit 2, no traceback, nothing written."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`cfvision eval` end to end: lockstep trials, the JSON of issue 5 item 2, the files it
+"""`cfvision eval` end to end: lockstep trials, its JSON summary, the files it
 writes, and the loop-rate sweep. A few short trials only (each is a whole simulated flight)."""
 
 from __future__ import annotations

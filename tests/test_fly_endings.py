@@ -1,4 +1,4 @@
-"""Every way a `cfvision fly` ends is a safe one (issue 10, item 3).
+"""Every way a `cfvision fly` ends is a safe one.
 
 Signals, a missing radio, a bad URI, a log folder that cannot be used and a log that stops
 writing mid-flight, each driven through the real command in a subprocess against the built-in

@@ -1,7 +1,7 @@
 """`cfvision fly` against the simulator's faults, through cflib over UDP, in real time.
 
 Each fault is injected a few seconds into the flight (while aligning), so a flight takes
-about ten seconds; each must end as issue 4 specifies (landed or motors stopped, with the
+about ten seconds; each must end safely (landed or motors stopped, with the
 reason) and leave a complete log: every tick a row, the last one `done`, and a summary.
 """
 

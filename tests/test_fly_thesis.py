@@ -36,7 +36,7 @@ from cfvision.sim.supervisor import Supervisor, SupervisorInputs, SupervisorStat
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
-TOLERANCE_M = 0.05  # issue 4 item 8
+TOLERANCE_M = 0.05  # the landing goal: within 5 cm of the target spot
 JSON_KEYS = {
     "outcome", "reason", "uri", "backend", "sim", "duration_s", "loop", "frames", "landing",
     "log_dir", "ending", "took_off", "landed", "signals", "log",

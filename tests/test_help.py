@@ -1,4 +1,4 @@
-"""`--help` of every subcommand shows every default (issue 10, item 6), once."""
+"""`--help` of every subcommand shows every default, once."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Lockstep against real time: the same seeded thesis scenario flown once in lockstep and once
-through unmodified cflib over UDP to the real-time simulator land within 2 cm of each other
-(issue 5, item 1). The UDP flight takes its real ~25 s."""
+through unmodified cflib over UDP to the real-time simulator land within 2 cm of each other.
+The UDP flight takes its real ~25 s."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """`cfvision bench --only loop`: the whole loop on rendered frames, both backends and the
-thesis-style baseline in one report (issue 5, item 5). Rates are measured, not asserted."""
+thesis-style baseline in one report. Rates are measured, not asserted."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The flight report is legible (issue 10, item 6): legends never cover a plot, no two pieces
+"""The flight report is legible: legends never cover a plot, no two pieces
 of text overlap, nothing is cut off at the figure's edge, and the state timeline names a state
 inside its bar only where the name fits. Checked on the drawn figure of a real (lockstep)
 flight's log and on a log with many close events."""

@@ -1,4 +1,4 @@
-"""`cfvision eval`'s progress (issue 10, item 6): events from the first second, an ETA from the
+"""`cfvision eval`'s progress: events from the first second, an ETA from the
 trials' durations, plain lines without control codes off a terminal, a bar fitted to the
 terminal's width on one, nothing on stdout; and the runner's worker events."""
 

@@ -1,4 +1,4 @@
-"""The README's examples run as written (issue 10, item 5).
+"""The README's examples run as written.
 
 Its fenced snippets are extracted: ```bash/```sh/```shell/```console blocks and untagged blocks
 whose lines are commands (`cfvision ...`, `python3 ...`, `pip ...`, or `$ ` prompts) are shell;
@@ -65,7 +65,7 @@ NOT_RUN = {
 # Inline Python in the prose that is evaluated (with the public names of the module it calls
 # into, as `from cfvision.vision import *` would give them).
 EVALUATED_INLINE_PREFIXES = ("cfvision.vision.MarkerDetector(",)
-# Names issue 10 (item 5) asks the package to export: while one is missing, an inline example
+# Names the README's examples import from the package: while one is missing, an inline example
 # that needs it is an expected failure; once exported, a real test.
 PENDING_EXPORTS = {"cfvision.vision": ("CameraCalibration",)}
 
@@ -395,7 +395,7 @@ def test_inline_python_examples_evaluate(span: str) -> None:
         if re.search(rf"\b{n}\b", span) and not hasattr(module, n)
     ]
     if missing:
-        pytest.xfail(f"{module_name} does not export {missing} yet (issue 10, item 5)")
+        pytest.xfail(f"{module_name} does not export {missing} yet")
     namespace: dict[str, Any] = {"cfvision": cfvision}
     public = getattr(module, "__all__", [n for n in vars(module) if not n.startswith("_")])
     namespace.update({n: getattr(module, n) for n in public})

@@ -1,4 +1,4 @@
-"""The simulated vehicle against ../shared/docs/crazyflie-dynamics-notes.md and the thesis:
+"""The simulated vehicle against the responses fitted to the firmware's loops and the thesis:
 step responses, tilt limits, flow-deck drift, ground contact, crashes, battery endurance."""
 
 from __future__ import annotations

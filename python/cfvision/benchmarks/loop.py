@@ -36,7 +36,7 @@ from cfvision.vision.calibration import CameraCalibration
 U8 = npt.NDArray[np.uint8]
 F64 = npt.NDArray[np.float64]
 
-# Targets of issue 5, item 5.
+# The speed targets the bench reports as met or not.
 TARGET_RUST_RATE_HZ = 300.0
 TARGET_RATIO_VS_BASELINE = 5.0
 # The rendered approach: frames, and how often each is fed through the loop.

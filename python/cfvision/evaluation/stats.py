@@ -103,7 +103,7 @@ def _stats(values: Sequence[float], keys: Sequence[str]) -> dict[str, float | No
 
 
 def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
-    """The JSON object of `cfvision eval` (issue 5, item 2). Counts are over all trials;
+    """The JSON object of `cfvision eval` . Counts are over all trials;
     error, offset, yaw and time statistics over the trials that landed."""
     landed = [r for r in results if r.landed]
     counts = {o: sum(r.outcome == o for r in results) for o in OUTCOMES}
@@ -124,7 +124,7 @@ def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class Goal:
-    """Issue 5, item 3: every trial lands, >= 99 % within 5 cm, std <= 1.5 cm per axis."""
+    """The landing goal: every trial lands, >= 99 % within 5 cm, std <= 1.5 cm per axis."""
 
     min_landed_fraction: float = 1.0
     min_within_5cm_fraction: float = 0.99

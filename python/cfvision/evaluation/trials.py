@@ -28,7 +28,7 @@ THESIS_FLOW_BIAS_MPS = VehicleConfig().flow_bias_mps
 
 @dataclass(frozen=True)
 class TrialRanges:
-    """Uniform ranges of the randomised quantities (issue 5, item 2)."""
+    """Uniform ranges of the randomised quantities of each trial."""
 
     distance_m: tuple[float, float] = (1.0, 2.0)
     angle_deg: tuple[float, float] = (-40.0, 40.0)
@@ -42,8 +42,8 @@ class TrialRanges:
     noise_sigma: tuple[float, float] = (1.0, 5.0)
     # Flow-deck drift: the size (standard deviation) of the flow deck's wandering velocity
     # bias, m/s (the simulator's `vehicle.flow_bias_mps`, default 0.0025). Measured drift on
-    # carpet was 0.06-0.17 m per minute (1-3 mm/s) in two flights of three
-    # (../shared/docs/crazyflie-dynamics-notes.md): up to 5 mm/s covers those with margin.
+    # carpet was 0.06-0.17 m per minute (1-3 mm/s) in two flights of three (flow deck against
+    # motion capture, bitcraze/positioning_dataset): up to 5 mm/s covers those with margin.
     flow_bias_mps: tuple[float, float] = (0.0, 0.005)
 
     def __post_init__(self) -> None:

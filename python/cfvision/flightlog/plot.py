@@ -48,7 +48,7 @@ TEXT_COLUMNS = frozenset({"state", "event"})
 # Defaults when the summary does not say (mission config defaults, thesis 5.6).
 DEFAULT_STANDOFF_M = 0.15
 DEFAULT_MARKER_LENGTH_M = 0.2
-# The firmware's low-battery threshold (issue 6, item 3).
+# The firmware's low-battery threshold (pm.lowVoltage, pm_stm32f4.c).
 BATTERY_LOW_V = 3.2
 REPORT_DPI = 90  # 16 x 20 in: 1440 x 1800 px
 # Legends sit above their plots in up to this many columns.

@@ -4,10 +4,10 @@
 in-process on a free UDP port and flies it through cflib (`udp://127.0.0.1:PORT`) with the
 simulator's camera pushing frames into the latest-frame slot; with a `uri` it flies that
 Crazyflie with frames from `camera` (index, file or URL) on a capture thread. Either way the
-mission is the same `MissionRunner`. The result is the `--json` object (issue 4 item 7) and a
+mission is the same `MissionRunner`. The result is the `--json` object and a
 summary.json in the log folder.
 
-Every ending is a safe one (issue 10): what the user can mend (a URI, a log folder in use or
+Every ending is a safe one: what the user can mend (a URI, a log folder in use or
 unwritable) is refused before anything starts, leaving nothing behind; SIGINT, SIGTERM and
 SIGHUP land, a second cuts the motors (`FlightSignals`); a log that stops writing lands too;
 and the summary says how it ended (`ending`) and whether its log is whole (`log`).

@@ -10,7 +10,7 @@ bounded wait for the next frame.
 
 Time comes only from the injected clock, frames only from the feed, the vehicle only through
 the Link: over cflib in real time the clock is `time.monotonic` and the feed the capture slot.
-A lockstep simulator (issue 5) plugs in without touching this file: its feed's `wait` advances
+A lockstep simulator plugs in without touching this file: its feed's `wait` advances
 the simulated world to the next frame (or the setpoint deadline) and its clock returns the
 simulated time of the tick's start plus the real processing time spent since, so a slower
 backend sees the latency it causes. It may drive `preflight`, `tick` and `finish` itself.

@@ -1,7 +1,8 @@
 """The vehicle under its on-board controllers, flow deck and battery, stepped with explicit dt.
 
 Not a rigid-body simulation of the firmware's cascade: each controlled axis responds to its
-setpoint as the closed loop does (../shared/docs/crazyflie-dynamics-notes.md), as a second
+setpoint as the closed loop does (fitted to the firmware's PID cascade at its default gains,
+crazyflie-firmware controller/position_controller_pid.c and attitude_pid_controller.c), as a second
 order system with the fitted natural frequency, damping and loop delay:
 
 - horizontal velocity (hover and velocity setpoints): the commanded acceleration a_c obeys
