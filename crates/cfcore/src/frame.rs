@@ -12,7 +12,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::error::{ensure_finite, ensure_finite_result, ensure_positive, CoreError, CoreResult};
 use crate::geometry::{wrap_angle, CameraModel};
-use crate::kalman::{KalmanConfig, PoseKalman};
+use crate::kalman::{KalmanConfig, KalmanSnapshot, PoseKalman};
 use crate::pid::{AntiWindup, Pid, PidConfig};
 use crate::pose::{select_pose, solve_square_pose};
 
@@ -190,6 +190,8 @@ pub struct FrameCore {
     camera: CameraModel,
     mount: CameraMount,
     kalman: PoseKalman,
+    // Where `process` keeps the filter's state to undo a failed frame (no allocation per frame).
+    undo_kalman: KalmanSnapshot,
     pids: [Pid; 3],
     last_capture_s: Option<f64>,
     last_now_s: Option<f64>,
@@ -282,6 +284,7 @@ impl FrameCore {
         Ok(Self {
             camera,
             mount,
+            undo_kalman: kalman.snapshot(),
             kalman,
             pids,
             config,
@@ -346,15 +349,12 @@ impl FrameCore {
         enable_forward: bool,
     ) -> CoreResult<FrameOutput> {
         self.check_times(t_capture_s, t_now_s)?;
-        let saved = (
-            self.kalman.clone(),
-            self.pids.clone(),
-            self.last_capture_s,
-            self.last_now_s,
-        );
+        self.kalman.save(&mut self.undo_kalman);
+        let saved = (self.pids.clone(), self.last_capture_s, self.last_now_s);
         let result = self.process_steps(corners_px, t_capture_s, t_now_s, enable_forward);
         if result.is_err() {
-            (self.kalman, self.pids, self.last_capture_s, self.last_now_s) = saved;
+            self.kalman.restore(&self.undo_kalman);
+            (self.pids, self.last_capture_s, self.last_now_s) = saved;
         }
         result
     }

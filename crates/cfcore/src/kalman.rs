@@ -158,6 +158,52 @@ pub struct PoseKalman {
     last_nis: f64,
 }
 
+/// The part of a filter a step changes, kept to undo a step that failed. `save` copies into
+/// storage made once, so the per-frame undo allocates nothing.
+#[derive(Clone, Debug)]
+pub struct KalmanSnapshot {
+    x: DVector<f64>,
+    p: DMatrix<f64>,
+    initialized: bool,
+    missed: u32,
+    rejections: u32,
+    last_nis: f64,
+}
+
+impl PoseKalman {
+    /// A snapshot of the state now (allocates; then reuse it with `save`).
+    pub fn snapshot(&self) -> KalmanSnapshot {
+        KalmanSnapshot {
+            x: self.x.clone(),
+            p: self.p.clone(),
+            initialized: self.initialized,
+            missed: self.missed,
+            rejections: self.rejections,
+            last_nis: self.last_nis,
+        }
+    }
+
+    /// Copies the state into `snap`, which must come from `snapshot` of this filter.
+    pub fn save(&self, snap: &mut KalmanSnapshot) {
+        snap.x.copy_from(&self.x);
+        snap.p.copy_from(&self.p);
+        snap.initialized = self.initialized;
+        snap.missed = self.missed;
+        snap.rejections = self.rejections;
+        snap.last_nis = self.last_nis;
+    }
+
+    /// Puts back the state `save` kept.
+    pub fn restore(&mut self, snap: &KalmanSnapshot) {
+        self.x.copy_from(&snap.x);
+        self.p.copy_from(&snap.p);
+        self.initialized = snap.initialized;
+        self.missed = snap.missed;
+        self.rejections = snap.rejections;
+        self.last_nis = snap.last_nis;
+    }
+}
+
 impl PoseKalman {
     pub fn new(config: KalmanConfig) -> CoreResult<Self> {
         config.validate()?;

@@ -181,13 +181,13 @@ def run(args: argparse.Namespace) -> int:
             f"--only: unknown section(s) {', '.join(unknown) or repr(args.only)}; "
             f"of {','.join(SECTIONS)}"
         )
-    if args.real_photos is not None and "vision" in sections:
-        from pathlib import Path
+    if "vision" in sections:
+        from cfvision.benchmarks.vision import load_manifest, real_photos_dir
 
-        from cfvision.benchmarks.vision import load_manifest
-
+        folder = real_photos_dir(args.real_photos)  # the flag, else $CFVISION_REAL_PHOTOS
         try:  # checked before anything is measured
-            load_manifest(Path(args.real_photos))
+            if folder is not None:
+                load_manifest(folder)
         except ValueError as exc:
             raise InputError(f"--real-photos: {exc}") from None
     report = collect(sections, quick=bool(args.quick), real_photos=args.real_photos)

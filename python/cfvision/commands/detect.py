@@ -116,6 +116,7 @@ class Source:
     is_video: bool
     frames: Callable[[], Iterator[tuple[int, Any]]]
     truth_m: tuple[float, ...] = ()  # samples: the rendered distance of each frame
+    fps: float = 25.0  # of its annotated video
 
 
 @contextlib.contextmanager
@@ -268,7 +269,7 @@ def sample_sources(camera: CameraCalibration, dictionary: str, marker_id: int) -
         Source("sample:image", "sample", False, lambda: iter([(0, image)]),
                (SAMPLE_IMAGE_DISTANCE_M,)),
         Source("sample:clip", "sample_clip", True, lambda: enumerate(clip),
-               SAMPLE_CLIP_DISTANCES_M),
+               SAMPLE_CLIP_DISTANCES_M, SAMPLE_FPS),
     ]  # fmt: skip
 
 
@@ -349,6 +350,7 @@ class _Annotator:
         self._used.add(name)
         self.path = self.out_dir / name
         self._is_video = source.is_video
+        self._fps = source.fps
 
     def write(self, frame: Any, gray: U8, detections: list[Any]) -> None:
         from cfvision.vision.draw import annotate
@@ -368,7 +370,7 @@ class _Annotator:
             if self._writer is None:
                 h, w = drawn.shape[:2]
                 self._writer = cv2.VideoWriter(
-                    str(self.path), cv2.VideoWriter.fourcc(*"MJPG"), SAMPLE_FPS, (w, h)
+                    str(self.path), cv2.VideoWriter.fourcc(*"MJPG"), self._fps, (w, h)
                 )
                 if not self._writer.isOpened():
                     raise InputError(f"--annotate: cannot write {self.path}")

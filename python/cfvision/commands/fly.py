@@ -259,7 +259,7 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     # cflib logs a failed connect with its traceback, and warns about its TOC cache on every
     # connect; the link's own errors say what matters in one line (--debug shows cflib's).
-    debug = getattr(args, "debug", False) or debug_requested([])
+    debug = getattr(args, "debug", False) or debug_requested(sys.argv[1:])
     logging.getLogger("cflib").setLevel(logging.ERROR if debug else logging.CRITICAL)
     config, scenario = load_inputs(args)
     status = None if args.json else StatusLine(sys.stderr)

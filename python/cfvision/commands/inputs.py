@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 from urllib.parse import urlparse
 
 from cfvision.commands.errors import InputError
+from cfvision.link.cflib_link import SCHEMES as LINK_SCHEMES
 
 if TYPE_CHECKING:
     from cfvision.mission.config import MissionConfig
@@ -26,7 +27,7 @@ MAX_SEED = 2**63 - 1
 # The link schemes cflib has drivers for (cflib/crtp/*driver.py) and the forms its radio, USB
 # and UDP drivers parse: radio://DEVICE/CHANNEL[/RATE[/ADDRESS]][?rate_limit=N] (DEVICE an
 # index or a dongle serial), usb://N, udp://HOST:PORT.
-URI_SCHEMES = ("radio", "usb", "udp", "serial", "tcp", "prrt")
+URI_SCHEMES = tuple(s.removesuffix("://") for s in LINK_SCHEMES)
 _RADIO_URI = re.compile(
     r"^radio://(\d{1,9}|[0-9A-Fa-f]{10,})(/\d{1,3}(/(250K|1M|2M)(/[0-9A-Fa-f]{1,10})?)?)?/?"
     r"(\?rate_limit=\d+)?$"

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from cfvision.core import BACKENDS
+from cfvision.evaluation.progress import POOL, RATE, READY, STARTED
 from cfvision.evaluation.stats import TrialResult, summarise
 from cfvision.evaluation.trials import TrialSpec
 
@@ -90,7 +91,7 @@ def _worker_init(events: Any = None, options: EvalOptions | None = None) -> None
         _warm_up(options)
     _EVENTS = events
     if events is not None:
-        events.put(("ready", os.getpid()))
+        events.put((READY, os.getpid()))
 
 
 def _warm_up(options: EvalOptions) -> None:
@@ -106,7 +107,7 @@ def _warm_up(options: EvalOptions) -> None:
 
 def _run_trial_reporting(spec: TrialSpec, options: EvalOptions) -> TrialResult:
     if _EVENTS is not None:
-        _EVENTS.put(("started", spec.index))
+        _EVENTS.put((STARTED, spec.index))
     return run_trial(spec, options)
 
 
@@ -140,11 +141,11 @@ def run_trials(
             on_event(kind, value)
 
     if n_workers == 1 or len(specs) <= 1:
-        event("pool", 1)
+        event(POOL, 1)
         _worker_init(None, options)
-        event("ready", os.getpid())
+        event(READY, os.getpid())
         for spec in specs:
-            event("started", spec.index)
+            event(STARTED, spec.index)
             r = run_trial(spec, options)
             results.append(r)
             if on_result is not None:
@@ -159,7 +160,7 @@ def run_trials(
         while events is not None and not events.empty():
             event(*events.get())
 
-    event("pool", n_pool)
+    event(POOL, n_pool)
     with ProcessPoolExecutor(
         max_workers=n_pool,
         mp_context=ctx,
@@ -194,7 +195,7 @@ def run_sweep(
     out: list[dict[str, Any]] = []
     for rate in rates_hz:
         if on_event is not None:
-            on_event("rate", float(rate))
+            on_event(RATE, float(rate))
         opts = dataclasses.replace(options, rate_limit_hz=float(rate))
         if options.log_root is not None:
             opts = dataclasses.replace(opts, log_root=str(Path(options.log_root) / f"{rate:g}hz"))

@@ -51,7 +51,7 @@ from cfvision.link.base import Clock
 from cfvision.link.cflib_link import SCHEMES, CflibLink, MonotonicClock
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig, load_config
-from cfvision.mission.runner import MissionResult, MissionRunner, Status
+from cfvision.mission.runner import INTERRUPTED_BY_USER, MissionResult, MissionRunner, Status
 from cfvision.mission.states import FLYING, Mission, Outcome, State
 from cfvision.vision.calibration import CalibrationError, CameraCalibration
 
@@ -195,7 +195,7 @@ def _signal_label(name: str) -> str:
 
 def _interrupted_by(name: str) -> str:
     # SIGINT keeps the runner's own words for Ctrl-C
-    return "interrupted by the user (Ctrl-C)" if name == "SIGINT" else f"interrupted by {name}"
+    return INTERRUPTED_BY_USER if name == "SIGINT" else f"interrupted by {name}"
 
 
 class FlightSignals:
@@ -528,7 +528,6 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
 # target after the approach), "landed_early" (an aborted flight that landed under control),
 # "motors_stopped" (cut in the air: a second interrupt, a tumble, a loop that gave up),
 # "crashed" (the vehicle's tilt or the simulator says so).
-ENDINGS = ("not_flown", "landed", "landed_early", "motors_stopped", "crashed")
 
 
 def _ending(result: MissionResult, took_off: bool) -> str:

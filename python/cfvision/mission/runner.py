@@ -44,6 +44,9 @@ from cfvision.mission.states import (
     TickInputs,
 )
 
+# The landing reason of a Ctrl-C (KeyboardInterrupt) with no message of its own.
+INTERRUPTED_BY_USER = "interrupted by the user (Ctrl-C)"
+
 log = logging.getLogger(__name__)
 
 # After this many exceptions in a row the loop stops trying and cuts the motors.
@@ -174,7 +177,7 @@ class MissionRunner:
         try:
             reason = self._preflight()
         except KeyboardInterrupt as exc:  # a FlightInterrupt names its signal
-            reason = str(exc) or "interrupted by the user (Ctrl-C)"
+            reason = str(exc) or INTERRUPTED_BY_USER
         if reason:
             self.mission.refuse(reason, self._t())
             self.stats.ticks += 1  # the refusal is the one row of a flight that never flew
@@ -237,7 +240,7 @@ class MissionRunner:
             self._tick(frame)
             self._errors = 0
         except KeyboardInterrupt as exc:  # a FlightInterrupt names its signal
-            self.mission.abort(str(exc) or "interrupted by the user (Ctrl-C)", self._t())
+            self.mission.abort(str(exc) or INTERRUPTED_BY_USER, self._t())
         except Exception as exc:
             self._errors += 1
             log.error("tick failed:\n%s", traceback.format_exc())

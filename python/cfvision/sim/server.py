@@ -207,11 +207,12 @@ class UdpCrtpServer:
 
     def _accept(self, sock: socket.socket, address: Address, now: float) -> bool:
         """Whether `address` may take the link: there is no client, or the current one is gone."""
-        if self._client is not None:
+        client = self._client  # read once: release_client may clear it from another thread
+        if client is not None:
             alive = now - self._client_heard_s <= CLIENT_TIMEOUT_S
             if alive and self._errqueue and now - self._last_probe_s >= _PROBE_INTERVAL_S:
                 self._last_probe_s = now
-                self._send_to(sock, _PROBE, self._client)
+                self._send_to(sock, _PROBE, client)
                 self._drain_errors(sock)
                 alive = self._client is not None
             if alive:

@@ -11,6 +11,7 @@ variables from a telemetry snapshot); this module only names and types them.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 import zlib
@@ -237,12 +238,10 @@ SIMULATED_PARAMS: tuple[ParamSpec, ...] = (
 
 
 def _merged_log() -> tuple[TocEntry, ...]:
-    """The firmware's log TOC (values the simulator does not compute read as 0), then any
-    simulated variable the firmware list lacks."""
-    entries = [TocEntry(g, n, LOG_TYPE_BY_NAME[t]) for g, n, t in firmware_toc.LOG]
-    names = {e.full_name for e in entries}
-    entries += [e for e in SIMULATED_LOG if e.full_name not in names]
-    return tuple(entries)
+    """The firmware's log TOC; the variables the simulator does not compute read as 0."""
+    entries = tuple(TocEntry(g, n, LOG_TYPE_BY_NAME[t]) for g, n, t in firmware_toc.LOG)
+    _all_in("SIMULATED_LOG", {e.full_name for e in SIMULATED_LOG}, entries)
+    return entries
 
 
 def _merged_params() -> tuple[ParamSpec, ...]:
@@ -255,14 +254,19 @@ def _merged_params() -> tuple[ParamSpec, ...]:
             group, name, type_name, default if default is not None else 0.0, read_only,
             persistent=persistent,
         )  # fmt: skip
-        own = simulated.pop(spec.full_name, None)
+        own = simulated.get(spec.full_name)
         if own is not None:
-            spec = ParamSpec(
-                group, name, type_name, own.default, read_only, own.doc, persistent=persistent
-            )
+            spec = dataclasses.replace(spec, default=own.default, doc=own.doc)
         specs.append(spec)
-    specs += simulated.values()
+    _all_in("SIMULATED_PARAMS", set(simulated), specs)
     return tuple(specs)
+
+
+def _all_in(what: str, names: set[str], entries: Iterable[TocEntry | ParamSpec]) -> None:
+    # A simulated name the firmware does not define is a typo or a firmware rename: say so.
+    missing = names - {e.full_name for e in entries}
+    if missing:
+        raise ValueError(f"{what}: not in the firmware's TOC: {sorted(missing)}")
 
 
 # Every log variable and param, in TOC order.

@@ -643,6 +643,7 @@ class MarkerDetector:
         free = dict(self._tracks)
         for det in detections:
             centre = det.corners.mean(axis=0)
+            side = det.side_px  # a norm per call: once per detection, not per track
             best, best_dist = None, math.inf
             for key, track in free.items():
                 if track.id != det.id:
@@ -650,7 +651,7 @@ class MarkerDetector:
                 age = self._frame - track.frame
                 pred = track.corners + age * track.velocity_px
                 dist = float(np.linalg.norm(pred.mean(axis=0) - centre))
-                if dist < best_dist and dist <= det.side_px:
+                if dist < best_dist and dist <= side:
                     best, best_dist = key, dist
             velocity = np.zeros((4, 2))
             if best is None:

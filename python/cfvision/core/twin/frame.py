@@ -8,7 +8,6 @@ same code a reader can follow step by step (docs/frames.md).
 
 from __future__ import annotations
 
-import copy
 import math
 from typing import Any
 
@@ -307,16 +306,12 @@ class FrameCore:
         self._check_times(t_cap, t_now)
         # On error nothing changes, as in the Rust core (finite times can still overflow the
         # filter or a loop; the error then names the time that drove it there).
-        saved = (
-            copy.deepcopy(self._kalman),
-            copy.deepcopy(self._pids),
-            self._last_capture_s,
-            self._last_now_s,
-        )
+        saved = [_state_of(o) for o in (self._kalman, *self._pids, self)]
         try:
             return self._process_steps(corners, t_cap, t_now, forward)
         except ValueError:
-            self._kalman, self._pids, self._last_capture_s, self._last_now_s = saved
+            for o, state in zip((self._kalman, *self._pids, self), saved, strict=True):
+                vars(o).update(state)
             raise
 
     def _process_steps(
@@ -397,3 +392,9 @@ class FrameCore:
         )
         out.yaw_rate_rad_s = yaw_rate
         out._pid = np.array([pid.components for pid in self._pids])
+
+
+def _state_of(obj: object) -> dict[str, object]:
+    """An object's attributes, arrays copied: what `process` puts back after a failed frame
+    (cheaper than a deepcopy of the filter and loops every frame)."""
+    return {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in vars(obj).items()}
