@@ -33,6 +33,7 @@
 //! Pixel coordinates follow OpenCV: the centre of pixel (col, row) is at (col, row).
 
 mod curves;
+pub mod sampling;
 
 use crate::error::{CoreError, CoreResult};
 use crate::geometry::CameraModel;
@@ -158,27 +159,41 @@ impl<'a> GrayImage<'a> {
         self.height
     }
 
+    /// Whether (x, y) lies in the pixel centres' hull (false for NaN).
+    #[inline]
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        x >= 0.0 && y >= 0.0 && x <= (self.width - 1) as f64 && y <= (self.height - 1) as f64
+    }
+
     /// Bilinear intensity at (x, y), or None outside the pixel centres' hull.
     #[inline]
     pub fn bilinear(&self, x: f64, y: f64) -> Option<f64> {
-        let max_x = (self.width - 1) as f64;
-        let max_y = (self.height - 1) as f64;
-        if !(x >= 0.0 && y >= 0.0 && x <= max_x && y <= max_y) {
-            return None;
-        }
-        let x0f = x.floor();
-        let y0f = y.floor();
-        let fx = x - x0f;
-        let fy = y - y0f;
+        self.contains(x, y).then(|| self.bilinear_inside(x, y))
+    }
+
+    /// Bilinear intensity at a point that `contains` accepts (a point outside reads a clamped,
+    /// wrong value, never out of bounds).
+    #[inline(always)]
+    fn bilinear_inside(&self, x: f64, y: f64) -> f64 {
+        debug_assert!(self.contains(x, y));
+        // Inside, truncation is the floor (libm's floor is a call on the baseline x86-64
+        // target, and this is the refinement's inner loop); `as` saturates.
+        let x0 = (x as usize).min(self.width - 1);
+        let y0 = (y as usize).min(self.height - 1);
+        let fx = x - x0 as f64;
+        let fy = y - y0 as f64;
         // At the last column/row the weight of the next one is zero; clamp the index.
-        let x0 = x0f as usize;
-        let y0 = y0f as usize;
         let x1 = (x0 + 1).min(self.width - 1);
-        let y1 = (y0 + 1).min(self.height - 1);
-        let at = |r: usize, c: usize| f64::from(self.data[r * self.row_stride + c]);
-        let top = at(y0, x0) + fx * (at(y0, x1) - at(y0, x0));
-        let bottom = at(y1, x0) + fx * (at(y1, x1) - at(y1, x0));
-        Some(top + fy * (bottom - top))
+        let r0 = y0 * self.row_stride;
+        let r1 = (y0 + 1).min(self.height - 1) * self.row_stride;
+        // SAFETY: the clamps above keep every index at most (height - 1) row_stride + width - 1,
+        // inside `data` (checked in `new`), whatever x and y are.
+        let at = |i: usize| f64::from(unsafe { *self.data.get_unchecked(i) });
+        let (a, b) = (at(r0 + x0), at(r0 + x1));
+        let (c, d) = (at(r1 + x0), at(r1 + x1));
+        let top = a + fx * (b - a);
+        let bottom = c + fx * (d - c);
+        top + fy * (bottom - top)
     }
 }
 
@@ -368,7 +383,7 @@ fn norm(v: P2) -> f64 {
 
 /// Median of a non-empty slice (the mean of the two middle values for an even count); sorts it.
 fn median(values: &mut [f64]) -> f64 {
-    values.sort_by(f64::total_cmp);
+    values.sort_unstable_by(f64::total_cmp);
     let n = values.len();
     if n % 2 == 1 {
         values[n / 2]
@@ -421,9 +436,17 @@ fn profile_at(
     reach: usize,
     profile: &mut [f64],
 ) -> Option<(f64, f64, bool)> {
+    // The samples lie on a segment: inside the image if both ends are (it is convex).
+    let s0 = -(reach as f64) * PROFILE_STEP_PX;
+    let s1 = reach as f64 * PROFILE_STEP_PX;
+    if !(image.contains(p[0] + s0 * n[0], p[1] + s0 * n[1])
+        && image.contains(p[0] + s1 * n[0], p[1] + s1 * n[1]))
+    {
+        return None;
+    }
     for (k, slot) in profile.iter_mut().enumerate() {
         let s = (k as f64 - reach as f64) * PROFILE_STEP_PX;
-        *slot = image.bilinear(p[0] + s * n[0], p[1] + s * n[1])?;
+        *slot = image.bilinear_inside(p[0] + s * n[0], p[1] + s * n[1]);
     }
     let lo = reach - half;
     let mut sum_w = 0.0;
@@ -527,7 +550,7 @@ fn push_probe(
 fn bright_level(profile: &[f64], reach: usize) -> f64 {
     let mut outside = [0.0f64; LEVEL_FAR_STEPS - LEVEL_NEAR_STEPS + 1];
     outside.copy_from_slice(&profile[reach + LEVEL_NEAR_STEPS..=reach + LEVEL_FAR_STEPS]);
-    outside.sort_by(f64::total_cmp);
+    outside.sort_unstable_by(f64::total_cmp);
     outside[(LEVEL_FAR_STEPS - LEVEL_NEAR_STEPS) / 2]
 }
 

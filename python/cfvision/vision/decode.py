@@ -10,14 +10,28 @@ without risking false ids.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
 
 import cv2
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.core import load_backend
+
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
+Sampler = Callable[[U8, F64, F64], F64 | None]
+"""`sample_quad` of a core backend: (image, corners (4, 2), unit-square points (N, 2)) -> (N,)
+grey levels, or None when a point leaves the image."""
+
+
+def _sampler(sample: Sampler | None) -> Sampler:
+    if sample is not None:
+        return sample
+    fn: Sampler = load_backend("rust").sample_quad
+    return fn
+
 
 # Each module is read at 3x3 points spread over its central part (fraction of a module).
 SAMPLE_SPREAD = 0.15
@@ -33,29 +47,6 @@ MIN_CONTRAST = 12.0
 _OFFSETS = np.array([-SAMPLE_SPREAD, 0.0, SAMPLE_SPREAD])
 
 
-def _bilinear(image: U8, pts: F64) -> F64 | None:
-    h, w = image.shape
-    x = pts[:, 0]
-    y = pts[:, 1]
-    if x.min() < 0 or y.min() < 0 or x.max() > w - 1 or y.max() > h - 1:
-        return None
-    x0 = np.minimum(np.floor(x).astype(np.intp), w - 2)
-    y0 = np.minimum(np.floor(y).astype(np.intp), h - 2)
-    fx = x - x0
-    fy = y - y0
-    a = image[y0, x0].astype(np.float64)
-    b = image[y0, x0 + 1].astype(np.float64)
-    c = image[y0 + 1, x0].astype(np.float64)
-    d = image[y0 + 1, x0 + 1].astype(np.float64)
-    top = a + fx * (b - a)
-    bottom = c + fx * (d - c)
-    out: F64 = top + fy * (bottom - top)
-    return out
-
-
-_UNIT_SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]], dtype=np.float32)
-
-
 @lru_cache(maxsize=8)
 def _code_grid(m: int) -> F64:
     """Unit-square sample points of `read_code` for m modules across: 3x3 points around each
@@ -69,23 +60,24 @@ def _code_grid(m: int) -> F64:
     out = WHITE_RING_MODULES / m
     wu = np.concatenate([ring, np.full_like(ring, 1 + out), 1 - ring, np.full_like(ring, -out)])
     wv = np.concatenate([np.full_like(ring, -out), ring, np.full_like(ring, 1 + out), 1 - ring])
-    uv = np.column_stack([np.concatenate([su, wu]), np.concatenate([sv, wv])]).reshape(-1, 1, 2)
+    uv = np.ascontiguousarray(np.column_stack([np.concatenate([su, wu]), np.concatenate([sv, wv])]))
     uv.setflags(write=False)
     return uv
 
 
 def read_code(
-    image: U8, corners_px: F64, dictionary: cv2.aruco.Dictionary, correction_rate: float = 0.0
+    image: U8,
+    corners_px: F64,
+    dictionary: cv2.aruco.Dictionary,
+    correction_rate: float = 0.0,
+    sample: Sampler | None = None,
 ) -> tuple[int, F64] | None:
     """(id, corners rotated into OpenCV's order) if the quad's modules spell a code of
     `dictionary` exactly, else None. corners_px: (4, 2) in any rotation, clockwise in the image
     (as OpenCV orders candidates). correction_rate: as OpenCV's errorCorrectionRate (0:
-    exact codes only)."""
+    exact codes only). sample: a core's `sample_quad` (default: the Rust core's)."""
     m = int(dictionary.markerSize) + 2
-    H = cv2.getPerspectiveTransform(_UNIT_SQUARE, corners_px.astype(np.float32))
-    uv = _code_grid(m)
-    px = cv2.perspectiveTransform(uv.reshape(-1, 1, 2), H).reshape(-1, 2).astype(np.float64)
-    values = _bilinear(image, px)
+    values = _sampler(sample)(image, corners_px, _code_grid(m))
     if values is None:
         return None
     modules = values[: m * m * 9].reshape(m, m, 9).mean(axis=2)
@@ -140,19 +132,19 @@ def _contrast_grid(modules: int) -> npt.NDArray[np.float64]:
         (1 - along, 1 - in_d * one),
         (in_d * one, 1 - along),
     ]
-    grid = np.concatenate([np.column_stack(r) for r in rows]).reshape(-1, 1, 2)
+    grid = np.ascontiguousarray(np.concatenate([np.column_stack(r) for r in rows]))
     grid.setflags(write=False)
     return grid
 
 
-def edge_contrasts(image: U8, corners_px: F64, modules: int) -> F64 | None:
+def edge_contrasts(
+    image: U8, corners_px: F64, modules: int, sample: Sampler | None = None
+) -> F64 | None:
     """(4,) contrast of each border edge (edge i from corner i to i + 1): the median over the
     edge of the grey level one module outside minus half a module inside. An occluder or a
     shadow over the quiet zone next to one edge lowers that edge's contrast; None if the
     samples leave the image."""
-    H = cv2.getPerspectiveTransform(_UNIT_SQUARE, corners_px.astype(np.float32))
-    px = cv2.perspectiveTransform(_contrast_grid(modules), H).reshape(-1, 2).astype(np.float64)
-    values = _bilinear(image, px)
+    values = _sampler(sample)(image, corners_px, _contrast_grid(modules))
     if values is None:
         return None
     rows = np.median(values.reshape(8, -1), axis=1)
@@ -195,13 +187,17 @@ def _width_grid(n: int, bits_key: bytes) -> tuple[F64, tuple[int, ...]]:
             pts.append(np.column_stack([u, v]))
             k += 1
         counts.append(k)
-    grid = (np.concatenate(pts) if pts else np.zeros((0, 2))).reshape(-1, 1, 2)
+    grid = np.ascontiguousarray(np.concatenate(pts) if pts else np.zeros((0, 2)))
     grid.setflags(write=False)
     return grid, tuple(counts)
 
 
 def border_widths(
-    image: U8, corners_px: F64, dictionary: cv2.aruco.Dictionary, marker_id: int
+    image: U8,
+    corners_px: F64,
+    dictionary: cv2.aruco.Dictionary,
+    marker_id: int,
+    sample: Sampler | None = None,
 ) -> F64 | None:
     """(4,) width of the black border along each edge, in modules (1 for a whole border), from
     the code modules next to it that are white: where the profile from the edge inward rises
@@ -215,9 +211,7 @@ def border_widths(
     grid, counts = _width_grid(n, bits.tobytes())
     if not grid.shape[0]:
         return None
-    H = cv2.getPerspectiveTransform(_UNIT_SQUARE, corners_px.astype(np.float32))
-    px = cv2.perspectiveTransform(grid, H).reshape(-1, 2).astype(np.float64)
-    values = _bilinear(image, px)
+    values = _sampler(sample)(image, corners_px, grid)
     if values is None:
         return None
     steps = WIDTH_STEPS_PER_MODULE

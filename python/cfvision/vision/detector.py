@@ -32,7 +32,7 @@ import numpy.typing as npt
 
 from cfvision.core import load_backend
 from cfvision.vision.calibration import CameraCalibration
-from cfvision.vision.decode import border_widths, edge_contrasts, read_code
+from cfvision.vision.decode import Sampler, border_widths, edge_contrasts, read_code
 from cfvision.vision.dictionaries import (
     aruco_dictionary,
     safe_correction_bits,
@@ -156,9 +156,7 @@ class Detection:
     @property
     def side_px(self) -> float:
         """Mean side length in pixels."""
-        return float(
-            np.linalg.norm(np.roll(self.corners, -1, axis=0) - self.corners, axis=1).mean()
-        )
+        return _mean_side(self.corners)
 
 
 @dataclass
@@ -174,6 +172,28 @@ Found = tuple[int | None, F64, int, tuple[int, int, int, int] | None, int | None
 """(id or None, rough corners, decimation, tracking region, track key or None)."""
 
 
+_NEXT_CORNER = np.array([1, 2, 3, 0])
+
+
+def _sides(q: F64) -> list[float]:
+    """The four side lengths of a quad (side i from corner i to i + 1), in plain floats: numpy's
+    per-call overhead on a (4, 2) array is most of what the hot path spends here."""
+    p = q.tolist()
+    return [math.dist(p[i], p[(i + 1) % 4]) for i in range(4)]
+
+
+def _mean_side(q: F64) -> float:
+    return sum(_sides(q)) / 4.0
+
+
+def _centre(q: F64) -> tuple[float, float]:
+    p = q.tolist()
+    return (
+        (p[0][0] + p[1][0] + p[2][0] + p[3][0]) / 4.0,
+        (p[0][1] + p[1][1] + p[2][1] + p[3][1]) / 4.0,
+    )
+
+
 def _area2(q: F64) -> float:
     """Twice the signed area of a quad; positive when clockwise in the image (y down)."""
     x, y = q[:, 0], q[:, 1]
@@ -185,6 +205,14 @@ def _area2(q: F64) -> float:
     )
 
 
+def _areas2(qs: F64) -> npt.NDArray[np.float64]:
+    """`_area2` of each of (N, 4, 2) quads."""
+    x, y = qs[:, :, 0], qs[:, :, 1]
+    xn, yn = x[:, _NEXT_CORNER], y[:, _NEXT_CORNER]
+    out: npt.NDArray[np.float64] = np.sum(x * yn - xn * y, axis=1)
+    return out
+
+
 def _inside(p: F64, q: F64) -> bool:
     """Whether point p lies inside the clockwise convex quad q."""
     for i in range(4):
@@ -194,14 +222,18 @@ def _inside(p: F64, q: F64) -> bool:
     return True
 
 
-def _inside_any(p: F64, quads: list[F64]) -> bool:
+def _inside_any(p: tuple[float, float], quads: list[F64]) -> bool:
     """Whether point p lies inside any of the clockwise convex quads."""
-    if not quads:
-        return False
-    q = np.asarray(quads)
-    e = np.roll(q, -1, axis=1) - q
-    cross = e[:, :, 0] * (p[1] - q[:, :, 1]) - e[:, :, 1] * (p[0] - q[:, :, 0])
-    return bool(np.any(np.all(cross >= 0, axis=1)))
+    px, py = p
+    for q in quads:
+        c = q.tolist()
+        for i in range(4):
+            (ax, ay), (bx, by) = c[i], c[(i + 1) % 4]
+            if (bx - ax) * (py - ay) - (by - ay) * (px - ax) < 0:
+                break
+        else:
+            return True
+    return False
 
 
 def _odd(n: float) -> int:
@@ -265,6 +297,7 @@ class MarkerDetector:
         self.camera = camera
         self.backend_name = backend
         self._core: ModuleType = load_backend(backend)
+        self._sample: Sampler = self._core.sample_quad
         n_ids = int(self._dictionary.bytesList.shape[0])
         if target_id is not None and not (
             isinstance(target_id, int)
@@ -377,16 +410,17 @@ class MarkerDetector:
         out: list[tuple[int | None, F64]] = []
         got_target = False
         ids_flat = [] if ids is None else [int(i) for i in np.asarray(ids).ravel()]
-        for c, mid in zip(corners, ids_flat, strict=True):
+        for q, mid in zip(self._to_frame(corners, d, x0, y0), ids_flat, strict=True):
             if self.target_id is not None and mid != self.target_id:
                 continue
             got_target = got_target or mid == self.target_id
-            out.append((mid, self._to_frame(c, d, x0, y0)))
+            out.append((mid, q))
         if got_target or not (self.reread_rejected and reread):
             return out
         # Quads OpenCV found but could not decode: the small and blurred markers are among them.
-        quads = [self._to_frame(c, d, x0, y0) for c in rejected]
-        out.extend((None, q) for q in quads if _area2(q) > (MIN_REREAD_SIDE_PX**2) * 2)
+        quads = self._to_frame(rejected, d, x0, y0)
+        big = _areas2(quads) > (MIN_REREAD_SIDE_PX**2) * 2
+        out.extend((None, q) for q in quads[big])
         return out
 
     def _rereads(self, found: list[Found], accepted: list[Detection]) -> list[Found]:
@@ -398,23 +432,25 @@ class MarkerDetector:
         for f in quads:
             if len(out) >= MAX_REREAD:
                 break
-            centre = f[1].mean(axis=0)
-            if _inside_any(centre, taken):
+            if _inside_any(_centre(f[1]), taken):
                 continue
             out.append(f)
         return out
 
     @staticmethod
-    def _to_frame(c: Any, d: int, x0: int, y0: int) -> F64:
-        pts = np.asarray(c, dtype=np.float64).reshape(4, 2).copy()
+    def _to_frame(cs: Any, d: int, x0: int, y0: int) -> F64:
+        """(N, 4, 2) full-frame pixels, clockwise in the image (y down) as OpenCV orders its
+        markers, of OpenCV's N quads found in a region at (x0, y0) decimated by d."""
+        pts = np.asarray(cs, dtype=np.float64).reshape(-1, 4, 2)
+        if not len(pts):
+            return pts
         if d > 1:
             # Pixel centres: decimated pixel j covers full pixels [j d, (j + 1) d).
             pts = (pts + 0.5) * d - 0.5
-        pts[:, 0] += x0
-        pts[:, 1] += y0
-        if _area2(pts) < 0:
-            # Clockwise in the image (y down), as OpenCV orders its markers.
-            pts = pts[[0, 3, 2, 1]]
+        pts = pts + np.array([x0, y0], dtype=np.float64)
+        flip = _areas2(pts) < 0
+        if flip.any():
+            pts[flip] = pts[flip][:, [0, 3, 2, 1]]
         return pts
 
     # --- per-frame ---------------------------------------------------------------------
@@ -439,7 +475,7 @@ class MarkerDetector:
                     continue
                 age = self._frame - track.frame
                 pred = track.corners + age * track.velocity_px
-                side = float(np.linalg.norm(np.roll(pred, -1, axis=0) - pred, axis=1).mean())
+                side = _mean_side(pred)
                 margin = max(ROI_MIN_MARGIN_PX, ROI_MARGIN_FRACTION * side)
                 rx0 = max(0, math.floor(pred[:, 0].min() - margin))
                 ry0 = max(0, math.floor(pred[:, 1].min() - margin))
@@ -495,12 +531,12 @@ class MarkerDetector:
         of the same id are other markers."""
         detections = list(accepted)
         for mid, rough, d, roi, key in found:
-            if _inside_any(rough.mean(axis=0), [det.corners for det in detections]):
+            if _inside_any(_centre(rough), [det.corners for det in detections]):
                 continue
             det = self._finish(frame, mid, rough, d, roi, predicted_rotation, len(found), key)
             if det is None:
                 continue
-            if _inside_any(det.corners.mean(axis=0), [other.corners for other in detections]):
+            if _inside_any(_centre(det.corners), [other.corners for other in detections]):
                 continue
             detections.append(det)
         return detections
@@ -522,7 +558,7 @@ class MarkerDetector:
             # OpenCV's corners on a large or defocused marker are off by more than the base
             # range: once more with a range that grows with the side. (Not first: a wide
             # first window lets clutter next to an edge pull the fit.)
-            side = float(np.linalg.norm(np.roll(rough, -1, axis=0) - rough, axis=1).mean())
+            side = _mean_side(rough)
             wide = min(MAX_REFINE_SEARCH_PX, search + REFINE_SEARCH_SIDE_FRACTION * side)
             if wide > search + 0.5:
                 res = self._refine(frame, rough, wide)
@@ -544,7 +580,9 @@ class MarkerDetector:
             corners = pts.reshape(4, 2).astype(np.float64)
         reason = str(res.reason)
         if mid is None:
-            read = read_code(frame, corners, self._dictionary, self._error_correction_rate)
+            read = read_code(
+                frame, corners, self._dictionary, self._error_correction_rate, self._sample
+            )
             if read is None or (self.target_id is not None and read[0] != self.target_id):
                 return None
             mid, corners = read
@@ -560,12 +598,12 @@ class MarkerDetector:
         # Without a calibration the curves are those of a mild lens on a marker of at least
         # CURVES_MIN_SIDE_PX (a sagitta well under the module the rows stand off): checked.
         if res.ok and (res.method == "lines" or self.camera is None):
-            contrast = edge_contrasts(frame, corners, self._dictionary.markerSize + 2)
+            contrast = edge_contrasts(frame, corners, self._dictionary.markerSize + 2, self._sample)
             if contrast is None or contrast.max() <= 0:
                 return None
             low = contrast < MIN_EDGE_CONTRAST_RATIO * contrast.max()
             if low.any():
-                widths = border_widths(frame, corners, self._dictionary, mid)
+                widths = border_widths(frame, corners, self._dictionary, mid, self._sample)
                 if widths is None or not np.all(
                     np.abs(widths[low] - 1.0) <= MAX_BORDER_WIDTH_ERROR_MODULES
                 ):
@@ -619,7 +657,7 @@ class MarkerDetector:
     def _refine(self, frame: U8, rough: F64, search: float) -> Any:
         if self.camera is not None:
             return self._core.refine_quad(frame, rough, self._K, self._D, search_px=search)
-        side = float(np.linalg.norm(np.roll(rough, -1, axis=0) - rough, axis=1).min())
+        side = min(_sides(rough))
         if side >= CURVES_MIN_SIDE_PX:
             # No calibration to straighten the edges: a lens bends a near marker's border,
             # and straight lines fitted to it miss the corners (0.5-1 px on the thesis lens
@@ -642,15 +680,16 @@ class MarkerDetector:
         nearest (within a side of it), or starts a new one."""
         free = dict(self._tracks)
         for det in detections:
-            centre = det.corners.mean(axis=0)
-            side = det.side_px  # a norm per call: once per detection, not per track
+            centre = _centre(det.corners)
+            side = det.side_px  # once per detection, not per track
             best, best_dist = None, math.inf
             for key, track in free.items():
                 if track.id != det.id:
                     continue
                 age = self._frame - track.frame
-                pred = track.corners + age * track.velocity_px
-                dist = float(np.linalg.norm(pred.mean(axis=0) - centre))
+                cx, cy = _centre(track.corners)
+                vx, vy = _centre(track.velocity_px)
+                dist = math.dist((cx + age * vx, cy + age * vy), centre)
                 if dist < best_dist and dist <= side:
                     best, best_dist = key, dist
             velocity = np.zeros((4, 2))

@@ -12,7 +12,7 @@ use pyo3::prelude::*;
 use super::checks::{boolean, f64_array, or_default, positive, MAX_IMAGE_SIDE};
 use super::guard;
 use crate::geometry::CameraModel;
-use crate::refine::{self, GrayImage, RefineConfig, RefineOutput};
+use crate::refine::{self, sampling, GrayImage, RefineConfig, RefineOutput};
 
 /// The outcome of `refine_quad`.
 #[pyclass(name = "RefineResult", module = "cfvision._cfcore", frozen)]
@@ -107,6 +107,42 @@ fn lens_from_args(
     }
 }
 
+/// The (H, W) uint8, C-contiguous image argument (refine_quad, sample_quad).
+fn gray_array<'py>(
+    py: Python<'py>,
+    image: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<u8>>> {
+    let untyped = image
+        .cast::<PyUntypedArray>()
+        .map_err(|_| PyTypeError::new_err("image: expected a 2-D uint8 numpy array (H, W)"))?;
+    let dtype = untyped.dtype().str()?.to_string();
+    if !untyped.dtype().is_equiv_to(&numpy::dtype::<u8>(py)) {
+        return Err(PyTypeError::new_err(format!(
+            "image: expected dtype uint8, got {dtype}"
+        )));
+    }
+    if untyped.ndim() != 2 {
+        return Err(PyValueError::new_err(format!(
+            "image: expected a 2-D (H, W) grey image, got shape {:?}",
+            untyped.shape()
+        )));
+    }
+    if let Some(side) = untyped.shape().iter().find(|&&d| d > MAX_IMAGE_SIDE) {
+        return Err(PyValueError::new_err(format!(
+            "image: a side of {side} px is above the limit of {MAX_IMAGE_SIDE} px"
+        )));
+    }
+    if !untyped.is_c_contiguous() {
+        return Err(PyValueError::new_err(
+            "image: must be C-contiguous (use numpy.ascontiguousarray)",
+        ));
+    }
+    let arr = image
+        .cast::<PyArray2<u8>>()
+        .map_err(|_| PyTypeError::new_err(format!("image: expected uint8, got {dtype}")))?;
+    Ok(arr.clone())
+}
+
 /// Sub-pixel corners of a dark-bordered quad from rough corners; see `refine::refine_quad`.
 #[pyfunction]
 #[pyo3(
@@ -123,34 +159,7 @@ fn refine_quad(
     curved: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyRefineResult> {
     guard("refine_quad", || {
-        let untyped = image
-            .cast::<PyUntypedArray>()
-            .map_err(|_| PyTypeError::new_err("image: expected a 2-D uint8 numpy array (H, W)"))?;
-        let dtype = untyped.dtype().str()?.to_string();
-        if !untyped.dtype().is_equiv_to(&numpy::dtype::<u8>(py)) {
-            return Err(PyTypeError::new_err(format!(
-                "image: expected dtype uint8, got {dtype}"
-            )));
-        }
-        if untyped.ndim() != 2 {
-            return Err(PyValueError::new_err(format!(
-                "image: expected a 2-D (H, W) grey image, got shape {:?}",
-                untyped.shape()
-            )));
-        }
-        if let Some(side) = untyped.shape().iter().find(|&&d| d > MAX_IMAGE_SIDE) {
-            return Err(PyValueError::new_err(format!(
-                "image: a side of {side} px is above the limit of {MAX_IMAGE_SIDE} px"
-            )));
-        }
-        if !untyped.is_c_contiguous() {
-            return Err(PyValueError::new_err(
-                "image: must be C-contiguous (use numpy.ascontiguousarray)",
-            ));
-        }
-        let arr = image
-            .cast::<PyArray2<u8>>()
-            .map_err(|_| PyTypeError::new_err(format!("image: expected uint8, got {dtype}")))?;
+        let arr = gray_array(py, image)?;
         let (cv, _) = f64_array("corners_px", corners_px, &[Some(4), Some(2)])?;
         let mut rough = [[0.0; 2]; 4];
         for (i, c) in rough.iter_mut().enumerate() {
@@ -185,8 +194,41 @@ fn refine_quad(
     })
 }
 
+/// Grey levels at unit-square points mapped onto a quad; see `refine::sampling::sample_quad`.
+#[pyfunction]
+#[pyo3(text_signature = "(image, corners_px, points_uv)")]
+fn sample_quad<'py>(
+    py: Python<'py>,
+    image: &Bound<'py, PyAny>,
+    corners_px: &Bound<'py, PyAny>,
+    points_uv: &Bound<'py, PyAny>,
+) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+    guard("sample_quad", || {
+        let arr = gray_array(py, image)?;
+        let (cv, _) = f64_array("corners_px", corners_px, &[Some(4), Some(2)])?;
+        let mut corners = [[0.0; 2]; 4];
+        for (i, c) in corners.iter_mut().enumerate() {
+            *c = [cv[2 * i], cv[2 * i + 1]];
+        }
+        let (uv, _) = f64_array("points_uv", points_uv, &[None, Some(2)])?;
+        let points: Vec<[f64; 2]> = uv.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
+        let ro = arr.readonly();
+        let shape = ro.shape().to_vec();
+        let data = ro
+            .as_slice()
+            .map_err(|e| PyValueError::new_err(format!("image: {e}")))?;
+        let gray = GrayImage::new(data, shape[1], shape[0], shape[1])?;
+        let mut out = Vec::new();
+        if !sampling::sample_quad(&gray, &corners, &points, &mut out) {
+            return Ok(None);
+        }
+        Ok(Some(Array1::from(out).into_pyarray(py)))
+    })
+}
+
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyRefineResult>()?;
     m.add_function(wrap_pyfunction!(refine_quad, m)?)?;
+    m.add_function(wrap_pyfunction!(sample_quad, m)?)?;
     Ok(())
 }

@@ -26,6 +26,7 @@ from cfvision.core.twin.pose import (
     solve_square_pose,
 )
 from cfvision.core.twin.refine import RefineResult
+from cfvision.core.twin.sampling import sample_quad
 
 
 def refine_quad(
@@ -78,6 +79,7 @@ __all__ = [
     "pose_from_homography",
     "refine_quad",
     "rodrigues_from_matrix",
+    "sample_quad",
     "select_pose",
     "solve_square_pose",
     "undistort_points",
