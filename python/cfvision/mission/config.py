@@ -11,12 +11,12 @@ this module (`render_markdown`) and a test keeps the two equal.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from cfvision.config_fields import check_ranged, documented, is_ranged, range_text, ranged
 from cfvision.config_files import MAX_FILE_BYTES, load_toml
 
 MAX_CONFIG_BYTES = MAX_FILE_BYTES
@@ -41,16 +41,9 @@ class ConfigError(ValueError):
     """A configuration key is unknown, of the wrong type or out of range."""
 
 
-def _num(default: float, lo: float, hi: float, doc: str) -> Any:
-    return field(default=default, metadata={"lo": lo, "hi": hi, "doc": doc})
-
-
-def _int(default: int, lo: int, hi: int, doc: str) -> Any:
-    return field(default=default, metadata={"lo": lo, "hi": hi, "doc": doc})
-
-
-def _str(default: str, doc: str) -> Any:
-    return field(default=default, metadata={"doc": doc})
+# Every numeric key is a `ranged` field; `documented` holds the string keys.
+_num = _int = ranged
+_str = documented
 
 
 @dataclass(frozen=True)
@@ -283,25 +276,13 @@ def _as_dict(obj: Any) -> dict[str, Any]:
 
 
 def _check_value(key: str, f: dataclasses.Field[Any], value: Any) -> Any:
-    default = f.default
-    if isinstance(default, bool) or isinstance(value, bool):
-        raise ConfigError(f"{key}: expected a number, got {value!r}")
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {value!r}")
-        return value
-    if isinstance(default, int):
-        if not isinstance(value, int):
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
-    elif isinstance(default, float):
-        if not isinstance(value, int | float):
-            raise ConfigError(f"{key}: expected a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise ConfigError(f"{key}: must be finite, got {value}")
-    lo, hi = f.metadata["lo"], f.metadata["hi"]
-    if not lo <= value <= hi:
-        raise ConfigError(f"{key}: {value} is out of range [{lo}, {hi}]")
+    if is_ranged(f):
+        try:
+            return check_ranged(key, f, value)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(str(exc)) from None
+    if not isinstance(value, str):
+        raise ConfigError(f"{key}: expected a string, got {value!r}")
     return value
 
 
@@ -427,7 +408,7 @@ def render_markdown() -> str:
         for f in dataclasses.fields(cls):
             default = f.default
             shown = f'"{default}"' if isinstance(default, str) else repr(default)
-            rng = "" if isinstance(default, str) else f"{f.metadata['lo']} .. {f.metadata['hi']}"
+            rng = f"{f.metadata['lo']} .. {f.metadata['hi']}" if is_ranged(f) else ""
             lines.append(f"| `{f.name}` | `{shown}` | {rng} | {f.metadata['doc']} |")
         lines.append("")
     lines += _control_markdown()
@@ -459,8 +440,7 @@ def _control_markdown() -> list[str]:
             shown, rng = f'"{default}"', ""
         else:
             shown = f"{default:.6g}" if isinstance(default, float) else repr(default)
-            lo_bracket = "(" if f.metadata.get("lo_open") else "["
-            rng = f"{lo_bracket}{f.metadata['lo']:.6g}, {f.metadata['hi']:.6g}]"
+            rng = range_text(f, ".6g")
         lines.append(f"| `{f.name}` | `{shown}`{mark} | {rng} | {f.metadata['doc']} |")
     lines.append("")
     return lines
