@@ -21,6 +21,7 @@ import inspect
 import math
 import os
 from collections.abc import Callable, Sequence
+from types import SimpleNamespace
 from typing import Any
 
 import cv2
@@ -260,6 +261,9 @@ def assert_same(a: object, b: object, where: str) -> None:
             else:
                 assert_same(pa, pb, f"{where}.{prop}")
         return
+    if isinstance(a, SimpleNamespace):  # a configuration handed back
+        assert isinstance(b, SimpleNamespace), where
+        a, b = vars(a), vars(b)
     if isinstance(a, dict):
         assert isinstance(b, dict) and sorted(a) == sorted(b), where
         for k in a:
@@ -580,6 +584,8 @@ def test_select_pose(calls: list[Call], reference: object, ratio: object, contai
 # --- stateful classes: a constructor call, then a sequence of method calls --------------------
 def check_object(cls: str, ctor: Call, steps: list[tuple[str, Call]]) -> None:
     names = param_names(getattr(TWIN, cls).__init__)
+    if cls == "FrameCore":
+        names += CONFIG_FIELDS  # the configuration's errors name its attribute
     made = (run(getattr(RUST, cls), ctor, names), run(getattr(TWIN, cls), ctor, names))
     if not compare(made, f"{cls}{ctor!r}", results=False):
         return
@@ -728,13 +734,19 @@ def test_pid(case: tuple[Call, list[tuple[str, Call]]]) -> None:
 
 THESIS_K = np.array([[248.1442, -0.2630, 308.4223], [0.0, 244.0496, 255.1080], [0.0, 0.0, 1.0]])
 THESIS_DIST = np.array([-0.1, 0.01, 0.0, 0.0, 0.0])
-BASE_FRAME_KWARGS = FrameCoreConfig().core_kwargs(THESIS_K, THESIS_DIST, 0.1)
+BASE_FRAME_KWARGS: dict[str, Any] = dict(
+    camera_matrix=THESIS_K, dist_coeffs=THESIS_DIST, marker_length_m=0.1
+)
+# The configuration's attributes, given as a plain object so that hostile values reach the
+# cores' own checks (the dataclass would refuse most of them itself).
+BASE_FRAME_CONFIG: dict[str, Any] = dict(vars(FrameCoreConfig()))
+CONFIG_FIELDS = list(BASE_FRAME_CONFIG)
 
 
 @st.composite
 def frame_core_calls(draw: st.DrawFn) -> tuple[Call, list[tuple[str, Call]]]:
     kinds: dict[str, st.SearchStrategy[object]] = {}
-    for k, v in BASE_FRAME_KWARGS.items():
+    for k, v in {**BASE_FRAME_KWARGS, **BASE_FRAME_CONFIG}.items():
         if isinstance(v, np.ndarray):
             kinds[k] = st.one_of(weird_array(v.shape), st.just(-v - 1.0))
         elif isinstance(v, bool):
@@ -745,7 +757,10 @@ def frame_core_calls(draw: st.DrawFn) -> tuple[Call, list[tuple[str, Call]]]:
             kinds[k] = st.sampled_from(["hold", 3, None])
         else:
             kinds[k] = st.one_of(weird_real(), st.just(-1.0), st.just(10.0))
-    ctor = draw(mutated(((), copy.deepcopy(BASE_FRAME_KWARGS)), kinds))
+    base = copy.deepcopy({**BASE_FRAME_KWARGS, **BASE_FRAME_CONFIG})
+    _, drawn = draw(mutated(((), base), kinds))
+    config = SimpleNamespace(**{k: drawn.pop(k) for k in CONFIG_FIELDS})
+    ctor: Call = ((config,), drawn)
     t = [draw(floats(0.0, 100.0))]
 
     def times(gap: tuple[float, float]) -> tuple[float, float]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from types import ModuleType
+from types import ModuleType, SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -224,7 +224,7 @@ def test_forward_loop_off_outputs_zero_and_holds_its_integrator(core: ModuleType
         assert out.vx_marker_mps == 0.0
         np.testing.assert_array_equal(out.pid[2], np.zeros(4))
     out = fc.process(corners, 1.0, 1.0, enable_forward=True)
-    e = fc.config["standoff_m"] - out.state[4]
+    e = fc.config.standoff_m - out.state[4]
     assert out.pid[2, 1] == pytest.approx(held + 0.5 * e * 0.1, rel=1e-6)
 
 
@@ -262,32 +262,61 @@ def test_bad_calls_name_the_argument_and_change_nothing(core: ModuleType) -> Non
     assert out.accepted
 
 
+def unchecked(config: FrameCoreConfig | None = None, **changes: Any) -> SimpleNamespace:
+    """The attributes of `config` with `changes` that the dataclass itself would refuse: what
+    the cores' own checks see when a caller bypasses it."""
+    return SimpleNamespace(**{**vars(config or FrameCoreConfig()), **changes})
+
+
 @pytest.mark.parametrize("core", BACKENDS)
 @pytest.mark.parametrize(
     ("key", "value"),
     [
         ("marker_length_m", 0.0),
+        ("camera_matrix", np.eye(3) * 0.0),
         ("standoff_m", -1.0),
         ("mount_pitch_up_rad", 2.0),
+        ("t_B_C_y_m", math.inf),
         ("ambiguity_ratio", 1.5),
-        ("meas_noise", np.zeros(4)),
-        ("accel_noise", np.ones(3)),
-        ("kp", np.array([1.0, -1.0, 1.0])),
-        ("beta", np.array([0.0, 2.0, 1.0])),
+        ("lateral_meas_std_m", 0.0),
+        ("up_accel_std_mps2", -1.0),
+        ("yaw_accel_std_rad_s2", 1e200),  # its square, the variance, overflows
+        ("yaw_kp", -1.0),
+        ("lateral_beta", 2.0),
+        ("forward_tau_s", -0.1),
         ("max_speed_mps", 0.0),
         ("max_accel_mps2", float("nan")),
         ("anti_windup", "none"),
         ("n_max", -1),
         ("decay_alpha", 2.0),
-        ("camera_matrix", np.eye(3) * 0.0),
+        ("gate_nis", 0.0),
     ],
 )
 def test_bad_core_arguments_name_the_argument(core: ModuleType, key: str, value: Any) -> None:
-    kwargs = FrameCoreConfig().core_kwargs(K, DIST, L)
-    kwargs[key] = value
-    name = {"kp": "kp", "beta": "beta"}.get(key, key)
-    with pytest.raises(ValueError, match=name):
-        core.FrameCore(**kwargs)
+    kwargs: dict[str, Any] = dict(camera_matrix=K, dist_coeffs=DIST, marker_length_m=L)
+    if key in kwargs:
+        kwargs[key] = value
+        config = unchecked()
+    else:
+        config = unchecked(**{key: value})
+    with pytest.raises(ValueError, match=f"^{key}: "):
+        core.FrameCore(config, **kwargs)
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_every_config_field_is_read_and_checked_under_its_name(core: ModuleType) -> None:
+    """Both cores read each field of the dataclass (a field the binding forgot would be
+    accepted here) and check its type under its own name."""
+    for f in dataclasses.fields(FrameCoreConfig):
+        wrong = 3 if f.name == "anti_windup" else "3"
+        with pytest.raises(TypeError, match=f"^{f.name}: "):
+            core.FrameCore(
+                unchecked(**{f.name: wrong}), camera_matrix=K, dist_coeffs=DIST, marker_length_m=L
+            )
+    config = unchecked()
+    del config.n_max
+    with pytest.raises(TypeError, match=r"^config: .*n_max"):
+        core.FrameCore(config, camera_matrix=K, dist_coeffs=DIST, marker_length_m=L)
 
 
 def test_config_validates_and_names_the_field() -> None:
@@ -316,12 +345,8 @@ def test_config_validates_and_names_the_field() -> None:
 def test_config_round_trips(core: ModuleType) -> None:
     cfg = FrameCoreConfig(yaw_kp=0.7, forward_ki=0.2, forward_beta=0.5, n_max=9)
     fc = build(core, cfg)
-    copy = core.FrameCore(**fc.config)
-    want = cfg.core_kwargs(K, DIST, L)
-    assert set(fc.config) == set(want)
-    for key, value in want.items():
-        np.testing.assert_allclose(fc.config[key], value) if not isinstance(value, str) else None
-    assert fc.config["anti_windup"] == "clamp"
+    assert fc.config == cfg
+    copy = core.FrameCore(fc.config, camera_matrix=K, dist_coeffs=DIST, marker_length_m=L)
     corners, _ = view(1.0, 0.1, 0.0, 0.1)
     a, b = fc.process(corners, 0.0, 0.0), copy.process(corners, 0.0, 0.0)
     np.testing.assert_array_equal(a.state, b.state)

@@ -34,7 +34,33 @@ from typing import final
 import numpy as np
 import numpy.typing as npt
 
-F64 = npt.NDArray[np.float64]
+from cfvision.core.frame import FrameCoreConfig
+
+_F64 = npt.NDArray[np.float64]
+
+__all__ = [
+    "BACKEND",
+    "FrameCore",
+    "FrameOutput",
+    "Pid",
+    "PoseKalman",
+    "PoseSolution",
+    "RefineResult",
+    "UpdateResult",
+    "__version__",
+    "distort_points",
+    "euler_zyx_from_matrix",
+    "homography_dlt",
+    "matrix_from_euler_zyx",
+    "matrix_from_rodrigues",
+    "pose_from_homography",
+    "refine_quad",
+    "rodrigues_from_matrix",
+    "select_pose",
+    "solve_square_pose",
+    "undistort_points",
+    "wrap_angle",
+]
 
 __version__: str
 BACKEND: str
@@ -43,25 +69,25 @@ BACKEND: str
 def wrap_angle(angle_rad: float) -> float:
     """Wraps a finite angle to [-pi, pi). ValueError for a non-finite angle."""
 
-def matrix_from_rodrigues(rvec: F64) -> F64:
+def matrix_from_rodrigues(rvec: _F64) -> _F64:
     """(3,) rotation vector (axis times angle, rad) -> (3, 3) rotation matrix (as cv2.Rodrigues).
     ValueError if |rvec|^2 overflows (the angle would be inf)."""
 
-def rodrigues_from_matrix(rotation: F64) -> F64:
+def rodrigues_from_matrix(rotation: _F64) -> _F64:
     """(3, 3) rotation matrix -> (3,) rotation vector with angle in [0, pi], accurate near 0 and
     near pi (via the quaternion). ValueError unless max |R^T R - I| and |det R - 1| <= 1e-6."""
 
-def euler_zyx_from_matrix(rotation: F64) -> tuple[float, float, float]:
+def euler_zyx_from_matrix(rotation: _F64) -> tuple[float, float, float]:
     """(3, 3) R = Rz(yaw) Ry(pitch) Rx(roll) -> (yaw, pitch, roll): pitch in [-pi/2, pi/2], yaw
     and roll in [-pi, pi) (thesis eq. 3.17, first solution). At gimbal lock (cos(pitch) < 1e-9)
     only roll - yaw (pitch = pi/2) or roll + yaw (pitch = -pi/2) is observable: as in the
     thesis (eqs. 3.18, 3.19) yaw is set to 0 and roll carries the rotation. Same rotation
     check as rodrigues_from_matrix."""
 
-def matrix_from_euler_zyx(yaw_rad: float, pitch_rad: float, roll_rad: float) -> F64:
+def matrix_from_euler_zyx(yaw_rad: float, pitch_rad: float, roll_rad: float) -> _F64:
     """R = Rz(yaw) Ry(pitch) Rx(roll) (thesis eq. 3.12); finite angles of any size."""
 
-def undistort_points(points_px: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
+def undistort_points(points_px: _F64, camera_matrix: _F64, dist_coeffs: _F64) -> _F64:
     """(N, 2) distorted pixels -> (N, 2) normalised undistorted points (x/z, y/z).
 
     Lens model: OpenCV's 5-coefficient Brown model, dist_coeffs (5,) = (k1, k2, p1, p2, k3);
@@ -73,13 +99,13 @@ def undistort_points(points_px: F64, camera_matrix: F64, dist_coeffs: F64) -> F6
     distorted radius above about 0.89, i.e. ~220 px from the principal point), is a
     ValueError naming the point."""
 
-def distort_points(points_norm: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
+def distort_points(points_norm: _F64, camera_matrix: _F64, dist_coeffs: _F64) -> _F64:
     """(N, 2) normalised undistorted points -> (N, 2) distorted pixels (the forward model, as
     cv2.projectPoints for s = 0). ValueError naming points_norm if a distorted point
     overflows."""
 
 # --- homography and pose -------------------------------------------------------------------
-def homography_dlt(src: F64, dst: F64) -> F64:
+def homography_dlt(src: _F64, dst: _F64) -> _F64:
     """Hartley-normalised DLT (SVD) from N >= 4 point pairs, (N, 2) each -> (3, 3) with
     H[2, 2] = 1, dst ~ H src (algebraic least squares for N > 4); N <= 100000. ValueError for
     coincident or collinear points, a non-unique or singular solution, H[2, 2] = 0, or
@@ -91,18 +117,18 @@ class PoseSolution:
     Immutable; the getters return new float64 arrays."""
 
     def __new__(
-        cls, rvec: F64, tvec: F64, rotation: F64, reprojection_error_px: float
+        cls, rvec: _F64, tvec: _F64, rotation: _F64, reprojection_error_px: float
     ) -> PoseSolution:
         """Checks shapes, finiteness, that rotation is a rotation, and the error is >= 0
         (inf allowed); rvec is not checked against rotation."""
     @property
-    def rvec(self) -> F64:
+    def rvec(self) -> _F64:
         """Rotation vector of `rotation` (angle in [0, pi])."""
     @property
-    def tvec(self) -> F64:
+    def tvec(self) -> _F64:
         """t_cam_marker: the marker centre in the camera frame, metres."""
     @property
-    def rotation(self) -> F64:
+    def rotation(self) -> _F64:
         """R_cam_marker, (3, 3)."""
     @property
     def reprojection_error_px(self) -> float:
@@ -111,7 +137,7 @@ class PoseSolution:
         camera."""
 
 def solve_square_pose(
-    corners_px: F64, camera_matrix: F64, dist_coeffs: F64, marker_length_m: float
+    corners_px: _F64, camera_matrix: _F64, dist_coeffs: _F64, marker_length_m: float
 ) -> list[PoseSolution]:
     """IPPE (Collins & Bartoli 2014) for a square marker: both solutions, lowest reprojection
     error first. corners_px: (4, 2) distorted pixels in OpenCV's order, matching object points
@@ -123,7 +149,7 @@ def solve_square_pose(
     marker_length_m = 1e308: "marker_length_m: the pose ... overflows")."""
 
 def pose_from_homography(
-    corners_px: F64, camera_matrix: F64, dist_coeffs: F64, marker_length_m: float
+    corners_px: _F64, camera_matrix: _F64, dist_coeffs: _F64, marker_length_m: float
 ) -> PoseSolution:
     """The classic decomposition H = K^-1 H~ = [r1 r2 t] (thesis eq. 3.38) on undistorted
     corners: scale lambda = 2 / (|h1| + |h2|), signed so that t_z > 0 (marker in front),
@@ -132,7 +158,7 @@ def pose_from_homography(
 
 def select_pose(
     solutions: list[PoseSolution],
-    reference_rotation: F64 | None = None,
+    reference_rotation: _F64 | None = None,
     ratio_threshold: float = 0.6,
 ) -> tuple[int, bool]:
     """Resolves the planar pose ambiguity: returns (index of the chosen solution, ambiguous).
@@ -146,6 +172,7 @@ def select_pose(
     non-iterable or an element that is not this backend's PoseSolution."""
 
 # --- Kalman filter -------------------------------------------------------------------------
+@final
 class UpdateResult:
     @property
     def accepted(self) -> bool: ...
@@ -156,14 +183,15 @@ class UpdateResult:
     def nis(self) -> float:
         """Normalised innovation squared of the measured subset."""
 
+@final
 class PoseKalman:
     """Constant-velocity filter over `n_axes` independent axes; state [p0, v0, p1, v1, ...]
     (the thesis order: yaw, yaw_rate, tx, tx_rate, tz, tz_rate, ty, ty_rate). Every step that
     fails (a bad argument, a singular S, a state that would overflow) leaves the filter as it
     was."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         n_axes: int,
         accel_noise: list[float],
         meas_noise: list[float],
@@ -173,7 +201,7 @@ class PoseKalman:
         decay_alpha: float = 0.85,
         n_max: int = 25,
         initial_var: float = 1.0,
-    ) -> None:
+    ) -> PoseKalman:
         """n_axes in [1, 64]; accel_noise, meas_noise: lists (or tuples, 1-D arrays) of n_axes
         real numbers, angular of n_axes bools;
         accel_noise: white-noise acceleration variance per axis ((unit/s^2)^2);
@@ -181,14 +209,14 @@ class PoseKalman:
         [-pi, pi) (innovation too); gate_nis: chi-square gate on the NIS of an update (inf turns
         gating off); decay_alpha: velocity multiplier per prediction without a measurement, for
         at most n_max predictions, after which `coasting` is False and `lost` True."""
-    def reset(self, z: F64 | None = None) -> None:
+    def reset(self, z: _F64 | None = None) -> None:
         """Clears the state and sets P = initial_var * I; with z (n_axes,), positions start at
         z (velocities 0) and the filter is initialized, else it waits for its first update."""
     def predict(self, dt_s: float) -> None:
         """Propagates by dt_s > 0: x = F x, P = F P F' + Q, with F = [[1, dt], [0, 1]] and
         Q = q [[dt^4/4, dt^3/2], [dt^3/2, dt^2]] per axis (white-noise acceleration).
         ValueError naming dt_s if the state or covariance would overflow."""
-    def update(self, z: F64, mask: npt.NDArray[np.bool_] | None = None) -> UpdateResult:
+    def update(self, z: _F64, mask: npt.NDArray[np.bool_] | None = None) -> UpdateResult:
         """Measurement of the axes where mask is True (all if None; an all-False mask is a
         ValueError: use mark_missed). z: finite, length n_axes (masked-out entries are
         ignored). Angular axes wrap in the innovation and the state. The NIS of the measured
@@ -202,14 +230,14 @@ class PoseKalman:
     def mark_missed(self) -> None:
         """Records a frame without a measurement: velocities times decay_alpha for the first
         n_max such frames; after that the filter is lost and its velocities are 0."""
-    def predicted_state(self, dt_s: float) -> F64:
+    def predicted_state(self, dt_s: float) -> _F64:
         """The state dt_s >= 0 ahead, without changing the filter (latency compensation).
         ValueError naming dt_s if it would overflow."""
     @property
-    def x(self) -> F64:
+    def x(self) -> _F64:
         """(2 n_axes,) state [p0, v0, p1, v1, ...] (a copy)."""
     @property
-    def P(self) -> F64:
+    def P(self) -> _F64:
         """(2 n_axes, 2 n_axes) covariance (a copy)."""
     @property
     def initialized(self) -> bool: ...
@@ -235,6 +263,7 @@ class PoseKalman:
         """NIS thresholds for 1..n_axes measured axes (Wilson-Hilferty chi-square quantiles)."""
 
 # --- PID -----------------------------------------------------------------------------------
+@final
 class Pid:
     """PID for the outer loops (thesis 4.8, 5.3). One step at time t, e = r - y,
     dt = t - t_prev:  P = kp (beta r - y);  I = I_prev + ki e dt;
@@ -242,8 +271,8 @@ class Pid:
     u = output limits of (rate limit of (output limits of v)). The integral is kept in output
     units. Gains must be >= 0 (for a reverse-acting plant negate setpoint and measurement)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         kp: float,
         ki: float = 0.0,
         kd: float = 0.0,
@@ -254,7 +283,7 @@ class Pid:
         rate_limit: float = float("inf"),
         anti_windup: str = "clamp",
         tracking_time_s: float = 0.0,
-    ) -> None:
+    ) -> Pid:
         """beta in [0, 1]: setpoint weight on P (0 = proportional on measurement: with ki = 0
         the loop then cannot hold a non-zero setpoint); derivative on measurement through a
         first-order low-pass of time constant derivative_tau_s (0 = none); anti_windup 'clamp'
@@ -288,15 +317,16 @@ class Pid:
         """Back-calculation tracking time in use (inf without an integrator)."""
 
 # --- quad refinement ----------------------------------------------------------------------
+@final
 class RefineResult:
     @property
-    def corners(self) -> F64:
+    def corners(self) -> _F64:
         """(4, 2) refined corners in distorted pixels, same order as given; the rough corners
         unchanged when not `ok`."""
     @property
     def ok(self) -> bool: ...
     @property
-    def edge_rms_px(self) -> F64:
+    def edge_rms_px(self) -> _F64:
         """(4,) RMS distance in pixels of each edge's inlier points from its fitted line (NaN
         for an edge never fitted); edge i runs from corner i to corner i + 1."""
     @property
@@ -315,9 +345,9 @@ class RefineResult:
 
 def refine_quad(
     image: npt.NDArray[np.uint8],
-    corners_px: F64,
-    camera_matrix: F64 | None = None,
-    dist_coeffs: F64 | None = None,
+    corners_px: _F64,
+    camera_matrix: _F64 | None = None,
+    dist_coeffs: _F64 | None = None,
     search_px: float = 2.0,
     curved: bool = False,
 ) -> RefineResult:
@@ -342,6 +372,7 @@ def refine_quad(
     straighten it."""
 
 # --- the per-frame core -------------------------------------------------------------------
+@final
 class FrameOutput:
     """The result of one FrameCore.process call. Velocities are the command to send now."""
 
@@ -364,11 +395,11 @@ class FrameOutput:
     def reprojection_error_px(self) -> float:
         """Of the chosen solution; NaN without a measurement."""
     @property
-    def measured(self) -> F64:
+    def measured(self) -> _F64:
         """(4,) relative pose of this frame: yaw_rel_rad, lateral_m, forward_m, up_m
         (docs/frames.md); NaN without a measurement."""
     @property
-    def state(self) -> F64:
+    def state(self) -> _F64:
         """(8,) filtered state predicted to t_now: [yaw_rel, yaw_rate, lateral, lateral_rate,
         forward, forward_rate, up, up_rate]; NaN before the filter has started."""
     @property
@@ -386,7 +417,7 @@ class FrameOutput:
     def yaw_rate_rad_s(self) -> float:
         """Yaw-rate command (positive increases yaw_rel)."""
     @property
-    def pid(self) -> F64:
+    def pid(self) -> _F64:
         """(3, 4): rows yaw, lateral, forward; columns p, i, d, feedforward."""
     @property
     def lost(self) -> bool:
@@ -396,46 +427,27 @@ class FrameOutput:
     def pose_error(self) -> str:
         """Why the given corners gave no pose (degenerate quad, ...); empty otherwise."""
 
+@final
 class FrameCore:
     """One call per frame: corners -> pose (ambiguity resolved against the filter) ->
     Kalman -> PID setpoints. Build it with cfvision.core.frame.make_frame_core, where the
     configuration and its defaults are documented (FrameCoreConfig)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
+        config: FrameCoreConfig,
         *,
-        camera_matrix: F64,
-        dist_coeffs: F64,
+        camera_matrix: _F64,
+        dist_coeffs: _F64,
         marker_length_m: float,
-        standoff_m: float,
-        mount_pitch_up_rad: float,
-        t_B_C_m: F64,
-        ambiguity_ratio: float,
-        accel_noise: F64,
-        meas_noise: F64,
-        gate_nis: float,
-        max_rejections: int,
-        decay_alpha: float,
-        n_max: int,
-        initial_var: float,
-        kp: F64,
-        ki: F64,
-        kd: F64,
-        beta: F64,
-        derivative_tau_s: F64,
-        anti_windup: str,
-        max_speed_mps: float,
-        max_yaw_rate_rad_s: float,
-        max_accel_mps2: float,
-        max_yaw_accel_rad_s2: float,
-    ) -> None:
-        """accel_noise, meas_noise: (4,) variances per axis (yaw, lateral, forward, up;
-        meas_noise > 0); kp, ki, kd, beta, derivative_tau_s: (3,) per loop (yaw, lateral,
-        forward). The loops' outputs are limited to +-max_yaw_rate_rad_s and +-max_speed_mps,
-        their rates to max_yaw_accel_rad_s2 and max_accel_mps2 (inf = none)."""
+    ) -> FrameCore:
+        """config: the settings, read by attribute name (any object with FrameCoreConfig's
+        attributes will do; each is checked again, and an error names the attribute). The
+        loops' outputs are limited to +-max_yaw_rate_rad_s and +-max_speed_mps, their rates
+        to max_yaw_accel_rad_s2 and max_accel_mps2 (inf = none)."""
     def process(
         self,
-        corners_px: F64 | None,
+        corners_px: _F64 | None,
         t_capture_s: float,
         t_now_s: float,
         enable_forward: bool = True,
@@ -455,5 +467,5 @@ class FrameCore:
     def reset(self) -> None:
         """Forgets the filter, the loops and the time history."""
     @property
-    def config(self) -> dict[str, object]:
-        """The constructor's keyword arguments: FrameCore(**core.config) is a fresh copy."""
+    def config(self) -> FrameCoreConfig:
+        """The configuration it was built from (the same object)."""

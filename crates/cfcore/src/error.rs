@@ -37,6 +37,22 @@ impl CoreError {
             },
         }
     }
+    /// The argument at fault.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::InvalidArgument { name, .. }
+            | Self::Degenerate { name, .. }
+            | Self::Singular { name, .. } => name,
+        }
+    }
+    /// The same error under another name for the same setting (the caller's name for it).
+    pub fn with_name(self, to: &'static str) -> Self {
+        match self {
+            Self::InvalidArgument { reason, .. } => Self::InvalidArgument { name: to, reason },
+            Self::Degenerate { reason, .. } => Self::Degenerate { name: to, reason },
+            Self::Singular { reason, .. } => Self::Singular { name: to, reason },
+        }
+    }
     pub fn invalid(name: &'static str, reason: impl Into<String>) -> Self {
         Self::InvalidArgument {
             name,

@@ -113,6 +113,39 @@ pub fn body_velocity_from_marker_velocity(
     (c * vx_m_mps + s * vy_m_mps, -s * vx_m_mps + c * vy_m_mps)
 }
 
+/// The Python configuration's name of loop `i`'s PID setting `name` (`kp` of the yaw loop is
+/// `yaw_kp`), so that an error of a loop's controller names the field to change. A missing
+/// tracking time (back-calculation with kp = kd = 0) is blamed on kp; the output and rate
+/// limits come from the `max_*` fields, which are checked before the loops are built.
+fn loop_field(i: usize, name: &'static str) -> &'static str {
+    const FIELDS: [[&str; 5]; 3] = [
+        ["yaw_kp", "yaw_ki", "yaw_kd", "yaw_beta", "yaw_tau_s"],
+        [
+            "lateral_kp",
+            "lateral_ki",
+            "lateral_kd",
+            "lateral_beta",
+            "lateral_tau_s",
+        ],
+        [
+            "forward_kp",
+            "forward_ki",
+            "forward_kd",
+            "forward_beta",
+            "forward_tau_s",
+        ],
+    ];
+    let column = match name {
+        "kp" | "tracking_time_s" => 0,
+        "ki" => 1,
+        "kd" => 2,
+        "beta" => 3,
+        "derivative_tau_s" => 4,
+        _ => return name,
+    };
+    FIELDS[i][column]
+}
+
 /// Gains of one loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopGains {
@@ -277,6 +310,10 @@ impl FrameCore {
                 rate_limit: rate,
                 anti_windup: config.anti_windup,
                 tracking_time_s: 0.0,
+            })
+            .map_err(|err| {
+                let to = loop_field(i, err.name());
+                err.with_name(to)
             })
         };
         let pids = [make_pid(0)?, make_pid(1)?, make_pid(2)?];
@@ -645,5 +682,25 @@ mod tests {
         let out = core.process(Some(&line), 0.0, 0.0, true).unwrap();
         assert!(!out.has_measurement);
         assert!(out.pose_error.contains("corners_px"), "{}", out.pose_error);
+    }
+
+    #[test]
+    fn a_loops_bad_gain_is_named_as_the_configuration_names_it() {
+        let mut cfg = config();
+        cfg.gains[LATERAL].kd = -1.0;
+        let err = FrameCore::new(cfg).err().map(|e| e.to_string());
+        assert!(
+            err.as_deref()
+                .is_some_and(|e| e.starts_with("lateral_kd: ")),
+            "{err:?}"
+        );
+        let mut cfg = config();
+        cfg.gains[FORWARD].derivative_tau_s = f64::NAN;
+        let err = FrameCore::new(cfg).err().map(|e| e.to_string());
+        assert!(
+            err.as_deref()
+                .is_some_and(|e| e.starts_with("forward_tau_s: ")),
+            "{err:?}"
+        );
     }
 }

@@ -5,6 +5,10 @@ mission passes its `[control]` table through unchanged, so the field names are t
 The camera intrinsics and the marker size come from the calibration file and the marker
 settings and are given to `make_frame_core` separately.
 
+This class is the one declaration of these settings: both backends' `FrameCore` take an
+instance and read its attributes by name (the Rust binding in crates/cfcore/src/py/
+frame_config.rs, the twin in core/twin/frame.py), checking each again under its own name.
+
 Defaults start from the thesis (PID gains of 5.3, velocity limits of 4.8.1, alpha and n_max of
 4.7.2/5.2) and are adapted where our loop differs: it runs at the camera's frame rate instead
 of ~10 Hz and its outputs are velocities (m/s, rad/s) computed from errors in metres and
@@ -14,26 +18,18 @@ helper tunes them in simulation.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.config_fields import check_fields, documented, ranged
 from cfvision.core import load_backend
 
 F64 = npt.NDArray[np.float64]
-
-
-def _f(default: float, lo: float, hi: float, doc: str, lo_open: bool = False) -> Any:
-    return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open, "doc": doc})
-
-
-def _i(default: int, lo: int, hi: int, doc: str) -> Any:
-    return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": False, "doc": doc})
 
 
 @dataclass(frozen=True)
@@ -41,20 +37,20 @@ class FrameCoreConfig:
     """The per-frame core's settings. Angles in radians, distances in metres."""
 
     # --- geometry ---------------------------------------------------------------------------
-    standoff_m: float = _f(
+    standoff_m: float = ranged(
         0.15,
         0.0,
         5.0,
         "forward-loop setpoint: distance in front of the marker plane (thesis 5.6: 15 cm)",
         lo_open=True,
     )
-    mount_pitch_up_rad: float = _f(
+    mount_pitch_up_rad: float = ranged(
         0.0, -math.pi / 2, math.pi / 2, "camera pitch on the body, positive = optical axis up"
     )
-    t_B_C_x_m: float = _f(0.0, -0.5, 0.5, "camera centre in the body frame, x (forward)")
-    t_B_C_y_m: float = _f(0.0, -0.5, 0.5, "camera centre in the body frame, y (left)")
-    t_B_C_z_m: float = _f(0.0, -0.5, 0.5, "camera centre in the body frame, z (up)")
-    ambiguity_ratio: float = _f(
+    t_B_C_x_m: float = ranged(0.0, -0.5, 0.5, "camera centre in the body frame, x (forward)")
+    t_B_C_y_m: float = ranged(0.0, -0.5, 0.5, "camera centre in the body frame, y (left)")
+    t_B_C_z_m: float = ranged(0.0, -0.5, 0.5, "camera centre in the body frame, z (up)")
+    ambiguity_ratio: float = ranged(
         0.6,
         0.0,
         1.0,
@@ -65,106 +61,95 @@ class FrameCoreConfig:
     # White-noise acceleration: how fast the relative pose may change between frames. A
     # Crazyflie under these velocity limits accelerates well below 1 m/s^2; yaw reaches the
     # 90 deg/s limit within about half a second.
-    yaw_accel_std_rad_s2: float = _f(2.0, 0.0, 100.0, "process noise, yaw axis")
-    lateral_accel_std_mps2: float = _f(1.0, 0.0, 100.0, "process noise, lateral axis")
-    forward_accel_std_mps2: float = _f(1.0, 0.0, 100.0, "process noise, forward axis")
-    up_accel_std_mps2: float = _f(1.0, 0.0, 100.0, "process noise, up axis")
+    yaw_accel_std_rad_s2: float = ranged(2.0, 0.0, 100.0, "process noise, yaw axis")
+    lateral_accel_std_mps2: float = ranged(1.0, 0.0, 100.0, "process noise, lateral axis")
+    forward_accel_std_mps2: float = ranged(1.0, 0.0, 100.0, "process noise, forward axis")
+    up_accel_std_mps2: float = ranged(1.0, 0.0, 100.0, "process noise, up axis")
     # Measurement noise of IPPE on a 19 cm marker at 0.3-1.5 m with ~0.3 px corner noise
     # (f ~ 250 px): depth is the noisiest position axis, yaw of a small marker is a few degrees.
-    yaw_meas_std_rad: float = _f(0.05, 0.0, 10.0, "measurement noise, yaw", lo_open=True)
-    lateral_meas_std_m: float = _f(0.01, 0.0, 10.0, "measurement noise, lateral", lo_open=True)
-    forward_meas_std_m: float = _f(0.03, 0.0, 10.0, "measurement noise, forward", lo_open=True)
-    up_meas_std_m: float = _f(0.01, 0.0, 10.0, "measurement noise, up", lo_open=True)
-    gate_nis: float = _f(
+    yaw_meas_std_rad: float = ranged(0.05, 0.0, 10.0, "measurement noise, yaw", lo_open=True)
+    lateral_meas_std_m: float = ranged(0.01, 0.0, 10.0, "measurement noise, lateral", lo_open=True)
+    forward_meas_std_m: float = ranged(0.03, 0.0, 10.0, "measurement noise, forward", lo_open=True)
+    up_meas_std_m: float = ranged(0.01, 0.0, 10.0, "measurement noise, up", lo_open=True)
+    gate_nis: float = ranged(
         16.0,
         0.0,
         math.inf,
         "NIS gate for a full update (4 dof: about 0.3% false rejections); inf = no gating",
         lo_open=True,
     )
-    max_rejections: int = _i(3, 0, 1000, "consecutive gated-out updates, then one is forced")
-    decay_alpha: float = _f(
+    max_rejections: int = ranged(3, 0, 1000, "consecutive gated-out updates, then one is forced")
+    decay_alpha: float = ranged(
         0.85, 0.0, 1.0, "velocity factor per frame without the marker (thesis 5.2: 0.85)"
     )
-    n_max: int = _i(
+    n_max: int = ranged(
         25,
         0,
         100000,
         "frames without the marker before the estimate counts as lost (thesis 5.2: 25; "
         "about 0.8 s at 30 fps)",
     )
-    initial_var: float = _f(
+    initial_var: float = ranged(
         1.0, 0.0, 1e6, "covariance diagonal when the filter (re)starts", lo_open=True
     )
     # --- PID loops: outputs are velocity commands ---------------------------------------------
     # Yaw: the thesis's manual tuning (Kp 1.0, Ki 0.10, Kd 0.045; unitless between deg and
     # deg/s, so the same in rad -> rad/s).
-    yaw_kp: float = _f(1.0, 0.0, 100.0, "yaw loop P gain, (rad/s)/rad")
-    yaw_ki: float = _f(0.1, 0.0, 100.0, "yaw loop I gain, (rad/s)/(rad s)")
-    yaw_kd: float = _f(0.045, 0.0, 100.0, "yaw loop D gain (on measurement), (rad/s)/(rad/s)")
-    yaw_beta: float = _f(0.0, 0.0, 1.0, "yaw setpoint weight (0 = P on measurement)")
-    yaw_tau_s: float = _f(0.05, 0.0, 10.0, "yaw derivative low-pass time constant")
+    yaw_kp: float = ranged(1.0, 0.0, 100.0, "yaw loop P gain, (rad/s)/rad")
+    yaw_ki: float = ranged(0.1, 0.0, 100.0, "yaw loop I gain, (rad/s)/(rad s)")
+    yaw_kd: float = ranged(0.045, 0.0, 100.0, "yaw loop D gain (on measurement), (rad/s)/(rad/s)")
+    yaw_beta: float = ranged(0.0, 0.0, 1.0, "yaw setpoint weight (0 = P on measurement)")
+    yaw_tau_s: float = ranged(0.05, 0.0, 10.0, "yaw derivative low-pass time constant")
     # Lateral: the thesis's x gains (5.1, 5.4, 0.62) drove an attitude-like command at 10 Hz;
     # as a velocity loop on the flow deck, 1 (m/s)/m is a ~1 s closed-loop time constant that
     # saturates at the speed limit beyond 15 cm. The thesis's proportional-on-measurement
     # (beta = 0) is kept; with setpoint 0 it equals P on error.
-    lateral_kp: float = _f(1.0, 0.0, 100.0, "lateral loop P gain, (m/s)/m")
-    lateral_ki: float = _f(0.1, 0.0, 100.0, "lateral loop I gain, (m/s)/(m s)")
-    lateral_kd: float = _f(0.05, 0.0, 100.0, "lateral loop D gain (on measurement), s")
-    lateral_beta: float = _f(0.0, 0.0, 1.0, "lateral setpoint weight (0 = P on measurement)")
-    lateral_tau_s: float = _f(0.05, 0.0, 10.0, "lateral derivative low-pass time constant")
+    lateral_kp: float = ranged(1.0, 0.0, 100.0, "lateral loop P gain, (m/s)/m")
+    lateral_ki: float = ranged(0.1, 0.0, 100.0, "lateral loop I gain, (m/s)/(m s)")
+    lateral_kd: float = ranged(0.05, 0.0, 100.0, "lateral loop D gain (on measurement), s")
+    lateral_beta: float = ranged(0.0, 0.0, 1.0, "lateral setpoint weight (0 = P on measurement)")
+    lateral_tau_s: float = ranged(0.05, 0.0, 10.0, "lateral derivative low-pass time constant")
     # Forward: a plain P loop as in the thesis (5.3); beta must be 1 with ki = 0, or the loop
     # could not hold the non-zero stand-off setpoint.
-    forward_kp: float = _f(0.8, 0.0, 100.0, "forward loop P gain, (m/s)/m")
-    forward_ki: float = _f(0.0, 0.0, 100.0, "forward loop I gain, (m/s)/(m s)")
-    forward_kd: float = _f(0.0, 0.0, 100.0, "forward loop D gain (on measurement), s")
-    forward_beta: float = _f(1.0, 0.0, 1.0, "forward setpoint weight")
-    forward_tau_s: float = _f(0.0, 0.0, 10.0, "forward derivative low-pass time constant")
-    anti_windup: str = field(
-        default="clamp",
-        metadata={"doc": "'clamp' (conditional integration) or 'back_calculation'"},
+    forward_kp: float = ranged(0.8, 0.0, 100.0, "forward loop P gain, (m/s)/m")
+    forward_ki: float = ranged(0.0, 0.0, 100.0, "forward loop I gain, (m/s)/(m s)")
+    forward_kd: float = ranged(0.0, 0.0, 100.0, "forward loop D gain (on measurement), s")
+    forward_beta: float = ranged(1.0, 0.0, 1.0, "forward setpoint weight")
+    forward_tau_s: float = ranged(0.0, 0.0, 10.0, "forward derivative low-pass time constant")
+    anti_windup: str = documented(
+        "clamp", "'clamp' (conditional integration) or 'back_calculation'"
     )
     # --- limits -------------------------------------------------------------------------------
     # The thesis flew at 0.08 m/s in a small room; 0.15 m/s halves the approach time (1.35 m
     # in about 9 s) and stays below cflib MotionCommander's 0.2 m/s default, at which the flow
     # deck holds position well.
-    max_speed_mps: float = _f(0.15, 0.0, 1.0, "horizontal speed command limit (norm)", lo_open=True)
-    max_yaw_rate_rad_s: float = _f(
-        math.radians(90.0), 0.0, math.radians(360.0), "yaw rate limit (thesis 4.8.1)", True
+    max_speed_mps: float = ranged(
+        0.15, 0.0, 1.0, "horizontal speed command limit (norm)", lo_open=True
     )
-    max_accel_mps2: float = _f(
+    max_yaw_rate_rad_s: float = ranged(
+        math.radians(90.0),
+        0.0,
+        math.radians(360.0),
+        "yaw rate limit (thesis 4.8.1)",
+        lo_open=True,
+    )
+    max_accel_mps2: float = ranged(
         0.5,
         0.0,
         math.inf,
         "rate limit of the lateral and forward commands (0 to full speed in 0.3 s)",
         lo_open=True,
     )
-    max_yaw_accel_rad_s2: float = _f(
+    max_yaw_accel_rad_s2: float = ranged(
         3.0, 0.0, math.inf, "rate limit of the yaw-rate command", lo_open=True
     )
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if f.name == "anti_windup":
-                if value not in ("clamp", "back_calculation"):
-                    raise ValueError(
-                        f"anti_windup: expected 'clamp' or 'back_calculation', got {value!r}"
-                    )
-                continue
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise TypeError(f"{f.name}: expected a number, got {value!r}")
-            if isinstance(f.default, int) and not isinstance(f.default, bool):
-                if not isinstance(value, int):
-                    raise TypeError(f"{f.name}: expected an integer, got {value!r}")
-            else:
-                value = float(value)
-                object.__setattr__(self, f.name, value)
-            lo, hi = f.metadata["lo"], f.metadata["hi"]
-            below = value <= lo if f.metadata["lo_open"] else value < lo
-            if math.isnan(value) or below or value > hi:
-                bracket = "(" if f.metadata["lo_open"] else "["
-                raise ValueError(f"{f.name}: {value} is out of range {bracket}{lo}, {hi}]")
+        check_fields(self)
+        if self.anti_windup not in ("clamp", "back_calculation"):
+            raise ValueError(
+                f"anti_windup: expected 'clamp' or 'back_calculation', got {self.anti_windup!r}"
+            )
         for loop in ("yaw", "lateral", "forward"):
             kp, ki, kd = (getattr(self, f"{loop}_{g}") for g in ("kp", "ki", "kd"))
             if self.anti_windup == "back_calculation" and ki > 0.0 and kp == 0.0 and kd == 0.0:
@@ -177,58 +162,6 @@ class FrameCoreConfig:
                 "forward_beta: must be 1 when forward_ki is 0 (proportional on measurement "
                 "without an integrator cannot hold the stand-off setpoint)"
             )
-
-    def core_kwargs(
-        self, camera_matrix: F64, dist_coeffs: F64, marker_length_m: float
-    ) -> dict[str, Any]:
-        """The keyword arguments of `FrameCore` (either backend) for this configuration."""
-        loops = ("yaw", "lateral", "forward")
-
-        def per_loop(name: str) -> F64:
-            return np.array([getattr(self, f"{loop}_{name}") for loop in loops])
-
-        return dict(
-            camera_matrix=np.asarray(camera_matrix, dtype=np.float64),
-            dist_coeffs=np.asarray(dist_coeffs, dtype=np.float64).reshape(-1),
-            marker_length_m=marker_length_m,
-            standoff_m=self.standoff_m,
-            mount_pitch_up_rad=self.mount_pitch_up_rad,
-            t_B_C_m=np.array([self.t_B_C_x_m, self.t_B_C_y_m, self.t_B_C_z_m]),
-            ambiguity_ratio=self.ambiguity_ratio,
-            accel_noise=np.array(
-                [
-                    self.yaw_accel_std_rad_s2,
-                    self.lateral_accel_std_mps2,
-                    self.forward_accel_std_mps2,
-                    self.up_accel_std_mps2,
-                ]
-            )
-            ** 2,
-            meas_noise=np.array(
-                [
-                    self.yaw_meas_std_rad,
-                    self.lateral_meas_std_m,
-                    self.forward_meas_std_m,
-                    self.up_meas_std_m,
-                ]
-            )
-            ** 2,
-            gate_nis=self.gate_nis,
-            max_rejections=self.max_rejections,
-            decay_alpha=self.decay_alpha,
-            n_max=self.n_max,
-            initial_var=self.initial_var,
-            kp=per_loop("kp"),
-            ki=per_loop("ki"),
-            kd=per_loop("kd"),
-            beta=per_loop("beta"),
-            derivative_tau_s=per_loop("tau_s"),
-            anti_windup=self.anti_windup,
-            max_speed_mps=self.max_speed_mps,
-            max_yaw_rate_rad_s=self.max_yaw_rate_rad_s,
-            max_accel_mps2=self.max_accel_mps2,
-            max_yaw_accel_rad_s2=self.max_yaw_accel_rad_s2,
-        )
 
 
 def make_frame_core(
@@ -243,4 +176,9 @@ def make_frame_core(
     `config` and the camera and marker: one `process(corners_px, t_capture_s, t_now_s,
     enable_forward)` call per frame."""
     core = load_backend(backend) if isinstance(backend, str) else backend
-    return core.FrameCore(**config.core_kwargs(camera_matrix, dist_coeffs, marker_length_m))
+    return core.FrameCore(
+        config,
+        camera_matrix=np.asarray(camera_matrix, dtype=np.float64),
+        dist_coeffs=np.asarray(dist_coeffs, dtype=np.float64).reshape(-1),
+        marker_length_m=marker_length_m,
+    )

@@ -1,17 +1,17 @@
 //! Bindings for the Kalman filter, the PID controller and the per-frame core.
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector};
 use numpy::ndarray::Array2;
 use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 
 use super::checks::{
     bool_list, boolean, count, f64_array, integer, or_default, real, real_list, string, MAX_AXES,
 };
+use super::frame_config::frame_core_config;
 use super::guard;
-use super::pose::{matrix3_to_py, quad};
-use crate::frame::{self, FrameCoreConfig, LoopGains};
+use super::pose::quad;
+use crate::frame;
 use crate::kalman::{self, KalmanConfig};
 use crate::pid::{self, AntiWindup, PidConfig};
 
@@ -36,31 +36,37 @@ fn matrix_to_py<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Bound<'py, PyArray2<f
 
 // --- Kalman filter ----------------------------------------------------------------------
 
-#[pyclass(module = "cfvision._cfcore", frozen)]
+/// Plain data: pyo3 writes the attribute getters.
+#[pyclass(module = "cfvision._cfcore", frozen, get_all)]
 pub(crate) struct UpdateResult {
-    inner: kalman::UpdateOutcome,
+    accepted: bool,
+    forced: bool,
+    nis: f64,
+}
+
+impl From<kalman::UpdateOutcome> for UpdateResult {
+    fn from(o: kalman::UpdateOutcome) -> Self {
+        let kalman::UpdateOutcome {
+            accepted,
+            forced,
+            nis,
+        } = o;
+        Self {
+            accepted,
+            forced,
+            nis,
+        }
+    }
 }
 
 #[pymethods]
 impl UpdateResult {
-    #[getter]
-    fn accepted(&self) -> bool {
-        self.inner.accepted
-    }
-    #[getter]
-    fn forced(&self) -> bool {
-        self.inner.forced
-    }
-    #[getter]
-    fn nis(&self) -> f64 {
-        self.inner.nis
-    }
     fn __repr__(&self) -> String {
         format!(
             "UpdateResult(accepted={}, forced={}, nis={})",
-            py_bool(self.inner.accepted),
-            py_bool(self.inner.forced),
-            self.inner.nis
+            py_bool(self.accepted),
+            py_bool(self.forced),
+            self.nis
         )
     }
 }
@@ -155,8 +161,7 @@ impl PoseKalman {
                 .filter(|m| !m.is_none())
                 .map(|m| bool_list("mask", m, n))
                 .transpose()?;
-            let inner = self.inner.update(&values, mask.as_deref())?;
-            Ok(UpdateResult { inner })
+            Ok(self.inner.update(&values, mask.as_deref())?.into())
         })
     }
 
@@ -322,99 +327,108 @@ impl Pid {
 
 // --- the per-frame core ----------------------------------------------------------------------
 
-fn array4(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; 4]> {
-    let (v, _) = f64_array(name, obj, &[Some(4)])?;
-    Ok([v[0], v[1], v[2], v[3]])
-}
-
-fn array3(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[f64; 3]> {
-    let (v, _) = f64_array(name, obj, &[Some(3)])?;
-    Ok([v[0], v[1], v[2]])
-}
-
+/// The result of one frame: the scalars are plain data (pyo3 writes their getters); the
+/// arrays are copied out as numpy arrays on each read.
 #[pyclass(module = "cfvision._cfcore", frozen)]
 pub(crate) struct FrameOutput {
-    inner: frame::FrameOutput,
+    #[pyo3(get)]
+    has_measurement: bool,
+    #[pyo3(get)]
+    accepted: bool,
+    #[pyo3(get)]
+    forced: bool,
+    #[pyo3(get)]
+    nis: f64,
+    #[pyo3(get)]
+    ambiguous: bool,
+    #[pyo3(get)]
+    reprojection_error_px: f64,
+    measured: [f64; 4],
+    state: [f64; 8],
+    #[pyo3(get)]
+    vx_marker_mps: f64,
+    #[pyo3(get)]
+    vy_marker_mps: f64,
+    #[pyo3(get)]
+    vx_body_mps: f64,
+    #[pyo3(get)]
+    vy_body_mps: f64,
+    #[pyo3(get)]
+    yaw_rate_rad_s: f64,
+    pid: [[f64; 4]; 3],
+    #[pyo3(get)]
+    lost: bool,
+    #[pyo3(get)]
+    pose_error: String,
+}
+
+impl From<frame::FrameOutput> for FrameOutput {
+    fn from(o: frame::FrameOutput) -> Self {
+        // Destructured, so that a new field of the core's output cannot be forgotten here.
+        let frame::FrameOutput {
+            has_measurement,
+            accepted,
+            forced,
+            nis,
+            ambiguous,
+            reprojection_error_px,
+            measured,
+            state,
+            vx_marker_mps,
+            vy_marker_mps,
+            vx_body_mps,
+            vy_body_mps,
+            yaw_rate_rad_s,
+            pid,
+            lost,
+            pose_error,
+        } = o;
+        Self {
+            has_measurement,
+            accepted,
+            forced,
+            nis,
+            ambiguous,
+            reprojection_error_px,
+            measured,
+            state,
+            vx_marker_mps,
+            vy_marker_mps,
+            vx_body_mps,
+            vy_body_mps,
+            yaw_rate_rad_s,
+            pid,
+            lost,
+            pose_error,
+        }
+    }
 }
 
 #[pymethods]
 impl FrameOutput {
     #[getter]
-    fn has_measurement(&self) -> bool {
-        self.inner.has_measurement
-    }
-    #[getter]
-    fn accepted(&self) -> bool {
-        self.inner.accepted
-    }
-    #[getter]
-    fn forced(&self) -> bool {
-        self.inner.forced
-    }
-    #[getter]
-    fn nis(&self) -> f64 {
-        self.inner.nis
-    }
-    #[getter]
-    fn ambiguous(&self) -> bool {
-        self.inner.ambiguous
-    }
-    #[getter]
-    fn reprojection_error_px(&self) -> f64 {
-        self.inner.reprojection_error_px
-    }
-    #[getter]
     fn measured<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_slice(py, &self.inner.measured)
+        PyArray1::from_slice(py, &self.measured)
     }
     #[getter]
     fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_slice(py, &self.inner.state)
-    }
-    #[getter]
-    fn vx_marker_mps(&self) -> f64 {
-        self.inner.vx_marker_mps
-    }
-    #[getter]
-    fn vy_marker_mps(&self) -> f64 {
-        self.inner.vy_marker_mps
-    }
-    #[getter]
-    fn vx_body_mps(&self) -> f64 {
-        self.inner.vx_body_mps
-    }
-    #[getter]
-    fn vy_body_mps(&self) -> f64 {
-        self.inner.vy_body_mps
-    }
-    #[getter]
-    fn yaw_rate_rad_s(&self) -> f64 {
-        self.inner.yaw_rate_rad_s
+        PyArray1::from_slice(py, &self.state)
     }
     #[getter]
     fn pid<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let p = &self.inner.pid;
+        let p = &self.pid;
         PyArray2::from_owned_array(py, Array2::from_shape_fn((3, 4), |(r, c)| p[r][c]))
     }
-    #[getter]
-    fn lost(&self) -> bool {
-        self.inner.lost
-    }
-    #[getter]
-    fn pose_error(&self) -> &str {
-        &self.inner.pose_error
-    }
     fn __repr__(&self) -> String {
-        let o = &self.inner;
         format!(
             "FrameOutput(has_measurement={}, accepted={}, lost={}, vx_body_mps={:.4}, \
              vy_body_mps={:.4}, yaw_rate_rad_s={:.4})",
-            py_bool(o.has_measurement),
-            py_bool(o.accepted),
-            py_bool(o.lost),
-            o.vx_body_mps,
-            o.vy_body_mps,
-            o.yaw_rate_rad_s
+            py_bool(self.has_measurement),
+            py_bool(self.accepted),
+            py_bool(self.lost),
+            self.vx_body_mps,
+            self.vy_body_mps,
+            self.yaw_rate_rad_s
         )
     }
 }
@@ -422,82 +436,26 @@ impl FrameOutput {
 #[pyclass(module = "cfvision._cfcore")]
 pub(crate) struct FrameCore {
     inner: frame::FrameCore,
+    /// The `FrameCoreConfig` it was built from, handed back by `config`.
+    config: Py<PyAny>,
 }
 
 #[pymethods]
 impl FrameCore {
     #[new]
-    #[pyo3(signature = (
-        *, camera_matrix, dist_coeffs, marker_length_m, standoff_m, mount_pitch_up_rad,
-        t_B_C_m, ambiguity_ratio, accel_noise, meas_noise, gate_nis, max_rejections,
-        decay_alpha, n_max, initial_var, kp, ki, kd, beta, derivative_tau_s, anti_windup,
-        max_speed_mps, max_yaw_rate_rad_s, max_accel_mps2, max_yaw_accel_rad_s2
-    ))]
-    #[allow(clippy::too_many_arguments, non_snake_case)]
+    #[pyo3(signature = (config, *, camera_matrix, dist_coeffs, marker_length_m))]
     fn new(
+        config: &Bound<'_, PyAny>,
         camera_matrix: &Bound<'_, PyAny>,
         dist_coeffs: &Bound<'_, PyAny>,
         marker_length_m: &Bound<'_, PyAny>,
-        standoff_m: &Bound<'_, PyAny>,
-        mount_pitch_up_rad: &Bound<'_, PyAny>,
-        t_B_C_m: &Bound<'_, PyAny>,
-        ambiguity_ratio: &Bound<'_, PyAny>,
-        accel_noise: &Bound<'_, PyAny>,
-        meas_noise: &Bound<'_, PyAny>,
-        gate_nis: &Bound<'_, PyAny>,
-        max_rejections: &Bound<'_, PyAny>,
-        decay_alpha: &Bound<'_, PyAny>,
-        n_max: &Bound<'_, PyAny>,
-        initial_var: &Bound<'_, PyAny>,
-        kp: &Bound<'_, PyAny>,
-        ki: &Bound<'_, PyAny>,
-        kd: &Bound<'_, PyAny>,
-        beta: &Bound<'_, PyAny>,
-        derivative_tau_s: &Bound<'_, PyAny>,
-        anti_windup: &Bound<'_, PyAny>,
-        max_speed_mps: &Bound<'_, PyAny>,
-        max_yaw_rate_rad_s: &Bound<'_, PyAny>,
-        max_accel_mps2: &Bound<'_, PyAny>,
-        max_yaw_accel_rad_s2: &Bound<'_, PyAny>,
     ) -> PyResult<Self> {
         guard("FrameCore", || {
-            let (k, _) = f64_array("camera_matrix", camera_matrix, &[Some(3), Some(3)])?;
-            let (d, _) = f64_array("dist_coeffs", dist_coeffs, &[Some(5)])?;
-            let t = array3("t_B_C_m", t_B_C_m)?;
-            let (kp, ki, kd) = (array3("kp", kp)?, array3("ki", ki)?, array3("kd", kd)?);
-            let beta = array3("beta", beta)?;
-            let tau = array3("derivative_tau_s", derivative_tau_s)?;
-            let gains = |i: usize| LoopGains {
-                kp: kp[i],
-                ki: ki[i],
-                kd: kd[i],
-                beta: beta[i],
-                derivative_tau_s: tau[i],
-            };
-            let config = FrameCoreConfig {
-                camera_matrix: Matrix3::from_row_slice(&k),
-                dist_coeffs: [d[0], d[1], d[2], d[3], d[4]],
-                marker_length_m: real("marker_length_m", marker_length_m)?,
-                standoff_m: real("standoff_m", standoff_m)?,
-                mount_pitch_up_rad: real("mount_pitch_up_rad", mount_pitch_up_rad)?,
-                t_b_c_m: Vector3::new(t[0], t[1], t[2]),
-                ambiguity_ratio: real("ambiguity_ratio", ambiguity_ratio)?,
-                accel_noise: array4("accel_noise", accel_noise)?,
-                meas_noise: array4("meas_noise", meas_noise)?,
-                gate_nis: real("gate_nis", gate_nis)?,
-                max_rejections: count("max_rejections", max_rejections)?,
-                decay_alpha: real("decay_alpha", decay_alpha)?,
-                n_max: count("n_max", n_max)?,
-                initial_var: real("initial_var", initial_var)?,
-                gains: [gains(0), gains(1), gains(2)],
-                anti_windup: AntiWindup::parse(&string("anti_windup", anti_windup)?)?,
-                max_speed_mps: real("max_speed_mps", max_speed_mps)?,
-                max_yaw_rate_rad_s: real("max_yaw_rate_rad_s", max_yaw_rate_rad_s)?,
-                max_accel_mps2: real("max_accel_mps2", max_accel_mps2)?,
-                max_yaw_accel_rad_s2: real("max_yaw_accel_rad_s2", max_yaw_accel_rad_s2)?,
-            };
+            let core_config =
+                frame_core_config(config, camera_matrix, dist_coeffs, marker_length_m)?;
             Ok(Self {
-                inner: frame::FrameCore::new(config)?,
+                inner: frame::FrameCore::new(core_config)?,
+                config: config.clone().unbind(),
             })
         })
     }
@@ -524,7 +482,7 @@ impl FrameCore {
             let out = self
                 .inner
                 .process(corners.as_ref(), t_capture_s, t_now_s, enable_forward)?;
-            Ok(FrameOutput { inner: out })
+            Ok(out.into())
         })
     }
 
@@ -532,39 +490,9 @@ impl FrameCore {
         self.inner.reset();
     }
 
-    /// The constructor's keyword arguments, so that `FrameCore(**core.config)` is a copy.
+    /// The configuration it was built from.
     #[getter]
-    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let c = self.inner.config();
-        let d = PyDict::new(py);
-        let per_loop = |f: fn(&LoopGains) -> f64| -> Vec<f64> { c.gains.iter().map(f).collect() };
-        d.set_item("camera_matrix", matrix3_to_py(py, &c.camera_matrix))?;
-        d.set_item("dist_coeffs", PyArray1::from_slice(py, &c.dist_coeffs))?;
-        d.set_item("marker_length_m", c.marker_length_m)?;
-        d.set_item("standoff_m", c.standoff_m)?;
-        d.set_item("mount_pitch_up_rad", c.mount_pitch_up_rad)?;
-        d.set_item("t_B_C_m", PyArray1::from_slice(py, c.t_b_c_m.as_slice()))?;
-        d.set_item("ambiguity_ratio", c.ambiguity_ratio)?;
-        d.set_item("accel_noise", PyArray1::from_slice(py, &c.accel_noise))?;
-        d.set_item("meas_noise", PyArray1::from_slice(py, &c.meas_noise))?;
-        d.set_item("gate_nis", c.gate_nis)?;
-        d.set_item("max_rejections", c.max_rejections)?;
-        d.set_item("decay_alpha", c.decay_alpha)?;
-        d.set_item("n_max", c.n_max)?;
-        d.set_item("initial_var", c.initial_var)?;
-        d.set_item("kp", PyArray1::from_vec(py, per_loop(|g| g.kp)))?;
-        d.set_item("ki", PyArray1::from_vec(py, per_loop(|g| g.ki)))?;
-        d.set_item("kd", PyArray1::from_vec(py, per_loop(|g| g.kd)))?;
-        d.set_item("beta", PyArray1::from_vec(py, per_loop(|g| g.beta)))?;
-        d.set_item(
-            "derivative_tau_s",
-            PyArray1::from_vec(py, per_loop(|g| g.derivative_tau_s)),
-        )?;
-        d.set_item("anti_windup", c.anti_windup.name())?;
-        d.set_item("max_speed_mps", c.max_speed_mps)?;
-        d.set_item("max_yaw_rate_rad_s", c.max_yaw_rate_rad_s)?;
-        d.set_item("max_accel_mps2", c.max_accel_mps2)?;
-        d.set_item("max_yaw_accel_rad_s2", c.max_yaw_accel_rad_s2)?;
-        Ok(d)
+    fn config(&self, py: Python<'_>) -> Py<PyAny> {
+        self.config.clone_ref(py)
     }
 }

@@ -10,6 +10,7 @@ use crate::error::CoreError;
 
 mod checks;
 mod control;
+mod frame_config;
 mod pose;
 mod vision;
 

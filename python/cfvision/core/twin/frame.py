@@ -8,13 +8,14 @@ same code a reader can follow step by step (docs/frames.md).
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from cfvision import frames
+from cfvision.core.frame import FrameCoreConfig
 from cfvision.core.twin import checks
 from cfvision.core.twin.checks import f64_array
 from cfvision.core.twin.geometry import CameraModel
@@ -107,71 +108,92 @@ def _blamed(name: str, err: ValueError) -> ValueError:
     return ValueError(f"{name}: {err}")
 
 
+# The configuration's name of each loop's PID setting (`kp` of the yaw loop is `yaw_kp`), as
+# the Rust core's frame::loop_field: an error of a loop's controller names the field.
+_LOOP_FIELDS = {
+    "kp": "kp",
+    "tracking_time_s": "kp",
+    "ki": "ki",
+    "kd": "kd",
+    "beta": "beta",
+    "derivative_tau_s": "tau_s",
+}
+
+
+_GAINS = ("kp", "ki", "kd", "beta", "tau_s")
+
+
+def _std_dev(name: str, value: object, positive: bool) -> float:
+    """As the binding's std_dev: the square (the filter's variance) must be finite too."""
+    v = checks.real(name, value)
+    var = v * v
+    if not (math.isfinite(v) and v >= 0.0 and math.isfinite(var) and (var > 0.0 or not positive)):
+        raise ValueError(
+            f"{name}: must be finite and {'> 0' if positive else '>= 0'}, its square too, got {v}"
+        )
+    return v
+
+
+def _read_config(config: object) -> dict[str, object]:
+    """The attributes of a `FrameCoreConfig` (or of any object that has them), unconverted."""
+    names = [f.name for f in dataclasses.fields(FrameCoreConfig)]
+    try:
+        return {name: getattr(config, name) for name in names}
+    except AttributeError as err:
+        raise TypeError(
+            f"config: expected a cfvision.core.frame.FrameCoreConfig, got "
+            f"{type(config).__name__} ({err})"
+        ) from None
+
+
 class FrameCore:
     """One call per frame; see _cfcore.pyi and cfvision.core.frame for the arguments."""
 
     def __init__(
         self,
+        config: FrameCoreConfig,
         *,
         camera_matrix: F64,
         dist_coeffs: F64,
         marker_length_m: float,
-        standoff_m: float,
-        mount_pitch_up_rad: float,
-        t_B_C_m: F64,
-        ambiguity_ratio: float,
-        accel_noise: F64,
-        meas_noise: F64,
-        gate_nis: float,
-        max_rejections: int,
-        decay_alpha: float,
-        n_max: int,
-        initial_var: float,
-        kp: F64,
-        ki: F64,
-        kd: F64,
-        beta: F64,
-        derivative_tau_s: F64,
-        anti_windup: str,
-        max_speed_mps: float,
-        max_yaw_rate_rad_s: float,
-        max_accel_mps2: float,
-        max_yaw_accel_rad_s2: float,
     ) -> None:
-        # Conversions first (as the binding), then ranges (as the Rust constructor).
+        # Conversions first, in the binding's order (py/frame_config.rs), then ranges (as
+        # the Rust constructor).
         K = f64_array("camera_matrix", camera_matrix, (3, 3)).copy()
         dist = f64_array("dist_coeffs", dist_coeffs, (5,)).copy()
-        t_B_C = f64_array("t_B_C_m", t_B_C_m, (3,)).copy()
-        gains = {
-            name: f64_array(name, value, (3,)).copy()
-            for name, value in (
-                ("kp", kp),
-                ("ki", ki),
-                ("kd", kd),
-                ("beta", beta),
-                ("derivative_tau_s", derivative_tau_s),
-            )
-        }
         marker_length_m = checks.real("marker_length_m", marker_length_m)
-        standoff_m = checks.real("standoff_m", standoff_m)
-        pitch = checks.real("mount_pitch_up_rad", mount_pitch_up_rad)
-        ratio = checks.real("ambiguity_ratio", ambiguity_ratio)
-        q = f64_array("accel_noise", accel_noise, (4,)).copy()
-        r = f64_array("meas_noise", meas_noise, (4,)).copy()
-        gate_nis = checks.real("gate_nis", gate_nis)
-        max_rejections = checks.count("max_rejections", max_rejections)
-        decay_alpha = checks.real("decay_alpha", decay_alpha)
-        n_max = checks.count("n_max", n_max)
-        initial_var = checks.real("initial_var", initial_var)
-        anti_windup = checks.string("anti_windup", anti_windup)
+        c = _read_config(config)
+        t_B_C = np.array([checks.finite(k, c[k]) for k in ("t_B_C_x_m", "t_B_C_y_m", "t_B_C_z_m")])
+        accel = [
+            "yaw_accel_std_rad_s2",
+            "lateral_accel_std_mps2",
+            "forward_accel_std_mps2",
+            "up_accel_std_mps2",
+        ]
+        meas = ["yaw_meas_std_rad", "lateral_meas_std_m", "forward_meas_std_m", "up_meas_std_m"]
+        q = np.array([_std_dev(k, c[k], positive=False) for k in accel]) ** 2
+        r = np.array([_std_dev(k, c[k], positive=True) for k in meas]) ** 2
+        per_loop = [
+            {g: checks.real(f"{loop}_{g}", c[f"{loop}_{g}"]) for g in _GAINS} for loop in LOOPS
+        ]
+        gains = {g: np.array([loop[g] for loop in per_loop]) for g in _GAINS}
+        standoff_m = checks.real("standoff_m", c["standoff_m"])
+        pitch = checks.real("mount_pitch_up_rad", c["mount_pitch_up_rad"])
+        ratio = checks.real("ambiguity_ratio", c["ambiguity_ratio"])
+        gate_nis = checks.real("gate_nis", c["gate_nis"])
+        max_rejections = checks.count("max_rejections", c["max_rejections"])
+        decay_alpha = checks.real("decay_alpha", c["decay_alpha"])
+        n_max = checks.count("n_max", c["n_max"])
+        initial_var = checks.real("initial_var", c["initial_var"])
+        anti_windup = checks.string("anti_windup", c["anti_windup"])
         if anti_windup not in ANTI_WINDUP:
             raise ValueError(
                 f"anti_windup: expected 'clamp' or 'back_calculation', got '{anti_windup}'"
             )
-        max_speed_mps = checks.real("max_speed_mps", max_speed_mps)
-        max_yaw_rate_rad_s = checks.real("max_yaw_rate_rad_s", max_yaw_rate_rad_s)
-        max_accel_mps2 = checks.real("max_accel_mps2", max_accel_mps2)
-        max_yaw_accel_rad_s2 = checks.real("max_yaw_accel_rad_s2", max_yaw_accel_rad_s2)
+        max_speed_mps = checks.real("max_speed_mps", c["max_speed_mps"])
+        max_yaw_rate_rad_s = checks.real("max_yaw_rate_rad_s", c["max_yaw_rate_rad_s"])
+        max_accel_mps2 = checks.real("max_accel_mps2", c["max_accel_mps2"])
+        max_yaw_accel_rad_s2 = checks.real("max_yaw_accel_rad_s2", c["max_yaw_accel_rad_s2"])
         CameraModel.from_arrays(K, dist)  # validates the intrinsics as the Rust core does
         marker_length_m = _positive("marker_length_m", marker_length_m)
         standoff_m = _positive("standoff_m", standoff_m)
@@ -205,53 +227,38 @@ class FrameCore:
             (max_speed_mps, max_accel_mps2),
             (max_speed_mps, max_accel_mps2),
         )
-        self._pids = [
-            Pid(
-                kp=float(gains["kp"][i]),
-                ki=float(gains["ki"][i]),
-                kd=float(gains["kd"][i]),
-                beta=float(gains["beta"][i]),
-                derivative_tau_s=float(gains["derivative_tau_s"][i]),
-                output_min=-limits[i][0],
-                output_max=limits[i][0],
-                rate_limit=limits[i][1],
-                anti_windup=anti_windup,
-            )
-            for i in range(3)
-        ]
+        self._pids = []
+        for i, loop in enumerate(LOOPS):
+            try:
+                pid = Pid(
+                    kp=float(gains["kp"][i]),
+                    ki=float(gains["ki"][i]),
+                    kd=float(gains["kd"][i]),
+                    beta=float(gains["beta"][i]),
+                    derivative_tau_s=float(gains["tau_s"][i]),
+                    output_min=-limits[i][0],
+                    output_max=limits[i][0],
+                    rate_limit=limits[i][1],
+                    anti_windup=anti_windup,
+                )
+            except ValueError as err:
+                name, _, reason = str(err).partition(": ")
+                if name not in _LOOP_FIELDS:
+                    raise
+                raise ValueError(f"{loop}_{_LOOP_FIELDS[name]}: {reason}") from None
+            self._pids.append(pid)
         self._mount = frames.CameraMount(
             pitch_up_rad=pitch, t_B_C=(float(t_B_C[0]), float(t_B_C[1]), float(t_B_C[2]))
         )
         self._K, self._dist, self._length = K, dist, marker_length_m
         self._standoff, self._ratio, self._max_speed = standoff_m, ratio, max_speed_mps
-        self._config: dict[str, Any] = dict(
-            camera_matrix=K,
-            dist_coeffs=dist,
-            marker_length_m=marker_length_m,
-            standoff_m=standoff_m,
-            mount_pitch_up_rad=pitch,
-            t_B_C_m=t_B_C,
-            ambiguity_ratio=ratio,
-            accel_noise=q,
-            meas_noise=r,
-            gate_nis=gate_nis,
-            max_rejections=max_rejections,
-            decay_alpha=decay_alpha,
-            n_max=n_max,
-            initial_var=initial_var,
-            **gains,
-            anti_windup=anti_windup,
-            max_speed_mps=max_speed_mps,
-            max_yaw_rate_rad_s=max_yaw_rate_rad_s,
-            max_accel_mps2=max_accel_mps2,
-            max_yaw_accel_rad_s2=max_yaw_accel_rad_s2,
-        )
+        self._config = config
         self._last_capture_s: float | None = None
         self._last_now_s: float | None = None
 
     @property
-    def config(self) -> dict[str, Any]:
-        return {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in self._config.items()}
+    def config(self) -> FrameCoreConfig:
+        return self._config
 
     def reset(self) -> None:
         self._kalman.reset()
