@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import Field, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from cfvision.config_fields import check_ranged, is_ranged, ranged
 from cfvision.config_files import FileInputError, load_toml, parse_toml
 from cfvision.sim.battery import BatteryConfig
 from cfvision.sim.camera import SimCameraConfig
@@ -44,11 +45,12 @@ _START_X, _START_Y, _START_YAW = _thesis_start()
 @dataclass(frozen=True)
 class MarkerConfig:
     dictionary: str = "ARUCO_MIP_36h12"
-    id: int = 24
-    size_m: float = 0.2
+    # The dictionary bounds the id from above (checked with it).
+    id: int = ranged(24, 0, math.inf, "marker id within the dictionary")
+    size_m: float = ranged(0.2, 0.005, 5.0, "side of the black square, border included")
     height_m: float = 0.3  # marker centre above the floor
     yaw_deg: float = 0.0  # the marker turned about its vertical axis from facing +x
-    quiet_zone_cells: int = 2  # white board around the marker, in marker cells
+    quiet_zone_cells: int = ranged(2, 0, 16, "white board around the marker, in marker cells")
 
     def modules(self) -> int:
         """Cells across the marker (bits plus border), from the dictionary."""
@@ -71,7 +73,12 @@ class StartPose:
 @dataclass(frozen=True)
 class Scenario:
     name: str = "thesis"
-    physics_rate_hz: float = 500.0
+    physics_rate_hz: float = ranged(
+        500.0,
+        _MIN_PHYSICS_RATE_HZ,
+        5000.0,
+        "fixed internal rate of the vehicle physics and firmware loop",
+    )
     marker: MarkerConfig = field(default_factory=MarkerConfig)
     camera: SimCameraConfig = field(default_factory=SimCameraConfig)
     start: StartPose = field(default_factory=StartPose)
@@ -109,9 +116,8 @@ class Scenario:
                 raise ValueError(f"scenario.name: must be a string, got {data['name']!r}")
             out = replace(out, name=data["name"])
         if "physics_rate_hz" in data:
-            rate = _number("scenario.physics_rate_hz", data["physics_rate_hz"])
-            if not _MIN_PHYSICS_RATE_HZ <= rate <= 5000.0:
-                raise ValueError(f"scenario.physics_rate_hz: must be in [200, 5000], got {rate}")
+            key = "scenario.physics_rate_hz"
+            rate = _in_range(key, _FIELDS["physics_rate_hz"], _number(key, data["physics_rate_hz"]))
             out = replace(out, physics_rate_hz=rate)
         marker = _dataclass_from("marker", MarkerConfig, _table(data, "marker"))
         _check_marker(marker)
@@ -195,6 +201,8 @@ class Scenario:
         return Geometry(room=self.room, obstacles=(stand,), surfaces=surfaces)
 
 
+_FIELDS = {f.name: f for f in fields(Scenario)}
+
 # -- validation helpers -------------------------------------------------------------------------
 
 
@@ -232,8 +240,16 @@ def _dataclass_from(table: str, cls: type, data: Mapping[str, Any]) -> Any:
             value = _number(name, value)
         elif isinstance(default, str) and not isinstance(value, str):
             raise ValueError(f"{name}: must be a string, got {value!r}")
-        kwargs[key] = value
+        kwargs[key] = _in_range(name, by_name[key], value) if is_ranged(by_name[key]) else value
     return cls(**kwargs)
+
+
+def _in_range(key: str, f: Field[Any], value: Any) -> Any:
+    """A value of the right type (checked above, with this module's wording) in `f`'s range."""
+    try:
+        return check_ranged(key, f, value)
+    except TypeError as exc:  # not reached: the kind was checked first
+        raise ValueError(str(exc)) from None
 
 
 def _wrapped(table: str, build: Any) -> Any:
@@ -250,14 +266,7 @@ def _wrapped(table: str, build: Any) -> Any:
 
 
 def _check_marker(marker: MarkerConfig) -> None:
-    if not 0.005 <= marker.size_m <= 5.0:
-        raise ValueError(f"scenario.marker.size_m: must be in [0.005, 5] m, got {marker.size_m}")
-    if not 0 <= marker.quiet_zone_cells <= 16:
-        raise ValueError(
-            f"scenario.marker.quiet_zone_cells: must be in [0, 16], got {marker.quiet_zone_cells}"
-        )
-    if marker.id < 0:
-        raise ValueError(f"scenario.marker.id: must be >= 0, got {marker.id}")
+    # size_m, id and quiet_zone_cells are ranged fields, checked as the table was read.
     if marker.yaw_deg != 0.0:
         # The world frame is the marker's own, and neither the renderer nor the stand's
         # collision box turns yet: refuse rather than fly a world that disagrees with itself.
