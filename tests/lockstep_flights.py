@@ -11,8 +11,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from cfvision.flights.lockstep import LockstepFlight, fly_lockstep
 from cfvision.mission.config import load_config
-from cfvision.sim.lockstep import LockstepFlight, fly_lockstep
 from cfvision.sim.scenario import Scenario
 
 # The seed of the thesis-scenario flight that the lockstep and UDP tests both fly.

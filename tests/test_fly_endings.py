@@ -28,8 +28,8 @@ import pytest
 
 from cfvision.commands.fly import _human_summary
 from cfvision.flightlog.writer import COLUMNS, FlightLogWriter, LogDirError, prepare_log_dir
+from cfvision.flights.signals import FlightInterrupt, FlightSignals
 from cfvision.mission.config import load_config
-from cfvision.mission.flight import FlightInterrupt, FlightSignals
 from cfvision.mission.states import Mission, State
 
 # Under a second of flight after take-off: enough to be airborne and servoing.
@@ -501,7 +501,7 @@ def test_sigterm_before_take_off_flies_nothing(tmp_path: Path) -> None:
 
 @pytest.mark.sim
 def test_sigterm_in_the_preflight_refuses_the_flight(tmp_path: Path) -> None:
-    from cfvision.mission.flight import FlightOptions, SimRig, fly
+    from cfvision.flights.realtime import FlightOptions, SimRig, fly
 
     def when_cflib_connects(rig: SimRig) -> None:
         def watch() -> None:

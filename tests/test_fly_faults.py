@@ -20,8 +20,8 @@ from typing import Any
 import cv2
 import pytest
 
+from cfvision.flights.realtime import FlightOptions, SimRig, fly
 from cfvision.mission.config import load_config
-from cfvision.mission.flight import FlightOptions, SimRig, fly
 from cfvision.sim.faults import Fault
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]

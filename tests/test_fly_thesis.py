@@ -27,8 +27,8 @@ import numpy as np
 import pytest
 
 from cfvision.cli import main
+from cfvision.flights.realtime import FlightOptions, SimRig, fly
 from cfvision.mission.config import load_config
-from cfvision.mission.flight import FlightOptions, SimRig, fly
 from cfvision.sim.camera import SimCamera, SimCameraConfig
 from cfvision.sim.faults import Fault
 from cfvision.sim.simulator import Simulator

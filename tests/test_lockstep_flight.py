@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from cfvision.evaluation.trials import thesis_trial
+from cfvision.evaluation.trials import thesis_trial, trial_scenario
+from cfvision.flights.lockstep import LockstepFlight, fly_lockstep
 from cfvision.mission.config import MissionConfig, load_config
-from cfvision.sim.lockstep import LockstepFlight, fly_lockstep, trial_scenario
 from cfvision.sim.scenario import Scenario
 from lockstep_flights import FIXED_PROCESSING_S, THESIS_SEED, thesis_flight
 

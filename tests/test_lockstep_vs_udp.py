@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from cfvision.mission.flight import FlightOptions, fly
+from cfvision.flights.realtime import FlightOptions, fly
 from lockstep_flights import THESIS_SEED, thesis_flight
 
 pytestmark = pytest.mark.sim

@@ -12,7 +12,7 @@ import pytest
 from cfvision.sim.battery import BatteryConfig
 from cfvision.sim.faults import FAULT_KINDS
 from cfvision.sim.geometry import Room
-from cfvision.sim.scenario import MarkerConfig, Scenario, StartPose
+from cfvision.sim.scenario import Scenario, SimMarkerConfig, StartPose
 from cfvision.sim.vehicle import VehicleConfig
 from cfvision.sim.world import World
 
@@ -123,7 +123,7 @@ def test_bad_scenarios_are_refused_by_name(text: str, message: str) -> None:
 def test_every_key_is_documented_with_its_default() -> None:
     doc = DOC.read_text(encoding="utf-8")
     tables = {
-        "marker": MarkerConfig,
+        "marker": SimMarkerConfig,
         "start": StartPose,
         "vehicle": VehicleConfig,
         "battery": BatteryConfig,

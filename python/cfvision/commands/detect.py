@@ -31,6 +31,7 @@ from cfvision.commands.inputs import calibration_arg, number_arg, out_dir_arg
 
 if TYPE_CHECKING:
     from cfvision.vision.calibration import CameraCalibration
+    from cfvision.vision.detector import MarkerDetector
 
 HELP = "detect markers in images or videos (one JSON line per frame with --json)"
 
@@ -439,7 +440,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _process(
-    source: Source, detector: Any, camera: Any, annotator: _Annotator | None, as_json: bool
+    source: Source,
+    detector: MarkerDetector,
+    camera: Any,
+    annotator: _Annotator | None,
+    as_json: bool,
 ) -> int:
     """Runs one input (a fresh detector: tracking never carries over between inputs);
     returns 1 if it failed (its first error reported, later ones counted), else 0."""

@@ -31,6 +31,9 @@ from cfvision.commands.inputs import (
 
 if TYPE_CHECKING:
     from cfvision.evaluation.runner import EvalOptions
+    from cfvision.evaluation.trials import TrialSpec
+    from cfvision.mission.config import MissionConfig
+    from cfvision.sim.scenario import Scenario
 
 HELP = "fly many randomised simulated landings (lockstep) and report their accuracy"
 
@@ -148,11 +151,13 @@ def validate(args: argparse.Namespace) -> tuple[EvalOptions, list[float] | None]
     return options, rates
 
 
-def _dry_build(spec: Any, options: Any, scenario: Any, config: Any) -> None:
-    """What a trial builds before it flies (sim.lockstep.fly_trial and fly_lockstep)."""
+def _dry_build(
+    spec: TrialSpec, options: EvalOptions, scenario: Scenario, config: MissionConfig
+) -> None:
+    """What a trial builds before it flies (evaluation.runner.fly_trial, fly_lockstep)."""
+    from cfvision.evaluation.trials import trial_scenario
+    from cfvision.flights.simulated import config_for_sim, sim_camera_for
     from cfvision.mission.build import FrameCoreAdapter, VisionDetector
-    from cfvision.mission.flight import config_for_sim, sim_camera_for
-    from cfvision.sim.lockstep import trial_scenario
     from cfvision.sim.world import World
 
     scenario = trial_scenario(spec, scenario, random_start=options.start == "random")

@@ -31,8 +31,9 @@ from cfvision.commands.inputs import (
     seed_arg,
     uri_arg,
 )
+from cfvision.flights.realtime import FlightOptions, fly
+from cfvision.flights.signals import FlightInterrupt
 from cfvision.mission.config import MissionConfig
-from cfvision.mission.flight import FlightInterrupt, FlightOptions, fly
 from cfvision.mission.runner import Status
 
 if TYPE_CHECKING:

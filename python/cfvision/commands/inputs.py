@@ -182,11 +182,11 @@ def check_pipeline(
     calibration: CameraCalibration | None,
     where: str,
 ) -> None:
-    """Builds the detector and the per-frame core a flight would build (`mission.flight.fly`)
+    """Builds the detector and the per-frame core a flight would build (`flights.realtime.fly`)
     for `config` in `scenario` (None: a real vehicle), so what they refuse is refused before
     anything starts; `calibration` is the one the configuration names (None: none)."""
+    from cfvision.flights.simulated import config_for_sim
     from cfvision.mission.build import FrameCoreAdapter, VisionDetector
-    from cfvision.mission.flight import config_for_sim
     from cfvision.vision.calibration import CameraCalibration
 
     try:

@@ -21,7 +21,7 @@ import threading
 import time
 from collections.abc import Callable
 from types import TracebackType
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from rich.console import Console
 from rich.progress import (
@@ -36,6 +36,9 @@ from rich.progress import (
 )
 from rich.table import Column
 from rich.text import Text
+
+if TYPE_CHECKING:
+    from cfvision.evaluation.stats import TrialResult
 
 # Event kinds the runner reports (with their value).
 POOL = "pool"  # a process pool is starting: value = number of workers
@@ -180,7 +183,7 @@ class EvalProgress:
         if say and (milestone or not self.live):
             self._plain(text)
 
-    def result(self, trial: Any) -> None:
+    def result(self, trial: TrialResult) -> None:
         now = self._clock()
         with self._lock:
             self.done += 1

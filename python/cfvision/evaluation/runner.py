@@ -23,7 +23,7 @@ from typing import Any
 from cfvision.core import BACKENDS
 from cfvision.evaluation.progress import POOL, RATE, READY, STARTED
 from cfvision.evaluation.stats import TrialResult, summarise
-from cfvision.evaluation.trials import TrialSpec
+from cfvision.evaluation.trials import TrialSpec, trial_scenario
 
 START_MODES = ("random", "scenario")
 # How often the parent looks at the workers' events (trial started, worker ready).
@@ -59,8 +59,6 @@ class EvalOptions:
 def run_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
     """Flies one trial in lockstep; a failure of the harness itself is reported as an
     aborted trial with the exception as its reason (the evaluation goes on)."""
-    from cfvision.sim.lockstep import fly_trial
-
     try:
         return fly_trial(spec, options)
     except Exception as exc:
@@ -72,6 +70,58 @@ def run_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
             reason=f"harness error: {detail}",
             spec=spec.as_dict(),
         )
+
+
+def fly_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
+    """One trial flown in lockstep, as a `TrialResult` read from the ground truth."""
+    from cfvision.flights.lockstep import fly_lockstep
+    from cfvision.mission.config import load_config
+    from cfvision.sim.scenario import Scenario
+
+    base = Scenario.from_file(options.scenario) if options.scenario else Scenario()
+    scenario = trial_scenario(spec, base, random_start=options.start == "random")
+    config = load_config(options.config)
+    log_dir = None
+    if options.log_root is not None:
+        log_dir = Path(options.log_root) / f"trial_{spec.index:04d}"
+    flight = fly_lockstep(
+        scenario,
+        config,
+        seed=spec.seed,
+        backend=options.backend,
+        rate_limit_hz=options.rate_limit_hz,
+        charge_processing=options.charge_processing,
+        fixed_processing_s=options.fixed_processing_s,
+        log_dir=log_dir,
+    )
+    r = flight.result
+    outcome, reason = r.outcome.value, r.reason
+    if flight.crashed:
+        outcome = "crashed"
+    elif outcome == "landed" and flight.landing is None:
+        outcome, reason = "aborted", f"never touched down ({reason})"
+    fields: dict[str, float] = {}
+    if flight.landing is not None and outcome != "crashed":
+        err = flight.landing
+        fields = {
+            "x_m": float(err.dx_m),
+            "y_m": float(err.dy_m),
+            "error_m": float(err.distance_m),
+            "yaw_deg": math.degrees(float(err.yaw_rel_rad)),
+            "time_to_land_s": flight.touchdown_t_s,
+        }
+    return TrialResult(
+        index=spec.index,
+        seed=spec.seed,
+        outcome=outcome,
+        reason=reason,
+        sim_time_s=float(flight.world.t_s),
+        wall_time_s=flight.wall_s,
+        rate_hz_mean=float(r.loop.get("rate_hz_mean", math.nan)),
+        latency_ms_p50=float(r.loop.get("latency_ms_p50", math.nan)),
+        spec=spec.as_dict(),
+        **fields,
+    )
 
 
 # The events queue of this worker process (set by _worker_init), None in the parent.

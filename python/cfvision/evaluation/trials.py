@@ -12,11 +12,12 @@ across the line of sight, and faces the marker centre except for `yaw_offset_deg
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 
+from cfvision.sim.scenario import Scenario, StartPose
 from cfvision.sim.vehicle import VehicleConfig
 
 # The thesis set-up (5.6): 1.5 m from the marker at 30 deg, facing the marker.
@@ -82,6 +83,25 @@ class TrialSpec:
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def trial_scenario(spec: TrialSpec, scenario: Scenario, random_start: bool = True) -> Scenario:
+    """`scenario` with the trial's start (when `random_start`), lighting, sensor noise and
+    flow-deck drift. Exposure and contrast scale the scenario camera's own values; the trial's
+    noise and flow-deck bias replace the scenario's."""
+    cam = scenario.camera
+    cam = replace(
+        cam,
+        exposure=cam.exposure * spec.exposure,
+        contrast=cam.contrast * spec.contrast,
+        noise_sigma=spec.noise_sigma,
+    )
+    vehicle = replace(scenario.vehicle, flow_bias_mps=spec.flow_bias_mps)
+    out = replace(scenario, camera=cam, vehicle=vehicle)
+    if random_start:
+        x, y, yaw = spec.start_pose_W()
+        out = replace(out, start=StartPose(x, y, scenario.start.z_m, math.degrees(yaw)))
+    return out
 
 
 def _uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:

@@ -29,6 +29,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.mission.sinks import Overlay as Overlay  # the runner's record of a frame
+
 log = logging.getLogger(__name__)
 
 CSV_NAME = "flight.csv"
@@ -309,19 +311,6 @@ def write_summary(log_dir: str | Path, summary: Mapping[str, Any]) -> Path:
             tmp.unlink()
         raise
     return path
-
-
-@dataclass(frozen=True)
-class Overlay:
-    """What to draw on one video frame."""
-
-    state: str
-    t_s: float
-    corners_px: npt.NDArray[np.float64] | None = None
-    distance_m: float = math.nan
-    yaw_deg: float = math.nan
-    lateral_m: float = math.nan
-    battery_v: float = math.nan
 
 
 class VideoRecorder:

@@ -9,7 +9,7 @@ per-frame core of either backend (`cfvision.core.frame.make_frame_core`) and tur
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -18,6 +18,9 @@ from cfvision.mission.config import MissionConfig
 from cfvision.mission.pipeline import CoreResult, Measured, Sighting
 from cfvision.mission.states import Estimate
 from cfvision.vision.calibration import CameraCalibration
+
+if TYPE_CHECKING:
+    from cfvision.core.frame import FrameCoreConfig
 
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
@@ -62,7 +65,37 @@ class VisionDetector:
         return Sighting(np.asarray(det.corners, dtype=np.float64), rms, len(dets), centre)
 
 
-def frame_core_config(config: MissionConfig) -> Any:
+class CoreOutput(Protocol):
+    """What one frame of either backend's FrameCore returns (`FrameOutput` in _cfcore.pyi
+    and core.twin.frame), as far as the runner reads it."""
+
+    @property
+    def has_measurement(self) -> bool: ...
+    @property
+    def accepted(self) -> bool: ...
+    @property
+    def lost(self) -> bool: ...
+    @property
+    def ambiguous(self) -> bool: ...
+    @property
+    def nis(self) -> float: ...
+    @property
+    def reprojection_error_px(self) -> float: ...
+    @property
+    def measured(self) -> F64: ...
+    @property
+    def state(self) -> F64: ...
+    @property
+    def pid(self) -> F64: ...
+    @property
+    def vx_body_mps(self) -> float: ...
+    @property
+    def vy_body_mps(self) -> float: ...
+    @property
+    def yaw_rate_rad_s(self) -> float: ...
+
+
+def frame_core_config(config: MissionConfig) -> FrameCoreConfig:
     """FrameCoreConfig from the mission config: every `[control]` key passed through
     unchanged; the core servos to where the blind stretch begins (stand-off + blind_final)."""
     from cfvision.core.frame import FrameCoreConfig
@@ -97,7 +130,7 @@ class FrameCoreAdapter:
         return result_from_output(out)
 
 
-def result_from_output(out: Any) -> CoreResult:
+def result_from_output(out: CoreOutput) -> CoreResult:
     """CoreResult from a FrameOutput of either backend."""
     measured = None
     if out.has_measurement:

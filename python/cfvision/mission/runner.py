@@ -29,10 +29,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from cfvision.camera.slot import Frame, FrameCounts
-from cfvision.flightlog.writer import FlightLogWriter, Overlay, VideoRecorder
 from cfvision.link.base import Clock, Link, LinkError, LinkHealth, Telemetry
 from cfvision.mission.config import MissionConfig
 from cfvision.mission.pipeline import Core, CoreResult, Detector, Sighting
+from cfvision.mission.sinks import FrameSink, Overlay, TickSink
 from cfvision.mission.states import (
     Command,
     CommandKind,
@@ -143,8 +143,8 @@ class MissionRunner:
         clock: Clock,
         *,
         image_size: tuple[int, int] | None = None,
-        flight_log: FlightLogWriter | None = None,
-        recorder: VideoRecorder | None = None,
+        flight_log: TickSink | None = None,
+        recorder: FrameSink | None = None,
         on_status: Callable[[Status], None] | None = None,
         preflight_problems: Sequence[str] = (),
     ) -> None:

@@ -39,7 +39,7 @@ from cfvision.sim.setpoint import (
     decode_generic,
 )
 from cfvision.sim.supervisor import Supervisor, SupervisorInputs, SupervisorState
-from cfvision.sim.vehicle import Estimate
+from cfvision.sim.vehicle import OnboardEstimate
 
 # commander.h
 PRIORITY_DISABLE = 0
@@ -141,7 +141,7 @@ class Commander:
 class VehicleStatus:
     """What the firmware sees of the vehicle each step."""
 
-    estimate: Estimate
+    estimate: OnboardEstimate
     motors_running: bool
     tilted: bool
     battery_v: float
@@ -178,7 +178,7 @@ class Firmware:
         self._emergency_stop = False
         self._estop_watchdog_t: float | None = None
         self._reset_requested = False
-        self._last_estimate = Estimate()
+        self._last_estimate = OnboardEstimate()
         self.t_s = 0.0
         self.active_setpoint: Setpoint = NULL_SETPOINT
         # Setpoints and trajectory commands dropped for non-finite numbers.
@@ -444,7 +444,7 @@ class Firmware:
         rest = TrajectoryPoint(start.pos, np.zeros(4), np.zeros(4))
         self.planner.plan(rest, goal, duration, t_s, state=state)
 
-    def _high_level_tick(self, t_s: float, est: Estimate) -> None:
+    def _high_level_tick(self, t_s: float, est: OnboardEstimate) -> None:
         planner = self.planner
         goal = planner.current_goal(t_s)
         if planner.state in (PlanState.DISABLED, PlanState.IDLE):

@@ -1,13 +1,13 @@
 """Lockstep: the simulated Crazyflie and its camera stepped by the mission loop itself.
 
-No sockets and no wall clock: the same `MissionRunner` that flies cflib over UDP runs here
-against a `LockstepLink` (cflib's own packet encoders, handed straight to the simulated
-firmware), a `LockstepFeed` (the simulated camera's frames by their delivery time) and a
-`LockstepClock`. Simulated time stands still while the world is stepped and frames are
-rendered, and runs at the wall clock's rate while the mission does its per-tick work, so the
-processing time each tick really took is charged to simulated time: a slower backend sees the
-latency it causes. (With `fixed_processing_s` every tick is charged that constant instead, and
-a flight is repeatable bit for bit.)
+No sockets and no wall clock: the same `MissionRunner` that flies cflib over UDP runs
+(wired by `flights.lockstep`) against a `LockstepLink` (cflib's own packet encoders, handed
+straight to the simulated firmware), a `LockstepFeed` (the simulated camera's frames by their
+delivery time) and a `LockstepClock`. Simulated time stands still while the world is stepped
+and frames are rendered, and runs at the wall clock's rate while the mission does its
+per-tick work, so the processing time each tick really took is charged to simulated time: a
+slower backend sees the latency it causes. (With `fixed_processing_s` every tick is charged
+that constant instead, and a flight is repeatable bit for bit.)
 
 One tick, as the runner sees it:
 
@@ -25,12 +25,10 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 from cfvision.camera.slot import Frame, FrameCounts
-from cfvision.core import BACKENDS
 from cfvision.link.base import LinkError, LinkHealth, Preflight, Telemetry, hover_setpoint
 from cfvision.link.cflib_link import (
     FAST_BLOCK,
@@ -39,11 +37,13 @@ from cfvision.link.cflib_link import (
     RESET_ESTIMATOR_PARAM,
 )
 from cfvision.sim.crtp import CrtpPacket
+from cfvision.sim.params import ParamStore
 from cfvision.sim.protocol import PROTOCOL_VERSION
 
 # cflib's log block period the real link asks for (LinkConfig.log_period_ms default).
 DEFAULT_LOG_PERIOD_S = 0.02
-# The CRTP protocol version the simulated firmware announces (modern generic setpoints).
+# What a lockstep link calls itself where a real one gives its URI.
+LOCKSTEP_URI = "lockstep://sim"
 
 
 class LockstepClock:
@@ -138,9 +138,9 @@ class LockstepLink:
         self,
         world: SimWorld,
         clock: LockstepClock,
-        params: Any,
+        params: ParamStore,
         stale_s: float = 0.5,
-        uri: str = "lockstep://sim",
+        uri: str = LOCKSTEP_URI,
     ) -> None:
         from cflib.crazyflie.commander import Commander
         from cflib.crazyflie.high_level_commander import HighLevelCommander
@@ -368,256 +368,3 @@ class LockstepFeed:
 
     def counts(self) -> FrameCounts:
         return FrameCounts(self._received, self._taken, self._dropped)
-
-
-# --- one flight ---------------------------------------------------------------------------
-# After the mission ends, the world runs on (motors stopping, the vehicle settling) for at most
-# this long, in steps of SETTLE_STEP_S, until the vehicle rests on the ground.
-SETTLE_MAX_S = 5.0
-SETTLE_STEP_S = 0.05
-REST_SPEED_MPS = 1e-3
-
-
-@dataclass
-class LockstepFlight:
-    """One mission flown in lockstep, with the simulator's ground truth."""
-
-    result: Any  # mission.runner.MissionResult
-    world: Any  # sim.world.World, settled after the mission
-    target_xy_m: tuple[float, float]  # the landing spot in W
-    landing: Any  # sim.world.LandingError, None if the vehicle never touched down
-    touchdown_t_s: float  # simulated time of the last touchdown (NaN: none)
-    wall_s: float  # wall time of the whole flight
-    charged_s: float  # processing time charged to simulated time
-    log_dir: Path | None
-    config: Any = None  # the mission.config.MissionConfig flown (marker from the scenario)
-
-    @property
-    def crashed(self) -> bool:
-        return bool(self.world.crashed) or self.result.outcome.value == "crashed"
-
-
-def fly_lockstep(
-    scenario: Any,
-    config: Any,
-    *,
-    seed: int = 0,
-    backend: str = "rust",
-    rate_limit_hz: float | None = None,
-    charge_processing: bool = True,
-    fixed_processing_s: float = 0.0,
-    log_dir: str | Path | None = None,
-) -> LockstepFlight:
-    """Flies `config` (mission.config.MissionConfig) in the world of `scenario`
-    (sim.scenario.Scenario) with the mission code of `cfvision fly`, in lockstep.
-
-    The world, camera, detector and core are built exactly as the real-time simulator flight
-    builds them (`mission.flight`, `mission.build`); only the link, the feed and the clock are
-    the lockstep ones. Deterministic for a seed with `charge_processing=False`."""
-    from cfvision.flightlog.writer import FlightLogWriter, write_summary
-    from cfvision.mission.build import FrameCoreAdapter, VisionDetector
-    from cfvision.mission.flight import config_for_sim, sim_camera_for, target_for
-    from cfvision.mission.runner import MissionRunner
-    from cfvision.mission.states import Outcome
-    from cfvision.sim.world import World
-
-    if backend not in BACKENDS:
-        raise ValueError(f"backend: expected 'rust' or 'python', got {backend!r}")
-    wall0 = time.perf_counter()
-    world = World(scenario, seed=seed)
-    camera = sim_camera_for(world, scenario, seed)
-    calibration = camera.renderer.calibration
-    config = config_for_sim(config, scenario)
-    target = target_for(scenario, config.approach.standoff_m)
-    clock = LockstepClock(charge_processing, fixed_processing_s)
-    link = LockstepLink(world, clock, world.params, stale_s=config.safety.link_stale_s)
-    faults = world.faults
-
-    def link_faults(t_s: float) -> tuple[bool, bool]:
-        return (
-            faults.active("link_drop", t_s) is not None,
-            faults.active("link_silent", t_s) is not None,
-        )
-
-    feed = LockstepFeed(
-        world,
-        camera,
-        link,
-        clock,
-        log_period_s=config.link.log_period_ms / 1000.0,
-        rate_limit_hz=rate_limit_hz,
-        link_faults=link_faults,
-    )
-    detector = VisionDetector(config, calibration, backend)
-    core = FrameCoreAdapter(config, calibration, backend)
-    flight_log = FlightLogWriter(Path(log_dir)) if log_dir is not None else None
-    clock.hold(world.t_s)  # building the pipeline is not charged to the flight
-    runner = MissionRunner(
-        config,
-        link,
-        feed,
-        detector,
-        core,
-        clock,
-        image_size=calibration.image_size,
-        flight_log=flight_log,
-    )
-    try:
-        result = runner.run()
-    finally:
-        if flight_log is not None:
-            flight_log.close()
-    _settle(world)
-    if world.crashed and result.outcome.value != "crashed":
-        reason = f"{world.crash_reason or 'crashed'} (mission: {result.reason})"
-        runner.mission.mark_crashed(reason)
-        result.outcome, result.reason = Outcome.CRASHED, reason
-    landing = world.landing_error(*target)
-    touchdown = world.touchdown
-    flight = LockstepFlight(
-        result=result,
-        world=world,
-        target_xy_m=target,
-        landing=landing,
-        touchdown_t_s=math.nan if touchdown is None else float(touchdown.t_s),
-        wall_s=time.perf_counter() - wall0,
-        charged_s=clock.charged_s,
-        log_dir=None if log_dir is None else Path(log_dir),
-        config=config,
-    )
-    if log_dir is not None:
-        write_summary(Path(log_dir), flight_summary(flight, backend, seed, scenario))
-    return flight
-
-
-def _settle(world: Any) -> None:
-    """Lets the world run on until the vehicle rests on the ground (or SETTLE_MAX_S)."""
-    t_end = world.t_s + SETTLE_MAX_S
-    while world.t_s < t_end:
-        truth = world.truth()
-        if truth.on_ground and math.hypot(truth.vx_mps, truth.vy_mps) < REST_SPEED_MPS:
-            return
-        world.advance_to(world.t_s + SETTLE_STEP_S)
-
-
-def flight_summary(
-    flight: LockstepFlight, backend: str, seed: int, scenario: Any
-) -> dict[str, Any]:
-    """The summary.json of a lockstep flight, with the fields `cfvision fly --json` has."""
-    r = flight.result
-    landing = None
-    if flight.landing is not None:
-        err = flight.landing
-        landing = {
-            "x_m": float(err.dx_m),
-            "y_m": float(err.dy_m),
-            "error_m": float(err.distance_m),
-            "yaw_error_deg": math.degrees(float(err.yaw_rel_rad)),
-        }
-    return {
-        "outcome": r.outcome.value,
-        "reason": r.reason,
-        "uri": "lockstep://sim",
-        "backend": backend,
-        "sim": {"scenario": scenario.name, "seed": seed, "lockstep": True},
-        "duration_s": r.duration_s,
-        "loop": {k: (v if math.isfinite(v) else None) for k, v in r.loop.items()},
-        "frames": r.frames,
-        "landing": landing,
-        "transitions": r.transitions,
-        "log_dir": None if flight.log_dir is None else str(flight.log_dir),
-        "config": _config_dict(flight.config),
-    }
-
-
-def _config_dict(config: Any) -> dict[str, Any]:
-    """The mission configuration as plain tables (what `cfvision plot` reads back)."""
-    import dataclasses
-
-    if config is None:
-        return {}
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
-        if dataclasses.is_dataclass(value) and not isinstance(value, type):
-            out[f.name] = dataclasses.asdict(value)
-        elif f.name == "explicit":
-            out[f.name] = sorted(value)
-        else:
-            out[f.name] = dict(value)
-    return out
-
-
-# --- trials ---------------------------------------------------------------------------------
-def trial_scenario(spec: Any, scenario: Any, random_start: bool = True) -> Any:
-    """`scenario` with the trial's start (when `random_start`), lighting, sensor noise and
-    flow-deck drift. Exposure and contrast scale the scenario camera's own values; the trial's
-    noise and flow-deck bias replace the scenario's."""
-    from cfvision.sim.scenario import StartPose
-
-    cam = scenario.camera
-    cam = replace(
-        cam,
-        exposure=cam.exposure * spec.exposure,
-        contrast=cam.contrast * spec.contrast,
-        noise_sigma=spec.noise_sigma,
-    )
-    vehicle = replace(scenario.vehicle, flow_bias_mps=spec.flow_bias_mps)
-    out = replace(scenario, camera=cam, vehicle=vehicle)
-    if random_start:
-        x, y, yaw = spec.start_pose_W()
-        out = replace(out, start=StartPose(x, y, scenario.start.z_m, math.degrees(yaw)))
-    return out
-
-
-def fly_trial(spec: Any, options: Any) -> Any:
-    """One evaluation trial (`evaluation.trials.TrialSpec`, `evaluation.runner.EvalOptions`)
-    flown in lockstep, as an `evaluation.stats.TrialResult` read from the ground truth."""
-    from cfvision.evaluation.stats import TrialResult
-    from cfvision.mission.config import load_config
-    from cfvision.sim.scenario import Scenario
-
-    base = Scenario.from_file(options.scenario) if options.scenario else Scenario()
-    scenario = trial_scenario(spec, base, random_start=options.start == "random")
-    config = load_config(options.config)
-    log_dir = None
-    if options.log_root is not None:
-        log_dir = Path(options.log_root) / f"trial_{spec.index:04d}"
-    flight = fly_lockstep(
-        scenario,
-        config,
-        seed=spec.seed,
-        backend=options.backend,
-        rate_limit_hz=options.rate_limit_hz,
-        charge_processing=options.charge_processing,
-        fixed_processing_s=options.fixed_processing_s,
-        log_dir=log_dir,
-    )
-    r = flight.result
-    outcome, reason = r.outcome.value, r.reason
-    if flight.crashed:
-        outcome = "crashed"
-    elif outcome == "landed" and flight.landing is None:
-        outcome, reason = "aborted", f"never touched down ({reason})"
-    fields: dict[str, float] = {}
-    if flight.landing is not None and outcome != "crashed":
-        err = flight.landing
-        fields = {
-            "x_m": float(err.dx_m),
-            "y_m": float(err.dy_m),
-            "error_m": float(err.distance_m),
-            "yaw_deg": math.degrees(float(err.yaw_rel_rad)),
-            "time_to_land_s": flight.touchdown_t_s,
-        }
-    return TrialResult(
-        index=spec.index,
-        seed=spec.seed,
-        outcome=outcome,
-        reason=reason,
-        sim_time_s=float(flight.world.t_s),
-        wall_time_s=flight.wall_s,
-        rate_hz_mean=float(r.loop.get("rate_hz_mean", math.nan)),
-        latency_ms_p50=float(r.loop.get("latency_ms_p50", math.nan)),
-        spec=spec.as_dict(),
-        **fields,
-    )

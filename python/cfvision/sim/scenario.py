@@ -42,7 +42,10 @@ _START_X, _START_Y, _START_YAW = _thesis_start()
 
 
 @dataclass(frozen=True)
-class MarkerConfig:
+class SimMarkerConfig:
+    """The marker standing in the simulated world (a scenario's `[marker]` table); the
+    mission's own `[marker]` settings are `mission.config.MarkerConfig`."""
+
     dictionary: str = "ARUCO_MIP_36h12"
     id: int = 24
     size_m: float = 0.2
@@ -72,7 +75,7 @@ class StartPose:
 class Scenario:
     name: str = "thesis"
     physics_rate_hz: float = 500.0
-    marker: MarkerConfig = field(default_factory=MarkerConfig)
+    marker: SimMarkerConfig = field(default_factory=SimMarkerConfig)
     camera: SimCameraConfig = field(default_factory=SimCameraConfig)
     start: StartPose = field(default_factory=StartPose)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
@@ -113,7 +116,7 @@ class Scenario:
             if not _MIN_PHYSICS_RATE_HZ <= rate <= 5000.0:
                 raise ValueError(f"scenario.physics_rate_hz: must be in [200, 5000], got {rate}")
             out = replace(out, physics_rate_hz=rate)
-        marker = _dataclass_from("marker", MarkerConfig, _table(data, "marker"))
+        marker = _dataclass_from("marker", SimMarkerConfig, _table(data, "marker"))
         _check_marker(marker)
         start = _dataclass_from("start", StartPose, _table(data, "start"))
         vehicle = _wrapped(
@@ -249,7 +252,7 @@ def _wrapped(table: str, build: Any) -> Any:
         raise ValueError(f"scenario.{message}") from None
 
 
-def _check_marker(marker: MarkerConfig) -> None:
+def _check_marker(marker: SimMarkerConfig) -> None:
     if not 0.005 <= marker.size_m <= 5.0:
         raise ValueError(f"scenario.marker.size_m: must be in [0.005, 5] m, got {marker.size_m}")
     if not 0 <= marker.quiet_zone_cells <= 16:
@@ -272,7 +275,7 @@ def _check_marker(marker: MarkerConfig) -> None:
         )
 
 
-def _check_dictionary(marker: MarkerConfig) -> None:
+def _check_dictionary(marker: SimMarkerConfig) -> None:
     """Dictionary and id, checked by the renderer's marker model."""
     try:
         MarkerSpec(dictionary=marker.dictionary, marker_id=marker.id, size_m=marker.size_m)

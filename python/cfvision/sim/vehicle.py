@@ -181,9 +181,10 @@ class Touchdown:
 
 
 @dataclass
-class Estimate:
+class OnboardEstimate:
     """The on-board state estimate (the firmware's stateEstimate.*), in its own frame E: the
-    origin and heading where the estimator was last reset."""
+    origin and heading where the estimator was last reset. (The mission's estimate of the
+    marker is `mission.states.Estimate`.)"""
 
     x_m: float = 0.0
     y_m: float = 0.0
@@ -286,7 +287,7 @@ class Vehicle:
         self._flow_nx = self._flow_ny = 0.0
         self._range_timer = 0.0
         self.range_m = 0.0
-        self.estimate = Estimate()
+        self.estimate = OnboardEstimate()
         self.reset_estimator(0.0, 0.0, 0.0)
         self.estimate.z_m = self.height_above_ground_m() + c.range_bias_m
         # Last specific force in the body frame (for acc.* logs) and body rates (gyro.*).

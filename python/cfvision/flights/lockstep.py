@@ -1,0 +1,161 @@
+"""A mission flown in lockstep with the simulator: the `cfvision fly` mission code, stepped by
+its own loop, no sockets and no wall clock (`sim.lockstep` has the link, feed and clock).
+
+The world, camera, detector and core are built exactly as the real-time simulator flight
+builds them (`flights.simulated`, `mission.build`); only the link, the feed and the clock are
+the lockstep ones. Deterministic for a seed with `charge_processing=False`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cfvision.core import BACKENDS
+from cfvision.flightlog.writer import FlightLogWriter, write_summary
+from cfvision.flights.simulated import (
+    config_for_sim,
+    judge_crash,
+    sim_camera_for,
+    sim_truth,
+    target_for,
+)
+from cfvision.flights.summary import flight_summary, summary_file
+from cfvision.mission.build import FrameCoreAdapter, VisionDetector
+from cfvision.mission.config import MissionConfig
+from cfvision.mission.runner import MissionResult, MissionRunner
+from cfvision.mission.states import Outcome
+from cfvision.sim.lockstep import LOCKSTEP_URI, LockstepClock, LockstepFeed, LockstepLink
+from cfvision.sim.scenario import Scenario
+from cfvision.sim.world import LandingError, World
+
+# After the mission ends, the world runs on (motors stopping, the vehicle settling) for at most
+# this long, in steps of SETTLE_STEP_S, until the vehicle rests on the ground.
+SETTLE_MAX_S = 5.0
+SETTLE_STEP_S = 0.05
+REST_SPEED_MPS = 1e-3
+
+
+@dataclass
+class LockstepFlight:
+    """One mission flown in lockstep, with the simulator's ground truth."""
+
+    result: MissionResult
+    world: World  # settled after the mission
+    target_xy_m: tuple[float, float]  # the landing spot in W
+    landing: LandingError | None  # None if the vehicle never touched down
+    touchdown_t_s: float  # simulated time of the last touchdown (NaN: none)
+    wall_s: float  # wall time of the whole flight
+    charged_s: float  # processing time charged to simulated time
+    log_dir: Path | None
+    config: MissionConfig  # the configuration flown (marker from the scenario)
+    summary: dict[str, Any]  # what `cfvision fly --json` says of a flight, for this one
+
+    @property
+    def crashed(self) -> bool:
+        return bool(self.world.crashed) or self.result.outcome is Outcome.CRASHED
+
+
+def fly_lockstep(
+    scenario: Scenario,
+    config: MissionConfig,
+    *,
+    seed: int = 0,
+    backend: str = "rust",
+    rate_limit_hz: float | None = None,
+    charge_processing: bool = True,
+    fixed_processing_s: float = 0.0,
+    log_dir: str | Path | None = None,
+) -> LockstepFlight:
+    """Flies `config` in the world of `scenario` with the mission code of `cfvision fly`, in
+    lockstep; with `log_dir`, writes its flight.csv and summary.json there."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: expected 'rust' or 'python', got {backend!r}")
+    wall0 = time.perf_counter()
+    world = World(scenario, seed=seed)
+    camera = sim_camera_for(world, scenario, seed)
+    calibration = camera.renderer.calibration
+    config = config_for_sim(config, scenario)
+    target = target_for(scenario, config.approach.standoff_m)
+    clock = LockstepClock(charge_processing, fixed_processing_s)
+    link = LockstepLink(world, clock, world.params, stale_s=config.safety.link_stale_s)
+    faults = world.faults
+
+    def link_faults(t_s: float) -> tuple[bool, bool]:
+        return (
+            faults.active("link_drop", t_s) is not None,
+            faults.active("link_silent", t_s) is not None,
+        )
+
+    feed = LockstepFeed(
+        world,
+        camera,
+        link,
+        clock,
+        log_period_s=config.link.log_period_ms / 1000.0,
+        rate_limit_hz=rate_limit_hz,
+        link_faults=link_faults,
+    )
+    detector = VisionDetector(config, calibration, backend)
+    core = FrameCoreAdapter(config, calibration, backend)
+    log_path = None if log_dir is None else Path(log_dir)
+    flight_log = FlightLogWriter(log_path) if log_path is not None else None
+    clock.hold(world.t_s)  # building the pipeline is not charged to the flight
+    runner = MissionRunner(
+        config,
+        link,
+        feed,
+        detector,
+        core,
+        clock,
+        image_size=calibration.image_size,
+        flight_log=flight_log,
+    )
+    try:
+        result = runner.run()
+    finally:
+        if flight_log is not None:
+            flight_log.close()
+    _settle(world)
+    if result.outcome is not Outcome.CRASHED:  # the mission's own crash keeps its reason
+        judge_crash(world, runner, result)
+    landing = world.landing_error(*target)
+    touchdown = world.touchdown
+    wall_s = time.perf_counter() - wall0
+    summary = flight_summary(
+        result,
+        uri=LOCKSTEP_URI,
+        backend=backend,
+        sim={"scenario": scenario.name, "seed": seed, "lockstep": True, "truth": sim_truth(world)},
+        landing=landing,
+        log_dir=log_path,
+        log=None if flight_log is None else flight_log.status().as_dict(),
+    )
+    if log_path is not None:
+        write_summary(log_path, summary_file(summary, result, config, flight_log=flight_log))
+        summary["log"]["summary_written"] = True
+    return LockstepFlight(
+        result=result,
+        world=world,
+        target_xy_m=target,
+        landing=landing,
+        touchdown_t_s=math.nan if touchdown is None else float(touchdown.t_s),
+        wall_s=wall_s,
+        charged_s=clock.charged_s,
+        log_dir=log_path,
+        config=config,
+        summary=summary,
+    )
+
+
+def _settle(world: World) -> None:
+    """Lets the world run on until the vehicle rests on the ground (or SETTLE_MAX_S)."""
+    t_end = world.t_s + SETTLE_MAX_S
+    while world.t_s < t_end:
+        truth = world.truth()
+        if truth.on_ground and math.hypot(truth.vx_mps, truth.vy_mps) < REST_SPEED_MPS:
+            return
+        world.advance_to(world.t_s + SETTLE_STEP_S)

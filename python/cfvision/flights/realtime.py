@@ -1,0 +1,322 @@
+"""One flight, wired end to end: configuration, vehicle link, camera, vision, core, log.
+
+`fly(FlightOptions)` is what `cfvision fly` runs. With no `uri` it starts the simulator
+in-process on a free UDP port and flies it through cflib (`udp://127.0.0.1:PORT`) with the
+simulator's camera pushing frames into the latest-frame slot; with a `uri` it flies that
+Crazyflie with frames from `camera` (index, file or URL) on a capture thread. Either way the
+mission is the same `MissionRunner`. The result is the `--json` object and a
+summary.json in the log folder.
+
+Every ending is a safe one: what the user can mend (a URI, a log folder in use or
+unwritable) is refused before anything starts, leaving nothing behind; SIGINT, SIGTERM and
+SIGHUP land, a second cuts the motors (`FlightSignals`); a log that stops writing lands too;
+and the summary says how it ended (`ending`) and whether its log is whole (`log`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from cfvision.camera.capture import CaptureThread, VideoCaptureSource, open_source
+from cfvision.camera.slot import Frame, LatestFrameSlot
+from cfvision.core import BACKENDS
+from cfvision.flightlog.writer import (
+    CSV_NAME,
+    SUMMARY_NAME,
+    VIDEO_NAME,
+    FlightLogWriter,
+    LogDirError,
+    VideoRecorder,
+    prepare_log_dir,
+    write_summary,
+)
+from cfvision.flights.signals import FlightSignals, GuardedFeed
+from cfvision.flights.simulated import (
+    config_for_sim,
+    judge_crash,
+    sim_camera_for,
+    sim_truth,
+    target_for,
+)
+from cfvision.flights.summary import flight_summary, summary_file
+from cfvision.link.base import Clock
+from cfvision.link.cflib_link import SCHEMES, CflibLink, MonotonicClock
+from cfvision.mission.build import FrameCoreAdapter, VisionDetector
+from cfvision.mission.config import MissionConfig, load_config
+from cfvision.mission.runner import MissionResult, MissionRunner, Status
+from cfvision.sim.camera import SimCamera
+from cfvision.sim.scenario import Scenario
+from cfvision.sim.simulator import Simulator
+from cfvision.sim.world import LandingError
+from cfvision.vision.calibration import CalibrationError, CameraCalibration
+
+U8 = npt.NDArray[np.uint8]
+
+# How long to wait, after the mission ends in the simulator, for the vehicle to come to rest.
+SETTLE_TIMEOUT_S = 5.0
+SETTLE_POLL_S = 0.05
+
+
+@dataclass
+class FlightOptions:
+    uri: str | None = None
+    camera: str | None = None
+    scenario: Path | None = None
+    seed: int = 0
+    config_path: Path | None = None
+    backend: str = "rust"
+    log_dir: Path | None = None
+    record: bool = False
+    on_status: Callable[[Status], None] | None = None
+    # for tests and tools: a ready configuration / scenario instead of files
+    config: MissionConfig | None = None
+    scenario_obj: Scenario | None = None
+    on_sim_start: Callable[[SimRig], None] | None = None  # e.g. to inject faults, read truth
+    # SIGINT, SIGTERM and SIGHUP land (the main thread only; see FlightSignals), and what it
+    # does is said through on_notice (one line each)
+    handle_signals: bool = False
+    on_notice: Callable[[str], None] | None = None
+
+
+@dataclass
+class SimRig:
+    """The simulator and its camera, started; `target_xy_m` is the landing spot in W."""
+
+    sim: Simulator
+    camera: SimCamera
+    scenario: Scenario
+    target_xy_m: tuple[float, float]
+    calibration: CameraCalibration
+
+    def stop(self) -> None:
+        self.camera.stop()
+        self.sim.stop()
+
+
+def load_calibration(config: MissionConfig) -> tuple[CameraCalibration | None, str]:
+    """(calibration, problem): the configured file, or the thesis calibration."""
+    path = config.camera.calibration_file
+    if not path:
+        return CameraCalibration.thesis_default(), ""
+    try:
+        return CameraCalibration.load(path), ""
+    except CalibrationError as exc:
+        return None, f"calibration: {exc}"
+    except OSError as exc:
+        return None, f"calibration: cannot read {path!r}: {exc.strerror}"
+
+
+def fly(options: FlightOptions) -> dict[str, Any]:
+    """Flies one mission; returns {"json": the --json object, "result": MissionResult}.
+
+    Raises ValueError (LogDirError for the log folder) for what the user can mend, before
+    anything flies; FlightInterrupt for a signal before take-off. Every other way it ends
+    (a refused preflight included) is a result."""
+    config = options.config or load_config(options.config_path)
+    if options.backend not in BACKENDS:
+        raise ValueError(f"backend: expected 'rust' or 'python', got {options.backend!r}")
+    signals = FlightSignals(options.on_notice)
+    with contextlib.ExitStack() as stack:
+        if options.handle_signals:
+            stack.enter_context(signals)
+        return _fly(options, config, signals)
+    raise AssertionError("unreachable")  # for mypy: ExitStack may swallow
+
+
+def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) -> dict[str, Any]:
+    problems: list[str] = []
+    rig: SimRig | None = None
+    capture: CaptureThread | None = None
+    source: VideoCaptureSource | None = None
+    slot = LatestFrameSlot()
+    clock: Clock
+    calibration: CameraCalibration | None
+    scenario: Scenario | None = None
+
+    # Everything the user can get wrong is checked before the log folder is made or anything
+    # starts: a bad argument leaves nothing behind.
+    if options.uri is None:
+        if options.camera is not None:
+            raise ValueError("camera: --camera needs --uri (the simulator has its own camera)")
+        scenario = options.scenario_obj
+        if scenario is None:
+            scenario = Scenario.from_file(options.scenario) if options.scenario else Scenario()
+    else:
+        if not options.uri.startswith(SCHEMES):
+            raise ValueError(f"--uri: expected radio://, usb:// or udp://..., got {options.uri!r}")
+    log_dir, created = prepare_log_dir(options.log_dir)
+    try:
+        flight_log = FlightLogWriter(log_dir)
+    except OSError as exc:
+        _remove_new_log_dir(log_dir, created)
+        raise LogDirError(f"--log-dir: cannot write {str(log_dir / CSV_NAME)!r}: {exc}") from exc
+
+    link: CflibLink | None = None
+    recorder: VideoRecorder | None = None
+    runner: MissionRunner | None = None
+    result: MissionResult | None = None
+    landing: LandingError | None = None
+    truth: dict[str, Any] | None = None
+    try:
+        if scenario is not None:
+            sim = Simulator(scenario, seed=options.seed)
+            camera = sim_camera_for(sim.world, scenario, options.seed)
+            sim_cal = camera.renderer.calibration
+            if "camera.calibration_file" in config.explicit:
+                calibration, problem = load_calibration(config)
+                if problem:
+                    problems.append(problem)
+            else:
+                calibration = sim_cal
+            config = config_for_sim(config, scenario)
+            # The rig first, so that a signal during start-up still stops what started.
+            rig = SimRig(
+                sim, camera, scenario, target_for(scenario, config.approach.standoff_m), sim_cal
+            )
+            sim.start()
+            clock = sim.clock
+            uri = sim.uri
+            if options.on_sim_start is not None:
+                options.on_sim_start(rig)
+
+            counter = itertools.count()
+
+            def on_frame(image: U8, t_capture_s: float) -> None:
+                # the camera's delivery thread: stamp arrival on the mission clock, hand over
+                slot.put(Frame(image, t_capture_s, clock.now_s(), next(counter)))
+
+            camera.start(on_frame, clock=sim.clock.now_s)
+        else:
+            assert options.uri is not None
+            uri = options.uri
+            clock = MonotonicClock()
+            calibration, problem = load_calibration(config)
+            if problem:
+                problems.append(problem)
+            # OpenCV logs its failed backends as several WARN lines; the ValueError says it.
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+            source = open_source(options.camera if options.camera is not None else "0")
+            capture = CaptureThread(source, slot, clock, config.camera.video_latency_s).start()
+
+        # The recording plays at the camera's own rate (a device that does not say: 30 fps).
+        if rig is not None:
+            frame_period_s = rig.camera.config.frame_period_s
+        else:
+            assert source is not None
+            frame_period_s = source.frame_period_s() or 1.0 / 30.0
+        link = CflibLink(
+            uri,
+            clock=clock,
+            log_period_ms=config.link.log_period_ms,
+            stale_s=config.safety.link_stale_s,
+        )
+        detector: Any = None
+        core: Any = None
+        if calibration is not None:
+            detector = VisionDetector(config, calibration, options.backend)
+            core = FrameCoreAdapter(config, calibration, options.backend)
+            if options.record:
+                recorder = VideoRecorder(log_dir / VIDEO_NAME, 1.0 / frame_period_s)
+        runner = MissionRunner(
+            config,
+            link,
+            GuardedFeed(slot, signals, flight_log),
+            detector,
+            core,
+            clock,
+            image_size=calibration.image_size if calibration is not None else None,
+            flight_log=flight_log,
+            recorder=recorder,
+            on_status=options.on_status,
+            preflight_problems=problems,
+        )
+        signals.mission = runner.mission
+        try:
+            result = runner.run()
+        except KeyboardInterrupt:
+            # A signal between the preflight's own handling and take-off: end it as the
+            # runner ends a loop that stopped early (motors stopped, link closed).
+            result = runner.finish()
+        if rig is not None:
+            landing = _settle_and_measure(rig, runner, result)
+            truth = sim_truth(rig.sim.world)
+    except BaseException:
+        if runner is None:
+            # Setup failed (a camera that does not open, a signal): nothing flew and the
+            # error says why; the log folder is not left half-made.
+            flight_log.close()
+            _remove_new_log_dir(log_dir, created)
+        raise
+    finally:
+        if rig is not None:
+            rig.stop()
+        if capture is not None:
+            capture.stop()
+        elif source is not None:
+            source.release()
+        slot.close()
+        flight_log.close()
+        if recorder is not None:
+            recorder.close()
+        if link is not None and runner is None:
+            link.close()
+
+    assert result is not None and link is not None
+    summary = flight_summary(
+        result,
+        uri=uri,
+        backend=options.backend,
+        sim=(
+            {"scenario": rig.scenario.name, "seed": options.seed, "truth": truth}
+            if rig is not None
+            else None
+        ),
+        landing=landing,
+        log_dir=log_dir,
+        log=flight_log.status().as_dict(),
+        signals=signals.received,
+    )
+    try:
+        write_summary(
+            log_dir, summary_file(summary, result, config, flight_log=flight_log, link=link)
+        )
+        summary["log"]["summary_written"] = True
+    except OSError as exc:  # a full disk: the --json line (and one stderr line) must say it
+        summary["log"]["complete"] = False
+        summary["log"]["summary_error"] = f"{SUMMARY_NAME}: {type(exc).__name__}: {exc}"
+    return {"json": summary, "result": result}
+
+
+def _remove_new_log_dir(log_dir: Path, created: bool) -> None:
+    """Undoes a log folder this flight made, when the flight never started."""
+    with contextlib.suppress(OSError):
+        (log_dir / CSV_NAME).unlink(missing_ok=True)
+        if created:
+            log_dir.rmdir()
+
+
+def _settle_and_measure(
+    rig: SimRig, runner: MissionRunner, result: MissionResult
+) -> LandingError | None:
+    """Waits for the simulated vehicle to rest, then reads where it landed; a crash in the
+    simulator's judgement overrides the mission's outcome."""
+    sim = rig.sim
+    deadline = time.monotonic() + SETTLE_TIMEOUT_S
+    while time.monotonic() < deadline:
+        truth = sim.truth()
+        if truth.on_ground and math.hypot(truth.vx_mps, truth.vy_mps) < 1e-3:
+            break
+        time.sleep(SETTLE_POLL_S)
+    judge_crash(sim.world, runner, result)
+    return sim.landing_error(*rig.target_xy_m)

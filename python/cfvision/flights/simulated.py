@@ -1,0 +1,94 @@
+"""The simulated side of a flight, built the same way for real-time and lockstep flights: the
+on-board camera looking at the world's vehicle, the landing spot, the marker settings the
+world decides, and the simulator's verdict on how the flight ended."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from cfvision.frames import rotation_zyx, wrap_angle
+from cfvision.mission.config import MissionConfig
+from cfvision.mission.runner import MissionResult, MissionRunner
+from cfvision.mission.states import Outcome
+from cfvision.sim.camera import SimCamera
+from cfvision.sim.render import Renderer
+from cfvision.sim.scenario import Scenario
+from cfvision.sim.world import World
+
+F64 = npt.NDArray[np.float64]
+
+# Yaw rate of the true pose, by finite difference over this interval (for motion blur).
+YAW_RATE_DT_S = 0.01
+
+
+def pose_source_for(world: World) -> Callable[[float], tuple[F64, F64, F64, float]]:
+    """t -> (R_W_B, p_W_B, v_W_B, yaw rate) from the world's pose history (ground truth)."""
+
+    def pose(t_s: float) -> tuple[F64, F64, F64, float]:
+        p = world.pose_at(t_s)
+        before = world.pose_at(t_s - YAW_RATE_DT_S)
+        yaw_rate = wrap_angle(p.yaw_rad - before.yaw_rad) / YAW_RATE_DT_S
+        R = rotation_zyx(p.yaw_rad, p.pitch_rad, p.roll_rad)
+        return R, np.array(p.position_m), np.array(p.velocity_mps), yaw_rate
+
+    return pose
+
+
+def sim_camera_for(world: World, scenario: Scenario, seed: int) -> SimCamera:
+    """The simulated on-board camera of `scenario`, looking at `world`'s vehicle."""
+    cam_cfg = scenario.camera
+    renderer = Renderer(cam_cfg.calibration(scenario.source_dir), scenario.scene(), seed=seed)
+    return SimCamera(cam_cfg, renderer, pose_source_for(world), faults=world.faults, seed=seed)
+
+
+def target_for(scenario: Scenario, standoff_m: float) -> tuple[float, float]:
+    """The landing spot in W: `standoff_m` in front of the marker face, on its axis."""
+    yaw = math.radians(float(scenario.marker.yaw_deg))
+    return standoff_m * math.cos(yaw), standoff_m * math.sin(yaw)
+
+
+def config_for_sim(config: MissionConfig, scenario: Scenario) -> MissionConfig:
+    """Marker settings from the simulated world where the file left them open."""
+    m = scenario.marker
+    chosen = {
+        "dictionary": m.dictionary,
+        "id": m.id,
+        "length_m": m.size_m,
+    }
+    values = {k: v for k, v in chosen.items() if f"marker.{k}" not in config.explicit}
+    if values:
+        dictionary = values.get("dictionary")
+        if dictionary is not None and not str(dictionary).upper().startswith("DICT_"):
+            values["dictionary"] = "DICT_" + str(dictionary).upper()
+        config = config.replace("marker", **values)
+    return config
+
+
+def judge_crash(world: World, runner: MissionRunner, result: MissionResult) -> None:
+    """A crash in the simulator's judgement overrides the mission's outcome and reason (the
+    vehicle may have hit the stand while the mission thought it was landing)."""
+    if world.crashed:
+        reason = f"{world.crash_reason or 'crashed'} (mission: {result.reason})"
+        runner.mission.mark_crashed(reason)
+        result.outcome, result.reason = Outcome.CRASHED, reason
+
+
+def sim_truth(world: World) -> dict[str, Any]:
+    """The simulator's ground truth at the end: at rest on the ground? crashed? how hard the
+    last touchdown was."""
+    pose = world.truth()
+    touchdowns = list(world.vehicle.touchdowns)
+    last = touchdowns[-1] if touchdowns else None
+    return {
+        "on_ground": bool(pose.on_ground),
+        "z_m": float(pose.z_m),
+        "crashed": bool(world.crashed),
+        "crash_reason": world.crash_reason or None,
+        "touchdowns": len(touchdowns),
+        "touchdown_vertical_mps": float(last.vertical_speed_mps) if last else None,
+    }
