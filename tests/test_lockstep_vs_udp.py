@@ -4,8 +4,10 @@ The UDP flight takes its real ~25 s."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -34,10 +36,23 @@ def test_lockstep_and_udp_land_within_2cm(tmp_path: Path) -> None:
     states_lockstep = [tr["to"] for tr in lockstep.result.transitions]
     assert set(states_udp) == set(states_lockstep)
     assert states_udp[-3:] == states_lockstep[-3:] == ["final", "land", "done"]
+    # One summary for both kinds of flight: the same fields, the same ending; the link's
+    # setpoint counts are cflib's alone, the lockstep marker lockstep's alone.
+    assert lockstep.log_dir is not None
+    saved_udp = read_summary(tmp_path)
+    saved_lockstep = read_summary(lockstep.log_dir)
+    cflib_only = {"link_max_setpoint_gap_s", "link_keepalives_sent"}
+    assert set(saved_lockstep) == set(saved_udp) - cflib_only
+    assert set(saved_lockstep["sim"]) == set(saved_udp["sim"]) | {"lockstep"}
+    assert saved_lockstep["ending"] == saved_udp["ending"] == "landed"
+    assert saved_lockstep["config"] == saved_udp["config"]
+    assert lockstep.summary["log"]["summary_written"] and udp["log"]["summary_written"]
+
+
+def read_summary(log_dir: Path) -> dict[str, Any]:
+    summary: dict[str, Any] = json.loads((log_dir / "summary.json").read_text(encoding="utf-8"))
+    return summary
 
 
 def fly_transitions(log_dir: Path) -> list[dict[str, object]]:
-    import json
-
-    summary = json.loads((log_dir / "summary.json").read_text(encoding="utf-8"))
-    return list(summary["transitions"])
+    return list(read_summary(log_dir)["transitions"])
