@@ -154,7 +154,7 @@ def test_an_upward_import_is_named(source: str, expected: str) -> None:
 PROJECT_OBJECT_NAMES = frozenset(
     {"scenario", "world", "config", "runner", "spec", "options", "flight", "sim", "rig",
      "result", "landing", "trial", "params", "calibration", "renderer", "scene", "link",
-     "detector", "core", "out"}
+     "detector", "core", "out", "camera"}
 )  # fmt: skip
 # In these packages no parameter or dataclass field is bare `Any` unless its name says it
 # takes anything (a JSON value, keyword values).

@@ -334,7 +334,9 @@ _OPTION_OF = {"dictionary": "--dict", "target_id": "--id", "marker_length_m": "-
 class _Annotator:
     """Writes annotated frames under OUT (made on the first write), one name per input."""
 
-    def __init__(self, out_dir: Path, camera: Any, marker_length_m: float) -> None:
+    def __init__(
+        self, out_dir: Path, camera: CameraCalibration | None, marker_length_m: float
+    ) -> None:
         self.out_dir = out_dir
         self.camera = camera
         self.marker_length_m = marker_length_m
@@ -442,7 +444,7 @@ def run(args: argparse.Namespace) -> int:
 def _process(
     source: Source,
     detector: MarkerDetector,
-    camera: Any,
+    camera: CameraCalibration | None,
     annotator: _Annotator | None,
     as_json: bool,
 ) -> int:
