@@ -4,7 +4,8 @@ Every module under python/cfvision is parsed with `ast`; every import counts, wh
 stands (module level, inside a function, under TYPE_CHECKING) and however it is spelt
 (`import a.b`, `from a import b`, `from . import b`, `from ..b import c`). A module may import
 its own top-level package and any package of a lower layer, never a higher one nor another
-package of its own layer.
+package of its own layer. (A name built at run time for importlib, as cli.py does for its
+subcommands, is not seen.)
 """
 
 from __future__ import annotations
