@@ -13,7 +13,7 @@ from cfvision.config_fields import is_ranged
 from cfvision.sim.battery import BatteryConfig
 from cfvision.sim.faults import FAULT_KINDS
 from cfvision.sim.geometry import Room
-from cfvision.sim.scenario import MarkerConfig, Scenario, StartPose
+from cfvision.sim.scenario import Scenario, SimMarkerConfig, StartPose
 from cfvision.sim.vehicle import VehicleConfig
 from cfvision.sim.world import World
 
@@ -127,7 +127,7 @@ def test_the_documented_ranges_are_the_checked_ones() -> None:
     doc = DOC.read_text(encoding="utf-8")
     for table, f in [
         ("Top level", next(f for f in fields(Scenario) if f.name == "physics_rate_hz")),
-        *((("`[marker]`"), f) for f in fields(MarkerConfig) if is_ranged(f)),
+        *((("`[marker]`"), f) for f in fields(SimMarkerConfig) if is_ranged(f)),
     ]:
         section = doc.split(f"## {table}", 1)[1].split("\n## ", 1)[0]
         row = re.search(rf"^\| `{f.name}` \|.*$", section, re.MULTILINE)
@@ -140,7 +140,7 @@ def test_the_documented_ranges_are_the_checked_ones() -> None:
 def test_every_key_is_documented_with_its_default() -> None:
     doc = DOC.read_text(encoding="utf-8")
     tables = {
-        "marker": MarkerConfig,
+        "marker": SimMarkerConfig,
         "start": StartPose,
         "vehicle": VehicleConfig,
         "battery": BatteryConfig,

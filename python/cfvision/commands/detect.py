@@ -31,6 +31,7 @@ from cfvision.commands.inputs import calibration_arg, number_arg, out_dir_arg
 
 if TYPE_CHECKING:
     from cfvision.vision.calibration import CameraCalibration
+    from cfvision.vision.detector import MarkerDetector
 
 HELP = "detect markers in images or videos (one JSON line per frame with --json)"
 
@@ -333,7 +334,9 @@ _OPTION_OF = {"dictionary": "--dict", "target_id": "--id", "marker_length_m": "-
 class _Annotator:
     """Writes annotated frames under OUT (made on the first write), one name per input."""
 
-    def __init__(self, out_dir: Path, camera: Any, marker_length_m: float) -> None:
+    def __init__(
+        self, out_dir: Path, camera: CameraCalibration | None, marker_length_m: float
+    ) -> None:
         self.out_dir = out_dir
         self.camera = camera
         self.marker_length_m = marker_length_m
@@ -439,7 +442,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _process(
-    source: Source, detector: Any, camera: Any, annotator: _Annotator | None, as_json: bool
+    source: Source,
+    detector: MarkerDetector,
+    camera: CameraCalibration | None,
+    annotator: _Annotator | None,
+    as_json: bool,
 ) -> int:
     """Runs one input (a fresh detector: tracking never carries over between inputs);
     returns 1 if it failed (its first error reported, later ones counted), else 0."""

@@ -43,7 +43,10 @@ _START_X, _START_Y, _START_YAW = _thesis_start()
 
 
 @dataclass(frozen=True)
-class MarkerConfig:
+class SimMarkerConfig:
+    """The marker standing in the simulated world (a scenario's `[marker]` table); the
+    mission's own `[marker]` settings are `mission.config.MarkerConfig`."""
+
     dictionary: str = "ARUCO_MIP_36h12"
     # The dictionary bounds the id from above (checked with it).
     id: int = ranged(24, 0, math.inf, "marker id within the dictionary")
@@ -79,7 +82,7 @@ class Scenario:
         5000.0,
         "fixed internal rate of the vehicle physics and firmware loop",
     )
-    marker: MarkerConfig = field(default_factory=MarkerConfig)
+    marker: SimMarkerConfig = field(default_factory=SimMarkerConfig)
     camera: SimCameraConfig = field(default_factory=SimCameraConfig)
     start: StartPose = field(default_factory=StartPose)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
@@ -119,7 +122,7 @@ class Scenario:
             key = "scenario.physics_rate_hz"
             rate = _in_range(key, _FIELDS["physics_rate_hz"], _number(key, data["physics_rate_hz"]))
             out = replace(out, physics_rate_hz=rate)
-        marker = _dataclass_from("marker", MarkerConfig, _table(data, "marker"))
+        marker = _dataclass_from("marker", SimMarkerConfig, _table(data, "marker"))
         _check_marker(marker)
         start = _dataclass_from("start", StartPose, _table(data, "start"))
         vehicle = _wrapped(
@@ -265,7 +268,7 @@ def _wrapped(table: str, build: Any) -> Any:
         raise ValueError(f"scenario.{message}") from None
 
 
-def _check_marker(marker: MarkerConfig) -> None:
+def _check_marker(marker: SimMarkerConfig) -> None:
     # size_m, id and quiet_zone_cells are ranged fields, checked as the table was read.
     if marker.yaw_deg != 0.0:
         # The world frame is the marker's own, and neither the renderer nor the stand's
@@ -281,7 +284,7 @@ def _check_marker(marker: MarkerConfig) -> None:
         )
 
 
-def _check_dictionary(marker: MarkerConfig) -> None:
+def _check_dictionary(marker: SimMarkerConfig) -> None:
     """Dictionary and id, checked by the renderer's marker model."""
     try:
         MarkerSpec(dictionary=marker.dictionary, marker_id=marker.id, size_m=marker.size_m)
