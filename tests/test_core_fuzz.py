@@ -857,6 +857,33 @@ def test_refine_quad(call: Call) -> None:
     check_function("refine_quad", call)
 
 
+@st.composite
+def sample_calls(draw: st.DrawFn) -> Call:
+    h, w = draw(st.integers(4, 40)), draw(st.integers(4, 40))
+    image = np.asarray(
+        draw(st.lists(st.integers(0, 255), min_size=h * w, max_size=h * w)), dtype=np.uint8
+    ).reshape(h, w)
+    corners = np.array(draw(arrays((4, 2), -2.0, 42.0)))
+    uv = np.array(draw(arrays((draw(st.integers(0, 12)), 2), -0.2, 1.2)))
+    return draw(
+        mutated(
+            ((image, corners, uv), {}),
+            {
+                "#0": st.sampled_from([image.astype(np.float64), image[None], image[:, ::2], None]),
+                "#1": weird_array((4, 2)),
+                "#2": weird_array((3, 2)),
+            },
+        )
+    )
+
+
+@fuzzes("sample_quad")
+@FUZZ
+@given(sample_calls())
+def test_sample_quad(call: Call) -> None:
+    check_function("sample_quad", call)
+
+
 # --- sizes that would not fit in memory are refused before anything is allocated ------------
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_sizes_are_bounded_before_allocating(backend: str) -> None:

@@ -431,3 +431,36 @@ def test_corners_close_to_the_fold_are_not_straightened(core: ModuleType) -> Non
         res = core.refine_quad(img, quad, K_THESIS, D_THESIS)
         assert res.method == method, right
         assert not res.ok
+
+
+# --- sampling through a quad (the code reading and border checks) ---------------------------
+@pytest.mark.parametrize("core", BACKENDS)
+def test_sample_quad_reads_through_the_homography(core: ModuleType) -> None:
+    """On a ramp image (bilinear interpolation of a plane is exact) each sample is the ramp at
+    the point OpenCV's square-to-quad homography maps it to."""
+    ys, xs = np.mgrid[0:60, 0:60]
+    image = (2 * xs + 1 * ys).astype(np.uint8)
+    quad = np.array([[10.3, 8.1], [47.9, 12.6], [51.2, 50.4], [6.7, 44.2]])
+    rng = np.random.default_rng(3)
+    uv = rng.uniform(-0.1, 1.1, (200, 2))
+    got = core.sample_quad(image, quad, uv)
+    unit = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.float64)
+    H = cv2.findHomography(unit, quad)[0]
+    px = cv2.perspectiveTransform(uv.reshape(-1, 1, 2), H).reshape(-1, 2)
+    np.testing.assert_allclose(got, 2 * px[:, 0] + px[:, 1], atol=1e-6)
+
+
+@pytest.mark.parametrize("core", BACKENDS)
+def test_sample_quad_refuses_points_outside_and_flat_quads(core: ModuleType) -> None:
+    image = np.full((20, 20), 100, dtype=np.uint8)
+    quad = np.array([[2.0, 2.0], [17.0, 2.0], [17.0, 17.0], [2.0, 17.0]])
+    inside = np.array([[0.0, 0.0], [1.0, 1.0], [0.5, 0.5]])
+    np.testing.assert_array_equal(core.sample_quad(image, quad, inside), [100.0] * 3)
+    assert core.sample_quad(image, quad, np.array([[0.5, 0.5], [1.2, 0.5]])) is None
+    line = np.array([[1.0, 1.0], [5.0, 5.0], [9.0, 9.0], [13.0, 13.0]])
+    assert core.sample_quad(image, line, inside) is None
+    assert core.sample_quad(image, quad, np.zeros((0, 2))).shape == (0,)
+    with pytest.raises(TypeError, match=r"^image"):
+        core.sample_quad(image.astype(np.float64), quad, inside)
+    with pytest.raises(ValueError, match=r"^points_uv"):
+        core.sample_quad(image, quad, np.array([[np.nan, 0.0]]))

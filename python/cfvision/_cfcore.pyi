@@ -56,6 +56,7 @@ __all__ = [
     "pose_from_homography",
     "refine_quad",
     "rodrigues_from_matrix",
+    "sample_quad",
     "select_pose",
     "solve_square_pose",
     "undistort_points",
@@ -372,8 +373,8 @@ def refine_quad(
     straighten it."""
 
 def sample_quad(
-    image: npt.NDArray[np.uint8], corners_px: F64, points_uv: F64
-) -> F64 | None:
+    image: npt.NDArray[np.uint8], corners_px: _F64, points_uv: _F64
+) -> _F64 | None:
     """(N,) bilinear grey levels of image (as for refine_quad) at the (N, 2) points of the unit
     square mapped onto the quad corners_px (4, 2), whose corners stand for (0, 0), (1, 0),
     (1, 1), (0, 1): the square-to-quad homography in closed form. None when three corners are
