@@ -917,6 +917,10 @@ def test_extreme_inputs_get_one_answer(backend: str) -> None:
             fn(corners, THESIS_K, np.zeros(5), 1e308)
     with pytest.raises(ValueError, match=r"^marker_length_m: the pose .* overflows"):
         core.pose_from_homography(corners, THESIS_K, np.zeros(5), 1e300)
+    # A subnormal length halves to zero (the twin divided by it).
+    for fn in (core.pose_from_homography, core.solve_square_pose):
+        with pytest.raises(ValueError, match=r"^(marker_length_m|corners_px): "):
+            fn(corners, THESIS_K, np.zeros(5), 5e-324)
     with pytest.raises(ValueError, match=r"^dt_s: the covariance overflows"):
         core.PoseKalman(1, [1.0], [1.0], [False]).predict(1e100)
 

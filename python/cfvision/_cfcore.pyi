@@ -372,9 +372,7 @@ def refine_quad(
     image (method "curves"), for a lens that bends the border with no calibration to
     straighten it."""
 
-def sample_quad(
-    image: npt.NDArray[np.uint8], corners_px: _F64, points_uv: _F64
-) -> _F64 | None:
+def sample_quad(image: npt.NDArray[np.uint8], corners_px: _F64, points_uv: _F64) -> _F64 | None:
     """(N,) bilinear grey levels of image (as for refine_quad) at the (N, 2) points of the unit
     square mapped onto the quad corners_px (4, 2), whose corners stand for (0, 0), (1, 0),
     (1, 1), (0, 1): the square-to-quad homography in closed form. None when three corners are

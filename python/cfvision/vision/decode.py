@@ -47,6 +47,16 @@ MIN_CONTRAST = 12.0
 _OFFSETS = np.array([-SAMPLE_SPREAD, 0.0, SAMPLE_SPREAD])
 
 
+def _median(v: F64) -> float:
+    """np.median of a 1-D array, without its per-call overhead (the checks run per candidate)."""
+    n = v.size
+    k = n // 2
+    if n % 2:
+        return float(np.partition(v, k)[k])
+    part = np.partition(v, (k - 1, k))
+    return 0.5 * float(part[k - 1] + part[k])
+
+
 @lru_cache(maxsize=8)
 def _code_grid(m: int) -> F64:
     """Unit-square sample points of `read_code` for m modules across: 3x3 points around each
@@ -81,30 +91,22 @@ def read_code(
     if values is None:
         return None
     modules = values[: m * m * 9].reshape(m, m, 9).mean(axis=2)
-    white = float(np.median(values[m * m * 9 :]))
+    white = _median(values[m * m * 9 :])
     border = np.concatenate([modules[0, :], modules[-1, :], modules[1:-1, 0], modules[1:-1, -1]])
-    black = float(np.median(border))
+    black = _median(border)
     if white - black < MIN_CONTRAST:
         return None
     threshold = 0.5 * (white + black)
     if np.count_nonzero(border > threshold) > MAX_BORDER_ERROR_FRACTION * border.size:
         return None
     # Blur spreads a module into its neighbours: an isolated white module among black ones
-    # reads darker than the global mid-level, an isolated black one brighter. Each module is
-    # compared with the mean of the global threshold and its 8 neighbours' mean instead.
-    padded = np.pad(modules, 1, mode="constant", constant_values=white)
-    neighbours: F64 = np.asarray(
-        sum(
-            padded[1 + dy : 1 + dy + m, 1 + dx : 1 + dx + m]
-            for dy in (-1, 0, 1)
-            for dx in (-1, 0, 1)
-            if dy or dx
-        )
-        / 8.0,
-        dtype=np.float64,
-    )
-    local = LOCAL_WEIGHT * neighbours + (1.0 - LOCAL_WEIGHT) * threshold
-    bits = (modules[1:-1, 1:-1] > local[1:-1, 1:-1]).astype(np.uint8)
+    # reads darker than the global mid-level, an isolated black one brighter. Each code module
+    # is compared with the mean of the global threshold and its 8 neighbours' mean instead
+    # (all inside the grid: the code is ringed by the border).
+    box = sum(modules[dy : dy + m - 2, dx : dx + m - 2] for dy in range(3) for dx in range(3))
+    code = modules[1:-1, 1:-1]
+    local = LOCAL_WEIGHT * (box - code) / 8.0 + (1.0 - LOCAL_WEIGHT) * threshold
+    bits = (code > local).astype(np.uint8)
     found, idx, rotation = dictionary.identify(bits, correction_rate)
     if not found:
         return None
@@ -115,10 +117,33 @@ def read_code(
 
 
 @lru_cache(maxsize=8)
-def _contrast_grid(modules: int) -> npt.NDArray[np.float64]:
-    """Unit-square sample points of `edge_contrasts`: per edge, a row of points one module
-    outside (the quiet zone) and a row half a module inside (the black border)."""
-    out_d = 1.0 / modules
+def _centre_grid(m: int) -> F64:
+    """Unit-square centres of the m x m modules, row-major."""
+    c = (np.arange(m) + 0.5) / m
+    gu, gv = np.meshgrid(c, c)
+    grid = np.ascontiguousarray(np.column_stack([gu.ravel(), gv.ravel()]))
+    grid.setflags(write=False)
+    return grid
+
+
+def may_hold_code(image: U8, corners_px: F64, modules: int, sample: Sampler | None = None) -> bool:
+    """Whether some code module inside the quad is brighter than its border by MIN_CONTRAST,
+    read at the module centres: a quad that is dark all over (a chessboard square, a shadow)
+    holds no code however well it is refined, so it is not refined to be read. False if the
+    samples leave the image."""
+    values = _sampler(sample)(image, corners_px, _centre_grid(modules))
+    if values is None:
+        return False
+    grid = values.reshape(modules, modules)
+    border = np.concatenate([grid[0, :], grid[-1, :], grid[1:-1, 0], grid[1:-1, -1]])
+    return float(grid[1:-1, 1:-1].max()) - _median(border) >= MIN_CONTRAST
+
+
+@lru_cache(maxsize=8)
+def _contrast_grid(modules: int, outside: float) -> npt.NDArray[np.float64]:
+    """Unit-square sample points of `edge_contrasts`: per edge, a row of points `outside`
+    modules outside (the quiet zone) and a row half a module inside (the black border)."""
+    out_d = outside / modules
     in_d = 0.5 / modules
     along = np.linspace(1.5 / modules, 1.0 - 1.5 / modules, 3 * modules)
     one = np.ones_like(along)
@@ -138,13 +163,17 @@ def _contrast_grid(modules: int) -> npt.NDArray[np.float64]:
 
 
 def edge_contrasts(
-    image: U8, corners_px: F64, modules: int, sample: Sampler | None = None
+    image: U8,
+    corners_px: F64,
+    modules: int,
+    sample: Sampler | None = None,
+    outside: float = 1.0,
 ) -> F64 | None:
     """(4,) contrast of each border edge (edge i from corner i to i + 1): the median over the
-    edge of the grey level one module outside minus half a module inside. An occluder or a
-    shadow over the quiet zone next to one edge lowers that edge's contrast; None if the
+    edge of the grey level `outside` modules outside minus half a module inside. An occluder
+    or a shadow over the quiet zone next to one edge lowers that edge's contrast; None if the
     samples leave the image."""
-    values = _sampler(sample)(image, corners_px, _contrast_grid(modules))
+    values = _sampler(sample)(image, corners_px, _contrast_grid(modules, outside))
     if values is None:
         return None
     rows = np.median(values.reshape(8, -1), axis=1)
@@ -216,24 +245,26 @@ def border_widths(
         return None
     steps = WIDTH_STEPS_PER_MODULE
     profiles = values.reshape(-1, round(WIDTH_PROFILE_MODULES * steps) + 1)
+    # Per profile: the border's black and the module's white, the midpoint between them and
+    # the first sample past a quarter module that rises above it (linear interpolation with
+    # the sample before); a profile without contrast or without a crossing gives NaN.
+    black = np.median(profiles[:, steps // 4 : 3 * steps // 4 + 1], axis=1)
+    white = np.median(profiles[:, 5 * steps // 4 : 7 * steps // 4 + 1], axis=1)
+    mid = 0.5 * (black + white)
+    tail = profiles[:, steps // 4 :]
+    above = tail > mid[:, None]
+    first = np.argmax(above, axis=1) + steps // 4
+    rows = np.arange(len(profiles))
+    lo, hi = profiles[rows, first - 1], profiles[rows, first]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        widths = (first - 1 + (mid - lo) / (hi - lo)) / steps
+    widths[(white - black < MIN_CONTRAST) | ~above.any(axis=1)] = np.nan
     out = np.full(4, np.nan)
     start = 0
     for edge, k in enumerate(counts):
-        widths = []
-        for prof in profiles[start : start + k]:
-            black = float(np.median(prof[steps // 4 : 3 * steps // 4 + 1]))
-            white = float(np.median(prof[5 * steps // 4 : 7 * steps // 4 + 1]))
-            if white - black < MIN_CONTRAST:
-                continue
-            mid = 0.5 * (black + white)
-            above = np.nonzero(prof[steps // 4 :] > mid)[0]
-            if not above.size:
-                continue
-            i = int(above[0]) + steps // 4
-            # Linear interpolation between the samples either side of the crossing.
-            f = (mid - prof[i - 1]) / (prof[i] - prof[i - 1])
-            widths.append((i - 1 + f) / steps)
+        edge_widths = widths[start : start + k]
+        edge_widths = edge_widths[~np.isnan(edge_widths)]
         start += k
-        if widths:
-            out[edge] = float(np.median(widths))
+        if edge_widths.size:
+            out[edge] = float(np.median(edge_widths))
     return out

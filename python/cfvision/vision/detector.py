@@ -32,7 +32,13 @@ import numpy.typing as npt
 
 from cfvision.core import load_backend
 from cfvision.vision.calibration import CameraCalibration
-from cfvision.vision.decode import Sampler, border_widths, edge_contrasts, read_code
+from cfvision.vision.decode import (
+    Sampler,
+    border_widths,
+    edge_contrasts,
+    may_hold_code,
+    read_code,
+)
 from cfvision.vision.dictionaries import (
     aruco_dictionary,
     safe_correction_bits,
@@ -82,6 +88,9 @@ MIN_EDGE_CONTRAST_RATIO = 0.6
 # An edge below that ratio is kept when the black border behind it is a module wide within
 # this (modules); an occluder over 2 px of a 6.5 px module leaves 0.7.
 MAX_BORDER_WIDTH_ERROR_MODULES = 0.2
+# ... or when its contrast reaches the ratio this close outside the edge (modules): a quiet
+# zone that narrow still lets the edge be fitted.
+NEAR_QUIET_MODULES = 0.5
 # The refinement searches the rough corners' error: REFINE_SEARCH_BASE_PX plus the decimation,
 # plus this fraction of the marker's side (OpenCV's corners on a large, defocused marker are
 # off by a few percent of the side: its contour follows the blurred threshold).
@@ -222,11 +231,10 @@ def _inside(p: F64, q: F64) -> bool:
     return True
 
 
-def _inside_any(p: tuple[float, float], quads: list[F64]) -> bool:
-    """Whether point p lies inside any of the clockwise convex quads."""
+def _inside_any(p: tuple[float, float], quads: list[list[list[float]]]) -> bool:
+    """Whether point p lies inside any of the clockwise convex quads (as nested lists)."""
     px, py = p
-    for q in quads:
-        c = q.tolist()
+    for c in quads:
         for i in range(4):
             (ax, ay), (bx, by) = c[i], c[(i + 1) % 4]
             if (bx - ax) * (py - ay) - (by - ay) * (px - ax) < 0:
@@ -427,7 +435,7 @@ class MarkerDetector:
         """The undecoded quads worth reading again: the MAX_REREAD largest, none where a
         marker was accepted (a quad inside another may be the marker: both are kept)."""
         quads = sorted((f for f in found if f[0] is None), key=lambda f: -_area2(f[1]))
-        taken: list[F64] = [det.corners for det in accepted]
+        taken = [det.corners.tolist() for det in accepted]
         out: list[Found] = []
         for f in quads:
             if len(out) >= MAX_REREAD:
@@ -530,15 +538,17 @@ class MarkerDetector:
         accepted marker is the same marker (another window or scale found it again), others
         of the same id are other markers."""
         detections = list(accepted)
+        quads = [det.corners.tolist() for det in detections]
         for mid, rough, d, roi, key in found:
-            if _inside_any(_centre(rough), [det.corners for det in detections]):
+            if _inside_any(_centre(rough), quads):
                 continue
             det = self._finish(frame, mid, rough, d, roi, predicted_rotation, len(found), key)
             if det is None:
                 continue
-            if _inside_any(_centre(det.corners), [other.corners for other in detections]):
+            if _inside_any(_centre(det.corners), quads):
                 continue
             detections.append(det)
+            quads.append(det.corners.tolist())
         return detections
 
     def _finish(
@@ -552,6 +562,9 @@ class MarkerDetector:
         n_found: int,
         key: int | None = None,
     ) -> Detection | None:
+        modules = self._dictionary.markerSize + 2
+        if mid is None and not may_hold_code(frame, rough, modules, self._sample):
+            return None
         search = REFINE_SEARCH_BASE_PX + d
         res = self._refine(frame, rough, search)
         if not res.ok:
@@ -604,9 +617,15 @@ class MarkerDetector:
             low = contrast < MIN_EDGE_CONTRAST_RATIO * contrast.max()
             if low.any():
                 widths = border_widths(frame, corners, self._dictionary, mid, self._sample)
-                if widths is None or not np.all(
-                    np.abs(widths[low] - 1.0) <= MAX_BORDER_WIDTH_ERROR_MODULES
-                ):
+                if widths is not None:
+                    low &= ~(np.abs(widths - 1.0) <= MAX_BORDER_WIDTH_ERROR_MODULES)
+            if low.any():
+                # No whole border behind a low edge (or no white module next to it to
+                # measure it by): a quiet zone narrower than a module (a sign's tag with a
+                # thin white margin) still shows half a module out; an occluder flush with
+                # the edge does not.
+                near = edge_contrasts(frame, corners, modules, self._sample, NEAR_QUIET_MODULES)
+                if near is None or np.any(near[low] < MIN_EDGE_CONTRAST_RATIO * near.max()):
                     return None
         rms = tuple(float(v) for v in res.edge_rms_px)
         quality = DetectionQuality(
@@ -677,7 +696,12 @@ class MarkerDetector:
 
     def _update_tracks(self, detections: list[Detection]) -> None:
         """Each detection continues the live track of its id whose predicted centre is
-        nearest (within a side of it), or starts a new one."""
+        nearest (within a side of it), or starts a new one; tracks too old to predict from are
+        dropped (without tracking too: a long video would grow them without bound)."""
+        for key in [
+            k for k, t in self._tracks.items() if self._frame - t.frame > MAX_TRACK_AGE_FRAMES
+        ]:
+            del self._tracks[key]
         free = dict(self._tracks)
         for det in detections:
             centre = _centre(det.corners)

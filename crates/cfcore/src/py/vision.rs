@@ -115,10 +115,18 @@ fn gray_array<'py>(
     let untyped = image
         .cast::<PyUntypedArray>()
         .map_err(|_| PyTypeError::new_err("image: expected a 2-D uint8 numpy array (H, W)"))?;
-    let dtype = untyped.dtype().str()?.to_string();
+    // The dtype's name only for the message: str() of a dtype is a call into Python.
+    let dtype = || {
+        untyped
+            .dtype()
+            .str()
+            .map(|s| s.to_string())
+            .unwrap_or_else(|_| "?".into())
+    };
     if !untyped.dtype().is_equiv_to(&numpy::dtype::<u8>(py)) {
         return Err(PyTypeError::new_err(format!(
-            "image: expected dtype uint8, got {dtype}"
+            "image: expected dtype uint8, got {}",
+            dtype()
         )));
     }
     if untyped.ndim() != 2 {
@@ -139,7 +147,7 @@ fn gray_array<'py>(
     }
     let arr = image
         .cast::<PyArray2<u8>>()
-        .map_err(|_| PyTypeError::new_err(format!("image: expected uint8, got {dtype}")))?;
+        .map_err(|_| PyTypeError::new_err(format!("image: expected uint8, got {}", dtype())))?;
     Ok(arr.clone())
 }
 

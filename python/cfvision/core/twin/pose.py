@@ -136,7 +136,9 @@ def _homography_from_square(quad: Quad, half_length: float) -> list[list[float]]
     b = x3 - x0 + h * x3
     d = y1 - y0 + g * y1
     e = y3 - y0 + h * y3
-    inv_len = 1.0 / (2.0 * half_length)
+    # A subnormal length halves to 0: infinite here as in the Rust core (IEEE division), so the
+    # overflow check after it refuses it with the same message.
+    inv_len = 1.0 / (2.0 * half_length) if half_length else math.inf
     m20 = g * inv_len
     m21 = -h * inv_len
     m22 = 0.5 * g + 0.5 * h + 1.0
