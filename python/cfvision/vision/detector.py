@@ -181,9 +181,6 @@ Found = tuple[int | None, F64, int, tuple[int, int, int, int] | None, int | None
 """(id or None, rough corners, decimation, tracking region, track key or None)."""
 
 
-_NEXT_CORNER = np.array([1, 2, 3, 0])
-
-
 def _sides(q: F64) -> list[float]:
     """The four side lengths of a quad (side i from corner i to i + 1), in plain floats: numpy's
     per-call overhead on a (4, 2) array is most of what the hot path spends here."""
@@ -215,10 +212,12 @@ def _area2(q: F64) -> float:
 
 
 def _areas2(qs: F64) -> npt.NDArray[np.float64]:
-    """`_area2` of each of (N, 4, 2) quads."""
+    """`_area2` of each of (N, 4, 2) quads: the cross product of the diagonals (fewer numpy
+    calls than the shoelace sum; this runs on every OpenCV candidate)."""
     x, y = qs[:, :, 0], qs[:, :, 1]
-    xn, yn = x[:, _NEXT_CORNER], y[:, _NEXT_CORNER]
-    out: npt.NDArray[np.float64] = np.sum(x * yn - xn * y, axis=1)
+    out: npt.NDArray[np.float64] = (x[:, 2] - x[:, 0]) * (y[:, 3] - y[:, 1]) - (
+        x[:, 3] - x[:, 1]
+    ) * (y[:, 2] - y[:, 0])
     return out
 
 
