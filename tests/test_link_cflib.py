@@ -7,6 +7,7 @@ hanging: a busy machine makes the threads slow, and these tests judge what they 
 
 from __future__ import annotations
 
+import math
 import socket
 from collections.abc import Iterator
 
@@ -125,8 +126,8 @@ def test_hover_setpoints_reach_the_vehicle_through_the_sender_thread(sim: Simula
         link.connect(CONNECT_S)
         link.preflight(PREFLIGHT_S)
         for i in range(1, 21):
-            link.send_hover(0.05, -0.02, float(i), 0.3)  # stores and returns
-        # the newest setpoint arrives as cflib packed it
+            link.send_hover(0.05, -0.02, math.radians(i), 0.3)  # stores and returns
+        # the newest setpoint arrives as cflib packed it, its yaw rate in deg/s
         assert until(lambda: at_vehicle() == pytest.approx((0.05, -0.02, 20.0)))
         assert link.setpoints_sent >= 1
         assert until(lambda: link.setpoints_sent + link.setpoints_dropped == 20)

@@ -5,6 +5,7 @@ the machine happens to be."""
 from __future__ import annotations
 
 import itertools
+import math
 import threading
 from collections.abc import Iterator
 from typing import Any
@@ -108,13 +109,14 @@ def test_setpoints_are_sent_in_order_each_newest_once(
     link, cf = fake
     link.take_off(0.3, 2.0)
     for i in range(5):
-        link.send_hover(0.0, 0.0, float(i), 0.3)
-    assert poll(lambda: ("commander.send_hover_setpoint", 0.0, 0.0, 4.0, 0.3) in cf.calls)
+        link.send_hover(0.0, 0.0, math.radians(i), 0.3)  # cflib gets i deg/s
+    last = ("commander.send_hover_setpoint", 0.0, 0.0, pytest.approx(4.0), 0.3)
+    assert poll(lambda: last in cf.calls)
     names = cf.names()
     assert names[:3] == ["param.set_value", "param.set_value", "hl.takeoff"]
     hovers = [c[3] for c in cf.calls if c[0] == "commander.send_hover_setpoint"]
-    hovers = hovers[: hovers.index(4.0) + 1]  # hold keep-alives may follow the last one
-    assert hovers == sorted(set(hovers)) and hovers[-1] == 4.0  # none twice, newest last
+    hovers = hovers[: hovers.index(pytest.approx(4.0)) + 1]  # keep-alives may follow it
+    assert hovers == sorted(set(hovers)) and hovers[-1] == pytest.approx(4.0)  # none twice
     assert poll(lambda: link.setpoints_sent + link.setpoints_dropped == 5)
     link.land(2.0)
     assert poll(lambda: cf.names()[-1:] == ["hl.land"])
@@ -131,7 +133,7 @@ def test_a_blocked_send_never_blocks_the_caller_and_turns_health_bad(
     assert cf.entered.wait(3.0)  # the sender is now stuck inside "cflib"
     # The control thread goes on: setpoints only replace the slot, commands wait briefly.
     for i in range(50):
-        link.send_hover(0.0, 0.0, float(i), 0.3)
+        link.send_hover(0.0, 0.0, math.radians(i), 0.3)
     link.land(2.0)  # queued behind the stuck call; returns after command_wait_s
     # Stuck is judged on the link's clock: up to send_timeout_s the link is still healthy ...
     clock.advance(SEND_TIMEOUT_S)
@@ -202,7 +204,7 @@ def test_a_late_control_thread_is_bridged_by_hold_setpoints(
     fake: tuple[CflibLink, FakeCrazyflie], clock: ManualClock
 ) -> None:
     link, cf = fake
-    link.send_hover(0.1, 0.0, 5.0, 0.3)
+    link.send_hover(0.1, 0.0, math.radians(5.0), 0.3)
     assert until(lambda: settled(link, clock))
     assert (link.setpoints_sent, link.keepalives_sent) == (1, 0)
     # Time passes in steps shorter than the keep-alive period (exact in binary, so no rounding
@@ -220,11 +222,11 @@ def test_a_late_control_thread_is_bridged_by_hold_setpoints(
         assert link.keepalives_sent == expected, t
     assert 2 <= expected < KEEPALIVE_LIMIT_S / KEEPALIVE_S  # the rule above was exercised
     hovers = [c for c in cf.calls if c[0] == "commander.send_hover_setpoint"]
-    assert hovers[0][1:] == (0.1, 0.0, 5.0, 0.3)
+    assert hovers[0][1:] == pytest.approx((0.1, 0.0, 5.0, 0.3))  # cflib's deg/s
     assert hovers[1:] == [("commander.send_hover_setpoint", 0.0, 0.0, 0.0, 0.3)] * expected
     assert link.max_setpoint_gap_s == max(b - a for a, b in itertools.pairwise([0.0, *times]))
     # A fresh setpoint starts the keep-alive again.
-    link.send_hover(0.0, 0.0, 1.0, 0.3)
+    link.send_hover(0.0, 0.0, math.radians(1.0), 0.3)
     assert until(lambda: settled(link, clock))
     advance(link, clock, KEEPALIVE_S)
     assert link.keepalives_sent == expected + 1

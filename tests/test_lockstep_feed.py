@@ -150,7 +150,7 @@ def test_commands_reach_the_firmware_at_their_send_time() -> None:
     while f is None:
         f = feed.wait(0.1)
     t_tick = clock.base_s
-    link.send_hover(0.1, -0.05, 20.0, 0.3)
+    link.send_hover(0.1, -0.05, math.radians(20.0), 0.3)
     assert world.commands == []  # not yet: applied when the world is next stepped
     feed.wait(0.1)
     now_arg, t_world, pkt = world.commands[0]
@@ -159,7 +159,7 @@ def test_commands_reach_the_firmware_at_their_send_time() -> None:
     # cflib's own encoding of a hover setpoint (generic commander, TYPE_HOVER = 10)
     assert pkt.port == Port.COMMANDER_GENERIC
     kind, vx, vy, yaw_rate, z = struct.unpack("<Bffff", pkt.data)
-    assert (kind, vx, vy, yaw_rate, z) == pytest.approx((10, 0.1, -0.05, 20.0, 0.3))
+    assert (kind, vx, vy, yaw_rate, z) == pytest.approx((10, 0.1, -0.05, 20.0, 0.3))  # deg/s
     link.take_off(0.3, 2.0)
     assert params.writes[-2:] == [("kalman.resetEstimation", 1.0), ("kalman.resetEstimation", 0.0)]
     link.land(2.0)
@@ -181,7 +181,8 @@ def test_telemetry_is_sampled_at_the_log_period() -> None:
     assert tel.t_s <= clock.base_s + 1e-9
     assert clock.base_s - tel.t_s < 0.02 + 1e-9
     assert round(tel.t_s / 0.02) * 0.02 == pytest.approx(tel.t_s)
-    assert tel.yaw_deg == pytest.approx(10.0 * tel.t_s)  # the world as it was at the sample
+    # the world as it was at the sample (it turns at 10 deg/s), in radians
+    assert tel.yaw_rad == pytest.approx(math.radians(10.0 * tel.t_s))
     assert link.health().ok
     # a silent link: telemetry stops, and health notices once it is stale
     link.silent = True

@@ -52,9 +52,9 @@ class KinematicLink(FakeLink):
 
     pose: Pose
 
-    def send_hover(self, vx: float, vy: float, yaw_rate_deg_s: float, z_m: float) -> None:
-        super().send_hover(vx, vy, yaw_rate_deg_s, z_m)
-        self.cmd = (vx, vy, yaw_rate_deg_s)
+    def send_hover(self, vx: float, vy: float, yaw_rate_rad_s: float, z_m: float) -> None:
+        super().send_hover(vx, vy, yaw_rate_rad_s, z_m)
+        self.cmd = (vx, vy, yaw_rate_rad_s)
 
     def telemetry(self) -> Telemetry | None:
         tel = super().telemetry()
@@ -62,8 +62,7 @@ class KinematicLink(FakeLink):
             return None
         # odometry whose frame is the marker frame (as if taking off at its origin)
         p = self.pose
-        yaw_deg = math.degrees(p.yaw_rel_rad + math.pi)
-        return replace(tel, x_m=p.forward_m, y_m=p.lateral_m, yaw_deg=yaw_deg)
+        return replace(tel, x_m=p.forward_m, y_m=p.lateral_m, yaw_rad=p.yaw_rel_rad + math.pi)
 
     def advance(self, dt: float) -> None:
         vx, vy, wz = getattr(self, "cmd", (0.0, 0.0, 0.0))
@@ -74,7 +73,7 @@ class KinematicLink(FakeLink):
         c, s = math.cos(yaw), math.sin(yaw)
         p.forward_m += (c * vx - s * vy) * dt
         p.lateral_m += (s * vx + c * vy) * dt
-        p.yaw_rel_rad += math.radians(wz) * dt
+        p.yaw_rel_rad += wz * dt
 
 
 @dataclass

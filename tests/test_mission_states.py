@@ -8,6 +8,7 @@ the motors stopped.
 
 from __future__ import annotations
 
+import inspect
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ from cfvision.mission.states import (
     Mission,
     Outcome,
     State,
+    StateHandler,
     TickInputs,
 )
 
@@ -47,7 +49,7 @@ class World:
     vx_M: float = 0.0
     vy_M: float = 0.0
 
-    def apply(self, kind: CommandKind, vx_b: float, vy_b: float, yaw_rate_deg_s: float,
+    def apply(self, kind: CommandKind, vx_b: float, vy_b: float, yaw_rate_rad_s: float,
               z: float, dt: float) -> None:  # fmt: skip
         if kind is CommandKind.HOVER:
             # body -> marker frame (inverse of frames.body_velocity_from_marker_velocity)
@@ -56,7 +58,7 @@ class World:
             self.vx_M, self.vy_M = c * vx_b - s * vy_b, s * vx_b + c * vy_b
             self.forward_m += self.vx_M * dt
             self.lateral_m += self.vy_M * dt
-            self.yaw_rel_rad += math.radians(yaw_rate_deg_s) * dt
+            self.yaw_rel_rad += yaw_rate_rad_s * dt
             self.z_m = z
         elif kind is CommandKind.TAKEOFF:
             self.z_m = z
@@ -91,8 +93,8 @@ class Run:
         seen = w.visible and w.frames is FrameEvent.NEW and w.z_m > 0.1
         est = w.estimate(m.forward_enabled, m.cfg.approach.vision_standoff_m)
         # odometry in the marker frame: take-off point and axes are those of M
-        tel = Telemetry(self.t, battery_v=w.battery_v, roll_deg=w.tilt_deg, pitch_deg=0.0,
-                        yaw_deg=math.degrees(w.yaw_rel_rad + math.pi),
+        tel = Telemetry(self.t, battery_v=w.battery_v, roll_rad=math.radians(w.tilt_deg),
+                        pitch_rad=0.0, yaw_rad=w.yaw_rel_rad + math.pi,
                         x_m=w.forward_m, y_m=w.lateral_m, z_m=w.z_m + w.climb_m)  # fmt: skip
         inp = TickInputs(
             t_s=self.t, frame=w.frames, detected=seen, accepted=seen,
@@ -105,7 +107,7 @@ class Run:
             self.commands.append((self.t, cmd.kind))
         yaw_err_deg = abs(math.degrees(w.yaw_rel_rad))
         lat_err_m = abs(w.lateral_m)
-        w.apply(cmd.kind, cmd.vx_body_mps, cmd.vy_body_mps, cmd.yaw_rate_deg_s, cmd.z_m, DT)
+        w.apply(cmd.kind, cmd.vx_body_mps, cmd.vy_body_mps, cmd.yaw_rate_rad_s, cmd.z_m, DT)
         gates = m.cfg.approach
         misaligned = (
             yaw_err_deg > gates.forward_yaw_gate_deg or lat_err_m > gates.forward_lateral_gate_m
@@ -333,3 +335,77 @@ def test_research_sweeps_toward_where_the_marker_was_last_seen(side: float) -> N
         run.tick()
     assert run.mission.state is State.RESEARCH
     assert (w.yaw_rel_rad - yaw0) * side > math.radians(5.0)
+
+
+def test_every_state_has_its_own_handler() -> None:
+    handlers = Mission(load_config()).handlers
+    assert set(handlers) == set(State)
+    assert all(isinstance(h, StateHandler) for h in handlers.values())
+    assert len({id(h) for h in handlers.values()}) == len(State)  # no two share timers
+
+
+def _own_values(h: StateHandler) -> dict[str, object]:
+    """A handler's timers, counters and flags (not its links to other states), NaN as text so
+    that two fresh values compare equal."""
+    return {
+        k: "nan" if isinstance(v, float) and math.isnan(v) else v
+        for k, v in vars(h).items()
+        if not isinstance(v, StateHandler)
+    }
+
+
+@pytest.mark.parametrize("state", list(State))
+def test_entering_a_state_again_resets_the_timers_it_owns(state: State) -> None:
+    """Whatever an earlier visit left in a state's handler, a new entry starts it afresh."""
+    fresh = Mission(load_config()).handlers[state]
+    fresh.enter(9.0, State.TAKEOFF)
+    used = Mission(load_config()).handlers[state]
+    used.enter(1.0, State.TAKEOFF)
+    owned = _own_values(used)
+    # every value the handler's class declares is set by its entry (none only later)
+    declared = {n for cls in type(used).__mro__ for n in inspect.get_annotations(cls)}
+    assert "t_entered_s" in declared and declared <= set(vars(used))
+    for name, value in owned.items():  # an earlier visit that changed everything it owns
+        if isinstance(value, bool):
+            setattr(used, name, not value)
+        elif isinstance(value, int):
+            setattr(used, name, 7)
+        elif isinstance(value, tuple):
+            setattr(used, name, (4.5,) * len(value))
+        else:
+            setattr(used, name, 4.5)
+    used.enter(9.0, State.TAKEOFF)
+    assert _own_values(used) == _own_values(fresh)
+
+
+def test_a_broken_lock_restarts_the_lock_time_on_its_next_entry() -> None:
+    run = start()
+    cfg = run.mission.cfg
+    run.until(lambda r: r.mission.state is State.LOCK)
+    t_lock = run.t
+    run.until(lambda r: r.t >= t_lock + 0.6 * cfg.align.lock_time_s)
+    assert run.mission.state is State.LOCK
+    run.world.yaw_rel_rad = math.radians(15.0)  # a gust breaks the lock
+    run.until(lambda r: r.mission.state is State.APPROACH, max_s=30.0)
+    m = run.mission
+    locks = [tr.t_s for tr in m.transitions if tr.to_state is State.LOCK]
+    assert len(locks) == 2
+    approach = next(tr.t_s for tr in m.transitions if tr.to_state is State.APPROACH)
+    assert approach - locks[1] == pytest.approx(cfg.align.lock_time_s, abs=2 * DT)
+
+
+def test_a_second_loss_holds_for_the_whole_hold_time_again() -> None:
+    run = start()
+    hold_s = run.mission.cfg.lost.hold_s
+    run.until(lambda r: r.mission.state is State.LOCK)
+    run.world.visible = False
+    run.until(lambda r: r.mission.state is State.HOLD)
+    run.world.visible = True  # back in view well within the hold
+    run.until(lambda r: r.mission.state is State.ALIGN)
+    run.world.visible = False
+    run.until(lambda r: r.mission.state is State.RESEARCH, max_s=30.0)
+    m = run.mission
+    holds = [tr.t_s for tr in m.transitions if tr.to_state is State.HOLD]
+    assert len(holds) == 2 and holds[1] - holds[0] < hold_s
+    research = next(tr.t_s for tr in m.transitions if tr.to_state is State.RESEARCH)
+    assert research - holds[1] == pytest.approx(hold_s, abs=2 * DT)

@@ -3,8 +3,9 @@
 The mission never imports cflib: it takes off, lands, streams hover setpoints and reads the
 latest telemetry (with its age) and the link's health through this Protocol. `CflibLink`
 implements it over radio/usb/udp; a lockstep simulator can implement it without sockets.
-Angles are in degrees at this interface only where cflib wants degrees (the yaw rate of a
-hover setpoint), as the name says.
+Units are SI at this interface (metres, m/s, radians, rad/s). The firmware's commander takes
+the hover yaw rate in deg/s and logs attitude in degrees: the links convert there and only
+there (`hover_setpoint` on the way out, `cflib_link.telemetry_from_log` on the way in).
 """
 
 from __future__ import annotations
@@ -25,14 +26,15 @@ class Clock(Protocol):
 
 
 def hover_setpoint(
-    vx_body_mps: float, vy_body_mps: float, yaw_rate_deg_s: float, z_m: float
+    vx_body_mps: float, vy_body_mps: float, yaw_rate_rad_s: float, z_m: float
 ) -> tuple[float, float, float, float]:
-    """The four values of a hover setpoint as floats; ValueError if one is not finite (every
-    Link refuses those before anything reaches the vehicle)."""
-    values = (vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
+    """The arguments of cflib's `Commander.send_hover_setpoint` (vx, vy, yaw rate in deg/s,
+    height) as floats; ValueError if one is not finite (every Link refuses those before
+    anything reaches the vehicle)."""
+    values = (vx_body_mps, vy_body_mps, yaw_rate_rad_s, z_m)
     if not all(math.isfinite(v) for v in values):
         raise ValueError(f"send_hover: non-finite setpoint {values}")
-    return (float(vx_body_mps), float(vy_body_mps), float(yaw_rate_deg_s), float(z_m))
+    return (float(vx_body_mps), float(vy_body_mps), math.degrees(yaw_rate_rad_s), float(z_m))
 
 
 @dataclass(frozen=True)
@@ -41,9 +43,9 @@ class Telemetry:
 
     t_s: float
     battery_v: float = math.nan
-    roll_deg: float = math.nan
-    pitch_deg: float = math.nan
-    yaw_deg: float = math.nan
+    roll_rad: float = math.nan
+    pitch_rad: float = math.nan  # positive nose-up, as the firmware's stabilizer.pitch
+    yaw_rad: float = math.nan
     x_m: float = math.nan  # on-board estimate (flow deck odometry), take-off point frame
     y_m: float = math.nan
     z_m: float = math.nan
@@ -94,7 +96,7 @@ class Link(Protocol):
         """High-level commander take-off to an absolute height."""
 
     def send_hover(
-        self, vx_body_mps: float, vy_body_mps: float, yaw_rate_deg_s: float, z_m: float
+        self, vx_body_mps: float, vy_body_mps: float, yaw_rate_rad_s: float, z_m: float
     ) -> None:
         """A hover setpoint: body-frame velocity, yaw rate (positive: counter-clockwise seen
         from above), absolute height. Never blocks."""

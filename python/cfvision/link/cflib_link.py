@@ -30,7 +30,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -51,9 +51,9 @@ SCHEMES = ("radio://", "usb://", "udp://")
 # name in the firmware TOC -> Telemetry field
 FAST_BLOCK = {
     "pm.vbat": "battery_v",
-    "stabilizer.roll": "roll_deg",
-    "stabilizer.pitch": "pitch_deg",
-    "stabilizer.yaw": "yaw_deg",
+    "stabilizer.roll": "roll_rad",
+    "stabilizer.pitch": "pitch_rad",
+    "stabilizer.yaw": "yaw_rad",
     "stateEstimate.z": "z_m",
 }
 POSE_BLOCK = {
@@ -63,6 +63,9 @@ POSE_BLOCK = {
     "stateEstimate.vy": "vy_mps",
     "stateEstimate.vz": "vz_mps",
 }
+# The firmware logs the attitude in degrees (stabilizer.c); Telemetry holds radians.
+DEGREE_VARIABLES = frozenset({"stabilizer.roll", "stabilizer.pitch", "stabilizer.yaw"})
+
 FLOW_DECK_PARAM = "deck.bcFlow2"
 RESET_ESTIMATOR_PARAM = "kalman.resetEstimation"
 # Poll period while waiting for the first telemetry in preflight (not on the control path).
@@ -81,6 +84,17 @@ KEEPALIVE_S = 0.1
 # ... but only this long after the last fresh setpoint: a control thread that has stopped
 # for good lets the firmware's watchdog level the vehicle out and then stop it.
 KEEPALIVE_LIMIT_S = 0.45
+
+
+def telemetry_from_log(t_s: float, values: Mapping[str, float]) -> Telemetry:
+    """Telemetry from the latest values of the log variables (absent ones stay NaN)."""
+    fields = {
+        attr: math.radians(float(values[name])) if name in DEGREE_VARIABLES else float(values[name])
+        for block in (FAST_BLOCK, POSE_BLOCK)
+        for name, attr in block.items()
+        if name in values
+    }
+    return Telemetry(t_s=t_s, **fields)
 
 
 @dataclass
@@ -244,13 +258,7 @@ class CflibLink:
         with self._lock:
             if self._t_last_s is None:
                 return None
-            fields = {
-                attr: self._values[name]
-                for block in (FAST_BLOCK, POSE_BLOCK)
-                for name, attr in block.items()
-                if name in self._values
-            }
-            return Telemetry(t_s=self._t_last_s, **fields)
+            return telemetry_from_log(self._t_last_s, self._values)
 
     def health(self) -> LinkHealth:
         now = self._clock.now_s()
@@ -411,9 +419,9 @@ class CflibLink:
         self._submit(_Job("take_off", run))
 
     def send_hover(
-        self, vx_body_mps: float, vy_body_mps: float, yaw_rate_deg_s: float, z_m: float
+        self, vx_body_mps: float, vy_body_mps: float, yaw_rate_rad_s: float, z_m: float
     ) -> None:
-        values = hover_setpoint(vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
+        values = hover_setpoint(vx_body_mps, vy_body_mps, yaw_rate_rad_s, z_m)
         self._require()
         with self._cv:
             if self._hover is not None:

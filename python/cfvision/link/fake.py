@@ -46,9 +46,9 @@ class FakeLink:
         return Telemetry(
             t_s=t,
             battery_v=self.battery_v,
-            roll_deg=0.0,
-            pitch_deg=0.0,
-            yaw_deg=0.0,
+            roll_rad=0.0,
+            pitch_rad=0.0,
+            yaw_rad=0.0,
             x_m=0.0,
             y_m=0.0,
             z_m=self._z_m,
@@ -69,9 +69,9 @@ class FakeLink:
         self._z_m = height_m
 
     def send_hover(
-        self, vx_body_mps: float, vy_body_mps: float, yaw_rate_deg_s: float, z_m: float
+        self, vx_body_mps: float, vy_body_mps: float, yaw_rate_rad_s: float, z_m: float
     ) -> None:
-        values = hover_setpoint(vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
+        values = hover_setpoint(vx_body_mps, vy_body_mps, yaw_rate_rad_s, z_m)
         self._record("hover", *values)
         self._z_m = z_m
 

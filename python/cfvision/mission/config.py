@@ -6,6 +6,9 @@ refused with a `ConfigError` that names the key (`search.yaw_rate_deg_s: ...`) b
 flies. `[control]` is passed through to the per-frame core (`FrameCoreConfig`): its keys and
 ranges are that class's, checked by building one. docs/mission-config.md is generated from
 this module (`render_markdown`) and a test keeps the two equal.
+
+Angles are in degrees in the file, as people write them (`_deg`, `_deg_s`); each has a `_rad`
+(`_rad_s`) property, and the mission reads only those: its state machine works in SI units.
 """
 
 from __future__ import annotations
@@ -83,6 +86,10 @@ class SearchConfig:
     timeout_s: float = _num(25.0, 1.0, 300.0, "sweep this long without finding it, then land")
     confirm_frames: int = _int(3, 1, 60, "consecutive detections that count as found")
 
+    @property
+    def yaw_rate_rad_s(self) -> float:
+        return math.radians(self.yaw_rate_deg_s)
+
 
 @dataclass(frozen=True)
 class AlignConfig:
@@ -108,6 +115,14 @@ class AlignConfig:
         2.0, 1.0, 10.0, "once locked, only errors beyond this many tolerances break the lock"
     )
     timeout_s: float = _num(30.0, 1.0, 300.0, "align and lock within this, else land")
+
+    @property
+    def yaw_tol_rad(self) -> float:
+        return math.radians(self.yaw_tol_deg)
+
+    @property
+    def yaw_tol_per_m_rad(self) -> float:
+        return math.radians(self.yaw_tol_per_m_deg)
 
 
 @dataclass(frozen=True)
@@ -155,6 +170,14 @@ class ApproachConfig:
         """Where the vision servo stops and the blind stretch begins."""
         return self.standoff_m + self.blind_final_m
 
+    @property
+    def forward_yaw_gate_rad(self) -> float:
+        return math.radians(self.forward_yaw_gate_deg)
+
+    @property
+    def arrive_yaw_tol_rad(self) -> float:
+        return math.radians(self.arrive_yaw_tol_deg)
+
 
 @dataclass(frozen=True)
 class LostConfig:
@@ -193,6 +216,10 @@ class SafetyConfig:
         0.07, 0.0, 1.0, "allowed volume: closest approach to the marker plane"
     )
     max_tilt_deg: float = _num(45.0, 5.0, 90.0, "roll or pitch beyond this: motors stopped")
+
+    @property
+    def max_tilt_rad(self) -> float:
+        return math.radians(self.max_tilt_deg)
 
 
 @dataclass(frozen=True)

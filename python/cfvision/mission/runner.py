@@ -381,7 +381,7 @@ class MissionRunner:
     def _execute(self, cmd: Command) -> None:
         k = cmd.kind
         if k is CommandKind.HOVER:
-            self.link.send_hover(cmd.vx_body_mps, cmd.vy_body_mps, cmd.yaw_rate_deg_s, cmd.z_m)
+            self.link.send_hover(cmd.vx_body_mps, cmd.vy_body_mps, cmd.yaw_rate_rad_s, cmd.z_m)
         elif k is CommandKind.TAKEOFF:
             self.link.take_off(cmd.z_m, cmd.duration_s)
         elif k is CommandKind.LAND:
@@ -465,10 +465,11 @@ class MissionRunner:
         if command is not None and command.kind is not CommandKind.NOTHING:
             row["t_send_s"] = t_sent - t0
             if command.kind is CommandKind.HOVER:
+                # The log's angles are in degrees, as the firmware's own logs are.
                 row.update(
                     cmd_vx_body_mps=command.vx_body_mps,
                     cmd_vy_body_mps=command.vy_body_mps,
-                    cmd_yaw_rate_deg_s=command.yaw_rate_deg_s,
+                    cmd_yaw_rate_deg_s=math.degrees(command.yaw_rate_rad_s),
                     cmd_z_m=command.z_m,
                 )
             elif command.kind is CommandKind.TAKEOFF:
@@ -476,9 +477,9 @@ class MissionRunner:
         if telemetry is not None:
             row.update(
                 battery_v=telemetry.battery_v,
-                roll_deg=telemetry.roll_deg,
-                pitch_deg=telemetry.pitch_deg,
-                yaw_deg=telemetry.yaw_deg,
+                roll_deg=math.degrees(telemetry.roll_rad),
+                pitch_deg=math.degrees(telemetry.pitch_rad),
+                yaw_deg=math.degrees(telemetry.yaw_rad),
                 odo_x_m=telemetry.x_m,
                 odo_y_m=telemetry.y_m,
                 odo_z_m=telemetry.z_m,

@@ -7,10 +7,15 @@ position, then searches again, then lands after a timeout. Every other exit (low
 lost, stale or corrupt frames, leaving the allowed volume, the user's Ctrl-C, an exception)
 lands, or stops the motors where landing is impossible, and records why.
 
-The machine is pure: `step` maps one tick's inputs (time, the filtered estimate and the core's
-velocity command, frame and link status, telemetry) to one `Command`. It never touches the
-link, the camera or a clock, so tests drive it with synthetic inputs and both the real-time
-runner and a lockstep simulator reuse it unchanged.
+The machine is a table: one handler per state (`Mission.handlers`), each with an entry action
+that starts the timers the state owns, and one check of the exits that apply in every flying
+state before the dispatch (as PX4's navigator/precland.cpp does it). It is pure: `step` maps
+one tick's inputs (time, the filtered estimate and the core's velocity command, frame and link
+status, telemetry) to one `Command`. It never touches the link, the camera or a clock, so tests
+drive it with synthetic inputs and both the real-time runner and a lockstep simulator reuse it
+unchanged. Its units are SI (metres, seconds, radians): degrees exist only where people read
+them (the config file's `_deg` keys, through their `_rad` properties; the reasons' text) and
+at the link, which speaks the firmware's degrees.
 """
 
 from __future__ import annotations
@@ -18,7 +23,9 @@ from __future__ import annotations
 import enum
 import math
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 from cfvision.frames import (
     body_velocity_from_marker_velocity,
@@ -109,7 +116,7 @@ class Command:
     kind: CommandKind
     vx_body_mps: float = 0.0
     vy_body_mps: float = 0.0
-    yaw_rate_deg_s: float = 0.0
+    yaw_rate_rad_s: float = 0.0
     z_m: float = 0.0
     duration_s: float = 0.0
 
@@ -145,9 +152,344 @@ def turn_to_marker_rad(est: Estimate) -> float:
     return wrap_angle(math.atan2(est.lateral_m, est.forward_m) - est.yaw_rel_rad)
 
 
+# The blind stretch turns at the full sweep rate while its yaw error exceeds this, and in
+# proportion to the error inside it.
+_FINAL_FULL_RATE_YAW_RAD = math.radians(10.0)
+
+
+def _has_odometry(tel: Telemetry) -> bool:
+    return all(math.isfinite(v) for v in (tel.x_m, tel.y_m, tel.yaw_rad))
+
+
+def _final_aim(standoff_m: float, est: Estimate, tel: Telemetry) -> tuple[float, float, float]:
+    """The blind stretch's target on the flow deck's odometry: (x_m, y_m) of the stand-off and
+    the odometry yaw (rad) at which the relative yaw is zero."""
+    # remaining displacement in M, into the body frame, into the odometry frame
+    dx_M = standoff_m - est.forward_m
+    dy_M = -est.lateral_m
+    dx_B, dy_B = body_velocity_from_marker_velocity(dx_M, dy_M, est.yaw_rel_rad)
+    yaw_O = tel.yaw_rad
+    c, s = math.cos(yaw_O), math.sin(yaw_O)
+    return (tel.x_m + c * dx_B - s * dy_B, tel.y_m + s * dx_B + c * dy_B, yaw_O - est.yaw_rel_rad)
+
+
+# --- the states ------------------------------------------------------------------------------
+class StateHandler:
+    """One state of the machine. `enter` runs on every entry into the state and starts the
+    timers the state owns (a fresh handler is as if entered at an unknown time, NaN);
+    `observe` sees every tick's inputs while the state is current, before the exits that
+    apply in every flying state; `step` maps the tick to the state's command."""
+
+    t_entered_s: float
+
+    def __init__(self) -> None:
+        self.enter(math.nan, State.PREFLIGHT)
+
+    def enter(self, t_s: float, prev: State) -> None:
+        self.t_entered_s = t_s
+
+    def observe(self, inp: TickInputs) -> None:
+        return None
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        raise NotImplementedError
+
+
+class _Idle(StateHandler):
+    """PREFLIGHT (the runner checks the vehicle) and DONE: nothing to send."""
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        return NOTHING
+
+
+class _Takeoff(StateHandler):
+    """The high-level commander's take-off, then a short hover; then search."""
+
+    sent: bool
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.sent = False
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        f = m.cfg.flight
+        if not self.sent:
+            self.sent = True
+            return Command(
+                CommandKind.TAKEOFF, z_m=f.hover_height_m, duration_s=f.takeoff_duration_s
+            )
+        elapsed = inp.t_s - self.t_entered_s
+        if elapsed < f.takeoff_duration_s:
+            return NOTHING
+        if elapsed < f.takeoff_duration_s + f.takeoff_settle_s:
+            return m._hover()
+        m._go(State.SEARCH, inp.t_s, "hovering at take-off height")
+        return m._step_state(inp)
+
+
+class _Searching(StateHandler):
+    """SEARCH, RESEARCH and HOLD count consecutive detections from their entry on."""
+
+    confirm: int
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.confirm = 0
+
+    def observe(self, inp: TickInputs) -> None:
+        if inp.frame is FrameEvent.NEW:
+            self.confirm = self.confirm + 1 if inp.detected else 0
+
+    def confirmed(self, m: Mission) -> bool:
+        return self.confirm >= m.cfg.search.confirm_frames
+
+
+class _Search(_Searching):
+    """The first yaw sweep, bounded from its entry."""
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        c = m.cfg
+        if self.confirmed(m) and inp.estimate is not None:
+            return m._found(inp)
+        if inp.t_s - self.t_entered_s > c.search.timeout_s:
+            return m._land_now(
+                f"marker {c.marker.id} not found within {c.search.timeout_s:g} s", inp
+            )
+        return m._sweep()
+
+
+class _Hold(_Searching):
+    """The marker lost: hold position. Entered when it was lost, so its entry time is also
+    where RESEARCH's timeout counts from."""
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        lost = m.cfg.lost
+        if self.confirmed(m) and inp.accepted:
+            m._go(State.ALIGN, inp.t_s, "marker back in view")
+            return m._servo(inp)
+        if inp.t_s - self.t_entered_s > lost.hold_s:
+            m._go(State.RESEARCH, inp.t_s, f"marker lost for {lost.hold_s:g} s: searching")
+            return m._sweep()
+        return m._hover()
+
+
+class _Research(_Searching):
+    """Search again after a hold; land when the marker has been lost too long in all."""
+
+    def __init__(self, hold: _Hold) -> None:
+        self.hold = hold
+        super().__init__()
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        timeout_s = m.cfg.lost.timeout_s
+        if self.confirmed(m) and inp.estimate is not None:
+            return m._found(inp)
+        lost_s = inp.t_s - self.hold.t_entered_s
+        if lost_s > timeout_s:
+            return m._land_now(f"marker lost for {lost_s:.1f} s (> {timeout_s:g} s)", inp)
+        return m._sweep()
+
+
+class _Servoing(StateHandler):
+    """ALIGN, LOCK and APPROACH servo on the estimate; without one, hold."""
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        est = inp.estimate
+        if est is None or m._marker_lost(inp):
+            return m._lose_marker(inp)
+        return self.servo(m, inp, est)
+
+    def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:
+        raise NotImplementedError
+
+
+class _Align(_Servoing):
+    """Yaw and lateral into the alignment tolerances. The align timeout runs from the first
+    ALIGN: a lock that breaks back to ALIGN does not restart it."""
+
+    t_align_s: float
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        if prev is not State.LOCK:
+            self.t_align_s = t_s
+
+    def timed_out(self, m: Mission, inp: TickInputs) -> Command | None:
+        timeout_s = m.cfg.align.timeout_s
+        if inp.t_s - self.t_align_s > timeout_s:
+            return m._land_now(f"not locked on within {timeout_s:g} s", inp)
+        return None
+
+    def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:
+        landing = self.timed_out(m, inp)
+        if landing is not None:
+            return landing
+        if m._within_align(est):
+            m._go(State.LOCK, inp.t_s, "within tolerance: locking on")
+        return m._servo(inp)
+
+
+class _Lock(_Servoing):
+    """Within tolerance for the lock time from entry; beyond the wider break tolerance, back
+    to ALIGN."""
+
+    def __init__(self, align: _Align) -> None:
+        self.align = align
+        super().__init__()
+
+    def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:
+        a = m.cfg.align
+        landing = self.align.timed_out(m, inp)
+        if landing is not None:
+            return landing
+        if not m._within_align(est, a.lock_break_factor):
+            m._go(State.ALIGN, inp.t_s, "out of tolerance")
+            return m._servo(inp)
+        if inp.t_s - self.t_entered_s >= a.lock_time_s:
+            m._go(State.APPROACH, inp.t_s, f"locked for {a.lock_time_s:g} s: approaching")
+            m._forward_enabled = m._gate(est)
+        return m._servo(inp)
+
+
+class _Approach(_Servoing):
+    """Close to where the blind stretch begins (forward only while the gate allows), bounded
+    from entry; arrived for the arrival time, hand over to FINAL (or land)."""
+
+    t_arrived_s: float  # since when the arrival tolerances have held (NaN: they do not)
+
+    def __init__(self, final: _Final) -> None:
+        self.final = final
+        super().__init__()
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.t_arrived_s = math.nan
+
+    def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:
+        p = m.cfg.approach
+        t = inp.t_s
+        m._forward_enabled = m._gate(est)
+        if t - self.t_entered_s > p.timeout_s:
+            return m._land_now(f"stand-off not reached within {p.timeout_s:g} s", inp)
+        yaw_err_rad, lat_err_m, fwd_err_m = m._errors(est)
+        speed = math.hypot(est.forward_mps, est.lateral_mps)
+        arrived = (
+            abs(fwd_err_m) <= p.arrive_forward_tol_m
+            and lat_err_m <= p.arrive_lateral_tol_m
+            and yaw_err_rad <= p.arrive_yaw_tol_rad
+            and speed <= p.arrive_speed_mps
+        )
+        if not arrived:
+            self.t_arrived_s = math.nan
+            return m._servo(inp)
+        if math.isnan(self.t_arrived_s):
+            self.t_arrived_s = t
+        if t - self.t_arrived_s < p.arrive_time_s:
+            return m._servo(inp)
+        where = f"{est.forward_m:.3f} m, lateral {est.lateral_m:+.3f} m"
+        tel = inp.telemetry
+        if p.blind_final_m > 0.0 and tel is not None and _has_odometry(tel):
+            m._go(State.FINAL, t, f"at {where}: blind stretch to the stand-off")
+            self.final.aim = _final_aim(p.standoff_m, est, tel)
+            return self.final.step(m, inp)
+        # no blind stretch, or no odometry to fly it on: land where we are
+        return m._land_now(f"at the stand-off ({where})", inp, success=True)
+
+
+class _Final(StateHandler):
+    """The blind stretch to the stand-off on the flow deck's odometry, toward the aim APPROACH
+    set when it handed over; bounded from entry."""
+
+    aim: tuple[float, float, float]  # odometry x_m, y_m and yaw_rad to reach
+    t_arrived_s: float  # since when within the final tolerance (NaN: not)
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.aim = (math.nan, math.nan, math.nan)
+        self.t_arrived_s = math.nan
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        p = m.cfg.approach
+        t = inp.t_s
+        tel = inp.telemetry
+        if tel is None or not _has_odometry(tel):
+            return m._land_now("blind stretch: no odometry", inp)
+        x_m, y_m, yaw_rad = self.aim
+        ex = x_m - tel.x_m
+        ey = y_m - tel.y_m
+        dist = math.hypot(ex, ey)
+        yaw_O = tel.yaw_rad
+        if dist <= p.final_tol_m:
+            if math.isnan(self.t_arrived_s):
+                self.t_arrived_s = t
+            if t - self.t_arrived_s >= p.arrive_time_s:
+                return m._land_now(
+                    f"at the stand-off (odometry error {dist:.3f} m)", inp, success=True
+                )
+        else:
+            self.t_arrived_s = math.nan
+        if t - self.t_entered_s > p.final_timeout_s:
+            return m._land_now(
+                f"blind stretch: {dist:.3f} m short after {p.final_timeout_s:g} s", inp
+            )
+        # odometry-frame error into the body frame, proportional speed, limited
+        c, s = math.cos(yaw_O), math.sin(yaw_O)
+        ex_B, ey_B = c * ex + s * ey, -s * ex + c * ey
+        speed = min(p.final_speed_mps, p.final_gain_per_s * dist)
+        scale = speed / dist if dist > 0.0 else 0.0
+        yaw_rate = m.cfg.search.yaw_rate_rad_s * max(
+            -1.0, min(1.0, wrap_angle(yaw_rad - yaw_O) / _FINAL_FULL_RATE_YAW_RAD)
+        )
+        return m._hover(ex_B * scale, ey_B * scale, yaw_rate)
+
+
+class _Land(StateHandler):
+    """The high-level commander's landing, then the motors off; or the motors off at once
+    when a stop has been asked for (a tumble, a second abort)."""
+
+    success: bool  # a landing at the target (set by whoever began the landing)
+    sent: bool
+    t_sent_s: float  # when the landing was sent
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.success = False
+        self.sent = False
+        self.t_sent_s = math.nan
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        f = m.cfg.flight
+        t = inp.t_s
+        m._check_tilt(inp)
+        if m._stop_requested:
+            stop = m._stop_requested
+            reason = stop if m.reason in ("", stop) else f"{m.reason}; then {stop}"
+            outcome = Outcome.CRASHED if m._crashed else Outcome.ABORTED
+            m._finish(outcome, f"{reason}: motors stopped", t)
+            return Command(CommandKind.STOP)
+        if not self.sent:
+            self.sent = True
+            self.t_sent_s = t
+            return Command(CommandKind.LAND, duration_s=f.land_duration_s)
+        elapsed = t - self.t_sent_s
+        tel = inp.telemetry
+        down = tel is not None and math.isfinite(tel.z_m) and tel.z_m <= f.landed_height_m
+        if (elapsed >= f.land_duration_s and (down or not inp.health.ok)) or (
+            elapsed >= f.land_duration_s + f.land_timeout_s
+        ):
+            m._finish(Outcome.LANDED if self.success else Outcome.ABORTED, m.reason, t)
+            return Command(CommandKind.STOP)
+        return NOTHING
+
+
+# --- the machine -----------------------------------------------------------------------------
 class Mission:
     """The state machine. Call `start(t)` once after preflight, then `step` every tick until
-    `finished`. `abort(reason, t)` lands from anywhere (Ctrl-C, an exception)."""
+    `finished`. `abort(reason, t)` lands from anywhere (Ctrl-C, an exception).
+
+    Each tick: track frames, measurements and battery; let the current state observe the
+    inputs; in a flying state, check the exits that apply everywhere (`_safety_exit`); then
+    dispatch to the current state's handler (the table in `__init__`)."""
 
     def __init__(self, config: MissionConfig) -> None:
         self.cfg = config
@@ -156,36 +498,41 @@ class Mission:
         self.reason = ""
         self.transitions: list[Transition] = []
         self.event = ""  # the transition reason of the last step (for the log)
-        self._t_state = 0.0
+        align, hold, final = _Align(), _Hold(), _Final()
+        self._land = _Land()
+        self._handlers: dict[State, StateHandler] = {
+            State.PREFLIGHT: _Idle(),
+            State.TAKEOFF: _Takeoff(),
+            State.SEARCH: _Search(),
+            State.ALIGN: align,
+            State.LOCK: _Lock(align),
+            State.APPROACH: _Approach(final),
+            State.FINAL: final,
+            State.HOLD: hold,
+            State.RESEARCH: _Research(hold),
+            State.LAND: self._land,
+            State.DONE: _Idle(),
+        }
+        # What every state shares: the mission clock, the frame, measurement and battery
+        # trackers behind the safety exits, and the servo's memory.
         self._t_start = 0.0
-        self._t_align = 0.0
-        self._t_found = math.nan  # when the marker was first confirmed
-        self._t_lost = math.nan  # when it was last lost
         self._t_last_accepted = -math.inf
         self._t_last_frame = 0.0
-        self._t_in_tol = math.nan  # lock / arrival timers
-        self._confirm = 0
+        self._recent_frames: deque[bool] = deque()  # corrupt or not, the recent frames
         self._corrupt_run = 0  # corrupt frames among the recent ones
-        self._recent_frames: deque[bool] = deque()
         self._corrupt_why = ""
         self._frozen_run = 0
         self._battery: deque[tuple[float, float]] = deque()
-        self._sweep_sign = 1.0
+        self._start_xy: tuple[float, float] | None = None
         # The yaw turn (rad, positive: counter-clockwise) that would have put the marker in
         # the image centre at the last accepted measurement: a re-search sweeps that way.
         self._turn_to_marker_rad = math.nan
+        self._sweep_sign = 1.0
         self._last_servo = Command(CommandKind.HOVER)
         self._t_last_servo = -math.inf
         self._forward_enabled = False
-        self._landing_success = False
-        self._t_land_cmd = math.nan
-        self._land_sent = False
-        self._takeoff_sent = False
         self._stop_requested = ""
         self._crashed = False
-        self._start_xy: tuple[float, float] | None = None
-        self._final_target = (math.nan, math.nan)
-        self._final_yaw_rad = math.nan
 
     # --- public -------------------------------------------------------------------------
     @property
@@ -196,6 +543,11 @@ class Mission:
     def forward_enabled(self) -> bool:
         """Whether the core may command forward motion on the next frame."""
         return self._forward_enabled
+
+    @property
+    def handlers(self) -> Mapping[State, StateHandler]:
+        """The state table: each state's handler."""
+        return MappingProxyType(self._handlers)
 
     def start(self, t_s: float) -> None:
         self._t_start = t_s
@@ -229,28 +581,26 @@ class Mission:
     def step(self, inp: TickInputs) -> Command:
         self.event = ""
         if self.state in (State.PREFLIGHT, State.DONE):
-            return NOTHING
+            return self._step_state(inp)
         self._track_frames(inp)
         self._track_measurements(inp)
-        if self.state is State.LAND:
-            return self._landing_step(inp)
-        exit_reason = self._safety_exit(inp)
-        if exit_reason:
-            self._begin_landing(exit_reason, inp.t_s, success=False)
-            return self._landing_step(inp)
-        return self._flying_step(inp)
+        self._handlers[self.state].observe(inp)
+        if self.state in FLYING:
+            self._forward_enabled = False  # until a servoing state allows it this tick
+            exit_reason = self._safety_exit(inp)
+            if exit_reason:
+                self._begin_landing(exit_reason, inp.t_s, success=False)
+        return self._step_state(inp)
 
     # --- bookkeeping --------------------------------------------------------------------
+    def _step_state(self, inp: TickInputs) -> Command:
+        return self._handlers[self.state].step(self, inp)
+
     def _go(self, state: State, t_s: float, reason: str) -> None:
         self.transitions.append(Transition(t_s, self.state, state, reason))
         self.event = f"{self.state.value}->{state.value}: {reason}"
-        # The align timeout runs from the first ALIGN: a lock that breaks does not restart it.
-        if state is State.ALIGN and self.state is not State.LOCK:
-            self._t_align = t_s
-        self.state = state
-        self._t_state = t_s
-        self._t_in_tol = math.nan
-        self._confirm = 0 if state in (State.SEARCH, State.RESEARCH, State.HOLD) else self._confirm
+        prev, self.state = self.state, state
+        self._handlers[state].enter(t_s, prev)
 
     def _finish(self, outcome: Outcome, reason: str, t_s: float) -> None:
         if self.outcome is not Outcome.CRASHED:
@@ -274,8 +624,6 @@ class Mission:
             self._frozen_run += 1
 
     def _track_measurements(self, inp: TickInputs) -> None:
-        if inp.frame is FrameEvent.NEW:
-            self._confirm = self._confirm + 1 if inp.detected else 0
         if inp.accepted:
             self._t_last_accepted = inp.t_s
             if inp.estimate is not None:
@@ -351,9 +699,47 @@ class Mission:
             return f"mission timeout: {c.flight.mission_timeout_s:g} s"
         return ""
 
-    # --- the flying states --------------------------------------------------------------
-    def _hover(self, vx: float = 0.0, vy: float = 0.0, yaw_rate_deg_s: float = 0.0) -> Command:
-        return Command(CommandKind.HOVER, vx, vy, yaw_rate_deg_s, self.cfg.flight.hover_height_m)
+    def _check_tilt(self, inp: TickInputs) -> bool:
+        """A tumbled vehicle cannot land: motors off at once, outcome crashed."""
+        tel = inp.telemetry
+        if tel is None or self._stop_requested:
+            return bool(self._stop_requested)
+        tilt_rad = max(abs(tel.roll_rad), abs(tel.pitch_rad))
+        s = self.cfg.safety
+        if math.isfinite(tilt_rad) and tilt_rad > s.max_tilt_rad:
+            self._crashed = True
+            # the reason is for people: in degrees, like the limit in the config file
+            self._stop_requested = f"tilt {math.degrees(tilt_rad):.0f} deg > {s.max_tilt_deg:g} deg"
+            return True
+        return False
+
+    # --- what the flying states share ---------------------------------------------------
+    def _hover(self, vx: float = 0.0, vy: float = 0.0, yaw_rate_rad_s: float = 0.0) -> Command:
+        return Command(CommandKind.HOVER, vx, vy, yaw_rate_rad_s, self.cfg.flight.hover_height_m)
+
+    def _sweep(self) -> Command:
+        """The search's slow turn, toward the side where the marker was last seen."""
+        return self._hover(yaw_rate_rad_s=self._sweep_sign * self.cfg.search.yaw_rate_rad_s)
+
+    def _found(self, inp: TickInputs) -> Command:
+        self._go(State.ALIGN, inp.t_s, f"marker {self.cfg.marker.id} found")
+        return self._servo(inp)
+
+    def _lose_marker(self, inp: TickInputs) -> Command:
+        est = inp.estimate
+        # Search again toward the side where the marker was last seen. Not the sign of the
+        # last yaw command: that drives yaw_rel to zero, which with a large lateral offset
+        # turns the camera away from a marker leaving at the image edge.
+        if math.isfinite(self._turn_to_marker_rad) and self._turn_to_marker_rad != 0.0:
+            self._sweep_sign = math.copysign(1.0, self._turn_to_marker_rad)
+        elif est is not None and est.cmd_yaw_rate_rad_s != 0.0:
+            self._sweep_sign = math.copysign(1.0, est.cmd_yaw_rate_rad_s)
+        self._go(State.HOLD, inp.t_s, "marker lost: holding position")
+        return self._hover()
+
+    def _land_now(self, reason: str, inp: TickInputs, success: bool = False) -> Command:
+        self._begin_landing(reason, inp.t_s, success)
+        return self._step_state(inp)
 
     def _servo(self, inp: TickInputs) -> Command:
         """The core's command on a new frame; on a frame-less tick, the last one for a short
@@ -365,7 +751,7 @@ class Mission:
                 # The core was told whether to move forward from the previous frame's errors;
                 # with this frame's errors, take out any motion toward the marker (x of M).
                 vx_b, vy_b = _without_forward(vx_b, vy_b, est.yaw_rel_rad)
-            cmd = self._hover(vx_b, vy_b, math.degrees(est.cmd_yaw_rate_rad_s))
+            cmd = self._hover(vx_b, vy_b, est.cmd_yaw_rate_rad_s)
             self._last_servo, self._t_last_servo = cmd, inp.t_s
             return cmd
         if inp.t_s - self._t_last_servo <= 2.0 * self.cfg.flight.setpoint_period_s:
@@ -373,10 +759,10 @@ class Mission:
         return self._hover()
 
     def _errors(self, est: Estimate) -> tuple[float, float, float]:
-        """(|yaw error| deg, |lateral error| m, forward error m) of the vision servo, whose
+        """(|yaw error| rad, |lateral error| m, forward error m) of the vision servo, whose
         forward setpoint is where the blind stretch begins."""
         return (
-            abs(math.degrees(est.yaw_rel_rad)),
+            abs(est.yaw_rel_rad),
             abs(est.lateral_m),
             est.forward_m - self.cfg.approach.vision_standoff_m,
         )
@@ -385,223 +771,23 @@ class Mission:
         """Yaw and lateral within the alignment tolerances (which grow with distance)."""
         a = self.cfg.align
         d = max(est.forward_m, 0.0)
-        yaw_err_deg, lat_err_m, _ = self._errors(est)
-        return yaw_err_deg <= factor * (
-            a.yaw_tol_deg + a.yaw_tol_per_m_deg * d
+        yaw_err_rad, lat_err_m, _ = self._errors(est)
+        return yaw_err_rad <= factor * (
+            a.yaw_tol_rad + a.yaw_tol_per_m_rad * d
         ) and lat_err_m <= factor * (a.lateral_tol_m + a.lateral_tol_per_m * d)
 
-    def _flying_step(self, inp: TickInputs) -> Command:
-        c = self.cfg
-        t = inp.t_s
-        st = self.state
-        self._forward_enabled = False
-        if st is State.TAKEOFF:
-            if not self._takeoff_sent:
-                self._takeoff_sent = True
-                return Command(
-                    CommandKind.TAKEOFF,
-                    z_m=c.flight.hover_height_m,
-                    duration_s=c.flight.takeoff_duration_s,
-                )
-            elapsed = t - self._t_state
-            if elapsed < c.flight.takeoff_duration_s:
-                return NOTHING
-            if elapsed < c.flight.takeoff_duration_s + c.flight.takeoff_settle_s:
-                return self._hover()
-            self._go(State.SEARCH, t, "hovering at take-off height")
-            st = State.SEARCH
-
-        if st in (State.SEARCH, State.RESEARCH):
-            if self._confirm >= c.search.confirm_frames and inp.estimate is not None:
-                self._t_found = t if math.isnan(self._t_found) else self._t_found
-                self._go(State.ALIGN, t, f"marker {c.marker.id} found")
-                return self._servo(inp)
-            if st is State.SEARCH and t - self._t_state > c.search.timeout_s:
-                self._begin_landing(
-                    f"marker {c.marker.id} not found within {c.search.timeout_s:g} s", t, False
-                )
-                return self._landing_step(inp)
-            if st is State.RESEARCH and t - self._t_lost > c.lost.timeout_s:
-                self._begin_landing(
-                    f"marker lost for {t - self._t_lost:.1f} s (> {c.lost.timeout_s:g} s)",
-                    t,
-                    False,
-                )
-                return self._landing_step(inp)
-            return self._hover(yaw_rate_deg_s=self._sweep_sign * c.search.yaw_rate_deg_s)
-
-        if st is State.FINAL:
-            return self._final_step(inp)
-
-        if st is State.HOLD:
-            if self._confirm >= c.search.confirm_frames and inp.accepted:
-                self._go(State.ALIGN, t, "marker back in view")
-                return self._servo(inp)
-            if t - self._t_lost > c.lost.hold_s:
-                self._go(State.RESEARCH, t, f"marker lost for {c.lost.hold_s:g} s: searching")
-                return self._hover(yaw_rate_deg_s=self._sweep_sign * c.search.yaw_rate_deg_s)
-            return self._hover()
-
-        # ALIGN, LOCK, APPROACH: servo on the estimate
-        est = inp.estimate
-        if est is None or self._marker_lost(inp):
-            self._t_lost = t
-            # Search again toward the side where the marker was last seen. Not the sign of
-            # the last yaw command: that drives yaw_rel to zero, which with a large lateral
-            # offset turns the camera away from a marker leaving at the image edge.
-            if math.isfinite(self._turn_to_marker_rad) and self._turn_to_marker_rad != 0.0:
-                self._sweep_sign = math.copysign(1.0, self._turn_to_marker_rad)
-            elif est is not None and est.cmd_yaw_rate_rad_s != 0.0:
-                self._sweep_sign = math.copysign(1.0, est.cmd_yaw_rate_rad_s)
-            self._go(State.HOLD, t, "marker lost: holding position")
-            return self._hover()
-        yaw_err_deg, lat_err_m, fwd_err_m = self._errors(est)
-        a = c.align
-        within = self._within_align(est)
-        if st in (State.ALIGN, State.LOCK) and t - self._t_align > a.timeout_s:
-            self._begin_landing(f"not locked on within {a.timeout_s:g} s", t, False)
-            return self._landing_step(inp)
-        if st is State.ALIGN:
-            if within:
-                self._go(State.LOCK, t, "within tolerance: locking on")
-            return self._servo(inp)
-        if st is State.LOCK:
-            if not self._within_align(est, a.lock_break_factor):
-                self._go(State.ALIGN, t, "out of tolerance")
-                return self._servo(inp)
-            if t - self._t_state >= a.lock_time_s:
-                self._go(State.APPROACH, t, f"locked for {a.lock_time_s:g} s: approaching")
-                self._forward_enabled = self._gate(est)
-            return self._servo(inp)
-        # APPROACH
-        p = c.approach
-        self._forward_enabled = self._gate(est)
-        if t - self._t_state > p.timeout_s:
-            self._begin_landing(f"stand-off not reached within {p.timeout_s:g} s", t, False)
-            return self._landing_step(inp)
-        speed = math.hypot(est.forward_mps, est.lateral_mps)
-        arrived = (
-            abs(fwd_err_m) <= p.arrive_forward_tol_m
-            and lat_err_m <= p.arrive_lateral_tol_m
-            and yaw_err_deg <= p.arrive_yaw_tol_deg
-            and speed <= p.arrive_speed_mps
-        )
-        if arrived:
-            if math.isnan(self._t_in_tol):
-                self._t_in_tol = t
-            if t - self._t_in_tol >= p.arrive_time_s:
-                where = f"{est.forward_m:.3f} m, lateral {est.lateral_m:+.3f} m"
-                if p.blind_final_m > 0.0 and self._start_final(est, inp):
-                    self._go(State.FINAL, t, f"at {where}: blind stretch to the stand-off")
-                    return self._final_step(inp)
-                self._begin_landing(f"at the stand-off ({where})", t, success=True)
-                return self._landing_step(inp)
-        else:
-            self._t_in_tol = math.nan
-        return self._servo(inp)
-
     def _gate(self, est: Estimate) -> bool:
-        yaw_err_deg, lat_err_m, _ = self._errors(est)
+        """Whether forward motion is allowed: yaw and lateral errors small enough."""
+        yaw_err_rad, lat_err_m, _ = self._errors(est)
         p = self.cfg.approach
         gate_m = p.forward_lateral_gate_m + p.forward_lateral_gate_per_m * max(est.forward_m, 0.0)
-        return yaw_err_deg <= p.forward_yaw_gate_deg and lat_err_m <= gate_m
-
-    # --- the blind stretch --------------------------------------------------------------
-    def _start_final(self, est: Estimate, inp: TickInputs) -> bool:
-        """Turns the remaining way to the stand-off (marker frame) into a target on the flow
-        deck's odometry; False without usable odometry (then land where we are)."""
-        tel = inp.telemetry
-        if tel is None or not all(math.isfinite(v) for v in (tel.x_m, tel.y_m, tel.yaw_deg)):
-            return False
-        # remaining displacement in M, into the body frame, into the odometry frame
-        dx_M = self.cfg.approach.standoff_m - est.forward_m
-        dy_M = -est.lateral_m
-        dx_B, dy_B = body_velocity_from_marker_velocity(dx_M, dy_M, est.yaw_rel_rad)
-        yaw_O = math.radians(tel.yaw_deg)
-        c, s = math.cos(yaw_O), math.sin(yaw_O)
-        self._final_target = (tel.x_m + c * dx_B - s * dy_B, tel.y_m + s * dx_B + c * dy_B)
-        # the odometry yaw at which the relative yaw is zero
-        self._final_yaw_rad = yaw_O - est.yaw_rel_rad
-        return True
-
-    def _final_step(self, inp: TickInputs) -> Command:
-        p = self.cfg.approach
-        t = inp.t_s
-        tel = inp.telemetry
-        if tel is None or not all(math.isfinite(v) for v in (tel.x_m, tel.y_m, tel.yaw_deg)):
-            self._begin_landing("blind stretch: no odometry", t, success=False)
-            return self._landing_step(inp)
-        ex = self._final_target[0] - tel.x_m
-        ey = self._final_target[1] - tel.y_m
-        dist = math.hypot(ex, ey)
-        yaw_O = math.radians(tel.yaw_deg)
-        if dist <= p.final_tol_m:
-            if math.isnan(self._t_in_tol):
-                self._t_in_tol = t
-            if t - self._t_in_tol >= p.arrive_time_s:
-                self._begin_landing(f"at the stand-off (odometry error {dist:.3f} m)", t, True)
-                return self._landing_step(inp)
-        else:
-            self._t_in_tol = math.nan
-        if t - self._t_state > p.final_timeout_s:
-            self._begin_landing(
-                f"blind stretch: {dist:.3f} m short after {p.final_timeout_s:g} s", t, False
-            )
-            return self._landing_step(inp)
-        # odometry-frame error into the body frame, proportional speed, limited
-        c, s = math.cos(yaw_O), math.sin(yaw_O)
-        ex_B, ey_B = c * ex + s * ey, -s * ex + c * ey
-        speed = min(p.final_speed_mps, p.final_gain_per_s * dist)
-        scale = speed / dist if dist > 0.0 else 0.0
-        yaw_rate = self.cfg.search.yaw_rate_deg_s * max(
-            -1.0, min(1.0, math.degrees(wrap_angle(self._final_yaw_rad - yaw_O)) / 10.0)
-        )
-        return self._hover(ex_B * scale, ey_B * scale, yaw_rate)
+        return yaw_err_rad <= p.forward_yaw_gate_rad and lat_err_m <= gate_m
 
     # --- landing ------------------------------------------------------------------------
     def _begin_landing(self, reason: str, t_s: float, success: bool) -> None:
         if self.state in (State.LAND, State.DONE):
             return
-        self._landing_success = success
         self.reason = reason
         self._forward_enabled = False
         self._go(State.LAND, t_s, reason)
-        self._land_sent = False
-
-    def _check_tilt(self, inp: TickInputs) -> bool:
-        """A tumbled vehicle cannot land: motors off at once, outcome crashed."""
-        tel = inp.telemetry
-        if tel is None or self._stop_requested:
-            return bool(self._stop_requested)
-        tilt = max(abs(tel.roll_deg), abs(tel.pitch_deg))
-        limit = self.cfg.safety.max_tilt_deg
-        if math.isfinite(tilt) and tilt > limit:
-            self._crashed = True
-            self._stop_requested = f"tilt {tilt:.0f} deg > {limit:g} deg"
-            return True
-        return False
-
-    def _landing_step(self, inp: TickInputs) -> Command:
-        f = self.cfg.flight
-        t = inp.t_s
-        self._check_tilt(inp)
-        if self._stop_requested:
-            stop = self._stop_requested
-            reason = stop if self.reason in ("", stop) else f"{self.reason}; then {stop}"
-            outcome = Outcome.CRASHED if self._crashed else Outcome.ABORTED
-            self._finish(outcome, f"{reason}: motors stopped", t)
-            return Command(CommandKind.STOP)
-        if not self._land_sent:
-            self._land_sent = True
-            self._t_land_cmd = t
-            return Command(CommandKind.LAND, duration_s=f.land_duration_s)
-        elapsed = t - self._t_land_cmd
-        tel = inp.telemetry
-        down = tel is not None and math.isfinite(tel.z_m) and tel.z_m <= f.landed_height_m
-        if (elapsed >= f.land_duration_s and (down or not inp.health.ok)) or (
-            elapsed >= f.land_duration_s + f.land_timeout_s
-        ):
-            outcome = Outcome.LANDED if self._landing_success else Outcome.ABORTED
-            self._finish(outcome, self.reason, t)
-            return Command(CommandKind.STOP)
-        return NOTHING
+        self._land.success = success

@@ -33,10 +33,9 @@ from cfvision.camera.slot import Frame, FrameCounts
 from cfvision.core import BACKENDS
 from cfvision.link.base import LinkError, LinkHealth, Preflight, Telemetry, hover_setpoint
 from cfvision.link.cflib_link import (
-    FAST_BLOCK,
     FLOW_DECK_PARAM,
-    POSE_BLOCK,
     RESET_ESTIMATOR_PARAM,
+    telemetry_from_log,
 )
 from cfvision.sim.crtp import CrtpPacket
 from cfvision.sim.protocol import PROTOCOL_VERSION
@@ -125,10 +124,6 @@ class _PacketSink:
         return True
 
 
-# Telemetry variables read from the world, as CflibLink's two log blocks hold them.
-TELEMETRY_VARIABLES: dict[str, str] = {**FAST_BLOCK, **POSE_BLOCK}
-
-
 class LockstepLink:
     """The `Link` interface against the simulated firmware, without a transport. Commands are
     stamped with the clock and applied by the feed when it steps the world; telemetry is the
@@ -171,13 +166,7 @@ class LockstepLink:
         """The feed's log-period sample of the world at simulated time `t_s`."""
         if not self._connected or self.silent or self.dropped:
             return
-        values = self._world.telemetry()
-        fields = {
-            attr: float(values[name])
-            for name, attr in TELEMETRY_VARIABLES.items()
-            if name in values
-        }
-        self._telemetry = Telemetry(t_s=t_s, **fields)
+        self._telemetry = telemetry_from_log(t_s, self._world.telemetry())
 
     # --- Link ---------------------------------------------------------------------------
     def connect(self, timeout_s: float) -> None:
@@ -217,9 +206,9 @@ class LockstepLink:
         self._hlc.takeoff(float(height_m), float(duration_s), yaw=None)
 
     def send_hover(
-        self, vx_body_mps: float, vy_body_mps: float, yaw_rate_deg_s: float, z_m: float
+        self, vx_body_mps: float, vy_body_mps: float, yaw_rate_rad_s: float, z_m: float
     ) -> None:
-        values = hover_setpoint(vx_body_mps, vy_body_mps, yaw_rate_deg_s, z_m)
+        values = hover_setpoint(vx_body_mps, vy_body_mps, yaw_rate_rad_s, z_m)
         self._require()
         self._commander.send_hover_setpoint(*values)
 
