@@ -14,6 +14,7 @@ Angles are in degrees in the file, as people write them (`_deg`, `_deg_s`); each
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
