@@ -32,7 +32,13 @@ import numpy.typing as npt
 
 from cfvision.core import load_backend
 from cfvision.vision.calibration import CameraCalibration
-from cfvision.vision.decode import border_widths, edge_contrasts, read_code
+from cfvision.vision.decode import (
+    Sampler,
+    border_widths,
+    edge_contrasts,
+    may_hold_code,
+    read_code,
+)
 from cfvision.vision.dictionaries import (
     aruco_dictionary,
     safe_correction_bits,
@@ -82,6 +88,9 @@ MIN_EDGE_CONTRAST_RATIO = 0.6
 # An edge below that ratio is kept when the black border behind it is a module wide within
 # this (modules); an occluder over 2 px of a 6.5 px module leaves 0.7.
 MAX_BORDER_WIDTH_ERROR_MODULES = 0.2
+# ... or when its contrast reaches the ratio this close outside the edge (modules): a quiet
+# zone that narrow still lets the edge be fitted.
+NEAR_QUIET_MODULES = 0.5
 # The refinement searches the rough corners' error: REFINE_SEARCH_BASE_PX plus the decimation,
 # plus this fraction of the marker's side (OpenCV's corners on a large, defocused marker are
 # off by a few percent of the side: its contour follows the blurred threshold).
@@ -156,9 +165,7 @@ class Detection:
     @property
     def side_px(self) -> float:
         """Mean side length in pixels."""
-        return float(
-            np.linalg.norm(np.roll(self.corners, -1, axis=0) - self.corners, axis=1).mean()
-        )
+        return _mean_side(self.corners)
 
 
 @dataclass
@@ -174,6 +181,25 @@ Found = tuple[int | None, F64, int, tuple[int, int, int, int] | None, int | None
 """(id or None, rough corners, decimation, tracking region, track key or None)."""
 
 
+def _sides(q: F64) -> list[float]:
+    """The four side lengths of a quad (side i from corner i to i + 1), in plain floats: numpy's
+    per-call overhead on a (4, 2) array is most of what the hot path spends here."""
+    p = q.tolist()
+    return [math.dist(p[i], p[(i + 1) % 4]) for i in range(4)]
+
+
+def _mean_side(q: F64) -> float:
+    return sum(_sides(q)) / 4.0
+
+
+def _centre(q: F64) -> tuple[float, float]:
+    p = q.tolist()
+    return (
+        (p[0][0] + p[1][0] + p[2][0] + p[3][0]) / 4.0,
+        (p[0][1] + p[1][1] + p[2][1] + p[3][1]) / 4.0,
+    )
+
+
 def _area2(q: F64) -> float:
     """Twice the signed area of a quad; positive when clockwise in the image (y down)."""
     x, y = q[:, 0], q[:, 1]
@@ -185,6 +211,16 @@ def _area2(q: F64) -> float:
     )
 
 
+def _areas2(qs: F64) -> npt.NDArray[np.float64]:
+    """`_area2` of each of (N, 4, 2) quads: the cross product of the diagonals (fewer numpy
+    calls than the shoelace sum; this runs on every OpenCV candidate)."""
+    x, y = qs[:, :, 0], qs[:, :, 1]
+    out: npt.NDArray[np.float64] = (x[:, 2] - x[:, 0]) * (y[:, 3] - y[:, 1]) - (
+        x[:, 3] - x[:, 1]
+    ) * (y[:, 2] - y[:, 0])
+    return out
+
+
 def _inside(p: F64, q: F64) -> bool:
     """Whether point p lies inside the clockwise convex quad q."""
     for i in range(4):
@@ -194,14 +230,17 @@ def _inside(p: F64, q: F64) -> bool:
     return True
 
 
-def _inside_any(p: F64, quads: list[F64]) -> bool:
-    """Whether point p lies inside any of the clockwise convex quads."""
-    if not quads:
-        return False
-    q = np.asarray(quads)
-    e = np.roll(q, -1, axis=1) - q
-    cross = e[:, :, 0] * (p[1] - q[:, :, 1]) - e[:, :, 1] * (p[0] - q[:, :, 0])
-    return bool(np.any(np.all(cross >= 0, axis=1)))
+def _inside_any(p: tuple[float, float], quads: list[list[list[float]]]) -> bool:
+    """Whether point p lies inside any of the clockwise convex quads (as nested lists)."""
+    px, py = p
+    for c in quads:
+        for i in range(4):
+            (ax, ay), (bx, by) = c[i], c[(i + 1) % 4]
+            if (bx - ax) * (py - ay) - (by - ay) * (px - ax) < 0:
+                break
+        else:
+            return True
+    return False
 
 
 def _odd(n: float) -> int:
@@ -265,6 +304,7 @@ class MarkerDetector:
         self.camera = camera
         self.backend_name = backend
         self._core: ModuleType = load_backend(backend)
+        self._sample: Sampler = self._core.sample_quad
         n_ids = int(self._dictionary.bytesList.shape[0])
         if target_id is not None and not (
             isinstance(target_id, int)
@@ -377,44 +417,47 @@ class MarkerDetector:
         out: list[tuple[int | None, F64]] = []
         got_target = False
         ids_flat = [] if ids is None else [int(i) for i in np.asarray(ids).ravel()]
-        for c, mid in zip(corners, ids_flat, strict=True):
+        for q, mid in zip(self._to_frame(corners, d, x0, y0), ids_flat, strict=True):
             if self.target_id is not None and mid != self.target_id:
                 continue
             got_target = got_target or mid == self.target_id
-            out.append((mid, self._to_frame(c, d, x0, y0)))
+            out.append((mid, q))
         if got_target or not (self.reread_rejected and reread):
             return out
         # Quads OpenCV found but could not decode: the small and blurred markers are among them.
-        quads = [self._to_frame(c, d, x0, y0) for c in rejected]
-        out.extend((None, q) for q in quads if _area2(q) > (MIN_REREAD_SIDE_PX**2) * 2)
+        quads = self._to_frame(rejected, d, x0, y0)
+        big = _areas2(quads) > (MIN_REREAD_SIDE_PX**2) * 2
+        out.extend((None, q) for q in quads[big])
         return out
 
     def _rereads(self, found: list[Found], accepted: list[Detection]) -> list[Found]:
         """The undecoded quads worth reading again: the MAX_REREAD largest, none where a
         marker was accepted (a quad inside another may be the marker: both are kept)."""
         quads = sorted((f for f in found if f[0] is None), key=lambda f: -_area2(f[1]))
-        taken: list[F64] = [det.corners for det in accepted]
+        taken = [det.corners.tolist() for det in accepted]
         out: list[Found] = []
         for f in quads:
             if len(out) >= MAX_REREAD:
                 break
-            centre = f[1].mean(axis=0)
-            if _inside_any(centre, taken):
+            if _inside_any(_centre(f[1]), taken):
                 continue
             out.append(f)
         return out
 
     @staticmethod
-    def _to_frame(c: Any, d: int, x0: int, y0: int) -> F64:
-        pts = np.asarray(c, dtype=np.float64).reshape(4, 2).copy()
+    def _to_frame(cs: Any, d: int, x0: int, y0: int) -> F64:
+        """(N, 4, 2) full-frame pixels, clockwise in the image (y down) as OpenCV orders its
+        markers, of OpenCV's N quads found in a region at (x0, y0) decimated by d."""
+        pts = np.asarray(cs, dtype=np.float64).reshape(-1, 4, 2)
+        if not len(pts):
+            return pts
         if d > 1:
             # Pixel centres: decimated pixel j covers full pixels [j d, (j + 1) d).
             pts = (pts + 0.5) * d - 0.5
-        pts[:, 0] += x0
-        pts[:, 1] += y0
-        if _area2(pts) < 0:
-            # Clockwise in the image (y down), as OpenCV orders its markers.
-            pts = pts[[0, 3, 2, 1]]
+        pts = pts + np.array([x0, y0], dtype=np.float64)
+        flip = _areas2(pts) < 0
+        if flip.any():
+            pts[flip] = pts[flip][:, [0, 3, 2, 1]]
         return pts
 
     # --- per-frame ---------------------------------------------------------------------
@@ -439,7 +482,7 @@ class MarkerDetector:
                     continue
                 age = self._frame - track.frame
                 pred = track.corners + age * track.velocity_px
-                side = float(np.linalg.norm(np.roll(pred, -1, axis=0) - pred, axis=1).mean())
+                side = _mean_side(pred)
                 margin = max(ROI_MIN_MARGIN_PX, ROI_MARGIN_FRACTION * side)
                 rx0 = max(0, math.floor(pred[:, 0].min() - margin))
                 ry0 = max(0, math.floor(pred[:, 1].min() - margin))
@@ -494,15 +537,17 @@ class MarkerDetector:
         accepted marker is the same marker (another window or scale found it again), others
         of the same id are other markers."""
         detections = list(accepted)
+        quads = [det.corners.tolist() for det in detections]
         for mid, rough, d, roi, key in found:
-            if _inside_any(rough.mean(axis=0), [det.corners for det in detections]):
+            if _inside_any(_centre(rough), quads):
                 continue
             det = self._finish(frame, mid, rough, d, roi, predicted_rotation, len(found), key)
             if det is None:
                 continue
-            if _inside_any(det.corners.mean(axis=0), [other.corners for other in detections]):
+            if _inside_any(_centre(det.corners), quads):
                 continue
             detections.append(det)
+            quads.append(det.corners.tolist())
         return detections
 
     def _finish(
@@ -516,13 +561,16 @@ class MarkerDetector:
         n_found: int,
         key: int | None = None,
     ) -> Detection | None:
+        modules = self._dictionary.markerSize + 2
+        if mid is None and not may_hold_code(frame, rough, modules, self._sample):
+            return None
         search = REFINE_SEARCH_BASE_PX + d
         res = self._refine(frame, rough, search)
         if not res.ok:
             # OpenCV's corners on a large or defocused marker are off by more than the base
             # range: once more with a range that grows with the side. (Not first: a wide
             # first window lets clutter next to an edge pull the fit.)
-            side = float(np.linalg.norm(np.roll(rough, -1, axis=0) - rough, axis=1).mean())
+            side = _mean_side(rough)
             wide = min(MAX_REFINE_SEARCH_PX, search + REFINE_SEARCH_SIDE_FRACTION * side)
             if wide > search + 0.5:
                 res = self._refine(frame, rough, wide)
@@ -544,7 +592,9 @@ class MarkerDetector:
             corners = pts.reshape(4, 2).astype(np.float64)
         reason = str(res.reason)
         if mid is None:
-            read = read_code(frame, corners, self._dictionary, self._error_correction_rate)
+            read = read_code(
+                frame, corners, self._dictionary, self._error_correction_rate, self._sample
+            )
             if read is None or (self.target_id is not None and read[0] != self.target_id):
                 return None
             mid, corners = read
@@ -560,15 +610,21 @@ class MarkerDetector:
         # Without a calibration the curves are those of a mild lens on a marker of at least
         # CURVES_MIN_SIDE_PX (a sagitta well under the module the rows stand off): checked.
         if res.ok and (res.method == "lines" or self.camera is None):
-            contrast = edge_contrasts(frame, corners, self._dictionary.markerSize + 2)
+            contrast = edge_contrasts(frame, corners, self._dictionary.markerSize + 2, self._sample)
             if contrast is None or contrast.max() <= 0:
                 return None
             low = contrast < MIN_EDGE_CONTRAST_RATIO * contrast.max()
             if low.any():
-                widths = border_widths(frame, corners, self._dictionary, mid)
-                if widths is None or not np.all(
-                    np.abs(widths[low] - 1.0) <= MAX_BORDER_WIDTH_ERROR_MODULES
-                ):
+                widths = border_widths(frame, corners, self._dictionary, mid, self._sample)
+                if widths is not None:
+                    low &= ~(np.abs(widths - 1.0) <= MAX_BORDER_WIDTH_ERROR_MODULES)
+            if low.any():
+                # No whole border behind a low edge (or no white module next to it to
+                # measure it by): a quiet zone narrower than a module (a sign's tag with a
+                # thin white margin) still shows half a module out; an occluder flush with
+                # the edge does not.
+                near = edge_contrasts(frame, corners, modules, self._sample, NEAR_QUIET_MODULES)
+                if near is None or np.any(near[low] < MIN_EDGE_CONTRAST_RATIO * near.max()):
                     return None
         rms = tuple(float(v) for v in res.edge_rms_px)
         quality = DetectionQuality(
@@ -619,7 +675,7 @@ class MarkerDetector:
     def _refine(self, frame: U8, rough: F64, search: float) -> Any:
         if self.camera is not None:
             return self._core.refine_quad(frame, rough, self._K, self._D, search_px=search)
-        side = float(np.linalg.norm(np.roll(rough, -1, axis=0) - rough, axis=1).min())
+        side = min(_sides(rough))
         if side >= CURVES_MIN_SIDE_PX:
             # No calibration to straighten the edges: a lens bends a near marker's border,
             # and straight lines fitted to it miss the corners (0.5-1 px on the thesis lens
@@ -639,18 +695,24 @@ class MarkerDetector:
 
     def _update_tracks(self, detections: list[Detection]) -> None:
         """Each detection continues the live track of its id whose predicted centre is
-        nearest (within a side of it), or starts a new one."""
+        nearest (within a side of it), or starts a new one; tracks too old to predict from are
+        dropped (without tracking too: a long video would grow them without bound)."""
+        for key in [
+            k for k, t in self._tracks.items() if self._frame - t.frame > MAX_TRACK_AGE_FRAMES
+        ]:
+            del self._tracks[key]
         free = dict(self._tracks)
         for det in detections:
-            centre = det.corners.mean(axis=0)
-            side = det.side_px  # a norm per call: once per detection, not per track
+            centre = _centre(det.corners)
+            side = det.side_px  # once per detection, not per track
             best, best_dist = None, math.inf
             for key, track in free.items():
                 if track.id != det.id:
                     continue
                 age = self._frame - track.frame
-                pred = track.corners + age * track.velocity_px
-                dist = float(np.linalg.norm(pred.mean(axis=0) - centre))
+                cx, cy = _centre(track.corners)
+                vx, vy = _centre(track.velocity_px)
+                dist = math.dist((cx + age * vx, cy + age * vy), centre)
                 if dist < best_dist and dist <= side:
                     best, best_dist = key, dist
             velocity = np.zeros((4, 2))
