@@ -29,7 +29,7 @@ def test_one_trial_lands_and_is_reported(
     assert main(args) == 0
     captured = capsys.readouterr()
     summary = json.loads(captured.out)
-    assert set(summary) == SUMMARY_KEYS
+    assert set(summary) == SUMMARY_KEYS | {"provenance"}  # tests/test_eval_sweep.py reads it
     assert (summary["trials"], summary["landed"], summary["within_5cm"]) == (1, 1, 1)
     assert "trial 0 started" in captured.err and "1/1 done" in captured.err  # progress
     trials = json.loads((tmp_path / "trials.json").read_text(encoding="utf-8"))

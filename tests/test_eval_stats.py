@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cfvision.evaluation.report import THESIS_LANDINGS_CM_DEG, landing_diagram, sweep_plot
-from cfvision.evaluation.runner import EvalOptions, parse_rates
+from cfvision.evaluation.runner import EvalOptions
 from cfvision.evaluation.stats import (
     Goal,
     TrialResult,
@@ -18,6 +18,7 @@ from cfvision.evaluation.stats import (
     format_table,
     summarise,
 )
+from cfvision.evaluation.sweep import rate_axis
 from cfvision.evaluation.trials import TrialRanges, generate_trials, make_trial, thesis_trial
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -165,21 +166,34 @@ def test_diagrams_are_written(tmp_path: Path) -> None:
     results = [*thesis_results(), TrialResult(5, 5, "aborted", "lost"), landed(6, 0.2, 0.0)]
     png = landing_diagram(results, tmp_path / "landing.png")
     assert png.read_bytes()[:8] == PNG_MAGIC
-    sweep = [{"rate_hz": hz, "summary": summarise(thesis_results())} for hz in (5.0, 10.0, 30.0)]
-    png2 = sweep_plot(sweep, tmp_path / "sweep.png")
+    sweep = [{"values": {"rate_limit_hz": hz}, "summary": summarise(thesis_results())}
+             for hz in (5.0, 10.0, 30.0)]  # fmt: skip
+    png2 = sweep_plot(sweep, tmp_path / "sweep.png", keys=["rate_limit_hz"], log_x=True,
+                      reference=(10.0, "thesis ~10 Hz"))  # fmt: skip
     assert png2.read_bytes()[:8] == PNG_MAGIC
+    # a grid: one line per value of the second key, the first key's values not numbers
+    grid = [{"values": {"marker.dictionary": d, "camera.frame_rate_hz": fps},
+             "summary": summarise(thesis_results())}
+            for d in ("DICT_4X4_50", "DICT_ARUCO_MIP_36H12") for fps in (15, 30)]  # fmt: skip
+    keys = ["marker.dictionary", "camera.frame_rate_hz"]
+    png3 = sweep_plot(grid, tmp_path / "grid.png", keys=keys)
+    assert png3.read_bytes()[:8] == PNG_MAGIC
+    # one point, the reference off the axis: still drawn (and no layout warning)
+    one = sweep_plot(sweep[2:], tmp_path / "one.png", keys=["rate_limit_hz"], log_x=True,
+                     reference=(1.0, "far left"))  # fmt: skip
+    assert one.read_bytes()[:8] == PNG_MAGIC
     with pytest.raises(ValueError, match="sweep"):
-        sweep_plot([], tmp_path / "none.png")
+        sweep_plot([], tmp_path / "none.png", keys=["rate_limit_hz"])
 
 
 def test_rates_and_options_are_checked() -> None:
-    assert parse_rates("5, 10,20") == [5.0, 10.0, 20.0]
+    assert rate_axis("5, 10,20").values == (5.0, 10.0, 20.0)
     with pytest.raises(ValueError, match="not a number"):
-        parse_rates("5,ten")
+        rate_axis("5,ten")
     with pytest.raises(ValueError, match="twice"):
-        parse_rates("5,5")
+        rate_axis("5,5")
     with pytest.raises(ValueError, match="out of range"):
-        parse_rates("0.1")
+        rate_axis("0.1")
     with pytest.raises(ValueError, match="backend"):
         EvalOptions(backend="c++")
     with pytest.raises(ValueError, match="rate_limit_hz"):

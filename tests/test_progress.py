@@ -13,7 +13,14 @@ from pathlib import Path
 import pytest
 from rich.console import Console
 
-from cfvision.evaluation.progress import POOL, READY, STARTED, EvalProgress, format_duration
+from cfvision.evaluation.progress import (
+    POINT,
+    POOL,
+    READY,
+    STARTED,
+    EvalProgress,
+    format_duration,
+)
 from cfvision.evaluation.runner import EvalOptions, run_trials
 from cfvision.evaluation.trials import generate_trials
 
@@ -115,9 +122,11 @@ def test_terminal_bar_fits_the_width(width: int) -> None:
     stream = io.StringIO()
     console = Console(file=stream, force_terminal=True, width=width, color_system=None)
     clock = Clock()
-    with EvalProgress(3, "sweep", console=console, clock=clock) as progress:
+    with EvalProgress(
+        3, "sweep", console=console, clock=clock, point_labels=["10 Hz", "30 Hz"]
+    ) as progress:
         assert progress.live
-        progress.event("rate", 30.0)
+        progress.event(POINT, 1)
         progress.event(POOL, 2)
         progress.event(READY, 1)
         progress.event(READY, 2)

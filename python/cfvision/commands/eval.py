@@ -3,9 +3,13 @@
     cfvision eval --trials 100 --seed 1                 # table, landing diagram, JSON files
     cfvision eval --trials 20 --seed 1 --json           # the statistics as one JSON object
     cfvision eval --trials 20 --sweep-rate 5,10,20,30,60 --out sweep/
+    cfvision eval --trials 20 --sweep approach.standoff_m=0.1,0.2 --sweep camera.frame_rate_hz=15,30
 
 Files in --out (default: a new folder under ./evals): summary.json, trials.json, table.txt,
-landing.png; with --sweep-rate: sweep.json and sweep.png (plus one landing diagram per rate).
+landing.png; with --sweep or --sweep-rate: sweep.json, sweep_trials.json, sweep.txt and
+sweep.png (plus one landing diagram per point). `--sweep-rate HZ,...` is `--sweep
+rate_limit_hz=HZ,...`; its points keep their `rate_hz` field. Every JSON written or printed
+holds `provenance` (evaluation.provenance): version, git commit, inputs, seeds, engine.
 """
 
 from __future__ import annotations
@@ -13,6 +17,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,6 +34,18 @@ from cfvision.commands.inputs import (
     out_dir_arg,
     scenario_arg,
     seed_arg,
+)
+from cfvision.evaluation import overrides
+from cfvision.evaluation.sweep import (
+    SweepAxis,
+    grid,
+    make_axis,
+    point_file_label,
+    point_label,
+    point_options,
+    point_values,
+    rate_axis,
+    split_sweep,
 )
 
 if TYPE_CHECKING:
@@ -56,7 +75,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--sweep-rate", default=None, metavar="HZ,HZ,...",
-        help="run the same trials at each loop rate and plot error and time-to-land",
+        help="run the same trials at each loop rate and plot error and time-to-land "
+        "(the same as --sweep rate_limit_hz=HZ,HZ,...)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--sweep", action="append", default=None, metavar="KEY=V1,V2,...",
+        help="run the same trials at each value of KEY: a mission config key "
+        "(approach.standoff_m), a scenario key (camera.frame_rate_hz; write config.KEY or "
+        "scenario.KEY where both files have it) or rate_limit_hz; values as in TOML. "
+        "Repeat for a grid of every combination",
     )  # fmt: skip
     parser.add_argument(
         "--start", choices=("random", "scenario"), default="random",
@@ -101,11 +128,22 @@ def _out_dir(arg: str | None) -> Path:
         raise InputError(f"--out {where}: cannot create ({exc.strerror or exc})") from None
 
 
-def validate(args: argparse.Namespace) -> tuple[EvalOptions, list[float] | None]:
+@dataclass(frozen=True)
+class Plan:
+    """An evaluation checked and ready to fly: the options every trial shares, the sweep's
+    axes (none: no sweep) and the base scenario and mission config."""
+
+    options: EvalOptions
+    axes: tuple[SweepAxis, ...]
+    scenario: Scenario
+    config: MissionConfig
+
+
+def validate(args: argparse.Namespace) -> Plan:
     """Every argument and file checked, and the first trial's world, camera, detector and
-    core built once, before any trial runs or any file is written: what a trial would
-    refuse is refused here, in one line."""
-    from cfvision.evaluation.runner import EvalOptions, parse_rates
+    core built once (once per sweep point), before any trial runs or any file is written:
+    what a trial would refuse is refused here, in one line."""
+    from cfvision.evaluation.runner import EvalOptions
     from cfvision.evaluation.trials import generate_trials
 
     int_arg(args.trials, "--trials", 1, MAX_TRIALS)
@@ -117,10 +155,10 @@ def validate(args: argparse.Namespace) -> tuple[EvalOptions, list[float] | None]
         number_arg(fixed, "--fixed-processing-ms", 0.0, 1000.0)
     if args.rate_limit is not None:
         number_arg(args.rate_limit, "--rate-limit", 0.5, 1000.0)
-    rates = None
+    rate = None
     if args.sweep_rate is not None:
         try:
-            rates = parse_rates(args.sweep_rate)
+            rate = rate_axis(args.sweep_rate)
         except ValueError as exc:
             raise InputError(f"--{exc}") from None
     if args.out is not None:
@@ -141,14 +179,52 @@ def validate(args: argparse.Namespace) -> tuple[EvalOptions, list[float] | None]
         )
     except ValueError as exc:
         raise InputError(str(exc)) from None
+    axes = _sweep_axes(args, rate)
     spec = generate_trials(1, args.seed)[0]
-    try:
-        _dry_build(spec, options, scenario, config)
-    except (TypeError, ValueError) as exc:
+    for point in grid(axes):
+        opts = point_options(options, axes, point)
+        where = files_named(scenario=args.scenario, config=args.config)
+        if axes:
+            where = f"--sweep {point_label(axes, point)} (with {where})"
+        try:
+            point_scenario = overrides.scenario(options.scenario, opts.scenario_overrides)
+            point_config = overrides.mission_config(options.config, opts.config_overrides)
+            _dry_build(spec, opts, point_scenario, point_config)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"{where}: {exc}") from None
+    return Plan(options=options, axes=axes, scenario=scenario, config=config)
+
+
+def _sweep_axes(args: argparse.Namespace, rate: SweepAxis | None) -> tuple[SweepAxis, ...]:
+    """The --sweep axes in the order given, then --sweep-rate's; each value checked alone."""
+    axes: list[SweepAxis] = []
+    for text in args.sweep or ():
+        try:
+            key, values = split_sweep(text)
+            axis = make_axis(
+                key, values, scenario_path=args.scenario, config_path=args.config,
+                random_start=args.start == "random",
+            )  # fmt: skip
+        except ValueError as exc:
+            raise InputError(f"--sweep {exc}") from None
+        axes.append(axis)
+    if rate is not None:
+        axes.append(rate)
+    seen: dict[tuple[str, str], str] = {}
+    for axis in axes:
+        given = "--sweep-rate" if axis is rate else f"--sweep {axis.key}"
+        if (axis.target, axis.name) in seen:
+            raise InputError(
+                f"{given}: {axis.key} is swept twice (also {seen[axis.target, axis.name]})"
+            )
+        seen[axis.target, axis.name] = given
+    flights = len(grid(axes)) * args.trials
+    if axes and flights > MAX_TRIALS:
         raise InputError(
-            f"{files_named(scenario=args.scenario, config=args.config)}: {exc}"
-        ) from None
-    return options, rates
+            f"--sweep: {len(grid(axes))} points x {args.trials} trials = {flights} flights;"
+            f" at most {MAX_TRIALS}"
+        )
+    return tuple(axes)
 
 
 def _dry_build(
@@ -172,13 +248,23 @@ def _dump(path: Path, obj: Any) -> None:
     path.write_text(json.dumps(obj, indent=2) + "\n", encoding="utf-8")
 
 
+def _argv(args: argparse.Namespace) -> list[str]:
+    """The command line after `cfvision` (cli.main records it; sys.argv when called
+    otherwise)."""
+    argv = getattr(args, "_argv", None)
+    return list(sys.argv[1:] if argv is None else argv)
+
+
 def run(args: argparse.Namespace) -> int:
     from cfvision.evaluation.progress import EvalProgress
-    from cfvision.evaluation.runner import run_sweep, run_trials
+    from cfvision.evaluation.provenance import provenance
+    from cfvision.evaluation.runner import pool_size, run_trials
     from cfvision.evaluation.stats import check_goal, format_table, summarise
     from cfvision.evaluation.trials import generate_trials
+    from cfvision.flights.simulated import config_for_sim
 
-    options, rates = validate(args)
+    plan = validate(args)
+    options = plan.options
     out = _out_dir(args.out)
     if args.logs:
         options = dataclasses.replace(options, log_root=str(out / "logs"))
@@ -186,46 +272,18 @@ def run(args: argparse.Namespace) -> int:
     specs = generate_trials(args.trials, args.seed)
     meta = {"seed": args.seed, "backend": args.backend, "scenario": args.scenario,
             "start": args.start, "rate_limit_hz": args.rate_limit}  # fmt: skip
+    prov = provenance(
+        argv=_argv(args),
+        config=config_for_sim(plan.config, plan.scenario),  # as flown: marker from the world
+        scenario=plan.scenario,
+        seed=args.seed,
+        trial_seeds=[s.seed for s in specs],
+        workers=pool_size(len(specs), args.workers),
+        sweep=[a.as_dict() for a in plan.axes],
+    )
 
-    if rates is not None:
-        with EvalProgress(len(specs) * len(rates), label="sweep") as progress:
-            sweep = run_sweep(specs, options, rates, args.workers, progress.result, progress.event)
-        # The plots' module after the trials: matplotlib takes seconds to import, and the
-        # progress is to show from the first second.
-        from cfvision.evaluation.report import THESIS_LOOP_RATE_HZ, landing_diagram, sweep_plot
-
-        entries = [{"rate_hz": e["rate_hz"], "summary": e["summary"]} for e in sweep]
-        doc = {"thesis_rate_hz": THESIS_LOOP_RATE_HZ, **meta, "sweep": entries}
-        _dump(out / "sweep.json", doc)
-        _dump(
-            out / "sweep_trials.json",
-            [{"rate_hz": e["rate_hz"], "trials": [r.as_dict() for r in e["results"]]}
-             for e in sweep],
-        )  # fmt: skip
-        sweep_plot(entries, out / "sweep.png")
-        for e in sweep:
-            landing_diagram(e["results"], out / f"landing_{e['rate_hz']:g}hz.png",
-                            title=f"landing points at {e['rate_hz']:g} Hz")  # fmt: skip
-        if args.json:
-            print(json.dumps(doc, indent=2))
-        else:
-            print(f"{'rate [Hz]':>9} {'landed':>7} {'<5cm':>5} {'mean [cm]':>9} {'p95 [cm]':>8} "
-                  f"{'std x':>6} {'std y':>6} {'t50 [s]':>7}")  # fmt: skip
-            for e in entries:
-                s = e["summary"]
-
-                def cm(v: float | None) -> str:
-                    return "-" if v is None else f"{100 * v:.2f}"
-
-                t50 = s["time_to_land_s"]["p50"]
-                print(
-                    f"{e['rate_hz']:>9g} {s['landed']:>3}/{s['trials']:<3} {s['within_5cm']:>5} "
-                    f"{cm(s['error_m']['mean']):>9} {cm(s['error_m']['p95']):>8} "
-                    f"{cm(s['x_m']['std']):>6} {cm(s['y_m']['std']):>6} "
-                    f"{'-' if t50 is None else f'{t50:.1f}':>7}"
-                )
-            print(f"plot: {out / 'sweep.png'}   data: {out / 'sweep.json'}")
-        return 0
+    if plan.axes:
+        return _run_sweep(args, plan.axes, options, specs, meta, prov, out)
 
     with EvalProgress(len(specs)) as progress:
         results = run_trials(specs, options, args.workers, progress.result, progress.event)
@@ -233,13 +291,13 @@ def run(args: argparse.Namespace) -> int:
 
     thesis = {"mean_x_y_yaw": THESIS_MEAN_X_Y_YAW, "std_x_y_yaw": THESIS_STD_X_Y_YAW}
     summary = summarise(results)
-    _dump(out / "summary.json", {**summary, "meta": meta})
+    _dump(out / "summary.json", {**summary, "meta": meta, "provenance": prov})
     _dump(out / "trials.json", [r.as_dict() for r in results])
     table = format_table(results, summary, thesis=thesis)
     (out / "table.txt").write_text(table + "\n", encoding="utf-8")
     landing_diagram(results, out / "landing.png")
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json.dumps({**summary, "provenance": prov}, indent=2))
     else:
         print(format_table(results, summary, max_rows=20, thesis=thesis))
         misses = check_goal(summary)
@@ -247,4 +305,74 @@ def run(args: argparse.Namespace) -> int:
               + ("met" if not misses else "missed: " + "; ".join(misses)))  # fmt: skip
         print(f"diagram: {out / 'landing.png'}   table: {out / 'table.txt'}   "
               f"data: {out / 'summary.json'}, {out / 'trials.json'}")  # fmt: skip
+    return 0
+
+
+def _run_sweep(
+    args: argparse.Namespace,
+    axes: Sequence[SweepAxis],
+    options: EvalOptions,
+    specs: Sequence[TrialSpec],
+    meta: dict[str, Any],
+    prov: dict[str, Any],
+    out: Path,
+) -> int:
+    """The same trials at every point of the sweep's grid: sweep.json (one entry per point:
+    its values and summary), sweep_trials.json, sweep.txt, sweep.png, a landing diagram per
+    point."""
+    from cfvision.evaluation.progress import EvalProgress
+    from cfvision.evaluation.runner import run_sweep
+    from cfvision.evaluation.stats import format_sweep_table, summarise
+
+    points = grid(axes)
+    per_point = []
+    for point in points:
+        opts = point_options(options, axes, point)
+        if options.log_root is not None:
+            log_root = str(Path(options.log_root) / point_file_label(axes, point))
+            opts = dataclasses.replace(opts, log_root=log_root)
+        per_point.append(opts)
+    labels = [point_label(axes, p) for p in points]
+    with EvalProgress(len(specs) * len(points), label="sweep", point_labels=labels) as progress:
+        results = run_sweep(specs, per_point, args.workers, progress.result, progress.event)
+    # The plots' module after the trials: matplotlib takes seconds to import, and the
+    # progress is to show from the first second.
+    from cfvision.evaluation.report import THESIS_LOOP_RATE_HZ, landing_diagram, sweep_plot
+
+    rate = next((a for a in axes if a.is_rate), None)
+    keys = [a.key for a in axes]
+    entries: list[dict[str, Any]] = []
+    for point, point_results in zip(points, results, strict=True):
+        values = point_values(axes, point)
+        entry: dict[str, Any] = {"values": values, "summary": summarise(point_results)}
+        if rate is not None:  # the loop-rate study's own field
+            entry = {"rate_hz": float(values[rate.key]), **entry}
+        entries.append(entry)
+    doc: dict[str, Any] = {**meta, "keys": keys, "axes": [a.as_dict() for a in axes],
+                           "sweep": entries, "provenance": prov}  # fmt: skip
+    if rate is not None:
+        doc = {"thesis_rate_hz": THESIS_LOOP_RATE_HZ, **doc}
+    _dump(out / "sweep.json", doc)
+    _dump(
+        out / "sweep_trials.json",
+        [{**{k: v for k, v in e.items() if k != "summary"}, "trials": [r.as_dict() for r in rs]}
+         for e, rs in zip(entries, results, strict=True)],
+    )  # fmt: skip
+    table = format_sweep_table(keys, entries)
+    (out / "sweep.txt").write_text(table + "\n", encoding="utf-8")
+    first = axes[0]
+    sweep_plot(
+        entries, out / "sweep.png", keys=keys, log_x=first.is_rate,
+        reference=(THESIS_LOOP_RATE_HZ, "thesis ~10 Hz") if first.is_rate else None,
+        title="landing accuracy and time to land against loop rate" if first.is_rate else "",
+    )  # fmt: skip
+    for point, point_results, label in zip(points, results, labels, strict=True):
+        landing_diagram(point_results, out / f"landing_{point_file_label(axes, point)}.png",
+                        title=f"landing points at {label}")  # fmt: skip
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        print(table)
+        print(f"plot: {out / 'sweep.png'}   table: {out / 'sweep.txt'}   "
+              f"data: {out / 'sweep.json'}, {out / 'sweep_trials.json'}")  # fmt: skip
     return 0

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, TextIO
 
@@ -44,7 +44,7 @@ if TYPE_CHECKING:
 POOL = "pool"  # a process pool is starting: value = number of workers
 READY = "ready"  # a worker process has imported everything: value = its pid
 STARTED = "started"  # a trial started: value = its index
-RATE = "rate"  # a sweep moves on to a loop rate: value = Hz
+POINT = "point"  # a sweep moves on to its next point: value = the point's index
 
 # Below this terminal width the bar shows only the count and the ETA (rich would otherwise
 # squeeze the count out).
@@ -84,6 +84,7 @@ class EvalProgress:
         label: str = "trials",
         stream: TextIO | None = None,
         *,
+        point_labels: Sequence[str] = (),
         clock: Callable[[], float] = time.monotonic,
         console: Console | None = None,
     ) -> None:
@@ -101,7 +102,8 @@ class EvalProgress:
         self.landed = 0
         self.workers = 1
         self.ready = 0
-        self._rate: float | None = None
+        self.point_labels = tuple(point_labels)  # a sweep's points, as its events name them
+        self._point: str | None = None
         self._running: dict[int, float] = {}  # trial index -> start time
         self._durations: list[float] = []
         self._next_plain = PLAIN_STEP
@@ -168,16 +170,18 @@ class EvalProgress:
             elif kind == STARTED:
                 self._running[int(value)] = self._clock()
                 text = f"{self.label}: trial {int(value)} started"
-            elif kind == RATE:
-                self._rate = float(value)
-                text = f"{self.label}: loop rate {self._rate:g} Hz"
+            elif kind == POINT:
+                i = int(value)
+                self._point = self.point_labels[i] if i < len(self.point_labels) else f"#{i}"
+                n = max(len(self.point_labels), i + 1)
+                text = f"{self.label}: point {i + 1}/{n}: {self._point}"
             else:
                 raise ValueError(f"kind: unknown progress event {kind!r}")
             # Every event until the first trial ends says the evaluation is under way; after
             # that the finished trials do, and later starts would only add lines.
-            say = self.done == 0 or kind in (POOL, RATE)
+            say = self.done == 0 or kind in (POOL, POINT)
             # The bar shows the rest; above it stay the milestones.
-            milestone = kind in (POOL, RATE) or (kind == READY and self.ready == self.workers)
+            milestone = kind in (POOL, POINT) or (kind == READY and self.ready == self.workers)
         if self.live:
             self._refresh()
         if say and (milestone or not self.live):
@@ -232,7 +236,7 @@ class EvalProgress:
         return f"running {len(self._running)}"
 
     def _description(self) -> str:
-        return self.label if self._rate is None else f"{self.label} {self._rate:g} Hz"
+        return self.label if self._point is None else f"{self.label} {self._point}"
 
     def _summary_line(self) -> str:
         with self._lock:

@@ -1,5 +1,6 @@
 """The pictures of an evaluation: the landing-point diagram (thesis Fig. 5.20) and the
-loop-rate study (landing error and time-to-land against loop rate). matplotlib, Agg backend."""
+sweeps (landing error and time to land against a swept key, the loop rate among them).
+matplotlib, Agg backend."""
 
 from __future__ import annotations
 
@@ -89,52 +90,91 @@ def landing_diagram(
     return out
 
 
-def sweep_plot(sweep: Sequence[Mapping[str, Any]], path: str | Path, title: str = "") -> Path:
-    """Landing error and time-to-land against loop rate. Each entry: `rate_hz` and a summary
-    (the fields of `stats.summarise`)."""
-    if not sweep:
-        raise ValueError("sweep: no entries to plot")
-    entries = sorted(sweep, key=lambda e: float(e["rate_hz"]))
-    rate = np.array([float(e["rate_hz"]) for e in entries])
+def sweep_plot(
+    points: Sequence[Mapping[str, Any]],
+    path: str | Path,
+    *,
+    keys: Sequence[str],
+    title: str = "",
+    log_x: bool = False,
+    reference: tuple[float, str] | None = None,
+) -> Path:
+    """Landing error and time to land against the first key's value, with their spread: one
+    line per combination of the other keys' values. Each point: `values` (key -> value) and
+    `summary` (the fields of `stats.summarise`). Error: the mean, a band of one standard
+    deviation either side, the p95 dashed; time to land: the median, the band up to the p95.
+    `reference`: an x value and its label, drawn as a vertical line (the thesis's loop rate)."""
+    if not points:
+        raise ValueError("sweep: no points to plot")
+    if not keys:
+        raise ValueError("keys: name the swept keys")
+    first, others = keys[0], list(keys[1:])
+    xs_given = list(dict.fromkeys(p["values"][first] for p in points))
+    numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in xs_given)
+    xs_given = sorted(xs_given) if numeric else xs_given
+    position = {v: (float(v) if numeric else float(i)) for i, v in enumerate(xs_given)}
+    series: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
+    for p in points:
+        series.setdefault(tuple(p["values"][k] for k in others), []).append(p)
 
-    def field(key: str, stat: str, scale: float = 1.0) -> np.ndarray[Any, Any]:
-        vals = [e["summary"][key][stat] for e in entries]
+    def stat(group: Sequence[Mapping[str, Any]], key: str, name: str, scale: float) -> Any:
+        vals = [g["summary"][key][name] for g in group]
         return np.array([math.nan if v is None else scale * float(v) for v in vals])
 
     fig, (ax_err, ax_t) = plt.subplots(2, 1, figsize=(8, 8), dpi=100, sharex=True)
     try:
-        mean, p95 = field("error_m", "mean", 100), field("error_m", "p95", 100)
-        mx = field("error_m", "max", 100)
-        sx, sy = field("x_m", "std", 100), field("y_m", "std", 100)
-        ax_err.plot(rate, mean, "o-", color="tab:blue", label="mean error")
-        ax_err.plot(rate, p95, "s--", color="tab:blue", alpha=0.7, label="p95 error")
-        ax_err.plot(rate, mx, "v:", color="tab:red", alpha=0.7, label="max error")
-        ax_err.plot(rate, sx, "^-", color="tab:green", alpha=0.7, lw=0.8, label="std x")
-        ax_err.plot(rate, sy, "<-", color="tab:olive", alpha=0.7, lw=0.8, label="std y")
+        colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        for n, (other, group) in enumerate(series.items()):
+            group = sorted(group, key=lambda g: position[g["values"][first]])
+            x = np.array([position[g["values"][first]] for g in group])
+            c = colours[n % len(colours)]
+            name = ", ".join(f"{k} = {v}" for k, v in zip(others, other, strict=True))
+            mean, std = stat(group, "error_m", "mean", 100), stat(group, "error_m", "std", 100)
+            ax_err.plot(x, mean, "o-", color=c, label=f"{name + ': ' if name else ''}mean error")
+            ax_err.fill_between(x, np.maximum(mean - std, 0.0), mean + std, color=c, alpha=0.2)
+            ax_err.plot(x, stat(group, "error_m", "p95", 100), "s--", color=c, alpha=0.7,
+                        label="p95 error" if not name else None)  # fmt: skip
+            p50, p95 = (
+                stat(group, "time_to_land_s", "p50", 1),
+                stat(group, "time_to_land_s", "p95", 1),
+            )
+            ax_t.plot(x, p50, "o-", color=c, label=f"{name + ': ' if name else ''}time to land p50")
+            ax_t.fill_between(x, p50, p95, color=c, alpha=0.2)
+            ax_t.plot(x, p95, "s--", color=c, alpha=0.7, label="p95" if not name else None)
+            if len(series) == 1:
+                for g, xi in zip(group, x, strict=True):
+                    s = g["summary"]
+                    ax_err.annotate(f"{s['landed']}/{s['trials']}", (xi, 0), fontsize=7,
+                                    textcoords="offset points", xytext=(0, 4), ha="center",
+                                    color="gray")  # fmt: skip
         ax_err.axhline(5.0, color="gray", ls=":", lw=0.8)
-        ax_err.set_ylabel("landing error [cm]")
+        ax_err.set_ylabel("landing error [cm] (band: +-1 std)")
         ax_err.set_ylim(bottom=0.0)
-        for e, r in zip(entries, rate, strict=True):
-            s = e["summary"]
-            ax_err.annotate(f"{s['landed']}/{s['trials']}", (r, 0), textcoords="offset points",
-                            xytext=(0, 4), ha="center", fontsize=7, color="gray")  # fmt: skip
-        p50, p95t = field("time_to_land_s", "p50"), field("time_to_land_s", "p95")
-        ax_t.plot(rate, p50, "o-", color="tab:purple", label="time to land p50")
-        ax_t.plot(rate, p95t, "s--", color="tab:purple", alpha=0.7, label="p95")
-        ax_t.set_ylabel("time to land [s]")
-        ax_t.set_xlabel("loop rate [Hz]")
+        ax_t.set_ylabel("time to land [s] (band: p50 to p95)")
+        ax_t.set_xlabel(first)
         ax_t.set_ylim(bottom=0.0)
+        ticks = [position[v] for v in xs_given]
         for ax in (ax_err, ax_t):
-            ax.set_xscale("log")
-            ax.set_xticks(rate)
-            ax.set_xticklabels([f"{r:g}" for r in rate])
+            log = log_x and numeric and min(ticks) > 0.0
+            if log:
+                ax.set_xscale("log")
+                margin = (max(ticks) / min(ticks)) ** 0.08 * 1.1 if len(ticks) > 1 else 2.0
+                ax.set_xlim(min(ticks) / margin, max(ticks) * margin)
+            else:  # a margin either side, also with one point or no data drawn
+                span = (max(ticks) - min(ticks)) or 1.0
+                ax.set_xlim(min(ticks) - 0.08 * span, max(ticks) + 0.08 * span)
+            ax.set_xticks(ticks)
+            ax.set_xticklabels([f"{v:g}" if isinstance(v, float) else str(v) for v in xs_given])
             ax.minorticks_off()
-            ax.axvline(THESIS_LOOP_RATE_HZ, color="tab:red", ls="--", lw=1.0)
+            lo, hi = ax.get_xlim()
+            if reference is not None and lo <= reference[0] <= hi:
+                ax.axvline(reference[0], color="tab:red", ls="--", lw=1.0)
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=8, loc="upper right")
-        ax_err.text(THESIS_LOOP_RATE_HZ * 1.03, ax_err.get_ylim()[1] * 0.92,
-                    "thesis ~10 Hz", color="tab:red", fontsize=8)  # fmt: skip
-        ax_err.set_title(title or "landing accuracy and time to land against loop rate")
+        if reference is not None and lo <= reference[0] <= hi:
+            ax_err.text(reference[0] * 1.03, ax_err.get_ylim()[1] * 0.92, reference[1],
+                        color="tab:red", fontsize=8)  # fmt: skip
+        ax_err.set_title(title or f"landing accuracy and time to land against {first}")
         out = Path(path)
         fig.tight_layout()
         fig.savefig(out)

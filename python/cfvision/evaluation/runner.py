@@ -9,7 +9,6 @@ spreading over cores would only make the charged processing times noisier.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import traceback
@@ -21,8 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from cfvision.core import BACKENDS
-from cfvision.evaluation.progress import POOL, RATE, READY, STARTED
-from cfvision.evaluation.stats import TrialResult, summarise
+from cfvision.evaluation import overrides
+from cfvision.evaluation.overrides import Override
+from cfvision.evaluation.progress import POINT, POOL, READY, STARTED
+from cfvision.evaluation.stats import TrialResult
 from cfvision.evaluation.trials import TrialSpec, trial_scenario
 
 START_MODES = ("random", "scenario")
@@ -42,6 +43,9 @@ class EvalOptions:
     charge_processing: bool = True  # real per-tick processing time advances simulated time
     fixed_processing_s: float = 0.0  # charged per tick instead, when charge_processing is off
     log_root: str | None = None  # write each trial's flight log under this folder
+    # Keys set over the files' own (evaluation.overrides): a sweep point's values.
+    config_overrides: tuple[Override, ...] = ()
+    scenario_overrides: tuple[Override, ...] = ()
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -75,12 +79,10 @@ def run_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
 def fly_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
     """One trial flown in lockstep, as a `TrialResult` read from the ground truth."""
     from cfvision.flights.lockstep import fly_lockstep
-    from cfvision.mission.config import load_config
-    from cfvision.sim.scenario import Scenario
 
-    base = Scenario.from_file(options.scenario) if options.scenario else Scenario()
+    base = overrides.scenario(options.scenario, options.scenario_overrides)
     scenario = trial_scenario(spec, base, random_start=options.start == "random")
-    config = load_config(options.config)
+    config = overrides.mission_config(options.config, options.config_overrides)
     log_dir = None
     if options.log_root is not None:
         log_dir = Path(options.log_root) / f"trial_{spec.index:04d}"
@@ -146,10 +148,9 @@ def _worker_init(events: Any = None, options: EvalOptions | None = None) -> None
 
 def _warm_up(options: EvalOptions) -> None:
     from cfvision.sim.render import Renderer
-    from cfvision.sim.scenario import Scenario
 
     try:
-        scenario = Scenario.from_file(options.scenario) if options.scenario else Scenario()
+        scenario = overrides.scenario(options.scenario, options.scenario_overrides)
         Renderer(scenario.camera.calibration(scenario.source_dir))
     except Exception:  # a bad scenario is reported by every trial (run_trial), not here
         return
@@ -181,16 +182,14 @@ def run_trials(
     each result as it comes; `on_event(kind, value)` what happens before results do
     (`evaluation.progress`: "pool" with the number of workers, "ready" with a worker's pid,
     "started" with a trial's index), called in this thread."""
-    n_workers = default_workers() if workers is None else workers
-    if n_workers < 1:
-        raise ValueError(f"workers: must be >= 1, got {n_workers}")
+    n_pool = pool_size(len(specs), workers)
     results: list[TrialResult] = []
 
     def event(kind: str, value: float) -> None:
         if on_event is not None:
             on_event(kind, value)
 
-    if n_workers == 1 or len(specs) <= 1:
+    if n_pool == 1:
         event(POOL, 1)
         _worker_init(None, options)
         event(READY, os.getpid())
@@ -203,7 +202,6 @@ def run_trials(
         return sorted(results, key=lambda r: r.index)
     # spawn, not fork: the parent may hold threads (log writers, OpenCV's pool).
     ctx = get_context("spawn")
-    n_pool = min(n_workers, len(specs))
     events = ctx.SimpleQueue() if on_event is not None else None
 
     def drain() -> None:
@@ -234,42 +232,25 @@ def run_trials(
 
 def run_sweep(
     specs: Sequence[TrialSpec],
-    options: EvalOptions,
-    rates_hz: Sequence[float],
+    points: Sequence[EvalOptions],
     workers: int | None = None,
     on_result: Callable[[TrialResult], None] | None = None,
     on_event: Callable[[str, float], None] | None = None,
-) -> list[dict[str, Any]]:
-    """The same trials at each loop rate: [{"rate_hz", "summary", "results"}] by rate.
-    `on_event` also gets ("rate", Hz) before each rate's trials."""
-    out: list[dict[str, Any]] = []
-    for rate in rates_hz:
+) -> list[list[TrialResult]]:
+    """The same trials flown with each point's options (`evaluation.sweep.point_options`):
+    each point's results, in the points' order. `on_event` also gets ("point", its index)
+    before each point's trials."""
+    out: list[list[TrialResult]] = []
+    for i, opts in enumerate(points):
         if on_event is not None:
-            on_event(RATE, float(rate))
-        opts = dataclasses.replace(options, rate_limit_hz=float(rate))
-        if options.log_root is not None:
-            opts = dataclasses.replace(opts, log_root=str(Path(options.log_root) / f"{rate:g}hz"))
-        results = run_trials(specs, opts, workers, on_result, on_event)
-        out.append({"rate_hz": float(rate), "summary": summarise(results), "results": results})
+            on_event(POINT, i)
+        out.append(run_trials(specs, opts, workers, on_result, on_event))
     return out
 
 
-def parse_rates(text: str) -> list[float]:
-    """ "5,10,20" -> [5.0, 10.0, 20.0]; every rate in [0.5, 1000] Hz, no duplicates."""
-    rates: list[float] = []
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        try:
-            hz = float(part)
-        except ValueError:
-            raise ValueError(f"sweep-rate: {part!r} is not a number") from None
-        if not (math.isfinite(hz) and 0.5 <= hz <= 1000.0):
-            raise ValueError(f"sweep-rate: {hz:g} Hz is out of range [0.5, 1000]")
-        if hz in rates:
-            raise ValueError(f"sweep-rate: {hz:g} Hz given twice")
-        rates.append(hz)
-    if not rates:
-        raise ValueError(f"sweep-rate: no rates in {text!r}")
-    return rates
+def pool_size(n_trials: int, workers: int | None = None) -> int:
+    """The worker processes `run_trials` starts for `n_trials` (1: none, in this process)."""
+    n_workers = default_workers() if workers is None else workers
+    if n_workers < 1:
+        raise ValueError(f"workers: must be >= 1, got {n_workers}")
+    return 1 if n_trials <= 1 else min(n_workers, n_trials)

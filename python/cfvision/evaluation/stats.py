@@ -213,3 +213,40 @@ def format_table(
                 f"{std[2]:.2f} deg"
             )
     return "\n".join(lines)
+
+
+def format_sweep_table(keys: Sequence[str], points: Sequence[Mapping[str, Any]]) -> str:
+    """One row per sweep point (each: `values`, a key -> value mapping, and `summary`, as
+    `summarise` makes it): landed and within 5 cm as percentages of the trials, mean and sigma
+    of x, y (cm) and yaw (deg), mean error (cm), time to land p50 and p95 (s)."""
+
+    def shown(value: Any) -> str:
+        return f"{value:g}" if isinstance(value, float) else str(value)
+
+    widths = [max(len(k), *(len(shown(p["values"][k])) for p in points)) for k in keys]
+    head = " ".join(f"{k:>{w}}" for k, w in zip(keys, widths, strict=True))
+    head += (
+        f" {'landed':>7} {'<5cm':>5} {'err [cm]':>8} {'mu x':>6} {'sig x':>6} {'mu y':>6} "
+        f"{'sig y':>6} {'mu yaw':>7} {'sig yaw':>7} {'t50 [s]':>7} {'t95 [s]':>7}"
+    )
+    lines = [head, "-" * len(head)]
+    for p in points:
+        s = p["summary"]
+        ttl = s["time_to_land_s"]
+        n = max(int(s["trials"]), 1)
+        row = " ".join(f"{shown(p['values'][k]):>{w}}" for k, w in zip(keys, widths, strict=True))
+        row += (
+            f" {100 * s['landed'] / n:>6.0f}% {100 * s['within_5cm'] / n:>4.0f}% "
+            f"{_fmt(s['error_m']['mean'], 100)} "
+            f"{_fmt(s['x_m']['mean'], 100, 6)} {_fmt(s['x_m']['std'], 100, 6)} "
+            f"{_fmt(s['y_m']['mean'], 100, 6)} {_fmt(s['y_m']['std'], 100, 6)} "
+            f"{_fmt(s['yaw_deg']['mean'], 1, 7)} {_fmt(s['yaw_deg']['std'], 1, 7)} "
+            f"{_fmt(ttl['p50'], 1, 7, 1)} {_fmt(ttl['p95'], 1, 7, 1)}"
+        )
+        lines.append(row)
+    n_trials = points[0]["summary"]["trials"] if points else 0
+    lines.append(
+        f"{len(points)} points x {n_trials} trials, the same trials at every point; "
+        "x, y and err in cm, yaw in deg"
+    )
+    return "\n".join(lines)
