@@ -146,6 +146,7 @@ def test_keys_resolve_to_their_file() -> None:
     assert resolve_key("physics_rate_hz") == ("scenario", "physics_rate_hz")
     assert resolve_key("rate_limit_hz") == ("eval", "rate_limit_hz")
     assert split_sweep("a.b = 1, 2.5,true, x ,'y'") == ("a.b", [1, 2.5, True, "x", "y"])
+    assert split_sweep("a.b=2024-01-01,inf") == ("a.b", ["2024-01-01", float("inf")])
 
 
 def test_overrides_go_through_the_files_readers(tmp_path: Path) -> None:

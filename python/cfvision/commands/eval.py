@@ -365,6 +365,7 @@ def _run_sweep(
         entries, out / "sweep.png", keys=keys, log_x=first.is_rate,
         reference=(THESIS_LOOP_RATE_HZ, "thesis ~10 Hz") if first.is_rate else None,
         title="landing accuracy and time to land against loop rate" if first.is_rate else "",
+        xlabel="loop rate [Hz]" if first.is_rate else "",
     )  # fmt: skip
     for point, point_results, label in zip(points, results, labels, strict=True):
         landing_diagram(point_results, out / f"landing_{point_file_label(axes, point)}.png",

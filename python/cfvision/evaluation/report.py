@@ -96,6 +96,7 @@ def sweep_plot(
     *,
     keys: Sequence[str],
     title: str = "",
+    xlabel: str = "",
     log_x: bool = False,
     reference: tuple[float, str] | None = None,
 ) -> Path:
@@ -151,7 +152,7 @@ def sweep_plot(
         ax_err.set_ylabel("landing error [cm] (band: +-1 std)")
         ax_err.set_ylim(bottom=0.0)
         ax_t.set_ylabel("time to land [s] (band: p50 to p95)")
-        ax_t.set_xlabel(first)
+        ax_t.set_xlabel(xlabel or first)
         ax_t.set_ylim(bottom=0.0)
         ticks = [position[v] for v in xs_given]
         for ax in (ax_err, ax_t):

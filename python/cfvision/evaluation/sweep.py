@@ -70,11 +70,13 @@ def _shown(value: Any) -> str:
 
 
 def parse_value(text: str) -> Any:
-    """A TOML value (`0.2`, `30`, `true`, `"x"`); anything else is the text itself."""
+    """A TOML number, boolean or string (`0.2`, `30`, `true`, `"x"`); anything else (a bare
+    word, a date) is the text itself, for the file's reader to take or refuse."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    return value if isinstance(value, bool | int | float | str) else text
 
 
 def split_sweep(text: str) -> tuple[str, list[Any]]:
