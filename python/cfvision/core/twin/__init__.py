@@ -26,7 +26,7 @@ from cfvision.core.twin.pose import (
     solve_square_pose,
 )
 from cfvision.core.twin.refine import RefineResult
-from cfvision.core.twin.sampling import sample_quad
+from cfvision.core.twin.refine.sampling import sample_quad
 
 
 def refine_quad(

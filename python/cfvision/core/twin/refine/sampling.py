@@ -6,7 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cfvision.core.twin import checks as _checks
-from cfvision.core.twin.refine import _check_image, _Image
+from cfvision.core.twin.refine.image import _check_image, _Image
 
 F64 = npt.NDArray[np.float64]
 

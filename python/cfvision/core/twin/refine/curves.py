@@ -17,7 +17,31 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.core.twin import refine as lines
+from cfvision.core.twin.refine.fit import (
+    MAD_TO_SIGMA,
+    MAX_EDGE_RMS_PX,
+    MIN_EDGE_POINTS,
+    MIN_INLIER_FRACTION,
+    MIN_LINE_SINE,
+    OUTLIER_FLOOR_PX,
+    OUTLIER_MADS,
+    _area2,
+    _is_convex,
+)
+from cfvision.core.twin.refine.image import _Image
+from cfvision.core.twin.refine.outcome import LATER_SEARCH_PX, SHIFT_SLACK_PX, RefineResult
+from cfvision.core.twin.refine.profile import (
+    CORNER_MARGIN_PX,
+    MAX_SAMPLES,
+    MIN_LEVEL_CONTRAST,
+    MIN_SAMPLES,
+    PROFILE_STEP_PX,
+    SAMPLE_SPACING_PX,
+    _bright_levels,
+    _dark_level,
+    _Probes,
+    _sample,
+)
 
 F64 = npt.NDArray[np.float64]
 
@@ -66,17 +90,15 @@ class _Placed:
     s: F64
     m: F64
     h: F64
-    probes: lines._Probes
+    probes: _Probes
     count: int
 
 
-def _probe_arm(
-    image: lines._Image, arm: _Arm, length: float, range_px: float, final: bool
-) -> _Placed:
-    margin = min(range_px + lines.CORNER_MARGIN_PX, MAX_ARM_MARGIN_FRACTION * length)
+def _probe_arm(image: _Image, arm: _Arm, length: float, range_px: float, final: bool) -> _Placed:
+    margin = min(range_px + CORNER_MARGIN_PX, MAX_ARM_MARGIN_FRACTION * length)
     span = length - margin
-    wanted = math.floor(max(span / lines.SAMPLE_SPACING_PX, 0.0) + 0.5)
-    n = min(max(wanted, lines.MIN_SAMPLES), lines.MAX_SAMPLES)
+    wanted = math.floor(max(span / SAMPLE_SPACING_PX, 0.0) + 0.5)
+    n = min(max(wanted, MIN_SAMPLES), MAX_SAMPLES)
     k = np.arange(n, dtype=np.float64)
     t = arm.t0 + margin + span * (k + 0.5) / n
     s = np.asarray(arm.offset(t))
@@ -87,7 +109,7 @@ def _probe_arm(
     )
     n_p = np.stack([(arm.n[0] - m * arm.u[0]) / h, (arm.n[1] - m * arm.u[1]) / h], -1)
     eye = np.broadcast_to(np.eye(2), (n, 2, 2))
-    probes = lines._sample(image, p, p, n_p, eye, np.ones(n), range_px, final)
+    probes = _sample(image, p, p, n_p, eye, np.ones(n), range_px, final)
     return _Placed(t, s, m, h, probes, n)
 
 
@@ -97,25 +119,25 @@ def _integral_window(across_px: float) -> int:
     half_px = min(
         max(INTEGRAL_HALF_PER_EXTENT * across_px, MIN_INTEGRAL_HALF_PX), MAX_INTEGRAL_HALF_PX
     )
-    return math.floor(half_px / lines.PROFILE_STEP_PX + 0.5)
+    return math.floor(half_px / PROFILE_STEP_PX + 0.5)
 
 
 def _integral_offsets(
-    pr: lines._Probes, bright: F64, dark: float, w: int
+    pr: _Probes, bright: F64, dark: float, w: int
 ) -> tuple[F64, npt.NDArray[np.bool_]]:
     """Edge offsets from the window centre by the profile's integral over w samples either
     side (refine/curves.rs)."""
-    half_px = w * lines.PROFILE_STEP_PX
+    half_px = w * PROFILE_STEP_PX
     r = pr.reach
     n = len(bright)
     if w > r:
         return np.zeros(n), np.zeros(n, dtype=bool)
     contrast = bright - dark
-    safe = np.where(contrast >= lines.MIN_LEVEL_CONTRAST, contrast, 1.0)
+    safe = np.where(contrast >= MIN_LEVEL_CONTRAST, contrast, 1.0)
     g = (pr.profile[:, r - w : r + w + 1] - dark) / safe[:, None]
-    integral = lines.PROFILE_STEP_PX * (g.sum(axis=1) - 0.5 * (g[:, 0] + g[:, -1]))
+    integral = PROFILE_STEP_PX * (g.sum(axis=1) - 0.5 * (g[:, 0] + g[:, -1]))
     offset = half_px - integral
-    found = (contrast >= lines.MIN_LEVEL_CONTRAST) & (np.abs(offset) <= half_px)
+    found = (contrast >= MIN_LEVEL_CONTRAST) & (np.abs(offset) <= half_px)
     return offset, found
 
 
@@ -149,8 +171,8 @@ def _robust_poly(t: F64, s: F64, w: F64, degree: int, needed: int) -> tuple[F64 
         return None, math.nan, len(t)
     abs_res = np.abs(_residuals(first, t, s))
     limit = max(
-        lines.OUTLIER_MADS * lines.MAD_TO_SIGMA * float(np.median(abs_res)),
-        lines.OUTLIER_FLOOR_PX,
+        OUTLIER_MADS * MAD_TO_SIGMA * float(np.median(abs_res)),
+        OUTLIER_FLOOR_PX,
     )
     keep = abs_res <= limit
     inliers = int(keep.sum())
@@ -170,7 +192,7 @@ def _meet(a: _Arm, b: _Arm) -> tuple[F64, float, float] | None:
         da = a.tangent(ta)
         db = b.tangent(tb)
         det = -da[0] * db[1] + db[0] * da[1]
-        if abs(det) < lines.MIN_LINE_SINE * math.hypot(*da) * math.hypot(*db):
+        if abs(det) < MIN_LINE_SINE * math.hypot(*da) * math.hypot(*db):
             return None
         step_a = (-f[0] * db[1] + db[0] * f[1]) / det
         step_b = (da[0] * f[1] - da[1] * f[0]) / det
@@ -185,7 +207,7 @@ def _edge_of(k: int) -> int:
     return (k // 2 + 3) % 4 if k % 2 == 0 else k // 2
 
 
-def refine_curved(image: lines._Image, rough: F64, search_px: float) -> lines.RefineResult:
+def refine_curved(image: _Image, rough: F64, search_px: float) -> RefineResult:
     """Refines rough corners (distorted pixels, either winding) from curved edges near each
     corner; per-edge figures combine its two arms (RMS: the larger; points: the sum)."""
     nan4 = np.full(4, math.nan)
@@ -201,13 +223,13 @@ def refine_curved(image: lines._Image, rough: F64, search_px: float) -> lines.Re
             pts[e] += arm_inliers[k]
         return rms, pts
 
-    def failed(reason: str, with_fits: bool = True) -> lines.RefineResult:
+    def failed(reason: str, with_fits: bool = True) -> RefineResult:
         rms, pts = summary() if with_fits else (nan4, np.zeros(4, dtype=np.int64))
-        return lines.RefineResult(rough.copy(), False, rms, pts, reason, "curves")
+        return RefineResult(rough.copy(), False, rms, pts, reason, "curves")
 
-    area = lines._area2(rough)
+    area = _area2(rough)
     orientation = math.copysign(1.0, area) if area != 0.0 else 0.0
-    if orientation == 0.0 or not lines._is_convex(rough, orientation):
+    if orientation == 0.0 or not _is_convex(rough, orientation):
         return failed("bad rough quad: the rough corners do not form a convex quad", False)
     arms: list[_Arm] = []
     for k in range(8):
@@ -231,7 +253,7 @@ def refine_curved(image: lines._Image, rough: F64, search_px: float) -> lines.Re
             )
         )
 
-    later = min(lines.LATER_SEARCH_PX, search_px)
+    later = min(LATER_SEARCH_PX, search_px)
     n_grow = len(GROW_STAGES_PX) + 1
     corners = rough.copy()
     for cycle in range(n_grow + FINAL_CYCLES):
@@ -250,8 +272,8 @@ def refine_curved(image: lines._Image, rough: F64, search_px: float) -> lines.Re
             )
             for arm in arms
         ]
-        brights = [] if growing else [lines._bright_levels(pl.probes) for pl in placed]
-        dark = None if growing else lines._dark_level([pl.probes for pl in placed], brights)
+        brights = [] if growing else [_bright_levels(pl.probes) for pl in placed]
+        dark = None if growing else _dark_level([pl.probes for pl in placed], brights)
         for k, pl in enumerate(placed):
             pr = pl.probes
             if dark is None:
@@ -262,7 +284,7 @@ def refine_curved(image: lines._Image, rough: F64, search_px: float) -> lines.Re
             o = offset[use]
             t = pl.t[use] - o * pl.m[use] / pl.h[use]
             s = pl.s[use] + o / pl.h[use]
-            needed = max(lines.MIN_EDGE_POINTS, math.ceil(lines.MIN_INLIER_FRACTION * pl.count))
+            needed = max(MIN_EDGE_POINTS, math.ceil(MIN_INLIER_FRACTION * pl.count))
             a, fit_rms, n_in = _robust_poly(t, s, pr.strength[use], degree, needed)
             arm_inliers[k] = n_in
             if a is None:
@@ -277,16 +299,16 @@ def refine_curved(image: lines._Image, rough: F64, search_px: float) -> lines.Re
                     return failed(f"corner {i}: neighbouring edges are nearly parallel")
                 nxt[i], arms[2 * i].t0, arms[2 * i + 1].t0 = met
             corners = nxt
-            if not lines._is_convex(corners, orientation):
+            if not _is_convex(corners, orientation):
                 return failed("refined quad is not convex")
     rms, pts = summary()
     for edge in range(4):
-        if rms[edge] > lines.MAX_EDGE_RMS_PX:
+        if rms[edge] > MAX_EDGE_RMS_PX:
             return failed(
                 f"edge {edge}: points scatter {rms[edge]:.3f} px RMS about the fitted edge"
             )
     for i in range(4):
         shift = float(np.hypot(*(corners[i] - rough[i])))
-        if math.isnan(shift) or shift > search_px + lines.SHIFT_SLACK_PX:
+        if math.isnan(shift) or shift > search_px + SHIFT_SLACK_PX:
             return failed(f"corner {i} moved {shift:.2f} px, more than the search range")
-    return lines.RefineResult(corners, True, rms, pts, "ok", "curves")
+    return RefineResult(corners, True, rms, pts, "ok", "curves")
