@@ -105,6 +105,18 @@ CURVES_MIN_SIDE_PX = 48.0
 # (OpenCV's SUBPIX corners, refined=False) in a dictionary that can safely correct this many
 # bits (dictionaries.safe_correction_bits: 36h11 and the 6x6 ones).
 MIN_BITS_FOR_UNREFINED = 2
+# The smallest marker a full search looks at: this many pixels per module (a code finer than
+# that has no bits left to read). OpenCV's own default (3 % of the image's longer side) is
+# 4.8 px at 640 px and 38 px at 5000 px: the bound is kept where it is larger.
+MIN_MODULE_PX = 1.25
+OPENCV_MIN_PERIMETER_RATE = 0.03
+# While tracking, candidates smaller than this fraction of the tracked marker's side are not
+# the marker (it changes by a few percent between frames).
+TRACK_MIN_SIDE_FRACTION = 0.5
+# The contour-length rate is rounded down to this step (a detector is cached per step) and
+# kept below OpenCV's largest (maxMarkerPerimeterRate, 4).
+PERIMETER_RATE_STEP = 0.05
+MAX_PERIMETER_RATE = 3.5
 # Undecoded OpenCV candidates read again after refinement: at most this many per search, each
 # with sides of at least MIN_REREAD_SIDE_PX.
 MAX_REREAD = 8
@@ -340,7 +352,8 @@ class MarkerDetector:
         self._error_correction_rate = float(error_correction_rate)
         self._safe_bits = safe_correction_bits(dictionary)
         self._window = threshold_window_px
-        self._detectors: dict[tuple[int, ...], cv2.aruco.ArucoDetector] = {}
+        self._min_code_side_px = MIN_MODULE_PX * (self._dictionary.markerSize + 2)
+        self._detectors: dict[tuple[float, ...], cv2.aruco.ArucoDetector] = {}
         self._tracks: dict[int, _Track] = {}
         self._next_track = 0
         self._frame = 0
@@ -349,17 +362,19 @@ class MarkerDetector:
             self._D = np.ascontiguousarray(camera.dist_coeffs, dtype=np.float64)
 
     # --- OpenCV candidates -------------------------------------------------------------
-    def _aruco(self, windows: tuple[int, ...]) -> cv2.aruco.ArucoDetector:
-        key = tuple(sorted(set(windows)))
+    def _aruco(self, windows: tuple[int, ...], perimeter_rate: float) -> cv2.aruco.ArucoDetector:
+        key = (*sorted(set(windows)), perimeter_rate)
         det = self._detectors.get(key)
         if det is None:
+            wins = key[:-1]
             p = cv2.aruco.DetectorParameters()
+            p.minMarkerPerimeterRate = perimeter_rate
             # OpenCV sweeps min..max by step: the windows asked for, no others.
-            p.adaptiveThreshWinSizeMin = key[0]
-            p.adaptiveThreshWinSizeMax = key[-1]
-            steps = {b - a for a, b in itertools.pairwise(key)}
+            p.adaptiveThreshWinSizeMin = int(wins[0])
+            p.adaptiveThreshWinSizeMax = int(wins[-1])
+            steps = {int(b - a) for a, b in itertools.pairwise(wins)}
             if len(steps) > 1:
-                raise ValueError(f"threshold windows {key} are not evenly spaced")
+                raise ValueError(f"threshold windows {wins} are not evenly spaced")
             p.adaptiveThreshWinSizeStep = steps.pop() if steps else 10
             p.errorCorrectionRate = self._error_correction_rate
             p.minDistanceToBorder = MIN_DISTANCE_TO_BORDER_PX
@@ -401,10 +416,12 @@ class MarkerDetector:
         y1: int,
         d: int,
         windows: tuple[int, ...],
+        min_side_px: float,
         reread: bool = True,
     ) -> list[tuple[int | None, F64]]:
         """(id, rough corners in full-frame pixels) found in gray[y0:y1, x0:x1] decimated by
-        d; id None for a quad OpenCV could not decode (read again after refinement)."""
+        d; id None for a quad OpenCV could not decode (read again after refinement).
+        min_side_px: the smallest marker side wanted, in pixels of the searched image."""
         region = gray[y0:y1, x0:x1]
         if d > 1:
             h, w = region.shape
@@ -413,7 +430,14 @@ class MarkerDetector:
             region = np.asarray(
                 cv2.resize(region, (w // d, h // d), interpolation=cv2.INTER_AREA), dtype=np.uint8
             )
-        corners, ids, rejected = self._aruco(windows).detectMarkers(region)
+        # OpenCV drops contours shorter than a rate of the searched image's longer side before
+        # approximating and reading them (most of its work on the small ones: a marker's own
+        # code cells, texture): from the smallest side wanted, rounded down to a cached step.
+        h_s, w_s = region.shape
+        rate = 4.0 * min_side_px / max(h_s, w_s)
+        rate = min(MAX_PERIMETER_RATE, math.floor(rate / PERIMETER_RATE_STEP) * PERIMETER_RATE_STEP)
+        rate = max(rate, OPENCV_MIN_PERIMETER_RATE)
+        corners, ids, rejected = self._aruco(windows, rate).detectMarkers(region)
         out: list[tuple[int | None, F64]] = []
         got_target = False
         ids_flat = [] if ids is None else [int(i) for i in np.asarray(ids).ravel()]
@@ -492,7 +516,14 @@ class MarkerDetector:
                     continue
                 d = self._decimation_for(side)
                 cands = self._candidates(
-                    frame, rx0, ry0, rx1, ry1, d, (self._window_for(side / d),)
+                    frame,
+                    rx0,
+                    ry0,
+                    rx1,
+                    ry1,
+                    d,
+                    (self._window_for(side / d),),
+                    TRACK_MIN_SIDE_FRACTION * side / d,
                 )
                 searched += 1
                 roi = (rx0, ry0, rx1, ry1)
@@ -511,7 +542,7 @@ class MarkerDetector:
                 passes = ((1, (_odd(self._window),)),)
             for extra, windows in passes:
                 d = base * extra
-                cands = self._candidates(frame, 0, 0, w, h, d, windows)
+                cands = self._candidates(frame, 0, 0, w, h, d, windows, self._min_code_side_px)
                 found = [(m, c, d, None, None) for m, c in cands]
                 decoded = [f for f in found if f[0] is not None]
                 detections = self._finish_all(frame, decoded, predicted_rotation, detections)
