@@ -22,18 +22,12 @@ from cfvision.benchmarks.core import (
     marker_corners,
     run_core_bench,
 )
-from cfvision.core import load_backend
 from cfvision.core.frame import FrameCoreConfig, make_frame_core
 
-BACKENDS = [
-    pytest.param(load_backend("rust"), id="rust"),
-    pytest.param(load_backend("python"), id="python"),
-]
 DT = 1.0 / 30.0
 CORNERS = marker_corners(np.random.default_rng(1), 16)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_bench_kalman_predict_update(benchmark: Any, core: ModuleType) -> None:
     kf = core.PoseKalman(4, [4.0, 1.0, 1.0, 1.0], [2.5e-3, 1e-4, 9e-4, 1e-4], [True] + [False] * 3)
     z = np.array([0.1, 0.05, 1.2, 0.0])
@@ -47,7 +41,6 @@ def test_bench_kalman_predict_update(benchmark: Any, core: ModuleType) -> None:
     np.testing.assert_allclose(kf.x[0::2], z, atol=1e-12)  # a still target stays put
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_bench_pid_step(benchmark: Any, core: ModuleType) -> None:
     pid = core.Pid(1.0, 0.1, 0.045, beta=0.0, output_min=-1.5, output_max=1.5)
     clock = itertools.count(1)
@@ -58,7 +51,6 @@ def test_bench_pid_step(benchmark: Any, core: ModuleType) -> None:
     assert benchmark(step) < 0.0  # measurement above the setpoint: negative command
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_bench_core_frame(benchmark: Any, core: ModuleType) -> None:
     fc = make_frame_core(
         FrameCoreConfig(),

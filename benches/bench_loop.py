@@ -47,7 +47,6 @@ def stamped(step: Callable[[BenchFrame], bool]) -> Callable[[], bool]:
     return run
 
 
-@pytest.mark.parametrize("backend", ["rust", "python"])
 def test_cfvision_loop(benchmark: Any, backend: str) -> None:
     step = _cfvision_step(backend, CAM)
     assert all(step(BenchFrame(f.image, -1.0 + k * FRAME_PERIOD_S)) for k, f in enumerate(FRAMES))

@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 
 from cfvision.benchmarks.vision import EFFECTS, MARKER_LENGTH_M, _thesis_step
-from cfvision.core import load_backend
 from cfvision.sim.render import marker_pose_facing, render_marker_view
 from cfvision.vision import MarkerDetector
 from cfvision.vision.calibration import CameraCalibration
@@ -36,15 +35,12 @@ def one_thread() -> Iterator[None]:
     cv2.setNumThreads(threads)
 
 
-@pytest.mark.parametrize("backend", ["rust", "python"])
-def test_refine_quad(benchmark: Any, backend: str) -> None:
-    core: ModuleType = load_backend(backend)
+def test_refine_quad(benchmark: Any, core: ModuleType) -> None:
     res = benchmark(core.refine_quad, FRAME, ROUGH, CAM.camera_matrix, CAM.dist_coeffs, 2.5)
     assert res.ok
     assert float(np.abs(res.corners - TRUTH).max()) < 0.2
 
 
-@pytest.mark.parametrize("backend", ["rust", "python"])
 def test_detector_tracking(benchmark: Any, backend: str) -> None:
     det = MarkerDetector(camera=CAM, marker_length_m=MARKER_LENGTH_M, backend=backend)
     det.detect(FRAME)

@@ -48,8 +48,8 @@ RUN = {"detect", "marker"}
 # Subcommands only parsed, and why.
 PARSE_ONLY = {
     "fly": "a whole flight in real time against a simulator process (tens of seconds); "
-    "tests/test_fly_*.py fly it",
-    "eval": "many simulated landings (minutes); tests/test_eval_command.py runs one trial",
+    "tests/flights/test_fly_*.py fly it",
+    "eval": "many simulated landings (minutes); tests/commands/test_eval_command.py runs one trial",
     "bench": "times every stage of both backends (minutes)",
     "sim": "serves a simulated Crazyflie until Ctrl-C",
     "plot": "needs a flight log (LOGDIR) from a flight",

@@ -21,7 +21,7 @@ import inspect
 import math
 import os
 from collections.abc import Callable, Sequence
-from types import SimpleNamespace
+from types import ModuleType, SimpleNamespace
 from typing import Any
 
 import cv2
@@ -31,7 +31,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cfvision import _cfcore
-from cfvision.core import BACKENDS, load_backend
+from cfvision.core import load_backend
 from cfvision.core.frame import FrameCoreConfig
 
 RUST = load_backend("rust")
@@ -858,9 +858,7 @@ def test_refine_quad(call: Call) -> None:
 
 
 # --- sizes that would not fit in memory are refused before anything is allocated ------------
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_sizes_are_bounded_before_allocating(backend: str) -> None:
-    core = load_backend(backend)
+def test_sizes_are_bounded_before_allocating(core: ModuleType) -> None:
     with pytest.raises(ValueError, match=r"^n_axes: must be an integer in \[1, 64\]"):
         core.PoseKalman(30000, [1.0] * 30000, [1.0] * 30000, [False] * 30000)
     with pytest.raises(ValueError, match=r"^n_axes"):
@@ -879,11 +877,9 @@ def test_sizes_are_bounded_before_allocating(backend: str) -> None:
         core.refine_quad(np.ascontiguousarray(wide), np.zeros((4, 2)))
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_extreme_inputs_get_one_answer(backend: str) -> None:
+def test_extreme_inputs_get_one_answer(core: ModuleType) -> None:
     """The issue's example: a huge marker overflows the pose (the twin raised
     ZeroDivisionError, Rust returned inf); both refuse it now, naming an argument."""
-    core = load_backend(backend)
     corners = np.array([[300.0, 220.0], [340.0, 220.0], [340.0, 260.0], [300.0, 260.0]])
     for fn in (core.pose_from_homography, core.solve_square_pose):
         with pytest.raises(ValueError, match=r"^(marker_length_m|corners_px): "):

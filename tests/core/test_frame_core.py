@@ -20,7 +20,6 @@ from cfvision.core.frame import FrameCoreConfig, make_frame_core
 
 RUST = load_backend("rust")
 PY = load_backend("python")
-BACKENDS = [pytest.param(RUST, id="rust"), pytest.param(PY, id="python")]
 
 # Thesis calibration (5.1, cy as corrected in thesis-figures.json), marker 19 cm.
 K = np.array([[248.1442, -0.263, 308.4223], [0.0, 244.0496, 255.108], [0.0, 0.0, 1.0]])
@@ -97,7 +96,6 @@ def test_rust_relative_pose_matches_frames_py(pitch_up_deg: float) -> None:
     assert checked > 40
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_latency_compensation_predicts_to_the_send_time(core: ModuleType) -> None:
     """A vehicle drifting at constant velocity: after convergence the state at t_now is where
     the vehicle is at t_now, not where it was at capture, 100 ms earlier."""
@@ -118,7 +116,6 @@ def test_latency_compensation_predicts_to_the_send_time(core: ModuleType) -> Non
     assert abs(state[4] - truth_now[2]) < 0.3 * abs(v[2]) * latency
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_ambiguity_is_resolved_with_the_prediction(core: ModuleType) -> None:
     """Far away with noisy corners the two IPPE solutions are often ambiguous; then the one
     nearest (geodesic angle) the pose a level body at the predicted yaw would see is used,
@@ -156,7 +153,6 @@ def geodesic(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.arccos(np.clip((np.trace(a.T @ b) - 1.0) / 2.0, -1.0, 1.0)))
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_missing_frames_coast_then_lose_and_reacquire(core: ModuleType) -> None:
     fc = build(core, n_max=3, decay_alpha=0.5)
     corners, _ = view(1.0, 0.1, 0.0, 0.1)
@@ -179,7 +175,6 @@ def test_missing_frames_coast_then_lose_and_reacquire(core: ModuleType) -> None:
     np.testing.assert_allclose(out.state[0::2], truth.as_measurement(), atol=1e-6)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_outlier_is_gated_then_forced(core: ModuleType) -> None:
     fc = build(core, max_rejections=2)
     good, _ = view(1.0, 0.0, 0.0, 0.0)
@@ -192,7 +187,6 @@ def test_outlier_is_gated_then_forced(core: ModuleType) -> None:
     assert results[0].nis > 16.0
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_commands_limits_and_frames(core: ModuleType) -> None:
     cfg = FrameCoreConfig(yaw_kp=5.0, max_accel_mps2=math.inf, max_yaw_accel_rad_s2=math.inf)
     fc = build(core, cfg)
@@ -211,7 +205,6 @@ def test_commands_limits_and_frames(core: ModuleType) -> None:
     assert out.pid[2, 0] == pytest.approx(cfg.forward_kp * (cfg.standoff_m - out.state[4]))
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_forward_loop_off_outputs_zero_and_holds_its_integrator(core: ModuleType) -> None:
     fc = build(core, forward_ki=0.5, forward_beta=0.0, max_speed_mps=1.0, max_accel_mps2=math.inf)
     corners, _ = view(0.6, 0.0, 0.0, 0.0)
@@ -228,7 +221,6 @@ def test_forward_loop_off_outputs_zero_and_holds_its_integrator(core: ModuleType
     assert out.pid[2, 1] == pytest.approx(held + 0.5 * e * 0.1, rel=1e-6)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_degenerate_corners_count_as_missed(core: ModuleType) -> None:
     fc = build(core)
     good, _ = view(1.0, 0.0, 0.0, 0.0)
@@ -239,7 +231,6 @@ def test_degenerate_corners_count_as_missed(core: ModuleType) -> None:
     assert "corners_px" in out.pose_error
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_bad_calls_name_the_argument_and_change_nothing(core: ModuleType) -> None:
     fc = build(core)
     corners, _ = view(1.0, 0.0, 0.0, 0.0)
@@ -268,7 +259,6 @@ def unchecked(config: FrameCoreConfig | None = None, **changes: Any) -> SimpleNa
     return SimpleNamespace(**{**vars(config or FrameCoreConfig()), **changes})
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 @pytest.mark.parametrize(
     ("key", "value"),
     [
@@ -303,7 +293,6 @@ def test_bad_core_arguments_name_the_argument(core: ModuleType, key: str, value:
         core.FrameCore(config, **kwargs)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_every_config_field_is_read_and_checked_under_its_name(core: ModuleType) -> None:
     """Both cores read each field of the dataclass (a field the binding forgot would be
     accepted here) and check its type under its own name."""
@@ -341,7 +330,6 @@ def test_config_validates_and_names_the_field() -> None:
     assert FrameCoreConfig(standoff_m=1).standoff_m == 1.0  # TOML integers are accepted
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_config_round_trips(core: ModuleType) -> None:
     cfg = FrameCoreConfig(yaw_kp=0.7, forward_ki=0.2, forward_beta=0.5, n_max=9)
     fc = build(core, cfg)

@@ -15,7 +15,6 @@ from cfvision.core import load_backend
 
 RUST = load_backend("rust")
 PY = load_backend("python")
-BACKENDS = [pytest.param(RUST, id="rust"), pytest.param(PY, id="python")]
 
 # The thesis calibration (640x480, a 120-140 deg lens): K with skew, (k1, k2, p1, p2, k3).
 THESIS_K = np.array([[248.1442, -0.2630, 308.4223], [0.0, 244.0496, 255.1080], [0.0, 0.0, 1.0]])
@@ -49,7 +48,6 @@ def random_rvecs(rng: np.random.Generator, n: int) -> list[np.ndarray]:
 
 
 # --- wrap_angle -------------------------------------------------------------------------------
-@pytest.mark.parametrize("core", BACKENDS)
 def test_wrap_angle_range_and_values(core: ModuleType) -> None:
     assert core.wrap_angle(math.pi) == -math.pi
     assert core.wrap_angle(-math.pi) == -math.pi
@@ -64,7 +62,6 @@ def test_wrap_angle_range_and_values(core: ModuleType) -> None:
     assert core.wrap_angle(7) == pytest.approx(7 - 2 * math.pi, abs=1e-15)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_wrap_angle_rejects_bad_input(core: ModuleType) -> None:
     with pytest.raises(ValueError, match="angle_rad"):
         core.wrap_angle(math.inf)
@@ -75,7 +72,6 @@ def test_wrap_angle_rejects_bad_input(core: ModuleType) -> None:
 
 
 # --- Rodrigues --------------------------------------------------------------------------------
-@pytest.mark.parametrize("core", BACKENDS)
 def test_rodrigues_matches_opencv(core: ModuleType) -> None:
     rng = np.random.default_rng(1)
     for rvec in random_rvecs(rng, 200):
@@ -95,7 +91,6 @@ def test_rodrigues_matches_opencv(core: ModuleType) -> None:
             np.testing.assert_allclose(cv2.Rodrigues(back)[0], ref, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_rodrigues_robust_at_zero_and_pi(core: ModuleType) -> None:
     np.testing.assert_array_equal(core.rodrigues_from_matrix(np.eye(3)), np.zeros(3))
     for angle in [1e-15, 1e-10, 1e-8, math.pi - 1e-12, math.pi]:
@@ -112,7 +107,6 @@ def test_rodrigues_robust_at_zero_and_pi(core: ModuleType) -> None:
 
 
 # --- Euler ZYX --------------------------------------------------------------------------------
-@pytest.mark.parametrize("core", BACKENDS)
 def test_euler_matches_elementary_rotations(core: ModuleType) -> None:
     rng = np.random.default_rng(2)
     for _ in range(200):
@@ -125,7 +119,6 @@ def test_euler_matches_elementary_rotations(core: ModuleType) -> None:
         np.testing.assert_allclose(got, (yaw, pitch, roll), rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_euler_gimbal_lock_as_in_the_thesis(core: ModuleType) -> None:
     # pitch = +pi/2 (r31 = -1): only roll - yaw is observable; yaw := 0 (eq. 3.18).
     yaw, pitch, roll = core.euler_zyx_from_matrix(rz(0.4) @ ry(math.pi / 2) @ rx(1.1))
@@ -142,7 +135,6 @@ def test_euler_gimbal_lock_as_in_the_thesis(core: ModuleType) -> None:
     np.testing.assert_allclose(core.matrix_from_euler_zyx(*angles), ref, atol=1e-12)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_rotation_inputs_must_be_rotations(core: ModuleType) -> None:
     for fn in (core.rodrigues_from_matrix, core.euler_zyx_from_matrix):
         with pytest.raises(ValueError, match="rotation: not a rotation matrix"):
@@ -179,7 +171,6 @@ def grid_px(k: np.ndarray, radius_px: float) -> np.ndarray:
     return np.array(pts)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_undistort_matches_opencv_on_a_normal_lens(core: ModuleType) -> None:
     # The whole 640x480 frame, corners included.
     u, v = np.meshgrid(np.linspace(0, 639, 9), np.linspace(0, 479, 7))
@@ -192,7 +183,6 @@ def test_undistort_matches_opencv_on_a_normal_lens(core: ModuleType) -> None:
     assert np.abs(coarse - ours[0]).max() > 1e-7
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_undistort_matches_opencv_on_the_thesis_lens(core: ModuleType) -> None:
     k0 = THESIS_K.copy()
     k0[0, 1] = 0.0  # OpenCV ignores skew; compare without it
@@ -202,7 +192,6 @@ def test_undistort_matches_opencv_on_the_thesis_lens(core: ModuleType) -> None:
     np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_undistort_with_skew(core: ModuleType) -> None:
     # Reference: remove K (with skew) by solving K [xd, yd, 1] = [u, v, 1], then let OpenCV
     # invert the distortion of normalised points (K = I).
@@ -213,7 +202,6 @@ def test_undistort_with_skew(core: ModuleType) -> None:
     np.testing.assert_allclose(ours, ref[:, 0, :], rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_distort_matches_project_points(core: ModuleType) -> None:
     rng = np.random.default_rng(3)
     norm = rng.uniform(-0.9, 0.9, size=(100, 2)) * [1.0, 0.75]
@@ -229,7 +217,6 @@ def test_distort_matches_project_points(core: ModuleType) -> None:
     np.testing.assert_allclose(core.distort_points(norm, THESIS_K, THESIS_D), ref_px, atol=1e-9)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_undistort_inverts_distort_up_to_the_fold(core: ModuleType) -> None:
     rng = np.random.default_rng(4)
     # The thesis polynomial r (1 + k1 r^2 + k2 r^4 + k3 r^6) peaks near r = 0.981.
@@ -241,7 +228,6 @@ def test_undistort_inverts_distort_up_to_the_fold(core: ModuleType) -> None:
     assert core.undistort_points(np.zeros((0, 2)), THESIS_K, THESIS_D).shape == (0, 2)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_undistort_refuses_points_beyond_the_fold(core: ModuleType) -> None:
     # The image corner of the thesis camera is outside what its polynomial can produce;
     # OpenCV silently returns a wrong point there.
@@ -260,7 +246,6 @@ def test_undistort_refuses_points_beyond_the_fold(core: ModuleType) -> None:
     assert np.abs(bad.ravel() - pts[1]).max() > 100.0
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_lens_inputs_are_checked(core: ModuleType) -> None:
     pts = np.array([[320.0, 240.0]])
     for fn, name in [(core.undistort_points, "points_px"), (core.distort_points, "points_norm")]:

@@ -18,7 +18,6 @@ from cfvision.core import load_backend
 
 RUST = load_backend("rust")
 PY = load_backend("python")
-BACKENDS = [pytest.param(RUST, id="rust"), pytest.param(PY, id="python")]
 
 # Thesis 4.7.2 / figures kalman_4_7_2: 4 measured axes (yaw, tx, tz, ty), R = 0.04 I,
 # process noise scale 0.004 (here as the white-noise acceleration variance).
@@ -49,7 +48,6 @@ def filterpy_predict(kf: KalmanFilter, dt: float) -> None:
     kf.predict()
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_matches_filterpy_on_the_thesis_configuration(core: ModuleType) -> None:
     """Same predict/update sequence with real dt, partial and missing measurements -> same x
     and P as filterpy (Joseph form, Q_discrete_white_noise per axis) to 1e-9."""
@@ -86,7 +84,6 @@ def test_matches_filterpy_on_the_thesis_configuration(core: ModuleType) -> None:
     assert abs(ours.x[0]) < math.pi  # yaw stayed away from the wrap: filterpy has none
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_scalar_update_by_hand(core: ModuleType) -> None:
     kf = core.PoseKalman(1, [0.0], [0.04], [False])
     assert not kf.initialized
@@ -103,7 +100,6 @@ def test_scalar_update_by_hand(core: ModuleType) -> None:
     assert kf.P[0, 1] == pytest.approx(0.5, rel=1e-14)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_process_noise_is_white_noise_acceleration(core: ModuleType) -> None:
     q, dt = 0.3, 0.2
     kf = core.PoseKalman(1, [q], [0.01], [False], initial_var=1.0)
@@ -113,7 +109,6 @@ def test_process_noise_is_white_noise_acceleration(core: ModuleType) -> None:
     np.testing.assert_allclose(kf.P, F @ F.T + Q, rtol=1e-14)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_yaw_wraps_in_innovation_and_state(core: ModuleType) -> None:
     kf = core.PoseKalman(1, [0.0], [0.04], [True])
     kf.reset(np.array([math.pi - 0.05]))
@@ -130,7 +125,6 @@ def test_yaw_wraps_in_innovation_and_state(core: ModuleType) -> None:
     assert x[0] == pytest.approx(math.pi - 0.01)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_gate_rejects_outliers_then_forces(core: ModuleType) -> None:
     kf = core.PoseKalman(2, [0.1, 0.1], [0.01, 0.01], [False, False], max_rejections=2)
     kf.reset(np.zeros(2))
@@ -149,7 +143,6 @@ def test_gate_rejects_outliers_then_forces(core: ModuleType) -> None:
     assert kf.x[2] > 1.0
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_gate_on_a_subset_uses_its_degrees_of_freedom(core: ModuleType) -> None:
     kf = core.PoseKalman(4, [0.1] * 4, [0.01] * 4, [False] * 4, gate_nis=16.0)
     gates = kf.gates
@@ -166,7 +159,6 @@ def test_gate_on_a_subset_uses_its_degrees_of_freedom(core: ModuleType) -> None:
     assert not res.accepted
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_velocity_decays_for_n_max_frames_then_lost(core: ModuleType) -> None:
     kf = core.PoseKalman(1, [1.0], [0.01], [False], decay_alpha=0.85, n_max=3)
     kf.reset(np.array([0.0]))
@@ -188,7 +180,6 @@ def test_velocity_decays_for_n_max_frames_then_lost(core: ModuleType) -> None:
     assert not kf.lost and kf.missed == 0
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_predicted_state_is_side_effect_free(core: ModuleType) -> None:
     kf = thesis_filter(core)
     kf.reset(np.array([0.1, 0.2, 1.0, 0.0]))
@@ -202,7 +193,6 @@ def test_predicted_state_is_side_effect_free(core: ModuleType) -> None:
     np.testing.assert_array_equal(ahead[1::2], x[1::2])
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_singular_innovation_covariance_is_a_value_error(core: ModuleType) -> None:
     kf = core.PoseKalman(1, [0.0], [0.0], [False])
     kf.update(np.array([1.0]))  # R = 0: perfect measurement, position variance 0
@@ -210,7 +200,6 @@ def test_singular_innovation_covariance_is_a_value_error(core: ModuleType) -> No
         kf.update(np.array([1.0]))
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 @pytest.mark.parametrize(
     ("kwargs", "name"),
     [
@@ -237,7 +226,6 @@ def test_bad_configuration_names_the_argument(
         core.PoseKalman(**args)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_bad_calls_name_the_argument(core: ModuleType) -> None:
     kf = core.PoseKalman(2, [1.0, 1.0], [0.1, 0.1], [True, False])
     for dt in (0.0, -0.1, float("nan"), float("inf")):

@@ -17,10 +17,8 @@ from cfvision.core import load_backend
 
 RUST = load_backend("rust")
 PY = load_backend("python")
-BACKENDS = [pytest.param(RUST, id="rust"), pytest.param(PY, id="python")]
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_hand_computed_sequence(core: ModuleType) -> None:
     pid = core.Pid(kp=2.0, ki=0.5, kd=0.1)
     # t = 0: P = 2 * (1 - 0) = 2; no dt yet, so no I and no D.
@@ -39,7 +37,6 @@ def test_hand_computed_sequence(core: ModuleType) -> None:
     assert pid.last_output == pytest.approx(1.0, abs=1e-12)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_hand_computed_proportional_on_measurement_with_filtered_derivative(
     core: ModuleType,
 ) -> None:
@@ -71,7 +68,6 @@ def simple_pid_pair(
     return ours, ref, clock
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 @pytest.mark.parametrize("pom", [False, True], ids=["p_on_error", "p_on_measurement"])
 def test_agrees_with_simple_pid_without_limits(core: ModuleType, pom: bool) -> None:
     """simple-pid 2.0 (derivative on measurement, no limits): the same outputs; with
@@ -97,7 +93,6 @@ def test_agrees_with_simple_pid_without_limits(core: ModuleType, pom: bool) -> N
             assert got == pytest.approx(want + offset, rel=1e-9, abs=1e-9)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_clamping_keeps_the_integrator_out_of_saturation(core: ModuleType) -> None:
     pid = core.Pid(kp=2.0, ki=1.0, output_min=-1.0, output_max=1.0)
     assert pid.step(1.0, 0.0, 0.0) == 1.0
@@ -114,7 +109,6 @@ def test_clamping_keeps_the_integrator_out_of_saturation(core: ModuleType) -> No
     assert pid.integral == 0.0
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_back_calculation_settles_at_its_fixed_point(core: ModuleType) -> None:
     """In steady saturation the integrator settles where v - u = ki e Tt (Astrom-Hagglund):
     kp = 1, ki = 2, Tt = 0.5, r = 3, y = 0, u = 1 -> v = 4, I = v - P = 1."""
@@ -144,7 +138,6 @@ def test_back_calculation_settles_at_its_fixed_point(core: ModuleType) -> None:
     assert pid.integral == pytest.approx(-0.04, abs=1e-12)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_default_tracking_time(core: ModuleType) -> None:
     # Ti = kp / ki = 2, Td = kd / kp = 0.125 -> sqrt(Ti Td) = 0.5; without D, Ti.
     assert core.Pid(2.0, 1.0, 0.25).tracking_time_s == pytest.approx(0.5)
@@ -152,7 +145,6 @@ def test_default_tracking_time(core: ModuleType) -> None:
     assert math.isinf(core.Pid(2.0).tracking_time_s)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_rate_limit_and_output_limits(core: ModuleType) -> None:
     pid = core.Pid(kp=1.0, rate_limit=2.0, output_min=-0.5, output_max=0.8)
     assert pid.step(0.3, 0.0, 0.0) == pytest.approx(0.3)  # first call: no rate history
@@ -163,7 +155,6 @@ def test_rate_limit_and_output_limits(core: ModuleType) -> None:
     assert pid.components[0] == pytest.approx(-5.0)  # components are before saturation
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_hold_and_reset(core: ModuleType) -> None:
     pid = core.Pid(kp=1.0, ki=1.0, kd=0.2, rate_limit=1.0)
     pid.step(1.0, 0.0, 0.0)
@@ -182,7 +173,6 @@ def test_hold_and_reset(core: ModuleType) -> None:
     assert pid.step(1.0, 0.5, 0.0) == pytest.approx(0.5)  # time may start again after reset
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 @pytest.mark.parametrize(
     ("kwargs", "name"),
     [
@@ -209,7 +199,6 @@ def test_bad_configuration_names_the_argument(
         core.Pid(**args)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_bad_steps_name_the_argument_and_change_nothing(core: ModuleType) -> None:
     pid = core.Pid(kp=1.0, ki=1.0)
     pid.step(1.0, 0.0, 1.0)

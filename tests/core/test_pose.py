@@ -16,7 +16,6 @@ from cfvision.core import load_backend
 
 RUST = load_backend("rust")
 PY = load_backend("python")
-BACKENDS = [pytest.param(RUST, id="rust"), pytest.param(PY, id="python")]
 
 THESIS_K = np.array([[248.1442, -0.2630, 308.4223], [0.0, 244.0496, 255.1080], [0.0, 0.0, 1.0]])
 THESIS_D = np.array([0.2141, -0.2542, -0.0035, 0.0015, -0.0708])
@@ -63,7 +62,6 @@ def angle_between(a: np.ndarray, b: np.ndarray) -> float:
 
 
 # --- homography -------------------------------------------------------------------------------
-@pytest.mark.parametrize("core", BACKENDS)
 def test_homography_matches_find_homography_on_exact_data(core: ModuleType) -> None:
     rng = np.random.default_rng(5)
     truth = np.array([[1.1, 0.2, 40.0], [-0.1, 0.95, 25.0], [4e-4, -3e-4, 1.0]])
@@ -84,7 +82,6 @@ def transfer_rms(h: np.ndarray, src: np.ndarray, dst: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((p[:, :2] / p[:, 2:] - dst) ** 2, axis=1))))
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_homography_on_noisy_data_is_close_to_opencv(core: ModuleType) -> None:
     # With N > 4 noisy points findHomography (method 0) refines the DLT by minimising the
     # transfer error; the DLT minimises the algebraic error, so it is close but not better.
@@ -100,7 +97,6 @@ def test_homography_on_noisy_data_is_close_to_opencv(core: ModuleType) -> None:
     np.testing.assert_allclose(ours, ref, rtol=2e-2, atol=1e-5)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_homography_rejects_degenerate_input(core: ModuleType) -> None:
     quad = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     line = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0]])
@@ -146,7 +142,6 @@ def assert_same_solutions(ours: list, ref: list, atol: float) -> None:
         np.testing.assert_allclose(match.tvec, t_ref, rtol=0, atol=atol)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_ippe_matches_opencv_without_distortion(core: ModuleType) -> None:
     rng = np.random.default_rng(7)
     for r, t in POSES:
@@ -162,7 +157,6 @@ def test_ippe_matches_opencv_without_distortion(core: ModuleType) -> None:
         assert ours[0].reprojection_error_px <= ours[1].reprojection_error_px
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_ippe_matches_opencv_on_the_thesis_lens(core: ModuleType) -> None:
     # OpenCV undistorts corners with only 5 fixed iterations; give it our (converged)
     # normalised corners with K = I so that the comparison is of the pose math alone.
@@ -175,7 +169,6 @@ def test_ippe_matches_opencv_on_the_thesis_lens(core: ModuleType) -> None:
         assert_same_solutions(ours, ref, atol=1e-9)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_ippe_recovers_exact_poses(core: ModuleType) -> None:
     for k in (THESIS_K, NO_SKEW_K):
         for r, t in POSES:
@@ -192,7 +185,6 @@ def test_ippe_recovers_exact_poses(core: ModuleType) -> None:
                 assert s.tvec[2] > 0
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_pose_from_homography_recovers_exact_poses(core: ModuleType) -> None:
     for r, t in POSES:
         corners = project(r, t, THESIS_K, THESIS_D, MARKER_M)
@@ -202,7 +194,6 @@ def test_pose_from_homography_recovers_exact_poses(core: ModuleType) -> None:
         assert sol.reprojection_error_px < 1e-8
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_pose_from_homography_on_noisy_corners_is_near_ippe(core: ModuleType) -> None:
     rng = np.random.default_rng(9)
     for r, t in POSES[:3]:
@@ -216,7 +207,6 @@ def test_pose_from_homography_on_noisy_corners_is_near_ippe(core: ModuleType) ->
         assert sol.tvec[2] > 0
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_solutions_are_frozen_and_typed(core: ModuleType) -> None:
     r, t = POSES[0]
     sol = core.solve_square_pose(project(r, t, THESIS_K, THESIS_D, 0.2), THESIS_K, THESIS_D, 0.2)
@@ -233,7 +223,6 @@ def test_solutions_are_frozen_and_typed(core: ModuleType) -> None:
     assert s.tvec[0] == pytest.approx(t[0])
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_pose_rejects_bad_input(core: ModuleType) -> None:
     good = np.array([[300.0, 240.0], [340.0, 240.0], [340.0, 280.0], [300.0, 280.0]])
     for fn in (core.solve_square_pose, core.pose_from_homography):
@@ -284,7 +273,6 @@ def solution(core: ModuleType, r: np.ndarray, err: float):
     return core.PoseSolution(cv2.Rodrigues(r)[0].ravel(), np.array([0.0, 0.0, 1.0]), r, err)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_select_pose_rules(core: ModuleType) -> None:
     ra, rb = rot(0.0, 0.3, 0.0), rot(0.0, -0.3, 0.0)
     clear = [solution(core, ra, 0.1), solution(core, rb, 1.0)]
@@ -308,7 +296,6 @@ def test_select_pose_rules(core: ModuleType) -> None:
     assert core.select_pose(close, near_b) == (1, True)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_select_pose_on_real_ippe_output(core: ModuleType) -> None:
     # A small, far, slightly tilted marker: with 0.3 px corner noise the lower-error IPPE
     # solution is the flipped one about 45 % of the time. With the true rotation as the
@@ -334,7 +321,6 @@ def test_select_pose_on_real_ippe_output(core: ModuleType) -> None:
     assert flips_selected < flips_lowest / 3
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_select_pose_rejects_bad_input(core: ModuleType) -> None:
     r = rot(0.0, 0.3, 0.0)
     sols = [solution(core, r, 0.5), solution(core, r, 0.6)]

@@ -18,7 +18,6 @@ U8 = npt.NDArray[np.uint8]
 
 RUST = load_backend("rust")
 PY = load_backend("python")
-BACKENDS = [pytest.param(RUST, id="rust"), pytest.param(PY, id="python")]
 
 # The thesis calibration (section 5.1): strong distortion whose model folds near r = 0.98,
 # and skew. cfvision's model is the full K; OpenCV (the reference here) drops the skew, so its
@@ -152,7 +151,6 @@ def corner_rms(a: F64, b: F64) -> float:
     return float(np.sqrt(((a - b) ** 2).sum(axis=1).mean()))
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 @pytest.mark.parametrize("side_px", [14.0, 30.0, 90.0])
 def test_refines_rotated_squares_to_hundredths_of_a_pixel(core: ModuleType, side_px: float) -> None:
     rng = np.random.default_rng(int(side_px))
@@ -200,7 +198,6 @@ def render_marker_pattern(
     return _finish(img, blur, noise, np.random.default_rng(seed))
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_small_blurred_marker_edges_are_not_pushed_outward(core: ModuleType) -> None:
     """On a marker whose modules are ~2 px (a 0.2 m marker at 3 m), the white code modules
     next to the thin border blur into it; the edges must still be found where they are, not
@@ -271,7 +268,6 @@ def test_backends_agree_through_the_lens() -> None:
         assert float(np.abs(a.corners - b.corners).max()) < 1e-6
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_distorted_edges_are_fitted_in_undistorted_space(core: ModuleType) -> None:
     # A large quad near the image edge: its sides bow by several pixels in the image.
     sq = np.array([[0.15, -0.25], [0.6, -0.22], [0.57, 0.2], [0.12, 0.17]])
@@ -286,7 +282,6 @@ def test_distorted_edges_are_fitted_in_undistorted_space(core: ModuleType) -> No
     assert not plain.ok or corner_rms(plain.corners, truth) > 3 * err_lens
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_quad_cut_by_the_image_border_is_refused(core: ModuleType) -> None:
     truth = np.array([[-12.0, 50.0], [40.0, 50.0], [40.0, 100.0], [-12.0, 100.0]])
     img = render_square(truth, shape=(160, 160))
@@ -298,7 +293,6 @@ def test_quad_cut_by_the_image_border_is_refused(core: ModuleType) -> None:
     np.testing.assert_array_equal(res.corners, rough)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_flat_image_and_wrong_place_are_refused(core: ModuleType) -> None:
     flat = np.full((100, 100), 128, np.uint8)
     quad = np.array([[20.0, 20.0], [70.0, 20.0], [70.0, 70.0], [20.0, 70.0]])
@@ -307,7 +301,6 @@ def test_flat_image_and_wrong_place_are_refused(core: ModuleType) -> None:
     assert "usable points" in res.reason
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_an_occluded_stretch_of_edge_is_rejected_as_outliers(core: ModuleType) -> None:
     truth = np.array([[60.0, 60.3], [160.2, 60.0], [160.0, 160.4], [60.1, 160.0]])
     img = render_square(truth, blur=0.8, noise=1.0)
@@ -318,7 +311,6 @@ def test_an_occluded_stretch_of_edge_is_rejected_as_outliers(core: ModuleType) -
     assert corner_rms(res.corners, truth) < 0.08
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_both_windings_keep_their_order(core: ModuleType) -> None:
     truth = np.array([[50.0, 40.0], [120.0, 45.0], [115.0, 115.0], [45.0, 110.0]])
     img = render_square(truth, shape=(160, 160), blur=0.6)
@@ -328,7 +320,6 @@ def test_both_windings_keep_their_order(core: ModuleType) -> None:
         assert corner_rms(res.corners, quad) < 0.05
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_argument_errors_name_the_argument(core: ModuleType) -> None:
     img = np.full((50, 50), 100, np.uint8)
     quad = np.array([[10.0, 10.0], [40.0, 10.0], [40.0, 40.0], [10.0, 40.0]])
@@ -364,7 +355,6 @@ def test_argument_errors_name_the_argument(core: ModuleType) -> None:
 FLAT_PAST_THE_FOLD = np.array([[95.0, 70.0], [505.0, 58.0], [520.0, 445.0], [110.0, 450.0]])
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_corners_past_the_lens_fold_come_from_curved_edges(core: ModuleType) -> None:
     img, truth = render_warped_square(FLAT_PAST_THE_FOLD, blur=0.7, noise=2.0, seed=1)
     rough = truth + np.array([[1.2, -0.8], [-0.9, 1.0], [0.7, 1.1], [-1.1, -0.6]])
@@ -393,7 +383,6 @@ def test_backends_agree_on_curved_edges() -> None:
         np.testing.assert_array_equal(a.edge_points, b.edge_points)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_curved_quad_cut_by_the_image_border_is_refused(core: ModuleType) -> None:
     flat = FLAT_PAST_THE_FOLD - np.array([200.0, 0.0])
     img, truth = render_warped_square(flat, blur=0.7)
@@ -406,7 +395,6 @@ def test_curved_quad_cut_by_the_image_border_is_refused(core: ModuleType) -> Non
     np.testing.assert_array_equal(res.corners, rough)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_corner_past_the_lens_fold_on_a_flat_image_is_refused(core: ModuleType) -> None:
     img = np.full((480, 640), 200, np.uint8)
     quad = np.array([[2.0, 2.0], [40.0, 2.0], [40.0, 40.0], [2.0, 40.0]])
@@ -416,7 +404,6 @@ def test_corner_past_the_lens_fold_on_a_flat_image_is_refused(core: ModuleType) 
     assert "usable points" in res.reason
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_corners_close_to_the_fold_are_not_straightened(core: ModuleType) -> None:
     # Right of the principal point the thesis polynomial has squeezed the image to half its
     # area by ~215 px and folds at ~222 px: a corner in between can still be undistorted, but

@@ -19,7 +19,7 @@ from cfvision.flightlog.plot import (
     state_spans,
 )
 from cfvision.flightlog.writer import COLUMNS
-from lockstep_flights import thesis_flight
+from tests.helpers.lockstep_flights import thesis_flight
 
 
 def main(argv: list[str]) -> int:

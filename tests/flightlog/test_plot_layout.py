@@ -16,7 +16,7 @@ from matplotlib.text import Text
 from matplotlib.transforms import Bbox
 
 from cfvision.flightlog.plot import load_flight_log, render_report
-from lockstep_flights import thesis_flight
+from tests.helpers.lockstep_flights import thesis_flight
 
 
 def _drawn(fig: Figure) -> None:

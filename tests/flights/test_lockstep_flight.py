@@ -12,7 +12,7 @@ from cfvision.evaluation.trials import thesis_trial, trial_scenario
 from cfvision.flights.lockstep import LockstepFlight, fly_lockstep
 from cfvision.mission.config import MissionConfig, load_config
 from cfvision.sim.scenario import Scenario
-from lockstep_flights import FIXED_PROCESSING_S, THESIS_SEED, thesis_flight
+from tests.helpers.lockstep_flights import FIXED_PROCESSING_S, THESIS_SEED, thesis_flight
 
 # Short missions (take off, find and align, then the mission timeout lands it): enough to
 # compare flights tick by tick without flying whole approaches.

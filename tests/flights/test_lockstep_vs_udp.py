@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 
 from cfvision.flights.realtime import FlightOptions, fly
-from lockstep_flights import THESIS_SEED, thesis_flight
+from tests.helpers.lockstep_flights import THESIS_SEED, thesis_flight
 
 pytestmark = pytest.mark.sim
 

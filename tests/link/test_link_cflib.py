@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import socket
-from collections.abc import Iterator
 
 import pytest
 
@@ -17,16 +16,9 @@ from cfvision.link.base import LinkError
 from cfvision.link.cflib_link import CflibLink
 from cfvision.sim.faults import Fault
 from cfvision.sim.simulator import Simulator
-from clocks import until
-from sim_fixtures import running_simulator
+from tests.helpers.clocks import until
 
-pytestmark = pytest.mark.sim
-
-
-@pytest.fixture
-def sim() -> Iterator[Simulator]:
-    with running_simulator(seed=3) as simulator:
-        yield simulator
+pytestmark = pytest.mark.sim(seed=3)
 
 
 # Generous bounds for a connection and a preflight on a busy machine (a timeout is a failure

@@ -14,7 +14,7 @@ import pytest
 
 from cfvision.link.base import LinkError
 from cfvision.link.cflib_link import KEEPALIVE_LIMIT_S, KEEPALIVE_S, CflibLink
-from clocks import ManualClock, until
+from tests.helpers.clocks import ManualClock, until
 
 SENDER = "cfvision-sender"
 

@@ -8,7 +8,7 @@ import pytest
 
 from cfvision.mission.config import ConfigError, load_config, render_markdown
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "mission-config.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "mission-config.md"
 
 
 def write(tmp_path: Path, text: str) -> Path:

@@ -31,7 +31,7 @@ from cfvision.sim.scenario import Scenario
 from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.detector import MarkerDetector
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CAL = CameraCalibration.thesis_default()
 YAW_RATE = 1.5  # rad/s: a fast yaw, so the geometric artefacts are several pixels
 YAW = CameraMotion(omega_W_radps=(0.0, 0.0, YAW_RATE))

@@ -1,4 +1,4 @@
-"""cflib's own examples, unmodified (tests/cflib_examples, GPLv3), run against the simulated
+"""cflib's own examples, unmodified (tests/sim/cflib_examples, GPLv3), run against the simulated
 Crazyflie as a user runs them against a real one: `CFLIB_URI=udp://...`, no other change.
 
 Each example passes when it exits cleanly (or, for those that run until Ctrl-C, prints what it
@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from cfvision.sim.simulator import Simulator
-from sim_fixtures import running_simulator
+from tests.helpers.sim_fixtures import running_simulator
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 

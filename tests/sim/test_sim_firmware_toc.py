@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -18,9 +17,8 @@ from cflib.utils.reset_estimator import reset_estimator
 from cfvision.sim import firmware_toc
 from cfvision.sim.simulator import Simulator
 from cfvision.sim.toc import SIMULATED_LOG, SIMULATED_PARAMS, log_toc, param_toc
-from sim_fixtures import running_simulator
 
-pytestmark = pytest.mark.sim
+pytestmark = pytest.mark.sim(seed=4)
 
 
 def test_the_tocs_hold_what_cflib_programs_ask_for() -> None:
@@ -46,12 +44,6 @@ def test_the_tocs_hold_what_cflib_programs_ask_for() -> None:
     assert {s.full_name for s in SIMULATED_PARAMS} <= firmware_params
     assert len(logs) == len(firmware_logs) and len(params) == len(firmware_params)
     assert len(firmware_toc.FIRMWARE_COMMIT) == 40
-
-
-@pytest.fixture
-def sim() -> Iterator[Simulator]:
-    with running_simulator(seed=4) as simulator:
-        yield simulator
 
 
 def _call(start: Any) -> Any:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator
 
 import pytest
 from cflib.crazyflie import Crazyflie
@@ -15,15 +14,8 @@ from cflib.positioning.motion_commander import MotionCommander
 
 from cfvision.sim.simulator import Simulator
 from cfvision.sim.supervisor import INFO_IS_FLYING, INFO_IS_LOCKED, SupervisorState
-from sim_fixtures import running_simulator
 
-pytestmark = pytest.mark.sim
-
-
-@pytest.fixture
-def sim() -> Iterator[Simulator]:
-    with running_simulator(seed=11) as simulator:
-        yield simulator
+pytestmark = pytest.mark.sim(seed=11)
 
 
 def test_motion_commander_flies_as_commanded(sim: Simulator) -> None:

@@ -8,7 +8,6 @@ import socket
 import struct
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -20,15 +19,8 @@ from cfvision.sim.crtp import Port
 from cfvision.sim.faults import Fault
 from cfvision.sim.simulator import Simulator
 from cfvision.sim.toc import TOC_CMD_ITEM_V2
-from sim_fixtures import running_simulator
 
-pytestmark = pytest.mark.sim
-
-
-@pytest.fixture
-def sim() -> Iterator[Simulator]:
-    with running_simulator(seed=3) as simulator:
-        yield simulator
+pytestmark = pytest.mark.sim(seed=3)
 
 
 # Bound on waits for cflib's threads: a guard against a hang, generous for a busy machine (the

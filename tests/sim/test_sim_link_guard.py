@@ -23,8 +23,7 @@ from cfvision.sim.server import CLIENT_TIMEOUT_S, LinkCondition, UdpCrtpServer, 
 from cfvision.sim.simulator import Simulator
 from cfvision.sim.supervisor import SupervisorState
 from cfvision.sim.world import World
-from sim_fixtures import running_simulator
-from test_sim_firmware import Radio, hover_for
+from tests.sim.test_sim_firmware import Radio, hover_for
 
 _HOVER = struct.Struct("<Bffff")  # generic setpoint type 10: vx, vy, yaw rate, z
 _TYPE_HOVER = 10
@@ -140,12 +139,7 @@ def test_a_closed_client_is_replaced_at_once_and_release_is_explicit(
         third.close()
 
 
-@pytest.fixture
-def sim() -> Iterator[Simulator]:
-    with running_simulator(seed=11) as simulator:
-        yield simulator
-
-
+@pytest.mark.sim(seed=11)
 def test_a_hijacker_cannot_take_over_a_connected_cflib(sim: Simulator) -> None:
     received: list[float] = []
     with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
@@ -184,6 +178,7 @@ def test_a_hijacker_cannot_take_over_a_connected_cflib(sim: Simulator) -> None:
     assert math.hypot(truth.vx_mps, truth.vy_mps) < 1e-3
 
 
+@pytest.mark.sim(seed=11)
 def test_cflib_reconnects_at_once_and_each_connection_is_a_new_client(sim: Simulator) -> None:
     for _ in range(3):
         with SyncCrazyflie(sim.uri, cf=Crazyflie()) as scf:
@@ -312,6 +307,7 @@ def test_random_packets_on_every_port_and_channel_never_raise() -> None:
             assert all(math.isfinite(v) for v in (truth.x_m, truth.y_m, truth.z_m)), (i, datagram)
 
 
+@pytest.mark.sim(seed=11)
 def test_random_datagrams_over_udp_leave_the_link_working(sim: Simulator) -> None:
     rng = random.Random(99)
     noise = _udp_socket()

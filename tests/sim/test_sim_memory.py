@@ -16,7 +16,7 @@ import random
 import struct
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -39,8 +39,7 @@ from cfvision.sim.protocol import CrazyflieProtocol
 from cfvision.sim.simulator import Simulator
 from cfvision.sim.vehicle import TruePose
 from cfvision.sim.world import World
-from sim_fixtures import running_simulator
-from test_sim_firmware import Radio
+from tests.sim.test_sim_firmware import Radio
 
 # The figure eight of cflib's examples/autonomy/autonomous_sequence_high_level.py (bitcraze/
 # crazyflie-lib-python, MIT licence): duration, then 8 coefficients each of x, y, z, yaw.
@@ -392,12 +391,6 @@ def test_fuzzed_memory_packets_and_trajectories(world: World) -> None:
 # -- unmodified cflib over UDP ----------------------------------------------------------------
 
 
-@pytest.fixture
-def sim() -> Iterator[Simulator]:
-    with running_simulator(seed=11) as simulator:
-        yield simulator
-
-
 def _connect(sim: Simulator) -> SyncCrazyflie:
     return SyncCrazyflie(sim.uri, cf=Crazyflie())
 
@@ -418,7 +411,7 @@ class _Wait:
         return self.args
 
 
-@pytest.mark.sim
+@pytest.mark.sim(seed=11)
 def test_cflib_lists_the_memories(sim: Simulator) -> None:
     with _connect(sim) as scf:
         mems = scf.cf.mem.mems
@@ -434,7 +427,7 @@ def test_cflib_lists_the_memories(sim: Simulator) -> None:
     assert [m.type for m in sim.world.firmware.memory.memories] == [t for _, t, _ in listed]
 
 
-@pytest.mark.sim
+@pytest.mark.sim(seed=11)
 def test_cflib_reads_and_writes_the_eeprom(sim: Simulator) -> None:
     with _connect(sim) as scf:
         eeprom = scf.cf.mem.get_mems(MemoryElement.TYPE_I2C)[0]
@@ -476,7 +469,7 @@ def test_cflib_reads_and_writes_the_eeprom(sim: Simulator) -> None:
     )
 
 
-@pytest.mark.sim
+@pytest.mark.sim(seed=11)
 def test_cflib_reads_the_flow_deck_one_wire_memory(sim: Simulator) -> None:
     serial = sim.world.firmware.memory.first(MemoryType.ONE_WIRE).serial()
     with _connect(sim) as scf:
@@ -509,7 +502,7 @@ def test_cflib_reads_the_flow_deck_one_wire_memory(sim: Simulator) -> None:
     assert bytes(sim.world.firmware.memory.first(MemoryType.ONE_WIRE).data) == b"\xff" * 112
 
 
-@pytest.mark.sim
+@pytest.mark.sim(seed=11)
 def test_cflib_queries_the_deck_memory(sim: Simulator) -> None:
     with _connect(sim) as scf:
         (deck_mem,) = scf.cf.mem.get_mems(MemoryElement.TYPE_DECK_MEMORY)
@@ -525,7 +518,7 @@ def test_cflib_queries_the_deck_memory(sim: Simulator) -> None:
         assert tester.readValidationSuccess
 
 
-@pytest.mark.sim
+@pytest.mark.sim(seed=11)
 def test_cflib_uploads_and_flies_the_figure8(sim: Simulator) -> None:
     """autonomous_sequence_high_level.py's flight, driven by cflib: upload, define, take off,
     start relative to the hover point, land. The true path is compared with the figure mapped

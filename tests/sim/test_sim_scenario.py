@@ -17,7 +17,7 @@ from cfvision.sim.scenario import Scenario, SimMarkerConfig, StartPose
 from cfvision.sim.vehicle import VehicleConfig
 from cfvision.sim.world import World
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "scenario.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "scenario.md"
 
 
 def test_defaults_are_the_thesis_scenario() -> None:

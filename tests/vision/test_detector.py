@@ -215,7 +215,6 @@ def test_strided_gray_input_is_accepted() -> None:
     assert corner_rms(d.corners, truth) < 0.15
 
 
-@pytest.mark.parametrize("backend", ["rust", "python"])
 def test_marker_past_the_lens_model_keeps_corner_accuracy(backend: str) -> None:
     # At 15 cm the corners lie where the thesis polynomial has folded back: no straight
     # edges and no pose there, but the corners come from curved edges in the image.

@@ -20,7 +20,7 @@ from cfvision.vision import MarkerDetector
 from cfvision.vision.dictionaries import aruco_dictionary, safe_correction_bits
 
 F64 = npt.NDArray[np.float64]
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _real_photos() -> Path:
@@ -126,7 +126,6 @@ def test_safe_correction_bits_follow_the_dictionary_distance() -> None:
     assert safe_correction_bits("DICT_4X4_50") == 0
 
 
-@pytest.mark.parametrize("backend", ["rust", "python"])
 def test_near_corners_without_calibration_beat_opencv_subpix(backend: str) -> None:
     """At 0.2-0.5 m the thesis lens bends the border; with no calibration to straighten it
     the corners must still be no worse than OpenCV's SUBPIX on the same frames (straight

@@ -169,7 +169,7 @@ class AnalogLink:
 
 NO_ANALOG = AnalogLink()
 
-# Each artefact alone at a moderate level: what tests/test_analog_video.py and the bench's
+# Each artefact alone at a moderate level: what tests/sim/test_analog_video.py and the bench's
 # `vision.artefacts` section show the detector still finds the marker through.
 MODERATE: dict[str, AnalogLink] = {
     "interlace": AnalogLink(interlace=True, interlace_jitter_px=0.5),
