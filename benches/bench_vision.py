@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from cfvision.benchmarks.vision import EFFECTS, MARKER_LENGTH_M, _thesis_step
+from cfvision.core import load_backend
 from cfvision.sim.render import marker_pose_facing, render_marker_view
 from cfvision.vision import MarkerDetector
 from cfvision.vision.calibration import CameraCalibration
@@ -35,7 +36,8 @@ def one_thread() -> Iterator[None]:
     cv2.setNumThreads(threads)
 
 
-def test_refine_quad(benchmark: Any, core: ModuleType) -> None:
+def test_refine_quad(benchmark: Any, backend: str) -> None:
+    core: ModuleType = load_backend(backend)
     res = benchmark(core.refine_quad, FRAME, ROUGH, CAM.camera_matrix, CAM.dist_coeffs, 2.5)
     assert res.ok
     assert float(np.abs(res.corners - TRUTH).max()) < 0.2

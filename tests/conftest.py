@@ -8,8 +8,7 @@ from types import ModuleType
 import pytest
 
 from cfvision.core import BACKENDS, load_backend
-from cfvision.sim.simulator import Simulator
-from tests.helpers.sim_fixtures import running_simulator
+from tests.helpers.sim_fixtures import Simulator, running_simulator
 
 
 @pytest.fixture(params=BACKENDS)

@@ -1,4 +1,5 @@
-"""A simulated Crazyflie on a free loopback port for the cflib tests, shared by their fixtures."""
+"""A simulated Crazyflie on a free loopback port, behind the `sim` fixture (tests/conftest.py)
+and the cflib-examples test."""
 
 from __future__ import annotations
 
