@@ -421,7 +421,6 @@ def test_corners_close_to_the_fold_are_not_straightened(core: ModuleType) -> Non
 
 
 # --- sampling through a quad (the code reading and border checks) ---------------------------
-@pytest.mark.parametrize("core", BACKENDS)
 def test_sample_quad_reads_through_the_homography(core: ModuleType) -> None:
     """On a ramp image (bilinear interpolation of a plane is exact) each sample is the ramp at
     the point OpenCV's square-to-quad homography maps it to."""
@@ -437,7 +436,6 @@ def test_sample_quad_reads_through_the_homography(core: ModuleType) -> None:
     np.testing.assert_allclose(got, 2 * px[:, 0] + px[:, 1], atol=1e-6)
 
 
-@pytest.mark.parametrize("core", BACKENDS)
 def test_sample_quad_refuses_points_outside_and_flat_quads(core: ModuleType) -> None:
     image = np.full((20, 20), 100, dtype=np.uint8)
     quad = np.array([[2.0, 2.0], [17.0, 2.0], [17.0, 17.0], [2.0, 17.0]])
