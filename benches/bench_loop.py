@@ -23,7 +23,7 @@ from cfvision.benchmarks.loop import (
     _cfvision_step,
     render_approach,
 )
-from cfvision.sim.scene import MarkerSpec
+from cfvision.sim.camera.scene import MarkerSpec
 
 FRAMES, CAM = render_approach(6)
 FRAME = FRAMES[2]  # about 1.1 m from the marker, 18 deg off its axis

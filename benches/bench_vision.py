@@ -18,7 +18,7 @@ import pytest
 
 from cfvision.benchmarks.vision import EFFECTS, MARKER_LENGTH_M, _thesis_step
 from cfvision.core import load_backend
-from cfvision.sim.render import marker_pose_facing, render_marker_view
+from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
 from cfvision.vision import MarkerDetector
 from cfvision.vision.calibration import CameraCalibration
 

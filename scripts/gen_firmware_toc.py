@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Writes python/cfvision/sim/firmware_toc.py: the log and param TOCs that the Crazyflie
+"""Writes python/cfvision/sim/wire/firmware_toc.py: the log and param TOCs that the Crazyflie
 firmware (github.com/bitcraze/crazyflie-firmware) compiles for a Crazyflie 2.x.
 
     git clone https://github.com/bitcraze/crazyflie-firmware
@@ -21,7 +21,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-OUT = Path(__file__).resolve().parents[1] / "python" / "cfvision" / "sim" / "firmware_toc.py"
+OUT = (
+    Path(__file__).resolve().parents[1] / "python" / "cfvision" / "sim" / "wire" / "firmware_toc.py"
+)
 
 LOG_TYPES = {
     "LOG_UINT8": "uint8_t",

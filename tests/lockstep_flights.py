@@ -13,7 +13,7 @@ from pathlib import Path
 
 from cfvision.flights.lockstep import LockstepFlight, fly_lockstep
 from cfvision.mission.config import load_config
-from cfvision.sim.scenario import Scenario
+from cfvision.sim.world.scenario import Scenario
 
 # The seed of the thesis-scenario flight that the lockstep and UDP tests both fly.
 THESIS_SEED = 7

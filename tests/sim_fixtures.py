@@ -7,7 +7,7 @@ from contextlib import contextmanager
 
 import cflib.crtp
 
-from cfvision.sim.simulator import Simulator
+from cfvision.sim.drivers.simulator import Simulator
 
 
 @contextmanager

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from cfvision.frames import rot_z
-from cfvision.sim import analog
-from cfvision.sim.analog import FPV_RECEIVER, MODERATE, NO_ANALOG, AnalogLink
-from cfvision.sim.camera import SimCamera, SimCameraConfig
-from cfvision.sim.render import (
+from cfvision.sim.camera import analog
+from cfvision.sim.camera.analog import FPV_RECEIVER, MODERATE, NO_ANALOG, AnalogLink
+from cfvision.sim.camera.camera import SimCamera, SimCameraConfig
+from cfvision.sim.camera.render import (
     CameraMotion,
     Effects,
     LensModel,
@@ -27,7 +27,7 @@ from cfvision.sim.render import (
     marker_pose_facing,
     render_marker_view,
 )
-from cfvision.sim.scenario import Scenario
+from cfvision.sim.world.scenario import Scenario
 from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.detector import MarkerDetector
 

@@ -4,8 +4,9 @@ Every module under python/cfvision is parsed with `ast`; every import counts, wh
 stands (module level, inside a function, under TYPE_CHECKING) and however it is spelt
 (`import a.b`, `from a import b`, `from . import b`, `from ..b import c`). A module may import
 its own top-level package and any package of a lower layer, never a higher one nor another
-package of its own layer. (A name built at run time for importlib, as cli.py does for its
-subcommands, is not seen.)
+package of its own layer. The simulator has a table of its own for its sub-packages (wire,
+physics, firmware, ...), held the same way within cfvision.sim. (A name built at run time for
+importlib, as cli.py does for its subcommands, is not seen.)
 """
 
 from __future__ import annotations
@@ -19,39 +20,78 @@ import pytest
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1] / "python" / "cfvision"
 
-# Bottom to top. Each entry: (the top-level packages or modules under cfvision, why there).
-# Packages in one entry are siblings: neither may import the other.
-LAYERS: tuple[tuple[frozenset[str], str], ...] = (
-    (frozenset({"frames", "config_files", "config_fields", "_cfcore"}),
-     "frame conversions and file reading: plain helpers that know nothing of cfvision"),
-    (frozenset({"core"}),
-     "the backend choice and the pure-Python twin of the Rust core; uses the frames"),
-    (frozenset({"vision", "link"}),
-     "marker detection and calibration on the core; the Link interface and its cflib side"),
-    (frozenset({"camera"}),
-     "capture sources and the latest-frame slot, stamped on the link's clock"),
-    (frozenset({"mission", "sim"}),
-     "the mission (config, states, runner) knows only Link, frames and the core; the"
-     " simulated Crazyflie knows only the bottom layers: neither knows the other"),
-    (frozenset({"flightlog"}),
-     "CSV/JSON/video log and plots of the records the mission hands it"),
-    (frozenset({"flights"}),
-     "the only place that wires a mission to a vehicle (cflib or the simulator) and a log"),
-    (frozenset({"evaluation", "benchmarks"}),
-     "Monte-Carlo trials and `cfvision bench` sections, built on flights"),
-    (frozenset({"commands"}),
-     "the `cfvision` subcommands"),
-    (frozenset({"cli"}),
-     "the entry point that dispatches to a subcommand"),
+
+@dataclass(frozen=True)
+class LayerTable:
+    """The layers of one package's children, bottom to top. Each entry: (the sub-packages or
+    modules directly under `root`, why there); children in one entry are siblings: neither may
+    import the other."""
+
+    root: str  # dotted: "cfvision", "cfvision.sim"
+    layers: tuple[tuple[frozenset[str], str], ...]
+
+    @property
+    def rank(self) -> dict[str, int]:
+        return {name: rank for rank, (names, _) in enumerate(self.layers) for name in names}
+
+    @property
+    def directory(self) -> Path:
+        return PACKAGE_DIR.joinpath(*self.root.split(".")[1:])
+
+
+PACKAGE_LAYERS = LayerTable(
+    "cfvision",
+    (
+        (frozenset({"frames", "config_files", "config_fields", "_cfcore"}),
+         "frame conversions and file reading: plain helpers that know nothing of cfvision"),
+        (frozenset({"core"}),
+         "the backend choice and the pure-Python twin of the Rust core; uses the frames"),
+        (frozenset({"vision", "link"}),
+         "marker detection and calibration on the core; the Link interface and its cflib side"),
+        (frozenset({"camera"}),
+         "capture sources and the latest-frame slot, stamped on the link's clock"),
+        (frozenset({"mission", "sim"}),
+         "the mission (config, states, runner) knows only Link, frames and the core; the"
+         " simulated Crazyflie knows only the bottom layers: neither knows the other"),
+        (frozenset({"flightlog"}),
+         "CSV/JSON/video log and plots of the records the mission hands it"),
+        (frozenset({"flights"}),
+         "the only place that wires a mission to a vehicle (cflib or the simulator) and a log"),
+        (frozenset({"evaluation", "benchmarks"}),
+         "Monte-Carlo trials and `cfvision bench` sections, built on flights"),
+        (frozenset({"commands"}),
+         "the `cfvision` subcommands"),
+        (frozenset({"cli"}),
+         "the entry point that dispatches to a subcommand"),
+    ),
 )  # fmt: skip
 
-RANK: dict[str, int] = {name: rank for rank, (names, _) in enumerate(LAYERS) for name in names}
+# The simulated Crazyflie's own layers (the table in sim/__init__.py's docstring).
+SIM_LAYERS = LayerTable(
+    "cfvision.sim",
+    (
+        (frozenset({"faults", "wire"}),
+         "the fault schedule every part asks; CRTP framing, packet contents, TOCs, services"
+         " and the UDP server, which know nothing of what flies"),
+        (frozenset({"physics", "camera"}),
+         "the body (vehicle under its controllers, battery, room) takes the wire's setpoint;"
+         " the camera (scene, renderer, analog link) asks the faults: neither knows the other"),
+        (frozenset({"firmware"}),
+         "commander, planner and supervisor, on the vehicle's estimate and the wire's packets"),
+        (frozenset({"world"}),
+         "the scenario that describes a world and the World that steps body, firmware, faults"),
+        (frozenset({"drivers"}),
+         "the real-time simulator over UDP and the lockstep runner, which step the world"),
+    ),
+)  # fmt: skip
+
+TABLES = (PACKAGE_LAYERS, SIM_LAYERS)
 
 
 @dataclass(frozen=True)
 class Import:
     module: str  # the importing module, dotted ("cfvision.mission.runner")
-    target: str  # the imported module or name, dotted ("cfvision.sim.world")
+    target: str  # the imported module or name, dotted ("cfvision.sim.world.world")
     line: int
 
     def __str__(self) -> str:
@@ -63,8 +103,8 @@ def module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def package_modules() -> list[Path]:
-    return sorted(PACKAGE_DIR.rglob("*.py"))
+def package_modules(table: LayerTable = PACKAGE_LAYERS) -> list[Path]:
+    return sorted(table.directory.rglob("*.py"))
 
 
 def imports_of(path: Path, source: str | None = None) -> Iterator[Import]:
@@ -89,52 +129,59 @@ def imports_of(path: Path, source: str | None = None) -> Iterator[Import]:
                 yield Import(module, f"{prefix}.{alias.name}", node.lineno)
 
 
-def layer_of(dotted: str) -> str | None:
-    """The top-level package under cfvision a dotted name belongs to; None outside it."""
-    parts = dotted.split(".")
-    if parts[0] != "cfvision":
+def layer_of(dotted: str, root: str = "cfvision") -> str | None:
+    """The child of `root` a dotted name belongs to ("" for `root` itself); None outside it."""
+    parts, top = dotted.split("."), root.split(".")
+    if parts[: len(top)] != top:
         return None
-    return parts[1] if len(parts) > 1 else ""
+    return parts[len(top)] if len(parts) > len(top) else ""
 
 
-def upward_imports(path: Path, source: str | None = None) -> list[str]:
-    bad: list[str] = []
-    """The imports of one module (see imports_of) that do not point down, each named."""
+def upward_imports(
+    path: Path, source: str | None = None, table: LayerTable = PACKAGE_LAYERS
+) -> list[str]:
+    """The imports of one module (see imports_of) that do not point down `table`'s layers,
+    each named."""
+    rank = table.rank
     bad: list[str] = []
     for imp in imports_of(path, source):
-        here, there = layer_of(imp.module), layer_of(imp.target)
-        if there is None or here == there or here == "":
-            continue  # outside cfvision, within one package, or the package's own __init__
+        here, there = layer_of(imp.module, table.root), layer_of(imp.target, table.root)
+        if here is None or there is None or here == there or here == "":
+            continue  # outside the table's package, within one child, or the package's __init__
         if there == "":
-            bad.append(f"{imp}: the cfvision package itself (import the module instead)")
-        elif there == "__version__":
+            bad.append(f"{imp}: the {table.root} package itself (import the module instead)")
+        elif table is PACKAGE_LAYERS and there == "__version__":
             continue  # from the package's own __init__, which imports nothing of cfvision
-        elif here not in RANK or there not in RANK:
-            missing = here if here not in RANK else there
-            bad.append(f"{imp}: {missing!r} has no layer in LAYERS")
-        elif RANK[there] == RANK[here]:
+        elif here not in rank or there not in rank:
+            missing = here if here not in rank else there
+            bad.append(f"{imp}: {missing!r} has no layer in {table.root}'s table")
+        elif rank[there] == rank[here]:
             bad.append(f"{imp}: {there!r} is a sibling of {here!r} (same layer)")
-        elif RANK[there] > RANK[here]:
+        elif rank[there] > rank[here]:
             bad.append(f"{imp}: {there!r} is a layer above {here!r}")
     return bad
 
 
-def test_every_package_has_a_layer() -> None:
-    tops = {module_name(p).split(".")[1] for p in package_modules() if p.parent != PACKAGE_DIR}
-    tops |= {p.stem for p in PACKAGE_DIR.glob("*.py") if p.stem != "__init__"}
-    tops |= {p.name.split(".")[0] for p in PACKAGE_DIR.glob("_cfcore*")}
-    assert tops <= set(RANK), f"no layer for {sorted(tops - set(RANK))}"
+@pytest.mark.parametrize("table", TABLES, ids=lambda t: t.root)
+def test_every_package_has_a_layer(table: LayerTable) -> None:
+    root = table.directory
+    tops = {p.relative_to(root).parts[0] for p in package_modules(table) if p.parent != root}
+    tops |= {p.stem for p in root.glob("*.py") if p.stem != "__init__"}
+    tops |= {p.name.split(".")[0] for p in root.glob("_cfcore*")}
+    missing = sorted(tops - set(table.rank))
+    assert not missing, f"no layer in {table.root}'s table for {missing}"
 
 
-def test_imports_point_down() -> None:
-    bad = [line for path in package_modules() for line in upward_imports(path)]
+@pytest.mark.parametrize("table", TABLES, ids=lambda t: t.root)
+def test_imports_point_down(table: LayerTable) -> None:
+    bad = [line for path in package_modules(table) for line in upward_imports(path, table=table)]
     assert not bad, "imports against the layers:\n" + "\n".join(bad)
 
 
 @pytest.mark.parametrize(
     ("source", "expected"),
     [
-        ("from cfvision.sim.world import World\n", "'sim' is a sibling of 'mission'"),
+        ("from cfvision.sim.world.world import World\n", "'sim' is a sibling of 'mission'"),
         ("def f():\n    from cfvision.flights import realtime\n",
          "'flights' is a layer above 'mission'"),
         ("from ...flightlog import writer\n", "imports cfvision.flightlog.writer"),
@@ -146,6 +193,36 @@ def test_an_upward_import_is_named(source: str, expected: str) -> None:
     # The checker itself: a mission module importing upwards, spelt four ways.
     bad = upward_imports(PACKAGE_DIR / "mission" / "sub" / "_fake.py", source)
     assert len(bad) == 1 and expected in bad[0], bad
+
+
+@pytest.mark.parametrize(
+    ("source", "expected"),
+    [
+        ("from cfvision.sim.firmware.firmware import Firmware\n",
+         "'firmware' is a layer above 'physics'"),
+        ("from ..camera import scene\n", "'camera' is a sibling of 'physics'"),
+        ("def f():\n    import cfvision.sim.drivers.lockstep\n",
+         "'drivers' is a layer above 'physics'"),
+        ("from cfvision import sim\n", "the cfvision.sim package itself"),
+        ("from cfvision.sim import world\n", "'world' is a layer above 'physics'"),
+        ("from cfvision.sim import helpers\n", "'helpers' has no layer in cfvision.sim's"),
+    ],
+)  # fmt: skip
+def test_an_upward_import_within_sim_is_named(source: str, expected: str) -> None:
+    # The same checker on sim's own table: a physics module importing across or upwards.
+    bad = upward_imports(PACKAGE_DIR / "sim" / "physics" / "_fake.py", source, SIM_LAYERS)
+    assert len(bad) == 1 and expected in bad[0], bad
+
+
+def test_sim_allows_what_points_down() -> None:
+    # ... and lets through what the table allows: a lower layer, its own package, outside sim.
+    source = (
+        "from cfvision.sim.wire.setpoint import Setpoint\n"
+        "from cfvision.sim.physics import battery\n"
+        "from . import geometry\n"
+        "from cfvision.frames import wrap_angle\n"
+    )
+    assert upward_imports(PACKAGE_DIR / "sim" / "physics" / "_fake.py", source, SIM_LAYERS) == []
 
 
 # --- parameters typed Any where a project type is meant ----------------------------------

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from cfvision.sim.simulator import Simulator
+from cfvision.sim.drivers.simulator import Simulator
 from sim_fixtures import running_simulator
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]

@@ -176,7 +176,7 @@ def test_debug_shows_the_traceback_of_an_input_error(bad: Path) -> None:
 def test_detect_reports_the_bad_input_and_processes_the_others(bad: Path) -> None:
     """tiny_10x10.png fails (too small for the detector) in one line; the rendered image
     after it is still processed; the exit status says something failed."""
-    from cfvision.sim.render import marker_pose_facing, render_marker_view
+    from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
 
     R, t = marker_pose_facing(0.9, yaw_deg=15)
     image, _ = render_marker_view(R, t)
@@ -200,7 +200,7 @@ def test_detect_reports_the_bad_input_and_processes_the_others(bad: Path) -> Non
 
 
 def test_detect_directory_means_its_images_and_videos_sorted(bad: Path) -> None:
-    from cfvision.sim.render import marker_pose_facing, render_marker_view
+    from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
 
     media = bad / "media"
     media.mkdir()

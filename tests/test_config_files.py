@@ -17,7 +17,7 @@ from cfvision.config_files import (
     read_text,
 )
 from cfvision.mission.config import ConfigError, load_config
-from cfvision.sim.scenario import Scenario
+from cfvision.sim.world.scenario import Scenario
 from cfvision.vision.calibration import CalibrationError, CameraCalibration
 
 

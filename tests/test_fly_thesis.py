@@ -29,10 +29,10 @@ import pytest
 from cfvision.cli import main
 from cfvision.flights.realtime import FlightOptions, SimRig, fly
 from cfvision.mission.config import load_config
-from cfvision.sim.camera import SimCamera, SimCameraConfig
+from cfvision.sim.camera.camera import SimCamera, SimCameraConfig
+from cfvision.sim.drivers.simulator import Simulator
 from cfvision.sim.faults import Fault
-from cfvision.sim.simulator import Simulator
-from cfvision.sim.supervisor import Supervisor, SupervisorInputs, SupervisorState
+from cfvision.sim.firmware.supervisor import Supervisor, SupervisorInputs, SupervisorState
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 

@@ -15,8 +15,8 @@ import pytest
 
 from cfvision.link.base import LinkError
 from cfvision.link.cflib_link import CflibLink
+from cfvision.sim.drivers.simulator import Simulator
 from cfvision.sim.faults import Fault
-from cfvision.sim.simulator import Simulator
 from clocks import until
 from sim_fixtures import running_simulator
 

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from cfvision.sim.crtp import CrtpPacket, Port
-from cfvision.sim.lockstep import LockstepClock, LockstepFeed, LockstepLink
+from cfvision.sim.drivers.lockstep import LockstepClock, LockstepFeed, LockstepLink
+from cfvision.sim.wire.crtp import CrtpPacket, Port
 
 FPS = 30.0
 LATENCY_S = 0.1

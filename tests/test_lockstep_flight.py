@@ -11,7 +11,7 @@ import pytest
 from cfvision.evaluation.trials import thesis_trial, trial_scenario
 from cfvision.flights.lockstep import LockstepFlight, fly_lockstep
 from cfvision.mission.config import MissionConfig, load_config
-from cfvision.sim.scenario import Scenario
+from cfvision.sim.world.scenario import Scenario
 from lockstep_flights import FIXED_PROCESSING_S, THESIS_SEED, thesis_flight
 
 # Short missions (take off, find and align, then the mission timeout lands it): enough to

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cfvision.frames import camera_in_world, marker_in_camera, rotation_zyx
-from cfvision.sim.render import (
+from cfvision.sim.camera.render import (
     CameraMotion,
     Effects,
     LensModel,
@@ -19,7 +19,7 @@ from cfvision.sim.render import (
     marker_pose_facing,
     render_marker_view,
 )
-from cfvision.sim.scene import MarkerSpec, Scene
+from cfvision.sim.camera.scene import MarkerSpec, Scene
 from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.dictionaries import dictionary_id
 

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from cfvision.frames import camera_in_world, rotation_zyx
-from cfvision.sim.camera import SimCamera, SimCameraConfig, scaled_calibration
+from cfvision.sim.camera.camera import SimCamera, SimCameraConfig, scaled_calibration
+from cfvision.sim.camera.render import Renderer
 from cfvision.sim.faults import Fault, FaultSchedule
-from cfvision.sim.render import Renderer
 from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.dictionaries import dictionary_id
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from cfvision.sim.simulator import SimClock
+from cfvision.sim.drivers.simulator import SimClock
 
 
 def test_simulated_time_slows_down_when_the_world_falls_behind() -> None:

@@ -10,18 +10,18 @@ import pytest
 from cflib.crazyflie.commander import Commander
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 
-from cfvision.sim.crtp import CrtpPacket
 from cfvision.sim.faults import Fault
-from cfvision.sim.firmware import battery_level_percent
-from cfvision.sim.planner import PlanState
-from cfvision.sim.supervisor import (
+from cfvision.sim.firmware.firmware import battery_level_percent
+from cfvision.sim.firmware.planner import PlanState
+from cfvision.sim.firmware.supervisor import (
     INFO_CAN_FLY,
     INFO_HL_CONTROL_ACTIVE,
     INFO_IS_FLYING,
     INFO_IS_LOCKED,
     SupervisorState,
 )
-from cfvision.sim.world import World
+from cfvision.sim.wire.crtp import CrtpPacket
+from cfvision.sim.world.world import World
 
 
 class _Platform:

@@ -15,9 +15,9 @@ from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.utils.reset_estimator import reset_estimator
 
-from cfvision.sim import firmware_toc
-from cfvision.sim.simulator import Simulator
-from cfvision.sim.toc import SIMULATED_LOG, SIMULATED_PARAMS, log_toc, param_toc
+from cfvision.sim.drivers.simulator import Simulator
+from cfvision.sim.wire import firmware_toc
+from cfvision.sim.wire.toc import SIMULATED_LOG, SIMULATED_PARAMS, log_toc, param_toc
 from sim_fixtures import running_simulator
 
 pytestmark = pytest.mark.sim

@@ -13,8 +13,8 @@ from cflib.crazyflie.log import LogConfig
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.positioning.motion_commander import MotionCommander
 
-from cfvision.sim.simulator import Simulator
-from cfvision.sim.supervisor import INFO_IS_FLYING, INFO_IS_LOCKED, SupervisorState
+from cfvision.sim.drivers.simulator import Simulator
+from cfvision.sim.firmware.supervisor import INFO_IS_FLYING, INFO_IS_LOCKED, SupervisorState
 from sim_fixtures import running_simulator
 
 pytestmark = pytest.mark.sim

@@ -16,10 +16,10 @@ from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
-from cfvision.sim.crtp import Port
+from cfvision.sim.drivers.simulator import Simulator
 from cfvision.sim.faults import Fault
-from cfvision.sim.simulator import Simulator
-from cfvision.sim.toc import TOC_CMD_ITEM_V2
+from cfvision.sim.wire.crtp import Port
+from cfvision.sim.wire.toc import TOC_CMD_ITEM_V2
 from sim_fixtures import running_simulator
 
 pytestmark = pytest.mark.sim

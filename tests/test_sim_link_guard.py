@@ -17,12 +17,12 @@ from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
-from cfvision.sim.crtp import CrtpPacket, Port
-from cfvision.sim.protocol import CrazyflieProtocol
-from cfvision.sim.server import CLIENT_TIMEOUT_S, LinkCondition, UdpCrtpServer, is_loopback
-from cfvision.sim.simulator import Simulator
-from cfvision.sim.supervisor import SupervisorState
-from cfvision.sim.world import World
+from cfvision.sim.drivers.simulator import Simulator
+from cfvision.sim.firmware.supervisor import SupervisorState
+from cfvision.sim.wire.crtp import CrtpPacket, Port
+from cfvision.sim.wire.protocol import CrazyflieProtocol
+from cfvision.sim.wire.server import CLIENT_TIMEOUT_S, LinkCondition, UdpCrtpServer, is_loopback
+from cfvision.sim.world.world import World
 from sim_fixtures import running_simulator
 from test_sim_firmware import Radio, hover_for
 

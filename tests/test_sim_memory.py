@@ -26,19 +26,19 @@ from cflib.crazyflie.high_level_commander import HighLevelCommander
 from cflib.crazyflie.mem import CompressedSegment, CompressedStart, MemoryElement, Poly4D
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
-from cfvision.sim.crtp import CrtpPacket, Port
-from cfvision.sim.memory import (
+from cfvision.sim.drivers.simulator import Simulator
+from cfvision.sim.firmware.planner import PlanState
+from cfvision.sim.physics.vehicle import TruePose
+from cfvision.sim.wire.crtp import CrtpPacket, Port
+from cfvision.sim.wire.memory import (
     EEPROM_SIZE,
     OW_MAX_SIZE,
     TRAJECTORY_MEMORY_SIZE,
     ConfigBlock,
     MemoryType,
 )
-from cfvision.sim.planner import PlanState
-from cfvision.sim.protocol import CrazyflieProtocol
-from cfvision.sim.simulator import Simulator
-from cfvision.sim.vehicle import TruePose
-from cfvision.sim.world import World
+from cfvision.sim.wire.protocol import CrazyflieProtocol
+from cfvision.sim.world.world import World
 from sim_fixtures import running_simulator
 from test_sim_firmware import Radio
 

@@ -10,10 +10,10 @@ import pytest
 from cflib.crazyflie.log import LogTocElement
 from cflib.crazyflie.param import ParamTocElement
 
-from cfvision.sim.crtp import CrtpPacket, LogChannel, ParamChannel, Port
-from cfvision.sim.protocol import CrazyflieProtocol
-from cfvision.sim.toc import LOG_TYPES, log_toc, param_toc
-from cfvision.sim.world import World
+from cfvision.sim.wire.crtp import CrtpPacket, LogChannel, ParamChannel, Port
+from cfvision.sim.wire.protocol import CrazyflieProtocol
+from cfvision.sim.wire.toc import LOG_TYPES, log_toc, param_toc
+from cfvision.sim.world.world import World
 
 
 @pytest.fixture

@@ -10,12 +10,12 @@ from pathlib import Path
 import pytest
 
 from cfvision.config_fields import is_ranged
-from cfvision.sim.battery import BatteryConfig
 from cfvision.sim.faults import FAULT_KINDS
-from cfvision.sim.geometry import Room
-from cfvision.sim.scenario import Scenario, SimMarkerConfig, StartPose
-from cfvision.sim.vehicle import VehicleConfig
-from cfvision.sim.world import World
+from cfvision.sim.physics.battery import BatteryConfig
+from cfvision.sim.physics.geometry import Room
+from cfvision.sim.physics.vehicle import VehicleConfig
+from cfvision.sim.world.scenario import Scenario, SimMarkerConfig, StartPose
+from cfvision.sim.world.world import World
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "scenario.md"
 
@@ -164,7 +164,7 @@ def test_every_key_is_documented_with_its_default() -> None:
         assert f"| `{kind}` |" in doc
         for name in params:
             assert f"`{name}`" in doc
-    from cfvision.sim.camera import SimCameraConfig
+    from cfvision.sim.camera.camera import SimCameraConfig
 
     section = doc.split("## `[camera]`", 1)[1].split("\n## ", 1)[0]
     for f in fields(SimCameraConfig):

@@ -1,7 +1,8 @@
 """`vision.artefacts` of `cfvision bench`: our detector on frames with the analog FPV link's
-artefacts (sim.analog), one artefact at a time at the moderate levels the tests use
-(`sim.analog.MODERATE`) and all of them at an FPV receiver's levels (`sim.analog.FPV_RECEIVER`,
-as in scenarios/analog-fpv.toml), against the renderer's ground truth.
+artefacts (sim.camera.analog), one artefact at a time at the moderate levels the tests use
+(`sim.camera.analog.MODERATE`) and all of them at an FPV receiver's levels
+(`sim.camera.analog.FPV_RECEIVER`, as in scenarios/analog-fpv.toml), against the renderer's
+ground truth.
 
 Frames: the thesis camera, sensor noise and blur as in the accuracy sweep, the marker at
 0.5-2 m, and the camera moving (yawing and sliding sideways, as in the search and the align
@@ -20,8 +21,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.sim.analog import FPV_RECEIVER, MODERATE, NO_ANALOG, AnalogLink
-from cfvision.sim.render import (
+from cfvision.sim.camera.analog import FPV_RECEIVER, MODERATE, NO_ANALOG, AnalogLink
+from cfvision.sim.camera.render import (
     CameraMotion,
     Effects,
     Renderer,

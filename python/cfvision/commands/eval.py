@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from cfvision.evaluation.runner import EvalOptions
     from cfvision.evaluation.trials import TrialSpec
     from cfvision.mission.config import MissionConfig
-    from cfvision.sim.scenario import Scenario
+    from cfvision.sim.world.scenario import Scenario
 
 HELP = "fly many randomised simulated landings (lockstep) and report their accuracy"
 
@@ -158,7 +158,7 @@ def _dry_build(
     from cfvision.evaluation.trials import trial_scenario
     from cfvision.flights.simulated import config_for_sim, sim_camera_for
     from cfvision.mission.build import FrameCoreAdapter, VisionDetector
-    from cfvision.sim.world import World
+    from cfvision.sim.world.world import World
 
     scenario = trial_scenario(spec, scenario, random_start=options.start == "random")
     world = World(scenario, seed=spec.seed)

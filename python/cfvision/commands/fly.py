@@ -37,7 +37,7 @@ from cfvision.mission.config import MissionConfig
 from cfvision.mission.runner import Status
 
 if TYPE_CHECKING:
-    from cfvision.sim.scenario import Scenario
+    from cfvision.sim.world.scenario import Scenario
 
 HELP = "fly the mission: take off, find the marker, approach and land (simulator by default)"
 

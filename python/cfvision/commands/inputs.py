@@ -17,7 +17,7 @@ from cfvision.link.cflib_link import SCHEMES as LINK_SCHEMES
 
 if TYPE_CHECKING:
     from cfvision.mission.config import MissionConfig
-    from cfvision.sim.scenario import Scenario
+    from cfvision.sim.world.scenario import Scenario
     from cfvision.vision.calibration import CameraCalibration
 
 # The largest seed: numpy's generators take any non-negative int, but seeds are written to
@@ -37,7 +37,7 @@ _USB_URI = re.compile(r"^usb://\d{1,9}$")
 
 def scenario_arg(path: str | Path | None, flag: str = "--scenario") -> Scenario:
     """The scenario file `path` (the thesis scenario for None)."""
-    from cfvision.sim.scenario import Scenario
+    from cfvision.sim.world.scenario import Scenario
 
     if path is None:
         return Scenario()

@@ -14,7 +14,7 @@ from cfvision.commands.errors import InputError
 from cfvision.commands.inputs import int_arg, number_arg, scenario_arg, seed_arg
 
 if TYPE_CHECKING:
-    from cfvision.sim.simulator import Simulator
+    from cfvision.sim.drivers.simulator import Simulator
 
 HELP = "run the simulated Crazyflie (CRTP over UDP) until Ctrl-C"
 DEFAULT_PORT = 19850  # the first port cflib's udp driver scans
@@ -56,8 +56,8 @@ def _status_line(sim: Simulator) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cfvision.sim.server import is_loopback
-    from cfvision.sim.simulator import Simulator
+    from cfvision.sim.drivers.simulator import Simulator
+    from cfvision.sim.wire.server import is_loopback
 
     int_arg(args.port, "--port", 0, 65535)
     number_arg(args.status_every, "--status-every", 0.0, 86400.0)

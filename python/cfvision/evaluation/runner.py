@@ -76,7 +76,7 @@ def fly_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
     """One trial flown in lockstep, as a `TrialResult` read from the ground truth."""
     from cfvision.flights.lockstep import fly_lockstep
     from cfvision.mission.config import load_config
-    from cfvision.sim.scenario import Scenario
+    from cfvision.sim.world.scenario import Scenario
 
     base = Scenario.from_file(options.scenario) if options.scenario else Scenario()
     scenario = trial_scenario(spec, base, random_start=options.start == "random")
@@ -145,8 +145,8 @@ def _worker_init(events: Any = None, options: EvalOptions | None = None) -> None
 
 
 def _warm_up(options: EvalOptions) -> None:
-    from cfvision.sim.render import Renderer
-    from cfvision.sim.scenario import Scenario
+    from cfvision.sim.camera.render import Renderer
+    from cfvision.sim.world.scenario import Scenario
 
     try:
         scenario = Scenario.from_file(options.scenario) if options.scenario else Scenario()

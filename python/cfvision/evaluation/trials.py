@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from cfvision.sim.scenario import Scenario, StartPose
-from cfvision.sim.vehicle import VehicleConfig
+from cfvision.sim.physics.vehicle import VehicleConfig
+from cfvision.sim.world.scenario import Scenario, StartPose
 
 # The thesis set-up (5.6): 1.5 m from the marker at 30 deg, facing the marker.
 THESIS_DISTANCE_M = 1.5

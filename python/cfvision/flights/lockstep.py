@@ -1,5 +1,5 @@
 """A mission flown in lockstep with the simulator: the `cfvision fly` mission code, stepped by
-its own loop, no sockets and no wall clock (`sim.lockstep` has the link, feed and clock).
+its own loop, no sockets and no wall clock (`sim.drivers.lockstep` has the link, feed and clock).
 
 The world, camera, detector and core are built exactly as the real-time simulator flight
 builds them (`flights.simulated`, `mission.build`); only the link, the feed and the clock are
@@ -28,9 +28,9 @@ from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig
 from cfvision.mission.runner import MissionResult, MissionRunner
 from cfvision.mission.states import Outcome
-from cfvision.sim.lockstep import LOCKSTEP_URI, LockstepClock, LockstepFeed, LockstepLink
-from cfvision.sim.scenario import Scenario
-from cfvision.sim.world import LandingError, World
+from cfvision.sim.drivers.lockstep import LOCKSTEP_URI, LockstepClock, LockstepFeed, LockstepLink
+from cfvision.sim.world.scenario import Scenario
+from cfvision.sim.world.world import LandingError, World
 
 # After the mission ends, the world runs on (motors stopping, the vehicle settling) for at most
 # this long, in steps of SETTLE_STEP_S, until the vehicle rests on the ground.

@@ -55,10 +55,10 @@ from cfvision.link.cflib_link import SCHEMES, CflibLink, MonotonicClock
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig, load_config
 from cfvision.mission.runner import MissionResult, MissionRunner, Status
-from cfvision.sim.camera import SimCamera
-from cfvision.sim.scenario import Scenario
-from cfvision.sim.simulator import Simulator
-from cfvision.sim.world import LandingError
+from cfvision.sim.camera.camera import SimCamera
+from cfvision.sim.drivers.simulator import Simulator
+from cfvision.sim.world.scenario import Scenario
+from cfvision.sim.world.world import LandingError
 from cfvision.vision.calibration import CalibrationError, CameraCalibration
 
 U8 = npt.NDArray[np.uint8]

@@ -15,10 +15,10 @@ from cfvision.frames import rotation_zyx, wrap_angle
 from cfvision.mission.config import MissionConfig
 from cfvision.mission.runner import MissionResult, MissionRunner
 from cfvision.mission.states import Outcome
-from cfvision.sim.camera import SimCamera
-from cfvision.sim.render import Renderer
-from cfvision.sim.scenario import Scenario
-from cfvision.sim.world import World
+from cfvision.sim.camera.camera import SimCamera
+from cfvision.sim.camera.render import Renderer
+from cfvision.sim.world.scenario import Scenario
+from cfvision.sim.world.world import World
 
 F64 = npt.NDArray[np.float64]
 

@@ -16,7 +16,7 @@ from cfvision.flightlog.writer import FlightLogWriter
 from cfvision.mission.config import MissionConfig
 from cfvision.mission.runner import MissionResult
 from cfvision.mission.states import Outcome, State
-from cfvision.sim.world import LandingError
+from cfvision.sim.world.world import LandingError
 
 
 class LinkStats(Protocol):

@@ -6,7 +6,7 @@ import math
 import threading
 from collections.abc import Callable
 
-from cfvision.sim.toc import PARAM_SPECS, Toc, param_toc
+from cfvision.sim.wire.toc import PARAM_SPECS, Toc, param_toc
 
 
 class ParamStore:

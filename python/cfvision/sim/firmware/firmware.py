@@ -16,11 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cfvision.sim.battery import FIRMWARE_CHARGE_CURVE_V as _CHARGE_CURVE_V
-from cfvision.sim.crtp import CrtpPacket, GenericChannel, Port, SupervisorChannel
-from cfvision.sim.memory import MemorySubsystem
-from cfvision.sim.params import ParamStore
-from cfvision.sim.planner import (
+from cfvision.sim.firmware.planner import (
     PiecewiseTrajectory,
     Planner,
     PlanState,
@@ -29,7 +25,13 @@ from cfvision.sim.planner import (
     unpack_compressed,
     unpack_poly4d,
 )
-from cfvision.sim.setpoint import (
+from cfvision.sim.firmware.supervisor import Supervisor, SupervisorInputs, SupervisorState
+from cfvision.sim.physics.battery import FIRMWARE_CHARGE_CURVE_V as _CHARGE_CURVE_V
+from cfvision.sim.physics.vehicle import OnboardEstimate
+from cfvision.sim.wire.crtp import CrtpPacket, GenericChannel, Port, SupervisorChannel
+from cfvision.sim.wire.memory import MemorySubsystem
+from cfvision.sim.wire.params import ParamStore
+from cfvision.sim.wire.setpoint import (
     META_NOTIFY_SETPOINT_STOP,
     NULL_SETPOINT,
     LegacyDecoder,
@@ -38,8 +40,6 @@ from cfvision.sim.setpoint import (
     all_finite,
     decode_generic,
 )
-from cfvision.sim.supervisor import Supervisor, SupervisorInputs, SupervisorState
-from cfvision.sim.vehicle import OnboardEstimate
 
 # commander.h
 PRIORITY_DISABLE = 0

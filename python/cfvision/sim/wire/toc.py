@@ -18,7 +18,7 @@ import zlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from cfvision.sim import firmware_toc
+from cfvision.sim.wire import firmware_toc
 
 # Firmware limits the log TOC info reply announces (log.c: LOG_MAX_BLOCKS, LOG_MAX_OPS).
 LOG_MAX_BLOCKS = 16

@@ -35,9 +35,9 @@ from cfvision.link.cflib_link import (
     RESET_ESTIMATOR_PARAM,
     telemetry_from_log,
 )
-from cfvision.sim.crtp import CrtpPacket
-from cfvision.sim.params import ParamStore
-from cfvision.sim.protocol import PROTOCOL_VERSION
+from cfvision.sim.wire.crtp import CrtpPacket
+from cfvision.sim.wire.params import ParamStore
+from cfvision.sim.wire.protocol import PROTOCOL_VERSION
 
 # cflib's log block period the real link asks for (LinkConfig.log_period_ms default).
 DEFAULT_LOG_PERIOD_S = 0.02
@@ -82,7 +82,7 @@ class LockstepClock:
 
 
 class SimWorld(Protocol):
-    """What lockstep needs of the simulated vehicle and firmware (sim.world.World)."""
+    """What lockstep needs of the simulated vehicle and firmware (sim.world.world.World)."""
 
     t_s: float
 

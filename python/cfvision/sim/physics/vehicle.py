@@ -29,9 +29,9 @@ from typing import Any
 import numpy as np
 
 from cfvision.frames import wrap_angle
-from cfvision.sim.battery import Battery
-from cfvision.sim.geometry import Geometry
-from cfvision.sim.setpoint import THRUST_FULL_SCALE, Mode, Setpoint
+from cfvision.sim.physics.battery import Battery
+from cfvision.sim.physics.geometry import Geometry
+from cfvision.sim.wire.setpoint import THRUST_FULL_SCALE, Mode, Setpoint
 
 G_MPS2 = 9.81
 # A battery voltage at which the motors give their rated thrust, and how thrust falls with it.

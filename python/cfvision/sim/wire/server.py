@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-from cfvision.sim.crtp import SCAN_PROBE, CrtpPacket
+from cfvision.sim.wire.crtp import SCAN_PROBE, CrtpPacket
 
 # Larger than any CRTP datagram (31 bytes), so an oversized one is seen whole and refused.
 _MAX_DATAGRAM_BYTES = 64

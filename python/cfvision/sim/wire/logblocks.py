@@ -10,7 +10,7 @@ import struct
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
-from cfvision.sim.toc import LOG_MAX_BLOCKS, LOG_MAX_OPS, LOG_TYPES, Toc, VarType
+from cfvision.sim.wire.toc import LOG_MAX_BLOCKS, LOG_MAX_OPS, LOG_TYPES, Toc, VarType
 
 # Data packet: [block id, timestamp 24-bit ms, values]: 26 bytes are left for values.
 LOG_MAX_VALUE_BYTES = 26

@@ -17,14 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from cfvision.frames import wrap_angle
-from cfvision.sim.battery import Battery
-from cfvision.sim.crtp import CrtpPacket
 from cfvision.sim.faults import FaultSchedule
-from cfvision.sim.firmware import Firmware, VehicleStatus, battery_level_percent
-from cfvision.sim.params import ParamStore
-from cfvision.sim.scenario import Scenario
-from cfvision.sim.setpoint import Mode
-from cfvision.sim.vehicle import G_MPS2, Touchdown, TruePose, Vehicle
+from cfvision.sim.firmware.firmware import Firmware, VehicleStatus, battery_level_percent
+from cfvision.sim.physics.battery import Battery
+from cfvision.sim.physics.vehicle import G_MPS2, Touchdown, TruePose, Vehicle
+from cfvision.sim.wire.crtp import CrtpPacket
+from cfvision.sim.wire.params import ParamStore
+from cfvision.sim.wire.setpoint import Mode
+from cfvision.sim.world.scenario import Scenario
 
 # How much true-pose history to keep for renderers that look into the past (video latency,
 # motion blur).

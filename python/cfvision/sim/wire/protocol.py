@@ -14,7 +14,7 @@ from collections import Counter
 from collections.abc import Callable, Mapping
 from typing import Protocol
 
-from cfvision.sim.crtp import (
+from cfvision.sim.wire.crtp import (
     MAX_PAYLOAD_BYTES,
     CrtpPacket,
     LinkChannel,
@@ -23,9 +23,9 @@ from cfvision.sim.crtp import (
     PlatformChannel,
     Port,
 )
-from cfvision.sim.logblocks import LogBlockTable
-from cfvision.sim.params import ParamStore
-from cfvision.sim.toc import PARAM_SPECS, TOC_CMD_INFO_V2, TOC_CMD_ITEM_V2, Toc, log_toc
+from cfvision.sim.wire.logblocks import LogBlockTable
+from cfvision.sim.wire.params import ParamStore
+from cfvision.sim.wire.toc import PARAM_SPECS, TOC_CMD_INFO_V2, TOC_CMD_ITEM_V2, Toc, log_toc
 
 # CRTP protocol version announced: >= 4 TOC v2, >= 9 modern generic setpoints, >= 12 supervisor
 # port (crtp.h, CRTP_PROTOCOL_VERSION).
@@ -136,7 +136,7 @@ class CrazyflieProtocol:
         return [CrtpPacket(Port.PLATFORM, PlatformChannel.VERSION, payload)]
 
     def _mem(self, packet: CrtpPacket, now_s: float) -> list[CrtpPacket]:
-        # The memory subsystem is the firmware's (sim/memory.py): the trajectory memory belongs
+        # The memory subsystem is the firmware's (sim/wire/memory.py): the trajectory memory belongs
         # to the high-level commander, so memory packets go on board with the commands.
         return self._onboard.handle_command(packet, now_s)
 

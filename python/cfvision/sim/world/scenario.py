@@ -16,12 +16,12 @@ from typing import Any
 
 from cfvision.config_fields import check_ranged, is_ranged, ranged
 from cfvision.config_files import FileInputError, load_toml, parse_toml
-from cfvision.sim.battery import BatteryConfig
-from cfvision.sim.camera import SimCameraConfig
+from cfvision.sim.camera.camera import SimCameraConfig
+from cfvision.sim.camera.scene import MarkerSpec
 from cfvision.sim.faults import Fault, FaultSchedule
-from cfvision.sim.geometry import Box, Geometry, Room, marker_stand, takeoff_platform
-from cfvision.sim.scene import MarkerSpec
-from cfvision.sim.vehicle import VehicleConfig
+from cfvision.sim.physics.battery import BatteryConfig
+from cfvision.sim.physics.geometry import Box, Geometry, Room, marker_stand, takeoff_platform
+from cfvision.sim.physics.vehicle import VehicleConfig
 
 _THESIS_START_DISTANCE_M = 1.5
 _THESIS_START_ANGLE_DEG = 30.0
@@ -173,9 +173,9 @@ class Scenario:
         return FaultSchedule(list(self.faults))
 
     def scene(self) -> Any:
-        """The renderer's `sim.scene.Scene` with this scenario's marker and room (the same
+        """The renderer's `sim.camera.scene.Scene` with this scenario's marker and room (the same
         numbers the physics collides with)."""
-        from cfvision.sim.scene import MarkerSpec, Scene
+        from cfvision.sim.camera.scene import MarkerSpec, Scene
 
         marker, room = self.marker, self.room
         return Scene(

@@ -14,7 +14,7 @@ How a frame is made (all in numpy and OpenCV, no per-pixel Python):
   marker's edges are where the geometry says, to a few hundredths of a pixel.
 - Then the optical and sensor effects (blur, motion blur, glare, exposure, noise, contrast,
   interference lines) and the 8-bit quantisation, and the analog video link's artefacts when
-  `Effects.analog` turns them on (`sim.analog`: rolling shutter and interlacing before the
+  `Effects.analog` turns them on (`sim.camera.analog`: rolling shutter and interlacing before the
   sensor noise, bleed, bands and bursts after it, the receiver's JPEG after the quantisation).
 
 The lens model is cfvision's (`vision.calibration`, docs/frames.md "Camera model"): the full
@@ -40,9 +40,9 @@ import numpy as np
 import numpy.typing as npt
 
 from cfvision.frames import R_M_O, rot_x, rot_y, rot_z
-from cfvision.sim import analog
-from cfvision.sim.analog import NO_ANALOG, AnalogLink
-from cfvision.sim.scene import MarkerSpec, Scene, floor_texture, wall_texture
+from cfvision.sim.camera import analog
+from cfvision.sim.camera.analog import NO_ANALOG, AnalogLink
+from cfvision.sim.camera.scene import MarkerSpec, Scene, floor_texture, wall_texture
 from cfvision.vision.calibration import CameraCalibration
 
 F64 = npt.NDArray[np.float64]
@@ -322,7 +322,7 @@ class Effects:
     glare_position_px: tuple[float, float] | None = None  # None: on the marker's centre
     interference_probability: float = 0.0  # chance per frame of analog interference lines
     interference_amplitude: float = 40.0
-    analog: AnalogLink = NO_ANALOG  # the FPV link's artefacts (sim.analog), all off by default
+    analog: AnalogLink = NO_ANALOG  # the FPV link's artefacts (sim.camera.analog), all off
 
     def __post_init__(self) -> None:
         for name in (
@@ -344,7 +344,7 @@ class Effects:
             raise ValueError(f"effects.brightness: must be finite, got {self.brightness!r}")
         if not isinstance(self.analog, AnalogLink):
             raise ValueError(
-                f"effects.analog: must be a sim.analog.AnalogLink, got {self.analog!r}"
+                f"effects.analog: must be a sim.camera.analog.AnalogLink, got {self.analog!r}"
             )
         if not 0.0 <= self.interference_probability <= 1.0:
             raise ValueError(
@@ -747,7 +747,7 @@ class Renderer:
         offset: MarkerOffset | None,
         rng: np.random.Generator | None,
     ) -> F32:
-        """Rolling shutter and the later odd field (sim.analog), in one resampling."""
+        """Rolling shutter and the later odd field (sim.camera.analog), in one resampling."""
         velocity = (0.0, 0.0)
         if motion is not None and link.needs_motion:
             velocity = self.image_velocity(R_W_C, p_W_C, motion, offset)

@@ -24,13 +24,13 @@ import time
 from collections.abc import Callable
 from types import TracebackType
 
-from cfvision.sim.crtp import CrtpPacket
 from cfvision.sim.faults import FaultSchedule
-from cfvision.sim.protocol import CrazyflieProtocol
-from cfvision.sim.scenario import Scenario
-from cfvision.sim.server import LinkCondition, UdpCrtpServer
-from cfvision.sim.vehicle import Touchdown, TruePose
-from cfvision.sim.world import LandingError, World
+from cfvision.sim.physics.vehicle import Touchdown, TruePose
+from cfvision.sim.wire.crtp import CrtpPacket
+from cfvision.sim.wire.protocol import CrazyflieProtocol
+from cfvision.sim.wire.server import LinkCondition, UdpCrtpServer
+from cfvision.sim.world.scenario import Scenario
+from cfvision.sim.world.world import LandingError, World
 
 # How long the driver thread waits for packets before it steps the physics again.
 _POLL_INTERVAL_S = 0.004

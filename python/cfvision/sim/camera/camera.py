@@ -3,7 +3,7 @@ exposure, delivered one video-link latency later, with the camera faults of the 
 
 Three ways to drive it:
 
-- `capture_times_s(t0, t1)` + `capture(t)`: what the lockstep runner (`sim.lockstep`) calls;
+- `capture_times_s(t0, t1)` + `capture(t)`: what the lockstep runner (`sim.drivers.lockstep`) calls;
   the world stands at `t` when `capture(t)` renders.
 - `frame_at(t)`: pull; renders every exposure up to `t` that is not rendered yet and returns
   the newest frame delivered by `t` (for a runner stepping simulated time itself).
@@ -27,10 +27,10 @@ import numpy.typing as npt
 
 from cfvision.camera.slot import Frame
 from cfvision.frames import CameraMount, camera_in_world
-from cfvision.sim.analog import NO_ANALOG, AnalogLink
+from cfvision.sim.camera.analog import NO_ANALOG, AnalogLink
+from cfvision.sim.camera.render import CameraMotion, Effects, MarkerOffset, Renderer
+from cfvision.sim.camera.scene import Scene
 from cfvision.sim.faults import FaultSchedule
-from cfvision.sim.render import CameraMotion, Effects, MarkerOffset, Renderer
-from cfvision.sim.scene import Scene
 from cfvision.vision.calibration import CameraCalibration
 
 F64 = npt.NDArray[np.float64]
@@ -74,7 +74,7 @@ class SimCameraConfig:
     glare_radius_px: float = 40.0
     interference_probability: float = 0.0
     interference_amplitude: float = 40.0
-    # the analog FPV link's artefacts, the `[camera.analog]` table (sim.analog), all off
+    # the analog FPV link's artefacts, the `[camera.analog]` table (sim.camera.analog), all off
     analog: AnalogLink = NO_ANALOG
 
     def __post_init__(self) -> None:

@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
-from cfvision.sim.crtp import MAX_PAYLOAD_BYTES, CrtpPacket, Port
+from cfvision.sim.wire.crtp import MAX_PAYLOAD_BYTES, CrtpPacket, Port
 
 
 class MemoryType(IntEnum):

@@ -1,0 +1,1 @@
+"""The on-board camera: the scene it sees, the renderer, the analog video link, the frames."""

@@ -1,0 +1,1 @@
+"""The on-board firmware around the controllers: commander, high-level planner, supervisor."""
