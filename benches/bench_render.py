@@ -17,7 +17,8 @@ import pytest
 
 from cfvision.frames import camera_in_world, rotation_zyx
 from cfvision.sim.camera.analog import FPV_RECEIVER
-from cfvision.sim.camera.render import CameraMotion, Effects, Renderer
+from cfvision.sim.camera.effects import CameraMotion, Effects
+from cfvision.sim.camera.render import Renderer
 
 DISTANCES_M = (3.0, 2.0, 1.0, 0.6, 0.35, 0.25)
 TYPICAL = Effects(noise_sigma=2.0)

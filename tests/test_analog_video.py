@@ -19,14 +19,9 @@ from cfvision.frames import rot_z
 from cfvision.sim.camera import analog
 from cfvision.sim.camera.analog import FPV_RECEIVER, MODERATE, NO_ANALOG, AnalogLink
 from cfvision.sim.camera.camera import SimCamera, SimCameraConfig
-from cfvision.sim.camera.render import (
-    CameraMotion,
-    Effects,
-    LensModel,
-    Renderer,
-    marker_pose_facing,
-    render_marker_view,
-)
+from cfvision.sim.camera.effects import CameraMotion, Effects
+from cfvision.sim.camera.lens import LensModel
+from cfvision.sim.camera.render import Renderer, marker_pose_facing, render_marker_view
 from cfvision.sim.world.scenario import Scenario
 from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.detector import MarkerDetector

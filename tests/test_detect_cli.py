@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from cfvision import cli
-from cfvision.sim.camera.render import Effects, marker_pose_facing, render_marker_view
+from cfvision.sim.camera.effects import Effects
+from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
 from cfvision.vision.calibration import CameraCalibration
 
 CAM = CameraCalibration.thesis_default()

@@ -11,7 +11,8 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from cfvision.sim.camera.render import Effects, marker_pose_facing, render_marker_view
+from cfvision.sim.camera.effects import Effects
+from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
 from cfvision.sim.camera.scene import MarkerSpec
 from cfvision.vision import Detection, MarkerDetector
 from cfvision.vision.calibration import CameraCalibration

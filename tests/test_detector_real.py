@@ -131,7 +131,8 @@ def test_near_corners_without_calibration_beat_opencv_subpix(backend: str) -> No
     """At 0.2-0.5 m the thesis lens bends the border; with no calibration to straighten it
     the corners must still be no worse than OpenCV's SUBPIX on the same frames (straight
     lines on the curved edges were 0.68 px median against OpenCV's 0.2)."""
-    from cfvision.sim.camera.render import Effects, marker_pose_facing, render_marker_view
+    from cfvision.sim.camera.effects import Effects
+    from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
     from cfvision.vision.calibration import CameraCalibration
 
     camera = CameraCalibration.thesis_default()

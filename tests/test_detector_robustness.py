@@ -10,7 +10,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.sim.camera.render import Effects, marker_pose_facing, render_marker_view
+from cfvision.sim.camera.effects import Effects
+from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
 from cfvision.sim.camera.scene import MarkerSpec
 from cfvision.vision import MarkerDetector
 from cfvision.vision.calibration import CameraCalibration

@@ -271,7 +271,8 @@ def readme_files(tmp_path_factory: pytest.TempPathFactory) -> ReadmeFiles:
     them (photos/)."""
     import cv2
 
-    from cfvision.sim.camera.render import Effects, marker_pose_facing, render_marker_view
+    from cfvision.sim.camera.effects import Effects
+    from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
     from cfvision.vision.calibration import CameraCalibration
 
     folder = tmp_path_factory.mktemp("readme")

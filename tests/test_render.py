@@ -10,10 +10,9 @@ import numpy as np
 import pytest
 
 from cfvision.frames import camera_in_world, marker_in_camera, rotation_zyx
+from cfvision.sim.camera.effects import CameraMotion, Effects
+from cfvision.sim.camera.lens import LensModel
 from cfvision.sim.camera.render import (
-    CameraMotion,
-    Effects,
-    LensModel,
     MarkerOffset,
     Renderer,
     marker_pose_facing,

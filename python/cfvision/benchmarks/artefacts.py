@@ -22,13 +22,8 @@ import numpy as np
 import numpy.typing as npt
 
 from cfvision.sim.camera.analog import FPV_RECEIVER, MODERATE, NO_ANALOG, AnalogLink
-from cfvision.sim.camera.render import (
-    CameraMotion,
-    Effects,
-    Renderer,
-    marker_pose_facing,
-    render_marker_view,
-)
+from cfvision.sim.camera.effects import CameraMotion, Effects
+from cfvision.sim.camera.render import Renderer, marker_pose_facing, render_marker_view
 from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.detector import MarkerDetector
 

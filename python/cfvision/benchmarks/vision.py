@@ -24,7 +24,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.sim.camera.render import Effects, marker_pose_facing, render_marker_view
+from cfvision.sim.camera.effects import Effects
+from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
 from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.detector import MarkerDetector
 

@@ -242,7 +242,8 @@ def sources_of(arg: str) -> list[Source]:
 def sample_sources(camera: CameraCalibration, dictionary: str, marker_id: int) -> list[Source]:
     """A rendered image and clip of the marker (the simulator's renderer, the given lens),
     with the true distance of each frame, so detection can be tried without any file."""
-    from cfvision.sim.camera.render import Effects, marker_pose_facing, render_marker_view
+    from cfvision.sim.camera.effects import Effects
+    from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
     from cfvision.sim.camera.scene import MarkerSpec
 
     try:

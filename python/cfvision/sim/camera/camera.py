@@ -28,7 +28,8 @@ import numpy.typing as npt
 from cfvision.camera.slot import Frame
 from cfvision.frames import CameraMount, camera_in_world
 from cfvision.sim.camera.analog import NO_ANALOG, AnalogLink
-from cfvision.sim.camera.render import CameraMotion, Effects, MarkerOffset, Renderer
+from cfvision.sim.camera.effects import CameraMotion, Effects
+from cfvision.sim.camera.render import MarkerOffset, Renderer
 from cfvision.sim.camera.scene import Scene
 from cfvision.sim.faults import FaultSchedule
 from cfvision.vision.calibration import CameraCalibration
@@ -62,7 +63,7 @@ class SimCameraConfig:
     drop_probability: float = 0.0  # frames lost on the link
     blackout_mode: str = "black"  # camera_blackout fault: black frames, snow, or no frames
     first_exposure_s: float = 0.0  # phase of the frame clock
-    # image effects (sim.render.Effects)
+    # image effects (sim.camera.effects.Effects)
     noise_sigma: float = 2.0
     shot_noise: float = 0.0
     blur_sigma_px: float = 0.0

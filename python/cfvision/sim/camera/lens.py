@@ -1,0 +1,162 @@
+"""The lens the simulated camera sees through: cfvision's camera model (`vision.calibration`,
+docs/frames.md "Camera model"), points to pixels and pixels back to rays.
+
+The model is the full camera matrix fx, fy, skew, cx, cy and the Brown coefficients k1 k2 p1
+p2 k3, so u = fx xd + skew yd + cx. That is OpenCV's `projectPoints` with the skew K[0, 1]
+applied as well (OpenCV drops it): the detector, refinement and pose, which use the full K, see
+the scene exactly. A strongly distorting polynomial (the thesis calibration is one) stops
+growing with the radius and folds back; out there it describes no lens. From the radius where
+the radial curve's slope has fallen to `BLEND_SLOPE` on, the lens continues it as a straight
+line (and holds the tangential terms), so every pixel still sees one direction and the
+periphery looks like a wide-angle lens. Inside that radius (`LensModel.exact_radius`) the
+model is the calibration's exactly.
+
+The renderer traces the pixel grid's rays (`ray_grid`), inverted from the model by Newton's
+method once per calibration.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from cfvision.sim.camera.scene import MarkerSpec
+from cfvision.vision.calibration import CameraCalibration
+
+F64 = npt.NDArray[np.float64]
+F32 = npt.NDArray[np.float32]
+
+# Where the extended lens model leaves the polynomial: slope of rd(r) fallen to this.
+BLEND_SLOPE = 0.5
+NEWTON_ITERATIONS = 25
+
+
+class LensModel:
+    """The pinhole with skew + Brown model of `CameraCalibration`, continued linearly beyond
+    `exact_radius` when the polynomial folds back."""
+
+    def __init__(self, calibration: CameraCalibration) -> None:
+        self.calibration = calibration
+        self.fx, self.fy, self.skew = calibration.fx, calibration.fy, calibration.skew
+        self.cx, self.cy = calibration.cx, calibration.cy
+        k1, k2, p1, p2, k3 = (float(c) for c in calibration.dist_coeffs)
+        self.k1, self.k2, self.p1, self.p2, self.k3 = k1, k2, p1, p2, k3
+        self.exact_radius = self._blend_radius()
+        rb = self.exact_radius
+        if math.isfinite(rb):
+            s = rb * rb
+            self._g_b = rb * (1.0 + s * (k1 + s * (k2 + s * k3)))
+            self._m_b = 1.0 + s * (3.0 * k1 + s * (5.0 * k2 + s * 7.0 * k3))
+        else:
+            self._g_b, self._m_b = math.inf, 1.0
+
+    def _blend_radius(self) -> float:
+        fold = self.calibration.max_valid_radius()
+        if not math.isfinite(fold):
+            return math.inf
+        # slope 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3 (s = r^2) falls from 1 at 0 to 0 at the fold
+        rs = np.linspace(0.0, fold, 20001)
+        s = rs * rs
+        slope = 1.0 + s * (3.0 * self.k1 + s * (5.0 * self.k2 + s * 7.0 * self.k3))
+        below = np.nonzero(slope <= BLEND_SLOPE)[0]
+        return float(rs[below[0]]) if below.size else fold
+
+    @property
+    def exact_radius_px(self) -> float:
+        """Approximate pixel radius around the principal point inside which the model is
+        the calibration's exactly (inf when the polynomial never folds)."""
+        if not math.isfinite(self.exact_radius):
+            return math.inf
+        return self._g_b * min(self.fx, self.fy)
+
+    def distort(self, x: npt.NDArray, y: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray]:
+        """Normalised undistorted -> normalised distorted coordinates."""
+        r2 = x * x + y * y
+        q = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
+        xt, yt = x, y
+        if math.isfinite(self.exact_radius):
+            r = np.sqrt(r2)
+            outside = r > self.exact_radius
+            if np.any(outside):
+                r_safe = np.where(outside, r, 1.0)
+                q = np.where(outside, (self._g_b + self._m_b * (r - self.exact_radius)) / r_safe, q)
+                # the tangential terms are held at their value on the blend circle
+                shrink = np.where(outside, self.exact_radius / r_safe, 1.0)
+                xt, yt = x * shrink, y * shrink
+        rt2 = xt * xt + yt * yt
+        xd = x * q + 2.0 * self.p1 * xt * yt + self.p2 * (rt2 + 2.0 * xt * xt)
+        yd = y * q + self.p1 * (rt2 + 2.0 * yt * yt) + 2.0 * self.p2 * xt * yt
+        return xd, yd
+
+    def pixels(self, x: npt.NDArray, y: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray]:
+        xd, yd = self.distort(x, y)
+        return self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy
+
+    def project(self, points_C: npt.ArrayLike) -> F64:
+        """Pixels (N, 2) of camera-frame points (N, 3) with z > 0."""
+        p = np.asarray(points_C, dtype=np.float64).reshape(-1, 3)
+        u, v = self.pixels(p[:, 0] / p[:, 2], p[:, 1] / p[:, 2])
+        return np.stack([u, v], axis=1)
+
+    def rays(self, u: npt.NDArray, v: npt.NDArray) -> tuple[F64, F64]:
+        """Pixels -> undistorted normalised coordinates (the inverse of `pixels`)."""
+        yd = (np.asarray(v, dtype=np.float64) - self.cy) / self.fy
+        xd = (np.asarray(u, dtype=np.float64) - self.cx - self.skew * yd) / self.fx
+        # Start from the inverse of the radial curve alone (monotone by construction).
+        rd = np.hypot(xd, yd)
+        r_max = max(4.0, float(rd.max()) * 4.0) if rd.size else 4.0
+        table_r = np.linspace(0.0, r_max, 8192)
+        table_x, _ = self.distort(table_r, np.zeros_like(table_r))
+        # remove the (tiny) tangential contribution so the table is the radial curve only
+        table_g = table_x - self.p2 * table_r * table_r
+        if math.isfinite(self.exact_radius):
+            out = table_r > self.exact_radius
+            table_g[out] = self._g_b + self._m_b * (table_r[out] - self.exact_radius)
+        r0 = np.interp(rd, table_g, table_r)
+        scale = np.where(rd > 0.0, r0 / np.where(rd > 0.0, rd, 1.0), 1.0)
+        x, y = xd * scale, yd * scale
+        h = 1e-7
+        for _ in range(NEWTON_ITERATIONS):
+            fx_, fy_ = self.distort(x, y)
+            ex, ey = fx_ - xd, fy_ - yd
+            ax, ay = self.distort(x + h, y)
+            bx, by = self.distort(x, y + h)
+            j00, j10 = (ax - fx_) / h, (ay - fy_) / h
+            j01, j11 = (bx - fx_) / h, (by - fy_) / h
+            det = j00 * j11 - j01 * j10
+            det = np.where(np.abs(det) > 1e-12, det, 1e-12)
+            x = x - (j11 * ex - j01 * ey) / det
+            y = y - (j00 * ey - j10 * ex) / det
+        return x, y
+
+
+@functools.lru_cache(maxsize=8)
+def ray_grid(calibration: CameraCalibration, step: int) -> tuple[F32, F32]:
+    """Undistorted normalised rays of the image's pixel centres (step 1), or of the centres of
+    step x step blocks (what cv2.resize maps a coarse grid's pixels to)."""
+    w, h = calibration.image_size
+    lens = LensModel(calibration)
+    off = (step - 1) / 2.0
+    us = np.arange(w // step) * step + off
+    vs = np.arange(h // step) * step + off
+    uu, vv = np.meshgrid(us, vs)
+    x, y = lens.rays(uu, vv)
+    return x.astype(np.float32), y.astype(np.float32)
+
+
+def corners_in_view(
+    lens: LensModel, marker: MarkerSpec, R_C_O: F64, t_C_O: F64
+) -> tuple[F64, bool]:
+    """The marker's outer corners in pixels (4, 2) for the pose (R_C_O, t_C_O), and whether
+    all are in front, in the image and inside the lens model's exact region."""
+    pts_C = marker.corners_O() @ np.asarray(R_C_O).T + np.asarray(t_C_O).reshape(1, 3)
+    if np.any(pts_C[:, 2] <= 1e-6):
+        return np.full((4, 2), np.nan), False
+    px = lens.project(pts_C)
+    w, h = lens.calibration.image_size
+    inside = bool(np.all((px >= 0) & (px <= [w - 1, h - 1])))
+    r = np.hypot(pts_C[:, 0] / pts_C[:, 2], pts_C[:, 1] / pts_C[:, 2])
+    return px, inside and bool(np.all(r <= lens.exact_radius))

@@ -1,0 +1,405 @@
+"""What the simulated camera draws: the room around it and the marker's stand, as radiance
+(0..1 of the white level), in numpy and OpenCV with no per-pixel Python.
+
+- The room (floor, walls, ceiling) is traced on a grid `BACKGROUND_SCALE` times coarser than
+  the image (each ray exits the box through one face; the face's texture coordinates follow
+  from the hit point) and scaled up: it is only the background.
+- The stand's board with the marker is a plane: its texture coordinates are a homography of
+  the normalised rays. Within the board's bounding box in the image the board is supersampled
+  (n x n samples per pixel, from the texture level that matches the sample spacing, then box
+  averaged), so each pixel is close to the area integral of the sharp scene over it and the
+  marker's edges are where the geometry says, to a few hundredths of a pixel. The post below
+  it is a plane of the same kind, and a sheet over the board (an occlusion) is in its texture.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from cfvision.sim.camera.lens import LensModel, ray_grid
+from cfvision.sim.camera.scene import Scene, floor_texture, wall_texture
+from cfvision.vision.calibration import CameraCalibration
+
+F64 = npt.NDArray[np.float64]
+F32 = npt.NDArray[np.float32]
+
+# Texels per marker cell at the finest texture level, and the number of levels (each halves).
+CELL_TEXELS = 64
+TEXTURE_LEVELS = 9
+# The background is traced on a grid this many times coarser than the image.
+BACKGROUND_SCALE = 4
+# Board supersampling: at most this many samples per frame, and n x n per pixel within limits.
+SAMPLE_BUDGET = 120_000
+MIN_SUPERSAMPLE = 2
+# Texture level: floor(log2(texels per sample) + LEVEL_BIAS); 1 would never alias, 0.5 rounds.
+LEVEL_BIAS = 0.5
+MAX_SUPERSAMPLE = 4
+# Boxes larger than this (the board wider than ~250 px, the marker closer than ~0.3 m) get
+# one sample per pixel: corners then land within ~0.06 px instead of ~0.01 px, and the frame
+# stays within its time budget.
+FULL_SAMPLING_MAX_AREA_PX = 60_000
+# Texture coordinate given to samples that miss (behind the camera): far outside any texture.
+MISS = -1.0e4
+CEILING_GRAY = 0.8
+WALL_TEXEL_M = 0.02
+POST_TEXEL_M = 0.002
+FLOOR_TEXEL_M = 0.01
+
+
+# --- textures -------------------------------------------------------------------------------
+def _pyramid(image: F32, levels: int) -> list[F32]:
+    """Box-filtered levels (each texel the mean of 2x2 of the level below)."""
+    out = [image]
+    for _ in range(levels - 1):
+        prev = out[-1]
+        h, w = prev.shape[:2]
+        if h < 2 or w < 2:
+            break
+        half = cv2.resize(prev, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+        out.append(np.asarray(half, dtype=np.float32))
+    return out
+
+
+@dataclass(frozen=True)
+class BoardTexture:
+    """The stand (board + post) in the marker object frame O as premultiplied (gray*alpha,
+    alpha) texture levels; texel (0, 0) of level 0 covers the board's top-left corner."""
+
+    levels: list[F32]
+    texel_m: float
+    origin_O: tuple[float, float]  # (X, Y) of the top-left texel's outer corner
+
+    def homography(self, level: int) -> F64:
+        """(X, Y, 1) in O -> texture coordinates (u, v, 1) of `level` (texel centres at
+        integers, as cv2.remap reads them)."""
+        s = self.texel_m * (1 << level)
+        x0, y0 = self.origin_O
+        return np.array([[1.0 / s, 0.0, -x0 / s - 0.5], [0.0, -1.0 / s, y0 / s - 0.5], [0, 0, 1]])
+
+
+def _board_texture(
+    scene: Scene, occlusion_fraction: float = 0.0, back: bool = False
+) -> BoardTexture:
+    """The white board with the marker (or its plain back, or a sheet over part of it)."""
+    marker = scene.marker
+    cells = marker.modules
+    texel_m = marker.module_m / CELL_TEXELS
+    q = scene.quiet_zone_cells * CELL_TEXELS
+    board_px = cells * CELL_TEXELS + 2 * q
+    align = 1 << (TEXTURE_LEVELS - 1)
+    side = int(math.ceil(board_px / align) * align)
+    gray = np.zeros((side, side), np.float32)
+    alpha = np.zeros((side, side), np.float32)
+    gray[:board_px, :board_px] = scene.board_white
+    alpha[:board_px, :board_px] = 1.0
+    if back:
+        gray[:board_px, :board_px] = 0.5 * scene.board_white
+    else:
+        code = marker.image(CELL_TEXELS).astype(np.float32) / 255.0
+        ink = scene.marker_black + (scene.board_white - scene.marker_black) * code
+        gray[q : q + cells * CELL_TEXELS, q : q + cells * CELL_TEXELS] = ink
+    if occlusion_fraction > 0.0 and not back:
+        # A sheet hanging over the board from its left edge, covering that fraction of the
+        # marker (all of the board when the fraction is 1).
+        right = q + round(occlusion_fraction * cells * CELL_TEXELS)
+        if occlusion_fraction >= 1.0:
+            right = board_px
+        rng = np.random.default_rng(scene.texture_seed + 101)
+        sheet = 0.45 + 0.05 * rng.standard_normal((board_px, right), dtype=np.float32)
+        gray[:board_px, :right] = np.clip(sheet, 0.0, 1.0)
+    premul = np.dstack([gray * alpha, alpha])
+    half = scene.board_half_m
+    return BoardTexture(_pyramid(premul, TEXTURE_LEVELS), texel_m, (-half, half))
+
+
+def _post_texture(scene: Scene) -> BoardTexture:
+    """The post from the board's lower edge down to the floor, in the board's plane."""
+    texel_m = POST_TEXEL_M
+    length_m = scene.marker_height_m - scene.board_half_m
+    rows = math.ceil(length_m / texel_m)
+    cols = math.ceil(scene.post_width_m / texel_m)
+    premul = np.zeros((rows + 2, cols + 2, 2), np.float32)
+    premul[1 : rows + 1, 1 : cols + 1] = (scene.post_gray, 1.0)
+    origin = (-scene.post_width_m / 2.0 - texel_m, -scene.board_half_m + texel_m)
+    return BoardTexture(_pyramid(premul, 4), texel_m, origin)
+
+
+@dataclass(frozen=True)
+class _Atlas:
+    image: F32
+    # per face: row offset in the atlas
+    offsets: dict[str, int]
+
+
+def _room_atlas(scene: Scene) -> _Atlas:
+    floor, _ = floor_texture(scene, FLOOR_TEXEL_M)
+    depth = scene.room_front_x_m - scene.room_back_x_m
+    width = 2.0 * scene.room_half_width_m
+    rows = math.ceil(scene.room_height_m / WALL_TEXEL_M)
+    seed = scene.texture_seed
+    faces = {
+        "floor": floor,
+        "back": wall_texture(seed + 1, (rows, math.ceil(width / WALL_TEXEL_M))),
+        "front": wall_texture(seed + 2, (rows, math.ceil(width / WALL_TEXEL_M))),
+        "left": wall_texture(seed + 3, (rows, math.ceil(depth / WALL_TEXEL_M))),
+        "right": wall_texture(seed + 4, (rows, math.ceil(depth / WALL_TEXEL_M))),
+        "ceiling": np.full((4, 4), CEILING_GRAY, np.float32),
+    }
+    cols = max(f.shape[1] for f in faces.values())
+    offsets: dict[str, int] = {}
+    blocks = []
+    row = 0
+    for name, tex in faces.items():
+        # one texel of gap between faces so bilinear reads never bleed across
+        block = np.zeros((tex.shape[0] + 2, cols), np.float32)
+        block[1 : 1 + tex.shape[0], : tex.shape[1]] = tex
+        block[1 : 1 + tex.shape[0], tex.shape[1] :] = tex[:, -1:]
+        offsets[name] = row + 1
+        blocks.append(block)
+        row += block.shape[0]
+    return _Atlas(np.vstack(blocks), offsets)
+
+
+# --- drawing --------------------------------------------------------------------------------
+class Surfaces:
+    """The room and the stand of `scene`, drawn through `lens` at `calibration`'s size."""
+
+    def __init__(self, calibration: CameraCalibration, scene: Scene, lens: LensModel) -> None:
+        self.scene = scene
+        self.lens = lens
+        self.width, self.height = calibration.image_size
+        if self.width % BACKGROUND_SCALE or self.height % BACKGROUND_SCALE:
+            raise ValueError(
+                f"calibration.image_size: must be a multiple of {BACKGROUND_SCALE}, "
+                f"got {calibration.image_size}"
+            )
+        rx, ry = ray_grid(calibration, 1)
+        self._rays = np.dstack([rx, ry])  # (h, w, 2): what cv2.perspectiveTransform takes
+        self._bx, self._by = ray_grid(calibration, BACKGROUND_SCALE)
+        self._board = _board_texture(self.scene)
+        self._board_back = _board_texture(self.scene, back=True)
+        self._post = _post_texture(self.scene)
+        self._occluded: dict[int, BoardTexture] = {}
+        self._atlas = _room_atlas(self.scene)
+
+    def radiance(
+        self,
+        R_W_C: F64,
+        p_W_C: F64,
+        R_C_O: F64,
+        t_C_O: F64,
+        floor_Y: float,
+        occlusion_fraction: float,
+    ) -> F32:
+        """The scene's radiance at each pixel from the camera pose (R_W_C, p_W_C), the stand
+        at (R_C_O, t_C_O) with the floor at Y = `floor_Y` of its frame O."""
+        image = self._background(R_W_C, p_W_C)
+        self._draw_board(image, R_C_O, t_C_O, floor_Y, occlusion_fraction)
+        return image
+
+    def _background(self, R: F64, p: F64) -> F32:
+        sc = self.scene
+        x, y = self._bx, self._by
+        # world direction of each coarse ray
+        dx = (R[0, 0] * x + R[0, 1] * y + R[0, 2]).astype(np.float32)
+        dy = (R[1, 0] * x + R[1, 1] * y + R[1, 2]).astype(np.float32)
+        dz = (R[2, 0] * x + R[2, 1] * y + R[2, 2]).astype(np.float32)
+        px, py, pz = (
+            float(np.clip(p[0], sc.room_back_x_m + 1e-3, sc.room_front_x_m - 1e-3)),
+            float(np.clip(p[1], -sc.room_half_width_m + 1e-3, sc.room_half_width_m - 1e-3)),
+            float(np.clip(p[2], 1e-3, sc.room_height_m - 1e-3)),
+        )
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tx = np.where(dx < 0, (sc.room_back_x_m - px) / dx, (sc.room_front_x_m - px) / dx)
+            ty = np.where(
+                dy < 0, (-sc.room_half_width_m - py) / dy, (sc.room_half_width_m - py) / dy
+            )
+            tz = np.where(dz < 0, -pz / dz, (sc.room_height_m - pz) / dz)
+        tx = np.where(np.isfinite(tx) & (tx > 0), tx, np.inf)
+        ty = np.where(np.isfinite(ty) & (ty > 0), ty, np.inf)
+        tz = np.where(np.isfinite(tz) & (tz > 0), tz, np.inf)
+        t = np.minimum(np.minimum(tx, ty), tz)
+        hx, hy, hz = px + t * dx, py + t * dy, pz + t * dz
+        off = self._atlas.offsets
+        hit_x = t == tx
+        hit_y = ~hit_x & (t == ty)
+        hit_z = ~hit_x & ~hit_y
+        # atlas coordinates (u: column, v: row), texel centres at integers
+        u_wall_x = (hy + sc.room_half_width_m) / WALL_TEXEL_M - 0.5
+        v_wall = (sc.room_height_m - hz) / WALL_TEXEL_M - 0.5
+        u_wall_y = (hx - sc.room_back_x_m) / WALL_TEXEL_M - 0.5
+        u_floor = (hy + sc.room_half_width_m) / FLOOR_TEXEL_M - 0.5
+        v_floor = (hx - sc.room_back_x_m) / FLOOR_TEXEL_M - 0.5
+        u = np.select([hit_x, hit_y, hit_z & (dz < 0)], [u_wall_x, u_wall_y, u_floor], default=1.5)
+        v = np.select(
+            [
+                hit_x & (dx < 0),
+                hit_x,
+                hit_y & (dy > 0),
+                hit_y,
+                hit_z & (dz < 0),
+            ],
+            [
+                v_wall + off["back"],
+                v_wall + off["front"],
+                v_wall + off["left"],
+                v_wall + off["right"],
+                v_floor + off["floor"],
+            ],
+            default=off["ceiling"] + 1.5,
+        )
+        coarse = cv2.remap(
+            self._atlas.image,
+            u.astype(np.float32),
+            v.astype(np.float32),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        full = cv2.resize(coarse, (self.width, self.height), interpolation=cv2.INTER_LINEAR)
+        return np.asarray(full, dtype=np.float32)
+
+    def _texture_for(self, occlusion_fraction: float) -> BoardTexture:
+        if occlusion_fraction <= 0.0:
+            return self._board
+        key = round(min(occlusion_fraction, 1.0) * 64)
+        if key == 0:
+            return self._board
+        if key not in self._occluded:
+            self._occluded[key] = _board_texture(self.scene, key / 64.0)
+        return self._occluded[key]
+
+    def _draw_board(
+        self,
+        image: F32,
+        R_C_O: F64,
+        t_C_O: F64,
+        floor_Y: float,
+        occlusion_fraction: float,
+    ) -> None:
+        p_O_C = -R_C_O.T @ t_C_O
+        back = p_O_C[2] <= 0.0
+        board = self._board_back if back else self._texture_for(occlusion_fraction)
+        b = self.scene.board_half_m
+        self._draw_plane(image, R_C_O, t_C_O, board, (-b, b, -b, b), supersample=True)
+        # The post stands on the floor: with the stand lowered, its end is below the floor.
+        hw = self.scene.post_width_m / 2.0
+        post_bottom = max(-self.scene.marker_height_m, floor_Y)
+        if post_bottom < -b:
+            self._draw_plane(
+                image, R_C_O, t_C_O, self._post, (-hw, hw, post_bottom, -b), supersample=False
+            )
+
+    def _draw_plane(
+        self,
+        image: F32,
+        R_C_O: F64,
+        t_C_O: F64,
+        tex: BoardTexture,
+        rect_O: tuple[float, float, float, float],
+        supersample: bool,
+    ) -> None:
+        """Composites the part `rect_O` (X0, X1, Y0, Y1) of a texture lying in the O plane."""
+        box = self._plane_bbox(R_C_O, t_C_O, rect_O)
+        if box is None:
+            return
+        x0, y0, x1, y1 = box
+        # Plane -> normalised image: q ~ M (X, Y, 1); its inverse maps rays to the plane.
+        M = np.column_stack([R_C_O[:, 0], R_C_O[:, 1], t_C_O])
+        if abs(np.linalg.det(M)) < 1e-12:
+            return  # the camera is in the plane: it sees the board edge-on
+        M_inv = np.linalg.inv(M)
+        area = (x1 - x0) * (y1 - y0)
+        n = 1
+        if supersample:
+            n = int(
+                np.clip(math.isqrt(SAMPLE_BUDGET // max(area, 1)), MIN_SUPERSAMPLE, MAX_SUPERSAMPLE)
+            )
+            if area > FULL_SAMPLING_MAX_AREA_PX:
+                n = 1  # a marker filling the frame: one sample per pixel keeps the frame fast
+        footprint = self._footprint(tex.homography(0) @ M_inv, t_C_O, box)
+        level = math.floor(math.log2(max(footprint / n, 1e-6)) + LEVEL_BIAS)
+        level = int(np.clip(level, 0, len(tex.levels) - 1))
+        H = tex.homography(level) @ M_inv
+        rays = self._rays[y0:y1, x0:x1]
+        # Where the plane's horizon crosses the box, rays beyond it meet the plane behind the
+        # camera (w <= 0): they must miss. Elsewhere OpenCV's own transform is exact.
+        w = H[2, 0] * rays[..., 0] + H[2, 1] * rays[..., 1] + H[2, 2]
+        uv = cv2.perspectiveTransform(np.ascontiguousarray(rays), H)
+        behind = w <= 0.0
+        if np.any(behind):
+            uv[behind] = MISS
+        # The texture must not show beyond rect_O (the post ends at the floor, say).
+        scale = 1.0 / (1 << level)
+        v_max = ((tex.origin_O[1] - rect_O[2]) / tex.texel_m) * scale - 0.5
+        if v_max < tex.levels[level].shape[0] - 1:
+            uv[uv[..., 1] > v_max] = MISS
+        if n > 1:
+            # Bilinear resizing puts the sub-samples of pixel (i, j) at (j + (k + 0.5)/n - 0.5,
+            # ...): the texture coordinates of the n x n sub-pixel centres, to first order.
+            uv = cv2.resize(uv, ((x1 - x0) * n, (y1 - y0) * n), interpolation=cv2.INTER_LINEAR)
+        samples = cv2.remap(
+            tex.levels[level],
+            uv,
+            None,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(0.0, 0.0, 0.0, 0.0),
+        )
+        if n > 1:
+            samples = cv2.resize(samples, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+        region = image[y0:y1, x0:x1]
+        region *= 1.0 - samples[..., 1]
+        region += samples[..., 0]
+
+    def _footprint(self, H0: F64, t_C_O: F64, box: tuple[int, int, int, int]) -> float:
+        """Level-0 texels per pixel at the plane origin's image (the marker's centre), or at
+        the box's centre when that is not in view."""
+        x0, y0, x1, y1 = box
+        i, j = (y0 + y1) // 2, (x0 + x1) // 2
+        if t_C_O[2] > 1e-6:
+            c = self.lens.project(t_C_O.reshape(1, 3))[0]
+            if x0 <= c[0] < x1 and y0 <= c[1] < y1:
+                i, j = round(c[1]), round(c[0])
+        i = min(max(i, 1), self.height - 2)
+        j = min(max(j, 1), self.width - 2)
+        pts = self._rays[[i, i, i, i - 1, i + 1], [j, j - 1, j + 1, j, j]].astype(np.float64)
+        q = np.column_stack([pts, np.ones(5)]) @ H0.T
+        if np.any(q[:, 2] <= 0.0):
+            return 1.0
+        uv = q[:, :2] / q[:, 2:3]
+        fu = float(np.hypot(*(uv[2] - uv[1]))) / 2.0
+        fv = float(np.hypot(*(uv[4] - uv[3]))) / 2.0
+        return max(fu, fv)
+
+    def _plane_bbox(
+        self, R_C_O: F64, t_C_O: F64, rect_O: tuple[float, float, float, float]
+    ) -> tuple[int, int, int, int] | None:
+        """Pixel box (x0, y0, x1, y1) holding the rectangle rect_O of the O plane."""
+        ax, bx, ay, by = rect_O
+        t = np.linspace(0.0, 1.0, 17)
+        outline = np.vstack(
+            [
+                np.column_stack([ax + (bx - ax) * t, np.full_like(t, by)]),
+                np.column_stack([np.full_like(t, bx), by + (ay - by) * t]),
+                np.column_stack([bx + (ax - bx) * t, np.full_like(t, ay)]),
+                np.column_stack([np.full_like(t, ax), ay + (by - ay) * t]),
+            ]
+        )
+        pts_C = outline @ R_C_O[:, :2].T + t_C_O
+        if np.all(pts_C[:, 2] <= 0.0):
+            return None
+        if np.any(pts_C[:, 2] <= 1e-3):
+            return (0, 0, self.width, self.height)
+        px = self.lens.project(pts_C)
+        x0 = int(max(math.floor(px[:, 0].min()) - 2, 0))
+        y0 = int(max(math.floor(px[:, 1].min()) - 2, 0))
+        x1 = int(min(math.ceil(px[:, 0].max()) + 3, self.width))
+        y1 = int(min(math.ceil(px[:, 1].max()) + 3, self.height))
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return (x0, y0, x1, y1)
