@@ -178,6 +178,23 @@ def test_imports_point_down(table: LayerTable) -> None:
     assert not bad, "imports against the layers:\n" + "\n".join(bad)
 
 
+def test_sim_docstring_shows_the_table() -> None:
+    # The table a reader sees in sim/__init__.py is the one this file holds the code to.
+    doc = ast.get_docstring(ast.parse((SIM_LAYERS.directory / "__init__.py").read_text("utf-8")))
+    shown: dict[int, set[str]] = {}
+    layer = 0
+    for line in (doc or "").splitlines():
+        words = line[4:].split()
+        if not line.startswith("    ") or not words or words[0] == "layer":
+            continue
+        if words[0].isdigit():
+            layer, words = int(words[0]), words[1:]
+        if line[4:11].strip() or line[11:23].strip():  # a row that names a package or module
+            shown.setdefault(layer, set()).add(words[0].removesuffix("/").removesuffix(".py"))
+    held = {rank + 1: set(names) for rank, (names, _) in enumerate(SIM_LAYERS.layers)}
+    assert shown == held
+
+
 @pytest.mark.parametrize(
     ("source", "expected"),
     [

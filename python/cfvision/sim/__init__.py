@@ -1,17 +1,18 @@
 """The simulated Crazyflie, in layers; a module imports only from the layers below its own
 (tests/test_architecture.py holds it to this table, from the imports):
 
-    layer  package     holds                                          imports from sim
+    layer  package     holds                                           imports from sim
     5      drivers/    Simulator (real time, UDP), lockstep runner     world, physics, wire, faults
     4      world/      Scenario (the TOML world), World (fixed steps)  firmware, camera, physics,
                                                                        wire, faults
-    3      firmware/   commander, high-level planner, supervisor      physics, wire
-    2      physics/    vehicle under its controllers, battery, room   wire (the setpoint)
-           camera/     scene, lens, renderer, analog link, SimCamera  faults
-    1      wire/       CRTP, setpoints, TOCs, log, params, memory,    nothing
+    3      firmware/   commander, high-level planner, supervisor       physics, wire
+    2      physics/    vehicle under its controllers, battery, what    wire (the setpoint)
+                       it touches (floor, walls, stand)
+           camera/     scene, lens, renderer, analog link, SimCamera   faults
+    1      wire/       CRTP, setpoints, TOCs, log, params, memory,     nothing
                        the services and the UDP server
-           faults.py   the fault schedule every part asks             nothing
+           faults.py   the fault schedule every part asks              nothing
 
 Packages of one layer are siblings and never import each other: the body and the camera know
-nothing of one another, and only the world puts them together.
+nothing of one another (a scenario describes both), and the wire knows nothing of what flies.
 """

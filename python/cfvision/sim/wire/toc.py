@@ -5,7 +5,7 @@ The TOCs are the firmware's own (`firmware_toc`, generated from its sources), so
 program finds every name it would find on a Crazyflie 2.1; the simulator computes the values
 of `SIMULATED_LOG` and acts on `SIMULATED_PARAMS`, the rest hold their defaults.
 
-The values live elsewhere (`firmware.Firmware` holds the params, `protocol` reads the log
+The values live elsewhere (`params.ParamStore` holds the params, `protocol` reads the log
 variables from a telemetry snapshot); this module only names and types them.
 """
 

@@ -1,6 +1,6 @@
 """The simulated world: vehicle, on-board firmware and faults, stepped at a fixed internal rate
 with explicit simulated time. No sockets and no wall clock, so the real-time driver
-(`simulator.Simulator`) and a lockstep runner step the same object.
+(`drivers.simulator.Simulator`) and a lockstep runner step the same object.
 
 Ground truth lives here too: the true pose (and a short history of it for the camera, which
 renders the past), touchdowns, crashes and the landing error.
