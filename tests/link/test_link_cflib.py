@@ -14,8 +14,8 @@ import pytest
 
 from cfvision.link.base import LinkError
 from cfvision.link.cflib_link import CflibLink
+from cfvision.sim.drivers.simulator import Simulator
 from cfvision.sim.faults import Fault
-from cfvision.sim.simulator import Simulator
 from tests.helpers.clocks import until
 
 pytestmark = pytest.mark.sim(seed=3)

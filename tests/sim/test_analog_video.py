@@ -16,18 +16,13 @@ import numpy as np
 import pytest
 
 from cfvision.frames import rot_z
-from cfvision.sim import analog
-from cfvision.sim.analog import FPV_RECEIVER, MODERATE, NO_ANALOG, AnalogLink
-from cfvision.sim.camera import SimCamera, SimCameraConfig
-from cfvision.sim.render import (
-    CameraMotion,
-    Effects,
-    LensModel,
-    Renderer,
-    marker_pose_facing,
-    render_marker_view,
-)
-from cfvision.sim.scenario import Scenario
+from cfvision.sim.camera import analog
+from cfvision.sim.camera.analog import FPV_RECEIVER, MODERATE, NO_ANALOG, AnalogLink
+from cfvision.sim.camera.camera import SimCamera, SimCameraConfig
+from cfvision.sim.camera.effects import CameraMotion, Effects
+from cfvision.sim.camera.lens import LensModel
+from cfvision.sim.camera.render import Renderer, marker_pose_facing, render_marker_view
+from cfvision.sim.world.scenario import Scenario
 from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.detector import MarkerDetector
 

@@ -10,16 +10,15 @@ import numpy as np
 import pytest
 
 from cfvision.frames import camera_in_world, marker_in_camera, rotation_zyx
-from cfvision.sim.render import (
-    CameraMotion,
-    Effects,
-    LensModel,
+from cfvision.sim.camera.effects import CameraMotion, Effects
+from cfvision.sim.camera.lens import LensModel
+from cfvision.sim.camera.render import (
     MarkerOffset,
     Renderer,
     marker_pose_facing,
     render_marker_view,
 )
-from cfvision.sim.scene import MarkerSpec, Scene
+from cfvision.sim.camera.scene import MarkerSpec, Scene
 from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.dictionaries import dictionary_id
 
