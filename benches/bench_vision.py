@@ -18,7 +18,7 @@ import pytest
 
 from cfvision.benchmarks.vision import EFFECTS, MARKER_LENGTH_M, _thesis_step
 from cfvision.core import load_backend
-from cfvision.sim.render import marker_pose_facing, render_marker_view
+from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
 from cfvision.vision import MarkerDetector
 from cfvision.vision.calibration import CameraCalibration
 
@@ -36,7 +36,6 @@ def one_thread() -> Iterator[None]:
     cv2.setNumThreads(threads)
 
 
-@pytest.mark.parametrize("backend", ["rust", "python"])
 def test_refine_quad(benchmark: Any, backend: str) -> None:
     core: ModuleType = load_backend(backend)
     res = benchmark(core.refine_quad, FRAME, ROUGH, CAM.camera_matrix, CAM.dist_coeffs, 2.5)
@@ -44,7 +43,6 @@ def test_refine_quad(benchmark: Any, backend: str) -> None:
     assert float(np.abs(res.corners - TRUTH).max()) < 0.2
 
 
-@pytest.mark.parametrize("backend", ["rust", "python"])
 def test_detector_tracking(benchmark: Any, backend: str) -> None:
     det = MarkerDetector(camera=CAM, marker_length_m=MARKER_LENGTH_M, backend=backend)
     det.detect(FRAME)

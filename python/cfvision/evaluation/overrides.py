@@ -18,7 +18,7 @@ from cfvision.config_files import load_toml
 
 if TYPE_CHECKING:
     from cfvision.mission.config import MissionConfig
-    from cfvision.sim.scenario import Scenario
+    from cfvision.sim.world.scenario import Scenario
 
 # (dotted key, value)
 Override = tuple[str, Any]
@@ -55,7 +55,7 @@ def mission_config(path: str | Path | None, overrides: Sequence[Override] = ()) 
 def scenario(path: str | Path | None, overrides: Sequence[Override] = ()) -> Scenario:
     """The scenario of the file at `path` (None: the thesis scenario) with `overrides` set;
     relative paths in it stay relative to the file's folder."""
-    from cfvision.sim.scenario import Scenario
+    from cfvision.sim.world.scenario import Scenario
 
     if not overrides:
         return Scenario.from_file(path) if path is not None else Scenario()

@@ -23,7 +23,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from cfvision.mission.config import MissionConfig
-    from cfvision.sim.scenario import Scenario
+    from cfvision.sim.world.scenario import Scenario
 
 GIT_TIMEOUT_S = 5.0
 PACKAGE_DIR = Path(__file__).resolve().parents[1]

@@ -147,7 +147,7 @@ def _worker_init(events: Any = None, options: EvalOptions | None = None) -> None
 
 
 def _warm_up(options: EvalOptions) -> None:
-    from cfvision.sim.render import Renderer
+    from cfvision.sim.camera.render import Renderer
 
     try:
         scenario = overrides.scenario(options.scenario, options.scenario_overrides)

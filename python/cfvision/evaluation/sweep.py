@@ -121,7 +121,7 @@ def _in_mission(section: str, name: str) -> bool:
 
 
 def _in_scenario(section: str, name: str) -> bool:
-    from cfvision.sim.scenario import Scenario
+    from cfvision.sim.world.scenario import Scenario
 
     table = getattr(Scenario(), section, None) if section in SCENARIO_TABLES else None
     if table is None or not dataclasses.is_dataclass(table):

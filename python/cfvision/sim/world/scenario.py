@@ -1,0 +1,308 @@
+"""Scenario files: the world a simulated flight happens in, as TOML (docs/scenario.md).
+
+Every table and key is optional; the defaults are the thesis scenario (marker ARUCO_MIP_36h12
+id 24, 200 mm; the vehicle on the floor 1.5 m from the marker, 30 degrees off its axis, facing
+it). Unknown keys and bad values are refused with a ValueError naming the key, for example
+"scenario.start.x_m: must be a number, got 'a'".
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import Field, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from cfvision.config_fields import check_ranged, is_ranged, ranged
+from cfvision.config_files import FileInputError, load_toml, parse_toml
+from cfvision.sim.camera.camera import SimCameraConfig
+from cfvision.sim.camera.scene import MarkerSpec
+from cfvision.sim.faults import Fault, FaultSchedule
+from cfvision.sim.physics.battery import BatteryConfig
+from cfvision.sim.physics.geometry import Box, Geometry, Room, marker_stand, takeoff_platform
+from cfvision.sim.physics.vehicle import VehicleConfig
+
+_THESIS_START_DISTANCE_M = 1.5
+_THESIS_START_ANGLE_DEG = 30.0
+# The marker stand as a slab: its thickness behind the marker face.
+_STAND_THICKNESS_M = 0.05
+_MIN_PHYSICS_RATE_HZ = 200.0
+# Cells across an ARUCO_MIP_36h12 marker (6 bits and the border), when OpenCV is not at hand.
+
+
+def _thesis_start() -> tuple[float, float, float]:
+    angle = math.radians(_THESIS_START_ANGLE_DEG)
+    x = _THESIS_START_DISTANCE_M * math.cos(angle)
+    y = _THESIS_START_DISTANCE_M * math.sin(angle)
+    # Facing the marker centre: the body x axis points from (x, y) back to the origin.
+    return x, y, math.degrees(math.atan2(-y, -x))
+
+
+_START_X, _START_Y, _START_YAW = _thesis_start()
+
+
+@dataclass(frozen=True)
+class SimMarkerConfig:
+    """The marker standing in the simulated world (a scenario's `[marker]` table); the
+    mission's own `[marker]` settings are `mission.config.MarkerConfig`."""
+
+    dictionary: str = "ARUCO_MIP_36h12"
+    # The dictionary bounds the id from above (checked with it).
+    id: int = ranged(24, 0, math.inf, "marker id within the dictionary")
+    size_m: float = ranged(0.2, 0.005, 5.0, "side of the black square, border included")
+    height_m: float = 0.3  # marker centre above the floor
+    yaw_deg: float = 0.0  # the marker turned about its vertical axis from facing +x
+    quiet_zone_cells: int = ranged(2, 0, 16, "white board around the marker, in marker cells")
+
+    def modules(self) -> int:
+        """Cells across the marker (bits plus border), from the dictionary."""
+        spec = MarkerSpec(dictionary=self.dictionary, marker_id=self.id, size_m=self.size_m)
+        return spec.modules
+
+    @property
+    def board_half_m(self) -> float:
+        return self.size_m / 2.0 + self.quiet_zone_cells * self.size_m / self.modules()
+
+
+@dataclass(frozen=True)
+class StartPose:
+    x_m: float = _START_X
+    y_m: float = _START_Y
+    z_m: float = 0.0  # height of the surface it starts on (> 0: a take-off platform)
+    yaw_deg: float = _START_YAW
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = "thesis"
+    physics_rate_hz: float = ranged(
+        500.0,
+        _MIN_PHYSICS_RATE_HZ,
+        5000.0,
+        "fixed internal rate of the vehicle physics and firmware loop",
+    )
+    marker: SimMarkerConfig = field(default_factory=SimMarkerConfig)
+    camera: SimCameraConfig = field(default_factory=SimCameraConfig)
+    start: StartPose = field(default_factory=StartPose)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    battery: BatteryConfig = field(default_factory=BatteryConfig)
+    room: Room = field(default_factory=Room)
+    faults: tuple[Fault, ...] = ()
+    source_dir: Path | None = None  # the scenario file's folder, for relative paths in it
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Scenario:
+        """The scenario in the TOML file at `path`; any error (a missing, unreadable or
+        malformed file, a bad key) is a ValueError whose message starts with the path."""
+        path = Path(path)
+        data = load_toml(path)
+        try:
+            return cls.from_mapping(data, base_dir=path.parent)
+        except ValueError as exc:
+            raise FileInputError(f"{path}: {exc}") from None
+
+    @classmethod
+    def from_text(cls, text: str) -> Scenario:
+        return cls.from_mapping(parse_toml(text, "scenario"))
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], base_dir: Path | None = None) -> Scenario:
+        tables = {"marker", "camera", "start", "vehicle", "battery", "room", "faults"}
+        scalars = {"name", "physics_rate_hz"}
+        for key in data:
+            if key not in tables | scalars:
+                raise ValueError(f"scenario.{key}: unknown key; one of {sorted(tables | scalars)}")
+        out = cls()
+        if "name" in data:
+            if not isinstance(data["name"], str):
+                raise ValueError(f"scenario.name: must be a string, got {data['name']!r}")
+            out = replace(out, name=data["name"])
+        if "physics_rate_hz" in data:
+            key = "scenario.physics_rate_hz"
+            rate = _in_range(key, _FIELDS["physics_rate_hz"], _number(key, data["physics_rate_hz"]))
+            out = replace(out, physics_rate_hz=rate)
+        marker = _dataclass_from("marker", SimMarkerConfig, _table(data, "marker"))
+        _check_marker(marker)
+        start = _dataclass_from("start", StartPose, _table(data, "start"))
+        vehicle = _wrapped(
+            "vehicle", lambda: VehicleConfig.from_mapping(dict(_table(data, "vehicle")))
+        )
+        battery = _wrapped(
+            "battery", lambda: _dataclass_from("battery", BatteryConfig, _table(data, "battery"))
+        )
+        room = _wrapped("room", lambda: _dataclass_from("room", Room, _table(data, "room")))
+        faults_raw = data.get("faults", [])
+        if not isinstance(faults_raw, list) or not all(isinstance(f, dict) for f in faults_raw):
+            raise ValueError("scenario.faults: must be an array of tables ([[faults]])")
+        for i, item in enumerate(faults_raw):
+            # every value but the kind is a number (the fault's own checks take floats)
+            for key, value in item.items():
+                if key == "kind":
+                    if not isinstance(value, str):
+                        raise ValueError(
+                            f"scenario.faults[{i}].kind: must be a string, got {value!r}"
+                        )
+                elif not (key == "duration_s" and value == math.inf):  # inf: forever
+                    _number(f"scenario.faults[{i}].{key}", value)
+        schedule = _wrapped("faults", lambda: FaultSchedule.from_list(faults_raw))
+        # SimCameraConfig's errors already say "scenario.camera.<key>".
+        camera = SimCameraConfig.from_mapping(_table(data, "camera"))
+        if camera.calibration_file is not None:
+            # Read now, so a bad file is refused before anything starts, not by the camera.
+            try:
+                camera.calibration(base_dir)
+            except ValueError as exc:
+                raise ValueError(f"scenario.camera.calibration_file: {exc}") from None
+        out = replace(
+            out,
+            marker=marker,
+            start=start,
+            vehicle=vehicle,
+            battery=battery,
+            room=room,
+            faults=tuple(schedule.faults),
+            camera=camera,
+            source_dir=base_dir,
+        )
+        _check_start(out)
+        return out
+
+    def fault_schedule(self) -> FaultSchedule:
+        """A fresh schedule for one run (tests may add faults to it while it runs)."""
+        return FaultSchedule(list(self.faults))
+
+    def scene(self) -> Any:
+        """The renderer's `sim.camera.scene.Scene` with this scenario's marker and room (the same
+        numbers the physics collides with)."""
+        from cfvision.sim.camera.scene import MarkerSpec, Scene
+
+        marker, room = self.marker, self.room
+        return Scene(
+            marker=MarkerSpec(
+                dictionary=marker.dictionary, marker_id=marker.id, size_m=marker.size_m
+            ),
+            marker_height_m=marker.height_m,
+            quiet_zone_cells=marker.quiet_zone_cells,
+            room_back_x_m=room.back_x_m,
+            room_front_x_m=room.front_x_m,
+            room_half_width_m=room.half_width_m,
+            room_height_m=room.height_m,
+        )
+
+    def geometry(self) -> Geometry:
+        marker = self.marker
+        stand = marker_stand(
+            marker.height_m,
+            marker.size_m,
+            marker.board_half_m - marker.size_m / 2.0,
+            _STAND_THICKNESS_M,
+        )
+        surfaces: tuple[Box, ...] = ()
+        if self.start.z_m > 0.0:
+            surfaces = (takeoff_platform(self.start.x_m, self.start.y_m, self.start.z_m),)
+        return Geometry(room=self.room, obstacles=(stand,), surfaces=surfaces)
+
+
+_FIELDS = {f.name: f for f in fields(Scenario)}
+
+# -- validation helpers -------------------------------------------------------------------------
+
+
+def _table(data: Mapping[str, Any], name: str) -> Mapping[str, Any]:
+    value = data.get(name, {})
+    if not isinstance(value, Mapping):
+        raise ValueError(f"scenario.{name}: must be a table, got {value!r}")
+    return value
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{key}: must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{key}: must be finite, got {value}")
+    return float(value)
+
+
+def _dataclass_from(table: str, cls: type, data: Mapping[str, Any]) -> Any:
+    """Builds `cls` from a table: every key must be a field, of the field's kind."""
+    by_name = {f.name: f for f in fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in by_name:
+            raise ValueError(f"scenario.{table}.{key}: unknown key; one of {sorted(by_name)}")
+        default = getattr(cls(), key)
+        name = f"scenario.{table}.{key}"
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{name}: must be true or false, got {value!r}")
+        elif isinstance(default, int) and not isinstance(default, bool):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"{name}: must be an integer, got {value!r}")
+        elif isinstance(default, float):
+            value = _number(name, value)
+        elif isinstance(default, str) and not isinstance(value, str):
+            raise ValueError(f"{name}: must be a string, got {value!r}")
+        kwargs[key] = _in_range(name, by_name[key], value) if is_ranged(by_name[key]) else value
+    return cls(**kwargs)
+
+
+def _in_range(key: str, f: Field[Any], value: Any) -> Any:
+    """A value of the right type (checked above, with this module's wording) in `f`'s range."""
+    try:
+        return check_ranged(key, f, value)
+    except TypeError as exc:  # not reached: the kind was checked first
+        raise ValueError(str(exc)) from None
+
+
+def _wrapped(table: str, build: Any) -> Any:
+    """Runs a constructor whose errors say "<table>.<key>: ..." and adds "scenario."."""
+    try:
+        return build()
+    except ValueError as exc:
+        message = str(exc)
+        if message.startswith("scenario."):
+            raise
+        if not message.startswith(f"{table}."):
+            message = f"{table}: {message}"
+        raise ValueError(f"scenario.{message}") from None
+
+
+def _check_marker(marker: SimMarkerConfig) -> None:
+    # size_m, id and quiet_zone_cells are ranged fields, checked as the table was read.
+    if marker.yaw_deg != 0.0:
+        # The world frame is the marker's own, and neither the renderer nor the stand's
+        # collision box turns yet: refuse rather than fly a world that disagrees with itself.
+        raise ValueError(
+            "scenario.marker.yaw_deg: only 0 is supported (the world frame is the marker's; "
+            f"turn the start pose instead), got {marker.yaw_deg}"
+        )
+    _check_dictionary(marker)
+    if marker.height_m - marker.board_half_m <= 0.0:
+        raise ValueError(
+            f"scenario.marker.height_m: the board must clear the floor, got {marker.height_m}"
+        )
+
+
+def _check_dictionary(marker: SimMarkerConfig) -> None:
+    """Dictionary and id, checked by the renderer's marker model."""
+    try:
+        MarkerSpec(dictionary=marker.dictionary, marker_id=marker.id, size_m=marker.size_m)
+    except ValueError as exc:
+        raise ValueError(f"scenario.{exc}") from None
+
+
+def _check_start(scenario: Scenario) -> None:
+    start, room = scenario.start, scenario.room
+    if not room.back_x_m < start.x_m < room.front_x_m:
+        raise ValueError(f"scenario.start.x_m: must be inside the room, got {start.x_m}")
+    if not abs(start.y_m) < room.half_width_m:
+        raise ValueError(f"scenario.start.y_m: must be inside the room, got {start.y_m}")
+    if not 0.0 <= start.z_m < room.height_m - 0.2:
+        raise ValueError(f"scenario.start.z_m: must be in [0, room height - 0.2), got {start.z_m}")
+    radius = scenario.vehicle.body_radius_m
+    stand = scenario.geometry().obstacles[0]
+    if stand.distance_m(start.x_m, start.y_m, start.z_m + radius) < radius:
+        raise ValueError(
+            f"scenario.start.x_m: the vehicle would start inside the marker stand, got {start.x_m}"
+        )
