@@ -35,6 +35,8 @@ LAYERS: tuple[tuple[frozenset[str], str], ...] = (
      " simulated Crazyflie knows only the bottom layers: neither knows the other"),
     (frozenset({"flightlog"}),
      "CSV/JSON/video log and plots of the records the mission hands it"),
+    (frozenset({"view"}),
+     "the Rerun view of those records, live or replayed from a flight log"),
     (frozenset({"flights"}),
      "the only place that wires a mission to a vehicle (cflib or the simulator) and a log"),
     (frozenset({"evaluation", "benchmarks"}),

@@ -28,8 +28,10 @@ import numpy.typing as npt
 from cfvision.commands import MAX_IMAGE_PIXELS
 from cfvision.commands.errors import EXIT_USAGE, InputError, one_line
 from cfvision.commands.inputs import calibration_arg, number_arg, out_dir_arg
+from cfvision.commands.viewing import add_view_arguments, serve_until_interrupted, view_args
 
 if TYPE_CHECKING:
+    from cfvision.view.detections import DetectionView
     from cfvision.vision.calibration import CameraCalibration
     from cfvision.vision.detector import MarkerDetector
 
@@ -89,6 +91,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="OUT",
         help="directory for annotated frames/videos (each file written is named)",
     )
+    add_view_arguments(parser, live="--view", save="--view-save")
 
 
 def to_gray(frame: Any, where: str) -> U8:
@@ -325,6 +328,7 @@ def _check_args(args: argparse.Namespace) -> None:
         raise InputError(f"--id: must be >= 0, got {args.id}")
     if args.annotate is not None:
         out_dir_arg(args.annotate, "--annotate")
+    view_args(args.view, args.view_save, "--view", "--view-save")
 
 
 # The detector's argument names -> the options that set them.
@@ -436,9 +440,29 @@ def run(args: argparse.Namespace) -> int:
     annotator = None
     if args.annotate is not None:
         annotator = _Annotator(Path(args.annotate), camera, args.marker_length)
-    for source in sources:
-        failures += _process(source, new_detector(), camera, annotator, args.json)
+    view = _open_view(args, camera)
+    try:
+        for source in sources:
+            failures += _process(source, new_detector(), camera, annotator, args.json, view)
+    finally:
+        if view is not None and view.recording.uri is None:
+            view.close()
+    if view is not None and view.recording.uri is not None:
+        with contextlib.suppress(KeyboardInterrupt):
+            serve_until_interrupted(view.recording.uri, "cfvision detect")
+        view.close()
     return EXIT_USAGE if failures else 0
+
+
+def _open_view(args: argparse.Namespace, camera: CameraCalibration | None) -> DetectionView | None:
+    """The Rerun view of the detections (--view, --view-save), or None."""
+    if not args.view and args.view_save is None:
+        return None
+    from cfvision.view.detections import DetectionView
+    from cfvision.view.recording import open_recording
+
+    recording = open_recording("detect", serve=args.view, save=args.view_save)
+    return DetectionView(recording, camera, args.marker_length)
 
 
 def _process(
@@ -447,6 +471,7 @@ def _process(
     camera: CameraCalibration | None,
     annotator: _Annotator | None,
     as_json: bool,
+    view: DetectionView | None = None,
 ) -> int:
     """Runs one input (a fresh detector: tracking never carries over between inputs);
     returns 1 if it failed (its first error reported, later ones counted), else 0."""
@@ -482,6 +507,8 @@ def _process(
             if annotator is not None:
                 annotator.write(frame, gray, detections)
                 rec["annotated"] = str(annotator.path)
+            if view is not None:
+                view.frame(source.label, index, gray, detections)
             if as_json:
                 print(json.dumps(rec), flush=True)
             else:

@@ -31,6 +31,7 @@ from cfvision.commands.inputs import (
     seed_arg,
     uri_arg,
 )
+from cfvision.commands.viewing import add_view_arguments, view_args
 from cfvision.flights.realtime import FlightOptions, fly
 from cfvision.flights.signals import FlightInterrupt
 from cfvision.mission.config import MissionConfig
@@ -81,6 +82,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--plot", action="store_true", help="write the flight report PNG (cfvision plot) at the end"
     )
+    add_view_arguments(parser, live="--view", save="--view-save")
 
 
 class StatusLine:
@@ -248,6 +250,7 @@ def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | Non
     elif args.camera is not None:
         raise InputError("--camera: needs --uri (the simulator has its own camera)")
     seed_arg(args.seed)
+    view_args(args.view, args.view_save, "--view", "--view-save")
     config = config_arg(args.config)
     calibration = config_calibration(config, args.config)
     scenario = scenario_arg(args.scenario) if args.uri is None else None
@@ -278,6 +281,8 @@ def run(args: argparse.Namespace) -> int:
         on_notice=_notice(status),
         config=config,
         scenario_obj=scenario,
+        view_serve=args.view,
+        view_save=args.view_save,
     )
     try:
         try:

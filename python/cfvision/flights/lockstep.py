@@ -27,6 +27,7 @@ from cfvision.flights.summary import flight_summary, summary_file
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig
 from cfvision.mission.runner import MissionResult, MissionRunner
+from cfvision.mission.sinks import joined_ticks
 from cfvision.mission.states import Outcome
 from cfvision.sim.lockstep import LOCKSTEP_URI, LockstepClock, LockstepFeed, LockstepLink
 from cfvision.sim.scenario import Scenario
@@ -69,9 +70,11 @@ def fly_lockstep(
     charge_processing: bool = True,
     fixed_processing_s: float = 0.0,
     log_dir: str | Path | None = None,
+    view_save: str | Path | None = None,
 ) -> LockstepFlight:
     """Flies `config` in the world of `scenario` with the mission code of `cfvision fly`, in
-    lockstep; with `log_dir`, writes its flight.csv and summary.json there."""
+    lockstep; with `log_dir`, writes its flight.csv and summary.json there; with `view_save`,
+    the Rerun view of it (`cfvision fly --view-save`) to that .rrd."""
     if backend not in BACKENDS:
         raise ValueError(f"backend: expected 'rust' or 'python', got {backend!r}")
     wall0 = time.perf_counter()
@@ -103,6 +106,11 @@ def fly_lockstep(
     core = FrameCoreAdapter(config, calibration, backend)
     log_path = None if log_dir is None else Path(log_dir)
     flight_log = FlightLogWriter(log_path) if log_path is not None else None
+    view = None
+    if view_save is not None:
+        from cfvision.view.live import open_flight_view
+
+        view = open_flight_view(config, calibration, serve=False, save=Path(view_save))
     clock.hold(world.t_s)  # building the pipeline is not charged to the flight
     runner = MissionRunner(
         config,
@@ -112,13 +120,16 @@ def fly_lockstep(
         core,
         clock,
         image_size=calibration.image_size,
-        flight_log=flight_log,
+        flight_log=joined_ticks(flight_log, view),
+        recorder=view,
     )
     try:
         result = runner.run()
     finally:
         if flight_log is not None:
             flight_log.close()
+        if view is not None:
+            view.close()
     _settle(world)
     if result.outcome is not Outcome.CRASHED:  # the mission's own crash keeps its reason
         judge_crash(world, runner, result)
@@ -134,6 +145,8 @@ def fly_lockstep(
         log_dir=log_path,
         log=None if flight_log is None else flight_log.status().as_dict(),
     )
+    if view is not None:
+        summary["view"] = view.status()
     if log_path is not None:
         write_summary(log_path, summary_file(summary, result, config, flight_log=flight_log))
         summary["log"]["summary_written"] = True

@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -55,11 +55,15 @@ from cfvision.link.cflib_link import SCHEMES, CflibLink, MonotonicClock
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig, load_config
 from cfvision.mission.runner import MissionResult, MissionRunner, Status
+from cfvision.mission.sinks import joined_frames, joined_ticks
 from cfvision.sim.camera import SimCamera
 from cfvision.sim.scenario import Scenario
 from cfvision.sim.simulator import Simulator
 from cfvision.sim.world import LandingError
 from cfvision.vision.calibration import CalibrationError, CameraCalibration
+
+if TYPE_CHECKING:
+    from cfvision.view.live import ViewSink
 
 U8 = npt.NDArray[np.uint8]
 
@@ -87,6 +91,9 @@ class FlightOptions:
     # does is said through on_notice (one line each)
     handle_signals: bool = False
     on_notice: Callable[[str], None] | None = None
+    # the Rerun view (`cfvision.view`): served live for a viewer, and/or saved to an .rrd
+    view_serve: bool = False
+    view_save: Path | None = None
 
 
 @dataclass
@@ -164,6 +171,7 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
 
     link: CflibLink | None = None
     recorder: VideoRecorder | None = None
+    view: ViewSink | None = None
     runner: MissionRunner | None = None
     result: MissionResult | None = None
     landing: LandingError | None = None
@@ -228,6 +236,8 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             core = FrameCoreAdapter(config, calibration, options.backend)
             if options.record:
                 recorder = VideoRecorder(log_dir / VIDEO_NAME, 1.0 / frame_period_s)
+        if options.view_serve or options.view_save is not None:
+            view = _open_view(options, config, calibration, log_dir)
         runner = MissionRunner(
             config,
             link,
@@ -236,8 +246,8 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             core,
             clock,
             image_size=calibration.image_size if calibration is not None else None,
-            flight_log=flight_log,
-            recorder=recorder,
+            flight_log=joined_ticks(flight_log, view),
+            recorder=joined_frames(recorder, view),
             on_status=options.on_status,
             preflight_problems=problems,
         )
@@ -269,6 +279,8 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
         flight_log.close()
         if recorder is not None:
             recorder.close()
+        if view is not None:
+            view.close()
         if link is not None and runner is None:
             link.close()
 
@@ -287,6 +299,8 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
         log=flight_log.status().as_dict(),
         signals=signals.received,
     )
+    if view is not None:
+        summary["view"] = view.status()
     try:
         write_summary(
             log_dir, summary_file(summary, result, config, flight_log=flight_log, link=link)
@@ -296,6 +310,23 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
         summary["log"]["complete"] = False
         summary["log"]["summary_error"] = f"{SUMMARY_NAME}: {type(exc).__name__}: {exc}"
     return {"json": summary, "result": result}
+
+
+def _open_view(
+    options: FlightOptions,
+    config: MissionConfig,
+    calibration: CameraCalibration | None,
+    log_dir: Path,
+) -> ViewSink:
+    """The flight's Rerun view; its address is said through on_notice when it is served."""
+    from cfvision.view.live import open_flight_view
+
+    view = open_flight_view(
+        config, calibration, serve=options.view_serve, save=options.view_save, name=log_dir.name
+    )
+    if view.recording.uri is not None and options.on_notice is not None:
+        options.on_notice(f"view: open it with `rerun {view.recording.uri}`")
+    return view
 
 
 def _remove_new_log_dir(log_dir: Path, created: bool) -> None:

@@ -1,0 +1,291 @@
+"""The Rerun view (`cfvision fly --view-save`, `cfvision view`, `cfvision detect --view-save`),
+read back with Rerun's own .rrd reader.
+
+One lockstep flight of the thesis scenario (the lockstep tests' seed and fixed processing
+charge, so it is repeatable) is flown with its view saved; what the view holds is checked
+against that flight's own log. A second flight, with the view's worker stuck, must fly the
+same and say what the view dropped.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import shutil
+import threading
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+from cfvision import cli
+from cfvision.flights.lockstep import LockstepFlight, fly_lockstep
+from cfvision.mission.config import load_config
+from cfvision.mission.runner import MissionRunner
+from cfvision.sim.scenario import Scenario
+from cfvision.view import recording as view_recording
+from cfvision.view.replay import frame_rows
+from cfvision.view.scene import FlightScene
+from lockstep_flights import FIXED_PROCESSING_S, THESIS_SEED
+
+NS = 1e-9
+
+
+@dataclass
+class Entity:
+    """What an .rrd holds of one entity: its times (seconds, on the timeline asked for; None
+    for static rows) and each component's values, row by row."""
+
+    times: list[float | None]
+    columns: dict[str, list[Any]]
+
+
+def read_rrd(path: Path, timeline: str = "mission") -> dict[str, Entity]:
+    out: dict[str, Entity] = defaultdict(lambda: Entity([], defaultdict(list)))
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        entity = out[chunk.entity_path]
+        n = batch.num_rows
+        if timeline in batch.schema.names:
+            column = batch.column(timeline).cast(pa.int64()).to_pylist()
+            entity.times.extend(None if v is None else v * NS for v in column)
+        else:
+            entity.times.extend([None] * n)
+        for name in batch.schema.names:
+            if ":" in name:
+                values = batch.column(name)
+                if "Image:" not in name:
+                    entity.columns[name].extend(values.to_pylist())
+                else:
+                    entity.columns[name].extend([None] * n)  # pixels: only counted
+    return dict(out)
+
+
+def flight_rows(log_dir: Path) -> list[dict[str, str]]:
+    with open(log_dir / "flight.csv", newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+def fly(tmp: Path, name: str) -> LockstepFlight:
+    return fly_lockstep(
+        Scenario(),
+        load_config(None),
+        seed=THESIS_SEED,
+        charge_processing=False,
+        fixed_processing_s=FIXED_PROCESSING_S,
+        log_dir=tmp / name,
+        view_save=tmp / f"{name}.rrd",
+    )
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory: pytest.TempPathFactory) -> tuple[LockstepFlight, dict[str, Entity]]:
+    tmp = tmp_path_factory.mktemp("view")
+    flight = fly(tmp, "flight")
+    return flight, read_rrd(tmp / "flight.rrd")
+
+
+FLIGHT_ENTITIES = {
+    "/camera/image",
+    "/camera/image/marker",
+    "/camera/image/axes",
+    "/world",
+    "/world/marker",
+    "/world/target",
+    "/world/vehicle",
+    "/world/vehicle/body",
+    "/world/trajectory",
+    "/errors",
+    "/setpoints",
+    "/filter/nis",
+    "/loop/rate_hz",
+    "/loop/latency_ms",
+    "/mission/state",
+}
+
+
+def test_the_saved_view_holds_every_entity(flown: tuple[LockstepFlight, dict[str, Entity]]) -> None:
+    flight, rrd = flown
+    assert flight.result.outcome.value == "landed"
+    assert set(rrd) >= FLIGHT_ENTITIES, sorted(FLIGHT_ENTITIES - set(rrd))
+    view = flight.summary["view"]
+    assert view["file"] and view["uri"] is None and view["error"] is None
+    assert view["queued"] == view["rows"] + view["frames"] + view["dropped"]
+
+
+def test_one_camera_image_per_new_frame(flown: tuple[LockstepFlight, dict[str, Entity]]) -> None:
+    flight, rrd = flown
+    assert flight.log_dir is not None
+    rows = flight_rows(flight.log_dir)
+    new_frames = frame_rows([{k: _cell(v) for k, v in r.items()} for r in rows])
+    images = rrd["/camera/image"]
+    view = flight.summary["view"]
+    assert len(images.times) == view["frames"] > 0.9 * flight.result.frames["processed"]
+    if view["dropped"] == 0:
+        assert len(images.times) == len(new_frames)
+    # on the flight's own clock: each image at the t_s of a row that looked at a new frame
+    frame_times = np.array([float(rows[i]["t_s"]) for i in new_frames])
+    for t in images.times:
+        assert t is not None
+        assert np.min(np.abs(frame_times - t)) <= 1e-5 * max(1.0, t)
+    # the marker is outlined (with its id) on most frames, and its axes drawn
+    outlines = rrd["/camera/image/marker"].columns["LineStrips2D:labels"]
+    assert sum(1 for v in outlines if v == ["id 24"]) > 0.5 * len(images.times)
+    assert any(v for v in rrd["/camera/image/axes"].columns["LineStrips2D:strips"])
+
+
+def _cell(text: str) -> Any:
+    return math.nan if text == "" else (float(text) if _is_number(text) else text)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def test_the_vehicle_pose_is_the_logged_estimate_at_the_same_time(
+    flown: tuple[LockstepFlight, dict[str, Entity]],
+) -> None:
+    flight, rrd = flown
+    assert flight.log_dir is not None
+    rows = [r for r in flight_rows(flight.log_dir) if r["est_forward_m"] != ""]
+    by_time = np.array([float(r["t_s"]) for r in rows])
+    vehicle = rrd["/world/vehicle"]
+    translations = vehicle.columns["Transform3D:translation"]
+    quaternions = vehicle.columns["Transform3D:quaternion"]
+    assert len(translations) == len(rows) > 100
+    for t, (p,), (q,) in zip(vehicle.times, translations, quaternions, strict=True):
+        assert t is not None
+        i = int(np.argmin(np.abs(by_time - t)))
+        row = rows[i]
+        assert abs(by_time[i] - t) <= 1e-5 * max(1.0, t)  # the CSV keeps 6 digits
+        expected = [float(row[k]) for k in ("est_forward_m", "est_lateral_m", "est_up_m")]
+        assert p == pytest.approx(expected, abs=2e-5)
+        yaw = math.atan2(2.0 * q[2] * q[3], 1.0 - 2.0 * q[2] ** 2)  # about z only
+        expected_yaw = float(row["est_yaw_rad"]) + math.pi
+        assert math.remainder(yaw - expected_yaw, 2 * math.pi) == pytest.approx(0.0, abs=1e-4)
+
+
+def test_the_state_is_logged_as_it_changes(
+    flown: tuple[LockstepFlight, dict[str, Entity]],
+) -> None:
+    flight, rrd = flown
+    texts = [v[0] for v in rrd["/mission/state"].columns["TextLog:text"]]
+    went_to = [tr["to"] for tr in flight.result.transitions]
+    assert len(texts) == len(went_to)
+    for text, state in zip(texts, went_to, strict=True):
+        assert text.split(" ")[0] == state
+
+
+def test_a_replay_of_the_log_is_the_live_view(
+    flown: tuple[LockstepFlight, dict[str, Entity]], tmp_path: Path
+) -> None:
+    """`cfvision view LOGDIR --save` on the flight's log, with a video as --record leaves one
+    (one frame per new camera frame): the same rows on the same times, and the frames."""
+    flight, live = flown
+    assert flight.log_dir is not None
+    log_dir = tmp_path / "log"
+    shutil.copytree(flight.log_dir, log_dir)
+    rows = flight_rows(log_dir)
+    new_frames = frame_rows([{k: _cell(v) for k, v in r.items()} for r in rows])
+    video = cv2.VideoWriter(str(log_dir / "flight.avi"), cv2.VideoWriter.fourcc(*"MJPG"), 30.0,
+                            (64, 48))  # fmt: skip
+    for k in range(len(new_frames)):
+        video.write(np.full((48, 64, 3), k % 256, dtype=np.uint8))
+    video.release()
+    out = tmp_path / "replay.rrd"
+    assert cli.main(["view", str(log_dir), "--save", str(out)]) == 0
+    replay = read_rrd(out)
+    for entity in FLIGHT_ENTITIES - {"/camera/image", "/camera/image/marker", "/camera/image/axes"}:
+        ours, theirs = replay[entity].times, live[entity].times
+        assert ours.count(None) == theirs.count(None), entity  # static rows
+        a = np.sort([t for t in ours if t is not None])
+        b = np.sort([t for t in theirs if t is not None])
+        assert a.shape == b.shape and np.all(np.abs(a - b) <= 1e-5 * np.maximum(1.0, b)), entity
+    times = replay["/camera/image"].times
+    assert times == pytest.approx([float(rows[i]["t_s"]) for i in new_frames])
+
+
+def test_a_log_folder_that_is_not_one_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main(["view", str(tmp_path), "--save", str(tmp_path / "x.rrd")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cfvision view: ") and "flight.csv" in err and err.count("\n") == 1
+
+
+def test_detect_view_shows_each_frame_and_its_marker(tmp_path: Path) -> None:
+    out = tmp_path / "detect.rrd"
+    assert cli.main(["detect", "--sample", "--view-save", str(out)]) == 0
+    rrd = read_rrd(out, timeline="frame")
+    assert len(rrd["/camera/image"].times) == 9  # the sample image and its 8-frame clip
+    labels = rrd["/camera/image/detections/0/marker"].columns["LineStrips2D:labels"]
+    assert labels == [["id 24"]] * 9
+    assert all(rrd["/camera/image/detections/0/axes"].columns["LineStrips2D:strips"])
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fly", "--view"],
+        ["fly", "--view-save", "f.rrd"],
+        ["detect", "--sample", "--view"],
+        ["view", "LOGDIR"],
+    ],
+)
+def test_without_rerun_the_view_says_how_to_install_it(
+    argv: list[str],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(view_recording.importlib.util, "find_spec", lambda name: None)
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "install cfvision[view]" in err and err.count("\n") == 1, err
+    assert not any(tmp_path.iterdir())  # nothing flew, nothing was written
+
+
+def test_a_stuck_view_never_holds_up_the_flight(
+    flown: tuple[LockstepFlight, dict[str, Entity]],
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
+) -> None:
+    """The view's worker blocks on its first row until the mission is over: the flight flies
+    exactly as with a working view, and the summary counts what the view dropped."""
+    reference, _ = flown
+    stuck, release = threading.Event(), threading.Event()
+    still_stuck_at_the_end: list[bool] = []
+
+    def blocked_tick(self: FlightScene, row: Any) -> None:
+        stuck.set()
+        release.wait(60.0)
+
+    finish: Callable[[MissionRunner], Any] = MissionRunner.finish
+
+    def finish_then_release(self: MissionRunner) -> Any:
+        still_stuck_at_the_end.append(stuck.is_set() and not release.is_set())
+        release.set()
+        return finish(self)
+
+    monkeypatch.setattr(FlightScene, "tick", blocked_tick)
+    monkeypatch.setattr(MissionRunner, "finish", finish_then_release)
+    flight = fly(tmp_path, "stuck")
+    assert still_stuck_at_the_end == [True]
+    assert flight.result.outcome is reference.result.outcome
+    assert flight.result.transitions == reference.result.transitions
+    assert flight.result.loop == reference.result.loop
+    view = flight.summary["view"]
+    assert view["dropped"] > 0.5 * reference.summary["view"]["queued"]
+    assert view["queued"] == reference.summary["view"]["queued"]
