@@ -53,6 +53,7 @@ PARSE_ONLY = {
     "bench": "times every stage of both backends (minutes)",
     "sim": "serves a simulated Crazyflie until Ctrl-C",
     "plot": "needs a flight log (LOGDIR) from a flight",
+    "view": "needs a flight log (LOGDIR) from a flight; tests/test_view.py replays one",
 }
 # Commands that are not cfvision's, never run here, and why (matched on their start).
 NOT_RUN = {
@@ -61,6 +62,7 @@ NOT_RUN = {
     "pip install": "installs the package (network, a Rust build); the extras it names are checked",
     "python -m pytest": "the test suite itself",
     "bash .ci/run": "the whole CI run",
+    "rerun ": "opens the Rerun viewer's window",
 }
 # Inline Python in the prose that is evaluated (with the public names of the module it calls
 # into, as `from cfvision.vision import *` would give them).

@@ -52,7 +52,7 @@ def read_rrd(path: Path, timeline: str = "mission") -> dict[str, Entity]:
     for chunk in RrdReader(path).stream():
         batch = chunk.to_record_batch()
         entity = out[chunk.entity_path]
-        n = batch.num_rows
+        before, n = len(entity.times), batch.num_rows
         if timeline in batch.schema.names:
             column = batch.column(timeline).cast(pa.int64()).to_pylist()
             entity.times.extend(None if v is None else v * NS for v in column)
@@ -60,11 +60,14 @@ def read_rrd(path: Path, timeline: str = "mission") -> dict[str, Entity]:
             entity.times.extend([None] * n)
         for name in batch.schema.names:
             if ":" in name:
-                values = batch.column(name)
+                values = entity.columns[name]
+                values.extend([None] * (before - len(values)))  # rows of chunks without it
                 if "Image:" not in name:
-                    entity.columns[name].extend(values.to_pylist())
+                    values.extend(batch.column(name).to_pylist())
                 else:
-                    entity.columns[name].extend([None] * n)  # pixels: only counted
+                    values.extend([None] * n)  # pixels: only counted
+        for values in entity.columns.values():
+            values.extend([None] * (len(entity.times) - len(values)))
     return dict(out)
 
 
@@ -174,6 +177,43 @@ def test_the_vehicle_pose_is_the_logged_estimate_at_the_same_time(
         yaw = math.atan2(2.0 * q[2] * q[3], 1.0 - 2.0 * q[2] ** 2)  # about z only
         expected_yaw = float(row["est_yaw_rad"]) + math.pi
         assert math.remainder(yaw - expected_yaw, 2 * math.pi) == pytest.approx(0.0, abs=1e-4)
+
+
+def test_the_time_series_are_the_logged_values(
+    flown: tuple[LockstepFlight, dict[str, Entity]],
+) -> None:
+    """Each plot's values are its columns of the log's row at the same time (NaN: a gap)."""
+    flight, rrd = flown
+    assert flight.log_dir is not None
+    rows = flight_rows(flight.log_dir)
+    times = np.array([float(r["t_s"]) for r in rows])
+    standoff = flight.config.approach.standoff_m
+
+    def col(row: dict[str, str], name: str, minus: float = 0.0) -> float:
+        return math.nan if row[name] == "" else float(row[name]) - minus
+
+    expected = {
+        "/setpoints": lambda r: [
+            col(r, "cmd_vx_body_mps"),
+            col(r, "cmd_vy_body_mps"),
+            col(r, "cmd_yaw_rate_deg_s"),
+            col(r, "cmd_z_m"),
+        ],
+        "/errors": lambda r: [
+            col(r, "est_lateral_m"),
+            col(r, "est_forward_m", standoff),
+            math.degrees(col(r, "est_yaw_rad")),
+        ],
+        "/filter/nis": lambda r: [col(r, "nis")],
+    }
+    for entity, of_row in expected.items():
+        series = rrd[entity]
+        values_of = series.columns["Scalars:scalars"]
+        logged = [(t, v) for t, v in zip(series.times, values_of, strict=True) if t is not None]
+        assert len(logged) > 100, entity
+        for t, values in logged:
+            want = of_row(rows[int(np.argmin(np.abs(times - t)))])
+            assert values == pytest.approx(want, rel=2e-5, abs=1e-5, nan_ok=True), (entity, t)
 
 
 def test_the_state_is_logged_as_it_changes(
