@@ -23,7 +23,7 @@ from cfvision.benchmarks.loop import (
     _cfvision_step,
     render_approach,
 )
-from cfvision.sim.scene import MarkerSpec
+from cfvision.sim.camera.scene import MarkerSpec
 
 FRAMES, CAM = render_approach(6)
 FRAME = FRAMES[2]  # about 1.1 m from the marker, 18 deg off its axis
@@ -47,7 +47,6 @@ def stamped(step: Callable[[BenchFrame], bool]) -> Callable[[], bool]:
     return run
 
 
-@pytest.mark.parametrize("backend", ["rust", "python"])
 def test_cfvision_loop(benchmark: Any, backend: str) -> None:
     step = _cfvision_step(backend, CAM)
     assert all(step(BenchFrame(f.image, -1.0 + k * FRAME_PERIOD_S)) for k, f in enumerate(FRAMES))

@@ -48,12 +48,12 @@ RUN = {"detect", "marker"}
 # Subcommands only parsed, and why.
 PARSE_ONLY = {
     "fly": "a whole flight in real time against a simulator process (tens of seconds); "
-    "tests/test_fly_*.py fly it",
-    "eval": "many simulated landings (minutes); tests/test_eval_command.py runs one trial",
+    "tests/flights/test_fly_*.py fly it",
+    "eval": "many simulated landings (minutes); tests/commands/test_eval_command.py runs one trial",
     "bench": "times every stage of both backends (minutes)",
     "sim": "serves a simulated Crazyflie until Ctrl-C",
     "plot": "needs a flight log (LOGDIR) from a flight",
-    "view": "needs a flight log (LOGDIR) from a flight; tests/test_view.py replays one",
+    "view": "needs a flight log (LOGDIR) from a flight; tests/view/test_view.py replays one",
 }
 # Commands that are not cfvision's, never run here, and why (matched on their start).
 NOT_RUN = {
@@ -273,7 +273,8 @@ def readme_files(tmp_path_factory: pytest.TempPathFactory) -> ReadmeFiles:
     them (photos/)."""
     import cv2
 
-    from cfvision.sim.render import Effects, marker_pose_facing, render_marker_view
+    from cfvision.sim.camera.effects import Effects
+    from cfvision.sim.camera.render import marker_pose_facing, render_marker_view
     from cfvision.vision.calibration import CameraCalibration
 
     folder = tmp_path_factory.mktemp("readme")

@@ -56,10 +56,10 @@ from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig, load_config
 from cfvision.mission.runner import MissionResult, MissionRunner, Status
 from cfvision.mission.sinks import joined_frames, joined_ticks
-from cfvision.sim.camera import SimCamera
-from cfvision.sim.scenario import Scenario
-from cfvision.sim.simulator import Simulator
-from cfvision.sim.world import LandingError
+from cfvision.sim.camera.camera import SimCamera
+from cfvision.sim.drivers.simulator import Simulator
+from cfvision.sim.world.scenario import Scenario
+from cfvision.sim.world.world import LandingError
 from cfvision.vision.calibration import CalibrationError, CameraCalibration
 
 if TYPE_CHECKING:
