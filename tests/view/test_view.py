@@ -10,8 +10,13 @@ same and say what the view dropped.
 from __future__ import annotations
 
 import csv
+import json
 import math
+import os
+import re
 import shutil
+import subprocess
+import sys
 import threading
 from collections import defaultdict
 from collections.abc import Callable
@@ -329,3 +334,29 @@ def test_a_stuck_view_never_holds_up_the_flight(
     view = flight.summary["view"]
     assert view["dropped"] > 0.5 * reference.summary["view"]["queued"]
     assert view["queued"] == reference.summary["view"]["queued"]
+
+
+@pytest.mark.slow
+def test_a_real_time_flight_serves_and_saves_its_view(tmp_path: Path) -> None:
+    """`cfvision fly --view --view-save`, the command as typed, against the built-in simulator:
+    the address to open on stderr, the view's counts in --json and summary.json, and the
+    saved view holding the flight's frames and estimates."""
+    log_dir, rrd_path = tmp_path / "log", tmp_path / "flight.rrd"
+    argv = [sys.executable, "-m", "cfvision.cli", "fly", "--json", "--log-dir", str(log_dir)]
+    proc = subprocess.run(
+        [*argv, "--view", "--view-save", str(rrd_path)],
+        capture_output=True, text=True, timeout=300, env={**os.environ, "CFVISION_DEBUG": ""},
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    view = summary["view"]
+    assert re.search(rf"view: open it with `rerun {re.escape(view['uri'])}`", proc.stderr)
+    assert view["uri"].startswith("rerun+http://127.0.0.1:") and view["file"] == str(rrd_path)
+    assert view["error"] is None
+    assert view["queued"] == view["rows"] + view["frames"] + view["dropped"]
+    assert json.loads((log_dir / "summary.json").read_text(encoding="utf-8"))["view"] == view
+    rrd = read_rrd(rrd_path)
+    assert len(rrd["/camera/image"].times) == view["frames"] > 0.9 * summary["frames"]["processed"]
+    estimates = [r for r in flight_rows(log_dir) if r["est_forward_m"] != ""]
+    if view["dropped"] == 0:
+        assert len(rrd["/world/vehicle"].times) == len(estimates)
