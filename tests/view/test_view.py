@@ -15,6 +15,7 @@ import math
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -41,6 +42,7 @@ from cfvision.view.scene import FlightScene
 from tests.helpers.lockstep_flights import FIXED_PROCESSING_S, THESIS_SEED
 
 NS = 1e-9
+FAR_SIDE_PX = 250.0
 
 
 @dataclass
@@ -144,9 +146,32 @@ def test_one_camera_image_per_new_frame(flown: tuple[LockstepFlight, dict[str, E
         assert t is not None
         assert np.min(np.abs(frame_times - t)) <= 1e-5 * max(1.0, t)
     # the marker is outlined (with its id) on most frames, and its axes drawn
-    outlines = rrd["/camera/image/marker"].columns["LineStrips2D:labels"]
-    assert sum(1 for v in outlines if v == ["id 24"]) > 0.5 * len(images.times)
-    assert any(v for v in rrd["/camera/image/axes"].columns["LineStrips2D:strips"])
+    labels = rrd["/camera/image/marker"].columns["LineStrips2D:labels"]
+    assert sum(1 for v in labels if v == ["id 24"]) > 0.5 * len(images.times)
+    # the axes start at the outline's centre (the pose from its corners, projected back);
+    # a marker of more than FAR_SIDE_PX, at a few decimetres, fills so much of this lens that
+    # four corners give its pose only roughly (the flight flies blind there too)
+    outlines = rrd["/camera/image/marker"].columns["LineStrips2D:strips"]
+    axes = rrd["/camera/image/axes"].columns["LineStrips2D:strips"]
+    drawn = [(o[0], a) for o, a in zip(outlines, axes, strict=True) if o and a]
+    assert len(drawn) > 0.5 * len(images.times)
+    checked = 0
+    for outline, strips in drawn:
+        centre, side = _centre_and_side(outline)
+        if side < FAR_SIDE_PX:
+            assert np.linalg.norm(np.asarray(strips[0])[0] - centre) < 0.02 * side + 1.0
+            checked += 1
+    assert checked > 0.5 * len(drawn)
+
+
+def _centre_and_side(outline: Any) -> tuple[Any, float]:
+    """Where a marker's diagonals cross on the image (its centre, in perspective) and its mean
+    side, from its closed outline."""
+    c = np.asarray(outline, dtype=np.float64)[:4]
+    d1, d2 = c[2] - c[0], c[3] - c[1]
+    s, _ = np.linalg.solve(np.column_stack([d1, -d2]), c[1] - c[0])
+    side = float(np.mean(np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1)))
+    return c[0] + s * d1, side
 
 
 def _cell(text: str) -> Any:
@@ -276,7 +301,39 @@ def test_detect_view_shows_each_frame_and_its_marker(tmp_path: Path) -> None:
     assert len(rrd["/camera/image"].times) == 9  # the sample image and its 8-frame clip
     labels = rrd["/camera/image/detections/0/marker"].columns["LineStrips2D:labels"]
     assert labels == [["id 24"]] * 9
-    assert all(rrd["/camera/image/detections/0/axes"].columns["LineStrips2D:strips"])
+    axes = rrd["/camera/image/detections/0/axes"].columns["LineStrips2D:strips"]
+    outlines = rrd["/camera/image/detections/0/marker"].columns["LineStrips2D:strips"]
+    for (outline,), strips in zip(outlines, axes, strict=True):
+        # three axes from the marker's centre (its pose, projected back), each about half a
+        # side long on the image (the x and y axes lie in the marker's plane)
+        centre, side = _centre_and_side(outline)
+        assert len(strips) == 3
+        for strip in strips[:2]:
+            start, end = np.asarray(strip)
+            assert np.linalg.norm(start - centre) < 0.02 * side + 1.0
+            assert 0.3 * side < np.linalg.norm(end - start) < 0.7 * side
+
+
+def test_a_served_replay_stays_up_until_ctrl_c(
+    flown: tuple[LockstepFlight, dict[str, Entity]],
+) -> None:
+    flight, _ = flown
+    assert flight.log_dir is not None
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cfvision.cli", "view", str(flight.log_dir)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stderr is not None
+        lines = [proc.stderr.readline(), proc.stderr.readline()]
+        assert lines[0].startswith("cfvision view: ") and "rows" in lines[0]
+        assert re.match(r"cfvision view: view served; open it with `rerun rerun\+http://", lines[1])
+        assert proc.poll() is None  # still serving
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        proc.kill()
+        proc.communicate()
 
 
 @pytest.mark.parametrize(

@@ -58,6 +58,7 @@ TRAJECTORY_RGB = (255, 170, 0)
 # The Crazyflie 2.x: 92 mm motor to motor, about 30 mm high with the decks.
 BODY_HALF_SIZES_M = (0.046, 0.046, 0.015)
 JPEG_QUALITY = 80
+UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 # The loop rate is taken over this many frames (as in the flight report).
 RATE_WINDOW_FRAMES = 10
 # The trajectory is sent again after this many new points (each send carries it all).
@@ -125,7 +126,10 @@ def marker_pose_from_corners(
     obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
     K, dist = _opencv_camera(calibration)
     px = np.asarray(corners_px, dtype=np.float64).reshape(4, 1, 2)
-    found, rvec, tvec = cv2.solvePnP(obj, px, K, dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    # undistorted to convergence first: solvePnP's own few iterations leave a close marker's
+    # corners (far out in a strongly distorting lens) pixels off
+    norm = cv2.undistortPoints(px, K, dist, criteria=UNDISTORT_CRITERIA)
+    found, rvec, tvec = cv2.solvePnP(obj, norm, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
     if not found:
         return None
     R, _ = cv2.Rodrigues(rvec)
