@@ -65,8 +65,8 @@ RATE_WINDOW_FRAMES = 10
 TRAJECTORY_EVERY = 5
 
 # Time series, a plot each: entity -> its series (name, column, offset subtracted, scale). A
-# value the row lacks is NaN, a gap in its line. One log call per plot: the worker shares
-# the interpreter with the control thread.
+# value the row lacks is logged as NaN (a takeoff has a height setpoint but no velocities).
+# One log call per plot: the worker shares the interpreter with the control thread.
 SERIES: dict[str, tuple[tuple[str, str, str, float], ...]] = {
     "errors": (
         ("lateral_m", "est_lateral_m", "", 1.0),
