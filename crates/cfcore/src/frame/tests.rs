@@ -1,0 +1,145 @@
+//! Tests of `frame` (tests).
+
+use super::*;
+use approx::assert_relative_eq;
+
+fn config() -> FrameCoreConfig {
+    let gains = LoopGains {
+        kp: 1.0,
+        ki: 0.1,
+        kd: 0.0,
+        beta: 0.0,
+        derivative_tau_s: 0.0,
+    };
+    FrameCoreConfig {
+        camera_matrix: Matrix3::new(250.0, 0.0, 320.0, 0.0, 250.0, 240.0, 0.0, 0.0, 1.0),
+        dist_coeffs: [0.0; 5],
+        marker_length_m: 0.19,
+        standoff_m: 0.15,
+        mount_pitch_up_rad: 0.0,
+        t_b_c_m: Vector3::zeros(),
+        ambiguity_ratio: 0.6,
+        accel_noise: [1.0; 4],
+        meas_noise: [1e-4; 4],
+        gate_nis: 16.0,
+        max_rejections: 3,
+        decay_alpha: 0.85,
+        n_max: 2,
+        initial_var: 1.0,
+        gains: [
+            gains,
+            gains,
+            LoopGains {
+                beta: 1.0,
+                ki: 0.0,
+                ..gains
+            },
+        ],
+        anti_windup: AntiWindup::Clamp,
+        max_speed_mps: 0.15,
+        max_yaw_rate_rad_s: PI / 2.0,
+        max_accel_mps2: f64::INFINITY,
+        max_yaw_accel_rad_s2: f64::INFINITY,
+    }
+}
+
+/// Corners of the marker seen from a level body at (forward, lateral, up) in M, yaw_rel.
+fn corners_for(
+    cfg: &FrameCoreConfig,
+    forward: f64,
+    lateral: f64,
+    up: f64,
+    yaw_rel: f64,
+) -> [[f64; 2]; 4] {
+    let mount = CameraMount::new(cfg.mount_pitch_up_rad, cfg.t_b_c_m);
+    let r_m_b = rot_z(yaw_rel + PI);
+    let p_m_b = Vector3::new(forward, lateral, up);
+    let r_m_c = r_m_b * mount.r_b_c;
+    let p_m_c = p_m_b + r_m_b * mount.t_b_c;
+    let h = 0.5 * cfg.marker_length_m;
+    let model = [[-h, h], [h, h], [h, -h], [-h, -h]];
+    let camera = CameraModel::new(&cfg.camera_matrix, &cfg.dist_coeffs).unwrap();
+    let mut out = [[0.0; 2]; 4];
+    for (o, m) in out.iter_mut().zip(model) {
+        let p_m = r_m_o() * Vector3::new(m[0], m[1], 0.0);
+        let p_c = r_m_c.transpose() * (p_m - p_m_c);
+        *o = camera.distort(p_c[0] / p_c[2], p_c[1] / p_c[2]);
+    }
+    out
+}
+
+#[test]
+fn measures_the_relative_pose_and_commands_toward_the_standoff() {
+    let cfg = config();
+    let mut core = FrameCore::new(cfg.clone()).unwrap();
+    let corners = corners_for(&cfg, 1.2, 0.1, 0.05, 0.2);
+    let out = core.process(Some(&corners), 0.0, 0.05, true).unwrap();
+    assert!(out.has_measurement && out.accepted && !out.lost);
+    assert_relative_eq!(out.measured[0], 0.2, epsilon = 1e-9);
+    assert_relative_eq!(out.measured[1], 0.1, epsilon = 1e-9);
+    assert_relative_eq!(out.measured[2], 1.2, epsilon = 1e-9);
+    assert_relative_eq!(out.measured[3], 0.05, epsilon = 1e-9);
+    // Yaw rate negative (reduce yaw_rel), lateral velocity negative, forward negative.
+    assert!(out.yaw_rate_rad_s < 0.0);
+    assert!(out.vy_marker_mps < 0.0 && out.vx_marker_mps < 0.0);
+    assert_relative_eq!(
+        out.vx_marker_mps.hypot(out.vy_marker_mps),
+        0.15,
+        epsilon = 1e-12
+    );
+}
+
+#[test]
+fn missing_frames_coast_then_lose_the_marker() {
+    let cfg = config();
+    let mut core = FrameCore::new(cfg.clone()).unwrap();
+    let corners = corners_for(&cfg, 1.0, 0.0, 0.0, 0.0);
+    core.process(Some(&corners), 0.0, 0.01, true).unwrap();
+    let out = core.process(None, 0.1, 0.11, true).unwrap();
+    assert!(!out.has_measurement && !out.lost);
+    core.process(None, 0.2, 0.21, true).unwrap();
+    let out = core.process(None, 0.3, 0.31, true).unwrap();
+    assert!(out.lost);
+    assert_eq!(out.vx_body_mps, 0.0);
+    assert_eq!(out.yaw_rate_rad_s, 0.0);
+}
+
+#[test]
+fn times_must_increase() {
+    let cfg = config();
+    let mut core = FrameCore::new(cfg).unwrap();
+    core.process(None, 1.0, 1.0, true).unwrap();
+    let err = core.process(None, 1.0, 1.1, true).unwrap_err();
+    assert!(err.to_string().starts_with("t_capture_s"), "{err}");
+    let err = core.process(None, 1.1, 1.0, true).unwrap_err();
+    assert!(err.to_string().starts_with("t_now_s"), "{err}");
+}
+
+#[test]
+fn degenerate_corners_are_a_missing_measurement() {
+    let mut core = FrameCore::new(config()).unwrap();
+    let line = [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0]];
+    let out = core.process(Some(&line), 0.0, 0.0, true).unwrap();
+    assert!(!out.has_measurement);
+    assert!(out.pose_error.contains("corners_px"), "{}", out.pose_error);
+}
+
+#[test]
+fn a_loops_bad_gain_is_named_as_the_configuration_names_it() {
+    let mut cfg = config();
+    cfg.gains[LATERAL].kd = -1.0;
+    let err = FrameCore::new(cfg).err().map(|e| e.to_string());
+    assert!(
+        err.as_deref()
+            .is_some_and(|e| e.starts_with("lateral_kd: ")),
+        "{err:?}"
+    );
+    let mut cfg = config();
+    cfg.gains[FORWARD].derivative_tau_s = f64::NAN;
+    let err = FrameCore::new(cfg).err().map(|e| e.to_string());
+    assert!(
+        err.as_deref()
+            .is_some_and(|e| e.starts_with("forward_tau_s: ")),
+        "{err:?}"
+    );
+}
