@@ -5,8 +5,8 @@ from cfvision.vision.calibration import BUILTIN_CALIBRATIONS as BUILTIN_CALIBRAT
 from cfvision.vision.calibration import CalibrationError as CalibrationError
 from cfvision.vision.calibration import CameraCalibration as CameraCalibration
 
-# --- detection (vision/detector.py) ---
-from cfvision.vision.detector import Detection as Detection
-from cfvision.vision.detector import DetectionQuality as DetectionQuality
+# --- detection (vision/detector.py, vision/detections.py) ---
+from cfvision.vision.detections import Detection as Detection
+from cfvision.vision.detections import DetectionQuality as DetectionQuality
+from cfvision.vision.detections import MarkerPose as MarkerPose
 from cfvision.vision.detector import MarkerDetector as MarkerDetector
-from cfvision.vision.detector import MarkerPose as MarkerPose

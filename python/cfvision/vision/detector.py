@@ -4,10 +4,11 @@ two-fold planar ambiguity resolved over time.
 
 Per frame (no full-frame undistort, no copy of a C-contiguous frame):
 
-1. candidates from `cv2.aruco.ArucoDetector` (one adaptive-threshold window, error correction
-   off by default, `minDistanceToBorder` >= 3) on a region around the predicted marker while
-   tracking (a view of the frame), else on the whole frame, decimated by a factor chosen from
-   the expected marker size in the searched image;
+1. candidates from `cv2.aruco.ArucoDetector` (`candidates.CandidateFinder`: one
+   adaptive-threshold window per pass, the dictionary's safe error correction, contours below
+   the smallest wanted marker skipped) on a region around the predicted marker while tracking
+   (a view of the frame), else on the whole frame in two passes, decimated by a factor chosen
+   from the image size; quads OpenCV could not decode are read again after refinement;
 2. `refine_quad` of the chosen backend at full resolution, fitting the border edges in
    undistorted coordinates when a calibration is given (a marker with a corner beyond or close
    to the calibration's fold gets corners from curved edges in the image); candidates
@@ -20,9 +21,8 @@ Per frame (no full-frame undistort, no copy of a C-contiguous frame):
 
 from __future__ import annotations
 
-import itertools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from types import ModuleType
 from typing import Any
 
@@ -32,6 +32,11 @@ import numpy.typing as npt
 
 from cfvision.core import load_backend
 from cfvision.vision.calibration import CameraCalibration
+from cfvision.vision.candidates import (
+    MIN_MODULE_PX,
+    TRACK_MIN_SIDE_FRACTION,
+    CandidateFinder,
+)
 from cfvision.vision.decode import (
     Sampler,
     border_widths,
@@ -39,11 +44,13 @@ from cfvision.vision.decode import (
     may_hold_code,
     read_code,
 )
+from cfvision.vision.detections import Detection, DetectionQuality, MarkerPose
 from cfvision.vision.dictionaries import (
     aruco_dictionary,
     safe_correction_bits,
     safe_error_correction_rate,
 )
+from cfvision.vision.quads import area2, centre, inside, inside_any, mean_side, sides
 
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
@@ -62,8 +69,6 @@ MAX_TRACK_AGE_FRAMES = 3
 # OpenCV's corners (no refinement) are off by about 0.75 px at full resolution and by about
 # the decimation factor on a decimated frame: the refinement searches that far, plus margin.
 REFINE_SEARCH_BASE_PX = 1.5
-# minDistanceToBorder: corners of markers cut by the image border are wrong (vision-notes).
-MIN_DISTANCE_TO_BORDER_PX = 3
 DEFAULT_AMBIGUITY_RATIO = 0.6
 # OpenCV's adaptive-threshold window (pixels of the searched image) while tracking: about one
 # module of the tracked marker, between these.
@@ -105,79 +110,9 @@ CURVES_MIN_SIDE_PX = 48.0
 # (OpenCV's SUBPIX corners, refined=False) in a dictionary that can safely correct this many
 # bits (dictionaries.safe_correction_bits: 36h11 and the 6x6 ones).
 MIN_BITS_FOR_UNREFINED = 2
-# The smallest marker a full search looks at: this many pixels per module (a code finer than
-# that has no bits left to read). OpenCV's own default (3 % of the image's longer side) is
-# 4.8 px at 640 px and 38 px at 5000 px: the bound is kept where it is larger.
-MIN_MODULE_PX = 1.25
-OPENCV_MIN_PERIMETER_RATE = 0.03
-# While tracking, candidates smaller than this fraction of the tracked marker's side are not
-# the marker (it changes by a few percent between frames).
-TRACK_MIN_SIDE_FRACTION = 0.5
-# The contour-length rate is rounded down to this step (a detector is cached per step) and
-# kept below OpenCV's largest (maxMarkerPerimeterRate, 4).
-PERIMETER_RATE_STEP = 0.05
-MAX_PERIMETER_RATE = 3.5
 # Undecoded OpenCV candidates read again after refinement: at most this many per search, each
 # with sides of at least MIN_REREAD_SIDE_PX.
 MAX_REREAD = 8
-MIN_REREAD_SIDE_PX = 10.0
-
-
-@dataclass(frozen=True)
-class MarkerPose:
-    """One planar pose of the marker in the camera frame (x right, y down, z forward)."""
-
-    rvec: F64
-    tvec: F64
-    rotation: F64
-    reprojection_error_px: float
-
-    @property
-    def distance_m(self) -> float:
-        return float(np.linalg.norm(self.tvec))
-
-
-@dataclass(frozen=True)
-class DetectionQuality:
-    """How a detection was obtained and how much to trust it."""
-
-    refined: bool
-    refine_reason: str
-    edge_rms_px: tuple[float, float, float, float]
-    decimation: int
-    roi: tuple[int, int, int, int] | None
-    """(x0, y0, x1, y1) of the tracking region searched, None for a full-frame search."""
-    refine_method: str = "lines"
-    """Either "lines" (straight whole edges, undistorted with a calibration) or "curves" (curved
-    edges near each corner in the image: a corner beyond or close to the calibration's fold,
-    where it cannot be trusted to straighten edges; beyond the fold there is no pose)."""
-    ambiguous: bool = False
-    """The two IPPE solutions were too close in reprojection error to tell apart by it."""
-    error_ratio: float = math.nan
-    """Reprojection error of the best IPPE solution over the other's (1 = indistinguishable)."""
-    resolved_by: str = "none"
-    """How the pose was chosen: "error" (lowest reprojection error), "reference" (nearest the
-    previous or predicted rotation) or "none" (no pose)."""
-
-
-@dataclass(frozen=True)
-class Detection:
-    """One marker: `corners` (4, 2) float64 image pixels in OpenCV's order (top-left,
-    top-right, bottom-right, bottom-left of the marker as printed)."""
-
-    id: int
-    corners: F64
-    rough_corners: F64
-    quality: DetectionQuality
-    pose: MarkerPose | None = None
-    """The chosen pose (with a calibration)."""
-    poses: tuple[MarkerPose, ...] = field(default_factory=tuple)
-    """Both IPPE solutions, lowest reprojection error first."""
-
-    @property
-    def side_px(self) -> float:
-        """Mean side length in pixels."""
-        return _mean_side(self.corners)
 
 
 @dataclass
@@ -191,68 +126,6 @@ class _Track:
 
 Found = tuple[int | None, F64, int, tuple[int, int, int, int] | None, int | None]
 """(id or None, rough corners, decimation, tracking region, track key or None)."""
-
-
-def _sides(q: F64) -> list[float]:
-    """The four side lengths of a quad (side i from corner i to i + 1), in plain floats: numpy's
-    per-call overhead on a (4, 2) array is most of what the hot path spends here."""
-    p = q.tolist()
-    return [math.dist(p[i], p[(i + 1) % 4]) for i in range(4)]
-
-
-def _mean_side(q: F64) -> float:
-    return sum(_sides(q)) / 4.0
-
-
-def _centre(q: F64) -> tuple[float, float]:
-    p = q.tolist()
-    return (
-        (p[0][0] + p[1][0] + p[2][0] + p[3][0]) / 4.0,
-        (p[0][1] + p[1][1] + p[2][1] + p[3][1]) / 4.0,
-    )
-
-
-def _area2(q: F64) -> float:
-    """Twice the signed area of a quad; positive when clockwise in the image (y down)."""
-    x, y = q[:, 0], q[:, 1]
-    return float(
-        (x[0] * y[1] - x[1] * y[0])
-        + (x[1] * y[2] - x[2] * y[1])
-        + (x[2] * y[3] - x[3] * y[2])
-        + (x[3] * y[0] - x[0] * y[3])
-    )
-
-
-def _areas2(qs: F64) -> npt.NDArray[np.float64]:
-    """`_area2` of each of (N, 4, 2) quads: the cross product of the diagonals (fewer numpy
-    calls than the shoelace sum; this runs on every OpenCV candidate)."""
-    x, y = qs[:, :, 0], qs[:, :, 1]
-    out: npt.NDArray[np.float64] = (x[:, 2] - x[:, 0]) * (y[:, 3] - y[:, 1]) - (
-        x[:, 3] - x[:, 1]
-    ) * (y[:, 2] - y[:, 0])
-    return out
-
-
-def _inside(p: F64, q: F64) -> bool:
-    """Whether point p lies inside the clockwise convex quad q."""
-    for i in range(4):
-        a, b = q[i], q[(i + 1) % 4]
-        if (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) < 0:
-            return False
-    return True
-
-
-def _inside_any(p: tuple[float, float], quads: list[list[list[float]]]) -> bool:
-    """Whether point p lies inside any of the clockwise convex quads (as nested lists)."""
-    px, py = p
-    for c in quads:
-        for i in range(4):
-            (ax, ay), (bx, by) = c[i], c[(i + 1) % 4]
-            if (bx - ax) * (py - ay) - (by - ay) * (px - ax) < 0:
-                break
-        else:
-            return True
-    return False
 
 
 def _odd(n: float) -> int:
@@ -353,35 +226,13 @@ class MarkerDetector:
         self._safe_bits = safe_correction_bits(dictionary)
         self._window = threshold_window_px
         self._min_code_side_px = MIN_MODULE_PX * (self._dictionary.markerSize + 2)
-        self._detectors: dict[tuple[float, ...], cv2.aruco.ArucoDetector] = {}
+        self._finder = CandidateFinder(self._dictionary, self._error_correction_rate)
         self._tracks: dict[int, _Track] = {}
         self._next_track = 0
         self._frame = 0
         if camera is not None:
             self._K = np.ascontiguousarray(camera.camera_matrix, dtype=np.float64)
             self._D = np.ascontiguousarray(camera.dist_coeffs, dtype=np.float64)
-
-    # --- OpenCV candidates -------------------------------------------------------------
-    def _aruco(self, windows: tuple[int, ...], perimeter_rate: float) -> cv2.aruco.ArucoDetector:
-        key = (*sorted(set(windows)), perimeter_rate)
-        det = self._detectors.get(key)
-        if det is None:
-            wins = key[:-1]
-            p = cv2.aruco.DetectorParameters()
-            p.minMarkerPerimeterRate = perimeter_rate
-            # OpenCV sweeps min..max by step: the windows asked for, no others.
-            p.adaptiveThreshWinSizeMin = int(wins[0])
-            p.adaptiveThreshWinSizeMax = int(wins[-1])
-            steps = {int(b - a) for a, b in itertools.pairwise(wins)}
-            if len(steps) > 1:
-                raise ValueError(f"threshold windows {wins} are not evenly spaced")
-            p.adaptiveThreshWinSizeStep = steps.pop() if steps else 10
-            p.errorCorrectionRate = self._error_correction_rate
-            p.minDistanceToBorder = MIN_DISTANCE_TO_BORDER_PX
-            p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
-            det = cv2.aruco.ArucoDetector(self._dictionary, p)
-            self._detectors[key] = det
-        return det
 
     def _window_for(self, side_px: float) -> int:
         if self._window is not None:
@@ -407,82 +258,19 @@ class MarkerDetector:
             return self._decimation_for(self.min_marker_px)
         return by_size
 
-    def _candidates(
-        self,
-        gray: U8,
-        x0: int,
-        y0: int,
-        x1: int,
-        y1: int,
-        d: int,
-        windows: tuple[int, ...],
-        min_side_px: float,
-        reread: bool = True,
-    ) -> list[tuple[int | None, F64]]:
-        """(id, rough corners in full-frame pixels) found in gray[y0:y1, x0:x1] decimated by
-        d; id None for a quad OpenCV could not decode (read again after refinement).
-        min_side_px: the smallest marker side wanted, in pixels of the searched image."""
-        region = gray[y0:y1, x0:x1]
-        if d > 1:
-            h, w = region.shape
-            if h // d < 16 or w // d < 16:
-                return []
-            region = np.asarray(
-                cv2.resize(region, (w // d, h // d), interpolation=cv2.INTER_AREA), dtype=np.uint8
-            )
-        # OpenCV drops contours shorter than a rate of the searched image's longer side before
-        # approximating and reading them (most of its work on the small ones: a marker's own
-        # code cells, texture): from the smallest side wanted, rounded down to a cached step.
-        h_s, w_s = region.shape
-        rate = 4.0 * min_side_px / max(h_s, w_s)
-        rate = min(MAX_PERIMETER_RATE, math.floor(rate / PERIMETER_RATE_STEP) * PERIMETER_RATE_STEP)
-        rate = max(rate, OPENCV_MIN_PERIMETER_RATE)
-        corners, ids, rejected = self._aruco(windows, rate).detectMarkers(region)
-        out: list[tuple[int | None, F64]] = []
-        got_target = False
-        ids_flat = [] if ids is None else [int(i) for i in np.asarray(ids).ravel()]
-        for q, mid in zip(self._to_frame(corners, d, x0, y0), ids_flat, strict=True):
-            if self.target_id is not None and mid != self.target_id:
-                continue
-            got_target = got_target or mid == self.target_id
-            out.append((mid, q))
-        if got_target or not (self.reread_rejected and reread):
-            return out
-        # Quads OpenCV found but could not decode: the small and blurred markers are among them.
-        quads = self._to_frame(rejected, d, x0, y0)
-        big = _areas2(quads) > (MIN_REREAD_SIDE_PX**2) * 2
-        out.extend((None, q) for q in quads[big])
-        return out
-
     def _rereads(self, found: list[Found], accepted: list[Detection]) -> list[Found]:
         """The undecoded quads worth reading again: the MAX_REREAD largest, none where a
         marker was accepted (a quad inside another may be the marker: both are kept)."""
-        quads = sorted((f for f in found if f[0] is None), key=lambda f: -_area2(f[1]))
+        quads = sorted((f for f in found if f[0] is None), key=lambda f: -area2(f[1]))
         taken = [det.corners.tolist() for det in accepted]
         out: list[Found] = []
         for f in quads:
             if len(out) >= MAX_REREAD:
                 break
-            if _inside_any(_centre(f[1]), taken):
+            if inside_any(centre(f[1]), taken):
                 continue
             out.append(f)
         return out
-
-    @staticmethod
-    def _to_frame(cs: Any, d: int, x0: int, y0: int) -> F64:
-        """(N, 4, 2) full-frame pixels, clockwise in the image (y down) as OpenCV orders its
-        markers, of OpenCV's N quads found in a region at (x0, y0) decimated by d."""
-        pts = np.asarray(cs, dtype=np.float64).reshape(-1, 4, 2)
-        if not len(pts):
-            return pts
-        if d > 1:
-            # Pixel centres: decimated pixel j covers full pixels [j d, (j + 1) d).
-            pts = (pts + 0.5) * d - 0.5
-        pts = pts + np.array([x0, y0], dtype=np.float64)
-        flip = _areas2(pts) < 0
-        if flip.any():
-            pts[flip] = pts[flip][:, [0, 3, 2, 1]]
-        return pts
 
     # --- per-frame ---------------------------------------------------------------------
     def reset(self) -> None:
@@ -506,7 +294,7 @@ class MarkerDetector:
                     continue
                 age = self._frame - track.frame
                 pred = track.corners + age * track.velocity_px
-                side = _mean_side(pred)
+                side = mean_side(pred)
                 margin = max(ROI_MIN_MARGIN_PX, ROI_MARGIN_FRACTION * side)
                 rx0 = max(0, math.floor(pred[:, 0].min() - margin))
                 ry0 = max(0, math.floor(pred[:, 1].min() - margin))
@@ -515,7 +303,7 @@ class MarkerDetector:
                 if rx1 - rx0 < 16 or ry1 - ry0 < 16:
                     continue
                 d = self._decimation_for(side)
-                cands = self._candidates(
+                cands = self._finder.find(
                     frame,
                     rx0,
                     ry0,
@@ -524,6 +312,8 @@ class MarkerDetector:
                     d,
                     (self._window_for(side / d),),
                     TRACK_MIN_SIDE_FRACTION * side / d,
+                    self.target_id,
+                    self.reread_rejected,
                 )
                 searched += 1
                 roi = (rx0, ry0, rx1, ry1)
@@ -542,7 +332,18 @@ class MarkerDetector:
                 passes = ((1, (_odd(self._window),)),)
             for extra, windows in passes:
                 d = base * extra
-                cands = self._candidates(frame, 0, 0, w, h, d, windows, self._min_code_side_px)
+                cands = self._finder.find(
+                    frame,
+                    0,
+                    0,
+                    w,
+                    h,
+                    d,
+                    windows,
+                    self._min_code_side_px,
+                    self.target_id,
+                    self.reread_rejected,
+                )
                 found = [(m, c, d, None, None) for m, c in cands]
                 decoded = [f for f in found if f[0] is not None]
                 detections = self._finish_all(frame, decoded, predicted_rotation, detections)
@@ -570,12 +371,12 @@ class MarkerDetector:
         detections = list(accepted)
         quads = [det.corners.tolist() for det in detections]
         for mid, rough, d, roi, key in found:
-            if _inside_any(_centre(rough), quads):
+            if inside_any(centre(rough), quads):
                 continue
             det = self._finish(frame, mid, rough, d, roi, predicted_rotation, len(found), key)
             if det is None:
                 continue
-            if _inside_any(_centre(det.corners), quads):
+            if inside_any(centre(det.corners), quads):
                 continue
             detections.append(det)
             quads.append(det.corners.tolist())
@@ -601,7 +402,7 @@ class MarkerDetector:
             # OpenCV's corners on a large or defocused marker are off by more than the base
             # range: once more with a range that grows with the side. (Not first: a wide
             # first window lets clutter next to an edge pull the fit.)
-            side = _mean_side(rough)
+            side = mean_side(rough)
             wide = min(MAX_REFINE_SEARCH_PX, search + REFINE_SEARCH_SIDE_FRACTION * side)
             if wide > search + 0.5:
                 res = self._refine(frame, rough, wide)
@@ -706,7 +507,7 @@ class MarkerDetector:
     def _refine(self, frame: U8, rough: F64, search: float) -> Any:
         if self.camera is not None:
             return self._core.refine_quad(frame, rough, self._K, self._D, search_px=search)
-        side = min(_sides(rough))
+        side = min(sides(rough))
         if side >= CURVES_MIN_SIDE_PX:
             # No calibration to straighten the edges: a lens bends a near marker's border,
             # and straight lines fitted to it miss the corners (0.5-1 px on the thesis lens
@@ -720,7 +521,7 @@ class MarkerDetector:
     def _track_near(self, mid: int, corners: F64) -> _Track | None:
         """The live track of id `mid` whose last centre lies inside `corners`, if any."""
         for track in self._tracks.values():
-            if track.id == mid and _inside(track.corners.mean(axis=0), corners):
+            if track.id == mid and inside(track.corners.mean(axis=0), corners):
                 return track
         return None
 
@@ -734,16 +535,16 @@ class MarkerDetector:
             del self._tracks[key]
         free = dict(self._tracks)
         for det in detections:
-            centre = _centre(det.corners)
+            here = centre(det.corners)
             side = det.side_px  # once per detection, not per track
             best, best_dist = None, math.inf
             for key, track in free.items():
                 if track.id != det.id:
                     continue
                 age = self._frame - track.frame
-                cx, cy = _centre(track.corners)
-                vx, vy = _centre(track.velocity_px)
-                dist = math.dist((cx + age * vx, cy + age * vy), centre)
+                cx, cy = centre(track.corners)
+                vx, vy = centre(track.velocity_px)
+                dist = math.dist((cx + age * vx, cy + age * vy), here)
                 if dist < best_dist and dist <= side:
                     best, best_dist = key, dist
             velocity = np.zeros((4, 2))

@@ -7,7 +7,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cfvision.vision.calibration import CameraCalibration
-from cfvision.vision.detector import Detection
+from cfvision.vision.detections import Detection
 
 U8 = npt.NDArray[np.uint8]
 

@@ -1,0 +1,74 @@
+"""Quads as (4, 2) float arrays of image pixels, corner i to i + 1 a side: lengths, centre,
+signed area and point-in-quad tests. In plain floats where numpy's per-call overhead on a
+(4, 2) array would be most of the cost (these run per candidate and per detection)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+F64 = npt.NDArray[np.float64]
+
+
+def sides(q: F64) -> list[float]:
+    """The four side lengths of a quad (side i from corner i to i + 1), in plain floats: numpy's
+    per-call overhead on a (4, 2) array is most of what the hot path spends here."""
+    p = q.tolist()
+    return [math.dist(p[i], p[(i + 1) % 4]) for i in range(4)]
+
+
+def mean_side(q: F64) -> float:
+    return sum(sides(q)) / 4.0
+
+
+def centre(q: F64) -> tuple[float, float]:
+    p = q.tolist()
+    return (
+        (p[0][0] + p[1][0] + p[2][0] + p[3][0]) / 4.0,
+        (p[0][1] + p[1][1] + p[2][1] + p[3][1]) / 4.0,
+    )
+
+
+def area2(q: F64) -> float:
+    """Twice the signed area of a quad; positive when clockwise in the image (y down)."""
+    x, y = q[:, 0], q[:, 1]
+    return float(
+        (x[0] * y[1] - x[1] * y[0])
+        + (x[1] * y[2] - x[2] * y[1])
+        + (x[2] * y[3] - x[3] * y[2])
+        + (x[3] * y[0] - x[0] * y[3])
+    )
+
+
+def areas2(qs: F64) -> npt.NDArray[np.float64]:
+    """`area2` of each of (N, 4, 2) quads: the cross product of the diagonals (fewer numpy
+    calls than the shoelace sum; this runs on every OpenCV candidate)."""
+    x, y = qs[:, :, 0], qs[:, :, 1]
+    out: npt.NDArray[np.float64] = (x[:, 2] - x[:, 0]) * (y[:, 3] - y[:, 1]) - (
+        x[:, 3] - x[:, 1]
+    ) * (y[:, 2] - y[:, 0])
+    return out
+
+
+def inside(p: F64, q: F64) -> bool:
+    """Whether point p lies inside the clockwise convex quad q."""
+    for i in range(4):
+        a, b = q[i], q[(i + 1) % 4]
+        if (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) < 0:
+            return False
+    return True
+
+
+def inside_any(p: tuple[float, float], quads: list[list[list[float]]]) -> bool:
+    """Whether point p lies inside any of the clockwise convex quads (as nested lists)."""
+    px, py = p
+    for c in quads:
+        for i in range(4):
+            (ax, ay), (bx, by) = c[i], c[(i + 1) % 4]
+            if (bx - ax) * (py - ay) - (by - ay) * (px - ax) < 0:
+                break
+        else:
+            return True
+    return False
