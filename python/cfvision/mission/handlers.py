@@ -1,0 +1,381 @@
+"""The state machine's handlers, one per state: each one's entry action starts the timers the
+state owns, `observe` sees every tick while it is current, `step` maps a tick to its command.
+`states.Mission` holds the table and what every state shares."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from cfvision.frames import (
+    body_velocity_from_marker_velocity,
+    wrap_angle,
+    yaw_in_marker_from_relative,
+)
+from cfvision.link.base import Telemetry
+from cfvision.mission.ticks import (
+    NOTHING,
+    Command,
+    CommandKind,
+    Estimate,
+    FrameEvent,
+    Outcome,
+    State,
+    TickInputs,
+)
+
+if TYPE_CHECKING:
+    from cfvision.mission.states import Mission
+
+
+def _without_forward(
+    vx_body_mps: float, vy_body_mps: float, yaw_rel_rad: float
+) -> tuple[float, float]:
+    """A body-frame velocity with its component along the marker's x axis removed."""
+    yaw = yaw_in_marker_from_relative(yaw_rel_rad)
+    c, s = math.cos(yaw), math.sin(yaw)
+    vy_M = s * vx_body_mps + c * vy_body_mps  # v_M = Rz(yaw) v_B, keep only y
+    return body_velocity_from_marker_velocity(0.0, vy_M, yaw_rel_rad)
+
+
+def turn_to_marker_rad(est: Estimate) -> float:
+    """The yaw turn that points the body x axis (the camera) at the marker centre.
+
+    The body sits at (forward_m, lateral_m) in M and the marker centre at M's origin, so the
+    heading toward it is atan2(-lateral, -forward) = atan2(lateral, forward) + pi (mod 2 pi);
+    the body heading is yaw_rel + pi (docs/frames.md). A positive yaw rate increases yaw_rel,
+    so a positive result means "turn counter-clockwise"."""
+    return wrap_angle(math.atan2(est.lateral_m, est.forward_m) - est.yaw_rel_rad)
+
+
+# The blind stretch turns at the full sweep rate while its yaw error exceeds this, and in
+# proportion to the error inside it.
+_FINAL_FULL_RATE_YAW_RAD = math.radians(10.0)
+
+
+def _has_odometry(tel: Telemetry) -> bool:
+    return all(math.isfinite(v) for v in (tel.x_m, tel.y_m, tel.yaw_rad))
+
+
+def _final_aim(standoff_m: float, est: Estimate, tel: Telemetry) -> tuple[float, float, float]:
+    """The blind stretch's target on the flow deck's odometry: (x_m, y_m) of the stand-off and
+    the odometry yaw (rad) at which the relative yaw is zero."""
+    # remaining displacement in M, into the body frame, into the odometry frame
+    dx_M = standoff_m - est.forward_m
+    dy_M = -est.lateral_m
+    dx_B, dy_B = body_velocity_from_marker_velocity(dx_M, dy_M, est.yaw_rel_rad)
+    yaw_O = tel.yaw_rad
+    c, s = math.cos(yaw_O), math.sin(yaw_O)
+    return (tel.x_m + c * dx_B - s * dy_B, tel.y_m + s * dx_B + c * dy_B, yaw_O - est.yaw_rel_rad)
+
+
+# --- the states ------------------------------------------------------------------------------
+class StateHandler:
+    """One state of the machine. `enter` runs on every entry into the state and starts the
+    timers the state owns (a fresh handler is as if entered at an unknown time, NaN);
+    `observe` sees every tick's inputs while the state is current, before the exits that
+    apply in every flying state; `step` maps the tick to the state's command."""
+
+    t_entered_s: float
+
+    def __init__(self) -> None:
+        self.enter(math.nan, State.PREFLIGHT)
+
+    def enter(self, t_s: float, prev: State) -> None:
+        self.t_entered_s = t_s
+
+    def observe(self, inp: TickInputs) -> None:
+        return None
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        raise NotImplementedError
+
+
+class _Idle(StateHandler):
+    """PREFLIGHT (the runner checks the vehicle) and DONE: nothing to send."""
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        return NOTHING
+
+
+class _Takeoff(StateHandler):
+    """The high-level commander's take-off, then a short hover; then search."""
+
+    sent: bool
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.sent = False
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        f = m.cfg.flight
+        if not self.sent:
+            self.sent = True
+            return Command(
+                CommandKind.TAKEOFF, z_m=f.hover_height_m, duration_s=f.takeoff_duration_s
+            )
+        elapsed = inp.t_s - self.t_entered_s
+        if elapsed < f.takeoff_duration_s:
+            return NOTHING
+        if elapsed < f.takeoff_duration_s + f.takeoff_settle_s:
+            return m._hover()
+        m._go(State.SEARCH, inp.t_s, "hovering at take-off height")
+        return m._step_state(inp)
+
+
+class _Searching(StateHandler):
+    """SEARCH, RESEARCH and HOLD count consecutive detections from their entry on."""
+
+    confirm: int
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.confirm = 0
+
+    def observe(self, inp: TickInputs) -> None:
+        if inp.frame is FrameEvent.NEW:
+            self.confirm = self.confirm + 1 if inp.detected else 0
+
+    def confirmed(self, m: Mission) -> bool:
+        return self.confirm >= m.cfg.search.confirm_frames
+
+
+class _Search(_Searching):
+    """The first yaw sweep, bounded from its entry."""
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        c = m.cfg
+        if self.confirmed(m) and inp.estimate is not None:
+            return m._found(inp)
+        if inp.t_s - self.t_entered_s > c.search.timeout_s:
+            return m._land_now(
+                f"marker {c.marker.id} not found within {c.search.timeout_s:g} s", inp
+            )
+        return m._sweep()
+
+
+class _Hold(_Searching):
+    """The marker lost: hold position. Entered when it was lost, so its entry time is also
+    where RESEARCH's timeout counts from."""
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        lost = m.cfg.lost
+        if self.confirmed(m) and inp.accepted:
+            m._go(State.ALIGN, inp.t_s, "marker back in view")
+            return m._servo(inp)
+        if inp.t_s - self.t_entered_s > lost.hold_s:
+            m._go(State.RESEARCH, inp.t_s, f"marker lost for {lost.hold_s:g} s: searching")
+            return m._sweep()
+        return m._hover()
+
+
+class _Research(_Searching):
+    """Search again after a hold; land when the marker has been lost too long in all."""
+
+    def __init__(self, hold: _Hold) -> None:
+        self.hold = hold
+        super().__init__()
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        timeout_s = m.cfg.lost.timeout_s
+        if self.confirmed(m) and inp.estimate is not None:
+            return m._found(inp)
+        lost_s = inp.t_s - self.hold.t_entered_s
+        if lost_s > timeout_s:
+            return m._land_now(f"marker lost for {lost_s:.1f} s (> {timeout_s:g} s)", inp)
+        return m._sweep()
+
+
+class _Servoing(StateHandler):
+    """ALIGN, LOCK and APPROACH servo on the estimate; without one, hold."""
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        est = inp.estimate
+        if est is None or m._marker_lost(inp):
+            return m._lose_marker(inp)
+        return self.servo(m, inp, est)
+
+    def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:
+        raise NotImplementedError
+
+
+class _Align(_Servoing):
+    """Yaw and lateral into the alignment tolerances. The align timeout runs from the first
+    ALIGN: a lock that breaks back to ALIGN does not restart it."""
+
+    t_align_s: float
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        if prev is not State.LOCK:
+            self.t_align_s = t_s
+
+    def timed_out(self, m: Mission, inp: TickInputs) -> Command | None:
+        timeout_s = m.cfg.align.timeout_s
+        if inp.t_s - self.t_align_s > timeout_s:
+            return m._land_now(f"not locked on within {timeout_s:g} s", inp)
+        return None
+
+    def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:
+        landing = self.timed_out(m, inp)
+        if landing is not None:
+            return landing
+        if m._within_align(est):
+            m._go(State.LOCK, inp.t_s, "within tolerance: locking on")
+        return m._servo(inp)
+
+
+class _Lock(_Servoing):
+    """Within tolerance for the lock time from entry; beyond the wider break tolerance, back
+    to ALIGN."""
+
+    def __init__(self, align: _Align) -> None:
+        self.align = align
+        super().__init__()
+
+    def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:
+        a = m.cfg.align
+        landing = self.align.timed_out(m, inp)
+        if landing is not None:
+            return landing
+        if not m._within_align(est, a.lock_break_factor):
+            m._go(State.ALIGN, inp.t_s, "out of tolerance")
+            return m._servo(inp)
+        if inp.t_s - self.t_entered_s >= a.lock_time_s:
+            m._go(State.APPROACH, inp.t_s, f"locked for {a.lock_time_s:g} s: approaching")
+            m._forward_enabled = m._gate(est)
+        return m._servo(inp)
+
+
+class _Approach(_Servoing):
+    """Close to where the blind stretch begins (forward only while the gate allows), bounded
+    from entry; arrived for the arrival time, hand over to FINAL (or land)."""
+
+    t_arrived_s: float  # since when the arrival tolerances have held (NaN: they do not)
+
+    def __init__(self, final: _Final) -> None:
+        self.final = final
+        super().__init__()
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.t_arrived_s = math.nan
+
+    def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:
+        p = m.cfg.approach
+        t = inp.t_s
+        m._forward_enabled = m._gate(est)
+        if t - self.t_entered_s > p.timeout_s:
+            return m._land_now(f"stand-off not reached within {p.timeout_s:g} s", inp)
+        yaw_err_rad, lat_err_m, fwd_err_m = m._errors(est)
+        speed = math.hypot(est.forward_mps, est.lateral_mps)
+        arrived = (
+            abs(fwd_err_m) <= p.arrive_forward_tol_m
+            and lat_err_m <= p.arrive_lateral_tol_m
+            and yaw_err_rad <= p.arrive_yaw_tol_rad
+            and speed <= p.arrive_speed_mps
+        )
+        if not arrived:
+            self.t_arrived_s = math.nan
+            return m._servo(inp)
+        if math.isnan(self.t_arrived_s):
+            self.t_arrived_s = t
+        if t - self.t_arrived_s < p.arrive_time_s:
+            return m._servo(inp)
+        where = f"{est.forward_m:.3f} m, lateral {est.lateral_m:+.3f} m"
+        tel = inp.telemetry
+        if p.blind_final_m > 0.0 and tel is not None and _has_odometry(tel):
+            m._go(State.FINAL, t, f"at {where}: blind stretch to the stand-off")
+            self.final.aim = _final_aim(p.standoff_m, est, tel)
+            return self.final.step(m, inp)
+        # no blind stretch, or no odometry to fly it on: land where we are
+        return m._land_now(f"at the stand-off ({where})", inp, success=True)
+
+
+class _Final(StateHandler):
+    """The blind stretch to the stand-off on the flow deck's odometry, toward the aim APPROACH
+    set when it handed over; bounded from entry."""
+
+    aim: tuple[float, float, float]  # odometry x_m, y_m and yaw_rad to reach
+    t_arrived_s: float  # since when within the final tolerance (NaN: not)
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.aim = (math.nan, math.nan, math.nan)
+        self.t_arrived_s = math.nan
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        p = m.cfg.approach
+        t = inp.t_s
+        tel = inp.telemetry
+        if tel is None or not _has_odometry(tel):
+            return m._land_now("blind stretch: no odometry", inp)
+        x_m, y_m, yaw_rad = self.aim
+        ex = x_m - tel.x_m
+        ey = y_m - tel.y_m
+        dist = math.hypot(ex, ey)
+        yaw_O = tel.yaw_rad
+        if dist <= p.final_tol_m:
+            if math.isnan(self.t_arrived_s):
+                self.t_arrived_s = t
+            if t - self.t_arrived_s >= p.arrive_time_s:
+                return m._land_now(
+                    f"at the stand-off (odometry error {dist:.3f} m)", inp, success=True
+                )
+        else:
+            self.t_arrived_s = math.nan
+        if t - self.t_entered_s > p.final_timeout_s:
+            return m._land_now(
+                f"blind stretch: {dist:.3f} m short after {p.final_timeout_s:g} s", inp
+            )
+        # odometry-frame error into the body frame, proportional speed, limited
+        c, s = math.cos(yaw_O), math.sin(yaw_O)
+        ex_B, ey_B = c * ex + s * ey, -s * ex + c * ey
+        speed = min(p.final_speed_mps, p.final_gain_per_s * dist)
+        scale = speed / dist if dist > 0.0 else 0.0
+        yaw_rate = m.cfg.search.yaw_rate_rad_s * max(
+            -1.0, min(1.0, wrap_angle(yaw_rad - yaw_O) / _FINAL_FULL_RATE_YAW_RAD)
+        )
+        return m._hover(ex_B * scale, ey_B * scale, yaw_rate)
+
+
+class _Land(StateHandler):
+    """The high-level commander's landing, then the motors off; or the motors off at once
+    when a stop has been asked for (a tumble, a second abort)."""
+
+    success: bool  # a landing at the target (set by whoever began the landing)
+    sent: bool
+    t_sent_s: float  # when the landing was sent
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.success = False
+        self.sent = False
+        self.t_sent_s = math.nan
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        f = m.cfg.flight
+        t = inp.t_s
+        m._check_tilt(inp)
+        if m._stop_requested:
+            stop = m._stop_requested
+            reason = stop if m.reason in ("", stop) else f"{m.reason}; then {stop}"
+            outcome = Outcome.CRASHED if m._crashed else Outcome.ABORTED
+            m._finish(outcome, f"{reason}: motors stopped", t)
+            return Command(CommandKind.STOP)
+        if not self.sent:
+            self.sent = True
+            self.t_sent_s = t
+            return Command(CommandKind.LAND, duration_s=f.land_duration_s)
+        elapsed = t - self.t_sent_s
+        tel = inp.telemetry
+        down = tel is not None and math.isfinite(tel.z_m) and tel.z_m <= f.landed_height_m
+        if (elapsed >= f.land_duration_s and (down or not inp.health.ok)) or (
+            elapsed >= f.land_duration_s + f.land_timeout_s
+        ):
+            m._finish(Outcome.LANDED if self.success else Outcome.ABORTED, m.reason, t)
+            return Command(CommandKind.STOP)
+        return NOTHING
+
+
+# --- the machine -----------------------------------------------------------------------------

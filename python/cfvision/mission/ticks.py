@@ -1,0 +1,105 @@
+"""What the state machine speaks: its states and outcomes, one tick's inputs (the filtered
+estimate, frame and link status, telemetry) and the command it answers with, in SI units."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from cfvision.link.base import LinkHealth, Telemetry
+
+
+class State(enum.Enum):
+    PREFLIGHT = "preflight"
+    TAKEOFF = "takeoff"
+    SEARCH = "search"
+    ALIGN = "align"
+    LOCK = "lock"
+    APPROACH = "approach"
+    FINAL = "final"  # the blind stretch to the stand-off on the flow deck's odometry
+    HOLD = "hold"  # marker lost: hold position
+    RESEARCH = "research"  # marker lost: search again
+    LAND = "land"
+    DONE = "done"
+
+
+FLYING = frozenset(
+    {State.TAKEOFF, State.SEARCH, State.ALIGN, State.LOCK, State.APPROACH, State.FINAL,
+     State.HOLD, State.RESEARCH}
+)  # fmt: skip
+SERVOING = frozenset({State.ALIGN, State.LOCK, State.APPROACH})
+
+
+class Outcome(enum.Enum):
+    LANDED = "landed"  # landed at the target after a completed approach
+    ABORTED = "aborted"  # ended early, landed or motors stopped
+    CRASHED = "crashed"  # tumbled, or the simulator says it crashed
+
+
+class FrameEvent(enum.Enum):
+    NEW = "new"  # a good new frame was processed this tick
+    NONE = "none"  # no new frame (a setpoint-only tick)
+    CORRUPT = "corrupt"  # a new frame that could not be used
+    FROZEN = "frozen"  # a new frame identical to the previous one
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The filtered relative pose (docs/frames.md) at the tick's send time, and the core's
+    command for it (body frame)."""
+
+    yaw_rel_rad: float
+    lateral_m: float
+    forward_m: float
+    up_m: float
+    yaw_rate_rad_s: float = 0.0
+    lateral_mps: float = 0.0
+    forward_mps: float = 0.0
+    cmd_vx_body_mps: float = 0.0
+    cmd_vy_body_mps: float = 0.0
+    cmd_yaw_rate_rad_s: float = 0.0
+
+
+HEALTHY = LinkHealth(True)
+
+
+@dataclass(frozen=True)
+class TickInputs:
+    t_s: float
+    frame: FrameEvent
+    detected: bool = False  # the target marker was seen in this tick's frame
+    accepted: bool = False  # and the filter accepted the measurement
+    estimate: Estimate | None = None  # None until the filter has been initialised
+    filter_lost: bool = False  # the filter's own verdict (too many predictions)
+    frame_problem: str = ""  # why a CORRUPT/FROZEN frame was refused
+    telemetry: Telemetry | None = None
+    health: LinkHealth = HEALTHY
+
+
+class CommandKind(enum.Enum):
+    NOTHING = "nothing"  # the high-level commander is flying a trajectory: send nothing
+    TAKEOFF = "takeoff"
+    HOVER = "hover"
+    LAND = "land"
+    STOP = "stop"
+
+
+@dataclass(frozen=True)
+class Command:
+    kind: CommandKind
+    vx_body_mps: float = 0.0
+    vy_body_mps: float = 0.0
+    yaw_rate_rad_s: float = 0.0
+    z_m: float = 0.0
+    duration_s: float = 0.0
+
+
+NOTHING = Command(CommandKind.NOTHING)
+
+
+@dataclass(frozen=True)
+class Transition:
+    t_s: float
+    from_state: State
+    to_state: State
+    reason: str
