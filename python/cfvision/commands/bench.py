@@ -11,9 +11,12 @@ from typing import Any
 
 from cfvision.commands.errors import EXIT_FAILED, EXIT_INTERRUPTED, InputError, one_line
 
-HELP = "time the core stages, the vision pipelines and the whole loop, Rust vs pure Python"
+HELP = (
+    "time the core stages, the vision pipelines, the whole loop and a simulated landing, "
+    "Rust vs pure Python"
+)
 
-SECTIONS = ("core", "vision", "loop")
+SECTIONS = ("core", "vision", "loop", "sim")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,7 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--only",
         default=",".join(SECTIONS),
-        help="comma-separated sections to run",
+        help="comma-separated sections to run (all by default; sim flies one lockstep "
+        "landing of the thesis scenario per backend, under a minute)",
     )
     parser.add_argument(
         "--real-photos",
@@ -46,6 +50,10 @@ def _runner(section: str, real_photos: str | None = None) -> Callable[[bool], di
 
         folder = real_photos_dir(real_photos)
         return lambda quick: run_vision_bench(quick, folder)
+    if section == "sim":
+        from cfvision.benchmarks.sim import run_sim_bench
+
+        return run_sim_bench
     from cfvision.benchmarks.loop import run_loop_bench
 
     return run_loop_bench
@@ -167,6 +175,28 @@ def _print_table(report: dict[str, Any]) -> None:
         for key in ("rust_vs_baseline", "rust_vs_python"):
             if key in loop:
                 print(f"  {key:<22}{loop[key]:8.1f}x")
+    sim = report.get("sim")
+    if sim:
+        _print_sim(sim)
+
+
+def _print_sim(sim: dict[str, Any]) -> None:
+    print(
+        f"simulated landing, lockstep, scenario {sim['scenario']} seed {sim['seed']} "
+        f"(one process; share of the flight's wall time)"
+    )
+    stages = ("physics", "render", "detection", "core", "mission")
+    head = "".join(f"{s:>10}" for s in stages)
+    print(f"  {'backend':<9}{'sim s/s':>8}{'frames/s':>10}{'set-up s':>10}{head}   outcome")
+    for backend in ("rust", "python"):
+        r = sim.get(backend)
+        if not isinstance(r, dict):
+            continue
+        shares = "".join(f"{r['stage_share'][s]:>10.1%}" for s in stages)
+        print(
+            f"  {backend:<9}{r['sim_s_per_wall_s']:>8.2f}{r['frames_per_s']:>10.1f}"
+            f"{r['setup_s']:>10.3f}{shares}   {r['outcome']} ({r['sim_s']:.1f} s simulated)"
+        )
 
 
 def _fmt(value: object) -> str:
