@@ -27,6 +27,7 @@ from cfvision.commands.inputs import (
     config_arg,
     config_calibration,
     files_named,
+    log_format_arg,
     scenario_arg,
     seed_arg,
     uri_arg,
@@ -78,6 +79,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " flight is overwritten; default: a new timestamped one under flights/)",
     )
     parser.add_argument("--record", action="store_true", help="write an annotated video")
+    parser.add_argument(
+        "--log-format",
+        default="csv",
+        metavar="csv,mcap",
+        help="the flight log's formats: csv (flight.csv, always written), mcap (adds"
+        " flight.mcap with Foxglove schemas: camera, poses, ticks; needs cfvision[mcap])",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object at the end")
     parser.add_argument(
         "--plot", action="store_true", help="write the flight report PNG (cfvision plot) at the end"
@@ -250,6 +258,7 @@ def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | Non
     elif args.camera is not None:
         raise InputError("--camera: needs --uri (the simulator has its own camera)")
     seed_arg(args.seed)
+    log_format_arg(args.log_format)
     view_args(args.view, args.view_save, "--view", "--view-save")
     config = config_arg(args.config)
     calibration = config_calibration(config, args.config)
@@ -283,6 +292,7 @@ def run(args: argparse.Namespace) -> int:
         scenario_obj=scenario,
         view_serve=args.view,
         view_save=args.view_save,
+        log_formats=log_format_arg(args.log_format),
     )
     try:
         try:

@@ -116,6 +116,19 @@ def int_arg(value: int, flag: str, lo: int, hi: int | None = None) -> int:
     return value
 
 
+def log_format_arg(value: str, flag: str = "--log-format") -> tuple[str, ...]:
+    """The flight log's formats ("csv", "mcap", "csv,mcap"); mcap only if it is installed."""
+    from cfvision.flightlog.mcap_log import McapUnavailableError, parse_log_formats, require_mcap
+
+    try:
+        formats = parse_log_formats(value, flag)
+        if "mcap" in formats:
+            require_mcap(flag)
+    except (ValueError, McapUnavailableError) as exc:
+        raise InputError(str(exc)) from None
+    return formats
+
+
 def uri_arg(uri: str, flag: str = "--uri") -> str:
     """A cflib URI of a known scheme; radio, USB and UDP URIs checked for their drivers' form
     (cflib raises bare Exceptions, or worse, on a malformed one)."""

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from cfvision.core import BACKENDS
+from cfvision.flightlog.mcap_log import MCAP_NAME, McapSink, parse_log_formats
 from cfvision.flightlog.writer import FlightLogWriter, write_summary
 from cfvision.flights.simulated import (
     config_for_sim,
@@ -27,7 +28,7 @@ from cfvision.flights.summary import flight_summary, summary_file
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig
 from cfvision.mission.runner import MissionResult, MissionRunner
-from cfvision.mission.sinks import joined_ticks
+from cfvision.mission.sinks import joined_frames, joined_ticks
 from cfvision.mission.states import Outcome
 from cfvision.sim.drivers.lockstep import LOCKSTEP_URI, LockstepClock, LockstepFeed, LockstepLink
 from cfvision.sim.world.scenario import Scenario
@@ -71,10 +72,13 @@ def fly_lockstep(
     fixed_processing_s: float = 0.0,
     log_dir: str | Path | None = None,
     view_save: str | Path | None = None,
+    log_formats: tuple[str, ...] = ("csv",),
 ) -> LockstepFlight:
     """Flies `config` in the world of `scenario` with the mission code of `cfvision fly`, in
     lockstep; with `log_dir`, writes its flight.csv and summary.json there; with `view_save`,
-    the Rerun view of it (`cfvision fly --view-save`) to that .rrd."""
+    the Rerun view of it (`cfvision fly --view-save`) to that .rrd. `log_formats` are
+    `cfvision fly --log-format`'s: "mcap" writes flight.mcap in `log_dir` (every row and
+    frame: a lockstep flight waits for its writer rather than drop), "csv" flight.csv."""
     if backend not in BACKENDS:
         raise ValueError(f"backend: expected 'rust' or 'python', got {backend!r}")
     wall0 = time.perf_counter()
@@ -105,7 +109,15 @@ def fly_lockstep(
     detector = VisionDetector(config, calibration, backend)
     core = FrameCoreAdapter(config, calibration, backend)
     log_path = None if log_dir is None else Path(log_dir)
-    flight_log = FlightLogWriter(log_path) if log_path is not None else None
+    formats = parse_log_formats(",".join(log_formats))
+    flight_log = None
+    mcap = None
+    if log_path is not None:
+        if "csv" in formats:
+            flight_log = FlightLogWriter(log_path)
+        if "mcap" in formats:
+            log_path.mkdir(parents=True, exist_ok=True)
+            mcap = McapSink(log_path / MCAP_NAME, block=True)
     view = None
     if view_save is not None:
         from cfvision.view.live import open_flight_view
@@ -120,8 +132,8 @@ def fly_lockstep(
         core,
         clock,
         image_size=calibration.image_size,
-        flight_log=joined_ticks(flight_log, view),
-        recorder=view,
+        flight_log=joined_ticks(flight_log, view, mcap),
+        recorder=joined_frames(view, mcap),
     )
     try:
         result = runner.run()
@@ -130,6 +142,8 @@ def fly_lockstep(
             flight_log.close()
         if view is not None:
             view.close()
+        if mcap is not None:
+            mcap.close()
     _settle(world)
     if result.outcome is not Outcome.CRASHED:  # the mission's own crash keeps its reason
         judge_crash(world, runner, result)
@@ -147,6 +161,8 @@ def fly_lockstep(
     )
     if view is not None:
         summary["view"] = view.status()
+    if mcap is not None:
+        summary["mcap"] = mcap.status()
     if log_path is not None:
         write_summary(log_path, summary_file(summary, result, config, flight_log=flight_log))
         summary["log"]["summary_written"] = True

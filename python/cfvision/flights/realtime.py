@@ -31,6 +31,13 @@ import numpy.typing as npt
 from cfvision.camera.capture import CaptureThread, VideoCaptureSource, open_source
 from cfvision.camera.slot import Frame, LatestFrameSlot
 from cfvision.core import BACKENDS
+from cfvision.flightlog.mcap_log import (
+    MCAP_NAME,
+    McapSink,
+    McapUnavailableError,
+    parse_log_formats,
+    require_mcap,
+)
 from cfvision.flightlog.writer import (
     CSV_NAME,
     SUMMARY_NAME,
@@ -94,6 +101,9 @@ class FlightOptions:
     # the Rerun view (`cfvision.view`): served live for a viewer, and/or saved to an .rrd
     view_serve: bool = False
     view_save: Path | None = None
+    # the log's formats (`flightlog.mcap_log.LOG_FORMATS`); flight.csv is written always (the
+    # flight lands when it stops writing), "mcap" adds flight.mcap for Foxglove
+    log_formats: tuple[str, ...] = ("csv",)
 
 
 @dataclass
@@ -162,6 +172,12 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
     else:
         if not options.uri.startswith(SCHEMES):
             raise ValueError(f"--uri: expected radio://, usb:// or udp://..., got {options.uri!r}")
+    formats = parse_log_formats(",".join(options.log_formats))
+    if "mcap" in formats:
+        try:
+            require_mcap("--log-format")
+        except McapUnavailableError as exc:
+            raise ValueError(str(exc)) from None
     log_dir, created = prepare_log_dir(options.log_dir)
     try:
         flight_log = FlightLogWriter(log_dir)
@@ -172,11 +188,14 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
     link: CflibLink | None = None
     recorder: VideoRecorder | None = None
     view: ViewSink | None = None
+    mcap: McapSink | None = None
     runner: MissionRunner | None = None
     result: MissionResult | None = None
     landing: LandingError | None = None
     truth: dict[str, Any] | None = None
     try:
+        if "mcap" in formats:
+            mcap = McapSink(log_dir / MCAP_NAME)
         if scenario is not None:
             sim = Simulator(scenario, seed=options.seed)
             camera = sim_camera_for(sim.world, scenario, options.seed)
@@ -246,8 +265,8 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             core,
             clock,
             image_size=calibration.image_size if calibration is not None else None,
-            flight_log=joined_ticks(flight_log, view),
-            recorder=joined_frames(recorder, view),
+            flight_log=joined_ticks(flight_log, view, mcap),
+            recorder=joined_frames(recorder, view, mcap),
             on_status=options.on_status,
             preflight_problems=problems,
         )
@@ -266,6 +285,10 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             # Setup failed (a camera that does not open, a signal): nothing flew and the
             # error says why; the log folder is not left half-made.
             flight_log.close()
+            if mcap is not None:
+                mcap.close()
+                with contextlib.suppress(OSError):
+                    (log_dir / MCAP_NAME).unlink(missing_ok=True)
             _remove_new_log_dir(log_dir, created)
         raise
     finally:
@@ -281,6 +304,8 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             recorder.close()
         if view is not None:
             view.close()
+        if mcap is not None:
+            mcap.close()
         if link is not None and runner is None:
             link.close()
 
@@ -301,6 +326,8 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
     )
     if view is not None:
         summary["view"] = view.status()
+    if mcap is not None:
+        summary["mcap"] = mcap.status()
     try:
         write_summary(
             log_dir, summary_file(summary, result, config, flight_log=flight_log, link=link)
