@@ -1,8 +1,10 @@
 """`cfvision fly` against the simulator's faults, through cflib over UDP, in real time.
 
-Each fault is injected a few seconds into the flight (while aligning), so a flight takes
-about ten seconds; each must end safely (landed or motors stopped, with the
-reason) and leave a complete log: every tick a row, the last one `done`, and a summary.
+Each fault is injected a few simulated seconds after the vehicle is first up (while
+aligning): counted from take-off, not from the simulator's start, so on a loaded machine,
+whose connect and preflight take longer, it still comes in flight. A flight takes about ten
+seconds; each must end safely (landed or motors stopped, with the reason) and leave a
+complete log: every tick a row, the last one `done`, and a summary.
 """
 
 from __future__ import annotations
@@ -13,7 +15,9 @@ import math
 import os
 import signal
 import threading
+import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -26,8 +30,10 @@ from cfvision.sim.faults import Fault
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
-# Simulated time of the injection: after take-off (2 s) and settling, while aligning.
-T_FAULT_S = 4.0
+# A fault's `at_s` here: simulated seconds after the vehicle is first AIRBORNE_Z_M up (settled
+# at hover, aligning); the injection happens then, at the simulator's time.
+T_FAULT_S = 1.5
+AIRBORNE_Z_M = 0.2
 # A bound on each flight, so a starved CI machine fails a test instead of stalling the suite.
 MISSION_TIMEOUT_S = 40.0
 
@@ -42,8 +48,8 @@ def run_flight(
     rigs: list[SimRig] = []
 
     def on_start(rig: SimRig) -> None:
-        for fault in faults:
-            rig.sim.faults.add(fault)
+        if faults:
+            threading.Thread(target=inject_in_flight, args=(rig, list(faults)), daemon=True).start()
         rigs.append(rig)
         if during is not None:
             during(rig)
@@ -57,6 +63,33 @@ def run_flight(
         )
     )
     return out["json"], out["result"], rigs[0]
+
+
+def inject_in_flight(rig: SimRig, faults: list[Fault]) -> None:
+    """Adds each fault `at_s` simulated seconds after the vehicle first reaches AIRBORNE_Z_M."""
+    for fault in sorted(faults, key=lambda f: f.at_s):
+        t_s = wait_in_flight(rig, fault.at_s)
+        if t_s is None:
+            return
+        rig.sim.faults.add(replace(fault, at_s=t_s))
+
+
+_t_up: dict[int, float] = {}
+
+
+def wait_in_flight(rig: SimRig, after_s: float) -> float | None:
+    """Polls the ground truth until `after_s` simulated seconds after the vehicle first
+    reached AIRBORNE_Z_M, and returns the simulated time then (None after twice the mission
+    timeout in wall time: the flight ended without it)."""
+    deadline = time.monotonic() + 2 * MISSION_TIMEOUT_S
+    while time.monotonic() < deadline:
+        truth = rig.sim.truth()
+        if id(rig) not in _t_up and not truth.on_ground and truth.z_m >= AIRBORNE_Z_M:
+            _t_up[id(rig)] = truth.t_s
+        if id(rig) in _t_up and truth.t_s >= _t_up[id(rig)] + after_s:
+            return truth.t_s
+        time.sleep(0.005)
+    return None
 
 
 def assert_complete_log(tmp_path: Path, summary: dict[str, Any], result: Any) -> None:
@@ -110,7 +143,10 @@ def test_low_battery_lands(tmp_path: Path) -> None:
 def test_marker_removed_lands_after_the_lost_timeout(tmp_path: Path) -> None:
     config = load_config().replace("lost", hold_s=1.0, timeout_s=3.0)
     summary, result, rig = run_flight(
-        tmp_path, [Fault("marker_occluded", at_s=T_FAULT_S)], config=config
+        # a second later than the others: the marker has been found by then
+        tmp_path,
+        [Fault("marker_occluded", at_s=T_FAULT_S + 1.0)],
+        config=config,
     )
     assert summary["outcome"] == "aborted"
     assert summary["reason"].startswith("marker lost for"), summary["reason"]
@@ -124,7 +160,11 @@ def test_marker_removed_lands_after_the_lost_timeout(tmp_path: Path) -> None:
 def test_ctrl_c_lands(tmp_path: Path) -> None:
     def interrupt_later(rig: SimRig) -> None:
         # SIGINT to this process, as a terminal's Ctrl-C: KeyboardInterrupt in the loop
-        threading.Timer(T_FAULT_S, os.kill, (os.getpid(), signal.SIGINT)).start()
+        def interrupt() -> None:
+            if wait_in_flight(rig, T_FAULT_S) is not None:
+                os.kill(os.getpid(), signal.SIGINT)
+
+        threading.Thread(target=interrupt, daemon=True).start()
 
     summary, result, rig = run_flight(tmp_path, during=interrupt_later, record=True)
     assert summary["outcome"] == "aborted"
