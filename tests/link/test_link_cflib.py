@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import socket
+import time
 
 import pytest
 
@@ -126,3 +127,20 @@ def test_hover_setpoints_reach_the_vehicle_through_the_sender_thread(sim: Simula
         assert link.health().ok
     finally:
         link.close()
+
+
+def test_a_send_lock_cflib_lost_does_not_hang_the_close(sim: Simulator) -> None:
+    """cflib's Crazyflie.send_packet does not release its lock when a send raises (its link set
+    to None by another thread between the check and the send); close_link then blocks on it.
+    The close must still return, and soon."""
+    link = CflibLink(sim.uri, clock=sim.clock)
+    link.connect(CONNECT_S)
+    cf = link._cf
+    assert cf is not None
+    cf._send_lock.acquire()  # the lock as a raising send leaves it
+    try:
+        t0 = time.monotonic()
+        link.close()
+        assert time.monotonic() - t0 < 10.0
+    finally:
+        cf._send_lock.release()

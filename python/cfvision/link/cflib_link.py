@@ -77,6 +77,8 @@ COMMAND_WAIT_S = 0.1
 SEND_TIMEOUT_S = 0.3
 # How long close() lets the sender finish what is queued (a final stop) before closing.
 CLOSE_WAIT_S = 0.5
+# ...and for cflib's close_link (a last setpoint, the link's threads joined).
+CLOSE_LINK_WAIT_S = 2.0
 # While hovering, the sender repeats a hold setpoint (zero velocity and yaw rate, the last
 # height) when the control thread has sent nothing for this long, so a slow tick (a long
 # detection, a garbage-collector pause) never leaves the commander without setpoints ...
@@ -463,7 +465,23 @@ class CflibLink:
             with contextlib.suppress(ValueError):
                 conf.data_received_cb.remove_callback(self._on_log_data)
         self._log_configs = []
-        try:
-            cf.close_link()
-        except Exception as exc:  # closing a dead link must not mask why it died
-            log.debug("close_link: %s", exc)
+        # cflib's send lock is not released when a send raises (a link set to None by another
+        # thread between its check and its send), and close_link sends a last setpoint under
+        # it: closed on a thread of its own, so that a lock cflib lost cannot hang the flight's
+        # ending (the vehicle's commander watchdog stops it without that setpoint).
+        closer = threading.Thread(target=_close_link, args=(cf,), name="cflib-close", daemon=True)
+        closer.start()
+        closer.join(CLOSE_LINK_WAIT_S)
+        if closer.is_alive():
+            log.warning(
+                "cflib's close_link did not return within %.1f s (its send lock is held); "
+                "left to the commander watchdog",
+                CLOSE_LINK_WAIT_S,
+            )
+
+
+def _close_link(cf: Any) -> None:
+    try:
+        cf.close_link()
+    except Exception as exc:  # closing a dead link must not mask why it died
+        log.debug("close_link: %s", exc)
