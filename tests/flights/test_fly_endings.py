@@ -488,14 +488,8 @@ def test_sigterm_before_take_off_flies_nothing(tmp_path: Path) -> None:
     out, err = proc.communicate(timeout=FLIGHT_TIMEOUT_S)
     lines = err.splitlines()
     assert "Traceback" not in err and lines[0] == "cfvision fly: SIGTERM: stopping before take-off"
-    if proc.returncode == 130:  # still starting up: stopped, and no flight logged
-        assert lines == lines[:1] and out == ""
-        # The folder is removed; under load a file written as the signal came can keep it
-        # (a race in the clean-up, noted for a fix): it must hold no flight then.
-        if log_dir.exists():
-            assert not (log_dir / "summary.json").exists()
-            csv_path = log_dir / "flight.csv"
-            assert not csv_path.exists() or len(csv_path.read_text().splitlines()) <= 1
+    if proc.returncode == 130:  # still starting up: stopped, and the log folder not left
+        assert lines == lines[:1] and out == "" and not log_dir.exists()
     else:  # in the preflight: refused, and the simulator never left the ground
         summary = json.loads(out)
         assert proc.returncode == 1, (summary, lines)

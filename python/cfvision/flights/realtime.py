@@ -178,13 +178,6 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             require_mcap("--log-format")
         except McapUnavailableError as exc:
             raise ValueError(str(exc)) from None
-    log_dir, created = prepare_log_dir(options.log_dir)
-    try:
-        flight_log = FlightLogWriter(log_dir)
-    except OSError as exc:
-        _remove_new_log_dir(log_dir, created)
-        raise LogDirError(f"--log-dir: cannot write {str(log_dir / CSV_NAME)!r}: {exc}") from exc
-
     link: CflibLink | None = None
     recorder: VideoRecorder | None = None
     view: ViewSink | None = None
@@ -193,6 +186,17 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
     result: MissionResult | None = None
     landing: LandingError | None = None
     truth: dict[str, Any] | None = None
+    log_dir, created = prepare_log_dir(options.log_dir)
+    try:
+        flight_log = FlightLogWriter(log_dir)
+    except OSError as exc:
+        _remove_new_log_dir(log_dir, created)
+        raise LogDirError(f"--log-dir: cannot write {str(log_dir / CSV_NAME)!r}: {exc}") from exc
+    except BaseException:
+        # A signal while the log is being opened (after flight.csv exists, before the flight's
+        # own clean-up below is in force) must not leave the folder behind either.
+        _remove_new_log_dir(log_dir, created)
+        raise
     try:
         if "mcap" in formats:
             mcap = McapSink(log_dir / MCAP_NAME)
