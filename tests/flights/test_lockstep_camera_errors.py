@@ -116,3 +116,41 @@ def test_real_time_stamps_frames_as_a_receiver_does(
     assert len(put) >= 5
     for frame in put:
         assert frame.latency_s == pytest.approx(0.1, abs=1e-9)  # type: ignore[attr-defined]
+
+
+def test_lockstep_gives_the_mission_the_config_s_own_calibration_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A mission config that names a calibration file flies with that file in lockstep as in
+    real time (a user's own calibration of the lens), not with the scenario's drawn errors;
+    a file that cannot be read is a clear error before anything flies."""
+    import numpy as np
+
+    from cfvision.flights import lockstep
+    from cfvision.vision.calibration import CalibrationError, CameraCalibration
+
+    lens = CameraCalibration.thesis_default()
+    K = lens.camera_matrix.copy()
+    K[0, 0] *= 1.02  # a 2 % focal error of the user's own
+    own = CameraCalibration(K, lens.dist_coeffs, lens.image_size, name="own")
+    path = tmp_path / "own.yaml"
+    own.save(path)
+    seen = {}
+
+    def detector(config: object, calibration: CameraCalibration, backend: str) -> None:
+        seen["calibration"] = calibration
+        raise _StopError
+
+    monkeypatch.setattr(lockstep, "VisionDetector", detector)
+    scenario = Scenario.from_file(SCENARIO)
+    config = load_config(None).replace("camera", calibration_file=str(path))
+    with pytest.raises(_StopError):
+        fly_lockstep(scenario, config, seed=SEED, charge_processing=False)
+    assert np.allclose(seen["calibration"].camera_matrix, K)
+    with pytest.raises(CalibrationError, match=r"missing\.yaml"):
+        fly_lockstep(
+            scenario,
+            load_config(None).replace("camera", calibration_file=str(tmp_path / "missing.yaml")),
+            seed=SEED,
+            charge_processing=False,
+        )

@@ -21,10 +21,10 @@ from cfvision.flights.simulated import (
     capture_stamp_latency_s,
     config_for_sim,
     judge_crash,
+    mission_calibration,
     sim_camera_for,
     sim_truth,
     target_for,
-    told_calibration,
 )
 from cfvision.flights.summary import flight_summary, summary_file
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
@@ -86,8 +86,11 @@ def fly_lockstep(
     wall0 = time.perf_counter()
     world = World(scenario, seed=seed)
     camera = sim_camera_for(world, scenario, seed)
-    # The renderer keeps the true lens; the mission is told the calibration with its errors.
-    calibration, calibration_error = told_calibration(scenario, camera.renderer.calibration, seed)
+    # The renderer keeps the true lens; the mission is told the calibration with its errors
+    # (or the config's own file).
+    calibration, calibration_error = mission_calibration(
+        config, scenario, camera.renderer.calibration, seed
+    )
     config = config_for_sim(config, scenario)
     target = target_for(scenario, config.approach.standoff_m)
     clock = LockstepClock(charge_processing, fixed_processing_s)
@@ -160,7 +163,7 @@ def fly_lockstep(
         "lockstep": True,
         "truth": sim_truth(world),
     }
-    if scenario.camera.calibration_error.active:
+    if scenario.camera.calibration_error.active and calibration_error is not None:
         sim["calibration_error"] = calibration_error.as_dict()  # what the mission was told
     summary = flight_summary(
         result,

@@ -53,10 +53,10 @@ from cfvision.flights.simulated import (
     capture_stamp_latency_s,
     config_for_sim,
     judge_crash,
+    mission_calibration,
     sim_camera_for,
     sim_truth,
     target_for,
-    told_calibration,
 )
 from cfvision.flights.summary import flight_summary, summary_file
 from cfvision.link.base import Clock
@@ -206,13 +206,12 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             sim = Simulator(scenario, seed=options.seed)
             camera = sim_camera_for(sim.world, scenario, options.seed)
             sim_cal = camera.renderer.calibration
-            if "camera.calibration_file" in config.explicit:
-                calibration, problem = load_calibration(config)
-                if problem:
-                    problems.append(problem)
-            else:
-                # the lens with the scenario's calibration errors: the renderer keeps the truth
-                calibration, _ = told_calibration(scenario, sim_cal, options.seed)
+            try:
+                # the renderer keeps the true lens
+                calibration, _ = mission_calibration(config, scenario, sim_cal, options.seed)
+            except CalibrationError as exc:
+                calibration = None
+                problems.append(f"calibration: {exc}")
             config = config_for_sim(config, scenario)
             stamp_latency_s = capture_stamp_latency_s(scenario, config)
             # The rig first, so that a signal during start-up still stops what started.

@@ -82,6 +82,19 @@ def told_calibration(
     return miscalibration.perturbed(lens, scenario.camera.calibration_error, seed)
 
 
+def mission_calibration(
+    config: MissionConfig, scenario: Scenario, lens: CameraCalibration, seed: int
+) -> tuple[CameraCalibration, miscalibration.DrawnError | None]:
+    """The calibration a simulated flight's mission works with, real time and lockstep
+    alike: the file its config names explicitly (a user's own calibration of this lens, with
+    whatever error it has; None for the drawn error), else `told_calibration`. A file that
+    cannot be read raises `CalibrationError`."""
+    path = config.camera.calibration_file
+    if path and "camera.calibration_file" in config.explicit:
+        return CameraCalibration.load(path), None
+    return told_calibration(scenario, lens, seed)
+
+
 def capture_stamp_latency_s(scenario: Scenario, config: MissionConfig) -> float | None:
     """What the mission's frames are stamped with: None, their exposure time (the simulator
     knows it); or, with `frame_timestamps = "receiver"`, arrival less this latency (the
