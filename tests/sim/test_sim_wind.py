@@ -29,9 +29,13 @@ QUIET = {
 }
 
 
-def make() -> Vehicle:
+# The velocity loop without the firmware's slow integral: its steady states in closed form.
+PROPORTIONAL = {**QUIET, "velocity_integral_time_s": 0.0}
+
+
+def make(**config: float) -> Vehicle:
     return Vehicle(
-        VehicleConfig(**QUIET),  # type: ignore[arg-type]
+        VehicleConfig(**(config or QUIET)),  # type: ignore[arg-type]
         Geometry(),
         x_m=1.0,
         y_m=0.0,
@@ -52,8 +56,9 @@ HOVER = Setpoint(mode_xy=Mode.VELOCITY, mode_z=Mode.ABS, mode_yaw=Mode.VELOCITY,
 
 def test_steady_wind_under_hover_setpoints_drifts_as_the_velocity_loop_predicts() -> None:
     """The velocity loop a' = wn^2 (0 - v) - 2 zeta wn a against a drag push d = drag w
-    settles at v = 2 zeta d / wn with the thrust tilted to a = -d: into the wind."""
-    v = make()
+    settles at v = 2 zeta d / wn with the thrust tilted to a = -d: into the wind (without the
+    integral, which takes tens of seconds: see the next test)."""
+    v = make(**PROPORTIONAL)
     fly(v, HOVER, 5.0, (0.0, 0.0, 0.0))
     wind = (0.6, -0.8, 0.0)  # 1 m/s
     fly(v, HOVER, 6.0, wind)
@@ -69,10 +74,34 @@ def test_steady_wind_under_hover_setpoints_drifts_as_the_velocity_loop_predicts(
     assert fwx * wind[0] + fwy * wind[1] == pytest.approx(-c.drag_per_s * 1.0, rel=0.02)
 
 
-def test_steady_wind_under_position_hold_offsets_as_predicted() -> None:
-    """Holding a position, the vehicle settles off its setpoint by 2 zeta drag w / (wn k)
-    along the wind, and stays there."""
+def test_the_velocity_integral_works_a_steady_push_off_at_the_firmware_s_rate() -> None:
+    """With the firmware's velocity PI (kp 25, ki 1: an integral time of 25 s) the drift
+    under a steady wind decays as k exp(-t / 25 s) from the proportional loop's k = 2 zeta d
+    / wn: the slow mode of a' = wn^2 (e + I / T) - 2 zeta wn a with I' = e."""
     v = make()
+    c = v.config
+    assert c.velocity_integral_time_s == 25.0
+    fly(v, HOVER, 5.0, (0.0, 0.0, 0.0))
+    wind = (0.0, 1.0, 0.0)
+    k = 2.0 * c.velocity_zeta * c.drag_per_s / c.velocity_wn_rad_s
+    t = 0.0
+    for t_next in (6.0, 12.0, 18.0):  # (before it reaches the wall 3 m away)
+        fly(v, HOVER, t_next - t, wind)
+        t = t_next
+        assert v.vy == pytest.approx(k * math.exp(-t / 25.0), rel=0.05, abs=1e-4)
+    assert abs(v.vx) < 1e-3
+    # on the floor the integral is cleared: a new flight starts from nothing
+    v.step(Setpoint(), False, v.t_s + DT)
+    fly(v, Setpoint(), 3.0, (0.0, 0.0, 0.0))
+    assert v.on_ground
+    assert (v._vi_bx, v._vi_by) == (0.0, 0.0)
+
+
+def test_steady_wind_under_position_hold_offsets_as_predicted() -> None:
+    """Holding a position, the proportional loops settle off the setpoint by 2 zeta drag w /
+    (wn k) along the wind, and stay there; the firmware's velocity integral then takes the
+    offset out over its 25 s integral time."""
+    v = make(**PROPORTIONAL)
     hold = Setpoint(mode_xy=Mode.ABS, mode_z=Mode.ABS, mode_yaw=Mode.VELOCITY, z_m=0.5)
     fly(v, hold, 5.0, (0.0, 0.0, 0.0))
     x0, y0 = v.x, v.y
@@ -84,6 +113,14 @@ def test_steady_wind_under_position_hold_offsets_as_predicted() -> None:
     )
     assert (v.x - x0, v.y - y0) == pytest.approx((0.0, offset), abs=2e-3)
     assert math.hypot(v.vx, v.vy) < 1e-3
+    v = make()
+    fly(v, hold, 5.0, (0.0, 0.0, 0.0))
+    x0, y0 = v.x, v.y
+    fly(v, hold, 8.0, wind)
+    early = v.y - y0
+    assert 0.3 * offset < early < offset
+    fly(v, hold, 100.0, wind)
+    assert abs(v.y - y0) < 0.1 * offset
 
 
 def test_vertical_wind_is_held_off_by_the_height_loop() -> None:
@@ -122,7 +159,7 @@ def test_still_air_by_default() -> None:
 
 
 def _quiet_scenario(text: str = "") -> Scenario:
-    quiet = "\n".join(f"{k} = {v}" for k, v in QUIET.items())
+    quiet = "\n".join(f"{k} = {v}" for k, v in PROPORTIONAL.items())
     return Scenario.from_text(f"[vehicle]\n{quiet}\n{text}")
 
 

@@ -52,6 +52,9 @@ _NOISE_BLOCK = 4096
 _Z_INTEGRAL_LIMIT_MPS = 0.5
 # ... and integrates only near the setpoint, so a take-off step does not wind it up.
 _Z_INTEGRAL_BAND_M = 0.25
+# The velocity loop's integral term is capped where the firmware's output is: 1.1 times the
+# 20 deg tilt limit over kp 25 deg per m/s (position_controller_pid.c, rpLimitOverhead).
+_VEL_INTEGRAL_CAP_MPS = 1.1 * 20.0 / 25.0
 
 
 @dataclass(frozen=True)
@@ -201,6 +204,8 @@ class Vehicle:
         self.t_s = 0.0
         # Controller state: commanded horizontal acceleration in E, vertical specific force.
         self._ax_c = self._ay_c = 0.0
+        # The velocity loop's integral of the body-frame error, in m (the firmware's pidVX/VY).
+        self._vi_bx = self._vi_by = 0.0
         self._f_last = (0.0, 0.0, 0.0)
         self.thrust_n = 0.0
         self.motor_command = 0.0  # 0..65535, as stabilizer.thrust logs it
@@ -329,9 +334,14 @@ class Vehicle:
         vx_sp, vy_sp = self._vel_delay.push((vx_sp, vy_sp))
         if setpoint.mode_xy != Mode.DISABLE:
             wn, zeta = c.velocity_wn_rad_s, c.velocity_zeta
-            self._ax_c += (wn * wn * (vx_sp - est.vx_mps) - 2.0 * zeta * wn * self._ax_c) * dt
-            self._ay_c += (wn * wn * (vy_sp - est.vy_mps) - 2.0 * zeta * wn * self._ay_c) * dt
+            ex, ey = vx_sp - est.vx_mps, vy_sp - est.vy_mps
+            if c.velocity_integral_time_s > 0.0 and motors_on and not self.on_ground:
+                ix, iy = self._velocity_integral(ex, ey, est.yaw_rad, dt)
+                ex, ey = ex + ix, ey + iy
+            self._ax_c += (wn * wn * ex - 2.0 * zeta * wn * self._ax_c) * dt
+            self._ay_c += (wn * wn * ey - 2.0 * zeta * wn * self._ay_c) * dt
         else:
+            self._vi_bx = self._vi_by = 0.0
             # Attitude mode (legacy, z-distance, level-out): tilt toward the asked angles.
             fwd = G_MPS2 * math.tan(
                 math.radians(max(-c.max_tilt_deg, min(c.max_tilt_deg, -setpoint.pitch_deg)))
@@ -458,6 +468,7 @@ class Vehicle:
             else:
                 self.vz = 0.0
                 self._ax_c = self._ay_c = 0.0
+                self._vi_bx = self._vi_by = 0.0
                 self._az_c = min(self._az_c, 0.0)  # the floor holds it up: no wind-up
                 if self._slide(dt):
                     return
@@ -518,8 +529,22 @@ class Vehicle:
         if self.crashed or math.isinf(c.ground_friction):
             self.vx = self.vy = 0.0  # a broken vehicle tumbles to a stop where it fell
         self._ax_c = self._ay_c = 0.0
+        self._vi_bx = self._vi_by = 0.0
         self._az_c = min(self._az_c, 0.0)
         self.on_ground = True
+
+    def _velocity_integral(
+        self, ex: float, ey: float, yaw_rad: float, dt: float
+    ) -> tuple[float, float]:
+        """The integral term in E, as a velocity error (I / T_i). The firmware integrates the
+        body-frame velocity error (position_controller_pid.c); its output is capped with the
+        tilt limit, which this cap on the term mirrors (kp * term <= 1.1 * 20 deg)."""
+        bx, by = _rotate(-yaw_rad, ex, ey)
+        t_i = self.config.velocity_integral_time_s
+        cap = _VEL_INTEGRAL_CAP_MPS * t_i
+        self._vi_bx = max(-cap, min(cap, self._vi_bx + bx * dt))
+        self._vi_by = max(-cap, min(cap, self._vi_by + by * dt))
+        return _rotate(yaw_rad, self._vi_bx / t_i, self._vi_by / t_i)
 
     def crash(self, reason: str) -> None:
         self.crashed = True

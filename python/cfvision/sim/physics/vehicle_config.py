@@ -42,8 +42,18 @@ class VehicleConfig:
     )
     motor_tau_s: float = documented(0.065, "motor spin-down time constant when the motors are cut")
     velocity_wn_rad_s: float = documented(5.8, "horizontal velocity loop: natural frequency")
-    velocity_zeta: float = documented(0.52, "damping (14-16 % overshoot, t63 0.29 s)")
+    velocity_zeta: float = documented(
+        0.53, "damping (with the integral below: 14-16 % overshoot, t63 0.29 s)"
+    )
     velocity_delay_s: float = documented(0.025, "its on-board loop delay")
+    velocity_integral_time_s: float = ranged(
+        25.0,
+        0.0,
+        1000.0,
+        "its integral time kp/ki (the firmware's velocity PID, 25 / 1 deg per m/s, "
+        "platform_defaults_cf2.h): a steady push (wind) is worked off over tens of seconds; "
+        "0: no integral",
+    )
     yaw_rate_wn_rad_s: float = documented(10.7, "yaw-rate loop: natural frequency")
     yaw_rate_zeta: float = documented(0.7, "damping")
     yaw_rate_delay_s: float = documented(0.06, "its delay")
