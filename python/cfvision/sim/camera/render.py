@@ -31,7 +31,7 @@ from cfvision.sim.camera.effects import (
     image_velocity,
 )
 from cfvision.sim.camera.lens import LensModel, corners_in_view
-from cfvision.sim.camera.scene import MarkerSpec, Scene
+from cfvision.sim.camera.scene import MarkerSpec, PlacedMarker, Scene
 from cfvision.sim.camera.surfaces import Surfaces
 from cfvision.vision.calibration import CameraCalibration
 
@@ -91,6 +91,37 @@ class Renderer:
         scene = self.scene
         return corners_in_view(self.lens, scene.marker, R_C_O, t_C_O, scene.marker_corners_O())
 
+    def marker_poses_W(self, offset: MarkerOffset | None = None) -> dict[int, tuple[F64, F64]]:
+        """(R_W_O, p_W_O) of every marker by id: the main one (with `offset`) and the scene's
+        further markers (`Scene.extra_markers`)."""
+        out = {self.scene.marker.marker_id: self.marker_pose_W(offset)}
+        for placed in self.scene.extra_markers:
+            out[placed.marker.marker_id] = _placed_pose_W(placed)
+        return out
+
+    def all_true_corners(
+        self, R_W_C: F64, p_W_C: F64, offset: MarkerOffset | None = None
+    ) -> dict[int, tuple[F64, bool]]:
+        """`true_corners` of every marker by id (ground truth for a map of markers); a board
+        nearer the camera may hide a marker that is still reported in view."""
+        out = {self.scene.marker.marker_id: self.true_corners(R_W_C, p_W_C, offset)}
+        R_C_W = np.asarray(R_W_C, dtype=np.float64).T
+        p = np.asarray(p_W_C, dtype=np.float64)
+        for placed in self.scene.extra_markers:
+            R_W_O, p_W_O = _placed_pose_W(placed)
+            out[placed.marker.marker_id] = corners_in_view(
+                self.lens, placed.marker, R_C_W @ R_W_O, R_C_W @ (p_W_O - p)
+            )
+        return out
+
+    def _extra_poses(self, R_W_C: F64, p_W_C: F64) -> list[tuple[F64, F64]]:
+        R_C_W = R_W_C.T
+        poses = []
+        for placed in self.scene.extra_markers:
+            R_W_O, p_W_O = _placed_pose_W(placed)
+            poses.append((R_C_W @ R_W_O, R_C_W @ (p_W_O - p_W_C)))
+        return poses
+
     # --- rendering -----------------------------------------------------------------------
     def render_linear(
         self,
@@ -105,7 +136,10 @@ class Renderer:
         R_C_O, t_C_O = self.marker_in_camera(R_W_C, p_W_C, marker_offset)
         _, p_W_O = self.marker_pose_W(marker_offset)
         floor_Y = -float(p_W_O[2])
-        return self.surfaces.radiance(R_W_C, p_W_C, R_C_O, t_C_O, floor_Y, occlusion_fraction)
+        return self.surfaces.radiance(
+            R_W_C, p_W_C, R_C_O, t_C_O, floor_Y, occlusion_fraction,
+            self._extra_poses(R_W_C, p_W_C),
+        )  # fmt: skip
 
     def render(
         self,
@@ -133,6 +167,11 @@ class Renderer:
         is not in front) under `motion`, by a central difference over +-1 ms."""
         _, p_W_O = self.marker_pose_W(offset)
         return image_velocity(self.lens, R_W_C, p_W_C, p_W_O, motion)
+
+
+def _placed_pose_W(placed: PlacedMarker) -> tuple[F64, F64]:
+    """(R_W_O, p_W_O) of a further marker: the main marker's axes turned about z."""
+    return rot_z(math.radians(placed.yaw_deg)) @ R_M_O, placed.center_W
 
 
 # --- marker views for vision tests ----------------------------------------------------------

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import cv2
@@ -78,6 +78,23 @@ class MarkerSpec:
 
 
 @dataclass(frozen=True)
+class PlacedMarker:
+    """A further marker on its own stand (board, post), placed in W: its centre at
+    (x_m, y_m, height_m), facing +x turned by yaw_deg about the vertical (toward +y). Its board
+    has the main marker's quiet zone and inks, and no bow."""
+
+    marker: MarkerSpec
+    x_m: float
+    y_m: float
+    height_m: float
+    yaw_deg: float = 0.0
+
+    @property
+    def center_W(self) -> F64:
+        return np.array([self.x_m, self.y_m, self.height_m])
+
+
+@dataclass(frozen=True)
 class Scene:
     """Geometry of the world, in metres, world frame W (x out of the marker face, z up)."""
 
@@ -104,6 +121,8 @@ class Scene:
     marker_black: float = 0.06
     post_gray: float = 0.35
     texture_seed: int = 7
+    # Further markers on their own stands (a map of markers); the main marker stays the target.
+    extra_markers: tuple[PlacedMarker, ...] = ()
 
     def __post_init__(self) -> None:
         def need(ok: bool, key: str, value: object, rule: str) -> None:
@@ -151,7 +170,7 @@ class Scene:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], marker: MarkerSpec | None = None) -> Scene:
         """From a scenario table (`scenario.world`); unknown keys are refused."""
-        names = {f.name for f in fields(cls)} - {"marker"}
+        names = {f.name for f in fields(cls)} - {"marker", "extra_markers"}
         for key in data:
             if key not in names:
                 raise ValueError(f"scene.{key}: unknown key; one of {sorted(names)}")
@@ -161,6 +180,17 @@ class Scene:
     def board_half_m(self) -> float:
         """Half the side of the white board the marker is printed on."""
         return self.marker.size_m / 2.0 + self.quiet_zone_cells * self.marker.module_m
+
+    def stand_of(self, placed: PlacedMarker) -> Scene:
+        """The scene as `placed`'s own stand sees it: its marker and height, no bow, no further
+        markers (what its board and post are drawn from)."""
+        return replace(
+            self,
+            marker=placed.marker,
+            marker_height_m=placed.height_m,
+            board_sag_m=0.0,
+            extra_markers=(),
+        )
 
     @property
     def marker_center_W(self) -> F64:

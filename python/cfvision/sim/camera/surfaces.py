@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -204,6 +205,22 @@ def blend_texture(
     region += samples[..., 0]
 
 
+@dataclass(frozen=True)
+class _Stand:
+    """A further marker's stand: its scene (`Scene.stand_of`) and textures."""
+
+    scene: Scene
+    board: BoardTexture
+    back: BoardTexture
+    post: BoardTexture
+
+    @classmethod
+    def of(cls, scene: Scene) -> _Stand:
+        return cls(
+            scene, _board_texture(scene), _board_texture(scene, back=True), _post_texture(scene)
+        )
+
+
 class Surfaces:
     """The room and the stand of `scene`, drawn through `lens` at `calibration`'s size."""
 
@@ -224,6 +241,9 @@ class Surfaces:
         self._post = _post_texture(self.scene)
         self._occluded: dict[int, BoardTexture] = {}
         self._atlas = _room_atlas(self.scene)
+        self._extra_stands = tuple(
+            _Stand.of(self.scene.stand_of(placed)) for placed in self.scene.extra_markers
+        )
 
     def radiance(
         self,
@@ -233,12 +253,44 @@ class Surfaces:
         t_C_O: F64,
         floor_Y: float,
         occlusion_fraction: float,
+        extra_poses: Sequence[tuple[F64, F64]] = (),
     ) -> F32:
         """The scene's radiance at each pixel from the camera pose (R_W_C, p_W_C), the stand
-        at (R_C_O, t_C_O) with the floor at Y = `floor_Y` of its frame O."""
+        at (R_C_O, t_C_O) with the floor at Y = `floor_Y` of its frame O; `extra_poses` are
+        the (R_C_O, t_C_O) of the scene's further markers, in its order (their floor is at
+        their own stand's foot)."""
         image = self._background(R_W_C, p_W_C)
-        self._draw_board(image, R_C_O, t_C_O, floor_Y, occlusion_fraction)
+        if len(extra_poses) != len(self._extra_stands):
+            raise ValueError(
+                f"extra_poses: {len(self._extra_stands)} expected, got {len(extra_poses)}"
+            )
+        if not extra_poses:
+            self._draw_board(image, R_C_O, t_C_O, floor_Y, occlusion_fraction)
+            return image
+        # Painter's order: the farthest stand first, so nearer boards cover it.
+        draws: list[tuple[float, int]] = [(float(np.linalg.norm(t_C_O)), -1)]
+        draws += [(float(np.linalg.norm(t)), k) for k, (_, t) in enumerate(extra_poses)]
+        for _, k in sorted(draws, reverse=True):
+            if k < 0:
+                self._draw_board(image, R_C_O, t_C_O, floor_Y, occlusion_fraction)
+            else:
+                R, t = extra_poses[k]
+                self._draw_stand(image, self._extra_stands[k], R, t)
         return image
+
+    def _draw_stand(self, image: F32, stand: _Stand, R_C_O: F64, t_C_O: F64) -> None:
+        """A further marker's flat board and its post down to the floor."""
+        sc = stand.scene
+        back = (-R_C_O.T @ t_C_O)[2] <= 0.0
+        b = sc.board_half_m
+        board = stand.back if back else stand.board
+        self._draw_plane(image, R_C_O, t_C_O, board, (-b, b, -b, b), supersample=True)
+        hw = sc.post_width_m / 2.0
+        if -sc.marker_height_m < -b:
+            self._draw_plane(
+                image, R_C_O, t_C_O, stand.post, (-hw, hw, -sc.marker_height_m, -b),
+                supersample=False,
+            )  # fmt: skip
 
     def _background(self, R: F64, p: F64) -> F32:
         sc = self.scene

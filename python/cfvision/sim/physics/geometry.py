@@ -106,3 +106,39 @@ def takeoff_platform(x_m: float, y_m: float, height_m: float, half_side_m: float
         z_min_m=0.0,
         z_max_m=height_m,
     )
+
+
+def turned_stand(
+    name: str,
+    center_xy_m: tuple[float, float],
+    yaw_deg: float,
+    height_m: float,
+    size_m: float,
+    margin_m: float,
+    thickness_m: float,
+) -> Box:
+    """A further marker's stand: the slab behind a board centred at `center_xy_m` facing +x
+    turned by `yaw_deg`, as the axis-aligned box around it (the collision model has boxes
+    only, so a turned slab is a little larger than it is)."""
+    half = size_m / 2.0 + margin_m
+    yaw = math.radians(yaw_deg)
+    normal = (math.cos(yaw), math.sin(yaw))
+    right = (-math.sin(yaw), math.cos(yaw))
+    xs, ys = [], []
+    for across in (-half, half):
+        for depth in (-thickness_m, 0.0):
+            xs.append(center_xy_m[0] + across * right[0] + depth * normal[0])
+            ys.append(center_xy_m[1] + across * right[1] + depth * normal[1])
+    return Box(name, min(xs), max(xs), min(ys), max(ys), 0.0, height_m + half)
+
+
+def boxes_overlap(a: Box, b: Box) -> bool:
+    """Whether two boxes share a volume (touching faces do not count)."""
+    return (
+        a.x_min_m < b.x_max_m
+        and b.x_min_m < a.x_max_m
+        and a.y_min_m < b.y_max_m
+        and b.y_min_m < a.y_max_m
+        and a.z_min_m < b.z_max_m
+        and b.z_min_m < a.z_max_m
+    )

@@ -22,7 +22,15 @@ from cfvision.sim.camera.miscalibration import CalibrationUncertainty
 from cfvision.sim.camera.scene import MarkerSpec
 from cfvision.sim.faults import Fault, FaultSchedule
 from cfvision.sim.physics.battery import BatteryConfig
-from cfvision.sim.physics.geometry import Box, Geometry, Room, marker_stand, takeoff_platform
+from cfvision.sim.physics.geometry import (
+    Box,
+    Geometry,
+    Room,
+    boxes_overlap,
+    marker_stand,
+    takeoff_platform,
+    turned_stand,
+)
 from cfvision.sim.physics.vehicle import VehicleConfig
 from cfvision.sim.physics.wind import WindConfig
 
@@ -96,6 +104,29 @@ class SimMarkerConfig:
 
 
 @dataclass(frozen=True)
+class SimMapMarker:
+    """A further marker in the room (one `[[markers]]` table): on its own stand, printed from
+    the `[marker]` table's dictionary with its quiet zone; the `[marker]` stays the target at
+    the origin of W."""
+
+    id: int = ranged(0, 0, math.inf, "marker id within the dictionary; required, unique")
+    size_m: float = ranged(0.2, 0.005, 5.0, "side of the black square, border included")
+    x_m: float = documented(0.0, "the marker centre in W; required")
+    y_m: float = documented(0.0, "required")
+    height_m: float = documented(0.3, "height of the marker centre; the board must clear the floor")
+    yaw_deg: float = ranged(
+        0.0, -180.0, 180.0, "turned about the vertical from facing +x (positive: toward +y)"
+    )
+
+    def board_half_m(self, dictionary: str, quiet_zone_cells: int) -> float:
+        spec = MarkerSpec(dictionary=dictionary, marker_id=self.id, size_m=self.size_m)
+        return self.size_m / 2.0 + quiet_zone_cells * self.size_m / spec.modules
+
+
+_MAP_MARKER_REQUIRED = ("id", "x_m", "y_m")
+
+
+@dataclass(frozen=True)
 class StartPose:
     """Where the vehicle stands at the start, in W; it must be inside the room and clear of
     the marker stand."""
@@ -120,6 +151,7 @@ class Scenario:
         "fixed internal rate of the vehicle physics and firmware loop",
     )
     marker: SimMarkerConfig = field(default_factory=SimMarkerConfig)
+    markers: tuple[SimMapMarker, ...] = ()  # further markers on their own stands
     camera: SimCameraConfig = field(default_factory=SimCameraConfig)
     start: StartPose = field(default_factory=StartPose)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
@@ -146,7 +178,9 @@ class Scenario:
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], base_dir: Path | None = None) -> Scenario:
-        tables = {"marker", "camera", "start", "vehicle", "battery", "room", "wind", "faults"}
+        tables = {
+            "marker", "markers", "camera", "start", "vehicle", "battery", "room", "wind", "faults"
+        }  # fmt: skip
         scalars = {"name", "physics_rate_hz"}
         for key in data:
             if key not in tables | scalars:
@@ -193,9 +227,11 @@ class Scenario:
                 camera.calibration(base_dir)
             except ValueError as exc:
                 raise ValueError(f"scenario.camera.calibration_file: {exc}") from None
+        markers = _map_markers(data.get("markers", []), marker, room)
         out = replace(
             out,
             marker=marker,
+            markers=markers,
             start=start,
             vehicle=vehicle,
             battery=battery,
@@ -213,9 +249,9 @@ class Scenario:
         return FaultSchedule(list(self.faults))
 
     def scene(self) -> Any:
-        """The renderer's `sim.camera.scene.Scene` with this scenario's marker and room (the same
-        numbers the physics collides with)."""
-        from cfvision.sim.camera.scene import MarkerSpec, Scene
+        """The renderer's `sim.camera.scene.Scene` with this scenario's markers and room (the
+        same numbers the physics collides with)."""
+        from cfvision.sim.camera.scene import MarkerSpec, PlacedMarker, Scene
 
         marker, room = self.marker, self.room
         return Scene(
@@ -225,6 +261,16 @@ class Scenario:
             marker_height_m=marker.height_m,
             quiet_zone_cells=marker.quiet_zone_cells,
             board_sag_m=marker.sag_mm / 1000.0,
+            extra_markers=tuple(
+                PlacedMarker(
+                    MarkerSpec(dictionary=marker.dictionary, marker_id=m.id, size_m=m.size_m),
+                    m.x_m,
+                    m.y_m,
+                    m.height_m,
+                    m.yaw_deg,
+                )
+                for m in self.markers
+            ),
             room_back_x_m=room.back_x_m,
             room_front_x_m=room.front_x_m,
             room_half_width_m=room.half_width_m,
@@ -242,7 +288,31 @@ class Scenario:
         surfaces: tuple[Box, ...] = ()
         if self.start.z_m > 0.0:
             surfaces = (takeoff_platform(self.start.x_m, self.start.y_m, self.start.z_m),)
-        return Geometry(room=self.room, obstacles=(stand,), surfaces=surfaces)
+        stands = (stand, *(self.map_marker_stand(m) for m in self.markers))
+        return Geometry(room=self.room, obstacles=stands, surfaces=surfaces)
+
+    def map_marker_stand(self, m: SimMapMarker) -> Box:
+        """The stand of a further marker, as the physics collides with it."""
+        half = m.board_half_m(self.marker.dictionary, self.marker.quiet_zone_cells)
+        return turned_stand(
+            f"marker stand {m.id}", (m.x_m, m.y_m), m.yaw_deg, m.height_m, m.size_m,
+            half - m.size_m / 2.0, _STAND_THICKNESS_M,
+        )  # fmt: skip
+
+    def true_marker_poses(self) -> dict[int, tuple[Any, Any]]:
+        """(R_O_Oi, t_O_Oi) of every marker in the main marker's frame O (the frame a map of
+        markers with the main marker as origin is in): ground truth for `cfvision map`."""
+        import numpy as np
+
+        from cfvision.frames import R_M_O, rot_z
+
+        out: dict[int, tuple[Any, Any]] = {self.marker.id: (np.eye(3), np.zeros(3))}
+        p_W_O = np.array([0.0, 0.0, self.marker.height_m])
+        for m in self.markers:
+            R_W_Oi = rot_z(math.radians(m.yaw_deg)) @ R_M_O
+            p_W_Oi = np.array([m.x_m, m.y_m, m.height_m])
+            out[m.id] = (R_M_O.T @ R_W_Oi, R_M_O.T @ (p_W_Oi - p_W_O))
+        return out
 
 
 _FIELDS = {f.name: f for f in fields(Scenario)}
@@ -252,11 +322,12 @@ def reference_tables() -> dict[str, str]:
     """The key tables of docs/scenario.md, by block name, from the fields above (written into
     the page by `cfvision.reference_docs`)."""
     top_level = frozenset(
-        {"marker", "camera", "start", "vehicle", "battery", "room", "wind", "faults"}
+        {"marker", "markers", "camera", "start", "vehicle", "battery", "room", "wind", "faults"}
     )
     tables = {
         "scenario-top": markdown_table(Scenario, skip=top_level | {"source_dir"}),
         "scenario-marker": markdown_table(SimMarkerConfig),
+        "scenario-markers": markdown_table(SimMapMarker),
         # its two sub-tables have their own blocks
         "scenario-camera": markdown_table(
             SimCameraConfig, skip=frozenset({"analog", "calibration_error"})
@@ -377,8 +448,55 @@ def _check_start(scenario: Scenario) -> None:
     if not 0.0 <= start.z_m < room.height_m - 0.2:
         raise ValueError(f"scenario.start.z_m: must be in [0, room height - 0.2), got {start.z_m}")
     radius = scenario.vehicle.body_radius_m
-    stand = scenario.geometry().obstacles[0]
-    if stand.distance_m(start.x_m, start.y_m, start.z_m + radius) < radius:
-        raise ValueError(
-            f"scenario.start.x_m: the vehicle would start inside the marker stand, got {start.x_m}"
-        )
+    for stand in scenario.geometry().obstacles:
+        if stand.distance_m(start.x_m, start.y_m, start.z_m + radius) < radius:
+            raise ValueError(
+                f"scenario.start.x_m: the vehicle would start inside the {stand.name}, "
+                f"got {start.x_m}"
+            )
+
+
+def _map_markers(raw: Any, main: SimMarkerConfig, room: Room) -> tuple[SimMapMarker, ...]:
+    """The `[[markers]]` tables, each checked alone and against the others: ids unique in the
+    dictionary, boards above the floor and below the ceiling, stands inside the room and
+    apart from every other stand."""
+    if not isinstance(raw, list) or not all(isinstance(m, Mapping) for m in raw):
+        raise ValueError("scenario.markers: must be an array of tables ([[markers]])")
+    q = main.quiet_zone_cells
+    main_half = main.board_half_m
+    stands = [(f"the [marker] {main.id}",
+               marker_stand(main.height_m, main.size_m, main_half - main.size_m / 2.0,
+                            _STAND_THICKNESS_M))]  # fmt: skip
+    ids = {main.id: "the [marker]"}
+    out = []
+    for i, item in enumerate(raw):
+        where = f"scenario.markers[{i}]"
+        for key in _MAP_MARKER_REQUIRED:
+            if key not in item:
+                raise ValueError(f"{where}.{key}: missing (required in every [[markers]] table)")
+        m = _dataclass_from(f"markers[{i}]", SimMapMarker, item)
+        try:
+            half = m.board_half_m(main.dictionary, q)
+        except ValueError as exc:  # "marker.id: ..." from the marker model
+            raise ValueError(f"{where}.{str(exc).removeprefix('marker.')}") from None
+        if m.id in ids:
+            raise ValueError(f"{where}.id: {m.id} is already the id of {ids[m.id]}")
+        ids[m.id] = f"markers[{i}]"
+        if m.height_m - half <= 0.0:
+            raise ValueError(f"{where}.height_m: the board must clear the floor, got {m.height_m}")
+        if m.height_m + half >= room.height_m:
+            raise ValueError(
+                f"{where}.height_m: the board must stay below the ceiling, got {m.height_m}"
+            )
+        box = turned_stand(f"marker stand {m.id}", (m.x_m, m.y_m), m.yaw_deg, m.height_m,
+                           m.size_m, half - m.size_m / 2.0, _STAND_THICKNESS_M)  # fmt: skip
+        if not (room.back_x_m < box.x_min_m and box.x_max_m < room.front_x_m):
+            raise ValueError(f"{where}.x_m: the stand must be inside the room, got {m.x_m}")
+        if not (-room.half_width_m < box.y_min_m and box.y_max_m < room.half_width_m):
+            raise ValueError(f"{where}.y_m: the stand must be inside the room, got {m.y_m}")
+        for other, other_box in stands:
+            if boxes_overlap(box, other_box):
+                raise ValueError(f"{where}: its stand overlaps the stand of {other}")
+        stands.append((f"markers[{i}] (id {m.id})", box))
+        out.append(m)
+    return tuple(out)
