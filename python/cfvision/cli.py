@@ -21,7 +21,9 @@ from cfvision.commands.errors import (
 )
 
 # Each module defines `HELP: str`, `add_arguments(parser)` and `run(args) -> int`.
-SUBCOMMANDS = ("fly", "sim", "detect", "marker", "calibrate", "bench", "eval", "plot", "view")
+SUBCOMMANDS = (
+    "fly", "sim", "detect", "marker", "calibrate", "map", "bench", "eval", "plot", "view"
+)  # fmt: skip
 
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):

@@ -1,0 +1,227 @@
+"""Bundle adjustment of a map of markers: every marker's pose in the map frame and every
+view's camera pose, refined together by Levenberg-Marquardt on the corner reprojection
+residuals in pixels (through the calibration's distortion), the origin marker held fixed.
+
+Poses are updated on the left, T <- Exp(d) T with Exp(d) = (exp([d_r]x), d_t), so no update
+meets the Rodrigues vector's singularity at a half turn (a camera facing a marker is half a
+turn from it). `cv2.projectPoints` of the camera-frame points at the identity pose gives the
+Jacobians of exactly that update: its rvec columns are d px / d d_r and its tvec columns
+d px / d X_C. The uncertainty is the inverse of the normal equations scaled by the residual
+variance (Hartley & Zisserman, Multiple View Geometry, 2nd ed., ch. 5 and A6).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+F64 = npt.NDArray[np.float64]
+
+MAX_ITERATIONS = 100
+# Stop when a step lowers the cost by less than this fraction of it.
+RELATIVE_TOLERANCE = 1e-10
+INITIAL_DAMPING = 1e-3
+
+
+@dataclass(frozen=True)
+class Observation:
+    """The four corners (4, 2) px of marker `marker` in view `view`, OpenCV order."""
+
+    view: int
+    marker: int
+    corners: F64
+
+
+@dataclass
+class Pose:
+    """A rigid transform (R, t): x_to = R x_from + t."""
+
+    R: F64
+    t: F64
+
+    def apply(self, X: F64) -> F64:
+        return np.asarray(X @ self.R.T + self.t, dtype=np.float64)
+
+    def left_update(self, d: F64) -> Pose:
+        dR = _exp(d[:3])
+        return Pose(dR @ self.R, dR @ self.t + d[3:])
+
+
+@dataclass(frozen=True)
+class BundleResult:
+    markers: dict[int, Pose]  # T_map_O of each marker
+    cameras: dict[int, Pose]  # T_C_map of each view
+    rms_px: float
+    iterations: int
+    sigma_t_m: dict[int, F64]  # 1-sigma of each marker's position per map axis
+    sigma_angle_deg: dict[int, float]  # 1-sigma of each marker's rotation angle
+    per_view_rms_px: dict[int, float]
+
+
+def _exp(r: F64) -> F64:
+    R, _ = cv2.Rodrigues(np.asarray(r, dtype=np.float64).reshape(3, 1))
+    return np.asarray(R, dtype=np.float64)
+
+
+def _skew(v: F64) -> F64:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def square_corners(length_m: float) -> F64:
+    h = length_m / 2.0
+    return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+
+
+class _Problem:
+    def __init__(
+        self,
+        observations: list[Observation],
+        lengths: dict[int, float],
+        origin: int,
+        K: F64,
+        D: F64,
+    ) -> None:
+        self.obs = observations
+        self.K, self.D = K, D
+        self.corners_O = {m: square_corners(lengths[m]) for m in {o.marker for o in observations}}
+        self.free_markers = sorted(m for m in self.corners_O if m != origin)
+        self.views = sorted({o.view for o in observations})
+        self.col_marker = {m: 6 * k for k, m in enumerate(self.free_markers)}
+        base = 6 * len(self.free_markers)
+        self.col_view = {v: base + 6 * k for k, v in enumerate(self.views)}
+        self.n_params = base + 6 * len(self.views)
+
+    def residuals(
+        self, markers: dict[int, Pose], cameras: dict[int, Pose], jacobian: bool
+    ) -> tuple[F64, F64 | None]:
+        n = len(self.obs)
+        r = np.empty(8 * n)
+        J = np.zeros((8 * n, self.n_params)) if jacobian else None
+        zero = np.zeros(3)
+        for k, o in enumerate(self.obs):
+            X_map = markers[o.marker].apply(self.corners_O[o.marker])
+            cam = cameras[o.view]
+            X_C = cam.apply(X_map)
+            px, dpx = cv2.projectPoints(X_C.reshape(-1, 1, 3), zero, zero, self.K, self.D)
+            rows = slice(8 * k, 8 * k + 8)
+            r[rows] = (px.reshape(4, 2) - o.corners).reshape(8)
+            if J is None:
+                continue
+            J_r, J_t = dpx[:, 0:3], dpx[:, 3:6]
+            c = self.col_view[o.view]
+            J[rows, c : c + 3] = J_r
+            J[rows, c + 3 : c + 6] = J_t
+            if o.marker in self.col_marker:
+                c = self.col_marker[o.marker]
+                J_tR = J_t @ cam.R
+                for p in range(4):
+                    pr = slice(8 * k + 2 * p, 8 * k + 2 * p + 2)
+                    J[pr, c : c + 3] = -J_tR[2 * p : 2 * p + 2] @ _skew(X_map[p])
+                    J[pr, c + 3 : c + 6] = J_tR[2 * p : 2 * p + 2]
+        return r, J
+
+    def updated(
+        self, markers: dict[int, Pose], cameras: dict[int, Pose], step: F64
+    ) -> tuple[dict[int, Pose], dict[int, Pose]]:
+        new_markers = dict(markers)
+        for m, c in self.col_marker.items():
+            new_markers[m] = markers[m].left_update(step[c : c + 6])
+        new_cameras = {v: cameras[v].left_update(step[c : c + 6]) for v, c in self.col_view.items()}
+        return new_markers, new_cameras
+
+
+def adjust(
+    observations: list[Observation],
+    lengths: dict[int, float],
+    origin: int,
+    markers: dict[int, Pose],
+    cameras: dict[int, Pose],
+    K: F64,
+    D: F64,
+) -> BundleResult:
+    """Refines `markers` (T_map_O, the origin's held at the identity) and `cameras` (T_C_map
+    per view) on `observations`, and gives the uncertainty of each marker's pose."""
+    K = np.asarray(K, dtype=np.float64)
+    D = np.asarray(D, dtype=np.float64).reshape(-1)
+    problem = _Problem(observations, lengths, origin, K, D)
+    markers = {m: markers[m] for m in problem.corners_O}
+    markers[origin] = Pose(np.eye(3), np.zeros(3))
+    cameras = {v: cameras[v] for v in problem.views}
+    r, J = problem.residuals(markers, cameras, jacobian=True)
+    assert J is not None
+    cost = float(r @ r)
+    damping = INITIAL_DAMPING
+    iterations = 0
+    while iterations < MAX_ITERATIONS:
+        iterations += 1
+        H = J.T @ J
+        g = J.T @ r
+        improved = False
+        while damping < 1e12:
+            A = H + damping * np.diag(np.maximum(np.diag(H), 1e-9))
+            try:
+                step = -np.linalg.solve(A, g)
+            except np.linalg.LinAlgError:
+                damping *= 10.0
+                continue
+            new_markers, new_cameras = problem.updated(markers, cameras, step)
+            new_r, _ = problem.residuals(new_markers, new_cameras, jacobian=False)
+            new_cost = float(new_r @ new_r)
+            if math.isfinite(new_cost) and new_cost < cost:
+                improved = True
+                break
+            damping *= 10.0
+        if not improved:
+            break
+        gain = (cost - new_cost) / max(cost, 1e-300)
+        markers, cameras, cost = new_markers, new_cameras, new_cost
+        damping = max(damping / 10.0, 1e-12)
+        r, J = problem.residuals(markers, cameras, jacobian=True)
+        assert J is not None
+        if gain < RELATIVE_TOLERANCE:
+            break
+    return _result(problem, markers, cameras, r, J, iterations)
+
+
+def _result(
+    problem: _Problem,
+    markers: dict[int, Pose],
+    cameras: dict[int, Pose],
+    r: F64,
+    J: F64,
+    iterations: int,
+) -> BundleResult:
+    n_res = r.size
+    dof = max(n_res - problem.n_params, 1)
+    variance = float(r @ r) / dof
+    cov = variance * np.linalg.pinv(J.T @ J)
+    sigma_t: dict[int, F64] = {}
+    sigma_angle: dict[int, float] = {}
+    for m in markers:
+        if m not in problem.col_marker:
+            sigma_t[m], sigma_angle[m] = np.zeros(3), 0.0
+            continue
+        c = problem.col_marker[m]
+        block = cov[c : c + 6, c : c + 6]
+        # The marker's position moves by -[t]x d_r + d_t under a left update.
+        A = np.hstack([-_skew(markers[m].t), np.eye(3)])
+        sigma_t[m] = np.sqrt(np.maximum(np.diag(A @ block @ A.T), 0.0))
+        sigma_angle[m] = math.degrees(math.sqrt(max(float(np.trace(block[:3, :3])), 0.0)))
+    per_view: dict[int, list[float]] = {}
+    for k, o in enumerate(problem.obs):
+        per_view.setdefault(o.view, []).extend(r[8 * k : 8 * k + 8].tolist())
+    return BundleResult(
+        markers=markers,
+        cameras=cameras,
+        rms_px=math.sqrt(float(r @ r) / (n_res / 2)),
+        iterations=iterations,
+        sigma_t_m=sigma_t,
+        sigma_angle_deg=sigma_angle,
+        per_view_rms_px={
+            v: math.sqrt(float(np.mean(np.square(e))) * 2.0) for v, e in per_view.items()
+        },
+    )
