@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from cfvision.frames import rot_z
-from cfvision.sim.world.map_views import look_at
 from cfvision.sim.camera.render import Renderer
+from cfvision.sim.world.map_views import look_at
 from cfvision.sim.world.scenario import Scenario
 from cfvision.vision.detector import MarkerDetector
 

@@ -134,8 +134,8 @@ def _sim_views(
 ) -> list[View]:
     """The rendered views, detected; a marker is kept only where its corners are in the part
     of the frame where the simulated lens is the calibration's (`LensModel.exact_radius`)."""
-    from cfvision.sim.world.map_views import map_views
     from cfvision.sim.camera.render import Renderer
+    from cfvision.sim.world.map_views import map_views
     from cfvision.vision.mapping import View
 
     detector = _detector(dictionary, calib)

@@ -6,8 +6,9 @@ Poses are updated on the left, T <- Exp(d) T with Exp(d) = (exp([d_r]x), d_t), s
 meets the Rodrigues vector's singularity at a half turn (a camera facing a marker is half a
 turn from it). `cv2.projectPoints` of the camera-frame points at the identity pose gives the
 Jacobians of exactly that update: its rvec columns are d px / d d_r and its tvec columns
-d px / d X_C. The uncertainty is the inverse of the normal equations scaled by the residual
-variance (Hartley & Zisserman, Multiple View Geometry, 2nd ed., ch. 5 and A6).
+d px / d X_C (with an identity camera matrix, the full K with its skew applied after). The
+uncertainty is the inverse of the normal equations scaled by the residual variance (Hartley
+& Zisserman, Multiple View Geometry, 2nd ed., ch. 5 and A6).
 """
 
 from __future__ import annotations
@@ -62,6 +63,23 @@ class BundleResult:
     per_view_rms_px: dict[int, float]
 
 
+def project(points_C: F64, K: F64, D: F64) -> tuple[F64, F64]:
+    """Pixels (N, 2) of camera-frame points (N, 3) through the full K (skew included: OpenCV's
+    point functions drop K[0, 1], `vision.calibration`) and Brown's distortion D, and their
+    Jacobian (2N, 6) with respect to a left update (d_r, d_t) of the points' frame (columns
+    d_t are also d px / d X_C)."""
+    n = points_C.shape[0]
+    xd, dxd = cv2.projectPoints(points_C.reshape(-1, 1, 3), _ZERO, _ZERO, _EYE, D)
+    A = K[:2, :2]
+    px = xd.reshape(n, 2) @ A.T + K[:2, 2]
+    J = np.einsum("ij,njk->nik", A, dxd[:, :6].reshape(n, 2, 6)).reshape(2 * n, 6)
+    return px, J
+
+
+_ZERO = np.zeros(3)
+_EYE = np.eye(3)
+
+
 def _exp(r: F64) -> F64:
     R, _ = cv2.Rodrigues(np.asarray(r, dtype=np.float64).reshape(3, 1))
     return np.asarray(R, dtype=np.float64)
@@ -101,14 +119,12 @@ class _Problem:
         n = len(self.obs)
         r = np.empty(8 * n)
         J = np.zeros((8 * n, self.n_params)) if jacobian else None
-        zero = np.zeros(3)
         for k, o in enumerate(self.obs):
             X_map = markers[o.marker].apply(self.corners_O[o.marker])
             cam = cameras[o.view]
-            X_C = cam.apply(X_map)
-            px, dpx = cv2.projectPoints(X_C.reshape(-1, 1, 3), zero, zero, self.K, self.D)
+            px, dpx = project(cam.apply(X_map), self.K, self.D)
             rows = slice(8 * k, 8 * k + 8)
-            r[rows] = (px.reshape(4, 2) - o.corners).reshape(8)
+            r[rows] = (px - o.corners).reshape(8)
             if J is None:
                 continue
             J_r, J_t = dpx[:, 0:3], dpx[:, 3:6]

@@ -21,7 +21,14 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.vision.bundle import BundleResult, Observation, Pose, adjust, square_corners
+from cfvision.vision.bundle import (
+    BundleResult,
+    Observation,
+    Pose,
+    adjust,
+    project,
+    square_corners,
+)
 from cfvision.vision.marker_map import MapMarker, MarkerMap
 
 F64 = npt.NDArray[np.float64]
@@ -69,20 +76,28 @@ def _angle_deg(R: F64) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))))
 
 
-def _reprojection(
-    T_C_O: Pose, corners_O: F64, corners_px: F64, K: F64, D: F64
-) -> float:  # fmt: skip
-    rvec, _ = cv2.Rodrigues(T_C_O.R)
-    px, _ = cv2.projectPoints(corners_O.reshape(-1, 1, 3), rvec, T_C_O.t, K, D)
-    return float(np.sqrt(np.mean(np.sum((px.reshape(-1, 2) - corners_px) ** 2, axis=1))))
+def _reprojection(T_C_O: Pose, corners_O: F64, corners_px: F64, K: F64, D: F64) -> float:
+    px, _ = project(T_C_O.apply(corners_O), K, D)
+    return float(np.sqrt(np.mean(np.sum((px - corners_px) ** 2, axis=1))))
+
+
+def _normalized(corners_px: F64, K: F64) -> F64:
+    """Pixels -> distorted normalised points by the full K (OpenCV's solvers drop its skew;
+    given these and an identity matrix, they solve the project's camera model)."""
+    A = K[:2, :2]
+    return np.asarray(np.linalg.solve(A, (corners_px - K[:2, 2]).T).T, dtype=np.float64)
+
+
+_EYE = np.eye(3)
 
 
 def ippe_poses(corners_px: F64, length_m: float, K: F64, D: F64) -> list[tuple[Pose, float]]:
     """Both IPPE poses T_C_O of one marker, with their reprojection RMS (px), best first."""
     obj = square_corners(length_m)
     n, rvecs, tvecs, _ = cv2.solvePnPGeneric(
-        obj, corners_px.reshape(4, 1, 2), K, D, flags=cv2.SOLVEPNP_IPPE_SQUARE
-    )
+        obj, _normalized(corners_px, K).reshape(4, 1, 2), _EYE, D,
+        flags=cv2.SOLVEPNP_IPPE_SQUARE,
+    )  # fmt: skip
     out = []
     for rvec, tvec in zip(rvecs[:n], tvecs[:n], strict=True):
         R, _ = cv2.Rodrigues(rvec)
@@ -162,7 +177,7 @@ def initial_camera(
     if len(seen) > 1:
         rvec, _ = cv2.Rodrigues(best.R)
         ok, rvec, tvec = cv2.solvePnP(
-            obj, img, K, D, rvec, best.t.copy(), useExtrinsicGuess=True,
+            obj, _normalized(img, K), _EYE, D, rvec, best.t.copy(), useExtrinsicGuess=True,
             flags=cv2.SOLVEPNP_ITERATIVE,
         )  # fmt: skip
         if ok:
