@@ -54,6 +54,8 @@ PARSE_ONLY = {
     "sim": "serves a simulated Crazyflie until Ctrl-C",
     "calibrate": "reads a camera or renders and fits dozens of views (seconds); "
     "tests/commands/test_calibrate.py runs it on the simulator's camera and on a folder",
+    "map": "renders or reads dozens of views and bundle-adjusts them (seconds); "
+    "tests/commands/test_map.py runs it on the simulator's markers, a folder and a video",
     "plot": "needs a flight log (LOGDIR) from a flight",
     "view": "needs a flight log (LOGDIR) from a flight; tests/view/test_view.py replays one",
 }
