@@ -82,7 +82,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 # --- arguments ----------------------------------------------------------------------------
-def _lengths(args: argparse.Namespace, scenario: Scenario | None) -> tuple[float | None, dict]:
+def _lengths(
+    args: argparse.Namespace, scenario: Scenario | None
+) -> tuple[float | None, dict[int, float]]:
     """The default side (None: only the ones given) and the sides by id."""
     by_id: dict[int, float] = {}
     default = args.marker_length
@@ -245,7 +247,9 @@ def _most_seen(views: list[View]) -> int:
     return min(counts, key=lambda m: (-counts[m], m))
 
 
-def _summary(args: argparse.Namespace, result: MapResult, elapsed_s: float, out: Path) -> dict:
+def _summary(
+    args: argparse.Namespace, result: MapResult, elapsed_s: float, out: Path
+) -> dict[str, Any]:
     import cv2
 
     m = result.marker_map
