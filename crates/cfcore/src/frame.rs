@@ -14,7 +14,8 @@ use crate::error::{ensure_finite, ensure_finite_result, ensure_positive, CoreErr
 use crate::geometry::{wrap_angle, CameraModel};
 use crate::kalman::{KalmanConfig, KalmanSnapshot, PoseKalman};
 use crate::pid::{AntiWindup, Pid, PidConfig};
-use crate::pose::{select_pose, solve_square_pose};
+use crate::marker_set::{solve_marker_set_pose, MarkerPlacement, MarkerView};
+use crate::pose::select_pose;
 use noise::{measurement_covariance, MeasNoiseModel};
 
 const YAW: usize = 0;
@@ -203,6 +204,8 @@ pub struct FrameOutput {
     pub ambiguous: bool,
     /// Of the chosen solution (NaN without a measurement).
     pub reprojection_error_px: f64,
+    /// How many markers the measurement rests on (0 without one).
+    pub markers_used: u32,
     /// The relative pose measured in this frame (NaN without one).
     pub measured: [f64; 4],
     /// The filtered state predicted to `t_now` (NaN before the filter is initialised).
@@ -231,6 +234,10 @@ pub struct FrameCore {
     pids: [Pid; 3],
     last_capture_s: Option<f64>,
     last_now_s: Option<f64>,
+    /// The target marker at the origin of T, as `process` observes it.
+    target: MarkerPlacement,
+    /// Every mapped marker's placement in T, for `process_markers` (empty until set).
+    marker_map: Vec<MarkerPlacement>,
 }
 
 fn in_range(name: &'static str, value: f64, lo: f64, hi: f64) -> CoreResult<()> {
@@ -321,6 +328,8 @@ impl FrameCore {
         };
         let pids = [make_pid(0)?, make_pid(1)?, make_pid(2)?];
         let mount = CameraMount::new(config.mount_pitch_up_rad, config.t_b_c_m);
+        // The target's id is not the core's concern: it only names a marker in messages.
+        let target = MarkerPlacement::target(-1, config.marker_length_m);
         Ok(Self {
             camera,
             mount,
@@ -330,7 +339,30 @@ impl FrameCore {
             config,
             last_capture_s: None,
             last_now_s: None,
+            target,
+            marker_map: Vec::new(),
         })
+    }
+
+    /// The markers `process_markers` localises against: each one's placement in the target
+    /// frame T (ids unique, half lengths positive, rotations proper, translations finite).
+    /// Replaces the previous map; on error the map is unchanged.
+    pub fn set_marker_map(&mut self, placements: Vec<MarkerPlacement>) -> CoreResult<()> {
+        for (i, p) in placements.iter().enumerate() {
+            p.check("marker_map")?;
+            if placements[..i].iter().any(|q| q.id == p.id) {
+                return Err(CoreError::invalid(
+                    "ids",
+                    format!("marker {} appears twice in the map", p.id),
+                ));
+            }
+        }
+        self.marker_map = placements;
+        Ok(())
+    }
+
+    pub fn marker_map(&self) -> &[MarkerPlacement] {
+        &self.marker_map
     }
 
     pub fn config(&self) -> &FrameCoreConfig {
@@ -388,10 +420,71 @@ impl FrameCore {
         t_now_s: f64,
         enable_forward: bool,
     ) -> CoreResult<FrameOutput> {
+        let view = corners_px.map(|c| MarkerView {
+            placement: self.target,
+            corners_px: *c,
+        });
+        self.process_views(view.as_slice(), t_capture_s, t_now_s, enable_forward)
+    }
+
+    /// One frame from every marker seen: `ids[i]`'s corners are `corners_px[i]`. Markers
+    /// not in the map (`set_marker_map`) are ignored; with none left the frame has no
+    /// measurement. One pose of the target frame comes from all of them (`marker_set`); the
+    /// planar ambiguity is resolved against the filter when it rests on a single marker.
+    /// An id given twice is an error (as are the errors of `process`).
+    pub fn process_markers(
+        &mut self,
+        ids: &[i64],
+        corners_px: &[[[f64; 2]; 4]],
+        t_capture_s: f64,
+        t_now_s: f64,
+        enable_forward: bool,
+    ) -> CoreResult<FrameOutput> {
+        if ids.len() != corners_px.len() {
+            return Err(CoreError::invalid(
+                "corners_px",
+                format!(
+                    "expected one quad per id ({}), got {}",
+                    ids.len(),
+                    corners_px.len()
+                ),
+            ));
+        }
+        for (i, id) in ids.iter().enumerate() {
+            if ids[..i].contains(id) {
+                return Err(CoreError::invalid(
+                    "ids",
+                    format!("marker {id} is observed twice"),
+                ));
+            }
+        }
+        let views: Vec<MarkerView> = ids
+            .iter()
+            .zip(corners_px)
+            .filter_map(|(id, c)| {
+                self.marker_map
+                    .iter()
+                    .find(|p| p.id == *id)
+                    .map(|p| MarkerView {
+                        placement: *p,
+                        corners_px: *c,
+                    })
+            })
+            .collect();
+        self.process_views(&views, t_capture_s, t_now_s, enable_forward)
+    }
+
+    fn process_views(
+        &mut self,
+        views: &[MarkerView],
+        t_capture_s: f64,
+        t_now_s: f64,
+        enable_forward: bool,
+    ) -> CoreResult<FrameOutput> {
         self.check_times(t_capture_s, t_now_s)?;
         self.kalman.save(&mut self.undo_kalman);
         let saved = (self.pids.clone(), self.last_capture_s, self.last_now_s);
-        let result = self.process_steps(corners_px, t_capture_s, t_now_s, enable_forward);
+        let result = self.process_steps(views, t_capture_s, t_now_s, enable_forward);
         if result.is_err() {
             self.kalman.restore(&self.undo_kalman);
             (self.pids, self.last_capture_s, self.last_now_s) = saved;
@@ -401,13 +494,13 @@ impl FrameCore {
 
     fn process_steps(
         &mut self,
-        corners_px: Option<&[[f64; 2]; 4]>,
+        views: &[MarkerView],
         t_capture_s: f64,
         t_now_s: f64,
         enable_forward: bool,
     ) -> CoreResult<FrameOutput> {
-        if let Some(c) = corners_px {
-            ensure_finite("corners_px", c.as_flattened())?;
+        for v in views {
+            ensure_finite("corners_px", v.corners_px.as_flattened())?;
         }
         // The filter to the capture time of this frame.
         if let Some(prev) = self.last_capture_s {
@@ -425,6 +518,7 @@ impl FrameCore {
             nis: f64::NAN,
             ambiguous: false,
             reprojection_error_px: f64::NAN,
+            markers_used: 0,
             measured: [f64::NAN; 4],
             state: [f64::NAN; 8],
             vx_marker_mps: 0.0,
@@ -436,21 +530,23 @@ impl FrameCore {
             lost: true,
             pose_error: String::new(),
         };
-        let measurement = match corners_px {
-            None => None,
-            Some(corners) => match self.measure(corners, tracking) {
+        let measurement = if views.is_empty() {
+            None
+        } else {
+            match self.measure(views, tracking) {
                 Ok(m) => Some(m),
                 Err(err) => {
                     out.pose_error = err.to_string();
                     None
                 }
-            },
+            }
         };
         match measurement {
-            Some((z, ambiguous, error_px)) => {
+            Some((z, ambiguous, error_px, used)) => {
                 out.has_measurement = true;
                 out.ambiguous = ambiguous;
                 out.reprojection_error_px = error_px;
+                out.markers_used = used;
                 out.measured = z;
                 if tracking {
                     let r = measurement_covariance(
@@ -501,14 +597,16 @@ impl FrameCore {
         Ok(out)
     }
 
-    /// Pose from the corners: both IPPE solutions, the one consistent with the filter's
-    /// predicted yaw when tracking, converted to the relative pose.
+    /// Pose of the target frame from the views: of a single marker both IPPE solutions, the
+    /// one consistent with the filter's predicted yaw when tracking; of several the joint
+    /// fit. Converted to the relative pose.
     fn measure(
         &self,
-        corners: &[[f64; 2]; 4],
+        views: &[MarkerView],
         tracking: bool,
-    ) -> CoreResult<([f64; 4], bool, f64)> {
-        let solutions = solve_square_pose(corners, &self.camera, self.config.marker_length_m)?;
+    ) -> CoreResult<([f64; 4], bool, f64, u32)> {
+        let set = solve_marker_set_pose(views, &self.camera)?;
+        let solutions = set.solutions;
         let reference = if tracking {
             Some(expected_marker_rotation(
                 self.kalman.x()[2 * YAW],
@@ -525,6 +623,7 @@ impl FrameCore {
             rel.as_array(),
             choice.ambiguous,
             chosen.reprojection_error_px,
+            set.markers_used as u32,
         ))
     }
 

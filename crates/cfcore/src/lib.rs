@@ -8,6 +8,7 @@ pub mod frame;
 pub mod geometry;
 pub mod homography;
 pub mod kalman;
+pub mod marker_set;
 pub mod pid;
 pub mod pose;
 pub mod refine;

@@ -144,3 +144,54 @@ fn a_loops_bad_gain_is_named_as_the_configuration_names_it() {
         "{err:?}"
     );
 }
+
+#[test]
+fn the_target_as_a_one_marker_map_is_process_exactly() {
+    let cfg = config();
+    let mut single = FrameCore::new(cfg.clone()).unwrap();
+    let mut multi = FrameCore::new(cfg.clone()).unwrap();
+    multi
+        .set_marker_map(vec![MarkerPlacement::target(3, cfg.marker_length_m)])
+        .unwrap();
+    for (k, yaw) in [0.2, 0.1, -0.05, 0.0].into_iter().enumerate() {
+        let c = corners_for(&cfg, 1.2 - 0.1 * k as f64, 0.1, 0.05, yaw);
+        let t = 0.1 * k as f64;
+        let a = single.process(Some(&c), t, t + 0.05, true).unwrap();
+        // An id not in the map is ignored.
+        let b = multi
+            .process_markers(&[5, 3], &[c, c], t, t + 0.05, true)
+            .unwrap();
+        // Debug output compares NaN (nis) as equal and every float to its last bit.
+        assert_eq!(format!("{a:?}"), format!("{b:?}"));
+        assert_eq!(a.markers_used, 1);
+    }
+}
+
+#[test]
+fn process_markers_refuses_twice_seen_ids_and_mismatched_lengths() {
+    let cfg = config();
+    let mut core = FrameCore::new(cfg.clone()).unwrap();
+    core.set_marker_map(vec![MarkerPlacement::target(3, cfg.marker_length_m)])
+        .unwrap();
+    let c = corners_for(&cfg, 1.2, 0.1, 0.05, 0.0);
+    assert_eq!(
+        core.process_markers(&[3, 3], &[c, c], 0.0, 0.1, true)
+            .unwrap_err()
+            .name(),
+        "ids"
+    );
+    assert_eq!(
+        core.process_markers(&[3], &[c, c], 0.0, 0.1, true)
+            .unwrap_err()
+            .name(),
+        "corners_px"
+    );
+    let out = core.process_markers(&[4], &[c], 0.0, 0.1, true).unwrap();
+    assert!(!out.has_measurement && out.pose_error.is_empty() && out.markers_used == 0);
+    let dup = vec![
+        MarkerPlacement::target(3, 0.2),
+        MarkerPlacement::target(3, 0.2),
+    ];
+    assert_eq!(core.set_marker_map(dup).unwrap_err().name(), "ids");
+    assert_eq!(core.marker_map().len(), 1);
+}
