@@ -58,6 +58,7 @@ __all__ = [
     "rodrigues_from_matrix",
     "sample_quad",
     "select_pose",
+    "solve_marker_set_pose",
     "solve_square_pose",
     "undistort_points",
     "wrap_angle",
@@ -148,6 +149,30 @@ def solve_square_pose(
     marker_length_m <= 0 and for corners that coincide, are collinear or do not form a convex
     quadrilateral (in pixels or after undistortion), and for a pose that overflows (e.g.
     marker_length_m = 1e308: "marker_length_m: the pose ... overflows")."""
+
+def solve_marker_set_pose(
+    ids: list[int] | tuple[int, ...] | npt.NDArray[np.integer],
+    corners_px: _F64,
+    half_lengths: _F64,
+    rotations: _F64,
+    translations: _F64,
+    camera_matrix: _F64,
+    dist_coeffs: _F64,
+) -> tuple[list[PoseSolution], int]:
+    """The pose (R_C_T, t_C_T) of the target frame T from N observed markers: ids (N,),
+    corners_px (N, 4, 2) distorted pixels in OpenCV's order, and each marker's placement in T
+    (half_lengths (N,) in m, rotations (N, 3, 3) R_T_O, translations (N, 3) t_T_O, as
+    cfvision.vision.marker_map.MarkerMap.relative_to(target) gives them). Each usable marker's
+    two IPPE solutions, mapped into T, are the starts; the one with the lowest reprojection
+    error over all corners is refined by Levenberg-Marquardt over all 4N corners (normalised
+    undistorted coordinates); a marker that the others' fit reprojects more than
+    max(2 px, 4 x that fit's RMS) off is dropped (with three or more markers). Returns
+    (solutions, markers used): with one usable marker its two IPPE solutions in T, lowest
+    error first (for the target at the identity exactly solve_square_pose's), with several
+    the one joint fit, its reprojection_error_px the RMS over the used corners. Quads that
+    give no pose (degenerate, not undistortable) are skipped; ValueError if none is usable
+    (the first one's error), for N = 0, non-finite values, a half length <= 0, a rotation
+    that is not one, or an id outside [0, 2**31 - 1]; N <= 4096."""
 
 def pose_from_homography(
     corners_px: _F64, camera_matrix: _F64, dist_coeffs: _F64, marker_length_m: float
@@ -402,6 +427,9 @@ class FrameOutput:
     def reprojection_error_px(self) -> float:
         """Of the chosen solution; NaN without a measurement."""
     @property
+    def markers_used(self) -> int:
+        """How many markers the measurement rests on (0 without one; process: 0 or 1)."""
+    @property
     def measured(self) -> _F64:
         """(4,) relative pose of this frame: yaw_rel_rad, lateral_m, forward_m, up_m
         (docs/frames.md); NaN without a measurement."""
@@ -471,8 +499,38 @@ class FrameCore:
         overflow (e.g. times of 1e308; the error names t_capture_s, corners_px or t_now_s);
         nothing changes then. Corners that give no pose (including a pose that overflows)
         count as a frame without a measurement (see pose_error)."""
+    def process_markers(
+        self,
+        ids: list[int] | tuple[int, ...] | npt.NDArray[np.integer],
+        corners_px: _F64,
+        t_capture_s: float,
+        t_now_s: float,
+        enable_forward: bool = True,
+    ) -> FrameOutput:
+        """One frame from every marker seen: ids (N,) and corners_px (N, 4, 2) (N = 0 is a
+        frame without a measurement). Ids not in the map (set_marker_map) are ignored; the
+        others give one pose of the target frame (solve_marker_set_pose). When it rests on a
+        single marker the planar ambiguity is resolved against the filter as in process;
+        everything after the pose is process's (process is the case of the target alone).
+        ValueError for an id given twice, a count of quads other than of ids, and process's
+        errors (nothing changes then); see markers_used."""
+    def set_marker_map(
+        self,
+        ids: list[int] | tuple[int, ...] | npt.NDArray[np.integer],
+        half_lengths: _F64,
+        rotations: _F64,
+        translations: _F64,
+    ) -> None:
+        """The markers process_markers localises against, placed in the target frame T:
+        ids (N,), half_lengths (N,) m, rotations (N, 3, 3) R_T_O, translations (N, 3) t_T_O
+        (MarkerMap.relative_to(target)). Replaces the previous map (initially empty).
+        ValueError for a repeated id, a half length <= 0, a rotation that is not one or a
+        non-finite value; the map is then unchanged."""
+    @property
+    def marker_ids(self) -> list[int]:
+        """The map's ids, in the order set_marker_map was given them."""
     def reset(self) -> None:
-        """Forgets the filter, the loops and the time history."""
+        """Forgets the filter, the loops and the time history (not the marker map)."""
     @property
     def config(self) -> FrameCoreConfig:
         """The configuration it was built from (the same object)."""

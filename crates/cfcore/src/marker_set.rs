@@ -13,7 +13,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::error::{ensure_finite, ensure_positive, CoreError, CoreResult};
+use crate::error::{ensure_finite, CoreError, CoreResult};
 use crate::geometry::{
     check_rotation, matrix_from_rodrigues, rodrigues_from_rotation, CameraModel,
 };
@@ -57,12 +57,27 @@ impl MarkerPlacement {
 
     /// Checks the placement (`name` is the map argument blamed).
     pub fn check(&self, name: &'static str) -> CoreResult<()> {
-        ensure_positive(name, self.half_length_m)
-            .map_err(|e| CoreError::invalid(name, format!("marker {}: {e}", self.id)))?;
-        check_rotation(name, &self.r_t_o)
-            .map_err(|e| CoreError::invalid(name, format!("marker {}: {e}", self.id)))?;
-        ensure_finite(name, self.t_t_o.as_slice())
-            .map_err(|e| CoreError::invalid(name, format!("marker {}: {e}", self.id)))
+        let id = self.id;
+        let h = self.half_length_m;
+        if !(h.is_finite() && h > 0.0) {
+            return Err(CoreError::invalid(
+                name,
+                format!("marker {id}: half length must be positive and finite, got {h}"),
+            ));
+        }
+        if !self.t_t_o.iter().all(|v| v.is_finite()) {
+            return Err(CoreError::invalid(
+                name,
+                format!("marker {id}: translation must be finite"),
+            ));
+        }
+        if check_rotation(name, &self.r_t_o).is_err() {
+            return Err(CoreError::invalid(
+                name,
+                format!("marker {id}: rotation is not a rotation matrix"),
+            ));
+        }
+        Ok(())
     }
 }
 

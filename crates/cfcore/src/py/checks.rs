@@ -185,6 +185,32 @@ fn sequence<T>(
     Ok(out)
 }
 
+/// Integers in [lo, hi] (a list, tuple or 1-D array) of any length up to `max_len`.
+pub(crate) fn integer_list(
+    name: &str,
+    obj: &Bound<'_, PyAny>,
+    max_len: usize,
+    lo: i64,
+    hi: i64,
+) -> PyResult<Vec<i64>> {
+    let is_seq = obj.is_instance_of::<pyo3::types::PyList>()
+        || obj.is_instance_of::<pyo3::types::PyTuple>()
+        || obj.cast::<PyUntypedArray>().is_ok_and(|a| a.ndim() == 1);
+    if !is_seq {
+        return Err(PyTypeError::new_err(format!(
+            "{name}: expected a list of integers, got {}",
+            type_name(obj)
+        )));
+    }
+    let len = obj.len()?;
+    if len > max_len {
+        return Err(PyValueError::new_err(format!(
+            "{name}: {len} entries, at most {max_len} are accepted"
+        )));
+    }
+    sequence(name, obj, len, "integers", |n, v| integer(n, v, lo, hi))
+}
+
 /// `n` real numbers (a list, tuple or 1-D array), possibly non-finite.
 pub(crate) fn real_list(name: &str, obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
     sequence(name, obj, n, "real numbers", real)

@@ -10,6 +10,7 @@ use super::checks::{
 };
 use super::frame_config::frame_core_config;
 use super::guard;
+use super::marker_set::{ids as id_list, placements, quads};
 use super::pose::quad;
 use crate::frame;
 use crate::kalman::{self, KalmanConfig};
@@ -343,6 +344,8 @@ pub(crate) struct FrameOutput {
     ambiguous: bool,
     #[pyo3(get)]
     reprojection_error_px: f64,
+    #[pyo3(get)]
+    markers_used: u32,
     measured: [f64; 4],
     state: [f64; 8],
     #[pyo3(get)]
@@ -372,6 +375,7 @@ impl From<frame::FrameOutput> for FrameOutput {
             nis,
             ambiguous,
             reprojection_error_px,
+            markers_used,
             measured,
             state,
             vx_marker_mps,
@@ -390,6 +394,7 @@ impl From<frame::FrameOutput> for FrameOutput {
             nis,
             ambiguous,
             reprojection_error_px,
+            markers_used,
             measured,
             state,
             vx_marker_mps,
@@ -484,6 +489,54 @@ impl FrameCore {
                 .process(corners.as_ref(), t_capture_s, t_now_s, enable_forward)?;
             Ok(out.into())
         })
+    }
+
+    #[pyo3(
+        signature = (ids, corners_px, t_capture_s, t_now_s, enable_forward = None),
+        text_signature = "(self, ids, corners_px, t_capture_s, t_now_s, enable_forward=True)"
+    )]
+    fn process_markers(
+        &mut self,
+        ids: &Bound<'_, PyAny>,
+        corners_px: &Bound<'_, PyAny>,
+        t_capture_s: &Bound<'_, PyAny>,
+        t_now_s: &Bound<'_, PyAny>,
+        enable_forward: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<FrameOutput> {
+        guard("FrameCore.process_markers", || {
+            let ids = id_list("ids", ids)?;
+            let corners = quads("corners_px", corners_px, ids.len())?;
+            let t_capture_s = real("t_capture_s", t_capture_s)?;
+            let t_now_s = real("t_now_s", t_now_s)?;
+            let enable_forward = or_default("enable_forward", enable_forward, true, boolean)?;
+            let out = self.inner.process_markers(
+                &ids,
+                &corners,
+                t_capture_s,
+                t_now_s,
+                enable_forward,
+            )?;
+            Ok(out.into())
+        })
+    }
+
+    fn set_marker_map(
+        &mut self,
+        ids: &Bound<'_, PyAny>,
+        half_lengths: &Bound<'_, PyAny>,
+        rotations: &Bound<'_, PyAny>,
+        translations: &Bound<'_, PyAny>,
+    ) -> PyResult<()> {
+        guard("FrameCore.set_marker_map", || {
+            let places = placements(ids, half_lengths, rotations, translations)?;
+            Ok(self.inner.set_marker_map(places)?)
+        })
+    }
+
+    /// The map's ids, in the order they were given.
+    #[getter]
+    fn marker_ids(&self) -> Vec<i64> {
+        self.inner.marker_map().iter().map(|p| p.id).collect()
     }
 
     fn reset(&mut self) {

@@ -11,6 +11,7 @@ use crate::error::CoreError;
 mod checks;
 mod control;
 mod frame_config;
+mod marker_set;
 mod pose;
 mod vision;
 
@@ -44,6 +45,7 @@ fn _cfcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("BACKEND", "rust")?;
     pose::register(m)?;
     control::register(m)?;
+    marker_set::register(m)?;
     vision::register(m)?;
     Ok(())
 }

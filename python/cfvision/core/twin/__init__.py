@@ -16,6 +16,7 @@ from cfvision.core.twin.geometry import (
     wrap_angle,
 )
 from cfvision.core.twin.kalman import PoseKalman, UpdateResult
+from cfvision.core.twin.marker_set import solve_marker_set_pose
 from cfvision.core.twin.pid import Pid
 from cfvision.core.twin.pose import (
     F64,

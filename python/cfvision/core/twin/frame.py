@@ -21,7 +21,14 @@ from cfvision.core.twin.checks import f64_array
 from cfvision.core.twin.geometry import CameraModel
 from cfvision.core.twin.kalman import PoseKalman
 from cfvision.core.twin.pid import ANTI_WINDUP, Pid
-from cfvision.core.twin.pose import select_pose, solve_square_pose
+from cfvision.core.twin.marker_set import (
+    MarkerPlacement,
+    read_ids,
+    read_placements,
+    read_quads,
+    solve_views,
+)
+from cfvision.core.twin.pose import select_pose
 
 F64 = npt.NDArray[np.float64]
 
@@ -42,6 +49,7 @@ class FrameOutput:
         "forced",
         "has_measurement",
         "lost",
+        "markers_used",
         "nis",
         "pose_error",
         "reprojection_error_px",
@@ -59,6 +67,7 @@ class FrameOutput:
         self.nis = math.nan
         self.ambiguous = False
         self.reprojection_error_px = math.nan
+        self.markers_used = 0
         self._measured = np.full(4, math.nan)
         self._state = np.full(8, math.nan)
         self.vx_marker_mps = 0.0
@@ -260,12 +269,29 @@ class FrameCore:
         self._K, self._dist, self._length = K, dist, marker_length_m
         self._standoff, self._ratio, self._max_speed = standoff_m, ratio, max_speed_mps
         self._config = config
+        # The target's id is not the core's concern: it only names a marker in messages.
+        self._target = MarkerPlacement.target(-1, marker_length_m)
+        self._marker_map: list[MarkerPlacement] = []
         self._last_capture_s: float | None = None
         self._last_now_s: float | None = None
 
     @property
     def config(self) -> FrameCoreConfig:
         return self._config
+
+    @property
+    def marker_ids(self) -> list[int]:
+        return [p.marker_id for p in self._marker_map]
+
+    def set_marker_map(
+        self, ids: object, half_lengths: object, rotations: object, translations: object
+    ) -> None:
+        places = read_placements(ids, half_lengths, rotations, translations)
+        for i, p in enumerate(places):
+            p.check("marker_map")
+            if any(q.marker_id == p.marker_id for q in places[:i]):
+                raise ValueError(f"ids: marker {p.marker_id} appears twice in the map")
+        self._marker_map = places
 
     def reset(self) -> None:
         self._kalman.reset()
@@ -291,8 +317,12 @@ class FrameCore:
                 f"t_now_s: must increase from frame to frame, got {t_now} after {self._last_now_s}"
             )
 
-    def _measure(self, corners: F64, tracking: bool) -> tuple[F64, bool, float]:
-        solutions = solve_square_pose(corners, self._K, self._dist, self._length)
+    def _measure(
+        self, views: list[tuple[MarkerPlacement, F64]], tracking: bool
+    ) -> tuple[F64, bool, float, int]:
+        cam = CameraModel.from_arrays(self._K, self._dist)
+        marker_set = solve_views(views, cam)
+        solutions = marker_set.solutions
         reference = None
         if tracking:
             # The marker pose a level body at the predicted relative yaw would see.
@@ -304,7 +334,7 @@ class FrameCore:
         rel = frames.relative_pose_from_marker_pose(chosen.rotation, chosen.tvec, self._mount)
         z = rel.as_measurement()
         checks.finite_result("corners_px", "relative pose", z)
-        return z, ambiguous, chosen.reprojection_error_px
+        return z, ambiguous, chosen.reprojection_error_px, marker_set.markers_used
 
     def process(
         self,
@@ -317,19 +347,53 @@ class FrameCore:
         t_cap = checks.real("t_capture_s", t_capture_s)
         t_now = checks.real("t_now_s", t_now_s)
         forward = checks.or_default("enable_forward", enable_forward, True, checks.boolean)
+        views = [] if corners is None else [(self._target, corners)]
+        return self._process_views(views, t_cap, t_now, forward)
+
+    def process_markers(
+        self,
+        ids: object,
+        corners_px: F64,
+        t_capture_s: float,
+        t_now_s: float,
+        enable_forward: bool | None = True,
+    ) -> FrameOutput:
+        id_list = read_ids("ids", ids)
+        quads = read_quads("corners_px", corners_px, len(id_list))
+        t_cap = checks.real("t_capture_s", t_capture_s)
+        t_now = checks.real("t_now_s", t_now_s)
+        forward = checks.or_default("enable_forward", enable_forward, True, checks.boolean)
+        for i, marker_id in enumerate(id_list):
+            if marker_id in id_list[:i]:
+                raise ValueError(f"ids: marker {marker_id} is observed twice")
+        placed = {p.marker_id: p for p in self._marker_map}
+        views = [
+            (placed[marker_id], q)
+            for marker_id, q in zip(id_list, quads, strict=True)
+            if marker_id in placed
+        ]
+        return self._process_views(views, t_cap, t_now, forward)
+
+    def _process_views(
+        self, views: list[tuple[MarkerPlacement, F64]], t_cap: float, t_now: float, forward: bool
+    ) -> FrameOutput:
         self._check_times(t_cap, t_now)
         # On error nothing changes, as in the Rust core (finite times can still overflow the
         # filter or a loop; the error then names the time that drove it there).
         saved = [_state_of(o) for o in (self._kalman, *self._pids, self)]
         try:
-            return self._process_steps(corners, t_cap, t_now, forward)
+            return self._process_steps(views, t_cap, t_now, forward)
         except ValueError:
             for o, state in zip((self._kalman, *self._pids, self), saved, strict=True):
                 vars(o).update(state)
             raise
 
     def _process_steps(
-        self, corners: F64 | None, t_cap: float, t_now: float, enable_forward: bool
+        self,
+        views: list[tuple[MarkerPlacement, F64]],
+        t_cap: float,
+        t_now: float,
+        enable_forward: bool,
     ) -> FrameOutput:
         kf = self._kalman
         if self._last_capture_s is not None and kf.initialized:
@@ -340,16 +404,17 @@ class FrameCore:
         tracking = kf.initialized and not kf.lost
         out = FrameOutput()
         measurement = None
-        if corners is not None:
+        if views:
             try:
-                measurement = self._measure(corners, tracking)
+                measurement = self._measure(views, tracking)
             except ValueError as err:
                 out.pose_error = str(err)
         if measurement is not None:
-            z, ambiguous, error_px = measurement
+            z, ambiguous, error_px, used = measurement
             out.has_measurement = True
             out.ambiguous = ambiguous
             out.reprojection_error_px = error_px
+            out.markers_used = used
             out._measured = z
             if tracking:
                 cov = noise.measurement_covariance(self._meas_noise_model, self._meas_var, z)
