@@ -62,7 +62,9 @@ def random_map(rng: np.random.Generator, n: int) -> MarkerSetMap:
     ts = [np.zeros(3)]
     for _ in range(n - 1):
         rots.append(rotation(rng.uniform(-0.45, 0.45, 3)))
-        ts.append(np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.4, 0.4), rng.uniform(-0.1, 0.1)]))
+        ts.append(
+            np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.4, 0.4), rng.uniform(-0.1, 0.1)])
+        )
     return MarkerSetMap(
         list(range(10, 10 + n)),
         np.concatenate([[0.1], rng.uniform(0.05, 0.1, n - 1)]),
@@ -71,7 +73,9 @@ def random_map(rng: np.random.Generator, n: int) -> MarkerSetMap:
     )
 
 
-def look_at(camera_T: np.ndarray, point_T: np.ndarray, roll_rad: float) -> tuple[np.ndarray, np.ndarray]:
+def look_at(
+    camera_T: np.ndarray, point_T: np.ndarray, roll_rad: float
+) -> tuple[np.ndarray, np.ndarray]:
     """(R_C_T, t_C_T) of a camera at camera_T looking at point_T, image y down along -y_T."""
     z = point_T - camera_T
     z = z / np.linalg.norm(z)
@@ -91,9 +95,7 @@ def random_camera(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return look_at(c, p, rng.uniform(-0.2, 0.2))
 
 
-def project(
-    m: MarkerSetMap, R_C_T: np.ndarray, t_C_T: np.ndarray, i: int
-) -> np.ndarray | None:
+def project(m: MarkerSetMap, R_C_T: np.ndarray, t_C_T: np.ndarray, i: int) -> np.ndarray | None:
     """Marker i's distorted corner pixels, or None when not wholly in the image."""
     p = m.corners_T(i) @ R_C_T.T + t_C_T
     if np.any(p[:, 2] <= 0.1):

@@ -159,13 +159,13 @@ def test_bad_input_is_a_clear_error(core: ModuleType) -> None:
     args = [m.half_lengths, m.rotations, m.translations, K, DIST]
     nan = quads.copy()
     nan[1, 0, 0] = np.nan
-    with pytest.raises(ValueError, match="^corners_px: must be finite"):
+    with pytest.raises(ValueError, match=r"^corners_px: must be finite"):
         core.solve_marker_set_pose(ids, nan, *args)
-    with pytest.raises(ValueError, match="^corners_px: expected one quad per id"):
+    with pytest.raises(ValueError, match=r"^corners_px: expected one quad per id"):
         core.solve_marker_set_pose(ids, quads[:2], *args)
-    with pytest.raises(ValueError, match="^half_lengths: expected shape"):
+    with pytest.raises(ValueError, match=r"^half_lengths: expected shape"):
         core.solve_marker_set_pose(ids, quads, m.half_lengths[:2], *args[1:])
-    with pytest.raises(ValueError, match="^corners_px: need at least one"):
+    with pytest.raises(ValueError, match=r"^corners_px: need at least one"):
         core.solve_marker_set_pose(
             [], np.zeros((0, 4, 2)), np.zeros(0), np.zeros((0, 3, 3)), np.zeros((0, 3)), K, DIST
         )
@@ -175,14 +175,14 @@ def test_bad_input_is_a_clear_error(core: ModuleType) -> None:
         core.solve_marker_set_pose([-1, 8, 9], quads, *args)
     bent = m.rotations.copy()
     bent[2, 0, 0] = 2.0
-    with pytest.raises(ValueError, match="^marker_map: marker 9: rotation is not a rotation"):
+    with pytest.raises(ValueError, match=r"^marker_map: marker 9: rotation is not a rotation"):
         core.solve_marker_set_pose(ids, quads, m.half_lengths, bent, *args[2:])
-    with pytest.raises(ValueError, match="^marker_map: marker 8: half length must be positive"):
+    with pytest.raises(ValueError, match=r"^marker_map: marker 8: half length must be positive"):
         core.solve_marker_set_pose(ids, quads, np.array([0.1, 0.0, 0.1]), *args[1:])
     flat = quads.copy()
     for q in flat:
         q[1] = q[0]
-    with pytest.raises(ValueError, match="^corners_px: degenerate input: corners 0 and 1"):
+    with pytest.raises(ValueError, match=r"^corners_px: degenerate input: corners 0 and 1"):
         core.solve_marker_set_pose(ids, flat, *args)
 
 
@@ -265,9 +265,9 @@ def test_process_markers_counts_the_markers_and_ignores_unknown_ids(core: Module
     assert out.has_measurement and out.markers_used == 2 and not out.ambiguous
     out = fc.process_markers([42], quads[:1], 0.1, 0.11)
     assert not out.has_measurement and out.markers_used == 0 and out.pose_error == ""
-    with pytest.raises(ValueError, match="^ids: marker 8 is observed twice"):
+    with pytest.raises(ValueError, match=r"^ids: marker 8 is observed twice"):
         fc.process_markers([8, 8], quads[:2], 0.2, 0.21)
-    with pytest.raises(ValueError, match="^ids: marker 7 appears twice in the map"):
+    with pytest.raises(ValueError, match=r"^ids: marker 7 appears twice in the map"):
         fc.set_marker_map([7, 7], m.half_lengths[:2], m.rotations[:2], m.translations[:2])
     assert list(fc.marker_ids) == [7, 8, 9]
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -141,7 +142,12 @@ class Core:
     predicted_to: list[tuple[float, float]] = field(default_factory=list)
 
     def process(
-        self, corners: np.ndarray | None, t_capture_s: float, t_now_s: float, enable_forward: bool
+        self,
+        corners: np.ndarray | None,
+        t_capture_s: float,
+        t_now_s: float,
+        enable_forward: bool,
+        others: Sequence[tuple[int, np.ndarray]] = (),
     ) -> CoreResult:
         self.predicted_to.append((t_capture_s, t_now_s))
         p = self.link.pose

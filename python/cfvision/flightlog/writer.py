@@ -51,7 +51,7 @@ COLUMNS: tuple[str, ...] = (
     # the filter, predicted to the send time
     "est_yaw_rad", "est_lateral_m", "est_forward_m", "est_up_m",
     "est_yaw_rate_rad_s", "est_lateral_mps", "est_forward_mps", "est_up_mps",
-    "nis", "accepted", "lost", "ambiguous", "reprojection_px",
+    "nis", "accepted", "lost", "ambiguous", "reprojection_px", "markers_used",
     # PID terms and the setpoint sent
     "pid_yaw_p", "pid_yaw_i", "pid_yaw_d",
     "pid_lateral_p", "pid_lateral_i", "pid_lateral_d",

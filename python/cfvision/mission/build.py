@@ -1,7 +1,8 @@
 """Adapters from the real detector and per-frame core to the runner's Protocols.
 
 `VisionDetector` wraps `vision.detector.MarkerDetector` (OpenCV candidates, ROI tracking,
-sub-pixel refinement) and reports only the target marker. `FrameCoreAdapter` wraps the
+sub-pixel refinement) and reports the target marker and, with a marker map
+(`marker.map_file`), the map's other markers. `FrameCoreAdapter` wraps the
 per-frame core of either backend (`cfvision.core.frame.make_frame_core`) and turns its
 `FrameOutput` into the runner's `CoreResult`.
 """
@@ -9,12 +10,13 @@ per-frame core of either backend (`cfvision.core.frame.make_frame_core`) and tur
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.mission.config import MissionConfig
+from cfvision.mission.config import MissionConfig, load_marker_map
 from cfvision.mission.pipeline import CoreResult, Measured, Sighting
 from cfvision.mission.states import Estimate
 from cfvision.vision.calibration import CameraCalibration
@@ -32,27 +34,38 @@ PID_LOOPS = ("yaw", "lateral", "forward")
 
 
 class VisionDetector:
-    """The target marker in a gray frame, or None."""
+    """The target marker in a gray frame (and the map's others), or None."""
 
     def __init__(self, config: MissionConfig, calibration: CameraCalibration, backend: str) -> None:
         from cfvision.vision.detector import MarkerDetector
 
         self.marker_id = config.marker.id
+        mapped = load_marker_map(config.marker)
+        self.map_ids = frozenset(mapped.ids if mapped is not None else ()) - {self.marker_id}
         self._detector = MarkerDetector(
             config.marker.dictionary,  # DICT_ prefix and case are the detector's concern
             config.marker.length_m,
             calibration,
             backend,
             target_id=config.marker.id,
+            also_ids=self.map_ids,
         )
         self._last_centre: F64 | None = None
 
     def locate(self, gray: U8) -> Sighting | None:
         """The target marker; of several with its id, the one nearest where the last one
-        flown to was (the filter's prediction in the image), else the largest."""
-        dets = [d for d in self._detector.detect(gray) if d.id == self.marker_id]
+        flown to was (the filter's prediction in the image), else the largest. The map's
+        other markers come along (of several with one id, the largest); with only those in
+        view the sighting has no target corners."""
+        found = self._detector.detect(gray)
+        dets = [d for d in found if d.id == self.marker_id]
+        others: dict[int, tuple[float, F64]] = {}
+        for d in found:
+            if d.id in self.map_ids and d.side_px > others.get(d.id, (-1.0, None))[0]:
+                others[d.id] = (d.side_px, np.asarray(d.corners, dtype=np.float64))
+        seen = tuple((i, c) for i, (_, c) in sorted(others.items()))
         if not dets:
-            return None
+            return Sighting(None, others=seen) if seen else None
         if self._last_centre is not None:
             last = self._last_centre
             det = min(dets, key=lambda d: float(np.linalg.norm(d.corners.mean(axis=0) - last)))
@@ -62,7 +75,8 @@ class VisionDetector:
         q = det.quality
         rms = max(q.edge_rms_px) if q.refined else math.nan
         centre = (float(self._last_centre[0]), float(self._last_centre[1]))
-        return Sighting(np.asarray(det.corners, dtype=np.float64), rms, len(dets), centre)
+        corners = np.asarray(det.corners, dtype=np.float64)
+        return Sighting(corners, rms, len(dets), centre, seen)
 
 
 class CoreOutput(Protocol):
@@ -81,6 +95,8 @@ class CoreOutput(Protocol):
     def nis(self) -> float: ...
     @property
     def reprojection_error_px(self) -> float: ...
+    @property
+    def markers_used(self) -> int: ...
     @property
     def measured(self) -> F64: ...
     @property
@@ -118,6 +134,17 @@ class FrameCoreAdapter:
             dist_coeffs=np.asarray(calibration.dist_coeffs, dtype=np.float64),
             marker_length_m=config.marker.length_m,
         )
+        self.marker_id = config.marker.id
+        mapped = load_marker_map(config.marker)
+        self.uses_map = mapped is not None
+        if mapped is not None:
+            ms = mapped.markers
+            self._core.set_marker_map(
+                [m.marker_id for m in ms],
+                np.array([m.length_m / 2.0 for m in ms]),
+                np.array([m.R_map_O for m in ms]).reshape(-1, 3, 3),
+                np.array([m.t_map_O for m in ms]).reshape(-1, 3),
+            )
 
     def process(
         self,
@@ -125,8 +152,16 @@ class FrameCoreAdapter:
         t_capture_s: float,
         t_now_s: float,
         enable_forward: bool,
+        others: Sequence[tuple[int, F64]] = (),
     ) -> CoreResult:
-        out = self._core.process(corners_px, t_capture_s, t_now_s, enable_forward)
+        if not self.uses_map:
+            out = self._core.process(corners_px, t_capture_s, t_now_s, enable_forward)
+            return result_from_output(out)
+        seen = ([(self.marker_id, corners_px)] if corners_px is not None else []) + list(others)
+        quads = np.array([c for _, c in seen], dtype=np.float64).reshape(-1, 4, 2)
+        out = self._core.process_markers(
+            [i for i, _ in seen], quads, t_capture_s, t_now_s, enable_forward
+        )
         return result_from_output(out)
 
 
@@ -168,5 +203,6 @@ def result_from_output(out: CoreOutput) -> CoreResult:
         lost=bool(out.lost),
         ambiguous=bool(out.ambiguous),
         reprojection_px=float(out.reprojection_error_px),
+        markers_used=int(out.markers_used),
         pid=pid,
     )

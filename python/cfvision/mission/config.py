@@ -18,7 +18,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from cfvision.config_fields import (
     check_ranged,
@@ -29,6 +29,9 @@ from cfvision.config_fields import (
     ranged,
 )
 from cfvision.config_files import MAX_FILE_BYTES, load_toml
+
+if TYPE_CHECKING:
+    from cfvision.vision.marker_map import MarkerMap
 
 MAX_CONFIG_BYTES = MAX_FILE_BYTES
 
@@ -276,6 +279,11 @@ class MarkerConfig:
     dictionary: str = _str("DICT_ARUCO_MIP_36H12", "OpenCV ArUco dictionary name (thesis 4.5)")
     id: int = _int(24, 0, 4095, "marker id (thesis 5.6: 24)")
     length_m: float = _num(0.2, 0.01, 2.0, "printed side length of the black square")
+    map_file: str = _str(
+        "",
+        "marker map (YAML, as `cfvision map` writes it) holding the target: every mapped"
+        " marker in view gives one pose; empty: the target alone",
+    )
 
 
 @dataclass(frozen=True)
@@ -432,6 +440,8 @@ def cross_check(config: MissionConfig) -> None:
             f"marker.id: {config.marker.id} is not in {config.marker.dictionary}"
             f" (ids 0 .. {ids - 1})"
         )
+    if config.marker.map_file:
+        load_marker_map(config.marker)
     if a.final_integral_max_mps >= a.final_speed_mps:
         raise ConfigError(
             f"approach.final_integral_max_mps: {a.final_integral_max_mps} must be below "
@@ -442,6 +452,49 @@ def cross_check(config: MissionConfig) -> None:
             f"lost.hold_s: {config.lost.hold_s} must be below lost.timeout_s "
             f"({config.lost.timeout_s})"
         )
+
+
+# The target's side in the map and in `marker.length_m` may differ by this fraction (a map's
+# lengths are rounded as the user typed them).
+MAP_LENGTH_RTOL = 0.005
+
+
+def load_marker_map(marker: MarkerConfig) -> MarkerMap | None:
+    """The map of `marker.map_file` re-expressed in the target's frame (the per-frame core
+    flies relative to the target), or None without a map file. ConfigError naming the key if
+    the file cannot be read, does not hold the target, is of another dictionary or gives the
+    target another size."""
+    from cfvision.vision.dictionaries import dictionary_name
+    from cfvision.vision.marker_map import MarkerMap, MarkerMapError
+
+    path = marker.map_file
+    if not path:
+        return None
+    try:
+        mapped = MarkerMap.load(path)
+    except MarkerMapError as exc:
+        raise ConfigError(f"marker.map_file: {exc}") from None
+    try:
+        same = dictionary_name(mapped.dictionary) == dictionary_name(marker.dictionary)
+    except ValueError:
+        same = False
+    if not same:
+        raise ConfigError(
+            f"marker.map_file: {path} is a map of {mapped.dictionary}, not of"
+            f" marker.dictionary {marker.dictionary}"
+        )
+    if marker.id not in mapped.ids:
+        raise ConfigError(
+            f"marker.map_file: {path} does not hold the target marker.id {marker.id}"
+            f" (ids {list(mapped.ids)})"
+        )
+    length = mapped.marker(marker.id).length_m
+    if abs(length - marker.length_m) > MAP_LENGTH_RTOL * marker.length_m:
+        raise ConfigError(
+            f"marker.map_file: {path} gives the target {marker.id} a side of {length} m,"
+            f" marker.length_m is {marker.length_m} m"
+        )
+    return mapped.relative_to(marker.id)
 
 
 def config_from_mapping(data: Mapping[str, Any]) -> MissionConfig:

@@ -1,14 +1,16 @@
 """What the runner needs from vision and the per-frame core, as two small Protocols.
 
-`Detector.locate(gray)` finds the target marker's corners; `Core.process(...)` turns corners
-(or none) into the filtered relative pose at the send time and the velocity command. The
-runner depends only on these; `cfvision.mission.build` adapts the real detector and
-FrameCore (Rust or Python backend) to them, and tests substitute fakes.
+`Detector.locate(gray)` finds the target marker's corners (and, with a marker map, the other
+mapped markers'); `Core.process(...)` turns corners (or none) into the filtered relative pose
+at the send time and the velocity command. The runner depends only on these;
+`cfvision.mission.build` adapts the real detector and FrameCore (Rust or Python backend) to
+them, and tests substitute fakes.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -23,13 +25,16 @@ U8 = npt.NDArray[np.uint8]
 
 @dataclass(frozen=True)
 class Sighting:
-    """The target marker in one frame: (4, 2) corners in distorted pixels, OpenCV's order."""
+    """The target marker in one frame: (4, 2) corners in distorted pixels, OpenCV's order;
+    None when only other mapped markers were seen."""
 
-    corners_px: F64
+    corners_px: F64 | None
     quality: float = math.nan
     candidates: int = 1
     """Markers of the target id in the frame (the one flown to is `centre_px`)."""
     centre_px: tuple[float, float] | None = None
+    others: tuple[tuple[int, F64], ...] = ()
+    """The other markers of the map in the frame: (id, (4, 2) corners)."""
 
 
 class Detector(Protocol):
@@ -56,6 +61,7 @@ class CoreResult:
     lost: bool = True
     ambiguous: bool = False  # the two planar pose solutions were too close to tell apart
     reprojection_px: float = math.nan
+    markers_used: int = 0  # how many markers the measurement rests on
     # (p, i, d) of the yaw, lateral and forward loops
     pid: dict[str, tuple[float, float, float]] = field(default_factory=dict)
 
@@ -67,7 +73,9 @@ class Core(Protocol):
         t_capture_s: float,
         t_now_s: float,
         enable_forward: bool,
+        others: Sequence[tuple[int, F64]] = (),
     ) -> CoreResult:
-        """One frame: `corners_px` None when the marker was not seen. The estimate is
-        predicted to `t_now_s` (the moment the setpoint goes out)."""
+        """One frame: `corners_px` None when the marker was not seen; `others` the other
+        mapped markers seen (id, corners). The estimate is predicted to `t_now_s` (the moment
+        the setpoint goes out)."""
         ...

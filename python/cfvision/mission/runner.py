@@ -312,6 +312,7 @@ class MissionRunner:
                 frame.t_capture_s,
                 self._t_predict_s,
                 m.forward_enabled,
+                () if sighting is None else sighting.others,
             )
             cost = self.clock.now_s() - t_core
             self._core_cost_s += COST_EWMA * (cost - self._core_cost_s)
@@ -459,6 +460,7 @@ class MissionRunner:
                 lost=result.lost,
                 ambiguous=result.ambiguous,
                 reprojection_px=result.reprojection_px,
+                markers_used=result.markers_used,
             )
             for loop in ("yaw", "lateral", "forward"):
                 if loop in result.pid:

@@ -78,12 +78,14 @@ class CandidateFinder:
         min_side_px: float,
         target_id: int | None = None,
         reread: bool = True,
+        also_ids: frozenset[int] = frozenset(),
     ) -> list[tuple[int | None, F64]]:
         """(id, rough corners in full-frame pixels) found in gray[y0:y1, x0:x1] decimated by
         d; id None for a quad OpenCV could not decode (read again after refinement).
         min_side_px: the smallest marker side wanted, in pixels of the searched image. With
         target_id, only that id is returned, and no undecoded quads once it is found; reread:
-        return undecoded quads (big enough to read) at all."""
+        return undecoded quads (big enough to read) at all; also_ids: with target_id, ids
+        returned as well (the other markers of a map)."""
         region = gray[y0:y1, x0:x1]
         if d > 1:
             h, w = region.shape
@@ -104,7 +106,7 @@ class CandidateFinder:
         got_target = False
         ids_flat = [] if ids is None else [int(i) for i in np.asarray(ids).ravel()]
         for q, mid in zip(to_frame(corners, d, x0, y0), ids_flat, strict=True):
-            if target_id is not None and mid != target_id:
+            if target_id is not None and mid != target_id and mid not in also_ids:
                 continue
             got_target = got_target or mid == target_id
             out.append((mid, q))

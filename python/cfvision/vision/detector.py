@@ -22,6 +22,7 @@ Per frame (no full-frame undistort, no copy of a C-contiguous frame):
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, replace
 from types import ModuleType
 from typing import Any
@@ -139,8 +140,10 @@ class MarkerDetector:
     dictionary: any OpenCV predefined dictionary name. marker_length_m: the black square's
     side. camera: calibration for lens-aware refinement and pose (None: corners only).
     backend: "rust" or "python" (refinement and pose). target_id: report only this id (and
-    track only it). decimation: a factor >= 1, or "auto" (a full search: from the image size,
-    and from min_marker_px for a full search of a frame up to FULL_SEARCH_MAX_PIXELS with a
+    track only it). also_ids: with target_id, these ids too (the other markers of a map, each
+    tracked on its own; a full search still stops at the pass that finds the target).
+    decimation: a factor >= 1, or "auto" (a full search: from the image size, and from
+    min_marker_px for a full search of a frame up to FULL_SEARCH_MAX_PIXELS with a
     target id; tracking: from the tracked marker's size). min_marker_px: the smallest marker side
     a full search must find. tracking: search a region around the predicted marker first.
     error_correction_rate: OpenCV's bit-error correction; None (default): the dictionary's
@@ -166,6 +169,7 @@ class MarkerDetector:
         backend: str = "rust",
         *,
         target_id: int | None = None,
+        also_ids: Collection[int] = (),
         decimation: int | str = "auto",
         min_marker_px: float = MIN_SEARCH_SIDE_PX,
         tracking: bool = True,
@@ -200,6 +204,14 @@ class MarkerDetector:
                 f"target_id: must be an id in [0, {n_ids}) of {dictionary}, got {target_id!r}"
             )
         self.target_id = target_id
+        bad = [
+            i
+            for i in also_ids
+            if not (isinstance(i, int) and not isinstance(i, bool) and 0 <= i < n_ids)
+        ]
+        if bad:
+            raise ValueError(f"also_ids: must be ids in [0, {n_ids}) of {dictionary}, got {bad!r}")
+        self.also_ids = frozenset(also_ids) - {target_id}
         if decimation != "auto" and not (
             isinstance(decimation, int) and not isinstance(decimation, bool) and decimation >= 1
         ):
@@ -314,6 +326,7 @@ class MarkerDetector:
                     TRACK_MIN_SIDE_FRACTION * side / d,
                     self.target_id,
                     self.reread_rejected,
+                    self.also_ids,
                 )
                 searched += 1
                 roi = (rx0, ry0, rx1, ry1)
@@ -343,6 +356,7 @@ class MarkerDetector:
                     self._min_code_side_px,
                     self.target_id,
                     self.reread_rejected,
+                    self.also_ids,
                 )
                 found = [(m, c, d, None, None) for m, c in cands]
                 decoded = [f for f in found if f[0] is not None]
@@ -427,7 +441,11 @@ class MarkerDetector:
             read = read_code(
                 frame, corners, self._dictionary, self._error_correction_rate, self._sample
             )
-            if read is None or (self.target_id is not None and read[0] != self.target_id):
+            if read is None or (
+                self.target_id is not None
+                and read[0] != self.target_id
+                and read[0] not in self.also_ids
+            ):
                 return None
             mid, corners = read
             # The rough corners follow the same turn as the refined ones.

@@ -82,6 +82,7 @@ __all__ = [
     "rodrigues_from_matrix",
     "sample_quad",
     "select_pose",
+    "solve_marker_set_pose",
     "solve_square_pose",
     "undistort_points",
     "wrap_angle",

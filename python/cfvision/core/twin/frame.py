@@ -20,7 +20,6 @@ from cfvision.core.twin import checks, noise
 from cfvision.core.twin.checks import f64_array
 from cfvision.core.twin.geometry import CameraModel
 from cfvision.core.twin.kalman import PoseKalman
-from cfvision.core.twin.pid import ANTI_WINDUP, Pid
 from cfvision.core.twin.marker_set import (
     MarkerPlacement,
     read_ids,
@@ -28,6 +27,7 @@ from cfvision.core.twin.marker_set import (
     read_quads,
     solve_views,
 )
+from cfvision.core.twin.pid import ANTI_WINDUP, Pid
 from cfvision.core.twin.pose import select_pose
 
 F64 = npt.NDArray[np.float64]

@@ -59,8 +59,7 @@ class MarkerPlacement:
         h = self.half_length_m
         if not (math.isfinite(h) and h > 0.0):
             raise ValueError(
-                f"{name}: marker {self.marker_id}: half length must be positive and finite, "
-                f"got {h}"
+                f"{name}: marker {self.marker_id}: half length must be positive and finite, got {h}"
             )
         if not bool(np.all(np.isfinite(self.t_t_o))):
             raise ValueError(f"{name}: marker {self.marker_id}: translation must be finite")
@@ -299,8 +298,8 @@ def solve_views(views: list[tuple[MarkerPlacement, F64]], cam: CameraModel) -> M
     for i, (place, corners) in enumerate(views):
         try:
             sols = solve_square_pose(corners, K, dist, 2.0 * place.half_length_m)
-        except ValueError as err:
-            skipped.append((i, str(err)))
+        except ValueError as why:
+            skipped.append((i, str(why)))
             continue
         pix: Quad = [(u, v) for u, v in corners.tolist()]
         norm = [cam.undistort_checked("corners_px", k, u, v) for k, (u, v) in enumerate(pix)]
@@ -400,9 +399,7 @@ def read_placements(
     h = checks.f64_array("half_lengths", half_lengths, (n,), MAX_MARKERS)
     r = checks.f64_array("rotations", rotations, (n, 3, 3), MAX_MARKERS)
     t = checks.f64_array("translations", translations, (n, 3), MAX_MARKERS)
-    return [
-        MarkerPlacement(id_list[i], float(h[i]), r[i].copy(), t[i].copy()) for i in range(n)
-    ]
+    return [MarkerPlacement(id_list[i], float(h[i]), r[i].copy(), t[i].copy()) for i in range(n)]
 
 
 def solve_marker_set_pose(
