@@ -13,8 +13,8 @@ use nalgebra::{Matrix3, Vector3};
 use crate::error::{ensure_finite, ensure_finite_result, ensure_positive, CoreError, CoreResult};
 use crate::geometry::{wrap_angle, CameraModel};
 use crate::kalman::{KalmanConfig, KalmanSnapshot, PoseKalman};
-use crate::pid::{AntiWindup, Pid, PidConfig};
 use crate::marker_set::{solve_marker_set_pose, MarkerPlacement, MarkerView};
+use crate::pid::{AntiWindup, Pid, PidConfig};
 use crate::pose::select_pose;
 use noise::{measurement_covariance, MeasNoiseModel};
 

@@ -295,7 +295,8 @@ fn jacobian_rows(q: V3, iz: f64, u: f64, v: f64) -> ([f64; 6], [f64; 6]) {
 }
 
 /// Solves (H + lambda diag(H)) d = -g by Cholesky (H symmetric, upper triangle given);
-/// None if the damped matrix is not positive definite.
+/// None if the damped matrix is not positive definite. (Indexed loops: the twin's text.)
+#[allow(clippy::needless_range_loop)]
 fn damped_step(h: &[[f64; 6]; 6], g: &[f64; 6], lambda: f64) -> Option<[f64; 6]> {
     let mut a = [[0.0; 6]; 6];
     for i in 0..6 {
@@ -426,7 +427,11 @@ pub fn solve_marker_set_pose(
         };
         let mut mapped = [sols[0], sols[1]];
         for (m, s) in mapped.iter_mut().zip(&sols) {
-            let (r, t) = to_target(&m3(&s.rotation), &[s.tvec[0], s.tvec[1], s.tvec[2]], &v.placement);
+            let (r, t) = to_target(
+                &m3(&s.rotation),
+                &[s.tvec[0], s.tvec[1], s.tvec[2]],
+                &v.placement,
+            );
             starts.push((r, t));
             // The reprojection error of one marker's corners does not depend on the frame.
             *m = solution_of(&r, &t, s.reprojection_error_px);
@@ -518,7 +523,12 @@ pub fn solve_marker_set_pose(
     crate::error::ensure_finite_result(
         "corners_px",
         "pose from the observed markers",
-        &[sol.rotation.as_slice(), sol.tvec.as_slice(), sol.rvec.as_slice()].concat(),
+        &[
+            sol.rotation.as_slice(),
+            sol.tvec.as_slice(),
+            sol.rvec.as_slice(),
+        ]
+        .concat(),
     )?;
     skipped.sort_by_key(|(i, _)| *i);
     Ok(MarkerSetPose {

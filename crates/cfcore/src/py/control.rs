@@ -509,13 +509,9 @@ impl FrameCore {
             let t_capture_s = real("t_capture_s", t_capture_s)?;
             let t_now_s = real("t_now_s", t_now_s)?;
             let enable_forward = or_default("enable_forward", enable_forward, true, boolean)?;
-            let out = self.inner.process_markers(
-                &ids,
-                &corners,
-                t_capture_s,
-                t_now_s,
-                enable_forward,
-            )?;
+            let out =
+                self.inner
+                    .process_markers(&ids, &corners, t_capture_s, t_now_s, enable_forward)?;
             Ok(out.into())
         })
     }

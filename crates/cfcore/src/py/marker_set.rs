@@ -48,8 +48,18 @@ pub(crate) fn placements(
     let ids = ids("ids", ids_obj)?;
     let n = ids.len();
     let (h, _) = f64_array_max("half_lengths", half_lengths, &[Some(n)], MAX_MARKERS)?;
-    let (r, _) = f64_array_max("rotations", rotations, &[Some(n), Some(3), Some(3)], MAX_MARKERS)?;
-    let (t, _) = f64_array_max("translations", translations, &[Some(n), Some(3)], MAX_MARKERS)?;
+    let (r, _) = f64_array_max(
+        "rotations",
+        rotations,
+        &[Some(n), Some(3), Some(3)],
+        MAX_MARKERS,
+    )?;
+    let (t, _) = f64_array_max(
+        "translations",
+        translations,
+        &[Some(n), Some(3)],
+        MAX_MARKERS,
+    )?;
     Ok((0..n)
         .map(|i| MarkerPlacement {
             id: ids[i],
