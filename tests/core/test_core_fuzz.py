@@ -215,6 +215,7 @@ RESULT_PROPERTIES = {
         "nis",
         "ambiguous",
         "reprojection_error_px",
+        "markers_used",
         "measured",
         "state",
         "vx_marker_mps",
@@ -241,7 +242,7 @@ STATE_PROPERTIES = {
         "gates",
     ],
     "Pid": ["components", "last_output", "integral", "tracking_time_s"],
-    "FrameCore": ["config"],
+    "FrameCore": ["config", "marker_ids"],
 }
 
 
@@ -522,6 +523,78 @@ def test_pose(call: Call, name: str) -> None:
 
 
 @st.composite
+def marker_maps(draw: st.DrawFn) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
+    """1 to 3 markers placed around the target frame's origin: ids, half lengths, R_T_O,
+    t_T_O."""
+    n = draw(st.integers(1, 3))
+    ids = draw(st.lists(st.integers(0, 1000), min_size=n, max_size=n, unique=True))
+    half = np.array(draw(arrays((n,), 0.03, 0.1)))
+    rots = np.stack([rotation(draw(arrays((3,), -0.4, 0.4))) for _ in range(n)])
+    ts = np.array(draw(arrays((n, 3), -0.3, 0.3))) * [1.0, 1.0, 0.2]
+    return ids, half, rots, ts
+
+
+def project_map(
+    K: np.ndarray,
+    dist: np.ndarray,
+    half: np.ndarray,
+    rots: np.ndarray,
+    ts: np.ndarray,
+    rvec: np.ndarray,
+    depth: float,
+) -> np.ndarray:
+    """(N, 4, 2) corners of the map seen from a camera `depth` in front of T, turned by
+    `rvec` from facing it."""
+    R_C_T = rotation(rvec) @ np.diag([1.0, -1.0, -1.0])
+    out = []
+    for h, R, t in zip(half, rots, ts, strict=True):
+        obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]]) @ R.T + t
+        p = obj @ R_C_T.T + [0.0, 0.0, depth]
+        out.append(TWIN.distort_points(np.ascontiguousarray(p[:, :2] / p[:, 2:]), K, dist))
+    return np.array(out).reshape(-1, 4, 2)
+
+
+@st.composite
+def marker_set_calls(draw: st.DrawFn) -> Call:
+    K, dist = draw(cameras())
+    ids, half, rots, ts = draw(marker_maps())
+    corners = project_map(
+        K, dist, half, rots, ts, np.array(draw(arrays((3,), -0.3, 0.3))), draw(floats(0.8, 3.0))
+    )
+    corners = corners + np.array(draw(arrays(corners.shape, -0.5, 0.5)))
+    n = len(ids)
+    return draw(
+        mutated(
+            ((ids, corners, half, rots, ts, K, dist), {}),
+            {
+                "#0": st.one_of(
+                    st.sampled_from(WRONG_INTS).map(lambda v: [v] * n),
+                    st.just([ids[0]] * n),
+                    st.sampled_from(WRONG_SCALARS),
+                ),
+                "#1": st.one_of(
+                    weird_array((n, 4, 2)),
+                    st.builds(lambda: np.repeat(corners[:, :1], 4, axis=1)),
+                    st.builds(lambda: corners * 1e300),
+                ),
+                "#2": st.one_of(weird_array((n,)), st.just(-half)),
+                "#3": st.one_of(weird_array((n, 3, 3)), st.just(rots * 2.0)),
+                "#4": weird_array((n, 3)),
+                "#5": weird_array((3, 3)),
+                "#6": weird_array((5,)),
+            },
+        )
+    )
+
+
+@fuzzes("solve_marker_set_pose")
+@FUZZ
+@given(marker_set_calls())
+def test_marker_set_pose(call: Call) -> None:
+    check_function("solve_marker_set_pose", call)
+
+
+@st.composite
 def pose_solution_calls(draw: st.DrawFn) -> Call:
     rvec = np.array(draw(arrays((3,), -3.0, 3.0)))
     call: Call = (
@@ -724,6 +797,54 @@ def pid_calls(draw: st.DrawFn) -> tuple[Call, list[tuple[str, Call]]]:
     return ctor, draw(st.lists(step, max_size=8))
 
 
+# The frame core's marker map: ids 0..3 around the target, seen from a metre in front.
+FRAME_MAP = (
+    [0, 1, 2, 3],
+    np.array([0.05, 0.05, 0.04, 0.06]),
+    np.stack([np.eye(3), np.eye(3), rotation([0.0, 0.3, 0.0]), rotation([0.2, 0.0, 0.0])]),
+    np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [-0.2, 0.05, 0.0], [0.0, -0.15, 0.02]]),
+)
+
+
+@st.composite
+def marker_map_steps(draw: st.DrawFn) -> Call:
+    ids, half, rots, ts = FRAME_MAP
+    return draw(
+        mutated(
+            ((list(ids), half, rots, ts), {}),
+            {
+                "#0": st.one_of(st.just([0, 0, 1, 2]), st.sampled_from(WRONG_SCALARS)),
+                "#1": st.one_of(weird_array((4,)), st.just(-half)),
+                "#2": st.one_of(weird_array((4, 3, 3)), st.just(rots * 1.5)),
+                "#3": weird_array((4, 3)),
+            },
+        )
+    )
+
+
+@st.composite
+def marker_frames(draw: st.DrawFn) -> tuple[object, object]:
+    _, half, rots, ts = FRAME_MAP
+    seen = draw(st.lists(st.sampled_from([0, 1, 2, 3, 7]), max_size=4, unique=True))
+    corners = project_map(
+        THESIS_K, THESIS_DIST, np.array([half[min(i, 3)] for i in seen]),
+        rots[[min(i, 3) for i in seen]].reshape(-1, 3, 3),
+        ts[[min(i, 3) for i in seen]].reshape(-1, 3),
+        np.array(draw(arrays((3,), -0.2, 0.2))), draw(floats(0.6, 2.0)),
+    )  # fmt: skip
+    corners = corners + np.array(draw(arrays(corners.shape, -0.3, 0.3)))
+    (got_ids, got_corners), _ = draw(
+        mutated(
+            ((seen, corners), {}),
+            {
+                "#0": st.one_of(st.just([1, 1]), st.sampled_from(WRONG_SCALARS)),
+                "#1": st.one_of(weird_array((len(seen), 4, 2)), weird_array((2, 4, 2))),
+            },
+        )
+    )
+    return got_ids, got_corners
+
+
 @fuzzes("Pid", "Pid.step", "Pid.hold", "Pid.reset")
 @fuzzes(*(f"Pid.{p}" for p in STATE_PROPERTIES["Pid"]))
 @FUZZ
@@ -800,11 +921,17 @@ def frame_core_calls(draw: st.DrawFn) -> tuple[Call, list[tuple[str, Call]]]:
             ),
         ),
         st.tuples(st.just("reset"), st.just(((), {}))),
+        st.tuples(st.just("set_marker_map"), marker_map_steps()),
+        st.tuples(
+            st.just("process_markers"),
+            st.tuples(marker_frames(), timing).map(lambda v: ((*v[0], *v[1]), {})),
+        ),
     )
     return ctor, draw(st.lists(step, max_size=8))
 
 
 @fuzzes("FrameCore", "FrameOutput", "FrameCore.process", "FrameCore.reset", "FrameCore.config")
+@fuzzes("FrameCore.process_markers", "FrameCore.set_marker_map", "FrameCore.marker_ids")
 @FUZZ
 @given(frame_core_calls())
 def test_frame_core(case: tuple[Call, list[tuple[str, Call]]]) -> None:

@@ -175,9 +175,9 @@ def test_bad_input_is_a_clear_error(core: ModuleType) -> None:
         core.solve_marker_set_pose([-1, 8, 9], quads, *args)
     bent = m.rotations.copy()
     bent[2, 0, 0] = 2.0
-    with pytest.raises(ValueError, match=r"^marker_map: marker 9: rotation is not a rotation"):
+    with pytest.raises(ValueError, match=r"^rotations: marker 9: not a rotation matrix"):
         core.solve_marker_set_pose(ids, quads, m.half_lengths, bent, *args[2:])
-    with pytest.raises(ValueError, match=r"^marker_map: marker 8: half length must be positive"):
+    with pytest.raises(ValueError, match=r"^half_lengths: marker 8: must be positive"):
         core.solve_marker_set_pose(ids, quads, np.array([0.1, 0.0, 0.1]), *args[1:])
     flat = quads.copy()
     for q in flat:

@@ -349,7 +349,7 @@ impl FrameCore {
     /// Replaces the previous map; on error the map is unchanged.
     pub fn set_marker_map(&mut self, placements: Vec<MarkerPlacement>) -> CoreResult<()> {
         for (i, p) in placements.iter().enumerate() {
-            p.check("marker_map")?;
+            p.check()?;
             if placements[..i].iter().any(|q| q.id == p.id) {
                 return Err(CoreError::invalid(
                     "ids",

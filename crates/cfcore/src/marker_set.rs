@@ -55,26 +55,26 @@ impl MarkerPlacement {
         }
     }
 
-    /// Checks the placement (`name` is the map argument blamed).
-    pub fn check(&self, name: &'static str) -> CoreResult<()> {
+    /// Checks the placement; an error names the map array at fault.
+    pub fn check(&self) -> CoreResult<()> {
         let id = self.id;
         let h = self.half_length_m;
         if !(h.is_finite() && h > 0.0) {
             return Err(CoreError::invalid(
-                name,
-                format!("marker {id}: half length must be positive and finite, got {h}"),
+                "half_lengths",
+                format!("marker {id}: must be positive and finite, got {h}"),
+            ));
+        }
+        if check_rotation("rotations", &self.r_t_o).is_err() {
+            return Err(CoreError::invalid(
+                "rotations",
+                format!("marker {id}: not a rotation matrix"),
             ));
         }
         if !self.t_t_o.iter().all(|v| v.is_finite()) {
             return Err(CoreError::invalid(
-                name,
-                format!("marker {id}: translation must be finite"),
-            ));
-        }
-        if check_rotation(name, &self.r_t_o).is_err() {
-            return Err(CoreError::invalid(
-                name,
-                format!("marker {id}: rotation is not a rotation matrix"),
+                "translations",
+                format!("marker {id}: must be finite"),
             ));
         }
         Ok(())
@@ -401,7 +401,7 @@ pub fn solve_marker_set_pose(
         ));
     }
     for v in views {
-        v.placement.check("marker_map")?;
+        v.placement.check()?;
         ensure_finite("corners_px", v.corners_px.as_flattened())?;
     }
     let mut skipped = Vec::new();

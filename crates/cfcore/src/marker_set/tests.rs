@@ -132,13 +132,13 @@ fn bad_input_is_an_error_not_a_panic() {
     v[0].placement.half_length_m = -1.0;
     assert_eq!(
         solve_marker_set_pose(&v, &cam).unwrap_err().name(),
-        "marker_map"
+        "half_lengths"
     );
     let mut v = views(&map());
     v[0].placement.r_t_o[(0, 0)] = 2.0;
     assert_eq!(
         solve_marker_set_pose(&v, &cam).unwrap_err().name(),
-        "marker_map"
+        "rotations"
     );
     // Every quad degenerate: the first one's error.
     let mut v = views(&map());

@@ -288,7 +288,7 @@ class FrameCore:
     ) -> None:
         places = read_placements(ids, half_lengths, rotations, translations)
         for i, p in enumerate(places):
-            p.check("marker_map")
+            p.check()
             if any(q.marker_id == p.marker_id for q in places[:i]):
                 raise ValueError(f"ids: marker {p.marker_id} appears twice in the map")
         self._marker_map = places

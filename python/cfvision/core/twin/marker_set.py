@@ -55,20 +55,19 @@ class MarkerPlacement:
     def target(marker_id: int, length_m: float) -> MarkerPlacement:
         return MarkerPlacement(marker_id, 0.5 * length_m, np.eye(3), np.zeros(3))
 
-    def check(self, name: str) -> None:
+    def check(self) -> None:
+        """As marker_set.rs: an error names the map array at fault."""
         h = self.half_length_m
         if not (math.isfinite(h) and h > 0.0):
             raise ValueError(
-                f"{name}: marker {self.marker_id}: half length must be positive and finite, got {h}"
+                f"half_lengths: marker {self.marker_id}: must be positive and finite, got {h}"
             )
-        if not bool(np.all(np.isfinite(self.t_t_o))):
-            raise ValueError(f"{name}: marker {self.marker_id}: translation must be finite")
         try:
-            check_rotation(name, self.r_t_o)
+            check_rotation("rotations", self.r_t_o)
         except ValueError:
-            raise ValueError(
-                f"{name}: marker {self.marker_id}: rotation is not a rotation matrix"
-            ) from None
+            raise ValueError(f"rotations: marker {self.marker_id}: not a rotation matrix") from None
+        if not bool(np.all(np.isfinite(self.t_t_o))):
+            raise ValueError(f"translations: marker {self.marker_id}: must be finite")
 
     def is_identity(self) -> bool:
         return bool(np.all(self.r_t_o == np.eye(3)) and np.all(self.t_t_o == 0.0))
@@ -287,7 +286,7 @@ def solve_views(views: list[tuple[MarkerPlacement, F64]], cam: CameraModel) -> M
     if not views:
         raise ValueError("corners_px: need at least one observed marker")
     for place, corners in views:
-        place.check("marker_map")
+        place.check()
         checks.f64_array("corners_px", corners, (4, 2))
     K = np.array([[cam.fx, cam.skew, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
     dist = np.array([cam.k1, cam.k2, cam.p1, cam.p2, cam.k3])
