@@ -113,3 +113,33 @@ def test_the_adapter_uses_every_mapped_marker_it_is_handed(tmp_path: Path, backe
     assert out.markers_used == 2
     assert out.measured is not None
     assert out.measured.forward_m == pytest.approx(1.2, abs=1e-3)
+
+
+def test_the_vision_detector_reports_the_maps_other_markers(tmp_path: Path) -> None:
+    from cfvision.mission.build import VisionDetector
+    from tests.vision.test_detector_map_ids import board
+
+    three = MarkerMap(
+        "ARUCO_MIP_36h12",
+        24,
+        (
+            MapMarker(24, 0.2),
+            MapMarker(25, 0.2, np.eye(3), np.array([0.3, 0.0, 0.0])),
+            MapMarker(26, 0.2, np.eye(3), np.array([0.6, 0.0, 0.0])),
+        ),
+    )
+    detector = VisionDetector(load_config(mission(tmp_path, three)), CAM, "rust")
+
+    def frame(ids: list[int]) -> np.ndarray:
+        # The board in a frame of the calibration's size (640 x 480).
+        return np.pad(board(ids)[:, :640], ((90, 90), (0, 0)), constant_values=255)
+
+    seen = detector.locate(frame([24, 25, 26]))
+    assert seen is not None and seen.corners_px is not None
+    assert [i for i, _ in seen.others] == [25, 26]
+    # Marker 40 is not in the map; without the target the sighting has only the others.
+    seen = detector.locate(frame([40, 25, 26]))
+    assert seen is not None and seen.corners_px is None
+    assert [i for i, _ in seen.others] == [25, 26]
+    plain = VisionDetector(load_config(mission(tmp_path, None)), CAM, "rust")
+    assert plain.locate(frame([40, 25, 26])) is None

@@ -141,7 +141,8 @@ class MarkerDetector:
     side. camera: calibration for lens-aware refinement and pose (None: corners only).
     backend: "rust" or "python" (refinement and pose). target_id: report only this id (and
     track only it). also_ids: with target_id, these ids too (the other markers of a map, each
-    tracked on its own; a full search still stops at the pass that finds the target).
+    tracked on its own; a full search still stops at the pass that finds the target; their
+    poses assume marker_length_m, their corners are what a map's user takes).
     decimation: a factor >= 1, or "auto" (a full search: from the image size, and from
     min_marker_px for a full search of a frame up to FULL_SEARCH_MAX_PIXELS with a
     target id; tracking: from the tracked marker's size). min_marker_px: the smallest marker side
