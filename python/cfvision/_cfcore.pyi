@@ -165,8 +165,9 @@ def solve_marker_set_pose(
     cfvision.vision.marker_map.MarkerMap.relative_to(target) gives them). Each usable marker's
     two IPPE solutions, mapped into T, are the starts; the one with the lowest reprojection
     error over all corners is refined by Levenberg-Marquardt over all 4N corners (normalised
-    undistorted coordinates); a marker that the others' fit reprojects more than
-    max(2 px, 4 x that fit's RMS) off is dropped (with three or more markers). Returns
+    undistorted coordinates). With three or more, a marker is dropped (and the rest refitted)
+    while the RMS error of the fit of all exceeds max(2 px, 3 x that of the best fit without
+    one marker); with two none can be blamed. Returns
     (solutions, markers used): with one usable marker its two IPPE solutions in T, lowest
     error first (for the target at the identity exactly solve_square_pose's), with several
     the one joint fit, its reprojection_error_px the RMS over the used corners. Quads that

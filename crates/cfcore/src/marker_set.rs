@@ -21,11 +21,11 @@ use crate::pose::{solve_square_pose, square_model_points, undistort_corners, Pos
 
 /// Iterations of the joint fit; it converges in 3 to 6 from an IPPE start.
 pub const MAX_ITERATIONS: usize = 30;
-/// A marker whose RMS reprojection error under the fit of the others exceeds both this and
-/// [`OUTLIER_FACTOR`] times that fit's RMS is dropped (wrong corners, or a map that misplaces
-/// it). With two markers neither can be blamed, so none is dropped.
+/// With three markers or more, one is dropped (wrong corners, or a map that misplaces it) when
+/// the RMS reprojection error of the fit of all exceeds both this and [`OUTLIER_FACTOR`]
+/// times the RMS of the fit without it. With two neither can be blamed: none is dropped.
 pub const OUTLIER_FLOOR_PX: f64 = 2.0;
-pub const OUTLIER_FACTOR: f64 = 4.0;
+pub const OUTLIER_FACTOR: f64 = 3.0;
 const LAMBDA_START: f64 = 1e-3;
 const LAMBDA_MAX: f64 = 1e10;
 /// The fit stops when a step changes the cost by less than this fraction.
@@ -212,11 +212,6 @@ impl Fit {
             pixels: idx.iter().map(|i| self.pixels[*i]).collect(),
             views: idx.iter().map(|i| self.views[*i]).collect(),
         }
-    }
-
-    /// RMS pixel error of the `k`-th marker's corners (inf if one is behind the camera).
-    fn marker_rms_px(&self, k: usize, r: &M3, t: &V3, camera: &CameraModel) -> f64 {
-        (marker_sq_error_px(r, t, &self.points[k], &self.pixels[k], camera) / 4.0).sqrt()
     }
 
     fn rms_px(&self, r: &M3, t: &V3, camera: &CameraModel) -> f64 {
@@ -476,14 +471,14 @@ pub fn solve_marker_set_pose(
         ));
     }
     let (mut r, mut t) = refine(&fit, starts[best].0, starts[best].1);
-    // Outliers: while some marker is off by more than the floor, refit without each marker
-    // in turn; the one whose absence fits the others best is dropped if it stands out from
-    // that fit (it can only be told apart with two others to agree on the pose).
+    // Outliers: while the fit of all leaves more than the floor, refit without each marker
+    // in turn; the one whose absence fits the others best is dropped if the fit of all is
+    // much worse than that (noise alone raises the RMS of a fit by a few per cent per
+    // marker; a marker that disagrees, by its pixel error times its share of the corners).
+    // A pose from two markers cannot be judged this way: a third must agree.
     while fit.views.len() >= 3 {
-        let worst = (0..fit.views.len())
-            .map(|k| fit.marker_rms_px(k, &r, &t, camera))
-            .fold(0.0, f64::max);
-        if worst.is_nan() || worst <= OUTLIER_FLOOR_PX {
+        let full = fit.rms_px(&r, &t, camera);
+        if full.is_nan() || full <= OUTLIER_FLOOR_PX {
             break;
         }
         let mut best: Option<(usize, f64, M3, V3)> = None;
@@ -498,9 +493,8 @@ pub fn solve_marker_set_pose(
         let Some((k, rest_err, rk, tk)) = best else {
             break;
         };
-        let own = fit.marker_rms_px(k, &rk, &tk, camera);
         let limit = OUTLIER_FLOOR_PX.max(OUTLIER_FACTOR * rest_err);
-        if own.is_finite() && own <= limit {
+        if full <= limit {
             break;
         }
         let view = fit.views[k];
@@ -509,8 +503,8 @@ pub fn solve_marker_set_pose(
             CoreError::invalid(
                 "corners_px",
                 format!(
-                    "marker {}: reprojection error {own:.2} px under the others' fit is an \
-                     outlier (limit {limit:.2} px)",
+                    "marker {}: an outlier (the fit of all reprojects {full:.2} px RMS, \
+                     without it {rest_err:.2} px)",
                     views[view].placement.id
                 ),
             ),

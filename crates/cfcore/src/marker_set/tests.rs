@@ -115,7 +115,7 @@ fn a_misplaced_marker_is_dropped_as_an_outlier() {
     let got = solve_marker_set_pose(&v, &camera()).unwrap();
     assert_eq!(got.markers_used, 2);
     assert_eq!(got.skipped.len(), 1);
-    assert!(got.skipped[0].1.to_string().contains("outlier"));
+    assert!(got.skipped[0].1.to_string().contains("an outlier"));
     let (_, t) = truth();
     assert!((got.solutions[0].tvec - t).norm() < 1e-6);
 }

@@ -29,7 +29,7 @@ from cfvision.core.twin.pose import PoseSolution, _square_model, solve_square_po
 # Same constants as marker_set.rs.
 MAX_ITERATIONS = 30
 OUTLIER_FLOOR_PX = 2.0
-OUTLIER_FACTOR = 4.0
+OUTLIER_FACTOR = 3.0
 _LAMBDA_START = 1e-3
 _LAMBDA_MAX = 1e10
 _COST_RTOL = 1e-12
@@ -137,15 +137,6 @@ def _marker_sq_error_px(r: M3, t: V3, points: list[V3], corners: Quad, cam: Came
     return total
 
 
-def _fmax(a: float, b: float) -> float:
-    """Rust's f64::max: a NaN operand is ignored."""
-    if math.isnan(a):
-        return b
-    if math.isnan(b):
-        return a
-    return a if a >= b else b
-
-
 @dataclass
 class _Fit:
     points: list[list[V3]]
@@ -161,9 +152,6 @@ class _Fit:
             [self.pixels[i] for i in keep],
             [self.views[i] for i in keep],
         )
-
-    def marker_rms_px(self, k: int, r: M3, t: V3, cam: CameraModel) -> float:
-        return math.sqrt(_marker_sq_error_px(r, t, self.points[k], self.pixels[k], cam) / 4.0)
 
     def rms_px(self, r: M3, t: V3, cam: CameraModel) -> float:
         total = 0.0
@@ -330,11 +318,11 @@ def solve_views(views: list[tuple[MarkerPlacement, F64]], cam: CameraModel) -> M
             "front of the camera"
         )
     r, t = _refine(fit, *starts[best])
+    # Outliers: the one whose absence fits the others best is dropped while the fit of all
+    # is much worse than that fit (see marker_set.rs).
     while len(fit.views) >= 3:
-        worst = 0.0
-        for k in range(len(fit.views)):
-            worst = _fmax(worst, fit.marker_rms_px(k, r, t, cam))
-        if math.isnan(worst) or worst <= OUTLIER_FLOOR_PX:
+        full = fit.rms_px(r, t, cam)
+        if math.isnan(full) or full <= OUTLIER_FLOOR_PX:
             break
         found: tuple[int, float, M3, V3] | None = None
         for k in range(len(fit.views)):
@@ -345,16 +333,15 @@ def solve_views(views: list[tuple[MarkerPlacement, F64]], cam: CameraModel) -> M
                 found = (k, rest_err, rk, tk)
         assert found is not None
         k, rest_err, rk, tk = found
-        own = fit.marker_rms_px(k, rk, tk, cam)
         limit = max(OUTLIER_FLOOR_PX, OUTLIER_FACTOR * rest_err)
-        if math.isfinite(own) and own <= limit:
+        if full <= limit:
             break
         view = fit.views[k]
         skipped.append(
             (
                 view,
-                f"corners_px: marker {views[view][0].marker_id}: reprojection error "
-                f"{own:.2f} px under the others' fit is an outlier (limit {limit:.2f} px)",
+                f"corners_px: marker {views[view][0].marker_id}: an outlier (the fit of all "
+                f"reprojects {full:.2f} px RMS, without it {rest_err:.2f} px)",
             )
         )
         fit = fit.without(k)
