@@ -3,8 +3,8 @@ from every mapped marker in view.
 
 Each usable marker's two IPPE solutions, mapped into T, are the starts; the one with the
 lowest reprojection error over all corners is refined by Levenberg-Marquardt over all 4N
-corners in normalised undistorted coordinates; with three or more markers one that the
-others' fit cannot explain is dropped. With a single usable marker its two IPPE solutions
+corners in normalised undistorted coordinates; with three or more markers one whose absence
+fits the others far better is dropped. With a single usable marker its two IPPE solutions
 are handed back (mapped into T) for the caller to resolve the planar ambiguity. The same
 scalar operations in the same order as the Rust core.
 """
