@@ -83,8 +83,19 @@ _PLATFORM_REQUEST_CRASH_RECOVERY = 2
 
 # Power monitor (pm_stm32f4.c): thresholds must hold this long; firmware charge curve.
 _BATTERY_LOW_DURATION_S = 5.0
+# pm.state (PMStates in pm.h).
 PM_BATTERY = 0
+PM_CHARGING = 1
+PM_CHARGED = 2
 PM_LOW_POWER = 3
+PM_SHUT_DOWN = 4
+PM_STATE_NAMES = {
+    PM_BATTERY: "battery",
+    PM_CHARGING: "charging",
+    PM_CHARGED: "charged",
+    PM_LOW_POWER: "lowPower",
+    PM_SHUT_DOWN: "shutDown",
+}
 
 
 def battery_level_percent(voltage_v: float) -> int:
@@ -100,8 +111,11 @@ def battery_level_percent(voltage_v: float) -> int:
 
 
 class PowerMonitor:
-    """pm.state: battery, or low power once below pm.lowVoltage for 5 s. The critical level
-    only lights LEDs in the default build (no automatic shutdown), so nothing else happens."""
+    """pm.state as pmUpdateState (pm_stm32f4.c) decides it: charged while the charger's input
+    is powered and it has stopped charging, charging while it charges, otherwise battery, or
+    low power once below pm.lowVoltage for 5 s (never on a powered charger). The critical
+    level only lights LEDs in the default build (no automatic shutdown), so nothing else
+    happens."""
 
     def __init__(self) -> None:
         self.state = PM_BATTERY
@@ -109,14 +123,26 @@ class PowerMonitor:
         self._above_critical_t = 0.0
         self.critical = False
 
-    def update(self, t_s: float, voltage_v: float, low_v: float, critical_v: float) -> None:
+    def update(
+        self,
+        t_s: float,
+        voltage_v: float,
+        low_v: float,
+        critical_v: float,
+        *,
+        input_powered: bool = False,
+        charging: bool = False,
+    ) -> None:
         if voltage_v > low_v:
             self._above_low_t = t_s
         if voltage_v > critical_v:
             self._above_critical_t = t_s
-        self.state = (
-            PM_LOW_POWER if t_s - self._above_low_t > _BATTERY_LOW_DURATION_S else PM_BATTERY
-        )
+        if input_powered:
+            self.state = PM_CHARGING if charging else PM_CHARGED
+        elif t_s - self._above_low_t > _BATTERY_LOW_DURATION_S:
+            self.state = PM_LOW_POWER
+        else:
+            self.state = PM_BATTERY
         self.critical = t_s - self._above_critical_t > _BATTERY_LOW_DURATION_S
 
 
@@ -145,6 +171,8 @@ class VehicleStatus:
     motors_running: bool
     tilted: bool
     battery_v: float
+    charger_powered: bool = False  # the charger's input (a Qi pad under the deck)
+    charging: bool = False  # and it is charging (not done)
 
 
 @dataclass(frozen=True)
@@ -531,6 +559,8 @@ class Firmware:
             status.battery_v,
             self.params.get("pm.lowVoltage"),
             self.params.get("pm.criticalLowVoltage"),
+            input_powered=status.charger_powered,
+            charging=status.charging,
         )
         self.active_setpoint = setpoint
         return setpoint, sup.motors_allowed

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cfvision.config_fields import check_fields, ranged
+from cfvision.sim.physics.charger import Charger
 
 # Resting voltage against state of charge: the firmware's LiPo charge curve (pm_stm32f4.c,
 # 0 % .. 90 % in steps of 10 %) and a full cell at 4.2 V.
@@ -50,15 +51,28 @@ class Battery:
         self.voltage_v = resting_voltage(self.charge)
         # An extra drop at the terminals (the battery_sag fault: a weak cell or bad contact).
         self.extra_sag_v = 0.0
+        # The charger IC (a scenario with a charging pad) and whether its input is powered
+        # this step (the world sets it: resting on the pad, motors off).
+        self.charger: Charger | None = None
+        self.input_powered = False
 
     @property
     def capacity_c(self) -> float:
         return self.config.capacity_mah * 3.6
 
     def step(self, dt_s: float, power_w: float) -> None:
-        """Draws `power_w` for `dt_s`: updates current, terminal voltage and charge."""
+        """Draws `power_w` for `dt_s`: updates current, terminal voltage and charge. On a
+        powered charger the load runs from the input and the charge current flows in instead
+        (the current is then negative and the terminal voltage above the resting one)."""
         ocv = resting_voltage(self.charge)
         r = self.config.internal_resistance_ohm
+        if self.charger is not None:
+            charging_a = self.charger.current_a(self.input_powered, ocv, r)
+            if self.charger.powered:
+                self.current_a = -charging_a
+                self.voltage_v = ocv + charging_a * r - self.extra_sag_v
+                self.charge = min(1.0, self.charge + charging_a * dt_s / self.capacity_c)
+                return
         p = max(power_w, 0.0)
         if r <= 0.0:
             current = p / ocv

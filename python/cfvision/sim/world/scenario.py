@@ -22,6 +22,7 @@ from cfvision.sim.camera.miscalibration import CalibrationUncertainty
 from cfvision.sim.camera.scene import MarkerSpec
 from cfvision.sim.faults import Fault, FaultSchedule
 from cfvision.sim.physics.battery import BatteryConfig
+from cfvision.sim.physics.charger import ChargerConfig
 from cfvision.sim.physics.geometry import Box, Geometry, Room, marker_stand, takeoff_platform
 from cfvision.sim.physics.vehicle import VehicleConfig
 from cfvision.sim.physics.wind import WindConfig
@@ -124,6 +125,7 @@ class Scenario:
     start: StartPose = field(default_factory=StartPose)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     battery: BatteryConfig = field(default_factory=BatteryConfig)
+    charger: ChargerConfig = field(default_factory=ChargerConfig)  # a Qi pad, off by default
     room: Room = field(default_factory=Room)
     wind: WindConfig = field(default_factory=WindConfig)  # steady wind and turbulence
     faults: tuple[Fault, ...] = ()
@@ -146,7 +148,9 @@ class Scenario:
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], base_dir: Path | None = None) -> Scenario:
-        tables = {"marker", "camera", "start", "vehicle", "battery", "room", "wind", "faults"}
+        tables = {
+            "marker", "camera", "start", "vehicle", "battery", "charger", "room", "wind", "faults"
+        }  # fmt: skip
         scalars = {"name", "physics_rate_hz"}
         for key in data:
             if key not in tables | scalars:
@@ -168,6 +172,9 @@ class Scenario:
         )
         battery = _wrapped(
             "battery", lambda: _dataclass_from("battery", BatteryConfig, _table(data, "battery"))
+        )
+        charger = _wrapped(
+            "charger", lambda: _dataclass_from("charger", ChargerConfig, _table(data, "charger"))
         )
         room = _wrapped("room", lambda: _dataclass_from("room", Room, _table(data, "room")))
         wind = _wrapped("wind", lambda: _dataclass_from("wind", WindConfig, _table(data, "wind")))
@@ -199,6 +206,7 @@ class Scenario:
             start=start,
             vehicle=vehicle,
             battery=battery,
+            charger=charger,
             room=room,
             wind=wind,
             faults=tuple(schedule.faults),
@@ -252,7 +260,7 @@ def reference_tables() -> dict[str, str]:
     """The key tables of docs/scenario.md, by block name, from the fields above (written into
     the page by `cfvision.reference_docs`)."""
     top_level = frozenset(
-        {"marker", "camera", "start", "vehicle", "battery", "room", "wind", "faults"}
+        {"marker", "camera", "start", "vehicle", "battery", "charger", "room", "wind", "faults"}
     )
     tables = {
         "scenario-top": markdown_table(Scenario, skip=top_level | {"source_dir"}),
@@ -265,6 +273,7 @@ def reference_tables() -> dict[str, str]:
         "scenario-analog": markdown_table(AnalogLink),
         "scenario-start": markdown_table(StartPose),
         "scenario-battery": markdown_table(BatteryConfig),
+        "scenario-charger": markdown_table(ChargerConfig),
         "scenario-room": markdown_table(Room),
         "scenario-vehicle": markdown_table(VehicleConfig),
         "scenario-wind": markdown_table(WindConfig),

@@ -20,6 +20,7 @@ from cfvision.frames import wrap_angle
 from cfvision.sim.faults import FaultSchedule
 from cfvision.sim.firmware.firmware import Firmware, VehicleStatus, battery_level_percent
 from cfvision.sim.physics.battery import Battery
+from cfvision.sim.physics.charger import Charger
 from cfvision.sim.physics.vehicle import G_MPS2, Touchdown, TruePose, Vehicle
 from cfvision.sim.physics.wind import Wind
 from cfvision.sim.wire.crtp import CrtpPacket
@@ -61,6 +62,10 @@ class World:
         self.params = ParamStore()
         self.firmware = Firmware(self.params)
         self.battery = Battery(self.scenario.battery)
+        pad = self.scenario.charger
+        self.charger = Charger(pad) if pad.enabled else None
+        self.battery.charger = self.charger
+        self.pad_xy_m = pad.pad_xy_m(math.radians(self.scenario.marker.yaw_deg))
         start = self.scenario.start
         self.vehicle = Vehicle(
             self.scenario.vehicle,
@@ -96,11 +101,15 @@ class World:
                 vehicle.reset_estimator(*reset)
             sag = self.faults.active("battery_sag", t)
             self.battery.extra_sag_v = sag.param("volts") if sag is not None else 0.0
+            charger = self.charger
+            self.battery.input_powered = self._rests_on_pad()
             status = VehicleStatus(
                 estimate=vehicle.estimate,
                 motors_running=vehicle.motor_command > 0.0,
                 tilted=vehicle.tumbled,
                 battery_v=self.vbat_v,
+                charger_powered=charger is not None and charger.powered,
+                charging=charger is not None and charger.charging,
             )
             setpoint, motors_allowed = firmware.step(t, status)
             wx, wy, wz = self.wind.step(self.dt_s)
@@ -115,6 +124,19 @@ class World:
             self.vbat_v += k * (self.battery.voltage_v - self.vbat_v)
             self.t_s = t
             self._history.append(vehicle.truth(t))
+
+    def _rests_on_pad(self) -> bool:
+        """The pad powers the deck: on the ground within its tolerance, motors off."""
+        if self.charger is None or self.vehicle.motor_command > 0.0:
+            return False
+        pose = self._history[-1]
+        return pose.on_ground and self.pad_distance_m() <= self.charger.config.tolerance_m
+
+    def pad_distance_m(self) -> float:
+        """Ground truth: the vehicle's centre from the pad centre, horizontally."""
+        with self.lock:
+            pose = self._history[-1]
+            return math.hypot(pose.x_m - self.pad_xy_m[0], pose.y_m - self.pad_xy_m[1])
 
     def advance_to(self, t_s: float) -> None:
         """Steps until the next step would pass `t_s` (time never goes back)."""
@@ -186,6 +208,7 @@ class World:
             "pm.vbatMV": self.vbat_v * 1000.0,
             "pm.batteryLevel": float(battery_level_percent(self.vbat_v)),
             "pm.state": float(fw.power.state),
+            "pm.chargeCurrent": 0.0 if self.charger is None else self.charger.current_now_a,
             "supervisor.info": float(info),
             "sys.canfly": float(sup.can_fly),
             "sys.isFlying": float(sup.is_flying),
