@@ -240,8 +240,11 @@ class UdpCrtpServer:
         if sock is None or self._client is None or link.silent or link.dropped:
             return
         for packet in packets:
+            client = self._client
+            if client is None:
+                return  # a send error on the way dropped the client (it went away)
             if not self._lost(link):
-                self._send_to(sock, packet.to_datagram(), self._client)
+                self._send_to(sock, packet.to_datagram(), client)
 
     def _lost(self, link: LinkCondition) -> bool:
         return link.loss_probability > 0.0 and self._rng.random() < link.loss_probability
