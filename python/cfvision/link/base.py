@@ -52,6 +52,11 @@ class Telemetry:
     vx_mps: float = math.nan
     vy_mps: float = math.nan
     vz_mps: float = math.nan
+    # The power monitor: pm.state (PMStates: 0 battery, 1 charging, 2 charged, 3 low power,
+    # 4 shut down), pm.batteryLevel (percent, in tens) and pm.chargeCurrent (A).
+    pm_state: float = math.nan
+    battery_level_percent: float = math.nan
+    charge_current_a: float = math.nan
 
     def age_s(self, now_s: float) -> float:
         return now_s - self.t_s

@@ -63,6 +63,12 @@ POSE_BLOCK = {
     "stateEstimate.vy": "vy_mps",
     "stateEstimate.vz": "vz_mps",
 }
+# The power monitor, for a mission that waits on a charger (three values, as floats).
+POWER_BLOCK = {
+    "pm.state": "pm_state",
+    "pm.batteryLevel": "battery_level_percent",
+    "pm.chargeCurrent": "charge_current_a",
+}
 # The firmware logs the attitude in degrees (stabilizer.c); Telemetry holds radians.
 DEGREE_VARIABLES = frozenset({"stabilizer.roll", "stabilizer.pitch", "stabilizer.yaw"})
 
@@ -92,7 +98,7 @@ def telemetry_from_log(t_s: float, values: Mapping[str, float]) -> Telemetry:
     """Telemetry from the latest values of the log variables (absent ones stay NaN)."""
     fields = {
         attr: math.radians(float(values[name])) if name in DEGREE_VARIABLES else float(values[name])
-        for block in (FAST_BLOCK, POSE_BLOCK)
+        for block in (FAST_BLOCK, POSE_BLOCK, POWER_BLOCK)
         for name, attr in block.items()
         if name in values
     }
@@ -234,7 +240,12 @@ class CflibLink:
         toc = self._cf.log.toc
         if toc.get_element_by_complete_name("pm.vbat") is None:
             raise LinkError(f"connect to {self.uri}: the log TOC has no pm.vbat")
-        for name, block in (("cfvision_fast", FAST_BLOCK), ("cfvision_pose", POSE_BLOCK)):
+        blocks = (
+            ("cfvision_fast", FAST_BLOCK),
+            ("cfvision_pose", POSE_BLOCK),
+            ("cfvision_power", POWER_BLOCK),
+        )
+        for name, block in blocks:
             conf = LogConfig(name=name, period_in_ms=self._log_period_ms)
             present = [v for v in block if toc.get_element_by_complete_name(v) is not None]
             if not present:
@@ -448,6 +459,16 @@ class CflibLink:
             cf.high_level_commander.stop()
 
         self._submit(_Job("stop_motors", run), preempt=True)
+
+    def release(self) -> None:
+        """Hands control back to the high-level commander once landed with the motors off
+        (a recharge wait): its idle setpoint keeps the commander's watchdog fed, which
+        would otherwise have the supervisor lock the vehicle (the stop setpoint outranks it)."""
+
+        def run(cf: Any) -> None:
+            cf.commander.send_notify_setpoint_stop()
+
+        self._submit(_Job("release", run))
 
     def close(self) -> None:
         cf, self._cf = self._cf, None

@@ -222,6 +222,11 @@ class LockstepLink:
         self._commander.send_stop_setpoint()
         self._hlc.stop()
 
+    def release(self) -> None:
+        """As CflibLink.release: control back to the high-level commander, motors off."""
+        self._require()
+        self._commander.send_notify_setpoint_stop()
+
     def close(self) -> None:
         self._connected = False
 
@@ -275,12 +280,21 @@ class LockstepFeed:
         self._t_last_taken = -math.inf
         self._t_next_log = 0.0
         self._t_captured = world.t_s
+        self._rendering = True
+
+    def set_rendering(self, on: bool) -> None:
+        """Off: no frames are exposed or rendered (a mission waiting landed needs none, and
+        charging takes minutes of simulated time); on again: frames from then on only."""
+        if on and not self._rendering:
+            self._in_flight.clear()
+            self._slot = None
+        self._rendering = on
 
     # --- stepping -----------------------------------------------------------------------
     def _step_world_to(self, t_end: float) -> None:
         """Physics, rendering at capture times, telemetry samples and deliveries up to t_end."""
         w = self._world
-        captures = self._camera.capture_times_s(self._t_captured, t_end)
+        captures = self._camera.capture_times_s(self._t_captured, t_end) if self._rendering else []
         self._t_captured = max(self._t_captured, t_end)
         events: list[tuple[float, int]] = [(t, 0) for t in captures]
         t_log = max(self._t_next_log, w.t_s)
@@ -346,7 +360,11 @@ class LockstepFeed:
                 t_take = max(earliest, self._in_flight[0].t_delivery_s)
             else:
                 # Nothing rendered yet: step to the next exposure, which renders it.
-                upcoming = self._camera.capture_times_s(self._t_captured, deadline)
+                upcoming = (
+                    self._camera.capture_times_s(self._t_captured, deadline)
+                    if self._rendering
+                    else []
+                )
                 if upcoming:
                     self._step_world_to(upcoming[0])
                     continue
