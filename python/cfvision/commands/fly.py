@@ -86,6 +86,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the flight log's formats: csv (flight.csv, always written), mcap (adds"
         " flight.mcap with Foxglove schemas: camera, poses, ticks; needs cfvision[mcap])",
     )
+    parser.add_argument(
+        "--cycles",
+        type=int,
+        default=1,
+        help="fly the mission this many times, charging on the pad in between (the Qi deck;"
+        " the mission config's [recharge] section, the scenario's [charger] table)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object at the end")
     parser.add_argument(
         "--plot", action="store_true", help="write the flight report PNG (cfvision plot) at the end"
@@ -199,9 +206,30 @@ def _human_summary(summary: dict[str, Any], out: TextIO) -> None:
         )
     elif ending in _CAME_DOWN and ending != "landed":
         out.write(f"  {_CAME_DOWN[ending].split(';')[0]}\n")
+    for c in summary.get("cycles") or []:
+        out.write(f"  {_cycle_line(c)}\n")
     log_info = summary.get("log") or {}
     incomplete = "" if log_info.get("complete", True) else " (incomplete)"
     out.write(f"  log: {summary['log_dir']}{incomplete}\n")
+
+
+def _cycle_line(c: dict[str, Any]) -> str:
+    """One landing of `--cycles`: where it came down, and the charge after it."""
+    line = f"cycle {c['cycle']} attempt {c['attempt']}: {c['outcome']}"
+    if c.get("landing_error_m") is not None:
+        pad = "on the pad" if c.get("on_pad") else "off the pad"
+        line += f", {_cm(c['landing_error_m'], '.1f')} from the pad centre ({pad})"
+    truth = c.get("sim") or {}
+    if truth.get("pad_distance_m") is not None:
+        line += f" [sim: {_cm(truth['pad_distance_m'], '.1f')}]"
+    if c.get("charge_s") is not None:
+        line += (
+            f"; charged {_num(c['charge_s'], '.0f', ' s')}"
+            f" {_num(c.get('battery_start_v'), '.2f', ' V')}"
+            f" -> {_num(c.get('battery_end_v'), '.2f', ' V')}"
+            f" (pm.state {', '.join(c.get('pm_states') or []) or '?'})"
+        )
+    return line
 
 
 def _log_problem(summary: dict[str, Any]) -> str:
@@ -258,6 +286,8 @@ def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | Non
     elif args.camera is not None:
         raise InputError("--camera: needs --uri (the simulator has its own camera)")
     seed_arg(args.seed)
+    if args.cycles < 1:
+        raise InputError(f"--cycles: must be at least 1, got {args.cycles}")
     log_format_arg(args.log_format)
     view_args(args.view, args.view_save, "--view", "--view-save")
     config = config_arg(args.config)
@@ -293,6 +323,7 @@ def run(args: argparse.Namespace) -> int:
         view_serve=args.view,
         view_save=args.view_save,
         log_formats=log_format_arg(args.log_format),
+        cycles=args.cycles,
     )
     try:
         try:

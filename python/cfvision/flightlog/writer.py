@@ -64,6 +64,8 @@ COLUMNS: tuple[str, ...] = (
     # the velocity offset the integral terms command (M frame: forward, lateral), the
     # estimate of a steady push (wind) it holds against, with the opposite sign
     "wind_comp_vx_M_mps", "wind_comp_vy_M_mps",
+    # `cfvision fly --cycles`: the mission cycle, and the power monitor's pm.state
+    "cycle", "pm_state",
 )  # fmt: skip
 
 _STOP = object()

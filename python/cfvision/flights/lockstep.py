@@ -21,6 +21,7 @@ from cfvision.flights.simulated import (
     capture_stamp_latency_s,
     config_for_sim,
     judge_crash,
+    landing_truth,
     sim_camera_for,
     sim_truth,
     target_for,
@@ -29,6 +30,7 @@ from cfvision.flights.simulated import (
 from cfvision.flights.summary import flight_summary, summary_file
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig
+from cfvision.mission.recharge import RechargeLoop
 from cfvision.mission.runner import MissionResult, MissionRunner
 from cfvision.mission.sinks import joined_frames, joined_ticks
 from cfvision.mission.states import Outcome
@@ -75,6 +77,7 @@ def fly_lockstep(
     log_dir: str | Path | None = None,
     view_save: str | Path | None = None,
     log_formats: tuple[str, ...] = ("csv",),
+    cycles: int = 1,
 ) -> LockstepFlight:
     """Flies `config` in the world of `scenario` with the mission code of `cfvision fly`, in
     lockstep; with `log_dir`, writes its flight.csv and summary.json there; with `view_save`,
@@ -139,8 +142,13 @@ def fly_lockstep(
         flight_log=joined_ticks(flight_log, view, mcap),
         recorder=joined_frames(view, mcap),
     )
+
+    def judge() -> dict[str, Any]:
+        return landing_truth(world, target)
+
     try:
-        result = runner.run()
+        looped = RechargeLoop(runner, cycles, judge=judge) if cycles > 1 else runner
+        result = looped.run()
     finally:
         if flight_log is not None:
             flight_log.close()

@@ -53,6 +53,7 @@ from cfvision.flights.simulated import (
     capture_stamp_latency_s,
     config_for_sim,
     judge_crash,
+    landing_truth,
     sim_camera_for,
     sim_truth,
     target_for,
@@ -63,8 +64,10 @@ from cfvision.link.base import Clock
 from cfvision.link.cflib_link import SCHEMES, CflibLink, MonotonicClock
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig, load_config
-from cfvision.mission.runner import MissionResult, MissionRunner, Status
+from cfvision.mission.recharge import RechargeLoop
+from cfvision.mission.runner import INTERRUPTED_BY_USER, MissionResult, MissionRunner, Status
 from cfvision.mission.sinks import joined_frames, joined_ticks
+from cfvision.mission.states import Mission
 from cfvision.sim.camera.camera import SimCamera
 from cfvision.sim.drivers.simulator import Simulator
 from cfvision.sim.world.scenario import Scenario
@@ -106,6 +109,31 @@ class FlightOptions:
     # the log's formats (`flightlog.mcap_log.LOG_FORMATS`); flight.csv is written always (the
     # flight lands when it stops writing), "mcap" adds flight.mcap for Foxglove
     log_formats: tuple[str, ...] = ("csv",)
+    # `cfvision fly --cycles N`: N missions, charging on the pad between (mission.recharge)
+    cycles: int = 1
+
+
+def _cycled(
+    runner: MissionRunner, cycles: int, signals: FlightSignals, rig: SimRig | None
+) -> MissionResult:
+    """`--cycles`: the missions one after another on the runner's link, with charging."""
+
+    def on_new_mission(mission: Mission) -> None:
+        signals.mission = mission  # a signal in flight lands this cycle's mission
+
+    def stop_requested() -> str:
+        # while it waits landed the last mission is over: its signals are only noted
+        return INTERRUPTED_BY_USER if signals.received else ""
+
+    judge = None
+    if rig is not None:
+        world, target = rig.sim.world, rig.target_xy_m
+
+        def judge() -> dict[str, Any]:
+            return landing_truth(world, target)
+
+    runner.on_new_mission = on_new_mission
+    return RechargeLoop(runner, cycles, stop_requested=stop_requested, judge=judge).run()
 
 
 @dataclass
@@ -284,7 +312,10 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
         )
         signals.mission = runner.mission
         try:
-            result = runner.run()
+            if options.cycles > 1:
+                result = _cycled(runner, options.cycles, signals, rig)
+            else:
+                result = runner.run()
         except KeyboardInterrupt:
             # A signal between the preflight's own handling and take-off: end it as the
             # runner ends a loop that stopped early (motors stopped, link closed).

@@ -139,3 +139,16 @@ def sim_truth(world: World) -> dict[str, Any]:
         "touchdowns": len(touchdowns),
         "touchdown_vertical_mps": float(last.vertical_speed_mps) if last else None,
     }
+
+
+def landing_truth(world: World, target_xy_m: tuple[float, float]) -> dict[str, Any]:
+    """The simulator's ground truth of a landing at rest: the distance to the landing spot
+    and to the charging pad's centre (None without a pad), and the state of charge."""
+    err = world.landing_error(*target_xy_m)
+    return {
+        "landing_error_m": None if err is None else err.distance_m,
+        "landing_dx_m": None if err is None else err.dx_m,
+        "landing_dy_m": None if err is None else err.dy_m,
+        "pad_distance_m": world.pad_distance_m() if world.charger is not None else None,
+        "battery_charge": world.battery.charge,
+    }

@@ -44,7 +44,7 @@ def flight_summary(
     simulator's measurement, None on a real vehicle; `log` the flight log's status."""
     took_off = any(tr["to"] == State.TAKEOFF.value for tr in result.transitions)
     ending = flight_ending(result, took_off)
-    summary = {
+    summary: dict[str, Any] = {
         "outcome": result.outcome.value,
         "reason": result.reason,
         "uri": uri,
@@ -63,6 +63,8 @@ def flight_summary(
         "log": None if log is None else {**log, "summary_written": False},
         "wind_estimate": wind_estimate_dict(result.wind_comp_M_mps),
     }
+    if result.cycles:  # `--cycles`: each landing, its charge and retries
+        summary["cycles"] = list(result.cycles)
     out: dict[str, Any] = finite_or_none(summary)
     return out
 

@@ -107,16 +107,22 @@ class FrameCoreAdapter:
     """`Core` over the per-frame core of one backend."""
 
     def __init__(self, config: MissionConfig, calibration: CameraCalibration, backend: str) -> None:
-        from cfvision.core.frame import make_frame_core
-
         self.backend = backend
         self.core_config = frame_core_config(config)
+        self._calibration = calibration
+        self._marker_length_m = config.marker.length_m
+        self.reset()
+
+    def reset(self) -> None:
+        """A fresh core: filter and loops as at the start (a new mission cycle)."""
+        from cfvision.core.frame import make_frame_core
+
         self._core = make_frame_core(
             self.core_config,
-            backend,
-            camera_matrix=np.asarray(calibration.camera_matrix, dtype=np.float64),
-            dist_coeffs=np.asarray(calibration.dist_coeffs, dtype=np.float64),
-            marker_length_m=config.marker.length_m,
+            self.backend,
+            camera_matrix=np.asarray(self._calibration.camera_matrix, dtype=np.float64),
+            dist_coeffs=np.asarray(self._calibration.dist_coeffs, dtype=np.float64),
+            marker_length_m=self._marker_length_m,
         )
 
     def process(

@@ -304,6 +304,49 @@ class LinkConfig:
 
 
 @dataclass(frozen=True)
+class RechargeConfig:
+    """`cfvision fly --cycles N`: between missions, wait on a charging pad (the Qi deck)
+    until the battery is charged enough, then fly again."""
+
+    resume_v: float = _num(
+        4.1,
+        3.5,
+        4.3,
+        "take off again once pm.vbat (averaged, read while charging: above the resting voltage"
+        " by the charge current through the cell) reaches this, or pm.state says charged",
+    )
+    resume_percent: int = _int(
+        0, 0, 90, "instead, once pm.batteryLevel (tens of percent) reaches this; 0: use resume_v"
+    )
+    pad_tolerance_m: float = _num(
+        0.03,
+        0.001,
+        0.5,
+        "a landing counts as on the pad (at the stand-off) within this, measured by vision"
+        " and the flow deck: the vision-set aim of the blind stretch against the odometry at"
+        " rest",
+    )
+    max_retries: int = _int(2, 0, 20, "landings off the pad lift, re-align and try this often")
+    charge_start_s: float = _num(
+        5.0, 0.5, 60.0, "pm.state must say charging (or charged) this soon after landing"
+    )
+    charge_timeout_s: float = _num(
+        3600.0, 10.0, 86400.0, "charging longer than this without reaching the level: stop"
+    )
+    poll_period_s: float = _num(
+        0.5, 0.05, 10.0, "while waiting landed, the battery and pm.state are read this often"
+    )
+    back_off_m: float = _num(
+        0.6,
+        0.0,
+        3.0,
+        "taking off again from the landing spot, first back away from the marker this far on"
+        " the odometry: at the stand-off the camera does not see the whole marker",
+    )
+    back_off_speed_mps: float = _num(0.2, 0.02, 1.0, "the speed of that back-off")
+
+
+@dataclass(frozen=True)
 class MissionConfig:
     flight: FlightConfig = field(default_factory=FlightConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
@@ -314,6 +357,7 @@ class MissionConfig:
     marker: MarkerConfig = field(default_factory=MarkerConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
+    recharge: RechargeConfig = field(default_factory=RechargeConfig)
     # Passed to FrameCoreConfig unchanged (gains, limits, filter noise); checked on load.
     control: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_CONTROL))
     # Keys the file set explicitly ("marker.length_m"), so a caller can tell a default from
@@ -347,6 +391,7 @@ SECTIONS: dict[str, type] = {
     "marker": MarkerConfig,
     "camera": CameraConfig,
     "link": LinkConfig,
+    "recharge": RechargeConfig,
 }
 
 T = TypeVar("T")

@@ -111,13 +111,17 @@ class _Idle(StateHandler):
 
 
 class _Takeoff(StateHandler):
-    """The high-level commander's take-off, then a short hover; then search."""
+    """The high-level commander's take-off, then a short hover; then search. Taking off again
+    from the landing spot (`Mission.back_off_m` > 0: a recharge cycle), first back away from
+    the marker on the odometry that far, where the camera sees the whole marker again."""
 
     sent: bool
+    back_from: tuple[float, float] | None  # odometry x, y where the back-off began
 
     def enter(self, t_s: float, prev: State) -> None:
         super().enter(t_s, prev)
         self.sent = False
+        self.back_from = None
 
     def step(self, m: Mission, inp: TickInputs) -> Command:
         f = m.cfg.flight
@@ -131,6 +135,17 @@ class _Takeoff(StateHandler):
             return NOTHING
         if elapsed < f.takeoff_duration_s + f.takeoff_settle_s:
             return m._hover()
+        tel = inp.telemetry
+        if m.back_off_m > 0.0 and tel is not None and _has_odometry(tel):
+            if self.back_from is None:
+                self.back_from = (tel.x_m, tel.y_m)
+            backed = math.hypot(tel.x_m - self.back_from[0], tel.y_m - self.back_from[1])
+            speed = m.back_off_speed_mps
+            limit_s = f.takeoff_duration_s + f.takeoff_settle_s + 3.0 * m.back_off_m / speed
+            if backed < m.back_off_m and elapsed < limit_s:
+                return m._hover(vx=-speed)  # the body faces the marker: back away from it
+            m._go(State.SEARCH, inp.t_s, f"backed off {backed:.2f} m from the landing spot")
+            return m._step_state(inp)
         m._go(State.SEARCH, inp.t_s, "hovering at take-off height")
         return m._step_state(inp)
 

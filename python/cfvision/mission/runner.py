@@ -131,6 +131,9 @@ class MissionResult:
     # the last velocity offset the integral terms commanded in flight (M frame, m/s; NaN:
     # none): the estimate of the steady push the vehicle held against
     wind_comp_M_mps: tuple[float, float] = (math.nan, math.nan)
+    # `cfvision fly --cycles`: one entry per landing (cycle, attempt, landing error, charge
+    # time, retries); empty for a single mission
+    cycles: list[dict[str, Any]] = field(default_factory=list)
 
 
 class MissionRunner:
@@ -173,6 +176,31 @@ class MissionRunner:
         self._t_predict_s = -math.inf
         self._errors = 0
         self._t_end = math.nan
+        self.cycle = 1  # the mission cycle (`cfvision fly --cycles`), in the log
+        self.on_new_mission: Callable[[Mission], None] | None = None
+
+    def new_cycle(self, count: bool = True) -> None:
+        """Starts the mission again from take-off on the same link and camera (the vehicle
+        rests landed, motors off): a fresh state machine and core; the loop statistics and
+        the log go on. `count`: a new cycle (False: another attempt of this one)."""
+        self.cycle += int(count)
+        self.mission = Mission(self.cfg)
+        self.mission.back_off_m = self.cfg.recharge.back_off_m
+        reset = getattr(self.core, "reset", None)
+        if callable(reset):
+            reset()
+        self._t_last_send = -math.inf
+        self._prev_image = None
+        self._last_estimate = None
+        self._t_predict_s = -math.inf
+        self._errors = 0
+        if self.on_new_mission is not None:
+            self.on_new_mission(self.mission)
+        self.mission.start(self._t())
+
+    def mission_time_s(self) -> float:
+        """Seconds since the first mission started (the log's t_s)."""
+        return self._t()
 
     # --- preflight ----------------------------------------------------------------------
     def preflight(self) -> bool:
@@ -413,6 +441,7 @@ class MissionRunner:
             "state": self.mission.state.value,
             "event": self.mission.event,
             "telemetry_age_s": health.telemetry_age_s,
+            "cycle": self.cycle,
         }
         if frame is not None:
             row.update(
@@ -488,8 +517,18 @@ class MissionRunner:
                 odo_x_m=telemetry.x_m,
                 odo_y_m=telemetry.y_m,
                 odo_z_m=telemetry.z_m,
+                pm_state=telemetry.pm_state,
             )
         self.flight_log.write(row)
+
+    def log_row(self, row: dict[str, Any]) -> None:
+        """A row of the loop's own (the recharge wait), numbered as the ticks are."""
+        if self.flight_log is None:
+            return
+        self.stats.ticks += 1
+        self.flight_log.write(
+            {"tick": self.stats.ticks, "t_s": self._t(), "cycle": self.cycle, **row}
+        )
 
     # --- the end ------------------------------------------------------------------------
     def finish(self) -> MissionResult:
@@ -506,15 +545,7 @@ class MissionRunner:
             outcome=m.outcome,
             reason=m.reason,
             duration_s=self._t(),
-            transitions=[
-                {
-                    "t_s": tr.t_s,
-                    "from": tr.from_state.value,
-                    "to": tr.to_state.value,
-                    "reason": tr.reason,
-                }
-                for tr in m.transitions
-            ],
+            transitions=transition_dicts(m),
             loop=self.stats.summary(),
             frames={
                 "received": counts.received,
@@ -527,3 +558,11 @@ class MissionRunner:
             log_rows=self.stats.ticks,
             wind_comp_M_mps=m.last_wind_comp_M_mps,
         )
+
+
+def transition_dicts(mission: Mission) -> list[dict[str, Any]]:
+    """The mission's transitions as the summary lists them."""
+    return [
+        {"t_s": tr.t_s, "from": tr.from_state.value, "to": tr.to_state.value, "reason": tr.reason}
+        for tr in mission.transitions
+    ]

@@ -126,6 +126,10 @@ class Mission:
         # (odometry frame, m/s), with its time. Held still against a steady push, that is
         # what the push takes; the blind stretch starts its integral from it.
         self._push_samples: deque[tuple[float, float, float]] = deque()
+        # A take-off from the landing spot (a recharge cycle) backs away from the marker
+        # this far first, at this speed (0: take off and search where it is).
+        self.back_off_m = 0.0
+        self.back_off_speed_mps = config.recharge.back_off_speed_mps
 
     # --- public -------------------------------------------------------------------------
     @property
@@ -136,6 +140,14 @@ class Mission:
     def forward_enabled(self) -> bool:
         """Whether the core may command forward motion on the next frame."""
         return self._forward_enabled
+
+    @property
+    def landing_aim_O(self) -> tuple[float, float]:
+        """Where the blind stretch aimed (odometry x, y): the stand-off as vision last placed
+        it relative to the marker (NaN: never got there)."""
+        final = self._handlers[State.FINAL]
+        aim = getattr(final, "aim", (math.nan, math.nan, math.nan))
+        return float(aim[0]), float(aim[1])
 
     @property
     def handlers(self) -> Mapping[State, StateHandler]:
