@@ -25,6 +25,7 @@ from cfvision.mission.runner import (
     INTERRUPTED_BY_USER,
     MissionResult,
     MissionRunner,
+    Status,
     transition_dicts,
 )
 from cfvision.mission.ticks import Outcome
@@ -240,6 +241,9 @@ class RechargeLoop:
                     "telemetry_age_s": health.telemetry_age_s,
                 }
             )
+            if r.on_status is not None and battery:
+                mean_v = sum(battery) / len(battery)
+                r.on_status(Status(r.mission_time_s(), "charge", math.nan, math.nan, mean_v))
             if not health.ok:
                 return f"link lost while charging: {health.reason}"
             charging = state in (PM_CHARGING, PM_CHARGED)
