@@ -97,8 +97,9 @@ class Link(Protocol):
     def health(self) -> LinkHealth:
         """Never blocks."""
 
-    def take_off(self, height_m: float, duration_s: float) -> None:
-        """High-level commander take-off to an absolute height."""
+    def take_off(self, height_m: float, duration_s: float, reset_estimate: bool = True) -> None:
+        """High-level commander take-off to an absolute height; with `reset_estimate` from a
+        fresh on-board estimate (the take-off point the origin of the odometry)."""
 
     def send_hover(
         self, vx_body_mps: float, vy_body_mps: float, yaw_rate_rad_s: float, z_m: float

@@ -419,11 +419,16 @@ class CflibLink:
         if job.done.wait(self._command_wait_s) and job.error is not None:
             raise LinkError(f"{job.name}: {job.error}") from job.error
 
-    def take_off(self, height_m: float, duration_s: float) -> None:
+    def take_off(self, height_m: float, duration_s: float, reset_estimate: bool = True) -> None:
         h, d = float(height_m), float(duration_s)
+        # Taking off again after a landing (a recharge cycle), a reset would race the take-off:
+        # the high-level commander plans from its last idle position, still the old estimate's
+        # until the next stabilizer tick, and would fly the vehicle back to it.
+        reset = reset_estimate
 
         def run(cf: Any) -> None:
-            if cf.param.toc.get_element_by_complete_name(RESET_ESTIMATOR_PARAM) is not None:
+            toc = cf.param.toc
+            if reset and toc.get_element_by_complete_name(RESET_ESTIMATOR_PARAM) is not None:
                 # A fresh on-board estimate so the take-off point is the origin of x_m, y_m.
                 cf.param.set_value(RESET_ESTIMATOR_PARAM, "1")
                 cf.param.set_value(RESET_ESTIMATOR_PARAM, "0")

@@ -64,7 +64,7 @@ class FakeLink:
     def _record(self, name: str, *args: float) -> None:
         self.calls.append((self.clock.now_s(), name, tuple(float(a) for a in args)))
 
-    def take_off(self, height_m: float, duration_s: float) -> None:
+    def take_off(self, height_m: float, duration_s: float, reset_estimate: bool = True) -> None:
         self._record("take_off", height_m, duration_s)
         self._z_m = height_m
 

@@ -110,8 +110,17 @@ class RechargeLoop:
             set_rendering(on)
 
     def _poll(self, period_s: float) -> None:
-        """One wait step landed: the feed's wait (frames, if any, are not needed)."""
-        self.runner.feed.wait(period_s)
+        """One wait step landed: `period_s` in the feed's wait (a camera that still delivers
+        returns early; its frames are not needed). Not counted as loop time."""
+        r = self.runner
+        t0 = r.mission_time_s()
+        t_end = t0 + period_s
+        while True:
+            left = t_end - r.mission_time_s()
+            if left <= 0.0:
+                break
+            r.feed.wait(left)
+        r.stats.idle_s += r.mission_time_s() - t0
 
     # --- the loop ----------------------------------------------------------------------
     def run(self) -> MissionResult:

@@ -96,6 +96,7 @@ class LoopStats:
     detected: int = 0
     duplicates: int = 0
     ticks: int = 0
+    idle_s: float = 0.0  # waited landed between missions (`--cycles`): not loop time
 
     def summary(self) -> dict[str, float]:
         def pct(values: Sequence[float], q: float, scale: float = 1000.0) -> float:
@@ -104,6 +105,7 @@ class LoopStats:
         intervals = np.diff(self.frame_ticks) if len(self.frame_ticks) > 1 else np.array([])
         intervals = intervals[intervals > 0.0]
         span = self.frame_ticks[-1] - self.frame_ticks[0] if len(self.frame_ticks) > 1 else 0.0
+        span -= self.idle_s
         return {
             "rate_hz_mean": (len(self.frame_ticks) - 1) / span if span > 0 else math.nan,
             "rate_hz_p5": float(1.0 / np.percentile(intervals, 95)) if intervals.size else math.nan,
@@ -177,6 +179,7 @@ class MissionRunner:
         self._errors = 0
         self._t_end = math.nan
         self.cycle = 1  # the mission cycle (`cfvision fly --cycles`), in the log
+        self._retaking_off = False  # a mission after the first: take off from the landing
         self.on_new_mission: Callable[[Mission], None] | None = None
 
     def new_cycle(self, count: bool = True) -> None:
@@ -184,6 +187,7 @@ class MissionRunner:
         rests landed, motors off): a fresh state machine and core; the loop statistics and
         the log go on. `count`: a new cycle (False: another attempt of this one)."""
         self.cycle += int(count)
+        self._retaking_off = True
         self.mission = Mission(self.cfg)
         self.mission.back_off_m = self.cfg.recharge.back_off_m
         reset = getattr(self.core, "reset", None)
@@ -414,7 +418,10 @@ class MissionRunner:
         if k is CommandKind.HOVER:
             self.link.send_hover(cmd.vx_body_mps, cmd.vy_body_mps, cmd.yaw_rate_rad_s, cmd.z_m)
         elif k is CommandKind.TAKEOFF:
-            self.link.take_off(cmd.z_m, cmd.duration_s)
+            if not self._retaking_off:
+                self.link.take_off(cmd.z_m, cmd.duration_s)
+            else:  # from where it landed: keep the estimate (see CflibLink.take_off)
+                self.link.take_off(cmd.z_m, cmd.duration_s, reset_estimate=False)
         elif k is CommandKind.LAND:
             self.link.land(cmd.duration_s)
         elif k is CommandKind.STOP:

@@ -198,11 +198,12 @@ class LockstepLink:
         if not self._connected:
             raise LinkError("link: not connected")
 
-    def take_off(self, height_m: float, duration_s: float) -> None:
+    def take_off(self, height_m: float, duration_s: float, reset_estimate: bool = True) -> None:
         self._require()
         # As CflibLink does: a fresh on-board estimate, then the high-level take-off.
-        self._params.set(RESET_ESTIMATOR_PARAM, 1.0)
-        self._params.set(RESET_ESTIMATOR_PARAM, 0.0)
+        if reset_estimate:
+            self._params.set(RESET_ESTIMATOR_PARAM, 1.0)
+            self._params.set(RESET_ESTIMATOR_PARAM, 0.0)
         self._hlc.takeoff(float(height_m), float(duration_s), yaw=None)
 
     def send_hover(
