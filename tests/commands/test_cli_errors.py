@@ -105,6 +105,7 @@ CASES = [
     (["fly", "--uri", "radio://0/80/2M", "--camera", "none.avi"], "--camera: 'none.avi'"),
     (["fly", "--camera", "0"], "--camera: needs --uri"),
     (["fly", "--seed", "-1"], "--seed: must be in"),
+    (["fly", "--cycles", "0"], "--cycles: must be at least 1, got 0"),
     # sim
     (["sim", "--port", "70000"], "--port: must be in [0, 65535]"),
     (["sim", "--status-every", "nan"], "--status-every: must be a finite number"),

@@ -14,7 +14,7 @@ import pytest
 
 from cfvision.flightlog.writer import FlightLogWriter
 from cfvision.link.base import Telemetry
-from cfvision.mission.config import MissionConfig, load_config
+from cfvision.mission.config import ConfigError, MissionConfig, config_from_mapping, load_config
 from cfvision.mission.recharge import SETTLE_S, RechargeLoop
 from cfvision.mission.runner import MissionRunner
 from cfvision.mission.states import Outcome
@@ -115,3 +115,12 @@ def test_cycles_must_be_positive(tmp_path: Path) -> None:
     rl, _ = loop(tmp_path, pm=lambda t: 1.0)
     with pytest.raises(ValueError, match="cycles"):
         RechargeLoop(rl.runner, 0)
+
+
+def test_bad_recharge_keys_are_refused_by_name() -> None:
+    with pytest.raises(ConfigError, match=r"recharge\.resume_v: 5\.0 is out of range"):
+        config_from_mapping({"recharge": {"resume_v": 5.0}})
+    with pytest.raises(ConfigError, match=r"recharge\.max_retries: expected an integer"):
+        config_from_mapping({"recharge": {"max_retries": 1.5}})
+    with pytest.raises(ConfigError, match=r"recharge\.pad_tol: unknown key"):
+        config_from_mapping({"recharge": {"pad_tol": 0.1}})
