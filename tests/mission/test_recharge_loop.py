@@ -6,6 +6,7 @@ tests/flights/test_lockstep_recharge.py fly the whole cycle against the simulato
 from __future__ import annotations
 
 import math
+import signal
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -13,11 +14,12 @@ from pathlib import Path
 import pytest
 
 from cfvision.flightlog.writer import FlightLogWriter
+from cfvision.flights.signals import FlightSignals
 from cfvision.link.base import Telemetry
 from cfvision.mission.config import ConfigError, MissionConfig, config_from_mapping, load_config
 from cfvision.mission.recharge import SETTLE_S, RechargeLoop
 from cfvision.mission.runner import MissionRunner
-from cfvision.mission.states import Outcome
+from cfvision.mission.states import Mission, Outcome, State
 from tests.mission.test_mission_runner import Core, Detector, FakeClock, Feed, KinematicLink, Pose
 
 
@@ -124,3 +126,18 @@ def test_bad_recharge_keys_are_refused_by_name() -> None:
         config_from_mapping({"recharge": {"max_retries": 1.5}})
     with pytest.raises(ConfigError, match=r"recharge\.pad_tol: unknown key"):
         config_from_mapping({"recharge": {"pad_tol": 0.1}})
+
+
+def test_a_signal_while_waiting_on_the_pad_ends_the_wait() -> None:
+    """`cfvision fly --cycles` (FlightSignals): landed and waiting, a Ctrl-C is noted and
+    says what it does; the loop's stop_requested then ends the wait."""
+    notices: list[str] = []
+    signals = FlightSignals(notices.append)
+    mission = Mission(load_config())
+    mission.state = State.DONE  # the cycle's mission is over while it charges
+    signals.mission = mission
+    signals.waiting = True
+    signals._handle(signal.SIGINT, None)  # never raises while waiting
+    signals.deliver()
+    assert signals.received == ["SIGINT"]
+    assert notices == ["Ctrl-C: ending the recharge wait (landed, motors off)"]

@@ -122,8 +122,11 @@ def _cycled(
         signals.mission = mission  # a signal in flight lands this cycle's mission
 
     def stop_requested() -> str:
-        # while it waits landed the last mission is over: its signals are only noted
+        # while it waits landed the signals are only noted (FlightSignals.waiting)
         return INTERRUPTED_BY_USER if signals.received else ""
+
+    def on_wait(waiting: bool) -> None:
+        signals.waiting = waiting
 
     judge = None
     if rig is not None:
@@ -133,7 +136,10 @@ def _cycled(
             return landing_truth(world, target)
 
     runner.on_new_mission = on_new_mission
-    return RechargeLoop(runner, cycles, stop_requested=stop_requested, judge=judge).run()
+    looped = RechargeLoop(
+        runner, cycles, stop_requested=stop_requested, judge=judge, on_wait=on_wait
+    )
+    return looped.run()
 
 
 @dataclass

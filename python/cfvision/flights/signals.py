@@ -62,6 +62,8 @@ class FlightSignals:
     def __init__(self, notice: Callable[[str], None] | None = None) -> None:
         self._notice = notice or (lambda msg: log.warning("%s", msg))
         self.mission: Mission | None = None
+        # Landed between missions (`--cycles`), waiting on the charger: a signal ends the wait.
+        self.waiting = False
         self.received: list[str] = []  # signal names, in order
         self._delivered = 0
         self._previous: dict[int, Any] = {}
@@ -93,6 +95,9 @@ class FlightSignals:
         self.received.append(name)
         n = len(self.received)
         m = self.mission
+        if self.waiting:
+            self._say(f"{label}: ending the recharge wait (landed, motors off)")
+            return
         if m is not None and m.finished:
             self._say(f"{label}: the flight is over; finishing its log")
             return

@@ -91,6 +91,7 @@ class RechargeLoop:
         *,
         stop_requested: Callable[[], str] | None = None,
         judge: Callable[[], dict[str, Any]] | None = None,
+        on_wait: Callable[[bool], None] | None = None,
     ) -> None:
         if cycles < 1:
             raise ValueError(f"cycles: must be at least 1, got {cycles}")
@@ -99,6 +100,7 @@ class RechargeLoop:
         self.cfg = runner.cfg.recharge
         self.stop_requested = stop_requested or (lambda: "")
         self.judge = judge  # the simulator's truth of a landing, once settled
+        self.on_wait = on_wait or (lambda waiting: None)  # told when a charge wait starts, ends
         self.records: list[CycleRecord] = []
         self._end: tuple[Outcome, str] | None = None
         self._transitions: list[dict[str, Any]] = []  # of the missions before the current one
@@ -192,10 +194,12 @@ class RechargeLoop:
                 if cycle >= self.cycles:
                     self._end = (Outcome.LANDED, f"{self.cycles} cycles flown: {m.reason}")
                     return
+                self.on_wait(True)
                 stop = self._charge(rec)
             except KeyboardInterrupt as exc:
                 stop = str(exc) or INTERRUPTED_BY_USER
             finally:
+                self.on_wait(False)
                 self._rendering(True)
             if stop:
                 self._end = (Outcome.ABORTED, f"cycle {cycle}: {stop}")
