@@ -28,6 +28,7 @@ class PoweredLink(KinematicLink):
 
     pm: Callable[[float], float]
     vbat: Callable[[float], float]
+    level: Callable[[float], float]
     t_landed: float = math.nan
     released: int = 0
 
@@ -44,7 +45,9 @@ class PoweredLink(KinematicLink):
         if tel is None or math.isnan(self.t_landed):
             return tel
         t = self.clock.now_s() - self.t_landed
-        return replace(tel, pm_state=self.pm(t), battery_v=self.vbat(t))
+        return replace(
+            tel, pm_state=self.pm(t), battery_v=self.vbat(t), battery_level_percent=self.level(t)
+        )
 
 
 def loop(
@@ -59,6 +62,7 @@ def loop(
     link = PoweredLink(clock)
     link.pose = Pose()
     link.pm, link.vbat = pm, vbat
+    link.level = lambda t: math.nan
     feed = Feed(clock, link)
     core = Core(link, clock, cfg.approach.vision_standoff_m)
     runner = MissionRunner(
@@ -141,3 +145,13 @@ def test_a_signal_while_waiting_on_the_pad_ends_the_wait() -> None:
     signals.deliver()
     assert signals.received == ["SIGINT"]
     assert notices == ["Ctrl-C: ending the recharge wait (landed, motors off)"]
+
+
+def test_resume_percent_waits_for_the_battery_level(tmp_path: Path) -> None:
+    """With resume_percent the level is pm.batteryLevel's (the voltage stays below resume_v)."""
+    cfg = load_config().replace("recharge", resume_percent=70)
+    rl, link = loop(tmp_path, pm=lambda t: 1.0, vbat=lambda t: 3.9, config=cfg)
+    link.level = lambda t: 60.0 if t < 30.0 else 70.0
+    result = rl.run()
+    assert 30.0 - SETTLE_S - 1e-6 <= result.cycles[0]["charge_s"] <= 31.0 - SETTLE_S
+    assert link.names().count("take_off") == 2
