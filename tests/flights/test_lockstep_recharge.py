@@ -110,10 +110,13 @@ def test_the_wait_renders_no_frames_and_the_log_covers_both_cycles() -> None:
 
 
 def test_a_landing_off_the_pad_lifts_and_tries_again(tmp_path: Path) -> None:
-    """A pad tolerance tighter than the landings get: each is judged off the pad, the
-    vehicle takes off, re-aligns and lands again, then gives up after max_retries."""
-    config = load_config(None).replace(
-        "recharge", resume_v=RESUME_V, pad_tolerance_m=0.001, max_retries=1
+    """The blind stretch allowed to stop up to 5 cm short of its aim, and a pad tolerance of
+    2 mm: each landing is judged off the pad, the vehicle takes off, re-aligns and lands
+    again, then gives up after max_retries."""
+    config = (
+        load_config(None)
+        .replace("recharge", resume_v=RESUME_V, pad_tolerance_m=0.002, max_retries=1)
+        .replace("approach", final_tol_m=0.05)
     )
     flight = fly(PAD, config, tmp_path)
     r = flight.result
@@ -122,7 +125,7 @@ def test_a_landing_off_the_pad_lifts_and_tries_again(tmp_path: Path) -> None:
     assert [(c["cycle"], c["attempt"]) for c in r.cycles] == [(1, 1), (1, 2)]
     for c in r.cycles:
         assert c["outcome"] == "landed" and not c["on_pad"]
-        assert c["landing_error_m"] > 0.001
+        assert c["landing_error_m"] > 0.002
         assert math.isnan(c["charge_s"])  # no charging between attempts
     # it really flew twice: two take-offs, two touchdowns
     assert [tr["attempt"] for tr in r.transitions if tr["to"] == "takeoff"] == [1, 2]
