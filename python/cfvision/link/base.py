@@ -52,6 +52,11 @@ class Telemetry:
     vx_mps: float = math.nan
     vy_mps: float = math.nan
     vz_mps: float = math.nan
+    # The power monitor: pm.state (PMStates: 0 battery, 1 charging, 2 charged, 3 low power,
+    # 4 shut down), pm.batteryLevel (percent, in tens) and pm.chargeCurrent (A).
+    pm_state: float = math.nan
+    battery_level_percent: float = math.nan
+    charge_current_a: float = math.nan
 
     def age_s(self, now_s: float) -> float:
         return now_s - self.t_s
@@ -92,8 +97,9 @@ class Link(Protocol):
     def health(self) -> LinkHealth:
         """Never blocks."""
 
-    def take_off(self, height_m: float, duration_s: float) -> None:
-        """High-level commander take-off to an absolute height."""
+    def take_off(self, height_m: float, duration_s: float, reset_estimate: bool = True) -> None:
+        """High-level commander take-off to an absolute height; with `reset_estimate` from a
+        fresh on-board estimate (the take-off point the origin of the odometry)."""
 
     def send_hover(
         self, vx_body_mps: float, vy_body_mps: float, yaw_rate_rad_s: float, z_m: float

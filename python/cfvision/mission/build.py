@@ -123,22 +123,28 @@ class FrameCoreAdapter:
     """`Core` over the per-frame core of one backend."""
 
     def __init__(self, config: MissionConfig, calibration: CameraCalibration, backend: str) -> None:
-        from cfvision.core.frame import make_frame_core
-
         self.backend = backend
         self.core_config = frame_core_config(config)
+        self._calibration = calibration
+        self._marker_length_m = config.marker.length_m
+        self.marker_id = config.marker.id
+        self._map = load_marker_map(config.marker)
+        self.uses_map = self._map is not None
+        self.reset()
+
+    def reset(self) -> None:
+        """A fresh core: filter and loops as at the start (a new mission cycle)."""
+        from cfvision.core.frame import make_frame_core
+
         self._core = make_frame_core(
             self.core_config,
-            backend,
-            camera_matrix=np.asarray(calibration.camera_matrix, dtype=np.float64),
-            dist_coeffs=np.asarray(calibration.dist_coeffs, dtype=np.float64),
-            marker_length_m=config.marker.length_m,
+            self.backend,
+            camera_matrix=np.asarray(self._calibration.camera_matrix, dtype=np.float64),
+            dist_coeffs=np.asarray(self._calibration.dist_coeffs, dtype=np.float64),
+            marker_length_m=self._marker_length_m,
         )
-        self.marker_id = config.marker.id
-        mapped = load_marker_map(config.marker)
-        self.uses_map = mapped is not None
-        if mapped is not None:
-            ms = mapped.markers
+        if self._map is not None:
+            ms = self._map.markers
             self._core.set_marker_map(
                 [m.marker_id for m in ms],
                 np.array([m.length_m / 2.0 for m in ms]),

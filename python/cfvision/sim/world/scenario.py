@@ -22,6 +22,7 @@ from cfvision.sim.camera.miscalibration import CalibrationUncertainty
 from cfvision.sim.camera.scene import MarkerSpec
 from cfvision.sim.faults import Fault, FaultSchedule
 from cfvision.sim.physics.battery import BatteryConfig
+from cfvision.sim.physics.charger import ChargerConfig
 from cfvision.sim.physics.geometry import (
     Box,
     Geometry,
@@ -156,6 +157,7 @@ class Scenario:
     start: StartPose = field(default_factory=StartPose)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     battery: BatteryConfig = field(default_factory=BatteryConfig)
+    charger: ChargerConfig = field(default_factory=ChargerConfig)  # a Qi pad, off by default
     room: Room = field(default_factory=Room)
     wind: WindConfig = field(default_factory=WindConfig)  # steady wind and turbulence
     faults: tuple[Fault, ...] = ()
@@ -178,9 +180,7 @@ class Scenario:
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], base_dir: Path | None = None) -> Scenario:
-        tables = {
-            "marker", "markers", "camera", "start", "vehicle", "battery", "room", "wind", "faults"
-        }  # fmt: skip
+        tables = set(_TABLES)
         scalars = {"name", "physics_rate_hz"}
         for key in data:
             if key not in tables | scalars:
@@ -202,6 +202,9 @@ class Scenario:
         )
         battery = _wrapped(
             "battery", lambda: _dataclass_from("battery", BatteryConfig, _table(data, "battery"))
+        )
+        charger = _wrapped(
+            "charger", lambda: _dataclass_from("charger", ChargerConfig, _table(data, "charger"))
         )
         room = _wrapped("room", lambda: _dataclass_from("room", Room, _table(data, "room")))
         wind = _wrapped("wind", lambda: _dataclass_from("wind", WindConfig, _table(data, "wind")))
@@ -235,6 +238,7 @@ class Scenario:
             start=start,
             vehicle=vehicle,
             battery=battery,
+            charger=charger,
             room=room,
             wind=wind,
             faults=tuple(schedule.faults),
@@ -316,14 +320,17 @@ class Scenario:
 
 
 _FIELDS = {f.name: f for f in fields(Scenario)}
+# The scenario's tables (every other key is a scalar).
+_TABLES = (
+    "marker", "markers", "camera", "start", "vehicle", "battery", "charger", "room", "wind",
+    "faults",
+)  # fmt: skip
 
 
 def reference_tables() -> dict[str, str]:
     """The key tables of docs/scenario.md, by block name, from the fields above (written into
     the page by `cfvision.reference_docs`)."""
-    top_level = frozenset(
-        {"marker", "markers", "camera", "start", "vehicle", "battery", "room", "wind", "faults"}
-    )
+    top_level = frozenset(_TABLES)
     tables = {
         "scenario-top": markdown_table(Scenario, skip=top_level | {"source_dir"}),
         "scenario-marker": markdown_table(SimMarkerConfig),
@@ -336,6 +343,7 @@ def reference_tables() -> dict[str, str]:
         "scenario-analog": markdown_table(AnalogLink),
         "scenario-start": markdown_table(StartPose),
         "scenario-battery": markdown_table(BatteryConfig),
+        "scenario-charger": markdown_table(ChargerConfig),
         "scenario-room": markdown_table(Room),
         "scenario-vehicle": markdown_table(VehicleConfig),
         "scenario-wind": markdown_table(WindConfig),
