@@ -75,6 +75,8 @@ SIM_LAYERS = LayerTable(
         (frozenset({"faults", "wire"}),
          "the fault schedule every part asks; CRTP framing, packet contents, TOCs, services"
          " and the UDP server, which know nothing of what flies"),
+        (frozenset({"stand"}),
+         "where the marker stand is at a time: its scenario path and the marker_moved fault"),
         (frozenset({"physics", "camera"}),
          "the body (vehicle under its controllers, battery, room) takes the wire's setpoint;"
          " the camera (scene, renderer, analog link) asks the faults: neither knows the other"),

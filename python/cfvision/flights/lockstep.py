@@ -49,7 +49,7 @@ class LockstepFlight:
 
     result: MissionResult
     world: World  # settled after the mission
-    target_xy_m: tuple[float, float]  # the landing spot in W
+    target_xy_m: tuple[float, float]  # the landing spot in W (where the stand was at touchdown)
     landing: LandingError | None  # None if the vehicle never touched down
     touchdown_t_s: float  # simulated time of the last touchdown (NaN: none)
     wall_s: float  # wall time of the whole flight
@@ -181,7 +181,7 @@ def fly_lockstep(
     return LockstepFlight(
         result=result,
         world=world,
-        target_xy_m=target,
+        target_xy_m=world.landing_spot(*target),
         landing=landing,
         touchdown_t_s=math.nan if touchdown is None else float(touchdown.t_s),
         wall_s=wall_s,

@@ -70,6 +70,7 @@ def sim_camera_for(world: World, scenario: Scenario, seed: int) -> SimCamera:
         faults=world.faults,
         seed=seed,
         rates_source=rates_source_for(world),
+        stand_source=world.stand_offset,
     )
 
 
@@ -131,7 +132,7 @@ def sim_truth(world: World) -> dict[str, Any]:
     pose = world.truth()
     touchdowns = list(world.vehicle.touchdowns)
     last = touchdowns[-1] if touchdowns else None
-    return {
+    truth: dict[str, Any] = {
         "on_ground": bool(pose.on_ground),
         "z_m": float(pose.z_m),
         "crashed": bool(world.crashed),
@@ -139,3 +140,19 @@ def sim_truth(world: World) -> dict[str, Any]:
         "touchdowns": len(touchdowns),
         "touchdown_vertical_mps": float(last.vertical_speed_mps) if last else None,
     }
+    path = world.scenario.marker.path
+    if path.segments:
+        # where the stand was, and how fast it went, at the last touchdown (now, before any)
+        t = float(last.t_s) if last else world.t_s
+        offset = world.stand_offset(t)
+        vx, vy, yaw_rate = path.velocity_at(t)
+        truth["marker"] = {
+            "t_s": t,
+            "dx_m": offset.dx_m,
+            "dy_m": offset.dy_m,
+            "dyaw_deg": offset.dyaw_deg,
+            "vx_mps": vx,
+            "vy_mps": vy,
+            "yaw_rate_deg_s": yaw_rate,
+        }
+    return truth

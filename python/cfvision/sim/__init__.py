@@ -2,13 +2,15 @@
 (tests/test_architecture.py holds it to this table, from the imports):
 
     layer  package     holds                                           imports from sim
-    5      drivers/    Simulator (real time, UDP), lockstep runner     world, physics, wire, faults
-    4      world/      Scenario (the TOML world), World (fixed steps)  firmware, camera, physics,
-                                                                       wire, faults
-    3      firmware/   commander, high-level planner, supervisor       physics, wire
-    2      physics/    vehicle under its controllers, battery, what    wire (the setpoint)
+    6      drivers/    Simulator (real time, UDP), lockstep runner     world, physics, wire, faults
+    5      world/      Scenario (the TOML world), World (fixed steps)  firmware, camera, physics,
+                                                                       stand, wire, faults
+    4      firmware/   commander, high-level planner, supervisor       physics, wire
+    3      physics/    vehicle under its controllers, battery, what    stand, wire (the setpoint)
                        it touches (floor, walls, stand), the wind
-           camera/     scene, lens, renderer, analog link, SimCamera   faults
+           camera/     scene, lens, renderer, analog link, SimCamera   stand, faults
+    2      stand.py    where the marker stand is at a time (its path   faults
+                       and the marker_moved fault)
     1      wire/       CRTP, setpoints, TOCs, log, params, memory,     nothing
                        the services and the UDP server
            faults.py   the fault schedule every part asks              nothing

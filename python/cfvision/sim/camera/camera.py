@@ -31,9 +31,10 @@ from cfvision.frames import CameraMount, camera_in_world
 from cfvision.sim.camera.analog import NO_ANALOG, AnalogLink
 from cfvision.sim.camera.effects import CameraMotion, Effects
 from cfvision.sim.camera.miscalibration import NO_CALIBRATION_ERROR, CalibrationUncertainty
-from cfvision.sim.camera.render import MarkerOffset, Renderer
+from cfvision.sim.camera.render import Renderer
 from cfvision.sim.camera.scene import Scene
 from cfvision.sim.faults import FaultSchedule
+from cfvision.sim.stand import StandOffset, fault_offset
 from cfvision.vision.calibration import CameraCalibration
 
 F64 = npt.NDArray[np.float64]
@@ -43,6 +44,8 @@ U8 = npt.NDArray[np.uint8]
 PoseSource = Callable[[float], tuple[F64, F64, F64, float]]
 # The vehicle's angular velocity in W (roll, pitch and yaw rates together) at a simulated time.
 RatesSource = Callable[[float], F64]
+# t -> where the marker stand is (the world's `stand_offset`)
+StandSource = Callable[[float], StandOffset]
 
 BLACKOUT_MODES = ("black", "snow", "none")
 # What a frame's capture time is, as the mission gets it: the exposure's true time, or what a
@@ -290,9 +293,12 @@ class SimCamera:
         seed: int = 0,
         scene: Scene | None = None,
         rates_source: RatesSource | None = None,
+        stand_source: StandSource | None = None,
     ) -> None:
         """`rates_source` (t -> the vehicle's angular velocity in W) is what motion blur
-        takes with `blur_body_rates`; without it the blur turns with the yaw rate only."""
+        takes with `blur_body_rates`; without it the blur turns with the yaw rate only.
+        `stand_source` (t -> the marker stand's displacement) is the world's; without it the
+        stand is where the `marker_moved` faults of `faults` put it."""
         self.config = config or SimCameraConfig()
         if renderer is None:
             renderer = Renderer(self.config.calibration(), scene or Scene(), seed=seed)
@@ -307,6 +313,7 @@ class SimCamera:
         self.pose_source = pose_source
         self.rates_source = rates_source
         self.faults = faults if faults is not None else FaultSchedule()
+        self.stand_source = stand_source
         self.seed = seed
         self._effects = self.config.effects()
         self._mount = self.config.mount
@@ -393,22 +400,17 @@ class SimCamera:
                 v_W_mps=(float(v[0]), float(v[1]), float(v[2])), omega_W_radps=omega
             )
         occluded = self.faults.active("marker_occluded", t_s)
-        moved = self.faults.active("marker_moved", t_s)
-        offset = None
-        if moved is not None:
-            offset = MarkerOffset(
-                moved.param("dx_m"),
-                moved.param("dy_m"),
-                moved.param("dz_m"),
-                moved.param("dyaw_deg"),
-            )
+        if self.stand_source is not None:
+            offset = self.stand_source(t_s)
+        else:
+            offset = fault_offset(self.faults, t_s)
         self.counts["rendered"] += 1
         return self.renderer.render(
             R_W_C,
             p_W_C,
             effects=self._effects,
             motion=motion,
-            marker_offset=offset,
+            marker_offset=None if offset.still else offset,
             occlusion_fraction=occluded.param("fraction") if occluded is not None else 0.0,
         )
 

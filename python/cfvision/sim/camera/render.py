@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -33,6 +32,7 @@ from cfvision.sim.camera.effects import (
 from cfvision.sim.camera.lens import LensModel, corners_in_view
 from cfvision.sim.camera.scene import MarkerSpec, Scene
 from cfvision.sim.camera.surfaces import Surfaces
+from cfvision.sim.stand import StandOffset
 from cfvision.vision.calibration import CameraCalibration
 
 F64 = npt.NDArray[np.float64]
@@ -40,14 +40,8 @@ F32 = npt.NDArray[np.float32]
 U8 = npt.NDArray[np.uint8]
 
 
-@dataclass(frozen=True)
-class MarkerOffset:
-    """The stand moved from its place (the `marker_moved` fault)."""
-
-    dx_m: float = 0.0
-    dy_m: float = 0.0
-    dz_m: float = 0.0
-    dyaw_deg: float = 0.0
+# The stand moved from its place (its path, the `marker_moved` fault): `sim.stand` says where.
+MarkerOffset = StandOffset
 
 
 class Renderer:

@@ -1,17 +1,20 @@
 """What the simulated vehicle can touch, in the world frame W (docs/frames.md): the floor, the
-room's walls and ceiling, the marker stand at x = 0, and the surface it takes off from."""
+room's walls and ceiling, the marker stand at x = 0 (or wherever `sim.stand` has moved it),
+and the surface it takes off from."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from cfvision.config_fields import documented
+from cfvision.sim.stand import STILL, StandOffset
 
 
 @dataclass(frozen=True)
 class Box:
-    """An axis-aligned box in W."""
+    """A box, axis-aligned in W where `placement` (a moved stand's) is STILL; otherwise these
+    are its bounds in its home frame, and `placement` carries it into W."""
 
     name: str
     x_min_m: float
@@ -20,9 +23,12 @@ class Box:
     y_max_m: float
     z_min_m: float
     z_max_m: float
+    placement: StandOffset = STILL
 
     def distance_m(self, x: float, y: float, z: float) -> float:
         """Distance from the point to the box (0 inside)."""
+        if self.placement is not STILL:
+            x, y, z = self.placement.to_home(x, y, z)
         dx = max(self.x_min_m - x, 0.0, x - self.x_max_m)
         dy = max(self.y_min_m - y, 0.0, y - self.y_max_m)
         dz = max(self.z_min_m - z, 0.0, z - self.z_max_m)
@@ -81,12 +87,24 @@ class Geometry:
                 return box.name
         return None
 
+    def with_stand_at(self, offset: StandOffset) -> Geometry:
+        """This geometry with the marker stand displaced by `offset` from its home."""
+        placed = STILL if offset.still else offset
+        obstacles = tuple(
+            replace(box, placement=placed) if box.name == STAND_NAME else box
+            for box in self.obstacles
+        )
+        return replace(self, obstacles=obstacles)
+
+
+STAND_NAME = "marker stand"
+
 
 def marker_stand(height_m: float, size_m: float, margin_m: float, thickness_m: float) -> Box:
     """The board the marker is printed on and the post below it, as one slab behind x = 0."""
     half = size_m / 2.0 + margin_m
     return Box(
-        name="marker stand",
+        name=STAND_NAME,
         x_min_m=-thickness_m,
         x_max_m=0.0,
         y_min_m=-half,

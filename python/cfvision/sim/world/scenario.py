@@ -14,7 +14,7 @@ from dataclasses import Field, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from cfvision.config_fields import check_ranged, documented, is_ranged, markdown_table, ranged
+from cfvision.config_fields import DOC, check_ranged, documented, is_ranged, markdown_table, ranged
 from cfvision.config_files import FileInputError, load_toml, parse_toml
 from cfvision.sim.camera.analog import AnalogLink
 from cfvision.sim.camera.camera import SimCameraConfig
@@ -25,6 +25,7 @@ from cfvision.sim.physics.battery import BatteryConfig
 from cfvision.sim.physics.geometry import Box, Geometry, Room, marker_stand, takeoff_platform
 from cfvision.sim.physics.vehicle import VehicleConfig
 from cfvision.sim.physics.wind import WindConfig
+from cfvision.sim.stand import MarkerPath, PathSegment
 
 _THESIS_START_DISTANCE_M = 1.5
 _THESIS_START_ANGLE_DEG = 30.0
@@ -78,6 +79,10 @@ class SimMarkerConfig:
         "bow of the printed sheet: its vertical centre line this far in front of its left"
         " and right edges (negative: behind)",
         unit="mm",
+    )
+    # [[marker.path]]: how the stand moves (documented in its own table)
+    path: MarkerPath = field(
+        default_factory=MarkerPath, metadata={DOC: "the stand's path ([[marker.path]] tables)"}
     )
 
     def modules(self) -> int:
@@ -160,7 +165,10 @@ class Scenario:
             key = "scenario.physics_rate_hz"
             rate = _in_range(key, _FIELDS["physics_rate_hz"], _number(key, data["physics_rate_hz"]))
             out = replace(out, physics_rate_hz=rate)
-        marker = _dataclass_from("marker", SimMarkerConfig, _table(data, "marker"))
+        marker_table = dict(_table(data, "marker"))
+        path = MarkerPath.from_list(marker_table.pop("path", []))
+        marker = _dataclass_from("marker", SimMarkerConfig, marker_table)
+        marker = replace(marker, path=path)
         _check_marker(marker)
         start = _dataclass_from("start", StartPose, _table(data, "start"))
         vehicle = _wrapped(
@@ -206,6 +214,7 @@ class Scenario:
             source_dir=base_dir,
         )
         _check_start(out)
+        _check_path(out)
         return out
 
     def fault_schedule(self) -> FaultSchedule:
@@ -256,7 +265,8 @@ def reference_tables() -> dict[str, str]:
     )
     tables = {
         "scenario-top": markdown_table(Scenario, skip=top_level | {"source_dir"}),
-        "scenario-marker": markdown_table(SimMarkerConfig),
+        "scenario-marker": markdown_table(SimMarkerConfig, skip=frozenset({"path"})),
+        "scenario-marker-path": markdown_table(PathSegment),
         # its two sub-tables have their own blocks
         "scenario-camera": markdown_table(
             SimCameraConfig, skip=frozenset({"analog", "calibration_error"})
@@ -382,3 +392,22 @@ def _check_start(scenario: Scenario) -> None:
         raise ValueError(
             f"scenario.start.x_m: the vehicle would start inside the marker stand, got {start.x_m}"
         )
+
+
+def _check_path(scenario: Scenario) -> None:
+    """The stand's path keeps it inside the room (checked where each segment ends: a segment
+    is straight, so between its ends it stays inside too)."""
+    path, room = scenario.marker.path, scenario.room
+    margin = scenario.marker.board_half_m
+    t = 0.0
+    for i, seg in enumerate(path.segments):
+        t += seg.duration_s
+        o = path.offset_at(t)
+        if not (
+            room.back_x_m + margin < o.dx_m < room.front_x_m - margin
+            and abs(o.dy_m) < room.half_width_m - margin
+        ):
+            raise ValueError(
+                f"scenario.marker.path[{i}]: takes the stand out of the room, to"
+                f" ({o.dx_m:.2f}, {o.dy_m:.2f}) m at {t:g} s"
+            )

@@ -3,7 +3,9 @@ with explicit simulated time. No sockets and no wall clock, so the real-time dri
 (`drivers.simulator.Simulator`) and a lockstep runner step the same object.
 
 Ground truth lives here too: the true pose (and a short history of it for the camera, which
-renders the past), touchdowns, crashes and the landing error.
+renders the past), touchdowns, crashes and the landing error. So does where the marker stand
+is (`stand_offset`): the camera draws it, the vehicle collides with it and the landing is
+graded against it at that one place.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from cfvision.sim.firmware.firmware import Firmware, VehicleStatus, battery_leve
 from cfvision.sim.physics.battery import Battery
 from cfvision.sim.physics.vehicle import G_MPS2, Touchdown, TruePose, Vehicle
 from cfvision.sim.physics.wind import Wind
+from cfvision.sim.stand import StandOffset, stand_offset
 from cfvision.sim.wire.crtp import CrtpPacket
 from cfvision.sim.wire.params import ParamStore
 from cfvision.sim.wire.setpoint import Mode
@@ -76,6 +79,10 @@ class World:
             self.scenario.wind, np.random.default_rng(np.random.SeedSequence([seed, _WIND_STREAM]))
         )
         self.wind_mps = self.wind.velocity_mps()  # truth: the air at the vehicle, gusts included
+        self._geometry = self.vehicle.geometry  # with the stand at home
+        self._stand_placed = self.stand_offset(0.0)
+        if not self._stand_placed.still:
+            self.vehicle.geometry = self._geometry.with_stand_at(self._stand_placed)
         self.t_s = 0.0
         self._steps = 0
         self.vbat_v = self.battery.voltage_v
@@ -103,6 +110,7 @@ class World:
                 battery_v=self.vbat_v,
             )
             setpoint, motors_allowed = firmware.step(t, status)
+            self._place_stand(t)
             wx, wy, wz = self.wind.step(self.dt_s)
             gust = self.faults.active("gust", t)
             if gust is not None:
@@ -115,6 +123,17 @@ class World:
             self.vbat_v += k * (self.battery.voltage_v - self.vbat_v)
             self.t_s = t
             self._history.append(vehicle.truth(t))
+
+    def stand_offset(self, t_s: float) -> StandOffset:
+        """Where the marker stand is at `t_s`: moved along the scenario's path and by any
+        `marker_moved` fault (STILL: at home, W's origin)."""
+        return stand_offset(self.scenario.marker.path, self.faults, t_s)
+
+    def _place_stand(self, t_s: float) -> None:
+        offset = self.stand_offset(t_s)
+        if offset != self._stand_placed:
+            self._stand_placed = offset
+            self.vehicle.geometry = self._geometry.with_stand_at(offset)
 
     def advance_to(self, t_s: float) -> None:
         """Steps until the next step would pass `t_s` (time never goes back)."""
@@ -227,9 +246,17 @@ class World:
     def crash_reason(self) -> str:
         return self.vehicle.crash_reason
 
+    def landing_spot(self, target_x_m: float, target_y_m: float) -> tuple[float, float]:
+        """The target spot, given in the stand's home frame (W while the stand is home), in
+        W where the stand was at the last touchdown (now, before any)."""
+        with self.lock:
+            t = self.vehicle.touchdowns[-1].t_s if self.vehicle.touchdowns else self.t_s
+            return self.stand_offset(t).to_world(target_x_m, target_y_m)
+
     def landing_error(self, target_x_m: float, target_y_m: float) -> LandingError | None:
-        """Where the vehicle rests (or last touched down) relative to the target spot; None
-        while it has never touched down."""
+        """Where the vehicle rests (or last touched down) relative to the target spot (in the
+        stand's home frame; graded where the stand was at touchdown); None while it has
+        never touched down. The yaw is relative to facing the marker there."""
         with self.lock:
             if not self.vehicle.touchdowns:
                 return None
@@ -239,8 +266,10 @@ class World:
                 x, y = td.x_m, td.y_m
             else:
                 x, y = pose.x_m, pose.y_m
-            yaw_rel = wrap_angle(pose.yaw_rad - math.pi)
-            return LandingError(x - target_x_m, y - target_y_m, yaw_rel)
+            spot_x, spot_y = self.landing_spot(target_x_m, target_y_m)
+            turned = math.radians(self.stand_offset(self.vehicle.touchdowns[-1].t_s).dyaw_deg)
+            yaw_rel = wrap_angle(pose.yaw_rad - turned - math.pi)
+            return LandingError(x - spot_x, y - spot_y, yaw_rel)
 
 
 def _interpolate(a: TruePose, b: TruePose, t_s: float) -> TruePose:
