@@ -39,7 +39,7 @@ pytestmark = [pytest.mark.sim, pytest.mark.slow]
 TOLERANCE_M = 0.05  # the landing goal: within 5 cm of the target spot
 JSON_KEYS = {
     "outcome", "reason", "uri", "backend", "sim", "duration_s", "loop", "frames", "landing",
-    "log_dir", "ending", "took_off", "landed", "signals", "log", "wind_estimate",
+    "log_dir", "ending", "took_off", "landed", "signals", "log", "wind_estimate", "marker_motion",
 }  # fmt: skip
 LOOP_KEYS = {"rate_hz_mean", "rate_hz_p5", "latency_ms_p50", "latency_ms_p99", "video_latency_ms"}
 FRAME_KEYS = {"received", "processed", "detected", "dropped", "repeated"}

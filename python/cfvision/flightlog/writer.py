@@ -64,6 +64,8 @@ COLUMNS: tuple[str, ...] = (
     # the velocity offset the integral terms command (M frame: forward, lateral), the
     # estimate of a steady push (wind) it holds against, with the opposite sign
     "wind_comp_vx_M_mps", "wind_comp_vy_M_mps",
+    # the marker's own motion, fitted from its track on the odometry (odometry frame)
+    "marker_vx_O_mps", "marker_vy_O_mps", "marker_yaw_rate_deg_s",
 )  # fmt: skip
 
 _STOP = object()

@@ -62,6 +62,7 @@ def flight_summary(
         "signals": list(signals),
         "log": None if log is None else {**log, "summary_written": False},
         "wind_estimate": wind_estimate_dict(result.wind_comp_M_mps),
+        "marker_motion": result.marker_motion,
     }
     out: dict[str, Any] = finite_or_none(summary)
     return out

@@ -278,6 +278,54 @@ class MarkerConfig:
     length_m: float = _num(0.2, 0.01, 2.0, "printed side length of the black square")
 
 
+MARKER_MOTION_MODES = ("wait", "follow")
+
+
+@dataclass(frozen=True)
+class MarkerMotionConfig:
+    """A marker that moves (a stand carried or rolled along): the mission estimates its
+    velocity from the vision estimate and the odometry (reported in the flight log and the
+    summary) and, in `wait` mode, holds the stand-off and lands only once it has stopped; in
+    `follow` mode it adds the marker's velocity to its setpoints and lands in front of it while
+    it moves slowly. Without odometry the marker's motion is unknown and it is flown as still."""
+
+    mode: str = _str(
+        "wait",
+        "`wait`: hold the stand-off until the marker has stopped, then land; `follow`: follow"
+        " it (its velocity fed forward) and land while it moves at up to follow_max_speed_mps"
+        " (faster: wait until it is that slow)",
+    )
+    window_s: float = _num(
+        2.0, 0.5, 10.0, "the velocity is the slope of the marker's track over this window"
+    )
+    still_speed_mps: float = _num(
+        0.02, 0.002, 0.2, "the marker counts as stopped below this speed (and is not fed forward)"
+    )
+    follow_max_speed_mps: float = _num(
+        0.1, 0.01, 0.5, "follow: land while the marker moves at up to this (above still_speed_mps)"
+    )
+    settle_s: float = _num(
+        1.0, 0.0, 30.0, "that slow (stopped, in wait mode) for this long before the landing begins"
+    )
+    lead_s: float = _num(
+        1.5,
+        0.0,
+        5.0,
+        "follow: the blind stretch aims this far ahead along the marker's motion, where the"
+        " stand-off will be when the landing touches down (the landing holds its place: in"
+        " the simulator it touches down 1.5 s into a 2 s landing)",
+    )
+
+    @property
+    def follows(self) -> bool:
+        return self.mode == "follow"
+
+    @property
+    def land_speed_mps(self) -> float:
+        """The fastest the marker may move for the landing to begin."""
+        return self.follow_max_speed_mps if self.follows else self.still_speed_mps
+
+
 @dataclass(frozen=True)
 class CameraConfig:
     """The on-board camera's calibration and its video link."""
@@ -312,6 +360,7 @@ class MissionConfig:
     lost: LostConfig = field(default_factory=LostConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     marker: MarkerConfig = field(default_factory=MarkerConfig)
+    marker_motion: MarkerMotionConfig = field(default_factory=MarkerMotionConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
     # Passed to FrameCoreConfig unchanged (gains, limits, filter noise); checked on load.
@@ -345,6 +394,7 @@ SECTIONS: dict[str, type] = {
     "lost": LostConfig,
     "safety": SafetyConfig,
     "marker": MarkerConfig,
+    "marker_motion": MarkerMotionConfig,
     "camera": CameraConfig,
     "link": LinkConfig,
 }
@@ -436,6 +486,16 @@ def cross_check(config: MissionConfig) -> None:
         raise ConfigError(
             f"approach.final_integral_max_mps: {a.final_integral_max_mps} must be below "
             f"approach.final_speed_mps ({a.final_speed_mps}): the proportional part needs room"
+        )
+    mm = config.marker_motion
+    if mm.mode not in MARKER_MOTION_MODES:
+        raise ConfigError(
+            f"marker_motion.mode: expected one of {list(MARKER_MOTION_MODES)}, got {mm.mode!r}"
+        )
+    if mm.still_speed_mps >= mm.follow_max_speed_mps:
+        raise ConfigError(
+            f"marker_motion.still_speed_mps: {mm.still_speed_mps} must be below "
+            f"marker_motion.follow_max_speed_mps ({mm.follow_max_speed_mps})"
         )
     if config.lost.hold_s >= config.lost.timeout_s:
         raise ConfigError(

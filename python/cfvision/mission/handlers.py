@@ -266,6 +266,8 @@ class _Approach(_Servoing):
     from entry; arrived for the arrival time, hand over to FINAL (or land)."""
 
     t_arrived_s: float  # since when the arrival tolerances have held (NaN: they do not)
+    waited_s: float  # time spent waiting for a moving marker (not counted to the timeout)
+    t_prev_s: float  # the previous step (NaN: none yet)
 
     def __init__(self, final: _Final) -> None:
         self.final = final
@@ -274,15 +276,22 @@ class _Approach(_Servoing):
     def enter(self, t_s: float, prev: State) -> None:
         super().enter(t_s, prev)
         self.t_arrived_s = math.nan
+        self.waited_s = 0.0
+        self.t_prev_s = t_s
 
     def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:
         p = m.cfg.approach
         t = inp.t_s
         m._forward_enabled = m._gate(est)
-        if t - self.t_entered_s > p.timeout_s:
+        slow = m.marker_slow_enough(t)
+        if not slow and t > self.t_prev_s:  # NaN compares False
+            self.waited_s += t - self.t_prev_s
+        self.t_prev_s = t
+        if t - self.t_entered_s - self.waited_s > p.timeout_s:
             why = _short_of_arrival(m, t)
             return m._land_now(f"stand-off not reached within {p.timeout_s:g} s{why}", inp)
-        if not _arrived(m, t):
+        if not _arrived(m, t) or not slow:
+            # a marker on the move (faster than follow mode lands on): hold the stand-off
             self.t_arrived_s = math.nan
             return m._servo(inp)
         if math.isnan(self.t_arrived_s):
@@ -294,6 +303,7 @@ class _Approach(_Servoing):
         if p.blind_final_m > 0.0 and tel is not None and _has_odometry(tel):
             m._go(State.FINAL, t, f"at {where}: blind stretch to the stand-off")
             self.final.aim = _final_aim(p.standoff_m, est, tel)
+            self.final.follow(m, t)
             self.final.integral_O = _clamp_norm(
                 *m.holding_offset_O(t, p.arrive_window_s), p.final_integral_max_mps
             )
@@ -350,6 +360,11 @@ class _Final(StateHandler):
     t_arrived_s: float  # since when within the final tolerance (NaN: not)
     integral_O: tuple[float, float]  # the integral's velocity command, odometry frame (m/s)
     t_prev_s: float  # the previous step (NaN: none yet)
+    # Following a moving marker: its velocity (odometry frame, m/s) and turn rate (rad/s);
+    # at the handover, the marker's centre (x_m, y_m), the heading of its x axis and the time
+    # (NaN: not following). The aim moves with them.
+    follow_v: tuple[float, float, float]
+    follow_from: tuple[float, float, float, float]
 
     def enter(self, t_s: float, prev: State) -> None:
         super().enter(t_s, prev)
@@ -357,6 +372,50 @@ class _Final(StateHandler):
         self.t_arrived_s = math.nan
         self.integral_O = (0.0, 0.0)
         self.t_prev_s = math.nan
+        self.follow_v = (0.0, 0.0, 0.0)
+        self.follow_from = (math.nan, math.nan, math.nan, math.nan)
+
+    @property
+    def following(self) -> bool:
+        return not math.isnan(self.follow_from[3])
+
+    def follow(self, m: Mission, t_s: float) -> None:
+        """In follow mode, with the marker on the move: let the aim (just set, the stand-off
+        in front of the marker now) move with it, `lead_s` ahead: the landing holds the place
+        where it begins while the marker moves on until the touchdown."""
+        vx, vy = m.feed_forward_O()
+        if (vx, vy) == (0.0, 0.0):
+            return
+        x, y, yaw = self.aim
+        axis = yaw - math.pi  # the marker's x axis: the body faces along its -x
+        standoff = m.cfg.approach.standoff_m
+        self.follow_v = (vx, vy, m.feed_forward_yaw_rate())
+        self.follow_from = (x - standoff * math.cos(axis), y - standoff * math.sin(axis), axis, t_s)
+        self.aim = self.moving_aim(m, t_s)
+
+    def moving_aim(self, m: Mission, t_s: float) -> tuple[float, float, float]:
+        """Where the stand-off will be `lead_s` after `t_s`, from the marker's motion at the
+        handover."""
+        cx, cy, axis0, t0 = self.follow_from
+        vx, vy, w = self.follow_v
+        dt = t_s - t0 + m.cfg.marker_motion.lead_s
+        axis = axis0 + w * dt
+        standoff = m.cfg.approach.standoff_m
+        return (
+            cx + vx * dt + standoff * math.cos(axis),
+            cy + vy * dt + standoff * math.sin(axis),
+            axis + math.pi,
+        )
+
+    def aim_velocity_O(self, m: Mission) -> tuple[float, float]:
+        """How fast the moving aim moves (odometry frame): the marker's velocity and the
+        stand-off's turn about its centre."""
+        if not self.following:
+            return 0.0, 0.0
+        vx, vy, w = self.follow_v
+        axis = self.aim[2] - math.pi
+        r = m.cfg.approach.standoff_m
+        return vx - w * r * math.sin(axis), vy + w * r * math.cos(axis)
 
     def offset_M_mps(self) -> tuple[float, float]:
         """The integral's command in M: at the aim's odometry yaw the relative yaw is zero,
@@ -391,6 +450,8 @@ class _Final(StateHandler):
         tel = inp.telemetry
         if tel is None or not _has_odometry(tel):
             return m._land_now("blind stretch: no odometry", inp)
+        if self.following:
+            self.aim = self.moving_aim(m, t)
         x_m, y_m, yaw_rad = self.aim
         ex = x_m - tel.x_m
         ey = y_m - tel.y_m
@@ -409,13 +470,20 @@ class _Final(StateHandler):
             return m._land_now(
                 f"blind stretch: {dist:.3f} m short after {p.final_timeout_s:g} s", inp
             )
-        # the PI command in the odometry frame, limited, into the body frame
-        vx_O, vy_O = self.command_O(m, ex, ey, t, math.hypot(tel.vx_mps, tel.vy_mps))
+        # the PI command in the odometry frame, limited, plus the moving aim's own velocity
+        # (0 for a still marker); into the body frame
+        fx, fy = self.aim_velocity_O(m)
+        speed = math.hypot(tel.vx_mps - fx, tel.vy_mps - fy)  # relative to the aim
+        vx_O, vy_O = self.command_O(m, ex, ey, t, speed)
+        if self.following:
+            vx_O, vy_O = vx_O + fx, vy_O + fy
         m.wind_comp_M_mps = self.offset_M_mps()
         vx_B, vy_B = _rotate(-yaw_O, vx_O, vy_O)
         yaw_rate = m.cfg.search.yaw_rate_rad_s * max(
             -1.0, min(1.0, wrap_angle(yaw_rad - yaw_O) / _FINAL_FULL_RATE_YAW_RAD)
         )
+        if self.following:
+            yaw_rate += self.follow_v[2]
         return m._hover(vx_B, vy_B, yaw_rate)
 
 

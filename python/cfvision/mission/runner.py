@@ -131,6 +131,8 @@ class MissionResult:
     # the last velocity offset the integral terms commanded in flight (M frame, m/s; NaN:
     # none): the estimate of the steady push the vehicle held against
     wind_comp_M_mps: tuple[float, float] = (math.nan, math.nan)
+    # the marker's own motion as the mission estimated it (marker_motion.py), or None
+    marker_motion: dict[str, Any] | None = None
 
 
 class MissionRunner:
@@ -479,6 +481,13 @@ class MissionRunner:
                 row["cmd_z_m"] = command.z_m
         wind_vx, wind_vy = self.mission.wind_comp_M_mps
         row.update(wind_comp_vx_M_mps=wind_vx, wind_comp_vy_M_mps=wind_vy)
+        mv = self.mission.marker_velocity
+        if mv is not None:
+            row.update(
+                marker_vx_O_mps=mv.vx_mps,
+                marker_vy_O_mps=mv.vy_mps,
+                marker_yaw_rate_deg_s=math.degrees(mv.yaw_rate_rad_s),
+            )
         if telemetry is not None:
             row.update(
                 battery_v=telemetry.battery_v,
@@ -526,4 +535,24 @@ class MissionRunner:
             max_setpoint_gap_s=self.stats.max_setpoint_gap_s(),
             log_rows=self.stats.ticks,
             wind_comp_M_mps=m.last_wind_comp_M_mps,
+            marker_motion=marker_motion_dict(m),
         )
+
+
+def marker_motion_dict(m: Mission) -> dict[str, Any] | None:
+    """The marker's estimated motion (odometry frame) when the landing began (else the
+    latest), the fastest it was seen to move, and the mode flown; None if never estimated."""
+    v = m.marker_velocity_at_land if m.marker_velocity_at_land is not None else m.marker_velocity
+    if v is None and not math.isfinite(m.marker_max_speed_mps):
+        return None
+    out: dict[str, Any] = {"mode": m.cfg.marker_motion.mode, "frame": "odometry"}
+    if v is not None:
+        out.update(
+            t_s=v.t_s,
+            vx_mps=v.vx_mps,
+            vy_mps=v.vy_mps,
+            speed_mps=v.speed_mps,
+            yaw_rate_deg_s=math.degrees(v.yaw_rate_rad_s),
+        )
+    out["max_speed_mps"] = m.marker_max_speed_mps
+    return out

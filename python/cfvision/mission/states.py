@@ -45,6 +45,11 @@ from cfvision.mission.handlers import (
     _without_forward,
     turn_to_marker_rad,
 )
+from cfvision.mission.marker_motion import (
+    MarkerMotionEstimator,
+    MarkerVelocity,
+    marker_on_odometry,
+)
 from cfvision.mission.ticks import (
     FLYING,
     SERVOING,
@@ -126,6 +131,15 @@ class Mission:
         # (odometry frame, m/s), with its time. Held still against a steady push, that is
         # what the push takes; the blind stretch starts its integral from it.
         self._push_samples: deque[tuple[float, float, float]] = deque()
+        # The marker's own motion (odometry frame), fitted from the accepted estimates; since
+        # when it has been slow enough to land on (NaN: it is not); its velocity when the
+        # landing began, and the fastest it was seen to move.
+        self._motion = MarkerMotionEstimator(config.marker_motion.window_s)
+        self.marker_velocity: MarkerVelocity | None = None
+        self._slow_since_s = math.nan
+        self.marker_velocity_at_land: MarkerVelocity | None = None
+        self.marker_max_speed_mps = math.nan
+        self._t_hold_anchor_s = math.nan
 
     # --- public -------------------------------------------------------------------------
     @property
@@ -179,6 +193,7 @@ class Mission:
         self._track_frames(inp)
         self._track_measurements(inp)
         self._track_push(inp)
+        self._track_marker_motion(inp)
         self._handlers[self.state].observe(inp)
         if self.state in FLYING:
             self._forward_enabled = False  # until a servoing state allows it this tick
@@ -335,6 +350,8 @@ class Mission:
         elif est is not None and est.cmd_yaw_rate_rad_s != 0.0:
             self._sweep_sign = math.copysign(1.0, est.cmd_yaw_rate_rad_s)
         self._window.clear()  # the errors before the loss say nothing of those after it
+        self._motion.clear()  # nor does the marker's track say where it went meanwhile
+        self.marker_velocity = None
         self._hold_anchor = None
         self._go(State.HOLD, inp.t_s, "marker lost: holding position")
         return self._hover()
@@ -354,11 +371,13 @@ class Mission:
                 # with this frame's errors, take out any motion toward the marker (x of M),
                 # and hold the distance against a push instead.
                 vx_b, vy_b = _without_forward(vx_b, vy_b, est.yaw_rel_rad)
-                hx_b, hy_b = self._hold_distance(est, inp.telemetry)
+                hx_b, hy_b = self._hold_distance(est, inp.telemetry, inp.t_s)
                 vx_b, vy_b = vx_b + hx_b, vy_b + hy_b
             else:
                 self._hold_anchor = None
-            cmd = self._hover(vx_b, vy_b, est.cmd_yaw_rate_rad_s)
+            fx_b, fy_b = self._feed_forward_body(inp.telemetry)
+            yaw_rate = est.cmd_yaw_rate_rad_s + self.feed_forward_yaw_rate()
+            cmd = self._hover(vx_b + fx_b, vy_b + fy_b, yaw_rate)
             self._last_servo, self._t_last_servo = cmd, inp.t_s
             self.wind_comp_M_mps = (est.offset_forward_mps, est.offset_lateral_mps)
             return cmd
@@ -395,17 +414,27 @@ class Mission:
         xs, ys = zip(*picked, strict=True)
         return statistics.median(xs), statistics.median(ys)
 
-    def _hold_distance(self, est: Estimate, tel: Telemetry | None) -> tuple[float, float]:
+    def _hold_distance(
+        self, est: Estimate, tel: Telemetry | None, t_s: float
+    ) -> tuple[float, float]:
         """The body-frame velocity that flies the odometry's drift along the marker's axis
         (M's x) since the hold began back, limited: without it a steady head or tail wind
         carries the vehicle off while it aligns or waits for the forward gate (at 0.3 m/s
-        of wind, about 5 cm/s in the simulator), and it may never make up the loss."""
+        of wind, about 5 cm/s in the simulator), and it may never make up the loss. Following
+        a moving marker, the place held moves with it."""
         a = self.cfg.align
         if tel is None or a.hold_gain_per_s == 0.0 or not _has_odometry(tel):
             self._hold_anchor = None
             return 0.0, 0.0
         if self._hold_anchor is None:
             self._hold_anchor = (tel.x_m, tel.y_m)
+            self._t_hold_anchor_s = t_s
+        ff = self.feed_forward_O()
+        if ff != (0.0, 0.0):
+            dt = max(t_s - self._t_hold_anchor_s, 0.0)
+            ax, ay = self._hold_anchor
+            self._hold_anchor = (ax + ff[0] * dt, ay + ff[1] * dt)
+        self._t_hold_anchor_s = t_s
         # M's x axis in the odometry frame: the body's heading is yaw_rel + pi in M and
         # tel.yaw in the odometry frame
         axis = tel.yaw_rad - yaw_in_marker_from_relative(est.yaw_rel_rad)
@@ -414,6 +443,56 @@ class Mission:
         )
         vx_M = max(-a.hold_speed_mps, min(a.hold_speed_mps, -a.hold_gain_per_s * drift_m))
         return body_velocity_from_marker_velocity(vx_M, 0.0, est.yaw_rel_rad)
+
+    # --- a moving marker ----------------------------------------------------------------
+    def _track_marker_motion(self, inp: TickInputs) -> None:
+        """Fits the marker's track on the odometry from each accepted estimate, and keeps
+        since when it has been slow enough to land on (an unknown motion counts as still:
+        without odometry the mission cannot tell)."""
+        est, tel = inp.estimate, inp.telemetry
+        if inp.accepted and inp.frame is FrameEvent.NEW and est is not None and tel is not None:
+            placement = marker_on_odometry(inp.t_s, est, tel)
+            if placement is not None:
+                self._motion.add(placement)
+                self.marker_velocity = self._motion.velocity()
+                v = self.marker_velocity
+                if v is not None and not (v.speed_mps <= self.marker_max_speed_mps):
+                    self.marker_max_speed_mps = v.speed_mps
+        v = self.marker_velocity
+        if v is None or v.speed_mps <= self.cfg.marker_motion.land_speed_mps:
+            if math.isnan(self._slow_since_s):
+                self._slow_since_s = inp.t_s
+        else:
+            self._slow_since_s = math.nan
+
+    def marker_slow_enough(self, t_s: float) -> bool:
+        """Whether the landing may begin: the marker stopped (wait mode) or slow enough to
+        follow (follow mode) for `marker_motion.settle_s`."""
+        return t_s - self._slow_since_s >= self.cfg.marker_motion.settle_s
+
+    def feed_forward_O(self) -> tuple[float, float]:
+        """The marker's velocity the setpoints add (odometry frame): in follow mode, once it
+        moves faster than `still_speed_mps`, limited to `follow_max_speed_mps`."""
+        mm = self.cfg.marker_motion
+        v = self.marker_velocity
+        if not mm.follows or v is None or v.speed_mps <= mm.still_speed_mps:
+            return 0.0, 0.0
+        scale = min(1.0, mm.follow_max_speed_mps / v.speed_mps)
+        return v.vx_mps * scale, v.vy_mps * scale
+
+    def feed_forward_yaw_rate(self) -> float:
+        """The marker's turn rate the setpoints add, whenever its velocity is fed forward."""
+        v = self.marker_velocity
+        if v is None or self.feed_forward_O() == (0.0, 0.0):
+            return 0.0
+        return v.yaw_rate_rad_s
+
+    def _feed_forward_body(self, tel: Telemetry | None) -> tuple[float, float]:
+        fx, fy = self.feed_forward_O()
+        if (fx, fy) == (0.0, 0.0) or tel is None or not math.isfinite(tel.yaw_rad):
+            return 0.0, 0.0
+        c, s = math.cos(tel.yaw_rad), math.sin(tel.yaw_rad)
+        return c * fx + s * fy, -s * fx + c * fy
 
     def _errors(self, est: Estimate) -> tuple[float, float, float]:
         """(|yaw error| rad, |lateral error| m, forward error m) of the vision servo, whose
@@ -469,5 +548,6 @@ class Mission:
             return
         self.reason = reason
         self._forward_enabled = False
+        self.marker_velocity_at_land = self.marker_velocity
         self._go(State.LAND, t_s, reason)
         self._land.success = success
