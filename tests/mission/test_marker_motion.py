@@ -168,3 +168,18 @@ def test_follow_mode_feeds_a_slow_marker_forward_and_lands_on_it() -> None:
     still = Mission(config)
     drive(still, (0.0, 0.0), 4.0)
     assert still.feed_forward_O() == (0.0, 0.0)
+
+
+def test_with_odometry_the_landing_waits_for_the_fit() -> None:
+    # Right after the marker is (re)found the fit has too few samples: not yet "stopped".
+    mission = Mission(load_config(None))
+    t = drive(mission, (0.0, 0.0), 1.0)
+    assert mission.marker_velocity is None
+    assert not mission.marker_slow_enough(t)
+    # without odometry the motion cannot be known: the marker counts as still
+    blind = Mission(load_config(None))
+    for k in range(40):
+        est, _ = seen(k * DT, (0.5, 0.2), (0.0, 0.0), math.pi, (0.0, 0.0), 0.0)
+        blind._track_marker_motion(TickInputs(k * DT, FrameEvent.NEW, True, True, est))
+    assert blind.marker_velocity is None
+    assert blind.marker_slow_enough(39 * DT)

@@ -110,7 +110,8 @@ class FlightOptions:
 
 @dataclass
 class SimRig:
-    """The simulator and its camera, started; `target_xy_m` is the landing spot in W."""
+    """The simulator and its camera, started; `target_xy_m` is the landing spot in the marker
+    stand's home frame (W until it moves: the landing is graded where it was at touchdown)."""
 
     sim: Simulator
     camera: SimCamera

@@ -94,7 +94,8 @@ def capture_stamp_latency_s(scenario: Scenario, config: MissionConfig) -> float 
 
 
 def target_for(scenario: Scenario, standoff_m: float) -> tuple[float, float]:
-    """The landing spot in W: `standoff_m` in front of the marker face, on its axis."""
+    """The landing spot: `standoff_m` in front of the marker face, on its axis, in the stand's
+    home frame (W while the stand has not moved; `World.landing_spot` says where it is)."""
     yaw = math.radians(float(scenario.marker.yaw_deg))
     return standoff_m * math.cos(yaw), standoff_m * math.sin(yaw)
 

@@ -447,8 +447,9 @@ class Mission:
     # --- a moving marker ----------------------------------------------------------------
     def _track_marker_motion(self, inp: TickInputs) -> None:
         """Fits the marker's track on the odometry from each accepted estimate, and keeps
-        since when it has been slow enough to land on (an unknown motion counts as still:
-        without odometry the mission cannot tell)."""
+        since when it has been slow enough to land on. Without odometry the mission cannot
+        tell, and the marker counts as still; with it, not before the fit says so (the
+        window refills after the marker was lost)."""
         est, tel = inp.estimate, inp.telemetry
         if inp.accepted and inp.frame is FrameEvent.NEW and est is not None and tel is not None:
             placement = marker_on_odometry(inp.t_s, est, tel)
@@ -459,7 +460,8 @@ class Mission:
                 if v is not None and not (v.speed_mps <= self.marker_max_speed_mps):
                     self.marker_max_speed_mps = v.speed_mps
         v = self.marker_velocity
-        if v is None or v.speed_mps <= self.cfg.marker_motion.land_speed_mps:
+        pending = v is None and tel is not None and _has_odometry(tel)
+        if not pending and (v is None or v.speed_mps <= self.cfg.marker_motion.land_speed_mps):
             if math.isnan(self._slow_since_s):
                 self._slow_since_s = inp.t_s
         else:
