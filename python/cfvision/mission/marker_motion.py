@@ -8,9 +8,10 @@ short window: own velocity less the rate of the relative position, without diffe
 either (a least-squares line through a window of noisy positions, where a difference of two
 would amplify their noise). The same fit of the marker's heading gives its turn rate.
 
-PX4's precision landing estimates the target's velocity the same way, from its relative
-position and the vehicle's own state (`LandingTargetEstimator`, a moving-target Kalman model);
-a window fit is enough at the speeds the mission follows (a few cm/s).
+PX4's landing_target_estimator (its moving-target mode, LTEST_MODE) and ArduPilot's
+AC_PrecLand (the moving-target bit of PLND_OPTIONS) track a moving target the same way, from
+the relative measurement and the vehicle's own velocity, in a Kalman filter; a window fit is
+enough at the speeds the mission follows (a few cm/s).
 """
 
 from __future__ import annotations

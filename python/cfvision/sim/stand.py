@@ -3,9 +3,9 @@
 
 One answer for every part of the world: the renderer draws the board there, the physics
 collides with the slab there and the landing is graded against the spot in front of it there
-(`World.stand_offset`). Precision landing on a moving target (PX4's precland, ArduPilot's
-AC_PrecLand) follows a target that moves like this: straight stretches at constant velocity,
-turns and stops.
+(`World.stand_offset`). The path is what precision landing on a moving target (PX4's
+precland, ArduPilot's AC_PrecLand) is asked to follow: straight stretches at constant
+velocity, turns and stops.
 """
 
 from __future__ import annotations
