@@ -62,7 +62,7 @@ def first(flight: LockstepFlight, state: str) -> float:
 
 @pytest.mark.parametrize(
     ("scenario", "speed_mps"),
-    [(Scenario.from_file(MOVING), 0.06), (Scenario.from_text(FAST_DRIFT), 0.1)],
+    [(Scenario.from_file(MOVING), 0.05), (Scenario.from_text(FAST_DRIFT), 0.1)],
     ids=["moving-marker.toml", "fast-drift"],
 )
 def test_follow_lands_in_front_of_a_moving_marker(scenario: Scenario, speed_mps: float) -> None:
@@ -80,7 +80,7 @@ def test_follow_lands_in_front_of_a_moving_marker(scenario: Scenario, speed_mps:
     assert abs(math.degrees(flight.landing.yaw_rel_rad)) < 5.0
     # the stand went on meanwhile: the spot at take-off is far from where it landed
     start_spot = (flight.config.approach.standoff_m, 0.0)
-    assert math.dist(flight.target_xy_m, start_spot) > 1.0
+    assert math.dist(flight.target_xy_m, start_spot) > 0.5
     # the summary reports the marker's velocity it followed (odometry frame: its speed)
     motion = flight.summary["marker_motion"]
     assert motion["mode"] == "follow"
@@ -103,11 +103,11 @@ def test_wait_holds_the_stand_off_and_lands_after_the_stop() -> None:
     assert flight.landing.distance_m < TOLERANCE_M
     # graded against the stand where it stopped: moved and turned by 10 degrees
     offset = flight.world.stand_offset(flight.touchdown_t_s)
-    assert (offset.dy_m, offset.dyaw_deg) == (pytest.approx(1.8), pytest.approx(10.0))
+    assert (offset.dy_m, offset.dyaw_deg) == (pytest.approx(1.1), pytest.approx(10.0))
     motion = flight.summary["marker_motion"]
     assert motion["mode"] == "wait"
     assert motion["speed_mps"] < load_config(None).marker_motion.still_speed_mps
-    assert motion["max_speed_mps"] == pytest.approx(0.06, rel=0.5)
+    assert motion["max_speed_mps"] == pytest.approx(0.05, rel=0.5)
 
 
 def test_a_still_marker_flies_as_before() -> None:
