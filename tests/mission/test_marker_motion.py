@@ -76,8 +76,15 @@ def test_the_track_puts_the_marker_where_it_is() -> None:
         pytest.approx(0.4 + 0.15 * math.cos(0.2)),
         pytest.approx(0.1 + 0.15 * math.sin(0.2)),
     )
-    # no odometry: no track
+    # no odometry: no track; odometry without a velocity: the position as it came
     assert marker_on_odometry(2.0, est, Telemetry(2.0)) is None
+    still = Telemetry(1.9, x_m=tel.x_m, y_m=tel.y_m, yaw_rad=tel.yaw_rad)
+    q = marker_on_odometry(2.0, est, still)
+    assert q is not None and (q.x_m, q.y_m) == (pytest.approx(0.4), pytest.approx(0.1))
+    # a telemetry sample 0.1 s old, of a body moving at 0.2 m/s, is carried to the estimate
+    moving = Telemetry(1.9, x_m=1.18, y_m=-0.3, yaw_rad=2.5, vx_mps=0.2, vy_mps=0.0)
+    r = marker_on_odometry(2.0, est, moving)
+    assert r is not None and r.x_m == pytest.approx(0.4)
 
 
 def test_the_fit_recovers_a_moving_turning_marker_from_noisy_estimates() -> None:

@@ -62,13 +62,14 @@ class MarkerVelocity:
 
 def marker_on_odometry(t_s: float, est: Estimate, tel: Telemetry) -> MarkerPlacement | None:
     """Where the marker is on the odometry at `t_s` (the estimate's time), None without
-    odometry. The telemetry is carried to `t_s` at its own velocity (it arrived a log period
-    or two earlier)."""
-    values = (tel.x_m, tel.y_m, tel.yaw_rad, tel.vx_mps, tel.vy_mps, tel.t_s)
-    if not all(math.isfinite(v) for v in values):
+    odometry (position and yaw). The telemetry is carried to `t_s` at its own velocity when
+    it has one (it arrived a log period or two earlier)."""
+    if not all(math.isfinite(v) for v in (tel.x_m, tel.y_m, tel.yaw_rad)):
         return None
-    age = max(t_s - tel.t_s, 0.0)
-    bx, by = tel.x_m + tel.vx_mps * age, tel.y_m + tel.vy_mps * age
+    bx, by = tel.x_m, tel.y_m
+    if all(math.isfinite(v) for v in (tel.vx_mps, tel.vy_mps, tel.t_s)):
+        age = max(t_s - tel.t_s, 0.0)
+        bx, by = bx + tel.vx_mps * age, by + tel.vy_mps * age
     # M's x axis in the odometry frame: the body's heading is yaw_rel + pi in M, tel.yaw here
     axis = wrap_angle(tel.yaw_rad - yaw_in_marker_from_relative(est.yaw_rel_rad))
     c, s = math.cos(axis), math.sin(axis)
