@@ -66,6 +66,8 @@ COLUMNS: tuple[str, ...] = (
     "wind_comp_vx_M_mps", "wind_comp_vy_M_mps",
     # `cfvision fly --cycles`: the mission cycle, and the power monitor's pm.state
     "cycle", "pm_state",
+    # the marker's own motion, fitted from its track on the odometry (odometry frame)
+    "marker_vx_O_mps", "marker_vy_O_mps", "marker_yaw_rate_deg_s",
 )  # fmt: skip
 
 _STOP = object()

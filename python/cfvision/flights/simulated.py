@@ -70,6 +70,7 @@ def sim_camera_for(world: World, scenario: Scenario, seed: int) -> SimCamera:
         faults=world.faults,
         seed=seed,
         rates_source=rates_source_for(world),
+        stand_source=world.stand_offset,
     )
 
 
@@ -106,7 +107,8 @@ def capture_stamp_latency_s(scenario: Scenario, config: MissionConfig) -> float 
 
 
 def target_for(scenario: Scenario, standoff_m: float) -> tuple[float, float]:
-    """The landing spot in W: `standoff_m` in front of the marker face, on its axis."""
+    """The landing spot: `standoff_m` in front of the marker face, on its axis, in the stand's
+    home frame (W while the stand has not moved; `World.landing_spot` says where it is)."""
     yaw = math.radians(float(scenario.marker.yaw_deg))
     return standoff_m * math.cos(yaw), standoff_m * math.sin(yaw)
 
@@ -144,7 +146,7 @@ def sim_truth(world: World) -> dict[str, Any]:
     pose = world.truth()
     touchdowns = list(world.vehicle.touchdowns)
     last = touchdowns[-1] if touchdowns else None
-    return {
+    truth: dict[str, Any] = {
         "on_ground": bool(pose.on_ground),
         "z_m": float(pose.z_m),
         "crashed": bool(world.crashed),
@@ -152,6 +154,22 @@ def sim_truth(world: World) -> dict[str, Any]:
         "touchdowns": len(touchdowns),
         "touchdown_vertical_mps": float(last.vertical_speed_mps) if last else None,
     }
+    path = world.scenario.marker.path
+    if path.segments:
+        # where the stand was, and how fast it went, at the last touchdown (now, before any)
+        t = float(last.t_s) if last else world.t_s
+        offset = world.stand_offset(t)
+        vx, vy, yaw_rate = path.velocity_at(t)
+        truth["marker"] = {
+            "t_s": t,
+            "dx_m": offset.dx_m,
+            "dy_m": offset.dy_m,
+            "dyaw_deg": offset.dyaw_deg,
+            "vx_mps": vx,
+            "vy_mps": vy,
+            "yaw_rate_deg_s": yaw_rate,
+        }
+    return truth
 
 
 def landing_truth(world: World, target_xy_m: tuple[float, float]) -> dict[str, Any]:
