@@ -64,6 +64,8 @@ COLUMNS: tuple[str, ...] = (
     # the velocity offset the integral terms command (M frame: forward, lateral), the
     # estimate of a steady push (wind) it holds against, with the opposite sign
     "wind_comp_vx_M_mps", "wind_comp_vy_M_mps",
+    # a route's leg (0, 1, ...) and the marker it flies to; empty without a route
+    "leg", "leg_marker",
 )  # fmt: skip
 
 _STOP = object()

@@ -161,7 +161,7 @@ class _Search(_Searching):
             return m._found(inp)
         if inp.t_s - self.t_entered_s > c.search.timeout_s:
             return m._land_now(
-                f"marker {c.marker.id} not found within {c.search.timeout_s:g} s", inp
+                f"marker {m.target_id} not found within {c.search.timeout_s:g} s", inp
             )
         return m._sweep()
 
@@ -289,6 +289,8 @@ class _Approach(_Servoing):
             self.t_arrived_s = t
         if t - self.t_arrived_s < p.arrive_time_s:
             return m._servo(inp)
+        if m.at_waypoint_leg:
+            return m.waypoint_arrived(inp, est)
         where = f"{est.forward_m:.3f} m, lateral {est.lateral_m:+.3f} m"
         tel = inp.telemetry
         if p.blind_final_m > 0.0 and tel is not None and _has_odometry(tel):

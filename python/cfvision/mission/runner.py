@@ -32,6 +32,7 @@ from cfvision.camera.slot import Frame, FrameCounts
 from cfvision.link.base import Clock, Link, LinkError, LinkHealth, Telemetry
 from cfvision.mission.config import MissionConfig
 from cfvision.mission.pipeline import Core, CoreResult, Detector, Sighting
+from cfvision.mission.route import Leg
 from cfvision.mission.sinks import FrameSink, Overlay, TickSink
 from cfvision.mission.states import (
     Command,
@@ -131,6 +132,8 @@ class MissionResult:
     # the last velocity offset the integral terms commanded in flight (M frame, m/s; NaN:
     # none): the estimate of the steady push the vehicle held against
     wind_comp_M_mps: tuple[float, float] = (math.nan, math.nan)
+    # a route's waypoints reached (Mission.route_log); empty without a route
+    route: list[dict[str, Any]] = field(default_factory=list)
 
 
 class MissionRunner:
@@ -150,6 +153,9 @@ class MissionRunner:
         recorder: FrameSink | None = None,
         on_status: Callable[[Status], None] | None = None,
         preflight_problems: Sequence[str] = (),
+        legs: Sequence[Leg] = (),
+        on_leg: Callable[[Leg], None] | None = None,
+        on_waypoint: Callable[[dict[str, Any]], None] | None = None,
     ) -> None:
         self.cfg = config
         self.link = link
@@ -162,7 +168,14 @@ class MissionRunner:
         self.recorder = recorder
         self.on_status = on_status
         self.preflight_problems = list(preflight_problems)
-        self.mission = Mission(config)
+        self.mission = Mission(config, legs)
+        # Called with the new leg when a route's mission flies on to its next waypoint
+        # (re-targets the core and the detector); the first leg is the config's target.
+        self.on_leg = on_leg
+        self._leg = 0
+        # Called with each waypoint's entry of Mission.route_log as it is reached (the
+        # simulator adds its ground truth there).
+        self.on_waypoint = on_waypoint
         self.stats = LoopStats()
         self._t0 = clock.now_s()
         self._t_last_send = -math.inf
@@ -325,7 +338,7 @@ class MissionRunner:
         inputs = TickInputs(
             t_s=self._t(),
             frame=event,
-            detected=sighting is not None,
+            detected=self._detected(sighting, result),
             accepted=bool(result and result.accepted),
             estimate=result.estimate if result is not None else self._last_estimate,
             filter_lost=bool(result.lost) if result is not None else False,
@@ -333,7 +346,16 @@ class MissionRunner:
             telemetry=telemetry,
             health=health,
         )
+        reached = len(m.route_log)
         command = m.step(inputs)
+        if self.on_waypoint is not None and len(m.route_log) > reached:
+            self.on_waypoint(m.route_log[-1])
+        if m.leg != self._leg:
+            self._leg = m.leg
+            self._last_estimate = None  # relative to the marker of the leg before
+            leg = m.current_leg
+            if self.on_leg is not None and leg is not None:
+                self.on_leg(leg)
         self._execute(command)
         t_sent = self.clock.now_s()
         if command.kind is not CommandKind.NOTHING:
@@ -375,6 +397,13 @@ class MissionRunner:
                     m.battery_mean_v(),
                 )
             )
+
+    def _detected(self, sighting: Sighting | None, result: CoreResult | None) -> bool:
+        """A marker seen. On a route, only markers that gave a pose count: the legs rely on
+        every mapped marker in view, and a sighting the core cannot use is not a find."""
+        if not self.mission.legs:
+            return sighting is not None
+        return result is not None and result.measured is not None
 
     def _recent_rate_hz(self, n: int = 30) -> float:
         ticks = self.stats.frame_ticks[-n:]
@@ -481,6 +510,9 @@ class MissionRunner:
                 row["cmd_z_m"] = command.z_m
         wind_vx, wind_vy = self.mission.wind_comp_M_mps
         row.update(wind_comp_vx_M_mps=wind_vx, wind_comp_vy_M_mps=wind_vy)
+        leg = self.mission.current_leg
+        if leg is not None:
+            row.update(leg=leg.index, leg_marker=leg.marker_id)
         if telemetry is not None:
             row.update(
                 battery_v=telemetry.battery_v,
@@ -528,4 +560,5 @@ class MissionRunner:
             max_setpoint_gap_s=self.stats.max_setpoint_gap_s(),
             log_rows=self.stats.ticks,
             wind_comp_M_mps=m.last_wind_comp_M_mps,
+            route=[dict(r) for r in m.route_log],
         )

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import statistics
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from types import MappingProxyType
 
 from cfvision.frames import body_velocity_from_marker_velocity, yaw_in_marker_from_relative
@@ -45,6 +45,7 @@ from cfvision.mission.handlers import (
     _without_forward,
     turn_to_marker_rad,
 )
+from cfvision.mission.route import Leg
 from cfvision.mission.ticks import (
     FLYING,
     SERVOING,
@@ -68,8 +69,14 @@ class Mission:
     inputs; in a flying state, check the exits that apply everywhere (`_safety_exit`); then
     dispatch to the current state's handler (the table in `__init__`)."""
 
-    def __init__(self, config: MissionConfig) -> None:
+    def __init__(self, config: MissionConfig, legs: Sequence[Leg] = ()) -> None:
         self.cfg = config
+        # A route's legs (mission.route), flown in turn; none: the one target of the config.
+        self.legs = tuple(legs)
+        self.leg = 0
+        # Per waypoint reached: leg, marker, time, the estimate there (for the report).
+        self.route_log: list[dict[str, float | int | str]] = []
+        self._t_waypoint = math.nan  # when the current waypoint was reached (NaN: not yet)
         self.state = State.PREFLIGHT
         self.outcome: Outcome | None = None
         self.reason = ""
@@ -227,7 +234,7 @@ class Mission:
             if inp.estimate is not None:
                 self._turn_to_marker_rad = turn_to_marker_rad(inp.estimate)
         if inp.frame is FrameEvent.NEW and inp.estimate is not None:
-            self._window.add(inp.t_s, inp.estimate, self.cfg.approach.vision_standoff_m)
+            self._window.add(inp.t_s, inp.estimate, self.servo_standoff_m)
         tel = inp.telemetry
         if tel is not None and math.isfinite(tel.battery_v):
             self._battery.append((inp.t_s, tel.battery_v))
@@ -241,6 +248,63 @@ class Mission:
             and math.isfinite(tel.y_m)
         ):
             self._start_xy = (tel.x_m, tel.y_m)
+
+    # --- the route's legs ----------------------------------------------------------------
+    @property
+    def current_leg(self) -> Leg | None:
+        return self.legs[self.leg] if self.legs else None
+
+    @property
+    def target_id(self) -> int:
+        leg = self.current_leg
+        return self.cfg.marker.id if leg is None else leg.marker_id
+
+    @property
+    def servo_standoff_m(self) -> float:
+        """The vision servo's forward setpoint on this leg."""
+        leg = self.current_leg
+        return self.cfg.approach.vision_standoff_m if leg is None else leg.servo_standoff_m
+
+    @property
+    def at_waypoint_leg(self) -> bool:
+        """A route leg that ends at a waypoint (holds, then flies on) rather than landing."""
+        leg = self.current_leg
+        return leg is not None and not leg.lands
+
+    def waypoint_arrived(self, inp: TickInputs, est: Estimate) -> Command:
+        """APPROACH arrived at a waypoint: keep servoing there for its hold time, then
+        re-target to the next leg and search for it (the runner re-targets the core and the
+        detector when `leg` changes; the filter starts afresh on the new marker)."""
+        leg = self.current_leg
+        assert leg is not None
+        t = inp.t_s
+        if math.isnan(self._t_waypoint):
+            self._t_waypoint = t
+            self.route_log.append(
+                {
+                    "leg": leg.index,
+                    "marker": leg.marker_id,
+                    "t_s": t,
+                    "est_forward_m": est.forward_m,
+                    "est_lateral_m": est.lateral_m,
+                    "est_yaw_deg": math.degrees(est.yaw_rel_rad),
+                }
+            )
+            self.event = (
+                f"{leg.name} reached: {est.forward_m:.3f} m in front of marker {leg.marker_id},"
+                f" lateral {est.lateral_m:+.3f} m; holding {leg.hold_s:g} s"
+            )
+        if t - self._t_waypoint < leg.hold_s:
+            return self._servo(inp)
+        self.leg += 1
+        self._t_waypoint = math.nan
+        self._t_last_accepted = -math.inf
+        self._turn_to_marker_rad = math.nan
+        self._window.clear()  # errors against the old marker say nothing of the new one
+        self._hold_anchor = None
+        self._push_samples.clear()
+        self._go(State.SEARCH, t, f"{leg.name} held: on to marker {self.target_id}")
+        return self._hover()
 
     def battery_mean_v(self) -> float:
         if not self._battery:
@@ -315,14 +379,16 @@ class Mission:
 
     # --- what the flying states share ---------------------------------------------------
     def _hover(self, vx: float = 0.0, vy: float = 0.0, yaw_rate_rad_s: float = 0.0) -> Command:
-        return Command(CommandKind.HOVER, vx, vy, yaw_rate_rad_s, self.cfg.flight.hover_height_m)
+        leg = self.current_leg
+        z_m = self.cfg.flight.hover_height_m if leg is None else leg.height_m
+        return Command(CommandKind.HOVER, vx, vy, yaw_rate_rad_s, z_m)
 
     def _sweep(self) -> Command:
         """The search's slow turn, toward the side where the marker was last seen."""
         return self._hover(yaw_rate_rad_s=self._sweep_sign * self.cfg.search.yaw_rate_rad_s)
 
     def _found(self, inp: TickInputs) -> Command:
-        self._go(State.ALIGN, inp.t_s, f"marker {self.cfg.marker.id} found")
+        self._go(State.ALIGN, inp.t_s, f"marker {self.target_id} found")
         return self._servo(inp)
 
     def _lose_marker(self, inp: TickInputs) -> Command:
@@ -421,7 +487,7 @@ class Mission:
         return (
             abs(est.yaw_rel_rad),
             abs(est.lateral_m),
-            est.forward_m - self.cfg.approach.vision_standoff_m,
+            est.forward_m - self.servo_standoff_m,
         )
 
     def medians(self, t_s: float, span_s: float) -> WindowMedians | None:
