@@ -9,6 +9,7 @@ per-frame core of either backend (`cfvision.core.frame.make_frame_core`) and tur
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Protocol
@@ -18,11 +19,13 @@ import numpy.typing as npt
 
 from cfvision.mission.config import MissionConfig, load_marker_map
 from cfvision.mission.pipeline import CoreResult, Measured, Sighting
+from cfvision.mission.route import Leg
 from cfvision.mission.states import Estimate
 from cfvision.vision.calibration import CameraCalibration
 
 if TYPE_CHECKING:
     from cfvision.core.frame import FrameCoreConfig
+    from cfvision.vision.marker_map import MarkerMap
 
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
@@ -41,7 +44,8 @@ class VisionDetector:
 
         self.marker_id = config.marker.id
         mapped = load_marker_map(config.marker)
-        self.map_ids = frozenset(mapped.ids if mapped is not None else ()) - {self.marker_id}
+        self._all_ids = frozenset(mapped.ids if mapped is not None else ())
+        self.map_ids = self._all_ids - {self.marker_id}
         self._detector = MarkerDetector(
             config.marker.dictionary,  # DICT_ prefix and case are the detector's concern
             config.marker.length_m,
@@ -51,6 +55,16 @@ class VisionDetector:
             also_ids=self.map_ids,
         )
         self._last_centre: F64 | None = None
+
+    def retarget(self, leg: Leg) -> None:
+        """A route's next leg: its marker is the target, the map's others come along. The
+        same detector goes on (its tracks of the markers in view are kept)."""
+        self.marker_id = leg.marker_id
+        self.map_ids = self._all_ids - {leg.marker_id}
+        self._detector.target_id = leg.marker_id
+        self._detector.also_ids = self.map_ids
+        self._detector.search_without_target = True
+        self._last_centre = None
 
     def locate(self, gray: U8) -> Sighting | None:
         """The target marker; of several with its id, the one nearest where the last one
@@ -123,28 +137,68 @@ class FrameCoreAdapter:
     """`Core` over the per-frame core of one backend."""
 
     def __init__(self, config: MissionConfig, calibration: CameraCalibration, backend: str) -> None:
+        from cfvision.core import load_backend
         from cfvision.core.frame import make_frame_core
 
         self.backend = backend
         self.core_config = frame_core_config(config)
-        self._core = make_frame_core(
-            self.core_config,
+        self._make = lambda core_config, length_m: make_frame_core(
+            core_config,
             backend,
             camera_matrix=np.asarray(calibration.camera_matrix, dtype=np.float64),
             dist_coeffs=np.asarray(calibration.dist_coeffs, dtype=np.float64),
-            marker_length_m=config.marker.length_m,
+            marker_length_m=length_m,
         )
+        self._core = self._make(self.core_config, config.marker.length_m)
+        self._undistort = load_backend(backend).undistort_points
+        self._camera = (
+            np.asarray(calibration.camera_matrix, dtype=np.float64),
+            np.asarray(calibration.dist_coeffs, dtype=np.float64).reshape(-1),
+        )
+        self._routed = False  # re-targeted by a route (retarget)
         self.marker_id = config.marker.id
         mapped = load_marker_map(config.marker)
         self.uses_map = mapped is not None
+        self._map = mapped
         if mapped is not None:
-            ms = mapped.markers
-            self._core.set_marker_map(
-                [m.marker_id for m in ms],
-                np.array([m.length_m / 2.0 for m in ms]),
-                np.array([m.R_map_O for m in ms]).reshape(-1, 3, 3),
-                np.array([m.t_map_O for m in ms]).reshape(-1, 3),
-            )
+            self._set_map(mapped, 0.0)
+
+    def _set_map(self, mapped: MarkerMap, lateral_m: float) -> None:
+        """The map (relative to the target) in the core, its frame moved `lateral_m` along
+        the target's y of M (x of O, docs/frames.md): the core's lateral setpoint 0 is then
+        that offset from the marker's axis."""
+        ms = mapped.markers
+        shift = np.array([lateral_m, 0.0, 0.0])
+        self._core.set_marker_map(
+            [m.marker_id for m in ms],
+            np.array([m.length_m / 2.0 for m in ms]),
+            np.array([m.R_map_O for m in ms]).reshape(-1, 3, 3),
+            np.array([m.t_map_O - shift for m in ms]).reshape(-1, 3),
+        )
+
+    def retarget(self, leg: Leg) -> None:
+        """A route's next leg: a fresh core (the relative pose jumps to another marker, so
+        the filter and the loops start anew) servoing to the leg's stand-off, with the map
+        relative to the leg's marker and shifted by its lateral offset."""
+        if self._map is None:
+            raise ValueError("retarget: a route needs marker.map_file")
+        mapped = self._map.relative_to(leg.marker_id)
+        self.core_config = dataclasses.replace(self.core_config, standoff_m=leg.servo_standoff_m)
+        self._core = self._make(self.core_config, mapped.marker(leg.marker_id).length_m)
+        self.marker_id = leg.marker_id
+        self._map = mapped
+        self._set_map(mapped, leg.lateral_m)
+        self._routed = True
+
+    def _readable(self, corners_px: F64) -> bool:
+        """Whether the lens model can undistort every corner: one quad it cannot (a marker in
+        the image's corner, beyond the model's fold) makes the core refuse the whole frame,
+        so a route, whose legs rely on the other markers, leaves such a quad out."""
+        try:
+            self._undistort(np.asarray(corners_px, dtype=np.float64), *self._camera)
+        except ValueError:
+            return False
+        return True
 
     def process(
         self,
@@ -158,6 +212,8 @@ class FrameCoreAdapter:
             out = self._core.process(corners_px, t_capture_s, t_now_s, enable_forward)
             return result_from_output(out)
         seen = ([(self.marker_id, corners_px)] if corners_px is not None else []) + list(others)
+        if self._routed and len(seen) > 1:
+            seen = [(i, c) for i, c in seen if self._readable(c)]
         quads = np.array([c for _, c in seen], dtype=np.float64).reshape(-1, 4, 2)
         out = self._core.process_markers(
             [i for i, _ in seen], quads, t_capture_s, t_now_s, enable_forward

@@ -222,6 +222,10 @@ class MarkerDetector:
             raise ValueError(f"min_marker_px: must be at least 8 pixels, got {min_marker_px}")
         self.min_marker_px = float(min_marker_px)
         self.tracking = bool(tracking)
+        # Search the whole frame when the tracks found other markers but not the target (a
+        # route switching targets relies on it; off: a frame whose tracks found any marker
+        # is not searched again).
+        self.search_without_target = False
         if error_correction_rate is None:
             error_correction_rate = safe_error_correction_rate(dictionary)
         if not (
@@ -339,7 +343,11 @@ class MarkerDetector:
                 # refinement.
                 rereads = self._rereads(found, detections)
                 detections = self._finish_all(frame, rereads, predicted_rotation, detections)
-        if not detections:
+        if not detections or (
+            self.search_without_target
+            and self.target_id is not None
+            and not any(det.id == self.target_id for det in detections)
+        ):
             base = self._full_decimation(h, w)
             passes = FULL_SEARCH_PASSES
             if self._window is not None:
