@@ -39,6 +39,7 @@ from cfvision.mission.config import MissionConfig
 from cfvision.mission.runner import Status
 
 if TYPE_CHECKING:
+    from cfvision.mission.route import Route
     from cfvision.sim.world.scenario import Scenario
 
 HELP = "fly the mission: take off, find the marker, approach and land (simulator by default)"
@@ -66,6 +67,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="simulator seed")
     parser.add_argument("--config", type=Path, help="mission configuration TOML")
+    parser.add_argument(
+        "--mission",
+        type=Path,
+        help="a route over a marker map (TOML: map_file, [[waypoints]], land_at): fly to each"
+        " waypoint in turn, then land (README: flying a route between markers)",
+    )
     parser.add_argument(
         "--backend",
         choices=("rust", "python"),
@@ -199,9 +206,33 @@ def _human_summary(summary: dict[str, Any], out: TextIO) -> None:
         )
     elif ending in _CAME_DOWN and ending != "landed":
         out.write(f"  {_CAME_DOWN[ending].split(';')[0]}\n")
+    route = summary.get("route")
+    if route:
+        _route_lines(route, out)
     log_info = summary.get("log") or {}
     incomplete = "" if log_info.get("complete", True) else " (incomplete)"
     out.write(f"  log: {summary['log_dir']}{incomplete}\n")
+
+
+def _route_lines(route: dict[str, Any], out: TextIO) -> None:
+    """The route's waypoints reached (and, in the simulator, how far from their true spot)."""
+    out.write(
+        f"  route: {route.get('waypoints_reached', 0)} of {route.get('waypoints_planned', 0)}"
+        " waypoints reached\n"
+    )
+    for w in route.get("waypoints", []):
+        truth = w.get("truth") or {}
+        where = ""
+        if truth:
+            where = (
+                f", {_cm(truth.get('error_m'), '.1f')} from its spot"
+                f" (height {_cm(truth.get('z_m'), '+.1f')},"
+                f" yaw {_num(truth.get('yaw_error_deg'), '+.1f', ' deg')})"
+            )
+        out.write(
+            f"    waypoint {int(w.get('leg', 0)) + 1}: marker {w.get('marker')} at"
+            f" {_num(w.get('t_s'), '.1f', ' s')}{where}\n"
+        )
 
 
 def _log_problem(summary: dict[str, Any]) -> str:
@@ -248,7 +279,8 @@ def _notice(status: StatusLine | None) -> Callable[[str], None]:
 
 def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | None]:
     """Every argument checked and every file read before anything starts: the mission
-    configuration (and the calibration it names) and, for the simulator, the scenario."""
+    configuration (and the calibration it names) and, for the simulator, the scenario; with
+    `--mission`, the route (checked against its map and the configuration)."""
     if args.uri is not None:
         uri_arg(args.uri)
         if args.scenario is not None:
@@ -265,7 +297,26 @@ def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | Non
     scenario = scenario_arg(args.scenario) if args.uri is None else None
     where = files_named(scenario=args.scenario, config=args.config)
     check_pipeline(config, scenario, args.backend, calibration, where)
+    route = getattr(args, "mission", None)
+    if route is not None:
+        route_arg(route, config, scenario)
     return config, scenario
+
+
+def route_arg(path: Path, config: MissionConfig, scenario: Scenario | None) -> Route:
+    """The route of `--mission`, checked against its map and the configuration."""
+    from cfvision.flights.simulated import config_for_sim
+    from cfvision.mission.route import configure, load_route
+
+    try:
+        route = load_route(path)
+        configure(route, config if scenario is None else config_for_sim(config, scenario))
+    except ValueError as exc:
+        message = str(exc)
+        if not message.startswith(f"{path}: "):
+            message = f"{path}: {message}"
+        raise InputError(f"--mission {message}") from None
+    return route
 
 
 def run(args: argparse.Namespace) -> int:
@@ -275,6 +326,8 @@ def run(args: argparse.Namespace) -> int:
     debug = getattr(args, "debug", False) or debug_requested(sys.argv[1:])
     logging.getLogger("cflib").setLevel(logging.ERROR if debug else logging.CRITICAL)
     config, scenario = load_inputs(args)
+    mission = getattr(args, "mission", None)
+    route = route_arg(mission, config, scenario) if mission is not None else None
     status = None if args.json else StatusLine(sys.stderr)
     options = FlightOptions(
         uri=args.uri,
@@ -293,6 +346,7 @@ def run(args: argparse.Namespace) -> int:
         view_serve=args.view,
         view_save=args.view_save,
         log_formats=log_format_arg(args.log_format),
+        route=route,
     )
     try:
         try:

@@ -17,6 +17,7 @@ from typing import Any
 from cfvision.core import BACKENDS
 from cfvision.flightlog.mcap_log import MCAP_NAME, McapSink, parse_log_formats
 from cfvision.flightlog.writer import FlightLogWriter, write_summary
+from cfvision.flights.route_truth import route_summary, spot_in_world
 from cfvision.flights.simulated import (
     capture_stamp_latency_s,
     config_for_sim,
@@ -29,10 +30,12 @@ from cfvision.flights.simulated import (
 from cfvision.flights.summary import flight_summary, summary_file
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig
+from cfvision.mission.route import Leg, Route, configure, landing_offset, legs_for
 from cfvision.mission.runner import MissionResult, MissionRunner
 from cfvision.mission.sinks import joined_frames, joined_ticks
 from cfvision.mission.states import Outcome
 from cfvision.sim.drivers.lockstep import LOCKSTEP_URI, LockstepClock, LockstepFeed, LockstepLink
+from cfvision.sim.physics.vehicle import TruePose
 from cfvision.sim.world.scenario import Scenario
 from cfvision.sim.world.world import LandingError, World
 
@@ -75,6 +78,7 @@ def fly_lockstep(
     log_dir: str | Path | None = None,
     view_save: str | Path | None = None,
     log_formats: tuple[str, ...] = ("csv",),
+    route: Route | None = None,
 ) -> LockstepFlight:
     """Flies `config` in the world of `scenario` with the mission code of `cfvision fly`, in
     lockstep; with `log_dir`, writes its flight.csv and summary.json there; with `view_save`,
@@ -93,6 +97,11 @@ def fly_lockstep(
     )
     config = config_for_sim(config, scenario)
     target = target_for(scenario, config.approach.standoff_m)
+    legs: tuple[Leg, ...] = ()
+    if route is not None:
+        config = configure(route, config)
+        legs = legs_for(route, config)
+        target = spot_in_world(scenario, legs[-1].marker_id, *landing_offset(route, config))[:2]
     clock = LockstepClock(charge_processing, fixed_processing_s)
     link = LockstepLink(world, clock, world.params, stale_s=config.safety.link_stale_s)
     faults = world.faults
@@ -115,6 +124,17 @@ def fly_lockstep(
     )
     detector = VisionDetector(config, calibration, backend)
     core = FrameCoreAdapter(config, calibration, backend)
+    truths: dict[int, TruePose] = {}
+
+    def on_leg(leg: Leg) -> None:
+        core.retarget(leg)
+        detector.retarget(leg)
+
+    def on_waypoint(entry: dict[str, Any]) -> None:
+        truths[int(entry["leg"])] = world.truth()
+
+    if legs:
+        on_leg(legs[0])
     log_path = None if log_dir is None else Path(log_dir)
     formats = parse_log_formats(",".join(log_formats))
     flight_log = None
@@ -141,6 +161,9 @@ def fly_lockstep(
         image_size=calibration.image_size,
         flight_log=joined_ticks(flight_log, view, mcap),
         recorder=joined_frames(view, mcap),
+        legs=legs,
+        on_leg=on_leg if legs else None,
+        on_waypoint=on_waypoint if legs else None,
     )
     try:
         result = runner.run()
@@ -174,6 +197,16 @@ def fly_lockstep(
         log_dir=log_path,
         log=None if flight_log is None else flight_log.status().as_dict(),
     )
+    if route is not None:
+        summary["route"] = route_summary(
+            scenario,
+            legs,
+            result.route,
+            truths,
+            world.truth() if landing is not None else None,
+            landing_offset(route, config)[0],
+            result.outcome is Outcome.LANDED,
+        )
     if view is not None:
         summary["view"] = view.status()
     if mcap is not None:

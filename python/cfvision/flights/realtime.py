@@ -48,6 +48,7 @@ from cfvision.flightlog.writer import (
     prepare_log_dir,
     write_summary,
 )
+from cfvision.flights.route_truth import route_summary, spot_in_world
 from cfvision.flights.signals import FlightSignals, GuardedFeed
 from cfvision.flights.simulated import (
     capture_stamp_latency_s,
@@ -63,10 +64,13 @@ from cfvision.link.base import Clock
 from cfvision.link.cflib_link import SCHEMES, CflibLink, MonotonicClock
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
 from cfvision.mission.config import MissionConfig, load_config
+from cfvision.mission.route import Leg, Route, configure, landing_offset, legs_for
 from cfvision.mission.runner import MissionResult, MissionRunner, Status
 from cfvision.mission.sinks import joined_frames, joined_ticks
+from cfvision.mission.states import Outcome
 from cfvision.sim.camera.camera import SimCamera
 from cfvision.sim.drivers.simulator import Simulator
+from cfvision.sim.physics.vehicle import TruePose
 from cfvision.sim.world.scenario import Scenario
 from cfvision.sim.world.world import LandingError
 from cfvision.vision.calibration import CalibrationError, CameraCalibration
@@ -106,6 +110,8 @@ class FlightOptions:
     # the log's formats (`flightlog.mcap_log.LOG_FORMATS`); flight.csv is written always (the
     # flight lands when it stops writing), "mcap" adds flight.mcap for Foxglove
     log_formats: tuple[str, ...] = ("csv",)
+    # a route over a marker map (`cfvision fly --mission`, mission.route); None: the target
+    route: Route | None = None
 
 
 @dataclass
@@ -188,6 +194,15 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
     result: MissionResult | None = None
     landing: LandingError | None = None
     truth: dict[str, Any] | None = None
+    legs: tuple[Leg, ...] = ()
+    truths: dict[int, TruePose] = {}
+    if options.route is not None:
+        # checked before the log folder is made (a bad route leaves nothing behind); the
+        # simulator's marker settings first, as they would be below
+        if scenario is not None:
+            config = config_for_sim(config, scenario)
+        config = configure(options.route, config)
+        legs = legs_for(options.route, config)
     log_dir, created = prepare_log_dir(options.log_dir)
     try:
         flight_log = FlightLogWriter(log_dir)
@@ -215,9 +230,11 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             config = config_for_sim(config, scenario)
             stamp_latency_s = capture_stamp_latency_s(scenario, config)
             # The rig first, so that a signal during start-up still stops what started.
-            rig = SimRig(
-                sim, camera, scenario, target_for(scenario, config.approach.standoff_m), sim_cal
-            )
+            spot = target_for(scenario, config.approach.standoff_m)
+            if options.route is not None:
+                forward_m, lateral_m = landing_offset(options.route, config)
+                spot = spot_in_world(scenario, legs[-1].marker_id, forward_m, lateral_m)[:2]
+            rig = SimRig(sim, camera, scenario, spot, sim_cal)
             sim.start()
             clock = sim.clock
             uri = sim.uri
@@ -268,6 +285,17 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
                 recorder = VideoRecorder(log_dir / VIDEO_NAME, 1.0 / frame_period_s)
         if options.view_serve or options.view_save is not None:
             view = _open_view(options, config, calibration, log_dir)
+
+        def on_leg(leg: Leg) -> None:
+            core.retarget(leg)
+            detector.retarget(leg)
+
+        def on_waypoint(entry: dict[str, Any]) -> None:
+            if rig is not None:
+                truths[int(entry["leg"])] = rig.sim.world.truth()
+
+        if legs and core is not None:
+            on_leg(legs[0])
         runner = MissionRunner(
             config,
             link,
@@ -280,6 +308,9 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             recorder=joined_frames(recorder, view, mcap),
             on_status=options.on_status,
             preflight_problems=problems,
+            legs=legs,
+            on_leg=on_leg if legs else None,
+            on_waypoint=on_waypoint if legs else None,
         )
         signals.mission = runner.mission
         try:
@@ -335,6 +366,16 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
         log=flight_log.status().as_dict(),
         signals=signals.received,
     )
+    if options.route is not None:
+        summary["route"] = route_summary(
+            rig.scenario if rig is not None else None,
+            legs,
+            result.route,
+            truths,
+            rig.sim.world.truth() if rig is not None and landing is not None else None,
+            landing_offset(options.route, config)[0],
+            result.outcome is Outcome.LANDED,
+        )
     if view is not None:
         summary["view"] = view.status()
     if mcap is not None:
