@@ -97,3 +97,18 @@ def test_an_unreadable_map_and_a_bad_file_say_where(tmp_path: Path) -> None:
     bad.write_text('map_file = "m.yaml"\nland_at = 24\n[[waypoints]]\nmarker = -1\n')
     with pytest.raises(RouteError, match=rf"{bad}: waypoints\[0\].marker"):
         load_route(bad)
+
+
+def test_fly_refuses_a_bad_mission_file_before_anything_starts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cfvision import cli
+
+    bad = tmp_path / "route.toml"
+    bad.write_text(f'map_file = "{MAP}"\nland_at = 5\n')
+    log_dir = tmp_path / "log"
+    code = cli.main(["fly", "--mission", str(bad), "--log-dir", str(log_dir)])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert f"--mission {bad}: land_at.marker: marker 5 is not in" in err
+    assert not log_dir.exists()
