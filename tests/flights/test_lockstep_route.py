@@ -14,7 +14,7 @@ import pytest
 from cfvision.flights.lockstep import LockstepFlight, fly_lockstep
 from cfvision.flights.route_truth import spot_in_world
 from cfvision.mission.config import load_config
-from cfvision.mission.route import load_route
+from cfvision.mission.route import load_route, route_from_mapping
 from cfvision.sim.world.scenario import Scenario
 from cfvision.vision.marker_map import MapMarker, MarkerMap, maps_agree
 from tests.helpers.lockstep_flights import FIXED_PROCESSING_S
@@ -95,3 +95,34 @@ def test_the_log_has_the_leg_of_every_tick(route_flight: LockstepFlight) -> None
     legs = [(r["leg"], r["leg_marker"]) for r in rows if r["state"] not in ("preflight",)]
     seen = list(dict.fromkeys(legs))
     assert seen == [("0", "7"), ("1", "12"), ("2", "24")]
+
+
+def test_lateral_offsets_put_the_vehicle_beside_the_markers_axis() -> None:
+    # the core's map is shifted by the offset; the truth is the scenario's marker pose moved
+    # along the marker's own y: they agree only if the shift has the right sign and axis
+    route = route_from_mapping(
+        {
+            "map_file": str(SCENARIOS / "markers-map.yaml"),
+            "waypoints": [
+                {"marker": 7, "offset_m": 0.5, "lateral_m": 0.1, "height_m": 0.35, "hold_s": 0.5}
+            ],
+            "land_at": {"marker": 24, "lateral_m": -0.05},
+        }
+    )
+    f = fly_lockstep(
+        Scenario.from_file(SCENARIOS / "markers.toml"),
+        load_config(None),
+        seed=1,
+        charge_processing=False,
+        fixed_processing_s=FIXED_PROCESSING_S,
+        route=route,
+    )
+    assert f.result.outcome.value == "landed", f.result.reason
+    (w,) = f.summary["route"]["waypoints"]
+    assert w["truth"]["error_m"] < 0.03, w
+    rest = f.world.truth()
+    x, y, _ = spot_in_world(f.world.scenario, 24, f.config.approach.standoff_m, -0.05)
+    assert math.hypot(rest.x_m - x, rest.y_m - y) < 0.05
+    # 5 cm to the side of where a landing on the axis would be
+    x0, y0, _ = spot_in_world(f.world.scenario, 24, f.config.approach.standoff_m, 0.0)
+    assert math.hypot(rest.x_m - x0, rest.y_m - y0) > 0.03

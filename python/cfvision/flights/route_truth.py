@@ -37,7 +37,8 @@ def waypoint_error(
     scenario: Scenario, leg: Leg, pose: TruePose, forward_m: float
 ) -> dict[str, float]:
     """The true pose against the leg's spot: in W (x, y, horizontal distance), in the
-    marker's frame (forward: positive short of it, lateral), height and yaw."""
+    marker's frame M (forward: positive farther from the marker than the spot; lateral
+    along M's y), height and yaw."""
     x, y, yaw = spot_in_world(scenario, leg.marker_id, forward_m, leg.lateral_m)
     dx, dy = pose.x_m - x, pose.y_m - y
     # the marker's axis in W points opposite the facing heading
