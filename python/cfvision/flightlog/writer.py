@@ -68,6 +68,8 @@ COLUMNS: tuple[str, ...] = (
     "cycle", "pm_state",
     # the marker's own motion, fitted from its track on the odometry (odometry frame)
     "marker_vx_O_mps", "marker_vy_O_mps", "marker_yaw_rate_deg_s",
+    # a route's leg (0, 1, ...) and the marker it flies to; empty without a route
+    "leg", "leg_marker",
 )  # fmt: skip
 
 _STOP = object()

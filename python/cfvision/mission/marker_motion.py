@@ -30,7 +30,7 @@ _MIN_SAMPLES = 5
 
 
 @dataclass(frozen=True)
-class MarkerPlacement:
+class MarkerOnOdometry:
     """The marker on the odometry at one time: its centre (x_m, y_m) and the heading of its
     x axis (out of its face), odometry frame."""
 
@@ -60,7 +60,7 @@ class MarkerVelocity:
         return math.hypot(self.vx_mps, self.vy_mps)
 
 
-def marker_on_odometry(t_s: float, est: Estimate, tel: Telemetry) -> MarkerPlacement | None:
+def marker_on_odometry(t_s: float, est: Estimate, tel: Telemetry) -> MarkerOnOdometry | None:
     """Where the marker is on the odometry at `t_s` (the estimate's time), None without
     odometry (position and yaw). The telemetry is carried to `t_s` at its own velocity when
     it has one (it arrived a log period or two earlier)."""
@@ -74,7 +74,7 @@ def marker_on_odometry(t_s: float, est: Estimate, tel: Telemetry) -> MarkerPlace
     axis = wrap_angle(tel.yaw_rad - yaw_in_marker_from_relative(est.yaw_rel_rad))
     c, s = math.cos(axis), math.sin(axis)
     fx, ly = est.forward_m, est.lateral_m
-    return MarkerPlacement(t_s, bx - (c * fx - s * ly), by - (s * fx + c * ly), axis)
+    return MarkerOnOdometry(t_s, bx - (c * fx - s * ly), by - (s * fx + c * ly), axis)
 
 
 class MarkerMotionEstimator:
@@ -84,7 +84,7 @@ class MarkerMotionEstimator:
         if not (math.isfinite(window_s) and window_s > 0.0):
             raise ValueError(f"window_s: must be positive and finite, got {window_s}")
         self.window_s = window_s
-        self._samples: deque[MarkerPlacement] = deque()
+        self._samples: deque[MarkerOnOdometry] = deque()
         self._axis_unwrapped = 0.0
 
     def __len__(self) -> int:
@@ -94,10 +94,10 @@ class MarkerMotionEstimator:
         self._samples.clear()
 
     @property
-    def latest(self) -> MarkerPlacement | None:
+    def latest(self) -> MarkerOnOdometry | None:
         return self._samples[-1] if self._samples else None
 
-    def add(self, placement: MarkerPlacement) -> None:
+    def add(self, placement: MarkerOnOdometry) -> None:
         if self._samples and placement.t_s <= self._samples[-1].t_s:
             if placement.t_s < self._samples[-1].t_s:
                 self.clear()  # time went backwards: the track is not one track
@@ -110,7 +110,7 @@ class MarkerMotionEstimator:
         else:
             self._axis_unwrapped = placement.axis_rad
         self._samples.append(
-            MarkerPlacement(placement.t_s, placement.x_m, placement.y_m, self._axis_unwrapped)
+            MarkerOnOdometry(placement.t_s, placement.x_m, placement.y_m, self._axis_unwrapped)
         )
         while self._samples and self._samples[0].t_s < placement.t_s - self.window_s:
             self._samples.popleft()
