@@ -224,8 +224,7 @@ def _views_of(scenario: Scenario, n: int) -> list[View]:
 def test_exact_corners_give_the_exact_map(scenario: Scenario) -> None:
     cal = CameraCalibration.thesis_default()
     lengths = {24: 0.2, 7: 0.15, 12: 0.25, 3: 0.16}
-    result = build_map(_views_of(scenario, 10), lengths, 24, cal.camera_matrix,
-                       cal.dist_coeffs, "ARUCO_MIP_36h12")  # fmt: skip
+    result = build_map(_views_of(scenario, 10), lengths, 24, cal, "ARUCO_MIP_36h12")
     assert result.bundle.rms_px < 1e-4
     truth = scenario.true_marker_poses()
     for m in result.marker_map.markers:
@@ -241,6 +240,6 @@ def test_a_marker_not_joined_to_the_origin_is_refused(scenario: Scenario) -> Non
     cut = [View(v.label, {i: c for i, c in v.corners.items() if i in (24, 7)}) for v in views]
     cut.append(View("alone", {12: views[0].corners[12]}))
     with pytest.raises(MappingError, match=r"markers \[12\] are never seen together"):
-        build_map(cut, lengths, 24, cal.camera_matrix, cal.dist_coeffs, "ARUCO_MIP_36h12")
+        build_map(cut, lengths, 24, cal, "ARUCO_MIP_36h12")
     with pytest.raises(MappingError, match="no views"):
-        build_map([], lengths, 24, cal.camera_matrix, cal.dist_coeffs, "ARUCO_MIP_36h12")
+        build_map([], lengths, 24, cal, "ARUCO_MIP_36h12")

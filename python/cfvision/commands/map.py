@@ -221,8 +221,7 @@ def run(args: argparse.Namespace) -> int:
     if origin is None:
         origin = scenario.marker.id if scenario is not None else _most_seen(views)
     try:
-        result = build_map(views, lengths, origin, calib.camera_matrix, calib.dist_coeffs,
-                           dictionary)  # fmt: skip
+        result = build_map(views, lengths, origin, calib, dictionary)
     except MappingError as exc:
         raise InputError(str(exc)) from None
     try:
@@ -272,6 +271,7 @@ def _summary(
         "views": result.views,
         "views_used": result.views_used,
         "observations_dropped": result.observations_dropped,
+        "observations_unmodelled": result.observations_unmodelled,
         "iterations": result.bundle.iterations,
         "written": str(out),
         "elapsed_s": round(elapsed_s, 2),
@@ -291,6 +291,11 @@ def _print_text(s: dict[str, Any]) -> None:
         print(
             f"  id {x['id']:>4}  t {t} m  angle {angle:6.2f} deg  "
             f"1-sigma {st} mm, {x['sigma_angle_deg']:.2f} deg"
+        )
+    if s["observations_unmodelled"]:
+        print(
+            f"  {s['observations_unmodelled']} marker views left out: a corner where the "
+            "calibration's model has no ray (the edge of the image)"
         )
     if s["observations_dropped"]:
         print(f"  {s['observations_dropped']} outlying marker views dropped")

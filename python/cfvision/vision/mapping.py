@@ -8,6 +8,12 @@ every pair of markers seen together, their relative pose as the medoid of its es
 the views (a view whose marker flipped to the wrong IPPE solution is outvoted); the markers
 joined to the origin along the pairs seen most often; each camera from the marker in its view
 that reprojects all of them best, then refined on all its corners.
+
+A marker is used in a view only if all four of its corners lie where the calibration's model
+is one-to-one (`CameraCalibration.normalized_from_pixels`): a strongly distorting polynomial
+folds back towards the image's edge, and a pixel out there has no ray the model can give, so
+its corners would pull the whole adjustment (tens of pixels off, in frames a flight's camera
+took with the markers at the edge of its view).
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from cfvision.vision.bundle import (
     project,
     square_corners,
 )
+from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.marker_map import MapMarker, MarkerMap
 
 F64 = npt.NDArray[np.float64]
@@ -61,6 +68,7 @@ class MapResult:
     views_used: int  # views that saw a mapped marker
     used_labels: tuple[str, ...]
     observations_dropped: int
+    observations_unmodelled: int  # marker views with a corner where the model has no ray
 
 
 def _inverse(T: Pose) -> Pose:
@@ -192,21 +200,21 @@ def build_map(
     views: Sequence[View],
     lengths: dict[int, float],
     origin: int,
-    K: F64,
-    D: F64,
+    calibration: CameraCalibration,
     dictionary: str,
 ) -> MapResult:
     """The map of every marker in `views`, in the frame of marker `origin`. `lengths` gives
     each id's side (every id seen must have one)."""
     if not views:
         raise MappingError("no views: the source gave no images")
+    views, unmodelled = _modelled(views, calibration)
     seen_ids = sorted({m for v in views for m in v.corners})
     if not seen_ids:
         raise MappingError(f"no marker found in any of the {len(views)} views")
     if origin not in seen_ids:
         raise MappingError(f"--origin: marker {origin} is never seen (ids seen: {seen_ids})")
-    K = np.asarray(K, dtype=np.float64)
-    D = np.asarray(D, dtype=np.float64).reshape(-1)
+    K = np.asarray(calibration.camera_matrix, dtype=np.float64)
+    D = np.asarray(calibration.dist_coeffs, dtype=np.float64).reshape(-1)
     single = [
         {m: ippe_poses(c, lengths[m], K, D) for m, c in v.corners.items()} for v in views
     ]  # fmt: skip
@@ -253,8 +261,32 @@ def build_map(
         views=len(used),
     )
     return MapResult(
-        marker_map, result, len(views), len(used), tuple(views[k].label for k in used), dropped
+        marker_map,
+        result,
+        len(views),
+        len(used),
+        tuple(views[k].label for k in used),
+        dropped,
+        unmodelled,
     )
+
+
+def _modelled(views: Sequence[View], calibration: CameraCalibration) -> tuple[list[View], int]:
+    """The views without the markers that have a corner where the model has no ray, and how
+    many marker views that took out."""
+    items = [(k, m, c) for k, v in enumerate(views) for m, c in v.corners.items()]
+    if not items:
+        return list(views), 0
+    # one Newton inversion of every corner at once
+    _, ok = calibration.normalized_from_pixels(np.vstack([c for _, _, c in items]))
+    good = [bool(g) for g in np.all(np.asarray(ok).reshape(-1, 4), axis=1, keepdims=False).tolist()]
+    kept: list[dict[int, F64]] = [{} for _ in views]
+    for (k, m, c), g in zip(items, good, strict=True):
+        if g:
+            kept[k][m] = c
+    out = [View(v.label, kept[k]) for k, v in enumerate(views)]
+    removed = len(items) - sum(good)
+    return out, removed
 
 
 def _orthonormal(R: F64) -> F64:
