@@ -94,6 +94,17 @@ def square_corners(length_m: float) -> F64:
     return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
 
 
+@dataclass
+class _Normal:
+    """The normal equations J^T J d = -J^T r in blocks (c: cameras, m: free markers)."""
+
+    U: dict[int, F64]  # (6, 6) per view
+    g_c: dict[int, F64]
+    V: F64  # (6 n_m, 6 n_m)
+    g_m: F64
+    W: dict[tuple[int, int], F64]  # (6, 6) per (view, free marker) seen in it
+
+
 class _Problem:
     def __init__(
         self,
@@ -115,30 +126,81 @@ class _Problem:
 
     def residuals(
         self, markers: dict[int, Pose], cameras: dict[int, Pose], jacobian: bool
-    ) -> tuple[F64, F64 | None]:
+    ) -> tuple[F64, list[tuple[F64, F64 | None]] | None]:
+        """The residuals (8 per observation) and, if asked, each observation's Jacobian blocks:
+        (8, 6) of its camera's update and (8, 6) of its marker's (None for the origin)."""
         n = len(self.obs)
         r = np.empty(8 * n)
-        J = np.zeros((8 * n, self.n_params)) if jacobian else None
+        blocks: list[tuple[F64, F64 | None]] | None = [] if jacobian else None
         for k, o in enumerate(self.obs):
             X_map = markers[o.marker].apply(self.corners_O[o.marker])
             cam = cameras[o.view]
             px, dpx = project(cam.apply(X_map), self.K, self.D)
-            rows = slice(8 * k, 8 * k + 8)
-            r[rows] = (px - o.corners).reshape(8)
-            if J is None:
+            r[8 * k : 8 * k + 8] = (px - o.corners).reshape(8)
+            if blocks is None:
                 continue
-            J_r, J_t = dpx[:, 0:3], dpx[:, 3:6]
-            c = self.col_view[o.view]
-            J[rows, c : c + 3] = J_r
-            J[rows, c + 3 : c + 6] = J_t
+            J_m: F64 | None = None
             if o.marker in self.col_marker:
-                c = self.col_marker[o.marker]
-                J_tR = J_t @ cam.R
+                J_tR = dpx[:, 3:6] @ cam.R
+                J_m = np.empty((8, 6))
                 for p in range(4):
-                    pr = slice(8 * k + 2 * p, 8 * k + 2 * p + 2)
-                    J[pr, c : c + 3] = -J_tR[2 * p : 2 * p + 2] @ _skew(X_map[p])
-                    J[pr, c + 3 : c + 6] = J_tR[2 * p : 2 * p + 2]
-        return r, J
+                    rows = slice(2 * p, 2 * p + 2)
+                    J_m[rows, :3] = -J_tR[rows] @ _skew(X_map[p])
+                    J_m[rows, 3:] = J_tR[rows]
+            blocks.append((dpx, J_m))
+        return r, blocks
+
+    def normal_equations(self, r: F64, blocks: list[tuple[F64, F64 | None]]) -> _Normal:
+        """J^T J and J^T r in blocks: each camera's (6, 6) alone (cameras share no
+        observation), the free markers' together, and the camera-marker couplings."""
+        nm = 6 * len(self.free_markers)
+        ne = _Normal(
+            U={v: np.zeros((6, 6)) for v in self.views},
+            g_c={v: np.zeros(6) for v in self.views},
+            V=np.zeros((nm, nm)),
+            g_m=np.zeros(nm),
+            W={},
+        )
+        for k, (o, (J_c, J_m)) in enumerate(zip(self.obs, blocks, strict=True)):
+            rk = r[8 * k : 8 * k + 8]
+            ne.U[o.view] += J_c.T @ J_c
+            ne.g_c[o.view] += J_c.T @ rk
+            if J_m is None:
+                continue
+            c = self.col_marker[o.marker]
+            ne.V[c : c + 6, c : c + 6] += J_m.T @ J_m
+            ne.g_m[c : c + 6] += J_m.T @ rk
+            key = (o.view, o.marker)
+            ne.W[key] = ne.W.get(key, np.zeros((6, 6))) + J_c.T @ J_m
+        return ne
+
+    def solve(self, ne: _Normal, damping: float) -> tuple[F64, F64]:
+        """The damped step (camera blocks eliminated by their Schur complement, the markers'
+        reduced system solved, the cameras back-substituted) and the reduced matrix."""
+        S = ne.V + damping * np.diag(np.maximum(np.diag(ne.V), 1e-9))
+        b = -ne.g_m.copy()
+        U_inv: dict[int, F64] = {}
+        by_view: dict[int, list[tuple[int, F64]]] = {}
+        for (v, m), W in ne.W.items():
+            by_view.setdefault(v, []).append((self.col_marker[m], W))
+        for v in self.views:
+            U = ne.U[v] + damping * np.diag(np.maximum(np.diag(ne.U[v]), 1e-9))
+            U_inv[v] = np.linalg.inv(U)
+            for ca, Wa in by_view.get(v, []):
+                T = Wa.T @ U_inv[v]
+                b[ca : ca + 6] += T @ ne.g_c[v]
+                for cb, Wb in by_view[v]:
+                    S[ca : ca + 6, cb : cb + 6] -= T @ Wb
+        step = np.zeros(self.n_params)
+        d_m = np.linalg.solve(S, b) if S.size else np.zeros(0)
+        step[: d_m.size] = d_m
+        for v in self.views:
+            rhs = -ne.g_c[v].copy()
+            for ca, W in by_view.get(v, []):
+                rhs -= W @ d_m[ca : ca + 6]
+            c = self.col_view[v]
+            step[c : c + 6] = U_inv[v] @ rhs
+        return step, S
 
     def updated(
         self, markers: dict[int, Pose], cameras: dict[int, Pose], step: F64
@@ -167,20 +229,18 @@ def adjust(
     markers = {m: markers[m] for m in problem.corners_O}
     markers[origin] = Pose(np.eye(3), np.zeros(3))
     cameras = {v: cameras[v] for v in problem.views}
-    r, J = problem.residuals(markers, cameras, jacobian=True)
-    assert J is not None
+    r, blocks = problem.residuals(markers, cameras, jacobian=True)
+    assert blocks is not None
+    ne = problem.normal_equations(r, blocks)
     cost = float(r @ r)
     damping = INITIAL_DAMPING
     iterations = 0
     while iterations < MAX_ITERATIONS:
         iterations += 1
-        H = J.T @ J
-        g = J.T @ r
         improved = False
         while damping < 1e12:
-            A = H + damping * np.diag(np.maximum(np.diag(H), 1e-9))
             try:
-                step = -np.linalg.solve(A, g)
+                step, _ = problem.solve(ne, damping)
             except np.linalg.LinAlgError:
                 damping *= 10.0
                 continue
@@ -196,11 +256,12 @@ def adjust(
         gain = (cost - new_cost) / max(cost, 1e-300)
         markers, cameras, cost = new_markers, new_cameras, new_cost
         damping = max(damping / 10.0, 1e-12)
-        r, J = problem.residuals(markers, cameras, jacobian=True)
-        assert J is not None
+        r, blocks = problem.residuals(markers, cameras, jacobian=True)
+        assert blocks is not None
+        ne = problem.normal_equations(r, blocks)
         if gain < RELATIVE_TOLERANCE:
             break
-    return _result(problem, markers, cameras, r, J, iterations)
+    return _result(problem, markers, cameras, r, ne, iterations)
 
 
 def _result(
@@ -208,13 +269,15 @@ def _result(
     markers: dict[int, Pose],
     cameras: dict[int, Pose],
     r: F64,
-    J: F64,
+    ne: _Normal,
     iterations: int,
 ) -> BundleResult:
     n_res = r.size
     dof = max(n_res - problem.n_params, 1)
     variance = float(r @ r) / dof
-    cov = variance * np.linalg.pinv(J.T @ J)
+    # The markers' block of (J^T J)^-1 is the inverse of the cameras' Schur complement.
+    _, S = problem.solve(ne, 0.0)
+    cov = variance * np.linalg.pinv(S) if S.size else np.zeros((0, 0))
     sigma_t: dict[int, F64] = {}
     sigma_angle: dict[int, float] = {}
     for m in markers:
