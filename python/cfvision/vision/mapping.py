@@ -41,9 +41,11 @@ from cfvision.vision.marker_map import MapMarker, MarkerMap
 F64 = npt.NDArray[np.float64]
 
 # An observation whose corners miss by more than this (RMS px), and by more than
-# OUTLIER_FACTOR times the map's RMS, is dropped and the map adjusted again.
+# OUTLIER_FACTOR times the median observation's, is dropped and the map adjusted again (the
+# median, not the RMS: a few observations tens of pixels off make the RMS itself large).
 OUTLIER_MIN_PX = 3.0
 OUTLIER_FACTOR = 5.0
+OUTLIER_ROUNDS = 5
 # 1 cm counts as much as 1 degree when the medoid of a pair's estimates is chosen.
 MEDOID_M_PER_DEG = 0.01
 
@@ -234,10 +236,17 @@ def build_map(
         cameras[k] = cam
         observations += [Observation(k, m, np.asarray(c, np.float64)) for m, c in v.corners.items()]
     result = adjust(observations, lengths, origin, markers, cameras, K, D)
-    kept = _without_outliers(observations, result, lengths, K, D)
+    kept = observations
+    # Each round judges every observation against the latest adjustment, so one dropped
+    # while bad observations still pulled the map can come back.
+    for _ in range(OUTLIER_ROUNDS):
+        now = _without_outliers(observations, result, lengths, K, D)
+        if now == kept:
+            break
+        kept = now
+        cams = {v: result.cameras.get(v, cameras[v]) for v in {o.view for o in kept}}
+        result = adjust(kept, lengths, origin, result.markers, cams, K, D)
     dropped = len(observations) - len(kept)
-    if dropped:
-        result = adjust(kept, lengths, origin, result.markers, result.cameras, K, D)
     mapped = sorted(result.markers)
     missing = [m for m in seen_ids if m not in mapped]
     if missing:
@@ -301,10 +310,14 @@ def _without_outliers(
     K: F64,
     D: F64,
 ) -> list[Observation]:
-    limit = max(OUTLIER_MIN_PX, OUTLIER_FACTOR * result.rms_px)
-    kept = []
+    errors = []
     for o in observations:
+        if o.view not in result.cameras or o.marker not in result.markers:
+            errors.append(math.inf)  # its view or marker left the adjustment
+            continue
         T = _compose(result.cameras[o.view], result.markers[o.marker])
-        if _reprojection(T, square_corners(lengths[o.marker]), o.corners, K, D) <= limit:
-            kept.append(o)
-    return kept
+        errors.append(_reprojection(T, square_corners(lengths[o.marker]), o.corners, K, D))
+    limit = max(
+        OUTLIER_MIN_PX, OUTLIER_FACTOR * float(np.median([e for e in errors if e < math.inf]))
+    )
+    return [o for o, e in zip(observations, errors, strict=True) if e <= limit]
