@@ -243,3 +243,41 @@ def test_a_marker_not_joined_to_the_origin_is_refused(scenario: Scenario) -> Non
         build_map(cut, lengths, 24, cal, "ARUCO_MIP_36h12")
     with pytest.raises(MappingError, match="no views"):
         build_map([], lengths, 24, cal, "ARUCO_MIP_36h12")
+
+
+def test_a_marker_with_a_corner_where_the_model_has_no_ray_is_left_out(
+    scenario: Scenario,
+) -> None:
+    cal = CameraCalibration.thesis_default()
+    lengths = {24: 0.2, 7: 0.15, 12: 0.25, 3: 0.16}
+    views = _views_of(scenario, 10)
+    # marker 7's corners in one view moved into the image's corner, where the thesis
+    # calibration's polynomial has folded back: no ray gives those pixels
+    edge = views[3].corners[7] - views[3].corners[7].min(axis=0) + 2.0
+    assert not cal.normalized_from_pixels(edge)[1].all()
+    views[3] = View(views[3].label, {**views[3].corners, 7: edge})
+    result = build_map(views, lengths, 24, cal, "ARUCO_MIP_36h12")
+    assert result.observations_unmodelled == 1
+    assert result.observations_dropped == 0
+    assert result.bundle.rms_px < 1e-4
+    truth = scenario.true_marker_poses()
+    for m in result.marker_map.markers:
+        assert np.abs(m.t_map_O - truth[m.marker_id][1]).max() < 1e-6
+
+
+def test_a_detection_far_off_is_dropped_and_the_map_stays_exact(scenario: Scenario) -> None:
+    cal = CameraCalibration.thesis_default()
+    lengths = {24: 0.2, 7: 0.15, 12: 0.25, 3: 0.16}
+    views = _views_of(scenario, 10)
+    # two corners of marker 3 in two views 15 px off (a wrong corner, as a partly hidden
+    # marker gives): enough to lift the RMS of the whole map above the old 5 x RMS rule's
+    for k in (2, 6):
+        bad = views[k].corners[3].copy()
+        bad[:2] += 15.0
+        views[k] = View(views[k].label, {**views[k].corners, 3: bad})
+    result = build_map(views, lengths, 24, cal, "ARUCO_MIP_36h12")
+    assert result.observations_dropped == 2
+    assert result.bundle.rms_px < 1e-4
+    truth = scenario.true_marker_poses()
+    for m in result.marker_map.markers:
+        assert np.abs(m.t_map_O - truth[m.marker_id][1]).max() < 1e-5
