@@ -8,6 +8,12 @@ every pair of markers seen together, their relative pose as the medoid of its es
 the views (a view whose marker flipped to the wrong IPPE solution is outvoted); the markers
 joined to the origin along the pairs seen most often; each camera from the marker in its view
 that reprojects all of them best, then refined on all its corners.
+
+A marker is used in a view only if all four of its corners lie where the calibration's model
+is one-to-one (`CameraCalibration.normalized_from_pixels`): a strongly distorting polynomial
+folds back towards the image's edge, and a pixel out there has no ray the model can give, so
+its corners would pull the whole adjustment (tens of pixels off, in frames a flight's camera
+took with the markers at the edge of its view).
 """
 
 from __future__ import annotations
@@ -29,14 +35,17 @@ from cfvision.vision.bundle import (
     project,
     square_corners,
 )
+from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.marker_map import MapMarker, MarkerMap
 
 F64 = npt.NDArray[np.float64]
 
 # An observation whose corners miss by more than this (RMS px), and by more than
-# OUTLIER_FACTOR times the map's RMS, is dropped and the map adjusted again.
+# OUTLIER_FACTOR times the median observation's, is dropped and the map adjusted again (the
+# median, not the RMS: a few observations tens of pixels off make the RMS itself large).
 OUTLIER_MIN_PX = 3.0
 OUTLIER_FACTOR = 5.0
+OUTLIER_ROUNDS = 5
 # 1 cm counts as much as 1 degree when the medoid of a pair's estimates is chosen.
 MEDOID_M_PER_DEG = 0.01
 
@@ -61,6 +70,7 @@ class MapResult:
     views_used: int  # views that saw a mapped marker
     used_labels: tuple[str, ...]
     observations_dropped: int
+    observations_unmodelled: int  # marker views with a corner where the model has no ray
 
 
 def _inverse(T: Pose) -> Pose:
@@ -192,21 +202,21 @@ def build_map(
     views: Sequence[View],
     lengths: dict[int, float],
     origin: int,
-    K: F64,
-    D: F64,
+    calibration: CameraCalibration,
     dictionary: str,
 ) -> MapResult:
     """The map of every marker in `views`, in the frame of marker `origin`. `lengths` gives
     each id's side (every id seen must have one)."""
     if not views:
         raise MappingError("no views: the source gave no images")
+    views, unmodelled = _modelled(views, calibration)
     seen_ids = sorted({m for v in views for m in v.corners})
     if not seen_ids:
         raise MappingError(f"no marker found in any of the {len(views)} views")
     if origin not in seen_ids:
         raise MappingError(f"--origin: marker {origin} is never seen (ids seen: {seen_ids})")
-    K = np.asarray(K, dtype=np.float64)
-    D = np.asarray(D, dtype=np.float64).reshape(-1)
+    K = np.asarray(calibration.camera_matrix, dtype=np.float64)
+    D = np.asarray(calibration.dist_coeffs, dtype=np.float64).reshape(-1)
     single = [
         {m: ippe_poses(c, lengths[m], K, D) for m, c in v.corners.items()} for v in views
     ]  # fmt: skip
@@ -226,10 +236,17 @@ def build_map(
         cameras[k] = cam
         observations += [Observation(k, m, np.asarray(c, np.float64)) for m, c in v.corners.items()]
     result = adjust(observations, lengths, origin, markers, cameras, K, D)
-    kept = _without_outliers(observations, result, lengths, K, D)
+    kept = observations
+    # Each round judges every observation against the latest adjustment, so one dropped
+    # while bad observations still pulled the map can come back.
+    for _ in range(OUTLIER_ROUNDS):
+        now = _without_outliers(observations, result, lengths, K, D)
+        if now == kept:
+            break
+        kept = now
+        cams = {v: result.cameras.get(v, cameras[v]) for v in {o.view for o in kept}}
+        result = adjust(kept, lengths, origin, result.markers, cams, K, D)
     dropped = len(observations) - len(kept)
-    if dropped:
-        result = adjust(kept, lengths, origin, result.markers, result.cameras, K, D)
     mapped = sorted(result.markers)
     missing = [m for m in seen_ids if m not in mapped]
     if missing:
@@ -253,8 +270,32 @@ def build_map(
         views=len(used),
     )
     return MapResult(
-        marker_map, result, len(views), len(used), tuple(views[k].label for k in used), dropped
+        marker_map,
+        result,
+        len(views),
+        len(used),
+        tuple(views[k].label for k in used),
+        dropped,
+        unmodelled,
     )
+
+
+def _modelled(views: Sequence[View], calibration: CameraCalibration) -> tuple[list[View], int]:
+    """The views without the markers that have a corner where the model has no ray, and how
+    many marker views that took out."""
+    items = [(k, m, c) for k, v in enumerate(views) for m, c in v.corners.items()]
+    if not items:
+        return list(views), 0
+    # one Newton inversion of every corner at once
+    _, ok = calibration.normalized_from_pixels(np.vstack([c for _, _, c in items]))
+    good = [bool(g) for g in np.all(np.asarray(ok).reshape(-1, 4), axis=1, keepdims=False).tolist()]
+    kept: list[dict[int, F64]] = [{} for _ in views]
+    for (k, m, c), g in zip(items, good, strict=True):
+        if g:
+            kept[k][m] = c
+    out = [View(v.label, kept[k]) for k, v in enumerate(views)]
+    removed = len(items) - sum(good)
+    return out, removed
 
 
 def _orthonormal(R: F64) -> F64:
@@ -269,10 +310,14 @@ def _without_outliers(
     K: F64,
     D: F64,
 ) -> list[Observation]:
-    limit = max(OUTLIER_MIN_PX, OUTLIER_FACTOR * result.rms_px)
-    kept = []
+    errors = []
     for o in observations:
+        if o.view not in result.cameras or o.marker not in result.markers:
+            errors.append(math.inf)  # its view or marker left the adjustment
+            continue
         T = _compose(result.cameras[o.view], result.markers[o.marker])
-        if _reprojection(T, square_corners(lengths[o.marker]), o.corners, K, D) <= limit:
-            kept.append(o)
-    return kept
+        errors.append(_reprojection(T, square_corners(lengths[o.marker]), o.corners, K, D))
+    limit = max(
+        OUTLIER_MIN_PX, OUTLIER_FACTOR * float(np.median([e for e in errors if e < math.inf]))
+    )
+    return [o for o, e in zip(observations, errors, strict=True) if e <= limit]
