@@ -109,7 +109,6 @@ def test_the_map_built_from_a_flight_s_own_frames_matches_the_scenario(tmp_path:
     summary = json.loads(out.getvalue())
     truth = scenario.true_marker_poses()
     mapped = {m["id"]: m for m in summary["markers"]}
-    print(json.dumps(summary, indent=1))
     assert len(mapped) >= 3, sorted(mapped)  # the target and at least two others
     for marker_id, m in mapped.items():
         R_true, t_true = truth[marker_id]
