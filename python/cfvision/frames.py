@@ -15,6 +15,40 @@ F64 = npt.NDArray[np.float64]
 R_B_C_LEVEL: F64 = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 # Columns are the O axes expressed in M: x_O = y_M, y_O = z_M, z_O = x_M.
 R_M_O: F64 = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+# A marker lying face up on the floor has its own M (docs/frames.md, "A marker on the floor"):
+# z_M up out of the face, x_M along the printed top edge's direction (y_O), y_M = z x x.
+# Columns are the O axes in that M: x_O = -y_M, y_O = x_M, z_O = z_M.
+R_M_O_FLOOR: F64 = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+# The two marker geometries, by the name the configuration gives them (`marker_geometry`):
+# a marker on a wall stand, approached face on, and one on the floor, landed on.
+MARKER_GEOMETRIES = ("wall", "floor")
+
+
+@dataclass(frozen=True)
+class MarkerGeometry:
+    """How the marker frame M sits on the marker, and the body yaw in M at which the relative
+    yaw is zero: on the wall the body faces the marker (yaw pi in M), on the floor its x axis
+    runs along x_M (yaw 0)."""
+
+    name: str
+    R_M_O: F64
+    yaw_offset_rad: float
+
+
+WALL = MarkerGeometry("wall", R_M_O, math.pi)
+FLOOR = MarkerGeometry("floor", R_M_O_FLOOR, 0.0)
+
+
+def marker_geometry(name: str | MarkerGeometry) -> MarkerGeometry:
+    """The geometry called `name` ("wall" or "floor"); a ValueError names the key otherwise."""
+    if isinstance(name, MarkerGeometry):
+        return name
+    if name == "wall":
+        return WALL
+    if name == "floor":
+        return FLOOR
+    raise ValueError(f"marker_geometry: expected 'wall' or 'floor', got {name!r}")
 
 
 def rot_z(angle_rad: float) -> F64:
@@ -86,22 +120,31 @@ class RelativePose:
         return np.array([self.yaw_rel_rad, self.lateral_m, self.forward_m, self.up_m])
 
 
-def body_in_marker(R_C_O: F64, t_C_O: F64, mount: CameraMount | None = None) -> tuple[F64, F64]:
+def body_in_marker(
+    R_C_O: F64,
+    t_C_O: F64,
+    mount: CameraMount | None = None,
+    geometry: str | MarkerGeometry = WALL,
+) -> tuple[F64, F64]:
     """(R_M_B, p_M_B) from the marker's pose in the camera frame."""
     mount = mount or CameraMount()
+    R_m_o = marker_geometry(geometry).R_M_O
     R_O_C = R_C_O.T
     p_O_C = -R_O_C @ t_C_O
-    R_M_C = R_M_O @ R_O_C
-    p_M_C = R_M_O @ p_O_C
+    R_M_C = R_m_o @ R_O_C
+    p_M_C = R_m_o @ p_O_C
     R_C_B = mount.R_B_C.T
     R_M_B = R_M_C @ R_C_B
     p_M_B = p_M_C - R_M_B @ mount.t_B_C_vec
     return R_M_B, p_M_B
 
 
-def relative_pose_from_body_in_marker(R_M_B: F64, p_M_B: F64) -> RelativePose:
+def relative_pose_from_body_in_marker(
+    R_M_B: F64, p_M_B: F64, geometry: str | MarkerGeometry = WALL
+) -> RelativePose:
+    offset = marker_geometry(geometry).yaw_offset_rad
     return RelativePose(
-        yaw_rel_rad=wrap_angle(yaw_from_rotation(R_M_B) - math.pi),
+        yaw_rel_rad=wrap_angle(yaw_from_rotation(R_M_B) - offset),
         lateral_m=float(p_M_B[1]),
         forward_m=float(p_M_B[0]),
         up_m=float(p_M_B[2]),
@@ -109,10 +152,14 @@ def relative_pose_from_body_in_marker(R_M_B: F64, p_M_B: F64) -> RelativePose:
 
 
 def relative_pose_from_marker_pose(
-    R_C_O: F64, t_C_O: F64, mount: CameraMount | None = None
+    R_C_O: F64,
+    t_C_O: F64,
+    mount: CameraMount | None = None,
+    geometry: str | MarkerGeometry = WALL,
 ) -> RelativePose:
     """The filter's measurement from a detection's pose (R_C_O, t_C_O)."""
-    return relative_pose_from_body_in_marker(*body_in_marker(R_C_O, t_C_O, mount))
+    g = marker_geometry(geometry)
+    return relative_pose_from_body_in_marker(*body_in_marker(R_C_O, t_C_O, mount, g), g)
 
 
 def camera_in_world(p_W_B: F64, R_W_B: F64, mount: CameraMount | None = None) -> tuple[F64, F64]:
@@ -128,15 +175,28 @@ def marker_in_camera(R_W_C: F64, p_W_C: F64, marker_height_m: float) -> tuple[F6
     return R_C_W @ R_M_O, R_C_W @ (p_W_O - p_W_C)
 
 
-def yaw_in_marker_from_relative(yaw_rel_rad: float) -> float:
+def yaw_in_marker_from_relative(yaw_rel_rad: float, geometry: str | MarkerGeometry = WALL) -> float:
     """Body yaw in M (and W) from the relative yaw."""
-    return wrap_angle(yaw_rel_rad + math.pi)
+    return wrap_angle(yaw_rel_rad + marker_geometry(geometry).yaw_offset_rad)
+
+
+def expected_marker_rotation(
+    yaw_rel_rad: float, mount: CameraMount, geometry: str | MarkerGeometry = WALL
+) -> F64:
+    """R_C_O a level body at relative yaw `yaw_rel_rad` would see: the reference that resolves
+    the pose ambiguity (the Rust core's frame::expected_marker_rotation)."""
+    g = marker_geometry(geometry)
+    R_M_C = rot_z(yaw_rel_rad + g.yaw_offset_rad) @ mount.R_B_C
+    return R_M_C.T @ g.R_M_O
 
 
 def body_velocity_from_marker_velocity(
-    vx_M_mps: float, vy_M_mps: float, yaw_rel_rad: float
+    vx_M_mps: float,
+    vy_M_mps: float,
+    yaw_rel_rad: float,
+    geometry: str | MarkerGeometry = WALL,
 ) -> tuple[float, float]:
     """Horizontal velocity in M -> body frame (vx forward, vy left)."""
-    yaw = yaw_in_marker_from_relative(yaw_rel_rad)
+    yaw = yaw_in_marker_from_relative(yaw_rel_rad, geometry)
     c, s = math.cos(yaw), math.sin(yaw)
     return c * vx_M_mps + s * vy_M_mps, -s * vx_M_mps + c * vy_M_mps

@@ -31,6 +31,57 @@ fn r_m_o() -> Matrix3<f64> {
     Matrix3::new(0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 }
 
+/// Columns are the O axes in a floor marker's M (frames.R_M_O_FLOOR): x_O = -y_M, y_O = x_M,
+/// z_O = z_M.
+fn r_m_o_floor() -> Matrix3<f64> {
+    Matrix3::new(0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+}
+
+/// Where the marker is (frames.MarkerGeometry): on a wall stand, approached face on, or lying
+/// face up on the floor, landed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MarkerGeometry {
+    #[default]
+    Wall,
+    Floor,
+}
+
+impl MarkerGeometry {
+    pub fn parse(name: &str) -> CoreResult<Self> {
+        match name {
+            "wall" => Ok(Self::Wall),
+            "floor" => Ok(Self::Floor),
+            other => Err(CoreError::invalid(
+                "marker_geometry",
+                format!("expected 'wall' or 'floor', got '{other}'"),
+            )),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Wall => "wall",
+            Self::Floor => "floor",
+        }
+    }
+
+    /// R_M_O of this geometry.
+    pub fn r_m_o(self) -> Matrix3<f64> {
+        match self {
+            Self::Wall => r_m_o(),
+            Self::Floor => r_m_o_floor(),
+        }
+    }
+
+    /// The body yaw in M at which the relative yaw is zero.
+    pub fn yaw_offset_rad(self) -> f64 {
+        match self {
+            Self::Wall => PI,
+            Self::Floor => 0.0,
+        }
+    }
+}
+
 fn rot_y(angle_rad: f64) -> Matrix3<f64> {
     let (s, c) = angle_rad.sin_cos();
     Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
@@ -79,16 +130,17 @@ pub fn relative_pose_from_marker_pose(
     r_c_o: &Matrix3<f64>,
     t_c_o: &Vector3<f64>,
     mount: &CameraMount,
+    geometry: MarkerGeometry,
 ) -> RelativePose {
     let r_o_c = r_c_o.transpose();
     let p_o_c = -(r_o_c * t_c_o);
-    let r_m_c = r_m_o() * r_o_c;
-    let p_m_c = r_m_o() * p_o_c;
+    let r_m_c = geometry.r_m_o() * r_o_c;
+    let p_m_c = geometry.r_m_o() * p_o_c;
     let r_m_b = r_m_c * mount.r_b_c.transpose();
     let p_m_b = p_m_c - r_m_b * mount.t_b_c;
     let yaw = r_m_b[(1, 0)].atan2(r_m_b[(0, 0)]);
     RelativePose {
-        yaw_rel_rad: wrap_angle(yaw - PI),
+        yaw_rel_rad: wrap_angle(yaw - geometry.yaw_offset_rad()),
         lateral_m: p_m_b[1],
         forward_m: p_m_b[0],
         up_m: p_m_b[2],
@@ -97,10 +149,14 @@ pub fn relative_pose_from_marker_pose(
 
 /// The marker pose R_C_O a level body at relative yaw `yaw_rel_rad` would see: the reference
 /// that resolves the IPPE ambiguity.
-pub fn expected_marker_rotation(yaw_rel_rad: f64, mount: &CameraMount) -> Matrix3<f64> {
-    let r_m_b = rot_z(yaw_rel_rad + PI);
+pub fn expected_marker_rotation(
+    yaw_rel_rad: f64,
+    mount: &CameraMount,
+    geometry: MarkerGeometry,
+) -> Matrix3<f64> {
+    let r_m_b = rot_z(yaw_rel_rad + geometry.yaw_offset_rad());
     let r_m_c = r_m_b * mount.r_b_c;
-    r_m_c.transpose() * r_m_o()
+    r_m_c.transpose() * geometry.r_m_o()
 }
 
 /// frames.body_velocity_from_marker_velocity: horizontal velocity in M -> body (vx, vy).
@@ -108,8 +164,9 @@ pub fn body_velocity_from_marker_velocity(
     vx_m_mps: f64,
     vy_m_mps: f64,
     yaw_rel_rad: f64,
+    geometry: MarkerGeometry,
 ) -> (f64, f64) {
-    let yaw = wrap_angle(yaw_rel_rad + PI);
+    let yaw = wrap_angle(yaw_rel_rad + geometry.yaw_offset_rad());
     let (s, c) = yaw.sin_cos();
     (c * vx_m_mps + s * vy_m_mps, -s * vx_m_mps + c * vy_m_mps)
 }
@@ -167,6 +224,8 @@ pub struct FrameCoreConfig {
     pub standoff_m: f64,
     pub mount_pitch_up_rad: f64,
     pub t_b_c_m: Vector3<f64>,
+    /// Wall stand or floor (frames.MarkerGeometry); on the floor the forward setpoint is 0.
+    pub marker_geometry: MarkerGeometry,
     pub ambiguity_ratio: f64,
     /// Per axis (yaw, lateral, forward, up): white-noise acceleration variance.
     pub accel_noise: [f64; 4],
@@ -457,6 +516,7 @@ impl FrameCore {
                         self.config.meas_noise_model,
                         &self.config.meas_noise,
                         &z,
+                        self.config.marker_geometry,
                     );
                     let upd = self
                         .kalman
@@ -513,13 +573,19 @@ impl FrameCore {
             Some(expected_marker_rotation(
                 self.kalman.x()[2 * YAW],
                 &self.mount,
+                self.config.marker_geometry,
             ))
         } else {
             None
         };
         let choice = select_pose(&solutions, reference.as_ref(), self.config.ambiguity_ratio)?;
         let chosen = &solutions[choice.index];
-        let rel = relative_pose_from_marker_pose(&chosen.rotation, &chosen.tvec, &self.mount);
+        let rel = relative_pose_from_marker_pose(
+            &chosen.rotation,
+            &chosen.tvec,
+            &self.mount,
+            self.config.marker_geometry,
+        );
         ensure_finite_result("corners_px", "relative pose", &rel.as_array())?;
         Ok((
             rel.as_array(),
@@ -540,7 +606,12 @@ impl FrameCore {
         let yaw_rate = self.pids[YAW].step(0.0, yaw_rel, t_now_s, 0.0)?;
         let vy_m = self.pids[LATERAL].step(0.0, lateral, t_now_s, 0.0)?;
         let vx_m = if enable_forward {
-            self.pids[FORWARD].step(self.config.standoff_m, forward, t_now_s, 0.0)?
+            // Over a floor marker the forward setpoint is its centre.
+            let setpoint = match self.config.marker_geometry {
+                MarkerGeometry::Wall => self.config.standoff_m,
+                MarkerGeometry::Floor => 0.0,
+            };
+            self.pids[FORWARD].step(setpoint, forward, t_now_s, 0.0)?
         } else {
             self.pids[FORWARD].hold(forward, t_now_s)?;
             0.0
@@ -552,7 +623,8 @@ impl FrameCore {
             1.0
         };
         let (vx_m, vy_m) = (vx_m * scale, vy_m * scale);
-        let (vx_b, vy_b) = body_velocity_from_marker_velocity(vx_m, vy_m, yaw_rel);
+        let (vx_b, vy_b) =
+            body_velocity_from_marker_velocity(vx_m, vy_m, yaw_rel, self.config.marker_geometry);
         out.vx_marker_mps = vx_m;
         out.vy_marker_mps = vy_m;
         out.vx_body_mps = vx_b;

@@ -50,6 +50,11 @@ class FrameCoreConfig:
     t_B_C_x_m: float = ranged(0.0, -0.5, 0.5, "camera centre in the body frame, x (forward)")
     t_B_C_y_m: float = ranged(0.0, -0.5, 0.5, "camera centre in the body frame, y (left)")
     t_B_C_z_m: float = ranged(0.0, -0.5, 0.5, "camera centre in the body frame, z (up)")
+    marker_geometry: str = documented(
+        "wall",
+        "'wall': a marker on a stand, approached face on to the stand-off; 'floor': a marker "
+        "lying face up, the forward setpoint over its centre (docs/frames.md)",
+    )
     ambiguity_ratio: float = ranged(
         0.6,
         0.0,
@@ -169,6 +174,10 @@ class FrameCoreConfig:
             raise ValueError(
                 "meas_noise_model: expected 'constant' or 'distance', got "
                 f"{self.meas_noise_model!r}"
+            )
+        if self.marker_geometry not in ("wall", "floor"):
+            raise ValueError(
+                f"marker_geometry: expected 'wall' or 'floor', got {self.marker_geometry!r}"
             )
         if self.anti_windup not in ("clamp", "back_calculation"):
             raise ValueError(

@@ -15,6 +15,7 @@
 use nalgebra::DMatrix;
 
 use crate::error::{CoreError, CoreResult};
+use crate::frame::MarkerGeometry;
 
 /// Where the configured standard deviations hold.
 pub const REFERENCE_DISTANCE_M: f64 = 1.0;
@@ -57,9 +58,13 @@ pub fn measurement_covariance(
     model: MeasNoiseModel,
     var_ref: &[f64; 4],
     z: &[f64],
+    geometry: MarkerGeometry,
 ) -> Option<DMatrix<f64>> {
     if model == MeasNoiseModel::Constant {
         return None;
+    }
+    if geometry == MarkerGeometry::Floor {
+        return Some(floor_covariance(var_ref, z));
     }
     let forward = z.get(2).copied().unwrap_or(f64::NAN);
     // NaN-safe: a non-finite distance takes the floor (the filter refuses the z anyway).
@@ -81,13 +86,39 @@ pub fn measurement_covariance(
     Some(r)
 }
 
+/// Over a floor marker the distance is the height; the marker's tilt error (not its yaw) moves
+/// the horizontal position by the height times it, in both axes and uncorrelated with the yaw;
+/// the height carries the distance's error (the forward axis's on the wall).
+fn floor_covariance(var_ref: &[f64; 4], z: &[f64]) -> DMatrix<f64> {
+    let up = z.get(3).copied().unwrap_or(f64::NAN);
+    let d = if up.is_finite() {
+        up.abs().max(MIN_DISTANCE_M)
+    } else {
+        MIN_DISTANCE_M
+    };
+    let s = d / REFERENCE_DISTANCE_M;
+    let yaw = var_ref[0] * s * s;
+    let mut r = DMatrix::zeros(4, 4);
+    r[(0, 0)] = yaw;
+    r[(1, 1)] = yaw * d * d + var_ref[1] * s * s;
+    r[(2, 2)] = yaw * d * d + var_ref[1] * s * s;
+    r[(3, 3)] = var_ref[2] * s * s;
+    r
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn constant_is_the_configured_diagonal() {
-        assert!(measurement_covariance(MeasNoiseModel::Constant, &[1.0; 4], &[0.0; 4]).is_none());
+        assert!(measurement_covariance(
+            MeasNoiseModel::Constant,
+            &[1.0; 4],
+            &[0.0; 4],
+            MarkerGeometry::Wall
+        )
+        .is_none());
     }
 
     #[test]
@@ -99,7 +130,13 @@ mod tests {
             0.04_f64.powi(2),
         ];
         let at = |d: f64| {
-            measurement_covariance(MeasNoiseModel::Distance, &var, &[0.0, 0.0, d, 0.0]).unwrap()
+            measurement_covariance(
+                MeasNoiseModel::Distance,
+                &var,
+                &[0.0, 0.0, d, 0.0],
+                MarkerGeometry::Wall,
+            )
+            .unwrap()
         };
         let one = at(1.0);
         assert!((one[(0, 0)] - var[0]).abs() < 1e-15);

@@ -18,6 +18,7 @@ fn config() -> FrameCoreConfig {
         standoff_m: 0.15,
         mount_pitch_up_rad: 0.0,
         t_b_c_m: Vector3::zeros(),
+        marker_geometry: MarkerGeometry::Wall,
         ambiguity_ratio: 0.6,
         accel_noise: [1.0; 4],
         meas_noise: [1e-4; 4],
@@ -53,7 +54,8 @@ fn corners_for(
     yaw_rel: f64,
 ) -> [[f64; 2]; 4] {
     let mount = CameraMount::new(cfg.mount_pitch_up_rad, cfg.t_b_c_m);
-    let r_m_b = rot_z(yaw_rel + PI);
+    let geometry = cfg.marker_geometry;
+    let r_m_b = rot_z(yaw_rel + geometry.yaw_offset_rad());
     let p_m_b = Vector3::new(forward, lateral, up);
     let r_m_c = r_m_b * mount.r_b_c;
     let p_m_c = p_m_b + r_m_b * mount.t_b_c;
@@ -62,7 +64,7 @@ fn corners_for(
     let camera = CameraModel::new(&cfg.camera_matrix, &cfg.dist_coeffs).unwrap();
     let mut out = [[0.0; 2]; 4];
     for (o, m) in out.iter_mut().zip(model) {
-        let p_m = r_m_o() * Vector3::new(m[0], m[1], 0.0);
+        let p_m = geometry.r_m_o() * Vector3::new(m[0], m[1], 0.0);
         let p_c = r_m_c.transpose() * (p_m - p_m_c);
         *o = camera.distort(p_c[0] / p_c[2], p_c[1] / p_c[2]);
     }
@@ -143,4 +145,40 @@ fn a_loops_bad_gain_is_named_as_the_configuration_names_it() {
             .is_some_and(|e| e.starts_with("forward_tau_s: ")),
         "{err:?}"
     );
+}
+
+#[test]
+fn floor_marker_seen_from_above_gives_offset_height_and_yaw() {
+    let cfg = FrameCoreConfig {
+        mount_pitch_up_rad: -PI / 2.0,
+        marker_geometry: MarkerGeometry::Floor,
+        ..config()
+    };
+    let mut core = FrameCore::new(cfg.clone()).unwrap();
+    let corners = corners_for(&cfg, 0.3, -0.1, 0.9, 0.25);
+    let out = core.process(Some(&corners), 0.0, 0.05, true).unwrap();
+    assert!(out.has_measurement && out.accepted && !out.lost);
+    assert_relative_eq!(out.measured[0], 0.25, epsilon = 1e-6);
+    assert_relative_eq!(out.measured[1], -0.1, epsilon = 1e-6);
+    assert_relative_eq!(out.measured[2], 0.3, epsilon = 1e-6);
+    assert_relative_eq!(out.measured[3], 0.9, epsilon = 1e-6);
+    // Toward the centre (setpoint 0, not the stand-off): back along x_M, left along y_M.
+    assert!(out.vx_marker_mps < 0.0 && out.vy_marker_mps > 0.0);
+    let (bx, by) = body_velocity_from_marker_velocity(
+        out.vx_marker_mps,
+        out.vy_marker_mps,
+        out.state[0],
+        MarkerGeometry::Floor,
+    );
+    assert_relative_eq!(out.vx_body_mps, bx, epsilon = 1e-12);
+    assert_relative_eq!(out.vy_body_mps, by, epsilon = 1e-12);
+}
+
+#[test]
+fn marker_geometry_names_round_trip_and_bad_names_are_refused() {
+    for g in [MarkerGeometry::Wall, MarkerGeometry::Floor] {
+        assert_eq!(MarkerGeometry::parse(g.name()).unwrap(), g);
+    }
+    let err = MarkerGeometry::parse("ceiling").unwrap_err();
+    assert!(err.to_string().contains("marker_geometry"));
 }

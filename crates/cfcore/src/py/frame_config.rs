@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 
 use super::checks::{count, f64_array, finite, real, string};
 use crate::frame::noise::MeasNoiseModel;
-use crate::frame::{FrameCoreConfig, LoopGains};
+use crate::frame::{FrameCoreConfig, LoopGains, MarkerGeometry};
 use crate::pid::AntiWindup;
 
 /// The attributes of `FrameCoreConfig`, unconverted: each is checked below under its name.
@@ -19,6 +19,7 @@ use crate::pid::AntiWindup;
 struct Attributes<'py> {
     standoff_m: Bound<'py, PyAny>,
     mount_pitch_up_rad: Bound<'py, PyAny>,
+    marker_geometry: Bound<'py, PyAny>,
     #[pyo3(attribute("t_B_C_x_m"))]
     t_b_c_x_m: Bound<'py, PyAny>,
     #[pyo3(attribute("t_B_C_y_m"))]
@@ -167,6 +168,7 @@ pub(super) fn frame_core_config(
         standoff_m: real("standoff_m", &a.standoff_m)?,
         mount_pitch_up_rad: real("mount_pitch_up_rad", &a.mount_pitch_up_rad)?,
         t_b_c_m: t,
+        marker_geometry: MarkerGeometry::parse(&string("marker_geometry", &a.marker_geometry)?)?,
         ambiguity_ratio: real("ambiguity_ratio", &a.ambiguity_ratio)?,
         accel_noise: accel.map(|s| s * s),
         meas_noise: meas.map(|s| s * s),

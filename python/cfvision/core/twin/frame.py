@@ -190,6 +190,10 @@ class FrameCore:
             raise ValueError(
                 f"anti_windup: expected 'clamp' or 'back_calculation', got '{anti_windup}'"
             )
+        geometry_name = checks.string("marker_geometry", c["marker_geometry"])
+        if geometry_name not in frames.MARKER_GEOMETRIES:
+            raise ValueError(f"marker_geometry: expected 'wall' or 'floor', got '{geometry_name}'")
+        self._geometry = frames.marker_geometry(geometry_name)
         meas_noise_model = checks.string("meas_noise_model", c["meas_noise_model"])
         if meas_noise_model not in noise.MODELS:
             raise ValueError(
@@ -297,11 +301,12 @@ class FrameCore:
         if tracking:
             # The marker pose a level body at the predicted relative yaw would see.
             yaw_rel = float(self._kalman.x[2 * _YAW])
-            R_M_C = frames.rot_z(yaw_rel + math.pi) @ self._mount.R_B_C
-            reference = R_M_C.T @ frames.R_M_O
+            reference = frames.expected_marker_rotation(yaw_rel, self._mount, self._geometry)
         index, ambiguous = select_pose(solutions, reference, self._ratio)
         chosen = solutions[index]
-        rel = frames.relative_pose_from_marker_pose(chosen.rotation, chosen.tvec, self._mount)
+        rel = frames.relative_pose_from_marker_pose(
+            chosen.rotation, chosen.tvec, self._mount, self._geometry
+        )
         z = rel.as_measurement()
         checks.finite_result("corners_px", "relative pose", z)
         return z, ambiguous, chosen.reprojection_error_px
@@ -352,7 +357,9 @@ class FrameCore:
             out.reprojection_error_px = error_px
             out._measured = z
             if tracking:
-                cov = noise.measurement_covariance(self._meas_noise_model, self._meas_var, z)
+                cov = noise.measurement_covariance(
+                    self._meas_noise_model, self._meas_var, z, self._geometry.name
+                )
                 try:
                     res = kf._update_with_noise(z, None, cov)
                 except ValueError as err:
@@ -394,7 +401,10 @@ class FrameCore:
         yaw_rate = yaw_pid.step(0.0, yaw_rel, t_now)
         vy_m = lateral_pid.step(0.0, lateral, t_now)
         if enable_forward:
-            vx_m = forward_pid.step(self._standoff, forward, t_now)
+            # Over a floor marker the forward setpoint is its centre; the stand-off is the
+            # wall's.
+            setpoint = self._standoff if self._geometry is frames.WALL else 0.0
+            vx_m = forward_pid.step(setpoint, forward, t_now)
         else:
             forward_pid.hold(forward, t_now)
             vx_m = 0.0
@@ -403,7 +413,7 @@ class FrameCore:
         vx_m, vy_m = vx_m * scale, vy_m * scale
         out.vx_marker_mps, out.vy_marker_mps = vx_m, vy_m
         out.vx_body_mps, out.vy_body_mps = frames.body_velocity_from_marker_velocity(
-            vx_m, vy_m, yaw_rel
+            vx_m, vy_m, yaw_rel, self._geometry
         )
         out.yaw_rate_rad_s = yaw_rate
         out._pid = np.array([pid.components for pid in self._pids])
