@@ -106,7 +106,10 @@ def capture_stamp_latency_s(scenario: Scenario, config: MissionConfig) -> float 
 
 
 def target_for(scenario: Scenario, standoff_m: float) -> tuple[float, float]:
-    """The landing spot in W: `standoff_m` in front of the marker face, on its axis."""
+    """The landing spot in W: `standoff_m` in front of the marker face, on its axis; a
+    marker on the floor is landed on: its centre."""
+    if scenario.marker.on_floor:
+        return scenario.marker.floor_x_m, scenario.marker.floor_y_m
     yaw = math.radians(float(scenario.marker.yaw_deg))
     return standoff_m * math.cos(yaw), standoff_m * math.sin(yaw)
 
@@ -121,11 +124,25 @@ def config_for_sim(config: MissionConfig, scenario: Scenario) -> MissionConfig:
         "length_m": m.told_size_m,
     }
     values = {k: v for k, v in chosen.items() if f"marker.{k}" not in config.explicit}
+    config = _precland_for_sim(config, scenario)
     if values:
         dictionary = values.get("dictionary")
         if dictionary is not None and not str(dictionary).upper().startswith("DICT_"):
             values["dictionary"] = "DICT_" + str(dictionary).upper()
         config = config.replace("marker", **values)
+    return config
+
+
+def _precland_for_sim(config: MissionConfig, scenario: Scenario) -> MissionConfig:
+    """A marker on the floor is landed on (precision landing) and the mission is told the
+    simulated camera's pitch, where the file left them open."""
+    if not scenario.marker.on_floor:
+        return config
+    if "precland.mode" not in config.explicit:
+        config = config.replace("precland", mode="floor")
+    if "control.mount_pitch_up_rad" not in config.explicit:
+        pitch = math.radians(scenario.camera.mount_pitch_deg)
+        config = config.replace("control", mount_pitch_up_rad=pitch)
     return config
 
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.frames import R_M_O, rot_x, rot_y, rot_z
+from cfvision.frames import R_M_O, R_M_O_FLOOR, rot_x, rot_y, rot_z
 from cfvision.sim.camera.effects import (
     NO_EFFECTS,
     CameraMotion,
@@ -70,7 +70,9 @@ class Renderer:
     def marker_pose_W(self, offset: MarkerOffset | None = None) -> tuple[F64, F64]:
         """(R_W_O, p_W_O): the marker object frame in the world."""
         o = offset or MarkerOffset()
-        R_W_O = rot_z(math.radians(o.dyaw_deg)) @ R_M_O
+        # On the floor, W's axes are the floor marker's M (frames.R_M_O_FLOOR).
+        R_W_M_O = R_M_O_FLOOR if self.scene.marker_on_floor else R_M_O
+        R_W_O = rot_z(math.radians(o.dyaw_deg)) @ R_W_M_O
         p_W_O = self.scene.marker_center_W + np.array([o.dx_m, o.dy_m, o.dz_m])
         return R_W_O, p_W_O
 

@@ -100,6 +100,10 @@ class Scene:
 
     marker: MarkerSpec = field(default_factory=MarkerSpec)
     marker_height_m: float = 0.3
+    # The marker lying face up on the floor at (x, y) of W instead of on its stand (no post):
+    # its printed top edge toward +x (O's y along x_W, O's z up).
+    marker_on_floor: bool = False
+    floor_marker_xy_m: tuple[float, float] = (0.0, 0.0)
     # White margin around the marker on the board, in marker cells (whole cells keep the
     # marker's edges on texel boundaries at every texture level).
     quiet_zone_cells: int = 2
@@ -170,7 +174,7 @@ class Scene:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], marker: MarkerSpec | None = None) -> Scene:
         """From a scenario table (`scenario.world`); unknown keys are refused."""
-        names = {f.name for f in fields(cls)} - {"marker", "extra_markers"}
+        names = {f.name for f in fields(cls)} - {"marker", "extra_markers", "floor_marker_xy_m"}
         for key in data:
             if key not in names:
                 raise ValueError(f"scene.{key}: unknown key; one of {sorted(names)}")
@@ -194,6 +198,8 @@ class Scene:
 
     @property
     def marker_center_W(self) -> F64:
+        if self.marker_on_floor:
+            return np.array([self.floor_marker_xy_m[0], self.floor_marker_xy_m[1], 0.0])
         return np.array([0.0, 0.0, self.marker_height_m])
 
     def sag_O(self, X_O: npt.ArrayLike) -> npt.NDArray:

@@ -376,6 +376,8 @@ class Surfaces:
         board = self._board_back if back else self._texture_for(occlusion_fraction)
         b = self.scene.board_half_m
         self._draw_plane(image, R_C_O, t_C_O, board, (-b, b, -b, b), supersample=True, bowed=True)
+        if self.scene.marker_on_floor:
+            return  # a board lying on the floor has no post
         # The post stands on the floor: with the stand lowered, its end is below the floor.
         hw = self.scene.post_width_m / 2.0
         post_bottom = max(-self.scene.marker_height_m, floor_Y)

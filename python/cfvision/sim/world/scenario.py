@@ -73,6 +73,14 @@ class SimMarkerConfig:
         " (the world frame is the marker's: turn the start pose instead)",
     )
     quiet_zone_cells: int = ranged(2, 0, 16, "white board around the marker, in marker cells")
+    placement: str = documented(
+        "wall",
+        "'wall': on its stand at the origin of W, facing +x; 'floor': lying face up on the floor"
+        " at (floor_x_m, floor_y_m), its printed top edge toward +x, no stand (a downward"
+        " camera lands on it: camera.mount_pitch_deg = -90)",
+    )
+    floor_x_m: float = documented(0.0, "with placement 'floor': the marker centre's x in W")
+    floor_y_m: float = documented(0.0, "with placement 'floor': the marker centre's y in W")
     # --- marker error sources (off by default) ---------------------------------------------
     # size_m is the printed truth; the mission is told nominal_size_m (what was ordered),
     # unless its own config sets marker.length_m. 0: told size_m (no print error).
@@ -96,6 +104,10 @@ class SimMarkerConfig:
     @property
     def board_half_m(self) -> float:
         return self.size_m / 2.0 + self.quiet_zone_cells * self.size_m / self.modules()
+
+    @property
+    def on_floor(self) -> bool:
+        return self.placement == "floor"
 
     @property
     def told_size_m(self) -> float:
@@ -259,6 +271,8 @@ class Scenario:
                 dictionary=marker.dictionary, marker_id=marker.id, size_m=marker.size_m
             ),
             marker_height_m=marker.height_m,
+            marker_on_floor=marker.on_floor,
+            floor_marker_xy_m=(marker.floor_x_m, marker.floor_y_m),
             quiet_zone_cells=marker.quiet_zone_cells,
             board_sag_m=marker.sag_mm / 1000.0,
             extra_markers=tuple(
@@ -288,7 +302,9 @@ class Scenario:
         surfaces: tuple[Box, ...] = ()
         if self.start.z_m > 0.0:
             surfaces = (takeoff_platform(self.start.x_m, self.start.y_m, self.start.z_m),)
-        stands = (stand, *(self.map_marker_stand(m) for m in self.markers))
+        # A marker on the floor has no stand to collide with: the vehicle lands on it.
+        main = () if marker.on_floor else (stand,)
+        stands = (*main, *(self.map_marker_stand(m) for m in self.markers))
         return Geometry(room=self.room, obstacles=stands, surfaces=surfaces)
 
     def map_marker_stand(self, m: SimMapMarker) -> Box:
@@ -415,6 +431,10 @@ def _check_marker(marker: SimMarkerConfig) -> None:
             f"turn the start pose instead), got {marker.yaw_deg}"
         )
     _check_dictionary(marker)
+    if marker.placement not in ("wall", "floor"):
+        raise ValueError(
+            f"scenario.marker.placement: expected 'wall' or 'floor', got {marker.placement!r}"
+        )
     if 0.0 < marker.nominal_size_m < 0.005:
         raise ValueError(
             "scenario.marker.nominal_size_m: must be 0 (size_m) or in [0.005, 5] m, "
