@@ -88,5 +88,5 @@ def test_floor_board_is_not_drawn_with_a_post_and_leaves_the_wall_scene_alone() 
         assert image[v, u] > 180
     wall = Renderer()
     R_W_O, p_W_O = wall.marker_pose_W()
-    assert R_W_O == pytest.approx(frames.R_M_O)
+    np.testing.assert_array_equal(R_W_O, frames.R_M_O)
     assert p_W_O == pytest.approx([0.0, 0.0, 0.3])
