@@ -100,7 +100,10 @@ def frame_core_config(config: MissionConfig) -> FrameCoreConfig:
     unchanged; the core servos to where the blind stretch begins (stand-off + blind_final)."""
     from cfvision.core.frame import FrameCoreConfig
 
-    return FrameCoreConfig(**{**config.control, "standoff_m": config.approach.vision_standoff_m})
+    values = {**config.control, "standoff_m": config.approach.vision_standoff_m}
+    if config.precland.enabled:
+        values["marker_geometry"] = "floor"  # the precision landing's marker lies on the floor
+    return FrameCoreConfig(**values)
 
 
 class FrameCoreAdapter:

@@ -238,6 +238,79 @@ class LostConfig:
 
 
 @dataclass(frozen=True)
+class PrecLandConfig:
+    """Precision landing on a marker lying on the floor, seen by a downward camera (after
+    PX4's navigator/precland.cpp and its PLD_* parameters): search at the search height,
+    converge over the marker, descend while within the acceptance radius, land; a marker lost
+    on the way down climbs back to search again, up to `max_retries` times, then the fallback.
+    Off by default: the forward-camera mission."""
+
+    mode: str = _str(
+        "off",
+        "'off': the forward-camera mission (a marker on a wall stand); 'floor': precision"
+        " landing on a floor marker (the core's marker_geometry becomes 'floor')",
+    )
+    search_height_m: float = _num(
+        1.0, 0.2, 3.0, "height the search climbs to and holds (PLD_SRCH_ALT)"
+    )
+    search_timeout_s: float = _num(
+        10.0,
+        0.5,
+        300.0,
+        "search this long without finding the marker, then the fallback (PLD_SRCH_TOUT)",
+    )
+    search_yaw_rate_deg_s: float = _num(
+        0.0, 0.0, 90.0, "yaw rate while searching; 0: hover (as PX4 does)"
+    )
+    climb_speed_mps: float = _num(0.2, 0.02, 0.5, "speed of the climb to the search height")
+    acceptance_radius_m: float = _num(
+        0.03,
+        0.005,
+        1.0,
+        "horizontal offset from the marker centre within which the descent goes on; outside"
+        " it the height is held while converging (PLD_HACC_RAD)",
+    )
+    converge_time_s: float = _num(
+        1.0, 0.0, 30.0, "within the acceptance radius this long before the descent begins"
+    )
+    converge_timeout_s: float = _num(
+        30.0, 1.0, 300.0, "not converged within this, then the fallback"
+    )
+    descent_speed_mps: float = _num(0.1, 0.02, 0.5, "descent speed over the marker")
+    final_height_m: float = _num(
+        0.2,
+        0.05,
+        1.0,
+        "below this the landing is handed to the firmware's landing, straight down: the"
+        " marker then overfills the view (PLD_FAPPR_ALT)",
+    )
+    lost_timeout_s: float = _num(
+        0.5, 0.05, 10.0, "no accepted measurement this long counts as lost (PLD_BTOUT)"
+    )
+    max_retries: int = _int(
+        3,
+        0,
+        100,
+        "marker lost in converge or descent: climb back and search again this"
+        " many times, then the fallback (PLD_MAX_SRCH)",
+    )
+    fallback: str = _str(
+        "land",
+        "when the search times out or the retries are used up: 'land' in place (outcome"
+        " landed, the reason says it was not on the marker, as PX4 lands) or 'abort'"
+        " (land in place, outcome aborted)",
+    )
+
+    @property
+    def enabled(self) -> bool:
+        return self.mode == "floor"
+
+    @property
+    def search_yaw_rate_rad_s(self) -> float:
+        return math.radians(self.search_yaw_rate_deg_s)
+
+
+@dataclass(frozen=True)
 class SafetyConfig:
     """Battery, link, frames and the allowed volume."""
 
@@ -314,6 +387,7 @@ class MissionConfig:
     marker: MarkerConfig = field(default_factory=MarkerConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
+    precland: PrecLandConfig = field(default_factory=PrecLandConfig)
     # Passed to FrameCoreConfig unchanged (gains, limits, filter noise); checked on load.
     control: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_CONTROL))
     # Keys the file set explicitly ("marker.length_m"), so a caller can tell a default from
@@ -347,6 +421,7 @@ SECTIONS: dict[str, type] = {
     "marker": MarkerConfig,
     "camera": CameraConfig,
     "link": LinkConfig,
+    "precland": PrecLandConfig,
 }
 
 T = TypeVar("T")
@@ -437,10 +512,31 @@ def cross_check(config: MissionConfig) -> None:
             f"approach.final_integral_max_mps: {a.final_integral_max_mps} must be below "
             f"approach.final_speed_mps ({a.final_speed_mps}): the proportional part needs room"
         )
+    _check_precland(config)
     if config.lost.hold_s >= config.lost.timeout_s:
         raise ConfigError(
             f"lost.hold_s: {config.lost.hold_s} must be below lost.timeout_s "
             f"({config.lost.timeout_s})"
+        )
+
+
+def _check_precland(config: MissionConfig) -> None:
+    p = config.precland
+    if p.mode not in ("off", "floor"):
+        raise ConfigError(f"precland.mode: expected 'off' or 'floor', got {p.mode!r}")
+    if p.fallback not in ("land", "abort"):
+        raise ConfigError(f"precland.fallback: expected 'land' or 'abort', got {p.fallback!r}")
+    if not p.enabled:
+        return
+    if p.search_height_m >= config.safety.max_height_m:
+        raise ConfigError(
+            f"precland.search_height_m: {p.search_height_m} must be below "
+            f"safety.max_height_m ({config.safety.max_height_m})"
+        )
+    if p.final_height_m >= p.search_height_m:
+        raise ConfigError(
+            f"precland.final_height_m: {p.final_height_m} must be below "
+            f"precland.search_height_m ({p.search_height_m})"
         )
 
 

@@ -90,6 +90,11 @@ class Mission:
             State.LAND: self._land,
             State.DONE: _Idle(),
         }
+        if config.precland.enabled:
+            # Precision landing on a floor marker: its own search, converge and descent.
+            from cfvision.mission.precland import precland_handlers
+
+            self._handlers.update(precland_handlers())
         # What every state shares: the mission clock, the frame, measurement and battery
         # trackers behind the safety exits, and the servo's memory.
         self._t_start = 0.0

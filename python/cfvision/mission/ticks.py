@@ -21,11 +21,14 @@ class State(enum.Enum):
     RESEARCH = "research"  # marker lost: search again
     LAND = "land"
     DONE = "done"
+    # Precision landing on a floor marker (mission.precland; its search is SEARCH)
+    CONVERGE = "converge"  # over the marker at the search height
+    DESCEND = "descend"  # down over it, within the acceptance radius
 
 
 FLYING = frozenset(
     {State.TAKEOFF, State.SEARCH, State.ALIGN, State.LOCK, State.APPROACH, State.FINAL,
-     State.HOLD, State.RESEARCH}
+     State.HOLD, State.RESEARCH, State.CONVERGE, State.DESCEND}
 )  # fmt: skip
 SERVOING = frozenset({State.ALIGN, State.LOCK, State.APPROACH})
 
