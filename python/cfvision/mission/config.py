@@ -281,8 +281,9 @@ class PrecLandConfig:
         0.2,
         0.05,
         1.0,
-        "below this the landing is handed to the firmware's landing, straight down: the"
-        " marker then overfills the view (PLD_FAPPR_ALT)",
+        "at or below this height the firmware's landing finishes the descent straight down,"
+        " without horizontal positioning, and a marker lost there no longer interrupts it:"
+        " it then overfills the view (PX4's PLD_FAPPR_ALT)",
     )
     lost_timeout_s: float = _num(
         0.5, 0.05, 10.0, "no accepted measurement this long counts as lost (PLD_BTOUT)"

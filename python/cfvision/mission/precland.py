@@ -18,7 +18,6 @@ flying state (battery, link, frames, the allowed volume) are the mission's, unch
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from cfvision.mission.handlers import StateHandler
@@ -31,65 +30,68 @@ if TYPE_CHECKING:
 _MAX_RAMP_STEP_S = 0.2
 
 
-@dataclass
-class _Shared:
-    """What the precision-landing states share: the retries used, the height setpoint and
-    the last servo command (repeated on ticks without a frame)."""
-
-    retries: int = 0
-    z_cmd_m: float = math.nan
-    t_prev_s: float = math.nan
-    last_cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    t_last_cmd_s: float = -math.inf
-
-
-def precland_handlers() -> dict[State, StateHandler]:
-    """The handlers of the precision landing, by state (SEARCH replaces the yaw sweep)."""
-    shared = _Shared()
-    return {
-        State.SEARCH: _PrecSearch(shared),
-        State.CONVERGE: _Converge(shared),
-        State.DESCEND: _Descend(shared),
+def precland_handlers(enabled: bool) -> dict[State, StateHandler]:
+    """The handlers of the precision landing, by state: CONVERGE and DESCEND always (the
+    table has every state), and with `enabled` its SEARCH in place of the yaw sweep."""
+    search = _PrecSearch()
+    table: dict[State, StateHandler] = {
+        State.CONVERGE: _Converge(search),
+        State.DESCEND: _Descend(search),
     }
+    if enabled:
+        table[State.SEARCH] = search
+    return table
 
 
 class _PrecState(StateHandler):
-    def __init__(self, shared: _Shared) -> None:
-        self.shared = shared
-        super().__init__()
+    """What the precision-landing states share: a height setpoint ramped from the height at
+    entry, and the last servo command (repeated on ticks without a frame)."""
+
+    z_cmd_m: float  # the height setpoint (NaN: not yet set, taken from telemetry)
+    t_prev_s: float  # the tick that last moved it
+    last_cmd: tuple[float, float, float]  # body vx, vy (m/s) and yaw rate (rad/s)
+    t_last_cmd_s: float
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.z_cmd_m = math.nan
+        self.t_prev_s = math.nan
+        self.last_cmd = (0.0, 0.0, 0.0)
+        self.t_last_cmd_s = -math.inf
 
     # --- the height setpoint -----------------------------------------------------------
     def ramp(self, m: Mission, inp: TickInputs, target_m: float, speed_mps: float) -> float:
-        """The height setpoint moved toward `target_m` at `speed_mps` since the last tick."""
-        sh = self.shared
-        if math.isnan(sh.z_cmd_m):
+        """The height setpoint moved toward `target_m` (NaN: hold) at `speed_mps` since the
+        last tick; it starts from the height the telemetry reports."""
+        if math.isnan(self.z_cmd_m):
             tel = inp.telemetry
             z = tel.z_m if tel is not None and math.isfinite(tel.z_m) else math.nan
-            sh.z_cmd_m = z if math.isfinite(z) else m.cfg.flight.hover_height_m
-            sh.t_prev_s = inp.t_s
-        dt = min(max(inp.t_s - sh.t_prev_s, 0.0), _MAX_RAMP_STEP_S)
-        sh.t_prev_s = inp.t_s
+            self.z_cmd_m = z if math.isfinite(z) else m.cfg.flight.hover_height_m
+            self.t_prev_s = inp.t_s
+        if math.isnan(target_m):
+            target_m = self.z_cmd_m
+        dt = min(max(inp.t_s - self.t_prev_s, 0.0), _MAX_RAMP_STEP_S)
+        self.t_prev_s = inp.t_s
         step = speed_mps * dt
-        sh.z_cmd_m += max(-step, min(step, target_m - sh.z_cmd_m))
-        return sh.z_cmd_m
+        self.z_cmd_m += max(-step, min(step, target_m - self.z_cmd_m))
+        return self.z_cmd_m
 
     # --- the horizontal servo ----------------------------------------------------------
     def servo(self, m: Mission, inp: TickInputs, z_m: float) -> Command:
         """The core's command on a new frame; on a frame-less tick the last one for a short
         while (a late frame is not a lost marker), then a hover."""
-        sh = self.shared
         est = inp.estimate
         m._forward_enabled = True  # the floor geometry's forward loop is the offset's x
         if inp.frame is FrameEvent.NEW and est is not None:
-            sh.last_cmd = (est.cmd_vx_body_mps, est.cmd_vy_body_mps, est.cmd_yaw_rate_rad_s)
-            sh.t_last_cmd_s = inp.t_s
-        elif inp.t_s - sh.t_last_cmd_s > 2.0 * m.cfg.flight.setpoint_period_s:
-            sh.last_cmd = (0.0, 0.0, 0.0)
-        vx, vy, yaw_rate = sh.last_cmd
+            self.last_cmd = (est.cmd_vx_body_mps, est.cmd_vy_body_mps, est.cmd_yaw_rate_rad_s)
+            self.t_last_cmd_s = inp.t_s
+        elif inp.t_s - self.t_last_cmd_s > 2.0 * m.cfg.flight.setpoint_period_s:
+            self.last_cmd = (0.0, 0.0, 0.0)
+        vx, vy, yaw_rate = self.last_cmd
         return Command(CommandKind.HOVER, vx, vy, yaw_rate, z_m)
 
     def hover(self, z_m: float, yaw_rate_rad_s: float = 0.0) -> Command:
-        self.shared.last_cmd = (0.0, 0.0, 0.0)
+        self.last_cmd = (0.0, 0.0, 0.0)
         return Command(CommandKind.HOVER, 0.0, 0.0, yaw_rate_rad_s, z_m)
 
     # --- losing the marker, the fallback -----------------------------------------------
@@ -100,21 +102,6 @@ class _PrecState(StateHandler):
             or inp.filter_lost
             or inp.t_s - m._t_last_accepted > p.lost_timeout_s
         )
-
-    def retry(self, m: Mission, inp: TickInputs, where: str) -> Command:
-        """The marker lost while `where`: climb back and search, or the fallback."""
-        p = m.cfg.precland
-        sh = self.shared
-        if sh.retries >= p.max_retries:
-            return fallback(m, inp, f"marker lost while {where}, {p.max_retries} retries used")
-        sh.retries += 1
-        m._go(
-            State.SEARCH,
-            inp.t_s,
-            f"marker lost while {where}: climbing back to search (retry {sh.retries} of"
-            f" {p.max_retries})",
-        )
-        return m._step_state(inp)
 
     def offset_m(self, inp: TickInputs) -> float:
         est = inp.estimate
@@ -131,13 +118,17 @@ def fallback(m: Mission, inp: TickInputs, why: str) -> Command:
 
 class _PrecSearch(_PrecState):
     """Climb to the search height and hold it (hovering, or turning) until the marker is
-    confirmed; the fallback after the search timeout from entry."""
+    confirmed; the fallback after the search timeout from entry. It counts the retries: a
+    search after take-off starts them afresh, one after a lost marker does not."""
 
     confirm: int
+    retries: int  # searches again after the marker was lost
 
     def enter(self, t_s: float, prev: State) -> None:
         super().enter(t_s, prev)
         self.confirm = 0
+        if prev in (State.PREFLIGHT, State.TAKEOFF):
+            self.retries = 0
 
     def observe(self, inp: TickInputs) -> None:
         if inp.frame is FrameEvent.NEW:
@@ -157,7 +148,30 @@ class _PrecSearch(_PrecState):
         return self.hover(z, p.search_yaw_rate_rad_s)
 
 
-class _Converge(_PrecState):
+class _OverMarker(_PrecState):
+    """CONVERGE and DESCEND: servo over the marker; a lost marker retries the search."""
+
+    def __init__(self, search: _PrecSearch) -> None:
+        self.search = search
+        super().__init__()
+
+    def retry(self, m: Mission, inp: TickInputs, where: str) -> Command:
+        """The marker lost while `where`: climb back and search, or the fallback."""
+        p = m.cfg.precland
+        search = self.search
+        if search.retries >= p.max_retries:
+            return fallback(m, inp, f"marker lost while {where}, {p.max_retries} retries used")
+        search.retries += 1
+        m._go(
+            State.SEARCH,
+            inp.t_s,
+            f"marker lost while {where}: climbing back to search (retry {search.retries} of"
+            f" {p.max_retries})",
+        )
+        return m._step_state(inp)
+
+
+class _Converge(_OverMarker):
     """Over the marker centre at the height reached; within the acceptance radius for the
     converge time, descend."""
 
@@ -174,7 +188,7 @@ class _Converge(_PrecState):
             return self.retry(m, inp, "converging")
         if t - self.t_entered_s > p.converge_timeout_s:
             return fallback(m, inp, f"not over the marker within {p.converge_timeout_s:g} s")
-        z = self.ramp(m, inp, self.shared.z_cmd_m, p.climb_speed_mps)  # hold the height
+        z = self.ramp(m, inp, math.nan, p.climb_speed_mps)  # hold the height
         r = self.offset_m(inp)
         if r <= p.acceptance_radius_m:
             if math.isnan(self.t_within_s):
@@ -187,26 +201,24 @@ class _Converge(_PrecState):
         return self.servo(m, inp, z)
 
 
-class _Descend(_PrecState):
+class _Descend(_OverMarker):
     """Down at the descent speed while within the acceptance radius (the height held outside
     it); at the final height, the firmware's landing."""
 
     def step(self, m: Mission, inp: TickInputs) -> Command:
         p = m.cfg.precland
-        if self.lost(m, inp):
-            return self.retry(m, inp, "descending")
-        r = self.offset_m(inp)
-        target = -math.inf if r <= p.acceptance_radius_m else self.shared.z_cmd_m
-        z = self.ramp(m, inp, max(target, 0.0), p.descent_speed_mps)
         est = inp.estimate
         tel = inp.telemetry
         height = tel.z_m if tel is not None and math.isfinite(tel.z_m) else math.nan
         if not math.isfinite(height) and est is not None:
             height = est.up_m
-        if height <= p.final_height_m or z <= p.final_height_m:
-            return m._land_now(
-                f"over the marker at {height:.2f} m (offset {100 * r:.1f} cm): landing",
-                inp,
-                success=True,
-            )
+        r = self.offset_m(inp)
+        # At the final height the landing goes on even without the marker (PLD_FAPPR_ALT).
+        if height <= p.final_height_m or self.z_cmd_m <= p.final_height_m:
+            where = "" if math.isinf(r) else f" (offset {100 * r:.1f} cm)"
+            return m._land_now(f"over the marker at {height:.2f} m{where}: landing", inp, True)
+        if self.lost(m, inp):
+            return self.retry(m, inp, "descending")
+        target = 0.0 if r <= p.acceptance_radius_m else math.nan
+        z = self.ramp(m, inp, target, p.descent_speed_mps)
         return self.servo(m, inp, z)

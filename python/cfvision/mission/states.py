@@ -45,6 +45,7 @@ from cfvision.mission.handlers import (
     _without_forward,
     turn_to_marker_rad,
 )
+from cfvision.mission.precland import precland_handlers
 from cfvision.mission.ticks import (
     FLYING,
     SERVOING,
@@ -90,11 +91,9 @@ class Mission:
             State.LAND: self._land,
             State.DONE: _Idle(),
         }
-        if config.precland.enabled:
-            # Precision landing on a floor marker: its own search, converge and descent.
-            from cfvision.mission.precland import precland_handlers
-
-            self._handlers.update(precland_handlers())
+        # Precision landing on a floor marker: its converge and descent, and when enabled
+        # its own search.
+        self._handlers.update(precland_handlers(config.precland.enabled))
         # What every state shares: the mission clock, the frame, measurement and battery
         # trackers behind the safety exits, and the servo's memory.
         self._t_start = 0.0
