@@ -116,3 +116,21 @@ def test_precland_config_is_checked_by_key() -> None:
     with pytest.raises(ConfigError, match=r"^precland\.final_height_m: "):
         config.replace("precland", mode="floor", search_height_m=0.5, final_height_m=0.6)
     assert math.isclose(config.replace("precland", mode="floor").precland.search_height_m, 1.0)
+
+
+def test_eval_trials_start_beside_the_floor_marker() -> None:
+    """`cfvision eval` on a floor marker: random starts 0.3-0.5 m from its centre, every
+    direction and heading; a wall scenario's starts are the ones it always had."""
+    from cfvision.evaluation.trials import generate_trials, trial_scenario
+
+    sc = Scenario.from_file(SCENARIO)
+    specs = generate_trials(40, 0)
+    starts = [trial_scenario(spec, sc).start for spec in specs]
+    offsets = [math.hypot(s.x_m, s.y_m) for s in starts]
+    assert min(offsets) >= 0.3 and max(offsets) <= 0.5
+    assert max(offsets) - min(offsets) > 0.1
+    bearings = [math.atan2(s.y_m, s.x_m) for s in starts]
+    assert min(bearings) < -2.0 and max(bearings) > 2.0  # all around it
+    wall = trial_scenario(specs[0], Scenario()).start
+    x, y, yaw = specs[0].start_pose_W()
+    assert (wall.x_m, wall.y_m) == (x, y) and math.radians(wall.yaw_deg) == pytest.approx(yaw)

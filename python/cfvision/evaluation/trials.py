@@ -114,9 +114,35 @@ def trial_scenario(spec: TrialSpec, scenario: Scenario, random_start: bool = Tru
     )
     out = replace(scenario, camera=cam, vehicle=vehicle)
     if random_start:
-        x, y, yaw = spec.start_pose_W()
+        if scenario.marker.on_floor:
+            x, y, yaw = floor_start_pose_W(spec, scenario)
+        else:
+            x, y, yaw = spec.start_pose_W()
         out = replace(out, start=StartPose(x, y, scenario.start.z_m, math.degrees(yaw)))
     return out
+
+
+# A marker on the floor is landed on from beside it: this far from its centre, in any
+# direction and with any heading (the precision landing's search sees it from above).
+FLOOR_START_OFFSET_M = (0.3, 0.5)
+
+
+def floor_start_pose_W(spec: TrialSpec, scenario: Scenario) -> tuple[float, float, float]:
+    """(x_m, y_m, yaw_rad) of a start beside a floor marker: the trial's distance, bearing and
+    heading draws (within the default TrialRanges) mapped onto FLOOR_START_OFFSET_M, all
+    bearings and all headings, around the marker's centre."""
+    r = TrialRanges()
+
+    def frac(value: float, lo_hi: tuple[float, float]) -> float:
+        lo, hi = lo_hi
+        return min(max((value - lo) / (hi - lo), 0.0), 1.0)
+
+    lo, hi = FLOOR_START_OFFSET_M
+    offset = lo + (hi - lo) * frac(spec.distance_m, r.distance_m)
+    bearing = math.pi * (2.0 * frac(spec.angle_deg, r.angle_deg) - 1.0)
+    yaw = math.pi * (2.0 * frac(spec.yaw_offset_deg, r.yaw_offset_deg) - 1.0)
+    m = scenario.marker
+    return m.floor_x_m + offset * math.cos(bearing), m.floor_y_m + offset * math.sin(bearing), yaw
 
 
 # -- camera draws around the scenario's values ---------------------------------------------------
