@@ -59,6 +59,8 @@ def test_lands_on_the_floor_marker_from_an_offset_start(
     assert flight.target_xy_m == (0.0, 0.0)
     assert flight.landing is not None
     assert flight.landing.distance_m < TOLERANCE_M, flight.landing
+    # The yaw loop turned the body along the marker's x axis (relative yaw 0 on the floor).
+    assert abs(flight.landing.yaw_rel_rad) < math.radians(10.0), flight.landing
     assert flight.world.truth().on_ground
     # The allowed volume held: never above the safety height (simulator truth).
     assert max(p.z_m for p in flight.world._history) < load_config().safety.max_height_m

@@ -264,11 +264,18 @@ class PrecLandConfig:
     )
     climb_speed_mps: float = _num(0.2, 0.02, 0.5, "speed of the climb to the search height")
     acceptance_radius_m: float = _num(
-        0.03,
+        0.02,
         0.005,
         1.0,
-        "horizontal offset from the marker centre within which the descent goes on; outside"
-        " it the height is held while converging (PLD_HACC_RAD)",
+        "horizontal offset from the marker centre within which the descent goes on (plus the"
+        " next); outside it the height is held while converging (PLD_HACC_RAD)",
+    )
+    acceptance_radius_per_m: float = _num(
+        0.05,
+        0.0,
+        1.0,
+        "added per metre of height: the offset's estimate blurs with the height (the marker's"
+        " tilt error times it)",
     )
     converge_time_s: float = _num(
         1.0, 0.0, 30.0, "within the acceptance radius this long before the descent begins"
@@ -305,6 +312,10 @@ class PrecLandConfig:
     @property
     def enabled(self) -> bool:
         return self.mode == "floor"
+
+    def acceptance_at(self, height_m: float) -> float:
+        """The acceptance radius at `height_m` above the marker."""
+        return self.acceptance_radius_m + self.acceptance_radius_per_m * max(height_m, 0.0)
 
     @property
     def search_yaw_rate_rad_s(self) -> float:

@@ -107,6 +107,13 @@ class _PrecState(StateHandler):
         est = inp.estimate
         return math.inf if est is None else math.hypot(est.forward_m, est.lateral_m)
 
+    def within(self, m: Mission, inp: TickInputs) -> bool:
+        """The offset within the acceptance radius at the estimated height."""
+        est = inp.estimate
+        if est is None:
+            return False
+        return self.offset_m(inp) <= m.cfg.precland.acceptance_at(est.up_m)
+
 
 def fallback(m: Mission, inp: TickInputs, why: str) -> Command:
     """Land in place: as a landing ('land', as PX4 lands when it cannot find the target) or
@@ -190,7 +197,7 @@ class _Converge(_OverMarker):
             return fallback(m, inp, f"not over the marker within {p.converge_timeout_s:g} s")
         z = self.ramp(m, inp, math.nan, p.climb_speed_mps)  # hold the height
         r = self.offset_m(inp)
-        if r <= p.acceptance_radius_m:
+        if self.within(m, inp):
             if math.isnan(self.t_within_s):
                 self.t_within_s = t
             if t - self.t_within_s >= p.converge_time_s:
@@ -219,6 +226,6 @@ class _Descend(_OverMarker):
             return m._land_now(f"over the marker at {height:.2f} m{where}: landing", inp, True)
         if self.lost(m, inp):
             return self.retry(m, inp, "descending")
-        target = 0.0 if r <= p.acceptance_radius_m else math.nan
+        target = 0.0 if self.within(m, inp) else math.nan
         z = self.ramp(m, inp, target, p.descent_speed_mps)
         return self.servo(m, inp, z)

@@ -41,7 +41,8 @@ _WIND_STREAM = 0x57494E44
 @dataclass(frozen=True)
 class LandingError:
     """Where the vehicle came to rest relative to a target spot, in W (metres), and its yaw
-    relative to facing the marker (docs/frames.md: 0 when the body x axis points at -x_M)."""
+    relative to facing the marker (docs/frames.md: 0 when the body x axis points at -x_M; on a
+    floor marker 0 when it runs along x_M)."""
 
     dx_m: float
     dy_m: float
@@ -239,7 +240,9 @@ class World:
                 x, y = td.x_m, td.y_m
             else:
                 x, y = pose.x_m, pose.y_m
-            yaw_rel = wrap_angle(pose.yaw_rad - math.pi)
+            # On a floor marker the relative yaw is the yaw in W itself (docs/frames.md).
+            facing = 0.0 if self.scenario.marker.on_floor else math.pi
+            yaw_rel = wrap_angle(pose.yaw_rad - facing)
             return LandingError(x - target_x_m, y - target_y_m, yaw_rel)
 
 
