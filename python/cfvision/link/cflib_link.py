@@ -63,6 +63,12 @@ POSE_BLOCK = {
     "stateEstimate.vy": "vy_mps",
     "stateEstimate.vz": "vz_mps",
 }
+# The power monitor, for a mission that waits on a charger (three values, as floats).
+POWER_BLOCK = {
+    "pm.state": "pm_state",
+    "pm.batteryLevel": "battery_level_percent",
+    "pm.chargeCurrent": "charge_current_a",
+}
 # The firmware logs the attitude in degrees (stabilizer.c); Telemetry holds radians.
 DEGREE_VARIABLES = frozenset({"stabilizer.roll", "stabilizer.pitch", "stabilizer.yaw"})
 
@@ -92,7 +98,7 @@ def telemetry_from_log(t_s: float, values: Mapping[str, float]) -> Telemetry:
     """Telemetry from the latest values of the log variables (absent ones stay NaN)."""
     fields = {
         attr: math.radians(float(values[name])) if name in DEGREE_VARIABLES else float(values[name])
-        for block in (FAST_BLOCK, POSE_BLOCK)
+        for block in (FAST_BLOCK, POSE_BLOCK, POWER_BLOCK)
         for name, attr in block.items()
         if name in values
     }
@@ -234,7 +240,12 @@ class CflibLink:
         toc = self._cf.log.toc
         if toc.get_element_by_complete_name("pm.vbat") is None:
             raise LinkError(f"connect to {self.uri}: the log TOC has no pm.vbat")
-        for name, block in (("cfvision_fast", FAST_BLOCK), ("cfvision_pose", POSE_BLOCK)):
+        blocks = (
+            ("cfvision_fast", FAST_BLOCK),
+            ("cfvision_pose", POSE_BLOCK),
+            ("cfvision_power", POWER_BLOCK),
+        )
+        for name, block in blocks:
             conf = LogConfig(name=name, period_in_ms=self._log_period_ms)
             present = [v for v in block if toc.get_element_by_complete_name(v) is not None]
             if not present:
@@ -408,11 +419,16 @@ class CflibLink:
         if job.done.wait(self._command_wait_s) and job.error is not None:
             raise LinkError(f"{job.name}: {job.error}") from job.error
 
-    def take_off(self, height_m: float, duration_s: float) -> None:
+    def take_off(self, height_m: float, duration_s: float, reset_estimate: bool = True) -> None:
         h, d = float(height_m), float(duration_s)
+        # Taking off again after a landing (a recharge cycle), a reset would race the take-off:
+        # the high-level commander plans from its last idle position, still the old estimate's
+        # until the next stabilizer tick, and would fly the vehicle back to it.
+        reset = reset_estimate
 
         def run(cf: Any) -> None:
-            if cf.param.toc.get_element_by_complete_name(RESET_ESTIMATOR_PARAM) is not None:
+            toc = cf.param.toc
+            if reset and toc.get_element_by_complete_name(RESET_ESTIMATOR_PARAM) is not None:
                 # A fresh on-board estimate so the take-off point is the origin of x_m, y_m.
                 cf.param.set_value(RESET_ESTIMATOR_PARAM, "1")
                 cf.param.set_value(RESET_ESTIMATOR_PARAM, "0")
@@ -448,6 +464,16 @@ class CflibLink:
             cf.high_level_commander.stop()
 
         self._submit(_Job("stop_motors", run), preempt=True)
+
+    def release(self) -> None:
+        """Hands control back to the high-level commander once landed with the motors off
+        (a recharge wait): its idle setpoint keeps the commander's watchdog fed, which
+        would otherwise have the supervisor lock the vehicle (the stop setpoint outranks it)."""
+
+        def run(cf: Any) -> None:
+            cf.commander.send_notify_setpoint_stop()
+
+        self._submit(_Job("release", run))
 
     def close(self) -> None:
         cf, self._cf = self._cf, None
