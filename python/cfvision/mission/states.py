@@ -50,6 +50,7 @@ from cfvision.mission.marker_motion import (
     MarkerVelocity,
     marker_on_odometry,
 )
+from cfvision.mission.precland import precland_handlers
 from cfvision.mission.route import Leg
 from cfvision.mission.ticks import (
     FLYING,
@@ -102,6 +103,9 @@ class Mission:
             State.LAND: self._land,
             State.DONE: _Idle(),
         }
+        # Precision landing on a floor marker: its converge and descent, and when enabled
+        # its own search.
+        self._handlers.update(precland_handlers(config.precland.enabled))
         # What every state shares: the mission clock, the frame, measurement and battery
         # trackers behind the safety exits, and the servo's memory.
         self._t_start = 0.0

@@ -45,7 +45,8 @@ _WIND_STREAM = 0x57494E44
 @dataclass(frozen=True)
 class LandingError:
     """Where the vehicle came to rest relative to a target spot, in W (metres), and its yaw
-    relative to facing the marker (docs/frames.md: 0 when the body x axis points at -x_M)."""
+    relative to facing the marker (docs/frames.md: 0 when the body x axis points at -x_M; on a
+    floor marker 0 when it runs along x_M)."""
 
     dx_m: float
     dy_m: float
@@ -291,7 +292,9 @@ class World:
                 x, y = pose.x_m, pose.y_m
             spot_x, spot_y = self.landing_spot(target_x_m, target_y_m)
             turned = math.radians(self.stand_offset(self.vehicle.touchdowns[-1].t_s).dyaw_deg)
-            yaw_rel = wrap_angle(pose.yaw_rad - turned - math.pi)
+            # On a floor marker the relative yaw is the yaw in W itself (docs/frames.md).
+            facing = 0.0 if self.scenario.marker.on_floor else math.pi
+            yaw_rel = wrap_angle(pose.yaw_rad - turned - facing)
             return LandingError(x - spot_x, y - spot_y, yaw_rel)
 
 
