@@ -177,8 +177,9 @@ def test_bad_input_is_a_clear_error(core: ModuleType) -> None:
     bent[2, 0, 0] = 2.0
     with pytest.raises(ValueError, match=r"^rotations: marker 9: not a rotation matrix"):
         core.solve_marker_set_pose(ids, quads, m.half_lengths, bent, *args[2:])
-    with pytest.raises(ValueError, match=r"^half_lengths: marker 8: must be positive"):
-        core.solve_marker_set_pose(ids, quads, np.array([0.1, 0.0, 0.1]), *args[1:])
+    for h in (0.0, 51.0, 1e308):  # 1e308: twice it would overflow
+        with pytest.raises(ValueError, match=r"^half_lengths: marker 8: must be in \(0, 50"):
+            core.solve_marker_set_pose(ids, quads, np.array([0.1, h, 0.1]), *args[1:])
     flat = quads.copy()
     for q in flat:
         q[1] = q[0]

@@ -35,6 +35,9 @@ type M3 = [[f64; 3]; 3];
 type V3 = [f64; 3];
 type Quad = [[f64; 2]; 4];
 
+/// A marker's half side beyond this is no marker (and twice it could overflow).
+pub const MAX_HALF_LENGTH_M: f64 = 50.0;
+
 /// Where a marker sits in the target frame T: p_T = R_T_O p_O + t_T_O.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MarkerPlacement {
@@ -59,10 +62,10 @@ impl MarkerPlacement {
     pub fn check(&self) -> CoreResult<()> {
         let id = self.id;
         let h = self.half_length_m;
-        if !(h.is_finite() && h > 0.0) {
+        if !(h > 0.0 && h <= MAX_HALF_LENGTH_M) {
             return Err(CoreError::invalid(
                 "half_lengths",
-                format!("marker {id}: must be positive and finite, got {h}"),
+                format!("marker {id}: must be in (0, {MAX_HALF_LENGTH_M}] m, got {h}"),
             ));
         }
         if check_rotation("rotations", &self.r_t_o).is_err() {

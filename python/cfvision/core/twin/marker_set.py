@@ -42,6 +42,10 @@ V3 = list[float]
 Quad = list[tuple[float, float]]
 
 
+# A marker's half side beyond this is no marker (and twice it could overflow).
+MAX_HALF_LENGTH_M = 50.0
+
+
 @dataclass(frozen=True, eq=False)
 class MarkerPlacement:
     """Where a marker sits in the target frame T: p_T = R_T_O p_O + t_T_O."""
@@ -58,9 +62,10 @@ class MarkerPlacement:
     def check(self) -> None:
         """As marker_set.rs: an error names the map array at fault."""
         h = self.half_length_m
-        if not (math.isfinite(h) and h > 0.0):
+        if not (0.0 < h <= MAX_HALF_LENGTH_M):
             raise ValueError(
-                f"half_lengths: marker {self.marker_id}: must be positive and finite, got {h}"
+                f"half_lengths: marker {self.marker_id}: must be in (0, {MAX_HALF_LENGTH_M}] m,"
+                f" got {h}"
             )
         try:
             check_rotation("rotations", self.r_t_o)
