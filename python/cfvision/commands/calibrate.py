@@ -21,7 +21,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cfvision.commands.errors import EXIT_OK, EXIT_USAGE, InputError, one_line
-from cfvision.commands.inputs import board_squares, calibration_arg, number_arg, seed_arg
+from cfvision.commands.inputs import (
+    board_squares,
+    calibration_arg,
+    labelled_frames,
+    number_arg,
+    seed_arg,
+)
 
 if TYPE_CHECKING:
     from cfvision.vision.calibration import CameraCalibration
@@ -146,18 +152,6 @@ def _camera_frames(index: int) -> Iterator[tuple[str, Any]]:
         source.release()
 
 
-def _file_frames(arg: str) -> Iterator[tuple[str, Any]]:
-    from cfvision.commands.detect import FrameError, sources_of
-
-    try:
-        for source in sources_of(arg):
-            for index, frame in source.frames():
-                label = source.label if not source.is_video else f"{source.label} frame {index}"
-                yield label, frame
-    except FrameError as exc:
-        raise InputError(f"SOURCE: {exc}") from None
-
-
 def _is_folder(arg: str) -> bool:
     return Path(arg).is_dir()
 
@@ -212,7 +206,7 @@ def _collect(
         frames = _camera_frames(int(src))
         limit = args.max_frames or CAMERA_MAX_FRAMES
     else:
-        frames = _file_frames(src)
+        frames = labelled_frames(src)
         limit = args.max_frames or sys.maxsize
     save = Path(args.save_views) if args.save_views else None
     if save is not None:

@@ -9,8 +9,9 @@ from __future__ import annotations
 import argparse
 import math
 import re
+from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlparse
 
 from cfvision.commands.errors import InputError
@@ -236,3 +237,17 @@ def board_squares(text: str) -> tuple[int, int]:
     if not sep or not rows.strip().isdigit() or not cols.strip().isdigit():
         raise argparse.ArgumentTypeError(f"expected ROWSxCOLS such as 7x5, got {text!r}")
     return int(rows), int(cols)
+
+
+def labelled_frames(arg: str) -> Iterator[tuple[str, Any]]:
+    """(label, frame) of every image of SOURCE: a video (labelled with its frame numbers), an
+    image, or a folder of them (`cfvision detect`'s sources); a bad one is an InputError."""
+    from cfvision.commands.detect import FrameError, sources_of
+
+    try:
+        for source in sources_of(arg):
+            for index, frame in source.frames():
+                label = source.label if not source.is_video else f"{source.label} frame {index}"
+                yield label, frame
+    except FrameError as exc:
+        raise InputError(f"SOURCE: {exc}") from None

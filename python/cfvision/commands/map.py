@@ -13,14 +13,20 @@ import json
 import math
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cfvision.commands.errors import EXIT_OK, InputError, one_line
-from cfvision.commands.inputs import calibration_arg, int_arg, number_arg, scenario_arg, seed_arg
+from cfvision.commands.inputs import (
+    calibration_arg,
+    int_arg,
+    labelled_frames,
+    number_arg,
+    scenario_arg,
+    seed_arg,
+)
 
 if TYPE_CHECKING:
     from cfvision.sim.world.scenario import Scenario
@@ -119,18 +125,6 @@ def _check_out(value: str) -> Path:
 
 
 # --- sources ------------------------------------------------------------------------------
-def _file_frames(arg: str) -> Iterator[tuple[str, Any]]:
-    from cfvision.commands.detect import FrameError, sources_of
-
-    try:
-        for source in sources_of(arg):
-            for index, frame in source.frames():
-                label = source.label if not source.is_video else f"{source.label} frame {index}"
-                yield label, frame
-    except FrameError as exc:
-        raise InputError(f"SOURCE: {exc}") from None
-
-
 def _sim_views(
     args: argparse.Namespace, scenario: Scenario, dictionary: str, calib: CameraCalibration
 ) -> list[View]:
@@ -169,7 +163,7 @@ def _file_views(source: str, dictionary: str, calib: CameraCalibration) -> list[
         raise InputError(f"SOURCE: no such file or folder {source!r}")
     detector = _detector(dictionary, calib)
     views = []
-    for label, frame in _file_frames(source):
+    for label, frame in labelled_frames(source):
         try:
             gray = to_gray(np.asarray(frame))
             if gray.shape[1::-1] != tuple(calib.image_size):
