@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Iterator
 from types import ModuleType
 
@@ -9,6 +10,15 @@ import pytest
 
 from cfvision.core import BACKENDS, load_backend
 from tests.helpers.sim_fixtures import Simulator, running_simulator
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Ctrl-C as a terminal gives it, even when the suite was started where SIGINT is ignored
+    (a shell script's `cmd &` starts it so): the tests of what a Ctrl-C does send SIGINT to
+    this process and to programs they start, which inherit an ignored signal through exec."""
+    del config
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(params=BACKENDS)
