@@ -1,5 +1,5 @@
 """A route between markers in lockstep (`cfvision fly --mission`): scenarios/markers.toml,
-7 -> 12 -> land at 24 over the map `cfvision map --sim` built (scenarios/markers-map.yaml),
+7 -> 12 -> land at 24 over the map `cfvision map --sim` built (missions/markers-map.yaml),
 judged on the simulator's ground truth."""
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from cfvision.vision.marker_map import MapMarker, MarkerMap, maps_agree
 from tests.helpers.lockstep_flights import FIXED_PROCESSING_S
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 
 
 @pytest.fixture(scope="module")
@@ -31,13 +32,13 @@ def route_flight(tmp_path_factory: pytest.TempPathFactory) -> LockstepFlight:
         charge_processing=False,
         fixed_processing_s=FIXED_PROCESSING_S,
         log_dir=tmp_path_factory.mktemp("route"),
-        route=load_route(SCENARIOS / "markers-route.toml"),
+        route=load_route(MISSIONS / "markers-route.toml"),
     )
 
 
 def test_the_shipped_map_is_the_scenarios_markers() -> None:
     scenario = Scenario.from_file(SCENARIOS / "markers.toml")
-    built = MarkerMap.load(SCENARIOS / "markers-map.yaml")
+    built = MarkerMap.load(MISSIONS / "markers-map.yaml")
     truth = [
         MapMarker(i, built.marker(i).length_m, R, t)
         for i, (R, t) in scenario.true_marker_poses().items()
@@ -102,7 +103,7 @@ def test_lateral_offsets_put_the_vehicle_beside_the_markers_axis() -> None:
     # along the marker's own y: they agree only if the shift has the right sign and axis
     route = route_from_mapping(
         {
-            "map_file": str(SCENARIOS / "markers-map.yaml"),
+            "map_file": str(MISSIONS / "markers-map.yaml"),
             "waypoints": [
                 {"marker": 7, "offset_m": 0.5, "lateral_m": 0.1, "height_m": 0.35, "hold_s": 0.5}
             ],

@@ -12,7 +12,8 @@ from cfvision.mission.config import load_config
 from cfvision.mission.route import RouteError, configure, legs_for, load_route, route_from_mapping
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
-MAP = str(SCENARIOS / "markers-map.yaml")
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
+MAP = str(MISSIONS / "markers-map.yaml")
 
 
 def route_data(**over: object) -> dict[str, object]:
@@ -26,10 +27,10 @@ def route_data(**over: object) -> dict[str, object]:
 
 
 def test_the_shipped_route_reads_and_its_legs_end_in_a_landing() -> None:
-    route = load_route(SCENARIOS / "markers-route.toml")
+    route = load_route(MISSIONS / "markers-route.toml")
     config = configure(route, load_config(None))
     # the map is relative to the route file; the first leg's marker is the target
-    assert Path(config.marker.map_file) == SCENARIOS / "markers-map.yaml"
+    assert Path(config.marker.map_file) == MISSIONS / "markers-map.yaml"
     assert config.marker.id == 7
     assert config.marker.length_m == pytest.approx(0.15)
     legs = legs_for(route, config)
