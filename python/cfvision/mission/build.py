@@ -140,7 +140,6 @@ class FrameCoreAdapter:
     """`Core` over the per-frame core of one backend."""
 
     def __init__(self, config: MissionConfig, calibration: CameraCalibration, backend: str) -> None:
-        from cfvision.core import load_backend
         from cfvision.core.frame import make_frame_core
 
         self.backend = backend
@@ -153,12 +152,6 @@ class FrameCoreAdapter:
             marker_length_m=length_m,
         )
         self._core = self._make(self.core_config, config.marker.length_m)
-        self._undistort = load_backend(backend).undistort_points
-        self._camera = (
-            np.asarray(calibration.camera_matrix, dtype=np.float64),
-            np.asarray(calibration.dist_coeffs, dtype=np.float64).reshape(-1),
-        )
-        self._routed = False  # re-targeted by a route (retarget)
         self.marker_id = config.marker.id
         self._marker_length_m = config.marker.length_m
         self._lateral_m = 0.0
@@ -202,17 +195,6 @@ class FrameCoreAdapter:
         self._map = mapped
         self._lateral_m = leg.lateral_m
         self._set_map(mapped, leg.lateral_m)
-        self._routed = True
-
-    def _readable(self, corners_px: F64) -> bool:
-        """Whether the lens model can undistort every corner: one quad it cannot (a marker in
-        the image's corner, beyond the model's fold) makes the core refuse the whole frame,
-        so a route, whose legs rely on the other markers, leaves such a quad out."""
-        try:
-            self._undistort(np.asarray(corners_px, dtype=np.float64), *self._camera)
-        except ValueError:
-            return False
-        return True
 
     def process(
         self,
@@ -226,8 +208,6 @@ class FrameCoreAdapter:
             out = self._core.process(corners_px, t_capture_s, t_now_s, enable_forward)
             return result_from_output(out)
         seen = ([(self.marker_id, corners_px)] if corners_px is not None else []) + list(others)
-        if self._routed and len(seen) > 1:
-            seen = [(i, c) for i, c in seen if self._readable(c)]
         quads = np.array([c for _, c in seen], dtype=np.float64).reshape(-1, 4, 2)
         out = self._core.process_markers(
             [i for i, _ in seen], quads, t_capture_s, t_now_s, enable_forward
