@@ -48,6 +48,8 @@ class World:
     frames: FrameEvent = FrameEvent.NEW
     vx_M: float = 0.0
     vy_M: float = 0.0
+    odometry_jitter_m: float = 0.0  # added to odometry x with alternating sign, tick by tick
+    nearest_m: float = -math.inf  # an obstacle: the body gets no closer to the marker
 
     def apply(self, kind: CommandKind, vx_b: float, vy_b: float, yaw_rate_rad_s: float,
               z: float, dt: float) -> None:  # fmt: skip
@@ -56,7 +58,7 @@ class World:
             yaw = self.yaw_rel_rad + math.pi
             c, s = math.cos(yaw), math.sin(yaw)
             self.vx_M, self.vy_M = c * vx_b - s * vy_b, s * vx_b + c * vy_b
-            self.forward_m += self.vx_M * dt
+            self.forward_m = max(self.nearest_m, self.forward_m + self.vx_M * dt)
             self.lateral_m += self.vy_M * dt
             self.yaw_rel_rad += yaw_rate_rad_s * dt
             self.z_m = z
@@ -95,7 +97,8 @@ class Run:
         # odometry in the marker frame: take-off point and axes are those of M
         tel = Telemetry(self.t, battery_v=w.battery_v, roll_rad=math.radians(w.tilt_deg),
                         pitch_rad=0.0, yaw_rad=w.yaw_rel_rad + math.pi,
-                        x_m=w.forward_m, y_m=w.lateral_m, z_m=w.z_m + w.climb_m)  # fmt: skip
+                        x_m=w.forward_m + w.odometry_jitter_m * (-1) ** round(self.t / DT),
+                        y_m=w.lateral_m, z_m=w.z_m + w.climb_m)  # fmt: skip
         inp = TickInputs(
             t_s=self.t, frame=w.frames, detected=seen, accepted=seen,
             estimate=est if (seen or m.state not in (State.SEARCH, State.TAKEOFF)) else None,
@@ -191,6 +194,33 @@ def test_search_times_out_and_lands() -> None:
     assert run.kinds()[-2:] == [CommandKind.LAND, CommandKind.STOP]
     # It swept in yaw while searching.
     assert abs(run.world.yaw_rel_rad - math.radians(30.0)) > math.radians(60.0)
+
+
+def test_a_blind_stretch_a_few_mm_out_on_noisy_odometry_lands_as_arrived() -> None:
+    cfg = load_config()
+    p = cfg.approach
+    # odometry that never reads within the tolerance twice in a row, around the right place
+    run = start(cfg, odometry_jitter_m=1.2 * p.final_tol_m)
+    run.until(None)
+    m = run.mission
+    final = next(tr.t_s for tr in m.transitions if tr.to_state is State.FINAL)
+    land = next(tr.t_s for tr in m.transitions if tr.to_state is State.LAND)
+    assert land - final == pytest.approx(p.final_timeout_s, abs=2 * DT)
+    assert m.outcome is Outcome.LANDED, m.reason
+    assert "near the stand-off" in m.reason
+    assert abs(run.world.forward_m - p.standoff_m) < 2 * p.final_tol_m
+
+
+def test_a_blind_stretch_held_short_lands_short_and_says_so() -> None:
+    cfg = load_config()
+    p = cfg.approach
+    held = p.standoff_m + 2 * p.final_accept_m  # something stops it short of the stand-off
+    run = start(cfg, nearest_m=held)
+    run.until(None)
+    m = run.mission
+    assert m.outcome is Outcome.ABORTED
+    assert f"blind stretch: {held - p.standoff_m:.3f} m short after" in m.reason
+    assert run.kinds()[-2:] == [CommandKind.LAND, CommandKind.STOP]
 
 
 def test_marker_lost_briefly_holds_then_resumes_and_lands() -> None:

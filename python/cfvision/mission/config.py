@@ -213,6 +213,14 @@ class ApproachConfig:
     final_speed_mps: float = _num(0.1, 0.01, 0.5, "blind stretch: speed limit")
     final_tol_m: float = _num(0.005, 0.001, 0.05, "blind stretch: done within this")
     final_timeout_s: float = _num(8.0, 0.5, 60.0, "blind stretch: land after this regardless")
+    final_accept_m: float = _num(
+        0.02,
+        0.001,
+        0.2,
+        "blind stretch: at its timeout, the landing still counts as arrived when the median"
+        " odometry error over the arrival window is within this (a few mm short on a noisy"
+        " odometry is a landing a pilot makes); farther, it is a landing short of the aim",
+    )
     timeout_s: float = _num(60.0, 1.0, 600.0, "approach within this, else land")
 
     @property

@@ -5,6 +5,7 @@ state owns, `observe` sees every tick while it is current, `step` maps a tick to
 from __future__ import annotations
 
 import math
+import statistics
 from typing import TYPE_CHECKING
 
 from cfvision.frames import (
@@ -377,6 +378,7 @@ class _Final(StateHandler):
     t_arrived_s: float  # since when within the final tolerance (NaN: not)
     integral_O: tuple[float, float]  # the integral's velocity command, odometry frame (m/s)
     t_prev_s: float  # the previous step (NaN: none yet)
+    recent: list[tuple[float, float]]  # (t_s, odometry error m) over the arrival window
     # Following a moving marker: its velocity (odometry frame, m/s) and turn rate (rad/s);
     # at the handover, the marker's centre (x_m, y_m), the heading of its x axis and the time
     # (NaN: not following). The aim moves with them.
@@ -389,6 +391,7 @@ class _Final(StateHandler):
         self.t_arrived_s = math.nan
         self.integral_O = (0.0, 0.0)
         self.t_prev_s = math.nan
+        self.recent = []
         self.follow_v = (0.0, 0.0, 0.0)
         self.follow_from = (math.nan, math.nan, math.nan, math.nan)
 
@@ -483,9 +486,22 @@ class _Final(StateHandler):
                 )
         else:
             self.t_arrived_s = math.nan
+        window_s = max(p.arrive_window_s, 0.5)
+        self.recent = [(ts, d) for ts, d in self.recent if t - ts <= window_s]
+        self.recent.append((t, dist))
         if t - self.t_entered_s > p.final_timeout_s:
+            # judged on the window's median: one noisy odometry sample neither spoils a landing
+            # that is there nor rescues one that is not
+            short = statistics.median(d for _, d in self.recent)
+            if short <= p.final_accept_m:
+                return m._land_now(
+                    f"near the stand-off after {p.final_timeout_s:g} s (odometry error"
+                    f" {short:.3f} m, accepted within {p.final_accept_m:g})",
+                    inp,
+                    success=True,
+                )
             return m._land_now(
-                f"blind stretch: {dist:.3f} m short after {p.final_timeout_s:g} s", inp
+                f"blind stretch: {short:.3f} m short after {p.final_timeout_s:g} s", inp
             )
         # the PI command in the odometry frame, limited, plus the moving aim's own velocity
         # (0 for a still marker); into the body frame
