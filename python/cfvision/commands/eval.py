@@ -48,6 +48,7 @@ from cfvision.evaluation.sweep import (
     point_options,
     point_values,
     rate_axis,
+    sources_axis,
     split_sweep,
 )
 
@@ -87,6 +88,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(approach.standoff_m), a scenario key (camera.frame_rate_hz; write config.KEY or "
         "scenario.KEY where both files have it) or rate_limit_hz; values as in TOML. "
         "Repeat for a grid of every combination",
+    )  # fmt: skip
+    parser.add_argument(
+        "--sweep-sources", default=None, metavar="FILE",
+        help="run the same trials with none, each and all of the error sources the scenario"
+        " FILE switches on (scenarios/realistic.toml), each on top of --scenario (default:"
+        " the thesis's): what each source costs alone",
     )  # fmt: skip
     parser.add_argument(
         "--start", choices=("random", "scenario"), default="random",
@@ -252,6 +259,13 @@ def _sweep_axes(args: argparse.Namespace, rate: SweepAxis | None) -> tuple[Sweep
         except ValueError as exc:
             raise InputError(f"--sweep {exc}") from None
         axes.append(axis)
+    if args.sweep_sources is not None:
+        if not Path(args.sweep_sources).is_file():
+            raise InputError(f"--sweep-sources {args.sweep_sources}: no such file")
+        try:
+            axes.append(sources_axis(args.sweep_sources, args.scenario))
+        except ValueError as exc:
+            raise InputError(f"--sweep-sources {exc}") from None
     if rate is not None:
         axes.append(rate)
     seen: dict[tuple[str, str], str] = {}

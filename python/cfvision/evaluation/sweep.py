@@ -25,7 +25,7 @@ from cfvision.evaluation import overrides
 if TYPE_CHECKING:
     from cfvision.evaluation.runner import EvalOptions
 
-CONFIG, SCENARIO, EVAL = "config", "scenario", "eval"
+CONFIG, SCENARIO, EVAL, SOURCES = "config", "scenario", "eval", "sources"
 RATE_KEY = "rate_limit_hz"
 RATE_RANGE_HZ = (0.5, 1000.0)
 # Scenario.from_mapping's tables and top-level keys. `faults` is an array of tables: no key.
@@ -45,9 +45,11 @@ class SweepAxis:
     that file (`name`) and its values, in the order given."""
 
     key: str
-    target: str  # CONFIG, SCENARIO or EVAL
+    target: str  # CONFIG, SCENARIO, EVAL or SOURCES
     name: str
     values: tuple[Any, ...]
+    # SOURCES: each value's scenario overrides (evaluation.sources), in the values' order
+    sets: tuple[tuple[overrides.Override, ...], ...] = ()
 
     @property
     def is_rate(self) -> bool:
@@ -63,8 +65,15 @@ class SweepAxis:
         return "".join(c if c.isalnum() or c in "._=-+" else "_" for c in text)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"key": self.key, "target": self.target, "name": self.name,
-                "values": list(self.values)}  # fmt: skip
+        out: dict[str, Any] = {"key": self.key, "target": self.target, "name": self.name,
+                               "values": list(self.values)}  # fmt: skip
+        if self.target == SOURCES:
+            out["sets"] = {v: dict(o) for v, o in zip(self.values, self.sets, strict=True)}
+        return out
+
+    def overrides_at(self, value: Any) -> tuple[overrides.Override, ...]:
+        """A SOURCES axis's scenario overrides at `value`."""
+        return self.sets[self.values.index(value)]
 
 
 def _shown(value: Any) -> str:
@@ -204,6 +213,21 @@ def make_axis(
     return SweepAxis(key=key, target=target, name=name, values=tuple(values))
 
 
+def sources_axis(path: str, scenario_path: str | None) -> SweepAxis:
+    """The axis of `--sweep-sources FILE`: none, each of the file's error sources alone on
+    the base scenario, all of them; every point checked by the scenario's reader."""
+    from cfvision.evaluation.sources import sources
+
+    found = sources(path)
+    for name, sets in found.items():
+        try:
+            overrides.scenario(scenario_path, sets)
+        except ValueError as exc:
+            raise ValueError(f"{path}: the source {name!r}: {exc}") from None
+    return SweepAxis(key=SOURCES, target=SOURCES, name=str(path), values=tuple(found),
+                     sets=tuple(found.values()))  # fmt: skip
+
+
 def check_rate(value: Any) -> float:
     """A loop rate in RATE_RANGE_HZ, as --rate-limit takes it."""
     lo, hi = RATE_RANGE_HZ
@@ -259,6 +283,9 @@ def point_options(
     """`options` with the point's values: mission and scenario overrides, the loop rate."""
     config = [(a.name, v) for a, v in zip(axes, point, strict=True) if a.target == CONFIG]
     scenario = [(a.name, v) for a, v in zip(axes, point, strict=True) if a.target == SCENARIO]
+    for a, v in zip(axes, point, strict=True):
+        if a.target == SOURCES:
+            scenario.extend(a.overrides_at(v))
     out = dataclasses.replace(
         options,
         config_overrides=(*options.config_overrides, *config),
