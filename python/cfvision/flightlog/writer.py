@@ -68,6 +68,9 @@ COLUMNS: tuple[str, ...] = (
     "cycle", "pm_state",
     # the marker's own motion, fitted from its track on the odometry (odometry frame)
     "marker_vx_O_mps", "marker_vy_O_mps", "marker_yaw_rate_deg_s",
+    # the flow deck's drift as the mission estimates it: a still marker's apparent motion
+    # (odometry frame; empty while the marker moves or its motion is unknown)
+    "drift_vx_O_mps", "drift_vy_O_mps",
     # a route's leg (0, 1, ...) and the marker it flies to; empty without a route
     "leg", "leg_marker",
 )  # fmt: skip

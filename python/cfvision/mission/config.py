@@ -57,7 +57,7 @@ class ConfigError(ValueError):
     """A configuration key is unknown, of the wrong type or out of range."""
 
 
-# Every numeric key is a `ranged` field; `documented` holds the string keys.
+# Every numeric key is a `ranged` field; `documented` holds the string and boolean keys.
 _num = _int = ranged
 _str = documented
 
@@ -213,6 +213,13 @@ class ApproachConfig:
     final_speed_mps: float = _num(0.1, 0.01, 0.5, "blind stretch: speed limit")
     final_tol_m: float = _num(0.005, 0.001, 0.05, "blind stretch: done within this")
     final_timeout_s: float = _num(8.0, 0.5, 60.0, "blind stretch: land after this regardless")
+    drift_compensation: bool = documented(
+        True,
+        "blind stretch: a still marker's apparent motion on the flow deck's odometry (below"
+        " marker_motion.still_speed_mps) is the odometry's drift: the aim moves with it, and"
+        " leads it by marker_motion.lead_s for the landing's descent; false: the aim stays"
+        " where vision put it on the odometry",
+    )
     final_accept_m: float = _num(
         0.02,
         0.001,
@@ -560,6 +567,10 @@ def _check_value(key: str, f: dataclasses.Field[Any], value: Any) -> Any:
             return check_ranged(key, f, value)
         except (TypeError, ValueError) as exc:
             raise ConfigError(str(exc)) from None
+    if isinstance(f.default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
     if not isinstance(value, str):
         raise ConfigError(f"{key}: expected a string, got {value!r}")
     return value

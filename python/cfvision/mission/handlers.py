@@ -402,14 +402,22 @@ class _Final(StateHandler):
     def follow(self, m: Mission, t_s: float) -> None:
         """In follow mode, with the marker on the move: let the aim (just set, the stand-off
         in front of the marker now) move with it, `lead_s` ahead: the landing holds the place
-        where it begins while the marker moves on until the touchdown."""
+        where it begins while the marker moves on until the touchdown. A still marker's
+        apparent motion is the odometry's drift (`Mission.drift_O`), and the aim on the
+        odometry moves with that the same way: the landing, which holds its odometry
+        position, is carried back by the drift while it descends."""
         vx, vy = m.feed_forward_O()
+        yaw_rate = m.feed_forward_yaw_rate()
+        drift = m.drift_O()
+        if (vx, vy) == (0.0, 0.0) and drift is not None and m.cfg.approach.drift_compensation:
+            (vx, vy), yaw_rate = drift, 0.0
+            m.drift_compensated_O = drift
         if (vx, vy) == (0.0, 0.0):
             return
         x, y, yaw = self.aim
         axis = yaw - math.pi  # the marker's x axis: the body faces along its -x
         standoff = m.cfg.approach.standoff_m
-        self.follow_v = (vx, vy, m.feed_forward_yaw_rate())
+        self.follow_v = (vx, vy, yaw_rate)
         self.follow_from = (x - standoff * math.cos(axis), y - standoff * math.sin(axis), axis, t_s)
         self.aim = self.moving_aim(m, t_s)
 

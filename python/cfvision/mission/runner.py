@@ -555,6 +555,9 @@ class MissionRunner:
                 marker_vy_O_mps=mv.vy_mps,
                 marker_yaw_rate_deg_s=math.degrees(mv.yaw_rate_rad_s),
             )
+        drift = self.mission.drift_O()
+        if drift is not None:
+            row.update(drift_vx_O_mps=drift[0], drift_vy_O_mps=drift[1])
         leg = self.mission.current_leg
         if leg is not None:
             row.update(leg=leg.index, leg_marker=leg.marker_id)
@@ -636,4 +639,10 @@ def marker_motion_dict(m: Mission) -> dict[str, Any] | None:
             yaw_rate_deg_s=math.degrees(v.yaw_rate_rad_s),
         )
     out["max_speed_mps"] = m.marker_max_speed_mps
+    # a still marker's apparent motion is the odometry's drift: what the blind stretch's aim
+    # moved with (None: not compensated)
+    drift = m.drift_compensated_O
+    out["drift_compensated"] = None if drift is None else {
+        "vx_mps": drift[0], "vy_mps": drift[1], "m_per_min": 60.0 * math.hypot(*drift)
+    }  # fmt: skip
     return out

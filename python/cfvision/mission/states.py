@@ -155,6 +155,8 @@ class Mission:
         self.marker_velocity_at_land: MarkerVelocity | None = None
         self.marker_max_speed_mps = math.nan
         self._t_hold_anchor_s = math.nan
+        # the drift the last blind stretch's aim moved with (odometry frame, m/s), or None
+        self.drift_compensated_O: tuple[float, float] | None = None
 
     # --- public -------------------------------------------------------------------------
     @property
@@ -563,6 +565,20 @@ class Mission:
             return 0.0, 0.0
         scale = min(1.0, mm.follow_max_speed_mps / v.speed_mps)
         return v.vx_mps * scale, v.vy_mps * scale
+
+    def drift_O(self) -> tuple[float, float] | None:
+        """The flow deck's drift as the mission estimates it (odometry frame, m/s): the
+        apparent velocity of a marker taken as still (at most `still_speed_mps`), which is
+        the odometry's own drift under a marker that does not move. None while the marker's
+        velocity is unknown, faster, or fed forward (a marker on the move)."""
+        v = self.marker_velocity
+        if (
+            v is None
+            or v.speed_mps > self.cfg.marker_motion.still_speed_mps
+            or self.feed_forward_O() != (0.0, 0.0)
+        ):
+            return None
+        return v.vx_mps, v.vy_mps
 
     def feed_forward_yaw_rate(self) -> float:
         """The marker's turn rate the setpoints add, whenever its velocity is fed forward."""
