@@ -1,11 +1,13 @@
 """Capture sources and the capture thread.
 
-`open_source` turns a `--camera` argument into a source: an integer is a device index, a
-string with `://` a stream URL, anything else a video file; all go through cv2.VideoCapture.
+`open_source` turns a `--camera` argument into a source: an integer is a device index,
+`aideck://HOST[:PORT]` the AI-deck's WiFi stream (`camera.aideck`), another string with `://`
+a stream URL, anything else a video file; all but the AI-deck go through cv2.VideoCapture.
 `CaptureThread` reads on its own thread (the blocking `read` never touches the control loop),
-converts to gray there, stamps arrival on the mission clock, and puts each frame into a
-`LatestFrameSlot`. A real camera cannot say when it exposed a frame, so capture time is arrival
-minus the configured video latency (the thesis's analog receiver: about 0.1 s).
+converts to gray there, stamps arrival on the mission clock (a source that knows when its
+frame arrived, as the AI-deck's does, is stamped then, not after its decode), and puts each
+frame into a `LatestFrameSlot`. A real camera cannot say when it exposed a frame, so capture
+time is arrival minus the configured video latency (the thesis's analog receiver: about 0.1 s).
 """
 
 from __future__ import annotations
@@ -15,12 +17,13 @@ import math
 import threading
 import time
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.camera.aideck import AideckSource, is_aideck_spec
 from cfvision.camera.slot import Frame, LatestFrameSlot
 from cfvision.link.base import Clock
 
@@ -48,6 +51,20 @@ class FrameSource(Protocol):
     @property
     def finite(self) -> bool:
         """True for files, which end; False for devices and streams."""
+
+
+@runtime_checkable
+class StampedSource(Protocol):
+    """A source that knows when its last frame arrived whole (time.monotonic seconds)."""
+
+    def last_arrival_monotonic_s(self) -> float: ...
+
+
+@runtime_checkable
+class StreamSource(Protocol):
+    """A source that reports what its stream did (frames, gaps, rate) for the summary."""
+
+    def stream_stats(self) -> dict[str, Any]: ...
 
 
 class VideoCaptureSource:
@@ -98,8 +115,10 @@ class VideoCaptureSource:
         self._cap.release()
 
 
-def open_source(spec: str | int) -> VideoCaptureSource:
-    """`--camera N|PATH|URL` -> a source."""
+def open_source(spec: str | int) -> FrameSource:
+    """`--camera N|PATH|URL|aideck://HOST[:PORT]` -> a source (ValueError if it cannot open)."""
+    if isinstance(spec, str) and is_aideck_spec(spec):
+        return AideckSource(spec)
     if isinstance(spec, str) and spec.strip().lstrip("-").isdigit():
         return VideoCaptureSource(int(spec))
     return VideoCaptureSource(spec)
@@ -145,7 +164,7 @@ class CaptureThread:
         try:
             while not self._stop.is_set():
                 image = self._source.read()
-                t_arrival = self._clock.now_s()
+                t_arrival = self._clock.now_s() - self._age_s()
                 if image is None:
                     self.failed_reads += 1
                     failures += 1
@@ -166,6 +185,13 @@ class CaptureThread:
             log.error("capture: %s", self.error)
         finally:
             self._slot.close()
+
+    def _age_s(self) -> float:
+        """How long ago the frame just read had arrived (0 unless the source says)."""
+        if not isinstance(self._source, StampedSource):
+            return 0.0
+        age = time.monotonic() - self._source.last_arrival_monotonic_s()
+        return age if math.isfinite(age) and age > 0.0 else 0.0
 
     def stop(self, timeout_s: float = 2.0) -> None:
         self._stop.set()

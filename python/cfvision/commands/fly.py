@@ -33,7 +33,7 @@ from cfvision.commands.inputs import (
     uri_arg,
 )
 from cfvision.commands.viewing import add_view_arguments, view_args
-from cfvision.flights.realtime import FlightOptions, fly
+from cfvision.flights.realtime import SIM_CAMERAS, FlightOptions, fly
 from cfvision.flights.signals import FlightInterrupt
 from cfvision.mission.config import MissionConfig
 from cfvision.mission.runner import Status
@@ -59,8 +59,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--camera",
-        help="camera index, video file or stream URL (default with --uri: 0;"
-        " without --uri: the simulator's camera)",
+        help="camera index, video file, stream URL or the AI-deck's WiFi stream"
+        " aideck://HOST[:PORT] (port 5000 by default; README: the AI-deck camera)"
+        " (default with --uri: 0; without --uri: the simulator's camera)",
+    )
+    parser.add_argument(
+        "--sim-camera",
+        choices=SIM_CAMERAS,
+        default="direct",
+        help="without --uri, how the simulator's frames reach the mission: direct (in-process),"
+        " or served as an AI-deck WiFi stream on loopback and read back as a deck's would be,"
+        " raw Bayer (aideck-raw) or JPEG (aideck-jpeg)",
     )
     parser.add_argument(
         "--scenario", type=Path, help="simulator scenario TOML (docs/scenario.md; no --uri)"
@@ -218,9 +227,26 @@ def _human_summary(summary: dict[str, Any], out: TextIO) -> None:
     route = summary.get("route")
     if route:
         _route_lines(route, out)
+    stream = summary.get("camera_stream")
+    if stream:
+        out.write(f"  {_stream_line(stream)}\n")
     log_info = summary.get("log") or {}
     incomplete = "" if log_info.get("complete", True) else " (incomplete)"
     out.write(f"  log: {summary['log_dir']}{incomplete}\n")
+
+
+def _stream_line(stream: dict[str, Any]) -> str:
+    """The camera stream's frames, rate, gaps, skipped packets and how it ended."""
+    packets = stream.get("packets") or {}
+    line = (
+        f"camera stream {stream.get('source')}: {stream.get('frames', 0)} frames"
+        f" at {_num(stream.get('fps_measured'), '.1f', ' fps')}, {stream.get('gaps', 0)} gaps"
+        f" (longest {_num(stream.get('longest_gap_s'), '.2f', ' s')}),"
+        f" {packets.get('skipped', 0)} bad packets skipped"
+    )
+    if stream.get("ended"):
+        line += f"; ended: {stream['ended']}"
+    return line
 
 
 def _cycle_line(c: dict[str, Any]) -> str:
@@ -315,8 +341,13 @@ def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | Non
             raise InputError("--scenario: only for the simulator (leave out --uri)")
         if args.camera is not None:
             camera_arg(args.camera)
+        if getattr(args, "sim_camera", "direct") != "direct":
+            raise InputError("--sim-camera: only for the simulator (leave out --uri)")
     elif args.camera is not None:
-        raise InputError("--camera: needs --uri (the simulator has its own camera)")
+        raise InputError(
+            "--camera: needs --uri (the simulator has its own camera; --sim-camera aideck-raw"
+            " serves it as an AI-deck stream)"
+        )
     seed_arg(args.seed)
     if args.cycles < 1:
         raise InputError(f"--cycles: must be at least 1, got {args.cycles}")
@@ -378,6 +409,7 @@ def run(args: argparse.Namespace) -> int:
         log_formats=log_format_arg(args.log_format),
         cycles=args.cycles,
         route=route,
+        sim_camera=getattr(args, "sim_camera", "direct"),
     )
     try:
         try:

@@ -167,8 +167,17 @@ def uri_arg(uri: str, flag: str = "--uri") -> str:
 
 
 def camera_arg(spec: str, flag: str = "--camera") -> str:
-    """A camera index, a stream URL, or an existing video file or device."""
+    """A camera index, a stream URL (an AI-deck's aideck://HOST[:PORT] checked), or an existing
+    video file or device."""
+    from cfvision.camera.aideck import AideckUrl, is_aideck_spec
+
     text = spec.strip()
+    if is_aideck_spec(text):
+        try:
+            AideckUrl.parse(text)
+        except ValueError as exc:
+            raise InputError(f"{flag}: {str(exc).removeprefix('camera: ')}") from None
+        return spec
     if text.lstrip("-").isdigit():
         if int(text) < 0:
             raise InputError(f"{flag}: a camera index must be >= 0, got {spec}")

@@ -15,6 +15,8 @@ from cfvision.commands.errors import InputError
 from cfvision.commands.inputs import int_arg, number_arg, scenario_arg, seed_arg
 
 if TYPE_CHECKING:
+    from cfvision.sim.camera.aideck_stream import AideckStreamServer
+    from cfvision.sim.camera.camera import SimCamera
     from cfvision.sim.drivers.simulator import Simulator
     from cfvision.sim.world.scenario import Scenario
 
@@ -42,6 +44,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--json", action="store_true", help="with --fidelity: print JSON")
     parser.add_argument(
+        "--aideck-port",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="also serve the simulated camera as an AI-deck WiFi stream (CPX over TCP) on"
+        " this port of --host, for `cfvision fly --uri ... --camera aideck://HOST:PORT`"
+        " (the deck's own port is 5000; 0 picks a free one)",
+    )
+    parser.add_argument(
+        "--aideck-format",
+        choices=("raw", "jpeg"),
+        default="raw",
+        help="with --aideck-port: raw Bayer frames or JPEG, as the deck's streamer sends",
+    )
+    parser.add_argument(
         "--status-every",
         type=float,
         default=5.0,
@@ -62,6 +79,37 @@ def _status_line(sim: Simulator) -> str:
         f"yaw={math.degrees(pose.yaw_rad):+6.1f} deg  vbat={world.vbat_v:.2f} V  {state}{crash}"
         f"{ignored}"
     )
+
+
+class AideckDeck:
+    """The simulated camera, rendering on the simulator's clock, served as an AI-deck."""
+
+    def __init__(self, camera: SimCamera, server: AideckStreamServer) -> None:
+        self.camera = camera
+        self.server = server
+
+    @classmethod
+    def start(
+        cls,
+        sim: Simulator,
+        scenario: Scenario,
+        seed: int,
+        host: str,
+        port: int,
+        args: argparse.Namespace,
+    ) -> AideckDeck:
+        from cfvision.flights.simulated import sim_camera_for
+        from cfvision.sim.camera.aideck_stream import AideckStreamServer
+
+        server = AideckStreamServer(host, port, getattr(args, "aideck_format", "raw"))
+        server.start()
+        camera = sim_camera_for(sim.world, scenario, seed)
+        camera.start(server.publish_frame, clock=sim.clock.now_s)
+        return cls(camera, server)
+
+    def stop(self) -> None:
+        self.camera.stop()
+        self.server.stop()
 
 
 def _fidelity(scenario: Scenario, seed: int, as_json: bool) -> int:
@@ -89,6 +137,9 @@ def run(args: argparse.Namespace) -> int:
         return _fidelity(scenario, args.seed, args.json)
     if args.json:
         raise InputError("--json: only with --fidelity")
+    aideck_port = getattr(args, "aideck_port", None)
+    if aideck_port is not None:
+        int_arg(aideck_port, "--aideck-port", 0, 65535)
     sim = Simulator(scenario, seed=args.seed)
     try:
         port = sim.start(port=args.port, host=args.host)
@@ -96,6 +147,15 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             f"--host/--port: cannot bind {args.host}:{args.port}: {exc.strerror or exc}"
         ) from None
+    deck: AideckDeck | None = None
+    if aideck_port is not None:
+        try:
+            deck = AideckDeck.start(sim, scenario, args.seed, args.host, aideck_port, args)
+        except OSError as exc:
+            sim.stop()
+            raise InputError(
+                f"--aideck-port: cannot bind {args.host}:{aideck_port}: {exc.strerror or exc}"
+            ) from None
     if not is_loopback(args.host):
         print(
             f"cfvision sim: warning: --host {args.host} is not loopback: the link has no "
@@ -114,6 +174,12 @@ def run(args: argparse.Namespace) -> int:
         f"(scenario {scenario.name!r}, seed {args.seed}); Ctrl-C to stop",
         flush=True,
     )
+    if deck is not None:
+        print(
+            f"cfvision sim: AI-deck camera stream ({deck.server.image_format}) at"
+            f" {deck.server.url}",
+            flush=True,
+        )
     try:
         while not stop.wait(args.status_every if args.status_every > 0 else 1.0):
             if sim.error is not None:
@@ -124,6 +190,8 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        if deck is not None:
+            deck.stop()
         sim.stop()
         signal.signal(signal.SIGTERM, previous)
     print("cfvision sim: stopped", flush=True)

@@ -3,7 +3,10 @@
 `fly(FlightOptions)` is what `cfvision fly` runs. With no `uri` it starts the simulator
 in-process on a free UDP port and flies it through cflib (`udp://127.0.0.1:PORT`) with the
 simulator's camera pushing frames into the latest-frame slot; with a `uri` it flies that
-Crazyflie with frames from `camera` (index, file or URL) on a capture thread. Either way the
+Crazyflie with frames from `camera` (index, file, URL or the AI-deck's `aideck://HOST`) on a
+capture thread. `sim_camera` "aideck-raw" / "aideck-jpeg" serves the simulator's camera as an
+AI-deck WiFi stream on loopback instead and reads it back through that same capture path
+(`camera.aideck`), as a deck's frames would come. Either way the
 mission is the same `MissionRunner`. The result is the `--json` object and a
 summary.json in the log folder.
 
@@ -28,7 +31,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.camera.capture import CaptureThread, VideoCaptureSource, open_source
+from cfvision.camera.aideck import AideckSource
+from cfvision.camera.capture import CaptureThread, FrameSource, StreamSource, open_source
 from cfvision.camera.slot import Frame, LatestFrameSlot
 from cfvision.core import BACKENDS
 from cfvision.flightlog.mcap_log import (
@@ -70,6 +74,7 @@ from cfvision.mission.route import Leg, Route, configure, landing_offset, legs_f
 from cfvision.mission.runner import INTERRUPTED_BY_USER, MissionResult, MissionRunner, Status
 from cfvision.mission.sinks import joined_frames, joined_ticks
 from cfvision.mission.states import Mission, Outcome
+from cfvision.sim.camera.aideck_stream import AideckStreamServer
 from cfvision.sim.camera.camera import SimCamera
 from cfvision.sim.drivers.simulator import Simulator
 from cfvision.sim.physics.vehicle import TruePose
@@ -85,6 +90,10 @@ U8 = npt.NDArray[np.uint8]
 # How long to wait, after the mission ends in the simulator, for the vehicle to come to rest.
 SETTLE_TIMEOUT_S = 5.0
 SETTLE_POLL_S = 0.05
+# `sim_camera`: how the simulator's frames reach the mission.
+SIM_CAMERAS = ("direct", "aideck-raw", "aideck-jpeg")
+# How long the simulated deck waits for the flight's stream client to connect.
+AIDECK_CONNECT_S = 5.0
 
 
 @dataclass
@@ -116,6 +125,9 @@ class FlightOptions:
     route: Route | None = None
     # `cfvision fly --cycles N`: N missions, charging on the pad between (mission.recharge)
     cycles: int = 1
+    # the simulator's frames: "direct" (handed over in-process) or over a loopback AI-deck
+    # stream, raw Bayer or JPEG (`cfvision fly --sim-camera`)
+    sim_camera: str = "direct"
 
 
 def _cycled(
@@ -157,9 +169,12 @@ class SimRig:
     scenario: Scenario
     target_xy_m: tuple[float, float]
     calibration: CameraCalibration
+    aideck: AideckStreamServer | None = None  # with `sim_camera` "aideck-*"
 
     def stop(self) -> None:
         self.camera.stop()
+        if self.aideck is not None:
+            self.aideck.stop()
         self.sim.stop()
 
 
@@ -197,7 +212,7 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
     problems: list[str] = []
     rig: SimRig | None = None
     capture: CaptureThread | None = None
-    source: VideoCaptureSource | None = None
+    source: FrameSource | None = None
     slot = LatestFrameSlot()
     clock: Clock
     calibration: CameraCalibration | None
@@ -205,6 +220,10 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
 
     # Everything the user can get wrong is checked before the log folder is made or anything
     # starts: a bad argument leaves nothing behind.
+    if options.sim_camera not in SIM_CAMERAS:
+        raise ValueError(
+            f"--sim-camera: expected one of {', '.join(SIM_CAMERAS)}, got {options.sim_camera!r}"
+        )
     if options.uri is None:
         if options.camera is not None:
             raise ValueError("camera: --camera needs --uri (the simulator has its own camera)")
@@ -214,6 +233,8 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
     else:
         if not options.uri.startswith(SCHEMES):
             raise ValueError(f"--uri: expected radio://, usb:// or udp://..., got {options.uri!r}")
+        if options.sim_camera != "direct":
+            raise ValueError("--sim-camera: only for the simulator (leave out --uri)")
     formats = parse_log_formats(",".join(options.log_formats))
     if "mcap" in formats:
         try:
@@ -288,7 +309,10 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
                     t_capture_s = t_arrival - stamp_latency_s
                 slot.put(Frame(image, t_capture_s, t_arrival, next(counter)))
 
-            camera.start(on_frame, clock=sim.clock.now_s)
+            if options.sim_camera == "direct":
+                camera.start(on_frame, clock=sim.clock.now_s)
+            else:
+                source, capture = _aideck_rig(rig, options.sim_camera, slot, clock, config)
         else:
             assert options.uri is not None
             uri = options.uri
@@ -302,7 +326,7 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             capture = CaptureThread(source, slot, clock, config.camera.video_latency_s).start()
 
         # The recording plays at the camera's own rate (a device that does not say: 30 fps).
-        if rig is not None:
+        if rig is not None and source is None:
             frame_period_s = rig.camera.config.frame_period_s
         else:
             assert source is not None
@@ -416,6 +440,8 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             landing_offset(options.route, config)[0],
             result.outcome is Outcome.LANDED,
         )
+    if isinstance(source, StreamSource):
+        summary["camera_stream"] = _camera_stream(source, rig)
     if view is not None:
         summary["view"] = view.status()
     if mcap is not None:
@@ -446,6 +472,33 @@ def _open_view(
     if view.recording.uri is not None and options.on_notice is not None:
         options.on_notice(f"view: open it with `rerun {view.recording.uri}`")
     return view
+
+
+def _aideck_rig(
+    rig: SimRig, sim_camera: str, slot: LatestFrameSlot, clock: Clock, config: MissionConfig
+) -> tuple[AideckSource, CaptureThread]:
+    """The simulator's camera served as an AI-deck stream on loopback, read back by an
+    `AideckSource` on a capture thread: the path a real deck's frames take. Frames are stamped
+    as a real camera's are (arrival less `camera.video_latency_s`): the deck sends no time."""
+    server = AideckStreamServer(image_format=sim_camera.removeprefix("aideck-"))
+    rig.aideck = server
+    server.start()
+    source = AideckSource(server.url)
+    if not server.wait_for_client(AIDECK_CONNECT_S):
+        source.release()
+        raise ValueError(f"--sim-camera: the simulated AI-deck at {server.url} saw no client")
+    rig.camera.start(server.publish_frame, clock=rig.sim.clock.now_s)
+    capture = CaptureThread(source, slot, clock, config.camera.video_latency_s).start()
+    return source, capture
+
+
+def _camera_stream(source: StreamSource, rig: SimRig | None) -> dict[str, Any]:
+    """The summary's `camera_stream`: what the stream delivered, and (simulated) what was
+    sent."""
+    out = dict(source.stream_stats())
+    if rig is not None and rig.aideck is not None:
+        out["sim_server"] = rig.aideck.status()
+    return out
 
 
 def _remove_new_log_dir(log_dir: Path, created: bool) -> None:
