@@ -33,6 +33,9 @@ U8 = npt.NDArray[np.uint8]
 # A device that keeps failing to deliver is given up on after this many reads in a row.
 MAX_FAILED_READS = 50
 FAILED_READ_BACKOFF_S = 0.01
+# Frame stamps strictly increase (the core requires it): a stamp that would not is put this
+# much after the one before.
+STAMP_STEP_S = 1e-6
 
 
 class FrameSource(Protocol):
@@ -161,10 +164,15 @@ class CaptureThread:
     def _run(self) -> None:
         seq = 0
         failures = 0
+        t_last = -math.inf
         try:
             while not self._stop.is_set():
                 image = self._source.read()
                 t_arrival = self._clock.now_s() - self._age_s()
+                if seq and t_arrival <= t_last:
+                    # the age is wall time; a mission clock that paused (the simulator's,
+                    # when the world lags) could put it before the last frame's
+                    t_arrival = t_last + STAMP_STEP_S
                 if image is None:
                     self.failed_reads += 1
                     failures += 1
@@ -179,6 +187,7 @@ class CaptureThread:
                 except ValueError as exc:
                     gray, corrupt = np.zeros((1, 1), np.uint8), str(exc)
                 self._slot.put(Frame(gray, t_arrival - self._latency_s, t_arrival, seq, corrupt))
+                t_last = t_arrival
                 seq += 1
         except Exception as exc:  # a dying camera must end the stream, not hang the loop
             self.error = f"{type(exc).__name__}: {exc}"

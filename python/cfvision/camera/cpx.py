@@ -178,6 +178,7 @@ class ImageAssembler:
         self._data = bytearray()
         self._ready: list[StreamImage] = []
         self._skipping = False
+        self._resyncing = False
         self.counts = PacketCounts()
 
     def feed(self, data: bytes) -> None:
@@ -185,10 +186,13 @@ class ImageAssembler:
         while len(self._buf) >= LENGTH_BYTES:
             (length,) = struct.unpack_from("<H", self._buf)
             if length < ROUTE_BYTES or length > MTU:
-                # A length no deck sends: the framing is lost here. Drop the two bytes and
-                # read on; a stream of garbage costs counts, not an exception.
-                self.counts.note("bad_length", f"packet length {length}")
-                del self._buf[:LENGTH_BYTES]
+                # A length no deck sends: the framing is lost here. Slide on a byte at a time
+                # to the next plausible length (one count per such run); garbage costs
+                # counts, never an exception.
+                if not self._resyncing:
+                    self.counts.note("bad_length", f"packet length {length}")
+                self._resyncing = True
+                del self._buf[:1]
                 continue
             end = LENGTH_BYTES + length
             if len(self._buf) < end:
@@ -196,6 +200,7 @@ class ImageAssembler:
             route = CpxRoute.unpack(bytes(self._buf[LENGTH_BYTES : LENGTH_BYTES + ROUTE_BYTES]))
             body = bytes(self._buf[LENGTH_BYTES + ROUTE_BYTES : end])
             del self._buf[:end]
+            self._resyncing = False
             self.counts.packets += 1
             self._packet(route, body)
 

@@ -398,12 +398,13 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             _remove_new_log_dir(log_dir, created)
         raise
     finally:
-        if rig is not None:
-            rig.stop()
+        # the capture first: a stream client stopped before its simulated deck sees no drop
         if capture is not None:
             capture.stop()
         elif source is not None:
             source.release()
+        if rig is not None:
+            rig.stop()
         slot.close()
         flight_log.close()
         if recorder is not None:
