@@ -9,6 +9,7 @@ the air and must land for want of frames, as for any camera that stops.
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 from pathlib import Path
@@ -18,6 +19,7 @@ import pytest
 
 from cfvision.flights.realtime import FlightOptions, SimRig, fly
 from cfvision.mission.config import load_config
+from cfvision.sim.physics.vehicle import TruePose
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
@@ -26,13 +28,14 @@ MISSION_TIMEOUT_S = 40.0
 AIRBORNE_Z_M = 0.2
 DROP_AFTER_S = 1.5  # simulated seconds after first being up: aligning
 GENTLE_TOUCHDOWN_MPS = 0.6  # a controlled landing; a cut at hover height falls at ~2.4 m/s
+HELD_WITHIN_M = 0.15  # holding on the odometry, then straight down
 
 
 def run_flight(
     tmp_path: Path, sim_camera: str, drop: bool = False
 ) -> tuple[dict[str, Any], SimRig]:
     rigs: list[SimRig] = []
-    dropped: list[float] = []
+    dropped: list[TruePose] = []
 
     def drop_in_flight(rig: SimRig) -> None:
         t_up = None
@@ -44,7 +47,7 @@ def run_flight(
             if t_up is not None and truth.t_s >= t_up + DROP_AFTER_S:
                 assert rig.aideck is not None
                 rig.aideck.drop_clients()
-                dropped.append(truth.t_s)
+                dropped.append(truth)
                 return
             time.sleep(0.005)
 
@@ -63,6 +66,7 @@ def run_flight(
     )
     if drop:
         assert dropped, "the flight ended before the connection was dropped"
+        out["json"]["test_dropped_at"] = dropped[0]
     return out["json"], rigs[0]
 
 
@@ -93,6 +97,8 @@ def test_a_dropped_aideck_connection_lands_for_want_of_frames(tmp_path: Path) ->
     summary, rig = run_flight(tmp_path, "aideck-raw", drop=True)
     assert summary["outcome"] == "aborted", summary
     assert summary["reason"].startswith("camera: no frame for"), summary["reason"]
+    assert summary["reason"].endswith(": connection closed by the deck)"), summary["reason"]
+    assert "aideck://127.0.0.1:" in summary["reason"]
     assert summary["took_off"] and summary["ending"] == "landed_early" and summary["landed"]
     stream = summary["camera_stream"]
     assert stream["ended"] == "connection closed by the deck"
@@ -101,6 +107,14 @@ def test_a_dropped_aideck_connection_lands_for_want_of_frames(tmp_path: Path) ->
     assert truth["on_ground"] and not truth["crashed"], truth
     assert 0.0 < truth["touchdown_vertical_mps"] < GENTLE_TOUCHDOWN_MPS, truth
     assert not rig.sim.crashed
+    # held where it was, then landed: it came down near where the frames stopped
+    at_drop, rest = summary["test_dropped_at"], rig.sim.truth()
+    assert math.hypot(rest.x_m - at_drop.x_m, rest.y_m - at_drop.y_m) < HELD_WITHIN_M
     saved = json.loads((tmp_path / "summary.json").read_text(encoding="utf-8"))
     assert saved["camera_stream"]["ended"] == stream["ended"]
     assert saved["reason"] == summary["reason"]
+    # a marker being tracked is lost with the frames: hold, then land for want of frames
+    *_, to_land, to_done = saved["transitions"]
+    assert (to_land["to"], to_done["to"]) == ("land", "done"), saved["transitions"]
+    assert to_land["reason"].startswith("camera: no frame for")
+    assert to_land["from"] in ("hold", "search"), saved["transitions"]

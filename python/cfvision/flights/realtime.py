@@ -442,7 +442,10 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             result.outcome is Outcome.LANDED,
         )
     if isinstance(source, StreamSource):
-        summary["camera_stream"] = _camera_stream(source, rig)
+        stream = summary["camera_stream"] = _camera_stream(source, rig)
+        if stream.get("ended") and str(summary["reason"]).startswith("camera: no frame"):
+            # the mission saw frames stop; the stream knows why
+            summary["reason"] = f"{summary['reason']} ({stream['source']}: {stream['ended']})"
     if view is not None:
         summary["view"] = view.status()
     if mcap is not None:
