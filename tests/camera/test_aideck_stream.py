@@ -8,6 +8,7 @@ round-tripped through a real TCP connection to `AideckSource`.
 
 from __future__ import annotations
 
+import itertools
 import socket
 import struct
 import subprocess
@@ -23,7 +24,7 @@ import pytest
 from cfvision.camera.aideck import DEFAULT_PORT, AideckSource, AideckUrl, stream_rate
 from cfvision.camera.capture import CaptureThread, open_source
 from cfvision.camera.cpx import MAX_DATA, CpxRoute, ImageAssembler
-from cfvision.camera.slot import LatestFrameSlot
+from cfvision.camera.slot import Frame, LatestFrameSlot
 from cfvision.link.cflib_link import MonotonicClock
 from cfvision.sim.camera.aideck_stream import AideckStreamServer, bayer_mosaic, encode_frame
 
@@ -356,26 +357,34 @@ def test_gaps_are_intervals_longer_than_two_periods() -> None:
     assert stream_rate(arrivals, 1.0 / 30.0)["gaps"] == 19
 
 
-def test_stamps_increase_even_when_the_mission_clock_pauses() -> None:
-    class PausedClock:
+def test_stamps_increase_on_a_clock_slower_than_wall_time() -> None:
+    class SlowClock:
+        """The simulator's clock, held back while its world catches up: slower than wall."""
+
+        def __init__(self) -> None:
+            self.t = 10.0
+
         def now_s(self) -> float:
-            return 10.0  # the simulator's clock, held while its world catches up
+            self.t += 0.001
+            return self.t
 
     class Source:
         description = "stub"
         finite = True
 
         def __init__(self) -> None:
-            self.left = 5
+            self.read_count = 0
 
         def read(self) -> np.ndarray | None:
-            if not self.left:
+            if self.read_count == 5:
                 return None
-            self.left -= 1
+            self.read_count += 1
             return gradient(4, 8)
 
         def last_arrival_monotonic_s(self) -> float:
-            return time.monotonic() - 0.01 * self.left  # ages that shrink, wall-clock
+            # ages that grow by 10 ms a frame while the clock moves 1 ms: uncorrected, each
+            # stamp would precede the one before
+            return time.monotonic() - 0.01 * self.read_count
 
         def frame_period_s(self) -> float:
             return 0.0
@@ -383,16 +392,22 @@ def test_stamps_increase_even_when_the_mission_clock_pauses() -> None:
         def release(self) -> None:
             pass
 
-    slot = LatestFrameSlot()
-    stamps = []
-    capture = CaptureThread(Source(), slot, PausedClock()).start()  # type: ignore[arg-type]
+    class RecordingSlot(LatestFrameSlot):
+        def __init__(self) -> None:
+            super().__init__()
+            self.stamps: list[float] = []
+
+        def put(self, frame: Frame) -> None:
+            self.stamps.append(frame.t_arrival_s)
+            super().put(frame)
+
+    slot = RecordingSlot()
+    capture = CaptureThread(Source(), slot, SlowClock()).start()  # type: ignore[arg-type]
     deadline = time.monotonic() + 5.0
-    while len(stamps) < 5 and time.monotonic() < deadline:
-        frame = slot.wait(0.5)
-        if frame is not None:
-            stamps.append(frame.t_arrival_s)
+    while not slot.closed and time.monotonic() < deadline:
+        time.sleep(0.01)
     capture.stop()
-    counts = slot.counts()
-    assert counts.received == 5
-    # what was taken is in order; the slot may have dropped some between takes
-    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps) >= 1
+    stamps = slot.stamps
+    assert len(stamps) == 5
+    assert all(b > a for a, b in itertools.pairwise(stamps)), stamps
+    assert stamps[0] == pytest.approx(10.001 - 0.01, abs=0.002)  # the first is corrected

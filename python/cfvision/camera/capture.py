@@ -33,8 +33,8 @@ U8 = npt.NDArray[np.uint8]
 # A device that keeps failing to deliver is given up on after this many reads in a row.
 MAX_FAILED_READS = 50
 FAILED_READ_BACKOFF_S = 0.01
-# Frame stamps strictly increase (the core requires it): a stamp that would not is put this
-# much after the one before.
+# A stamp the arrival-age correction would put before the previous frame's goes this much
+# after it (the core requires capture times that increase).
 STAMP_STEP_S = 1e-6
 
 
@@ -168,11 +168,13 @@ class CaptureThread:
         try:
             while not self._stop.is_set():
                 image = self._source.read()
-                t_arrival = self._clock.now_s() - self._age_s()
+                t_now = self._clock.now_s()
+                t_arrival = t_now - self._age_s()
                 if seq and t_arrival <= t_last:
-                    # the age is wall time; a mission clock that paused (the simulator's,
-                    # when the world lags) could put it before the last frame's
-                    t_arrival = t_last + STAMP_STEP_S
+                    # The age is wall time: on a mission clock that paused (the simulator's,
+                    # when its world lags) it could put this frame before the last one. Just
+                    # after that one instead, never later than now.
+                    t_arrival = min(t_now, t_last + STAMP_STEP_S)
                 if image is None:
                     self.failed_reads += 1
                     failures += 1
