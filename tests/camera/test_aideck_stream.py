@@ -411,3 +411,23 @@ def test_stamps_increase_on_a_clock_slower_than_wall_time() -> None:
     assert len(stamps) == 5
     assert all(b > a for a, b in itertools.pairwise(stamps)), stamps
     assert stamps[0] == pytest.approx(10.001 - 0.01, abs=0.002)  # the first is corrected
+
+
+def test_the_human_summary_says_how_the_stream_ended() -> None:
+    from cfvision.commands.fly import _stream_line
+
+    stats = {
+        "source": "aideck://192.168.4.1:5000",
+        "frames": 120,
+        "fps_measured": 9.84,
+        "gaps": 2,
+        "longest_gap_s": 0.61,
+        "packets": {"skipped": 3},
+        "ended": "connection closed by the deck",
+    }
+    line = _stream_line(stats)
+    assert line == (
+        "camera stream aideck://192.168.4.1:5000: 120 frames at 9.8 fps, 2 gaps (longest"
+        " 0.61 s), 3 bad packets skipped; ended: connection closed by the deck"
+    )
+    assert "ended" not in _stream_line({**stats, "ended": None})

@@ -2,8 +2,10 @@
 
 With no `--uri` the built-in simulator is started in-process on a free UDP port and flown
 through cflib exactly as a real Crazyflie would be (`--scenario`, `--seed` choose its world);
-with `--uri radio://0/80/2M --camera N` the same code flies the real vehicle. Ctrl-C, SIGTERM
-or SIGHUP lands (a second one cuts the motors); every ending is in the summary.
+with `--uri radio://0/80/2M --camera N` (or `--camera aideck://HOST`, the AI-deck's WiFi
+stream) the same code flies the real vehicle; `--sim-camera aideck-raw` sends the simulator's
+frames through that AI-deck path. Ctrl-C, SIGTERM or SIGHUP lands (a second one cuts the
+motors); every ending is in the summary.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""`cfvision sim`: the simulated Crazyflie on loopback, for any cflib program, until Ctrl-C."""
+"""`cfvision sim`: the simulated Crazyflie on loopback, for any cflib program, until Ctrl-C;
+with `--aideck-port`, its camera too, served as an AI-deck's WiFi image stream."""
 
 from __future__ import annotations
 
@@ -96,12 +97,12 @@ class AideckDeck:
         seed: int,
         host: str,
         port: int,
-        args: argparse.Namespace,
+        image_format: str,
     ) -> AideckDeck:
         from cfvision.flights.simulated import sim_camera_for
         from cfvision.sim.camera.aideck_stream import AideckStreamServer
 
-        server = AideckStreamServer(host, port, getattr(args, "aideck_format", "raw"))
+        server = AideckStreamServer(host, port, image_format)
         server.start()
         camera = sim_camera_for(sim.world, scenario, seed)
         camera.start(server.publish_frame, clock=sim.clock.now_s)
@@ -150,7 +151,8 @@ def run(args: argparse.Namespace) -> int:
     deck: AideckDeck | None = None
     if aideck_port is not None:
         try:
-            deck = AideckDeck.start(sim, scenario, args.seed, args.host, aideck_port, args)
+            image_format = getattr(args, "aideck_format", "raw")
+            deck = AideckDeck.start(sim, scenario, args.seed, args.host, aideck_port, image_format)
         except OSError as exc:
             sim.stop()
             raise InputError(

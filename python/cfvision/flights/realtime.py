@@ -501,7 +501,8 @@ def _camera_stream(source: StreamSource, rig: SimRig | None) -> dict[str, Any]:
     sent."""
     out = dict(source.stream_stats())
     if rig is not None and rig.aideck is not None:
-        out["sim_server"] = rig.aideck.status()
+        # the renderer's own counts: exposures it missed on a busy machine are gaps too
+        out["sim_server"] = {**rig.aideck.status(), "camera": dict(rig.camera.counts)}
     return out
 
 
