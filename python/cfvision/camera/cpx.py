@@ -6,7 +6,8 @@ sends to a WiFi host, as its ESP32 forwards it (lib/cpx/src/cpx.c, lib/cpx/inc/c
 - every CPX packet is `uint16 length` (little-endian; counts the 2 route bytes and the data),
   then the route: byte 0 = destination (bits 0-2) | source (bits 3-5) | last packet (bit 6),
   byte 1 = function (bits 0-5) | version (bits 6-7), then `length - 2` data bytes, at most
-  MTU - 2 = 1020 of them;
+  MTU - 2 = 1020 of them (the ESP32's WiFi transport has the same 1022-byte MTU:
+  bitcraze/aideck-esp-firmware, main/wifi.h);
 - an image starts with a packet holding only the 11-byte header `<BHHBBI`: magic 0xBC, width,
   height, depth (bytes per pixel), format (0 raw Bayer, 1 JPEG), size (bytes of image data);
 - its `size` bytes follow in as many packets as it takes (full ones, then the rest).
@@ -32,7 +33,7 @@ CPX_VERSION = 0
 
 ROUTE_BYTES = 2
 LENGTH_BYTES = 2
-MTU = 1022  # com.h: the GAP8's packet, route included
+MTU = 1022  # com.h (GAP8) and wifi.h (ESP32): a packet, route included
 MAX_DATA = MTU - ROUTE_BYTES
 
 IMAGE_MAGIC = 0xBC
