@@ -8,7 +8,8 @@
     4      firmware/   commander, high-level planner, supervisor       physics, wire
     3      physics/    vehicle under its controllers, battery, what    stand, wire (the setpoint)
                        it touches (floor, walls, stand), the wind
-           camera/     scene, lens, renderer, analog link, SimCamera   stand, faults
+           camera/     scene, lens, renderer, analog link, SimCamera,  stand, faults
+                       the AI-deck stream server
     2      stand.py    where the marker stand is at a time (its path   faults
                        and the marker_moved fault)
     1      wire/       CRTP, setpoints, TOCs, log, params, memory,     nothing

@@ -1,1 +1,2 @@
-"""The on-board camera: the scene it sees, the renderer, the analog video link, the frames."""
+"""The on-board camera: the scene it sees, the renderer, the analog video link, the frames,
+and their AI-deck WiFi stream."""
