@@ -64,7 +64,7 @@ from cfvision.flights.simulated import (
     sim_truth,
     target_for,
 )
-from cfvision.flights.summary import flight_summary, summary_file
+from cfvision.flights.summary import finite_or_none, flight_summary, summary_file
 from cfvision.link.base import Clock
 from cfvision.link.cflib_link import SCHEMES, CflibLink, MonotonicClock
 from cfvision.mission.build import FrameCoreAdapter, VisionDetector
@@ -503,7 +503,8 @@ def _camera_stream(source: StreamSource, rig: SimRig | None) -> dict[str, Any]:
     if rig is not None and rig.aideck is not None:
         # the renderer's own counts: exposures it missed on a busy machine are gaps too
         out["sim_server"] = {**rig.aideck.status(), "camera": dict(rig.camera.counts)}
-    return out
+    clean: dict[str, Any] = finite_or_none(out)
+    return clean
 
 
 def _remove_new_log_dir(log_dir: Path, created: bool) -> None:
