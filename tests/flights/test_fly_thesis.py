@@ -18,7 +18,7 @@ import io
 import itertools
 import json
 import statistics
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,13 +26,14 @@ from typing import Any
 import numpy as np
 import pytest
 
+from cfvision.camera.slot import Frame, LatestFrameSlot
 from cfvision.cli import main
 from cfvision.flights.realtime import FlightOptions, SimRig, fly
+from cfvision.flights.sim_process import SimProcess
 from cfvision.mission.config import load_config
-from cfvision.sim.camera.camera import SimCamera, SimCameraConfig
-from cfvision.sim.drivers.simulator import Simulator
+from cfvision.sim.camera.camera import SimCameraConfig
 from cfvision.sim.faults import Fault
-from cfvision.sim.firmware.supervisor import Supervisor, SupervisorInputs, SupervisorState
+from cfvision.sim.firmware.supervisor import SupervisorState
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
@@ -60,42 +61,35 @@ STARVED = {
 
 @dataclass
 class Witness:
-    """What the simulator saw of a flight: the supervisor's states (simulated time, state) and,
-    for every frame the camera delivered (in delivery order, the order of the flight's frame
-    numbers), its exposure time and a simulated time just after the flight had it."""
+    """What the simulator saw of a flight: the supervisor's states (simulated time, state), as
+    its process reports them when it stops, and, for every frame the flight's receiver handed
+    over (in delivery order, the order of the flight's frame numbers), its exposure time and a
+    simulated time just after the flight had it."""
 
-    sims: list[Simulator] = field(default_factory=list)
-    supervisor: list[tuple[float, SupervisorState]] = field(default_factory=list)
+    sims: list[SimProcess] = field(default_factory=list)
     delivered: list[tuple[float, float]] = field(default_factory=list)
+
+    @property
+    def supervisor(self) -> list[tuple[float, SupervisorState]]:
+        (sim,) = self.sims
+        return [(t, SupervisorState[name]) for t, name in sim.report["supervisor"]]
 
 
 @pytest.fixture
 def witness(monkeypatch: pytest.MonkeyPatch) -> Iterator[Witness]:
     w = Witness()
-    sim_start, sup_update, cam_start = Simulator.start, Supervisor.update, SimCamera.start
+    sim_start, slot_put = SimProcess.start, LatestFrameSlot.put
 
-    def start(self: Simulator, *args: Any, **kwargs: Any) -> int:
+    def start(self: SimProcess, *args: Any, **kwargs: Any) -> int:
         w.sims.append(self)
         return sim_start(self, *args, **kwargs)
 
-    def update(self: Supervisor, inputs: SupervisorInputs) -> None:
-        before = self.state
-        sup_update(self, inputs)
-        if self.state != before:
-            w.supervisor.append((inputs.t_s, self.state))
+    def put(self: LatestFrameSlot, frame: Frame) -> None:
+        slot_put(self, frame)
+        w.delivered.append((frame.t_capture_s, w.sims[-1].clock.now_s()))
 
-    def camera_start(
-        self: SimCamera, callback: Callable[[Any, float], None], clock: Any = None
-    ) -> SimCamera:
-        def delivered(image: Any, t_capture_s: float) -> None:
-            callback(image, t_capture_s)
-            w.delivered.append((t_capture_s, w.sims[-1].clock.now_s()))
-
-        return cam_start(self, delivered, clock)
-
-    monkeypatch.setattr(Simulator, "start", start)
-    monkeypatch.setattr(Supervisor, "update", update)
-    monkeypatch.setattr(SimCamera, "start", camera_start)
+    monkeypatch.setattr(SimProcess, "start", start)
+    monkeypatch.setattr(LatestFrameSlot, "put", put)
     yield w
 
 

@@ -79,7 +79,7 @@ def test_real_time_gives_the_mission_the_told_calibration(
                 on_sim_start=rigs.append,
             )
         )
-    lens = rigs[0].camera.renderer.calibration
+    lens = rigs[0].calibration
     told, _ = told_calibration(scenario, lens, SEED)
     got = seen["calibration"]
     assert (got.camera_matrix == told.camera_matrix).all()

@@ -50,6 +50,13 @@ class FrameSource(Protocol):
         """True for files, which end; False for devices and streams."""
 
 
+class StampedFrameSource(FrameSource, Protocol):
+    """A source that knows when its last frame was exposed, on the mission clock (the
+    simulator's video ring): `CaptureThread(..., source_stamps=True)` takes that time."""
+
+    last_capture_s: float | None
+
+
 class VideoCaptureSource:
     """A camera index, a video file or a stream URL through cv2.VideoCapture."""
 
@@ -123,13 +130,17 @@ class CaptureThread:
         slot: LatestFrameSlot,
         clock: Clock,
         video_latency_s: float = 0.0,
+        source_stamps: bool = False,
     ) -> None:
+        """Frames are stamped captured at arrival less `video_latency_s`, or, with
+        `source_stamps`, at the source's own `last_capture_s` (a `StampedFrameSource`)."""
         if not (math.isfinite(video_latency_s) and video_latency_s >= 0.0):
             raise ValueError(f"video_latency_s: must be >= 0, got {video_latency_s}")
         self._source = source
         self._slot = slot
         self._clock = clock
         self._latency_s = float(video_latency_s)
+        self._source_stamps = source_stamps
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="cfvision-capture", daemon=True)
         self.failed_reads = 0
@@ -159,7 +170,11 @@ class CaptureThread:
                     gray = to_gray(image)
                 except ValueError as exc:
                     gray, corrupt = np.zeros((1, 1), np.uint8), str(exc)
-                self._slot.put(Frame(gray, t_arrival - self._latency_s, t_arrival, seq, corrupt))
+                t_capture = t_arrival - self._latency_s
+                if self._source_stamps:
+                    stamped = getattr(self._source, "last_capture_s", None)
+                    t_capture = t_capture if stamped is None else float(stamped)
+                self._slot.put(Frame(gray, t_capture, t_arrival, seq, corrupt))
                 seq += 1
         except Exception as exc:  # a dying camera must end the stream, not hang the loop
             self.error = f"{type(exc).__name__}: {exc}"

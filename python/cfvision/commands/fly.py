@@ -1,7 +1,8 @@
 """`cfvision fly`: take off, find the marker, align, lock on, approach and land in front of it.
 
-With no `--uri` the built-in simulator is started in-process on a free UDP port and flown
-through cflib exactly as a real Crazyflie would be (`--scenario`, `--seed` choose its world);
+With no `--uri` the built-in simulator is started in a process of its own on a free UDP port
+and flown through cflib exactly as a real Crazyflie would be, its camera's frames coming over
+shared memory as a receiver's would (`--scenario`, `--seed` choose its world);
 with `--uri radio://0/80/2M --camera N` the same code flies the real vehicle. Ctrl-C, SIGTERM
 or SIGHUP lands (a second one cuts the motors); every ending is in the summary.
 """

@@ -1,9 +1,10 @@
 """One flight, wired end to end: configuration, vehicle link, camera, vision, core, log.
 
-`fly(FlightOptions)` is what `cfvision fly` runs. With no `uri` it starts the simulator
-in-process on a free UDP port and flies it through cflib (`udp://127.0.0.1:PORT`) with the
-simulator's camera pushing frames into the latest-frame slot; with a `uri` it flies that
-Crazyflie with frames from `camera` (index, file or URL) on a capture thread. Either way the
+`fly(FlightOptions)` is what `cfvision fly` runs. With no `uri` it starts the simulator in a
+process of its own (`flights.sim_process`) on a free UDP port and flies it through cflib
+(`udp://127.0.0.1:PORT`), its camera's frames coming over a shared-memory video ring as a
+receiver's would; with a `uri` it flies that Crazyflie with frames from `camera` (index, file
+or URL). Either way a capture thread puts the frames into the latest-frame slot and the
 mission is the same `MissionRunner`. The result is the `--json` object and a
 summary.json in the log folder.
 
@@ -16,7 +17,6 @@ and the summary says how it ended (`ending`) and whether its log is whole (`log`
 from __future__ import annotations
 
 import contextlib
-import itertools
 import math
 import time
 from collections.abc import Callable
@@ -29,7 +29,8 @@ import numpy as np
 import numpy.typing as npt
 
 from cfvision.camera.capture import CaptureThread, VideoCaptureSource, open_source
-from cfvision.camera.slot import Frame, LatestFrameSlot
+from cfvision.camera.ring import RingSource
+from cfvision.camera.slot import LatestFrameSlot
 from cfvision.core import BACKENDS
 from cfvision.flightlog.mcap_log import (
     MCAP_NAME,
@@ -50,14 +51,12 @@ from cfvision.flightlog.writer import (
 )
 from cfvision.flights.route_truth import route_summary, spot_in_world
 from cfvision.flights.signals import FlightSignals, GuardedFeed
+from cfvision.flights.sim_process import SimProcess, SimProcessGoneError
 from cfvision.flights.simulated import (
     capture_stamp_latency_s,
     config_for_sim,
     judge_crash,
-    landing_truth,
     mission_calibration,
-    sim_camera_for,
-    sim_truth,
     target_for,
 )
 from cfvision.flights.summary import flight_summary, summary_file
@@ -70,8 +69,7 @@ from cfvision.mission.route import Leg, Route, configure, landing_offset, legs_f
 from cfvision.mission.runner import INTERRUPTED_BY_USER, MissionResult, MissionRunner, Status
 from cfvision.mission.sinks import joined_frames, joined_ticks
 from cfvision.mission.states import Mission, Outcome
-from cfvision.sim.camera.camera import SimCamera
-from cfvision.sim.drivers.simulator import Simulator
+from cfvision.sim.camera.camera import SimCameraConfig
 from cfvision.sim.physics.vehicle import TruePose
 from cfvision.sim.world.scenario import Scenario
 from cfvision.sim.world.world import LandingError
@@ -135,10 +133,10 @@ def _cycled(
 
     judge = None
     if rig is not None:
-        world, target = rig.sim.world, rig.target_xy_m
+        sim, target = rig.sim, rig.target_xy_m
 
         def judge() -> dict[str, Any]:
-            return landing_truth(world, target)
+            return sim.landing_truth(target)
 
     runner.on_new_mission = on_new_mission
     looped = RechargeLoop(
@@ -149,18 +147,21 @@ def _cycled(
 
 @dataclass
 class SimRig:
-    """The simulator and its camera, started; `target_xy_m` is the landing spot in the marker
-    stand's home frame (W until it moves: the landing is graded where it was at touchdown)."""
+    """The simulator's process (its camera in it), started; `target_xy_m` is the landing spot
+    in the marker stand's home frame (W until it moves: the landing is graded where it was at
+    touchdown); `calibration` the lens the camera renders through."""
 
-    sim: Simulator
-    camera: SimCamera
+    sim: SimProcess
     scenario: Scenario
     target_xy_m: tuple[float, float]
     calibration: CameraCalibration
 
+    @property
+    def camera_config(self) -> SimCameraConfig:
+        return self.scenario.camera
+
     def stop(self) -> None:
-        self.camera.stop()
-        self.sim.stop()
+        self.sim.close()
 
 
 def load_calibration(config: MissionConfig) -> tuple[CameraCalibration | None, str]:
@@ -198,6 +199,7 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
     rig: SimRig | None = None
     capture: CaptureThread | None = None
     source: VideoCaptureSource | None = None
+    ring_source: RingSource | None = None
     slot = LatestFrameSlot()
     clock: Clock
     calibration: CameraCalibration | None
@@ -255,9 +257,9 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
         if "mcap" in formats:
             mcap = McapSink(log_dir / MCAP_NAME)
         if scenario is not None:
-            sim = Simulator(scenario, seed=options.seed)
-            camera = sim_camera_for(sim.world, scenario, options.seed)
-            sim_cal = camera.renderer.calibration
+            sim = SimProcess(scenario, seed=options.seed)
+            # the lens the child's renderer draws through (flights.simulated.sim_camera_for)
+            sim_cal = scenario.camera.calibration(scenario.source_dir)
             try:
                 # the renderer keeps the true lens
                 calibration, _ = mission_calibration(config, scenario, sim_cal, options.seed)
@@ -271,24 +273,23 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             if options.route is not None:
                 forward_m, lateral_m = landing_offset(options.route, config)
                 spot = spot_in_world(scenario, legs[-1].marker_id, forward_m, lateral_m)[:2]
-            rig = SimRig(sim, camera, scenario, spot, sim_cal)
+            rig = SimRig(sim, scenario, spot, sim_cal)
             sim.start()
             clock = sim.clock
             uri = sim.uri
             if options.on_sim_start is not None:
                 options.on_sim_start(rig)
-
-            counter = itertools.count()
-
-            def on_frame(image: U8, t_capture_s: float) -> None:
-                # the camera's delivery thread: stamp arrival on the mission clock, hand over
-                # (as a receiver stamps it, with `frame_timestamps = "receiver"`)
-                t_arrival = clock.now_s()
-                if stamp_latency_s is not None:
-                    t_capture_s = t_arrival - stamp_latency_s
-                slot.put(Frame(image, t_capture_s, t_arrival, next(counter)))
-
-            camera.start(on_frame, clock=sim.clock.now_s)
+            # The frames as a receiver hands them over: stamped on arrival, on the mission
+            # clock; captured at their exposure (the simulator knows it), or, with
+            # `frame_timestamps = "receiver"`, at arrival less the assumed latency.
+            ring_source = sim.video_source()
+            capture = CaptureThread(
+                ring_source,
+                slot,
+                clock,
+                stamp_latency_s or 0.0,
+                source_stamps=stamp_latency_s is None,
+            ).start()
         else:
             assert options.uri is not None
             uri = options.uri
@@ -303,7 +304,7 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
 
         # The recording plays at the camera's own rate (a device that does not say: 30 fps).
         if rig is not None:
-            frame_period_s = rig.camera.config.frame_period_s
+            frame_period_s = rig.camera_config.frame_period_s
         else:
             assert source is not None
             frame_period_s = source.frame_period_s() or 1.0 / 30.0
@@ -329,7 +330,8 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
 
         def on_waypoint(entry: dict[str, Any]) -> None:
             if rig is not None:
-                truths[int(entry["leg"])] = rig.sim.world.truth()
+                with contextlib.suppress(SimProcessGoneError):
+                    truths[int(entry["leg"])] = rig.sim.truth()
 
         if legs and core is not None:
             on_leg(legs[0])
@@ -360,8 +362,11 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             # runner ends a loop that stopped early (motors stopped, link closed).
             result = runner.finish()
         if rig is not None:
-            landing = _settle_and_measure(rig, runner, result)
-            truth = sim_truth(rig.sim.world)
+            try:
+                landing = _settle_and_measure(rig, runner, result)
+                truth = rig.sim.sim_truth()
+            except SimProcessGoneError as exc:  # its fault path flew: the summary says so
+                truth = {"error": str(exc)}
     except BaseException:
         if runner is None:
             # Setup failed (a camera that does not open, a signal): nothing flew and the
@@ -374,10 +379,12 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             _remove_new_log_dir(log_dir, created)
         raise
     finally:
-        if rig is not None:
-            rig.stop()
+        if ring_source is not None:
+            ring_source.interrupt()
         if capture is not None:
             capture.stop()
+        if rig is not None:
+            rig.stop()
         elif source is not None:
             source.release()
         slot.close()
@@ -397,7 +404,12 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
         uri=uri,
         backend=options.backend,
         sim=(
-            {"scenario": rig.scenario.name, "seed": options.seed, "truth": truth}
+            {
+                "scenario": rig.scenario.name,
+                "seed": options.seed,
+                "truth": truth,
+                **_process_figures(rig, ring_source),
+            }
             if rig is not None
             else None
         ),
@@ -412,7 +424,7 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             legs,
             result.route,
             truths,
-            rig.sim.world.truth() if rig is not None and landing is not None else None,
+            rig.sim.truth() if rig is not None and landing is not None else None,
             landing_offset(options.route, config)[0],
             result.outcome is Outcome.LANDED,
         )
@@ -468,5 +480,27 @@ def _settle_and_measure(
         if truth.on_ground and math.hypot(truth.vx_mps, truth.vy_mps) < 1e-3:
             break
         time.sleep(SETTLE_POLL_S)
-    judge_crash(sim.world, runner, result)
+    judge_crash(sim, runner, result)
     return sim.landing_error(*rig.target_xy_m)
+
+
+def _process_figures(rig: SimRig, source: RingSource | None) -> dict[str, Any]:
+    """The simulator's process and the video ring between it and the mission: the frames its
+    camera rendered and wrote, those the ring lost before the mission's receiver read them."""
+    report = rig.sim.report
+    ring = source.counts() if source is not None else None
+    return {
+        "process": {
+            "pid": rig.sim.pid,
+            "exit_code": rig.sim.exit_code,
+            "camera": report.get("camera"),
+            "slowdown_s": report.get("slowdown_s"),
+            "error": report.get("error") or rig.sim.stop_error or None,
+        },
+        "transport": {
+            "slots": rig.sim.ring.slots,
+            "written": ring.written if ring is not None else None,
+            "read": ring.read if ring is not None else None,
+            "dropped": ring.dropped if ring is not None else None,
+        },
+    }

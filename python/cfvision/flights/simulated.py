@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -148,7 +148,17 @@ def _precland_for_sim(config: MissionConfig, scenario: Scenario) -> MissionConfi
     return config
 
 
-def judge_crash(world: World, runner: MissionRunner, result: MissionResult) -> None:
+class CrashVerdict(Protocol):
+    """The simulator's word on a crash (a `World`, or the simulator's process)."""
+
+    @property
+    def crashed(self) -> bool: ...
+
+    @property
+    def crash_reason(self) -> str: ...
+
+
+def judge_crash(world: CrashVerdict, runner: MissionRunner, result: MissionResult) -> None:
     """A crash in the simulator's judgement overrides the mission's outcome and reason (the
     vehicle may have hit the stand while the mission thought it was landing)."""
     if world.crashed:

@@ -88,6 +88,13 @@ class SimClock:
         the world lags by more than `max_lag_s`)."""
         return self._read(catch_up=True)
 
+    def origin(self) -> tuple[float, float, float, float]:
+        """(wall time at `start` (0 before), slowdown, the world's time, max lag): what another
+        process needs to read the same clock off the same wall clock (`camera.ring.RingClock`)."""
+        world = self._world_t() if self._world_t is not None else float("inf")
+        with self._lock:
+            return (self._t0 or 0.0), self._slip_s, world, self._max_lag_s
+
     @property
     def slowdown_s(self) -> float:
         """Wall time by which simulated time has fallen behind (0 on an idle machine)."""
