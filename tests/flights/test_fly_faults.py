@@ -180,6 +180,8 @@ def test_ctrl_c_lands(tmp_path: Path) -> None:
     assert not rig.sim.crashed
     assert_down_and_stopped(rig)
     assert_complete_log(tmp_path, summary, result)
+    # the simulator's own process ended with the flight (the signal was the flight's)
+    assert rig.sim.exit_code == 0
 
 
 def test_malformed_calibration_stops_preflight(tmp_path: Path) -> None:
