@@ -190,3 +190,29 @@ def test_a_flight_over_the_video_ring_lands_where_the_simulator_says(tmp_path: P
     assert frames["processed"] <= frames["received"] <= ring["read"]
     assert ring["read"] + ring["dropped"] <= ring["written"] <= process["camera"]["rendered"]
     assert process["exit_code"] == 0 and rig.sim.pid is not None and gone(rig.sim.pid)
+
+
+@pytest.mark.slow
+def test_a_terminal_s_ctrl_c_lands_the_flight_and_not_the_simulator(tmp_path: Path) -> None:
+    """A terminal sends Ctrl-C to its whole foreground process group: the flight lands on it
+    while the simulated vehicle, in a session of its own, flies on to the touchdown."""
+    from tests.flights.test_fly_endings import (
+        AIRBORNE_STATES,
+        GENTLE_TOUCHDOWN_MPS,
+        finish,
+        start_flight,
+        wait_for_state,
+    )
+
+    log_dir = tmp_path / "log"
+    proc = start_flight(tmp_path, log_dir, start_new_session=True)  # a terminal's job
+    wait_for_state(proc, log_dir, AIRBORNE_STATES)
+    os.killpg(proc.pid, signal.SIGINT)
+    code, summary, err = finish(proc)
+    assert code == 1 and summary["ending"] == "landed_early", (summary, err)
+    assert summary["signals"] == ["SIGINT"]
+    truth = summary["sim"]["truth"]
+    assert truth["on_ground"] and not truth["crashed"], truth
+    assert 0.0 < truth["touchdown_vertical_mps"] < GENTLE_TOUCHDOWN_MPS, truth
+    process = summary["sim"]["process"]
+    assert process["exit_code"] == 0 and gone(process["pid"])
