@@ -13,8 +13,17 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from cfvision.camera import ring as ring_module
 from cfvision.camera.capture import CaptureThread
-from cfvision.camera.ring import FrameRing, RingClock, RingReader, RingSource, notify, notify_pair
+from cfvision.camera.ring import (
+    CLOCK_STALE_S,
+    FrameRing,
+    RingClock,
+    RingReader,
+    RingSource,
+    notify,
+    notify_pair,
+)
 from cfvision.camera.slot import LatestFrameSlot
 
 SHAPE = (8, 12)
@@ -111,6 +120,19 @@ def test_the_clock_reads_the_writer_s_simulated_time(ring: FrameRing) -> None:
     assert clock.now_s() == pytest.approx(8.0, abs=0.05)  # and never backwards
     ring.publish_clock(origin - 1.0, 2.0, 100.0, 0.02)
     assert clock.now_s() == pytest.approx(9.0, abs=0.05)
+
+
+def test_the_clock_runs_on_when_the_writer_stops_publishing(
+    ring: FrameRing, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A simulator that died holds no clock back: the flight's timeouts still run out."""
+    clock = RingClock(ring)
+    origin = time.monotonic() - 10.0
+    ring.publish_clock(origin, 0.0, 5.0, 0.02)  # the world at 5 s, and then no more
+    assert clock.now_s() == pytest.approx(5.02, abs=1e-6)
+    later = time.monotonic() + CLOCK_STALE_S + 0.1
+    monkeypatch.setattr(ring_module.time, "monotonic", lambda: later)
+    assert clock.now_s() == pytest.approx(later - origin, abs=1e-6)
 
 
 def test_the_source_blocks_until_a_frame_and_stamps_its_exposure(ring: FrameRing) -> None:

@@ -44,12 +44,16 @@ U8 = npt.NDArray[np.uint8]
 
 MAGIC = 0xCF51DE0
 # magic, slots, capacity (bytes of pixels per slot), pad, frames written, clock generation,
-# clock origin (monotonic s), slowdown (s), world time (s), max lag (s)
-_HEADER = struct.Struct("<IIIIQQdddd")
+# clock origin (monotonic s), slowdown (s), world time (s), max lag (s), published (monotonic s)
+_HEADER = struct.Struct("<IIIIQQddddd")
 HEADER_BYTES = 128
 _OFF_WRITTEN = 16
 _OFF_CLOCK = 24
-_CLOCK = struct.Struct("<Qdddd")
+_CLOCK = struct.Struct("<Qddddd")
+# A world time published longer ago than this no longer holds the clock back: the writer's
+# process is gone or stopped, and the reader's time must go on (its timeouts, its link's
+# staleness) as a real vehicle's would.
+CLOCK_STALE_S = 0.5
 # seq before the pixels, seq after, t_capture, t_delivery (simulated s), t_write (monotonic s),
 # ndim, three dimensions, corrupt flag
 _SLOT = struct.Struct("<QQdddIIIII")
@@ -128,7 +132,7 @@ class FrameRing:
             raise ValueError(f"capacity: must be positive, got {capacity}")
         fd = _anonymous_file(ring_bytes(slots, capacity))
         mm = mmap.mmap(fd, ring_bytes(slots, capacity))
-        _HEADER.pack_into(mm, 0, MAGIC, slots, capacity, 0, 0, 0, 0.0, 0.0, 0.0, 0.0)
+        _HEADER.pack_into(mm, 0, MAGIC, slots, capacity, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0)
         mm.close()
         return cls(fd, owner=True)
 
@@ -187,18 +191,27 @@ class FrameRing:
         (gen,) = struct.unpack_from("<Q", self._buf, _OFF_CLOCK)
         struct.pack_into("<Q", self._buf, _OFF_CLOCK, gen + 1)
         struct.pack_into(
-            "<dddd", self._buf, _OFF_CLOCK + 8, origin_mono_s, slowdown_s, world_s, max_lag_s
+            "<ddddd",
+            self._buf,
+            _OFF_CLOCK + 8,
+            origin_mono_s,
+            slowdown_s,
+            world_s,
+            max_lag_s,
+            time.monotonic(),
         )
         struct.pack_into("<Q", self._buf, _OFF_CLOCK, gen + 2)
 
     # --- the reader -------------------------------------------------------------------------
-    def clock(self) -> tuple[float, float, float, float]:
-        """(origin on time.monotonic, slowdown, world time, max lag), as last published."""
+    def clock(self) -> tuple[float, float, float, float, float]:
+        """(origin on time.monotonic, slowdown, world time, max lag, when it was published on
+        time.monotonic), as last published."""
         while True:
-            gen, origin, slowdown, world, lag = _CLOCK.unpack_from(self._buf, _OFF_CLOCK)
+            gen, *values = _CLOCK.unpack_from(self._buf, _OFF_CLOCK)
             (again,) = struct.unpack_from("<Q", self._buf, _OFF_CLOCK)
             if gen == again and gen % 2 == 0:
-                return origin, slowdown, world, lag
+                origin, slowdown, world, lag, published = values
+                return origin, slowdown, world, lag, published
 
     def read_slot(self, seq: int) -> RingFrame | None:
         """Frame `seq` if its slot still holds it whole, else None (overwritten meanwhile)."""
@@ -275,7 +288,9 @@ def notify(sock: socket.socket) -> None:
 class RingClock:
     """The simulated clock as the writer publishes it: `time.monotonic()` less its origin and
     slowdown, never more than the max lag ahead of the world, never backwards (the same reading
-    as the writer's own clock, `sim.drivers.simulator.SimClock`)."""
+    as the writer's own clock, `sim.drivers.simulator.SimClock`). Once the world time is
+    CLOCK_STALE_S old it runs on with the wall clock (the simulator is gone: so is the
+    vehicle, and the flight must notice)."""
 
     def __init__(self, ring: FrameRing) -> None:
         self._ring = ring
@@ -283,10 +298,13 @@ class RingClock:
         self._lock = threading.Lock()
 
     def now_s(self) -> float:
-        origin, slowdown, world, lag = self._ring.clock()
+        origin, slowdown, world, lag, published = self._ring.clock()
         if origin == 0.0:
             return 0.0
-        t = min(time.monotonic() - origin - slowdown, world + lag)
+        now = time.monotonic()
+        t = now - origin - slowdown
+        if now - published < CLOCK_STALE_S:
+            t = min(t, world + lag)
         with self._lock:
             t = max(t, self._last)
             self._last = t
