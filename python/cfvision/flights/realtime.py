@@ -257,7 +257,6 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
         if "mcap" in formats:
             mcap = McapSink(log_dir / MCAP_NAME)
         if scenario is not None:
-            sim = SimProcess(scenario, seed=options.seed)
             # the lens the child's renderer draws through (flights.simulated.sim_camera_for)
             sim_cal = scenario.camera.calibration(scenario.source_dir)
             try:
@@ -273,6 +272,7 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             if options.route is not None:
                 forward_m, lateral_m = landing_offset(options.route, config)
                 spot = spot_in_world(scenario, legs[-1].marker_id, forward_m, lateral_m)[:2]
+            sim = SimProcess(scenario, seed=options.seed)
             rig = SimRig(sim, scenario, spot, sim_cal)
             sim.start()
             clock = sim.clock
