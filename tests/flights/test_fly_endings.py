@@ -57,8 +57,8 @@ def _config(tmp_path: Path) -> Path:
     return path
 
 
-def start_flight(tmp_path: Path, log_dir: Path, **popen: Any) -> subprocess.Popen[str]:
-    argv = [*_fly_argv(log_dir), "--config", str(_config(tmp_path))]
+def start_flight(tmp_path: Path, log_dir: Path, *args: str, **popen: Any) -> subprocess.Popen[str]:
+    argv = [*_fly_argv(log_dir), "--config", str(_config(tmp_path)), *args]
     return subprocess.Popen(
         argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), **popen
     )
@@ -143,6 +143,11 @@ def test_second_ctrl_c_cuts_the_motors(tmp_path: Path) -> None:
     assert truth["touchdown_vertical_mps"] > GENTLE_TOUCHDOWN_MPS, truth
 
 
+# A file size limit limits the video ring's shared memory too (a memfd is a file): these
+# flights keep the simulator in their own process.
+IN_PROCESS = "--sim-in-process"
+
+
 def _limit_file_size(limit: int) -> Any:
     def preexec() -> None:
         # Left at its default, SIGXFSZ kills: cfvision fly must ignore it itself.
@@ -167,7 +172,7 @@ def _check_whole_rows(log_dir: Path, limit: int) -> list[dict[str, str]]:
 def test_file_size_limit_mid_flight_lands_and_keeps_whole_rows(tmp_path: Path) -> None:
     limit = 40_000  # about a hundred rows: the limit is met in flight; summary.json fits
     log_dir = tmp_path / "log"
-    proc = start_flight(tmp_path, log_dir, preexec_fn=_limit_file_size(limit))
+    proc = start_flight(tmp_path, log_dir, IN_PROCESS, preexec_fn=_limit_file_size(limit))
     code, summary, err = finish(proc)
     assert code == 1, (summary, err)
     assert summary["reason"].startswith("flight log: flight.csv write: OSError:"), summary
@@ -190,7 +195,7 @@ def test_file_size_limit_mid_flight_lands_and_keeps_whole_rows(tmp_path: Path) -
 def test_a_full_disk_that_also_refuses_the_summary_says_so_on_stdout(tmp_path: Path) -> None:
     limit = 3_000  # the header and a few rows; summary.json (some 5 kB) cannot be written
     log_dir = tmp_path / "log"
-    proc = start_flight(tmp_path, log_dir, preexec_fn=_limit_file_size(limit))
+    proc = start_flight(tmp_path, log_dir, IN_PROCESS, preexec_fn=_limit_file_size(limit))
     code, summary, err = finish(proc)
     assert code == 1, (summary, err)
     assert summary["reason"].startswith("flight log:"), summary["reason"]

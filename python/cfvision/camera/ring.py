@@ -99,9 +99,11 @@ class FrameRing:
     """The shared memory of the ring, either side. `create` makes it (its `fd` is what the
     other process is handed); `attach(fd)` maps one made elsewhere."""
 
-    def __init__(self, fd: int, *, owner: bool) -> None:
+    def __init__(self, fd: int, *, owner: bool, size: int = 0) -> None:
+        """`fd` -1: memory of this process alone (`size` bytes, `create(..., private=True)`)."""
         self.fd = fd
-        size = os.fstat(fd).st_size
+        if fd >= 0:
+            size = os.fstat(fd).st_size
         if size < HEADER_BYTES:
             raise ValueError(f"ring: {size} bytes is too small for a ring")
         self._mm = mmap.mmap(fd, size)
@@ -124,17 +126,27 @@ class FrameRing:
         return int(slots), int(capacity)
 
     @classmethod
-    def create(cls, slots: int, capacity: int) -> FrameRing:
-        """A new ring of `slots` slots of `capacity` bytes of pixels each."""
+    def create(cls, slots: int, capacity: int, *, private: bool = False) -> FrameRing:
+        """A new ring of `slots` slots of `capacity` bytes of pixels each; `private`: in
+        this process's memory alone (no file, so no file size limit applies to it)."""
         if not 2 <= slots <= MAX_SLOTS:
             raise ValueError(f"slots: must be 2..{MAX_SLOTS}, got {slots}")
         if capacity <= 0:
             raise ValueError(f"capacity: must be positive, got {capacity}")
-        fd = _anonymous_file(ring_bytes(slots, capacity))
-        mm = mmap.mmap(fd, ring_bytes(slots, capacity))
+        size = ring_bytes(slots, capacity)
+        if private:
+            ring = cls(-1, owner=True, size=size)
+            ring._init_header(slots, capacity)
+            return ring
+        fd = _anonymous_file(size)
+        mm = mmap.mmap(fd, size)
         _HEADER.pack_into(mm, 0, MAGIC, slots, capacity, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0)
         mm.close()
         return cls(fd, owner=True)
+
+    def _init_header(self, slots: int, capacity: int) -> None:
+        _HEADER.pack_into(self._buf, 0, MAGIC, slots, capacity, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self.slots, self.capacity = slots, capacity
 
     @classmethod
     def attach(cls, fd: int) -> FrameRing:
@@ -236,8 +248,9 @@ class FrameRing:
         with contextlib.suppress(BufferError):  # a frame view still alive: the GC frees it
             self._buf.release()
             self._mm.close()
-        with contextlib.suppress(OSError):
-            os.close(self.fd)
+        if self.fd >= 0:
+            with contextlib.suppress(OSError):
+                os.close(self.fd)
 
 
 class RingReader:

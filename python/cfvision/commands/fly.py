@@ -101,6 +101,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="fly the mission this many times, charging on the pad in between (the Qi deck;"
         " the mission config's [recharge] section, the scenario's [charger] table)",
     )
+    parser.add_argument(
+        "--sim-in-process",
+        action="store_true",
+        help="run the simulator in this process instead of its own (no shared memory: for a"
+        " file size limit, ulimit -f, too small for the video ring)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object at the end")
     parser.add_argument(
         "--plot", action="store_true", help="write the flight report PNG (cfvision plot) at the end"
@@ -378,6 +384,7 @@ def run(args: argparse.Namespace) -> int:
         view_save=args.view_save,
         log_formats=log_format_arg(args.log_format),
         cycles=args.cycles,
+        sim_in_process=args.sim_in_process,
         route=route,
     )
     try:

@@ -51,7 +51,7 @@ from cfvision.flightlog.writer import (
 )
 from cfvision.flights.route_truth import route_summary, spot_in_world
 from cfvision.flights.signals import FlightSignals, GuardedFeed
-from cfvision.flights.sim_process import SimProcess, SimProcessGoneError
+from cfvision.flights.sim_process import InProcessSim, SimProcess, SimProcessGoneError
 from cfvision.flights.simulated import (
     capture_stamp_latency_s,
     config_for_sim,
@@ -114,6 +114,8 @@ class FlightOptions:
     route: Route | None = None
     # `cfvision fly --cycles N`: N missions, charging on the pad between (mission.recharge)
     cycles: int = 1
+    # `cfvision fly --sim-in-process`: the simulator in this process (sim_process.InProcessSim)
+    sim_in_process: bool = False
 
 
 def _cycled(
@@ -272,7 +274,8 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
             if options.route is not None:
                 forward_m, lateral_m = landing_offset(options.route, config)
                 spot = spot_in_world(scenario, legs[-1].marker_id, forward_m, lateral_m)[:2]
-            sim = SimProcess(scenario, seed=options.seed)
+            kind = InProcessSim if options.sim_in_process else SimProcess
+            sim = kind(scenario, seed=options.seed)
             rig = SimRig(sim, scenario, spot, sim_cal)
             sim.start()
             clock = sim.clock

@@ -66,7 +66,7 @@ def _record_supervisor(supervisor: Supervisor) -> list[tuple[float, str]]:
     return seen
 
 
-class _Child:
+class ChildSimulator:
     def __init__(self, setup: dict[str, Any], ring: FrameRing, wake: socket.socket) -> None:
         scenario: Scenario = setup["scenario"]
         seed = int(setup["seed"])
@@ -155,7 +155,7 @@ def serve(conn: Connection, ring: FrameRing, wake: socket.socket) -> int:
     """The child's whole life: set up, say `ready` (or why not), answer until `stop`."""
     try:
         setup = conn.recv()
-        child = _Child(setup, ring, wake)
+        child = ChildSimulator(setup, ring, wake)
         port = child.start(int(setup.get("port", 0)), str(setup.get("host", "127.0.0.1")))
     except Exception as exc:
         with contextlib.suppress(OSError):

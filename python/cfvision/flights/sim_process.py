@@ -33,7 +33,8 @@ from itertools import count
 from multiprocessing.connection import Connection
 from typing import Any
 
-from cfvision.camera.ring import FrameRing, RingClock, RingSource, notify_pair
+from cfvision.camera.ring import FrameRing, RingClock, RingSource, notify_pair, ring_bytes
+from cfvision.flights.sim_child import ChildSimulator
 from cfvision.sim.faults import Fault
 from cfvision.sim.physics.vehicle import Touchdown, TruePose
 from cfvision.sim.world.scenario import Scenario
@@ -96,12 +97,28 @@ class _LastReport:
 
 
 class SimProcess:
-    def __init__(self, scenario: Scenario, seed: int = 0, *, slots: int = RING_SLOTS) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        seed: int = 0,
+        *,
+        slots: int = RING_SLOTS,
+        ring: FrameRing | None = None,
+    ) -> None:
         self.scenario = scenario
         self.seed = seed
         w, h = scenario.camera.resolution
         # the largest frame the camera makes: a corrupt one, gray turned into three channels
-        self.ring = FrameRing.create(slots, 3 * w * h)
+        if ring is None:
+            try:
+                ring = FrameRing.create(slots, 3 * w * h)
+            except OSError as exc:  # a memfd is a file: `ulimit -f` limits it too
+                raise ValueError(
+                    f"simulator: cannot make the video ring's {ring_bytes(slots, 3 * w * h)}"
+                    f" bytes of shared memory: {exc.strerror} (a file size limit applies to it;"
+                    " --sim-in-process flies without one)"
+                ) from None
+        self.ring = ring
         self.clock = RingClock(self.ring)
         self.faults = RemoteFaults(self)
         self.server = RemoteServer(self)
@@ -347,3 +364,60 @@ class SimProcess:
     def report(self) -> dict[str, Any]:
         """The child's last report (after `stop`; {} before, or if it gave none)."""
         return dict(self._final.report) if self._final is not None else {}
+
+
+class InProcessSim(SimProcess):
+    """The same simulator, ring and requests in this process (`cfvision fly --sim-in-process`):
+    for what a child process cannot have, such as a file size limit (`ulimit -f`) too small for
+    the ring's shared memory, which is a file too. It shares the GIL with the flight again."""
+
+    def __init__(self, scenario: Scenario, seed: int = 0, *, slots: int = RING_SLOTS) -> None:
+        w, h = scenario.camera.resolution
+        super().__init__(
+            scenario, seed, slots=slots, ring=FrameRing.create(slots, 3 * w * h, private=True)
+        )
+        self._child: ChildSimulator | None = None
+        self._writer: socket.socket | None = None
+
+    def start(self, port: int = 0, host: str = "127.0.0.1") -> int:
+        if self._child is not None:
+            raise RuntimeError("the simulator is already running")
+        if not 0 <= port <= 65535:
+            raise ValueError(f"port: must be 0..65535, got {port}")
+        self._host = host
+        self._writer, self._wake = notify_pair()
+        self._child = ChildSimulator(
+            {"scenario": self.scenario, "seed": self.seed}, self.ring, self._writer
+        )
+        try:
+            self._port = self._child.start(port, host)
+        except BaseException:
+            self.stop()
+            raise
+        self.pid = os.getpid()
+        return self._port
+
+    @property
+    def alive(self) -> bool:
+        return self._child is not None and self._final is None
+
+    def request(self, op: str, *args: float | Fault) -> Any:
+        with self._lock:
+            if self._child is None or not self.alive:
+                raise SimProcessGoneError(f"{op}: the simulator is not running")
+            return self._child.handle(op, args)
+
+    def _stop_locked(self) -> dict[str, Any]:
+        if self._source is not None:
+            self._source.interrupt()
+        if self._child is not None and self._final is None:
+            self._final = _LastReport(self._child.stop())
+            self.exit_code = 0
+        for sock in (self._writer, self._wake):
+            if sock is not None:
+                sock.close()
+        self._writer = self._wake = None
+        return dict(self._final.report) if self._final is not None else {}
+
+    def kill(self) -> None:
+        self.stop()
