@@ -135,6 +135,21 @@ def test_the_clock_runs_on_when_the_writer_stops_publishing(
     assert clock.now_s() == pytest.approx(later - origin, abs=1e-6)
 
 
+def test_no_frame_arrives_before_it_was_delivered(ring: FrameRing) -> None:
+    """A publication of the clock that came late holds the reader's clock back; a frame's
+    delivery time moves it on (the writer had reached that time)."""
+    writer_end, reader_end = notify_pair()
+    clock = RingClock(ring)
+    origin = time.monotonic() - 10.0
+    ring.publish_clock(origin, 0.0, 5.0, 0.02)  # the world at 5 s, as last published
+    ring.write(image(1), t_capture_s=5.0, t_delivery_s=5.1)
+    source = RingSource(ring, reader_end, 1 / 30, clock=clock)
+    assert source.read() is not None
+    assert clock.now_s() >= 5.1
+    writer_end.close()
+    reader_end.close()
+
+
 def test_the_source_blocks_until_a_frame_and_stamps_its_exposure(ring: FrameRing) -> None:
     writer_end, reader_end = notify_pair()
     alive = threading.Event()

@@ -323,6 +323,12 @@ class RingClock:
             self._last = t
             return t
 
+    def observe(self, t_s: float) -> None:
+        """A time the writer has reached (a frame's delivery): this clock is past it from now
+        on, whatever the last publication said (one that came a little late holds it back)."""
+        with self._lock:
+            self._last = max(self._last, t_s)
+
 
 class RingSource:
     """The ring as a `camera.capture.FrameSource`: `read` blocks until the next frame, and
@@ -338,8 +344,12 @@ class RingSource:
         wake: socket.socket,
         frame_period_s: float,
         alive: Callable[[], bool] = lambda: True,
+        clock: RingClock | None = None,
     ) -> None:
+        """`clock`: the reader's clock, told each frame's delivery time so that no frame arrives
+        before it was delivered."""
         self._reader = RingReader(ring)
+        self._clock = clock
         self._wake = wake
         self._period_s = frame_period_s
         self._alive = alive
@@ -358,6 +368,8 @@ class RingSource:
         while not self._interrupted.is_set():
             frame = self._reader.next_frame()
             if frame is not None:
+                if self._clock is not None:
+                    self._clock.observe(frame.t_delivery_s)
                 self.last_capture_s = frame.t_capture_s
                 self.last_frame = frame
                 return frame.image

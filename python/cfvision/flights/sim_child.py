@@ -93,6 +93,7 @@ class ChildSimulator:
     def _on_frame(self, image: U8, t_capture_s: float) -> None:
         # the camera's delivery thread, the link's latency after the exposure
         try:
+            self.ring.publish_clock(*self.sim.clock.origin())  # the clock as of this frame
             self.ring.write(image, t_capture_s, self.sim.clock.now_s())
         except ValueError:
             self.write_errors += 1

@@ -292,6 +292,7 @@ class SimProcess:
                 self._wake,
                 self.scenario.camera.frame_period_s,
                 alive=lambda: self.alive,
+                clock=self.clock,
             )
         return self._source
 
