@@ -216,3 +216,26 @@ def test_a_terminal_s_ctrl_c_lands_the_flight_and_not_the_simulator(tmp_path: Pa
     assert 0.0 < truth["touchdown_vertical_mps"] < GENTLE_TOUCHDOWN_MPS, truth
     process = summary["sim"]["process"]
     assert process["exit_code"] == 0 and gone(process["pid"])
+
+
+def test_a_file_size_limit_too_small_for_the_ring_is_one_line_naming_the_way_out(
+    tmp_path: Path,
+) -> None:
+    import resource
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000))
+
+    log_dir = tmp_path / "log"
+    proc = subprocess.run(
+        [sys.executable, "-m", "cfvision.cli", "fly", "--json", "--log-dir", str(log_dir)],
+        capture_output=True,
+        text=True,
+        preexec_fn=limit,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1 and "video ring" in lines[0] and "--sim-in-process" in lines[0], lines
+    assert not log_dir.exists()  # nothing flew, nothing left behind
