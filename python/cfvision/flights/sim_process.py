@@ -13,7 +13,8 @@ loopback as ever, its frames come through `camera.ring`, and this side asks it f
 truth over a control connection. The child is in a session of its own (the terminal's Ctrl-C
 reaches the flight, which lands, and not the vehicle), and it dies with this process: it ends
 when the control connection closes, and the kernel kills it if this process dies
-(PR_SET_PDEATHSIG). `stop` asks it to end, then terminates, then kills it; an `atexit` hook
+(PR_SET_PDEATHSIG: strictly, when the thread that started it ends, so start it from the
+thread that flies). `stop` asks it to end, then terminates, then kills it; an `atexit` hook
 does the same for any still running.
 """
 
@@ -241,6 +242,8 @@ class SimProcess:
             try:
                 conn.send((0, "stop", ()))
                 got = self._await(STOP_TIMEOUT_S, "stop")
+                while got[0] != 0:  # the answer to a request a signal interrupted
+                    got = self._await(STOP_TIMEOUT_S, "stop")
                 self._final = _LastReport(got[2] if got[1] == "ok" else {})
             except (SimProcessGoneError, OSError, ValueError, TypeError, IndexError) as exc:
                 self.stop_error = str(exc)
