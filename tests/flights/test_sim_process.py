@@ -54,8 +54,10 @@ def test_a_stopped_simulator_s_process_is_gone_and_its_truth_stays_readable() ->
     sim.start()
     assert sim.pid is not None and not gone(sim.pid)
     assert sim.uri.startswith("udp://127.0.0.1:")
-    before = sim.truth()
-    assert before.on_ground and before.z_m == 0.0
+    deadline = time.monotonic() + 30.0
+    while (before := sim.truth()).t_s < 0.1 and time.monotonic() < deadline:
+        time.sleep(0.02)  # a busy machine: until the world has stepped a while
+    assert before.on_ground and before.z_m == 0.0 and before.t_s >= 0.1
     report = sim.stop()
     assert gone(sim.pid) and sim.exit_code == 0
     assert sim.truth().t_s >= before.t_s  # the last truth, from the child's report
