@@ -104,6 +104,10 @@ CASES = [
     (["fly", "--uri", "radio://0/80/2M", "--scenario", "x.toml"], "--scenario: only for the sim"),
     (["fly", "--uri", "radio://0/80/2M", "--camera", "none.avi"], "--camera: 'none.avi'"),
     (["fly", "--camera", "0"], "--camera: needs --uri"),
+    (
+        ["fly", "--uri", "radio://0/80/2M", "--sim-in-process"],
+        "--sim-in-process: only for the simulator",
+    ),
     (["fly", "--seed", "-1"], "--seed: must be in"),
     (["fly", "--cycles", "0"], "--cycles: must be at least 1, got 0"),
     # sim

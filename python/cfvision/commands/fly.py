@@ -320,6 +320,8 @@ def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | Non
         uri_arg(args.uri)
         if args.scenario is not None:
             raise InputError("--scenario: only for the simulator (leave out --uri)")
+        if getattr(args, "sim_in_process", False):
+            raise InputError("--sim-in-process: only for the simulator (leave out --uri)")
         if args.camera is not None:
             camera_arg(args.camera)
     elif args.camera is not None:
