@@ -43,7 +43,12 @@ def test_lockstep_and_udp_land_within_2cm(tmp_path: Path) -> None:
     saved_lockstep = read_summary(lockstep.log_dir)
     cflib_only = {"link_max_setpoint_gap_s", "link_keepalives_sent"}
     assert set(saved_lockstep) == set(saved_udp) - cflib_only
-    assert set(saved_lockstep["sim"]) == set(saved_udp["sim"]) | {"lockstep"}
+    # the simulator's process and the video ring between it and the mission are real time's
+    separate_process_only = {"process", "transport"}
+    assert set(saved_udp["sim"]) >= separate_process_only
+    assert set(saved_lockstep["sim"]) == (set(saved_udp["sim"]) - separate_process_only) | {
+        "lockstep"
+    }
     assert saved_lockstep["ending"] == saved_udp["ending"] == "landed"
     assert saved_lockstep["config"] == saved_udp["config"]
     assert lockstep.summary["log"]["summary_written"] and udp["log"]["summary_written"]
