@@ -45,8 +45,7 @@ def run_flight(
             if t_up is None and not truth.on_ground and truth.z_m >= AIRBORNE_Z_M:
                 t_up = truth.t_s
             if t_up is not None and truth.t_s >= t_up + DROP_AFTER_S:
-                assert rig.aideck is not None
-                rig.aideck.drop_clients()
+                rig.sim.request("aideck_drop")
                 dropped.append(truth)
                 return
             time.sleep(0.005)
@@ -71,7 +70,7 @@ def run_flight(
 
 
 def test_the_mission_lands_over_the_aideck_jpeg_stream(tmp_path: Path) -> None:
-    summary, rig = run_flight(tmp_path, "aideck-jpeg")
+    summary, _ = run_flight(tmp_path, "aideck-jpeg")
     assert summary["outcome"] == "landed", summary["reason"]
     # the simulator's ground truth of where it came to rest
     assert summary["landing"]["error_m"] < TOLERANCE_M, summary["landing"]
@@ -88,7 +87,7 @@ def test_the_mission_lands_over_the_aideck_jpeg_stream(tmp_path: Path) -> None:
     assert stream["fps_measured"] > 5.0
     # the stamps: arrival less the configured video latency, as a real camera's frames
     assert summary["loop"]["video_latency_ms"] == pytest.approx(100.0, abs=1.0)
-    assert rig.aideck is not None and rig.aideck.clients_accepted == 1
+    assert stream["sim_server"]["clients_accepted"] == 1
     saved = json.loads((tmp_path / "summary.json").read_text(encoding="utf-8"))
     assert saved["camera_stream"]["frames"] == stream["frames"]
 

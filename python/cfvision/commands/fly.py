@@ -1,7 +1,8 @@
 """`cfvision fly`: take off, find the marker, align, lock on, approach and land in front of it.
 
-With no `--uri` the built-in simulator is started in-process on a free UDP port and flown
-through cflib exactly as a real Crazyflie would be (`--scenario`, `--seed` choose its world);
+With no `--uri` the built-in simulator is started in a process of its own on a free UDP port
+and flown through cflib exactly as a real Crazyflie would be, its camera's frames coming over
+shared memory as a receiver's would (`--scenario`, `--seed` choose its world);
 with `--uri radio://0/80/2M --camera N` (or `--camera aideck://HOST`, the AI-deck's WiFi
 stream) the same code flies the real vehicle; `--sim-camera aideck-raw` sends the simulator's
 frames through that AI-deck path. Ctrl-C, SIGTERM or SIGHUP lands (a second one cuts the
@@ -110,6 +111,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1,
         help="fly the mission this many times, charging on the pad in between (the Qi deck;"
         " the mission config's [recharge] section, the scenario's [charger] table)",
+    )
+    parser.add_argument(
+        "--sim-in-process",
+        action="store_true",
+        help="run the simulator in this process instead of its own (no shared memory: for a"
+        " file size limit, ulimit -f, too small for the video ring)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object at the end")
     parser.add_argument(
@@ -341,6 +348,8 @@ def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | Non
         uri_arg(args.uri)
         if args.scenario is not None:
             raise InputError("--scenario: only for the simulator (leave out --uri)")
+        if getattr(args, "sim_in_process", False):
+            raise InputError("--sim-in-process: only for the simulator (leave out --uri)")
         if args.camera is not None:
             camera_arg(args.camera)
         if getattr(args, "sim_camera", "direct") != "direct":
@@ -410,6 +419,7 @@ def run(args: argparse.Namespace) -> int:
         view_save=args.view_save,
         log_formats=log_format_arg(args.log_format),
         cycles=args.cycles,
+        sim_in_process=args.sim_in_process,
         route=route,
         sim_camera=getattr(args, "sim_camera", "direct"),
     )
