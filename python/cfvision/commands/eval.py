@@ -4,6 +4,8 @@
     cfvision eval --trials 20 --seed 1 --json           # the statistics as one JSON object
     cfvision eval --trials 20 --sweep-rate 5,10,20,30,60 --out sweep/
     cfvision eval --trials 20 --sweep approach.standoff_m=0.1,0.2 --sweep camera.frame_rate_hz=15,30
+    cfvision eval --scenario scenarios/markers.toml --mission missions/markers-route.toml
+    cfvision eval --scenario scenarios/qi-pad.toml --cycles 2
 
 Files in --out (default: a new folder under ./evals): summary.json, trials.json, table.txt,
 landing.png; with --sweep or --sweep-rate: sweep.json, sweep_trials.json, sweep.txt and
@@ -11,7 +13,9 @@ sweep.png (plus one landing diagram per point). `--sweep-rate HZ,...` is `--swee
 rate_limit_hz=HZ,...`; its points keep their `rate_hz` field. Every JSON written or printed
 holds `provenance` (evaluation.provenance): version, git commit, inputs, seeds, engine.
 `--engine dask --address tcp://HOST:PORT` flies the trials on a Dask cluster
-(evaluation.dask_engine); the results are the same for the same seeds.
+(evaluation.dask_engine); the results are the same for the same seeds. `--mission FILE` flies
+a route (mission.route) in every trial and `--cycles N` N missions recharging in between
+(evaluation.route_cycles): the JSON gains `route` or `cycles`, per trial and summarised.
 """
 
 from __future__ import annotations
@@ -55,12 +59,14 @@ if TYPE_CHECKING:
     from cfvision.evaluation.runner import EvalOptions, TrialEngine
     from cfvision.evaluation.trials import TrialSpec
     from cfvision.mission.config import MissionConfig
+    from cfvision.mission.route import Route
     from cfvision.sim.world.scenario import Scenario
 
 HELP = "fly many randomised simulated landings (lockstep) and report their accuracy"
 
 MAX_TRIALS = 100_000
 MAX_WORKERS = 256
+MAX_CYCLES = 100
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -68,6 +74,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="base seed of the trials")
     parser.add_argument("--scenario", metavar="FILE", default=None, help="scenario TOML")
     parser.add_argument("--config", metavar="FILE", default=None, help="mission config TOML")
+    parser.add_argument(
+        "--mission", metavar="FILE", default=None,
+        help="every trial flies this route over a marker map (as cfvision fly --mission), then"
+        " lands; per waypoint its true error and leg time",
+    )  # fmt: skip
+    parser.add_argument(
+        "--cycles", type=int, default=1, metavar="N",
+        help="every trial flies the mission N times, recharging on the scenario's pad in between"
+        " (as cfvision fly --cycles; needs a scenario with [charger]); per cycle its true"
+        " landing error, retries and charge time",
+    )  # fmt: skip
     parser.add_argument(
         "--backend", choices=("rust", "python"), default="rust",
         help="per-frame core: the Rust core or its pure-Python twin",
@@ -151,6 +168,7 @@ class Plan:
     axes: tuple[SweepAxis, ...]
     scenario: Scenario
     config: MissionConfig
+    route: Route | None = None  # --mission's, as read
 
 
 def _check_engine(args: argparse.Namespace) -> None:
@@ -207,10 +225,17 @@ def validate(args: argparse.Namespace) -> Plan:
             raise InputError(f"--{exc}") from None
     if args.out is not None:
         out_dir_arg(args.out, "--out")
+    _check_mission_cycles(args)
     scenario = scenario_arg(args.scenario)
     config = config_arg(args.config)
     # The simulator's camera does not use it, but a file named must be a good one.
     config_calibration(config, args.config)
+    route = _route_arg(args.mission, config, scenario) if args.mission is not None else None
+    if args.cycles > 1 and not scenario.charger.enabled:
+        raise InputError(
+            f"--cycles {args.cycles}: {files_named(scenario=args.scenario)} has no charging pad"
+            " (a [charger] table with enabled = true, as in scenarios/qi-pad.toml)"
+        )
     try:
         options = EvalOptions(
             scenario=args.scenario,
@@ -220,6 +245,8 @@ def validate(args: argparse.Namespace) -> Plan:
             start=args.start,
             charge_processing=fixed is None,
             fixed_processing_s=0.0 if fixed is None else fixed / 1000.0,
+            mission=args.mission,
+            cycles=args.cycles,
         )
     except ValueError as exc:
         raise InputError(str(exc)) from None
@@ -233,10 +260,49 @@ def validate(args: argparse.Namespace) -> Plan:
         try:
             point_scenario = overrides.scenario(options.scenario, opts.scenario_overrides)
             point_config = overrides.mission_config(options.config, opts.config_overrides)
-            _dry_build(spec, opts, point_scenario, point_config)
+            _dry_build(spec, opts, point_scenario, point_config, route)
         except (TypeError, ValueError) as exc:
             raise InputError(f"{where}: {exc}") from None
-    return Plan(options=options, axes=axes, scenario=scenario, config=config)
+    return Plan(options=options, axes=axes, scenario=scenario, config=config, route=route)
+
+
+def _check_mission_cycles(args: argparse.Namespace) -> None:
+    """--mission and --cycles: each alone, and never with a sweep."""
+    int_arg(args.cycles, "--cycles", 1, MAX_CYCLES)
+    if args.mission is not None and args.cycles > 1:
+        raise InputError(
+            f"--mission with --cycles {args.cycles}: a route is flown once (each recharge"
+            " cycle starts the mission afresh, without the route's legs); give one or the other"
+        )
+    swept = args.sweep or args.sweep_rate is not None
+    flag = "--sweep-rate" if args.sweep_rate is not None and not args.sweep else "--sweep"
+    if swept and args.mission is not None:
+        raise InputError(f"--mission with {flag}: not supported (the sweep reports landings only)")
+    if swept and args.cycles > 1:
+        raise InputError(
+            f"--cycles {args.cycles} with {flag}: not supported (the sweep reports landings only)"
+        )
+
+
+def _route_arg(path: str, config: MissionConfig, scenario: Scenario) -> Route:
+    """The route of --mission, checked against its map, the configuration and the scenario's
+    markers (the truth of every waypoint is computed from them)."""
+    from cfvision.flights.route_truth import spot_in_world
+    from cfvision.flights.simulated import config_for_sim
+    from cfvision.mission.route import configure, landing_offset, legs_for, load_route
+
+    try:
+        route = load_route(path)
+        flown = configure(route, config_for_sim(config, scenario))
+        for leg in legs_for(route, flown):
+            spot_in_world(scenario, leg.marker_id, leg.servo_standoff_m, leg.lateral_m)
+        landing_offset(route, flown)
+    except ValueError as exc:
+        message = str(exc)
+        if not message.startswith(f"{path}: "):
+            message = f"{path}: {message}"
+        raise InputError(f"--mission {message}") from None
+    return route
 
 
 def _sweep_axes(args: argparse.Namespace, rate: SweepAxis | None) -> tuple[SweepAxis, ...]:
@@ -272,18 +338,25 @@ def _sweep_axes(args: argparse.Namespace, rate: SweepAxis | None) -> tuple[Sweep
 
 
 def _dry_build(
-    spec: TrialSpec, options: EvalOptions, scenario: Scenario, config: MissionConfig
+    spec: TrialSpec,
+    options: EvalOptions,
+    scenario: Scenario,
+    config: MissionConfig,
+    route: Route | None = None,
 ) -> None:
     """What a trial builds before it flies (evaluation.runner.fly_trial, fly_lockstep)."""
     from cfvision.evaluation.trials import trial_scenario
     from cfvision.flights.simulated import config_for_sim, sim_camera_for
     from cfvision.mission.build import FrameCoreAdapter, VisionDetector
+    from cfvision.mission.route import configure
     from cfvision.sim.world.world import World
 
     scenario = trial_scenario(spec, scenario, random_start=options.start == "random")
     world = World(scenario, seed=spec.seed)
     calibration = sim_camera_for(world, scenario, spec.seed).renderer.calibration
     config = config_for_sim(config, scenario)
+    if route is not None:
+        config = configure(route, config)
     VisionDetector(config, calibration, options.backend)
     FrameCoreAdapter(config, calibration, options.backend)
 
@@ -315,7 +388,8 @@ def run(args: argparse.Namespace) -> int:
 
     specs = generate_trials(args.trials, args.seed)
     meta = {"seed": args.seed, "backend": args.backend, "scenario": args.scenario,
-            "start": args.start, "rate_limit_hz": args.rate_limit}  # fmt: skip
+            "start": args.start, "rate_limit_hz": args.rate_limit,
+            "mission": args.mission, "cycles": args.cycles}  # fmt: skip
     with _engine(args) as engine:
         prov = provenance(
             argv=_argv(args),
@@ -326,6 +400,9 @@ def run(args: argparse.Namespace) -> int:
             workers=engine.workers() if engine else pool_size(len(specs), args.workers),
             sweep=[a.as_dict() for a in plan.axes],
             engine=None if engine is None else f"dask {args.address or 'local cluster'}",
+            mission=args.mission,
+            route=plan.route,
+            cycles=args.cycles,
         )
         if plan.axes:
             return _run_sweep(args, plan.axes, options, specs, meta, prov, out, engine)

@@ -23,6 +23,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from cfvision.mission.config import MissionConfig
+    from cfvision.mission.route import Route
     from cfvision.sim.world.scenario import Scenario
 
 GIT_TIMEOUT_S = 5.0
@@ -104,11 +105,15 @@ def provenance(
     workers: int,
     sweep: Sequence[Mapping[str, Any]] = (),
     engine: str | None = None,
+    mission: str | Path | None = None,
+    route: Route | None = None,
+    cycles: int = 1,
 ) -> dict[str, Any]:
     """The `provenance` object of an eval's JSON. `config` and `scenario` are the ones the
     trials start from (a sweep's points set `sweep`'s keys over them); `workers` the processes
     that flew the trials (1: this process, no pool); `engine` names a cluster that flew them
-    instead of this machine's pool."""
+    instead of this machine's pool; `mission` the route file every trial flew (`route` as read
+    from it) and `cycles` the missions flown per trial, recharging in between."""
     commit, dirty = git_state()
     return {
         "cfvision_version": package_version(),
@@ -123,4 +128,8 @@ def provenance(
         "config": jsonable(config),
         "scenario": jsonable(scenario),
         "sweep": [dict(axis) for axis in sweep],
+        "mission": None
+        if mission is None
+        else {"file": str(mission), "route": None if route is None else jsonable(route)},
+        "cycles": int(cycles),
     }

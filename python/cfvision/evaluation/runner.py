@@ -24,6 +24,7 @@ from cfvision.core import BACKENDS
 from cfvision.evaluation import overrides
 from cfvision.evaluation.overrides import Override
 from cfvision.evaluation.progress import POINT, POOL, READY, STARTED
+from cfvision.evaluation.route_cycles import cycles_record, route_record
 from cfvision.evaluation.stats import TrialResult
 from cfvision.evaluation.trials import TrialSpec, trial_scenario
 
@@ -49,8 +50,15 @@ class EvalOptions:
     # Keys set over the files' own (evaluation.overrides): a sweep point's values.
     config_overrides: tuple[Override, ...] = ()
     scenario_overrides: tuple[Override, ...] = ()
+    mission: str | None = None  # a route TOML (mission.route): every trial flies it
+    cycles: int = 1  # missions flown, recharging on the scenario's pad in between
 
     def __post_init__(self) -> None:
+        if isinstance(self.cycles, bool) or not isinstance(self.cycles, int) or self.cycles < 1:
+            raise ValueError(f"cycles: must be an integer >= 1, got {self.cycles!r}")
+        if self.mission is not None and self.cycles > 1:
+            # each recharge cycle starts the mission afresh, without the route's legs
+            raise ValueError("cycles: a route (mission) is flown once; give one or the other")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend: expected 'rust' or 'python', got {self.backend!r}")
         if self.start not in START_MODES:
@@ -111,6 +119,7 @@ def run_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
 def fly_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
     """One trial flown in lockstep, as a `TrialResult` read from the ground truth."""
     from cfvision.flights.lockstep import fly_lockstep
+    from cfvision.mission.route import load_route
 
     base = overrides.scenario(options.scenario, options.scenario_overrides)
     scenario = trial_scenario(spec, base, random_start=options.start == "random")
@@ -118,6 +127,7 @@ def fly_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
     log_dir = None
     if options.log_root is not None:
         log_dir = Path(options.log_root) / f"trial_{spec.index:04d}"
+    route = None if options.mission is None else load_route(options.mission)
     flight = fly_lockstep(
         scenario,
         config,
@@ -127,6 +137,8 @@ def fly_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
         charge_processing=options.charge_processing,
         fixed_processing_s=options.fixed_processing_s,
         log_dir=log_dir,
+        cycles=options.cycles,
+        route=route,
     )
     r = flight.result
     outcome, reason = r.outcome.value, r.reason
@@ -156,6 +168,12 @@ def fly_trial(spec: TrialSpec, options: EvalOptions) -> TrialResult:
         spec=spec.as_dict(),
         wind_vx_M_mps=-float(r.wind_comp_M_mps[0]),
         wind_vy_M_mps=-float(r.wind_comp_M_mps[1]),
+        route=None
+        if route is None
+        else route_record(flight.summary["route"], flight.touchdown_t_s, flight.config),
+        cycles=None
+        if options.cycles == 1
+        else cycles_record(r.cycles, options.cycles, flight.config),
         **fields,
     )
 

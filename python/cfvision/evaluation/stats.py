@@ -15,6 +15,13 @@ from typing import Any
 
 import numpy as np
 
+from cfvision.evaluation.route_cycles import (
+    format_cycles_table,
+    format_route_table,
+    summarise_cycles,
+    summarise_route,
+)
+
 OUTCOMES = ("landed", "aborted", "crashed")
 WITHIN_5CM_M = 0.05
 WITHIN_10CM_M = 0.10
@@ -42,6 +49,10 @@ class TrialResult:
     # would cause; NaN: they never commanded an offset).
     wind_vx_M_mps: float = math.nan
     wind_vy_M_mps: float = math.nan
+    # `cfvision eval --mission`: the route's waypoints (evaluation.route_cycles.route_record);
+    # `--cycles`: each recharge cycle (cycles_record). None: not flown (left out of the JSON).
+    route: Mapping[str, Any] | None = None
+    cycles: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.outcome not in OUTCOMES:
@@ -54,7 +65,10 @@ class TrialResult:
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["spec"] = dict(self.spec)
-        return {k: _json_number(v) for k, v in d.items()}
+        for key in ("route", "cycles"):
+            if d[key] is None:
+                del d[key]  # a plain landing's trials keep their fields
+        return {k: _json_value(v) for k, v in d.items()}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> TrialResult:
@@ -79,6 +93,8 @@ class TrialResult:
             spec=dict(d.get("spec") or {}),
             wind_vx_M_mps=num("wind_vx_M_mps"),
             wind_vy_M_mps=num("wind_vy_M_mps"),
+            route=_nan_from_null(d["route"]) if d.get("route") is not None else None,
+            cycles=_nan_from_null(d["cycles"]) if d.get("cycles") is not None else None,
         )
 
 
@@ -87,6 +103,25 @@ def _json_number(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def _json_value(value: Any) -> Any:
+    """`_json_number` through nested objects and lists."""
+    if isinstance(value, Mapping):
+        return {k: _json_value(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_value(v) for v in value]
+    return _json_number(value)
+
+
+def _nan_from_null(value: Any) -> Any:
+    """The inverse of `_json_value` for a route's or cycles' record: null numbers are NaN
+    (every null in them stands for a number)."""
+    if isinstance(value, Mapping):
+        return {k: _nan_from_null(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_nan_from_null(v) for v in value]
+    return math.nan if value is None else value
 
 
 def _stats(values: Sequence[float], keys: Sequence[str]) -> dict[str, float | None]:
@@ -113,7 +148,7 @@ def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
     error, offset, yaw and time statistics over the trials that landed."""
     landed = [r for r in results if r.landed]
     counts = {o: sum(r.outcome == o for r in results) for o in OUTCOMES}
-    return {
+    out: dict[str, Any] = {
         "trials": len(results),
         "landed": counts["landed"],
         "aborted": counts["aborted"],
@@ -126,6 +161,14 @@ def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
         "yaw_deg": _stats([r.yaw_deg for r in landed], ("mean", "std")),
         "time_to_land_s": _stats([r.time_to_land_s for r in landed], ("p50", "p95")),
     }
+    # `--mission` and `--cycles` add their own objects (a plain landing's summary is as it was)
+    route = summarise_route(results)
+    if route is not None:
+        out["route"] = route
+    cycles = summarise_cycles(results)
+    if cycles is not None:
+        out["cycles"] = cycles
+    return out
 
 
 @dataclass(frozen=True)
@@ -225,6 +268,10 @@ def format_table(
                 f"{mean[2]:.2f} deg; sigma x {std[0]:.2f} cm, y {std[1]:.2f} cm, yaw "
                 f"{std[2]:.2f} deg"
             )
+    if s.get("route") is not None:
+        lines += ["", format_route_table(s["route"])]
+    if s.get("cycles") is not None:
+        lines += ["", format_cycles_table(s["cycles"])]
     return "\n".join(lines)
 
 
