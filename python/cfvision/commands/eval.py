@@ -232,9 +232,10 @@ def validate(args: argparse.Namespace) -> Plan:
     config_calibration(config, args.config)
     route = _route_arg(args.mission, config, scenario) if args.mission is not None else None
     if args.cycles > 1 and not scenario.charger.enabled:
+        where = "the thesis scenario" if args.scenario is None else f"--scenario {args.scenario}"
         raise InputError(
-            f"--cycles {args.cycles}: {files_named(scenario=args.scenario)} has no charging pad"
-            " (a [charger] table with enabled = true, as in scenarios/qi-pad.toml)"
+            f"--cycles {args.cycles}: {where} has no charging pad (a [charger] table with"
+            " enabled = true, as in scenarios/qi-pad.toml)"
         )
     try:
         options = EvalOptions(
