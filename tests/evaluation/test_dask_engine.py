@@ -1,6 +1,7 @@
 """Trials on a Dask cluster started by the test (a scheduler and two workers, each its own
 process): the same results as this process flies for the same seeds, bit for bit with a fixed
-processing time; a worker killed mid-evaluation loses no trial and counts none twice."""
+processing time (a route's too); a worker killed mid-evaluation loses no trial and counts none
+twice."""
 
 from __future__ import annotations
 
@@ -106,6 +107,31 @@ def test_a_cluster_flies_the_same_trials_as_this_process(cluster: Cluster, tmp_p
     assert [r.index for r in there] == [0, 1]
     assert _comparable(there) == _comparable(here)
     assert any(r.landed for r in here)
+
+
+def test_a_cluster_flies_a_route_as_this_process_does(cluster: Cluster, tmp_path: Path) -> None:
+    """`--mission` on the cluster: the route travels in the options, the waypoints' truth
+    comes back in the result (the same code path, runner.run_trial, on the workers)."""
+    root = Path(__file__).resolve().parents[2]
+    route = tmp_path / "route.toml"
+    route.write_text(
+        f'map_file = "{root / "missions" / "markers-map.yaml"}"\n'
+        "[[waypoints]]\nmarker = 7\noffset_m = 0.5\nheight_m = 0.35\nhold_s = 0.0\n"
+        "[land_at]\nmarker = 24\n",
+        encoding="utf-8",
+    )
+    options = EvalOptions(
+        scenario=str(root / "scenarios" / "markers.toml"),
+        mission=str(route),
+        charge_processing=False,
+        fixed_processing_s=0.004,
+    )
+    specs = generate_trials(1, seed=4)
+    here = run_trials(specs, options, workers=1)
+    with DaskEngine(cluster.address) as engine:
+        there = run_trials(specs, options, engine=engine)
+    assert _comparable(there) == _comparable(here)
+    assert there[0].route is not None and there[0].route["waypoints_reached"] == 1
 
 
 def test_a_lost_worker_loses_no_trial_and_counts_none_twice(
