@@ -23,7 +23,7 @@ SUMMARY_KEYS = {"trials", "landed", "aborted", "crashed", "within_5cm", "within_
                 "error_m", "x_m", "y_m", "yaw_deg", "time_to_land_s"}  # fmt: skip
 PROVENANCE_KEYS = {"cfvision_version", "git_commit", "git_dirty", "command_line", "argv",
                    "engine", "workers", "seed", "trial_seeds", "config", "scenario",
-                   "sweep"}  # fmt: skip
+                   "sweep", "mission", "cycles"}  # fmt: skip
 QUICK = ["--trials", "1", "--seed", "2", "--workers", "1", "--fixed-processing-ms", "3"]
 
 
@@ -103,6 +103,7 @@ def test_every_eval_records_its_provenance(
     assert prov["config"]["flight"]["mission_timeout_s"] == 5.0
     assert "flight.mission_timeout_s" in prov["config"]["explicit"]
     assert prov["scenario"]["name"] == "thesis" and prov["sweep"] == []
+    assert prov["mission"] is None and prov["cycles"] == 1  # a plain landing: no route, once
     assert prov["cfvision_version"] == cfvision.__version__
     commit, _ = git_state()
     assert prov["git_commit"] == commit
