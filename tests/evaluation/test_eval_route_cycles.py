@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from cfvision import cli
+from cfvision.evaluation.route_cycles import cycles_record
 from cfvision.evaluation.stats import TrialResult, summarise
 from cfvision.mission.config import load_config
 
@@ -141,7 +142,9 @@ def test_a_cycles_eval_records_each_cycles_true_landing(
             )
         first = rec["cycles"][0]
         assert first["outcome"] == "landed" and first["on_pad"]
-        assert first["charge_s"] > 60.0  # minutes of simulated charging at 500 mA
+        assert first["charged"] == (len(rec["cycles"]) == 2)  # the second flew after charging
+        if first["charged"]:
+            assert first["charge_s"] > 60.0  # minutes of simulated charging at 500 mA
         if trial["outcome"] == "landed":
             assert rec["completed"] == 2
             # the trial's landing fields are the last cycle's landing
@@ -211,3 +214,26 @@ def test_records_round_trip_through_json_with_nan_as_null() -> None:
     assert "cycles" not in s
     plain = summarise([TrialResult(index=0, seed=1, outcome="aborted", reason="x")])
     assert "route" not in plain and "cycles" not in plain
+
+
+def test_a_landing_on_the_pad_that_never_charged_completes_no_cycle() -> None:
+    """The mission judged the landing on the pad, but the vehicle rested beside the coils:
+    pm.state never said charging and the flight ended after a 5 s wait."""
+    flown = [{"cycle": 1, "attempt": 1, "retries": 0, "outcome": "landed", "on_pad": True,
+              "landing_error_m": 0.001, "charge_s": 5.0,
+              "sim": {"landing_error_m": 0.032, "pad_distance_m": 0.032}}]  # fmt: skip
+    rec = cycles_record(flown, 2, load_config(None))
+    (c,) = rec["cycles"]
+    assert rec["completed"] == 0 and not c["charged"] and not c["completed"]
+    assert c["on_pad"] and not c["within_pad_tolerance"]  # the mission's check, the truth's
+    assert c["landing_error_m"] == 0.032 and c["mission_landing_error_m"] == 0.001
+    r = TrialResult(index=0, seed=1, outcome="aborted", reason="not charging", cycles=rec)
+    (c1, c2) = summarise([r])["cycles"]["per_cycle"]
+    assert (c1["completed"], c1["charged"], c1["on_pad"], c1["within_pad_tolerance"]) == (
+        0,
+        0,
+        1,
+        0,
+    )
+    assert c1["charge_s"]["p50"] is None  # the failed wait is no charge time
+    assert (c2["flown"], c2["landed"]) == (0, 0)

@@ -103,9 +103,11 @@ def cycles_record(
 ) -> dict[str, Any]:
     """A trial's recharge cycles from its mission result's `cycles` (one entry per landing
     attempt, `mission.recharge.CycleRecord`): per cycle its last attempt's outcome, the true
-    landing error and pad distance (the simulator's judge), the retries and the charge time;
-    a cycle is completed when its last landing was on the pad by the mission's own check
-    (what lets the loop charge and go on)."""
+    landing error and pad distance (the simulator's judge), the retries and the charge time
+    (`charge_s`: the wait on the pad, also one that ended because the pad did not charge;
+    `charged`: the wait ended charged and the next cycle flew). A cycle is completed when it
+    charged and the next one flew, the last one when it landed on the pad by the mission's own
+    check."""
     tol = config.recharge.pad_tolerance_m
     by_cycle: dict[int, list[Mapping[str, Any]]] = {}
     for c in cycles:
@@ -116,21 +118,26 @@ def cycles_record(
         sim = last.get("sim") or {}
         pad = _num(sim.get("pad_distance_m"))
         landed = last["outcome"] == "landed"
+        # the loop flies the next cycle only once the battery is back at the resume level
+        charged = cycle + 1 in by_cycle
+        on_pad = bool(last.get("on_pad"))
         out.append(
             {
                 "cycle": cycle,
                 "attempts": len(attempts),
                 "retries": int(last.get("retries", len(attempts) - 1)),
                 "outcome": str(last["outcome"]),
-                "on_pad": bool(last.get("on_pad")),
+                "on_pad": on_pad,
                 "landing_error_m": _num(sim.get("landing_error_m")) if landed else NAN,
                 "pad_distance_m": pad if landed else NAN,
                 "within_pad_tolerance": bool(landed and pad <= tol),
                 "mission_landing_error_m": _num(last.get("landing_error_m")),
                 "charge_s": _num(last.get("charge_s")),
+                "charged": charged,
+                "completed": charged if cycle < planned else landed and on_pad,
             }
         )
-    completed = sum(c["outcome"] == "landed" and c["on_pad"] for c in out)
+    completed = sum(c["completed"] for c in out)
     return {"planned": planned, "completed": completed, "pad_tolerance_m": tol, "cycles": out}
 
 
@@ -202,7 +209,12 @@ def summarise_cycles(results: Sequence[TrialResult]) -> dict[str, Any] | None:
                     "total": sum(int(c["retries"]) for c in entries),
                     "max": max((int(c["retries"]) for c in entries), default=0),
                 },
-                "charge_s": _stats([_num(c["charge_s"]) for c in entries], ("p50", "p95")),
+                "completed": sum(bool(c["completed"]) for c in entries),
+                "charged": sum(bool(c["charged"]) for c in entries),
+                # over the waits that charged (a pad that never charged waits seconds)
+                "charge_s": _stats(
+                    [_num(c["charge_s"]) for c in entries if c["charged"]], ("p50", "p95")
+                ),
             }
         )
     completed = [int(c["completed"]) for c in rows]
@@ -269,22 +281,24 @@ def format_cycles_table(cycles: Mapping[str, Any]) -> str:
     max (cm), within the pad tolerance, retries, charge time p50 / p95."""
     n = int(cycles["trials"])
     head = (
-        f"{'cycle':>5} {'on pad':>8} {'err p50':>7} {'err p95':>7} {'err max':>7} "
+        f"{'cycle':>5} {'done':>6} {'on pad':>8} {'err p50':>7} {'err p95':>7} {'err max':>7} "
         f"{'in pad tol':>12} {'retries':>7} {'charge p50':>10} {'charge p95':>10}"
     )
     lines = [
         f"cycles: {cycles['planned']} planned, all completed in"
         f" {_share(int(cycles['all_completed']), n)} trials (mean"
-        f" {cycles['completed_mean']:.2f}); true landing error in cm, pad tolerance"
-        f" {100 * cycles['pad_tolerance_m']:g} cm (true distance from the pad centre);"
-        " charge time in s",
+        f" {cycles['completed_mean']:.2f}); done: charged and flew on (the last: landed on"
+        " the pad); on pad: by the mission's own check; true landing error in cm; in pad tol:"
+        f" true distance from the pad centre within {100 * cycles['pad_tolerance_m']:g} cm;"
+        " charge time in s, of the waits that charged",
         head,
         "-" * len(head),
     ]
     for c in cycles["per_cycle"]:
         err, charge = c["landing_error_m"], c["charge_s"]
         lines.append(
-            f"{c['cycle']:>5} {str(c['on_pad']) + '/' + str(n):>8} "
+            f"{c['cycle']:>5} {str(c['completed']) + '/' + str(n):>6}"
+            f" {str(c['on_pad']) + '/' + str(n):>8} "
             f"{_cm(err['p50'])} {_cm(err['p95'])} {_cm(err['max'])} "
             f"{_share(int(c['within_pad_tolerance']), n):>12} {c['retries']['total']:>7} "
             f"{_s(charge['p50'], 10)} {_s(charge['p95'], 10)}"
