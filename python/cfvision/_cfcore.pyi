@@ -89,10 +89,18 @@ def euler_zyx_from_matrix(rotation: _F64) -> tuple[float, float, float]:
 def matrix_from_euler_zyx(yaw_rad: float, pitch_rad: float, roll_rad: float) -> _F64:
     """R = Rz(yaw) Ry(pitch) Rx(roll) (thesis eq. 3.12); finite angles of any size."""
 
-def undistort_points(points_px: _F64, camera_matrix: _F64, dist_coeffs: _F64) -> _F64:
+def undistort_points(
+    points_px: _F64, camera_matrix: _F64, dist_coeffs: _F64, *, lens_model: str | None = None
+) -> _F64:
     """(N, 2) distorted pixels -> (N, 2) normalised undistorted points (x/z, y/z).
 
-    Lens model: OpenCV's 5-coefficient Brown model, dist_coeffs (5,) = (k1, k2, p1, p2, k3);
+    Lens model (the same argument pair everywhere a camera is taken): lens_model "brown5"
+    (OpenCV's default, dist_coeffs (5,) = (k1, k2, p1, p2, k3), or (4,) with k3 = 0),
+    "rational" (CALIB_RATIONAL_MODEL, (8,) = (k1, k2, p1, p2, k3, k4, k5, k6) in OpenCV's
+    distCoeffs order; where its denominator is not positive there is no lens) or "fisheye"
+    (cv2.fisheye's equidistant model, (4,) = (k1, k2, k3, k4)); None: the count decides, 4 or
+    5 Brown, 8 rational. A wrong count, an unknown name or a non-finite coefficient is a
+    ValueError naming dist_coeffs or lens_model.
     camera_matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 and optional skew s
     (u = fx xd + s yd + cx; OpenCV ignores s, so with s = 0 this matches cv2.undistortPoints
     run to convergence). Inverted per point by Newton's method to convergence (residual below
@@ -101,9 +109,12 @@ def undistort_points(points_px: _F64, camera_matrix: _F64, dist_coeffs: _F64) ->
     distorted radius above about 0.89, i.e. ~220 px from the principal point), is a
     ValueError naming the point."""
 
-def distort_points(points_norm: _F64, camera_matrix: _F64, dist_coeffs: _F64) -> _F64:
+def distort_points(
+    points_norm: _F64, camera_matrix: _F64, dist_coeffs: _F64, *, lens_model: str | None = None
+) -> _F64:
     """(N, 2) normalised undistorted points -> (N, 2) distorted pixels (the forward model, as
-    cv2.projectPoints for s = 0). ValueError naming points_norm if a distorted point
+    cv2.projectPoints or cv2.fisheye.projectPoints for s = 0; lens model as for
+    undistort_points). ValueError naming points_norm if a distorted point
     overflows."""
 
 # --- homography and pose -------------------------------------------------------------------
@@ -139,7 +150,12 @@ class PoseSolution:
         camera."""
 
 def solve_square_pose(
-    corners_px: _F64, camera_matrix: _F64, dist_coeffs: _F64, marker_length_m: float
+    corners_px: _F64,
+    camera_matrix: _F64,
+    dist_coeffs: _F64,
+    marker_length_m: float,
+    *,
+    lens_model: str | None = None,
 ) -> list[PoseSolution]:
     """IPPE (Collins & Bartoli 2014) for a square marker: both solutions, lowest reprojection
     error first. corners_px: (4, 2) distorted pixels in OpenCV's order, matching object points
@@ -158,6 +174,8 @@ def solve_marker_set_pose(
     translations: _F64,
     camera_matrix: _F64,
     dist_coeffs: _F64,
+    *,
+    lens_model: str | None = None,
 ) -> tuple[list[PoseSolution], int]:
     """The pose (R_C_T, t_C_T) of the target frame T from N observed markers: ids (N,),
     corners_px (N, 4, 2) distorted pixels in OpenCV's order, and each marker's placement in T
@@ -176,7 +194,12 @@ def solve_marker_set_pose(
     that is not one, or an id outside [0, 2**31 - 1]; N <= 4096."""
 
 def pose_from_homography(
-    corners_px: _F64, camera_matrix: _F64, dist_coeffs: _F64, marker_length_m: float
+    corners_px: _F64,
+    camera_matrix: _F64,
+    dist_coeffs: _F64,
+    marker_length_m: float,
+    *,
+    lens_model: str | None = None,
 ) -> PoseSolution:
     """The classic decomposition H = K^-1 H~ = [r1 r2 t] (thesis eq. 3.38) on undistorted
     corners: scale lambda = 2 / (|h1| + |h2|), signed so that t_z > 0 (marker in front),
@@ -377,6 +400,8 @@ def refine_quad(
     dist_coeffs: _F64 | None = None,
     search_px: float = 2.0,
     curved: bool = False,
+    *,
+    lens_model: str | None = None,
 ) -> RefineResult:
     """Sub-pixel corners of a dark-bordered quad on a brighter background from rough corners
     (4, 2) in either winding. image: (H, W) uint8 C-contiguous, borrowed (never copied), the
@@ -385,7 +410,7 @@ def refine_quad(
     derivative's centroid; second: the crossing of the midpoint between the quad's dark level
     and the local bright level), a weighted line is fitted per edge with outliers removed,
     neighbouring lines are intersected; two cycles. With
-    camera_matrix (3, 3) and dist_coeffs (4,) or (5,) (OpenCV's Brown model) the lines are
+    camera_matrix (3, 3) and dist_coeffs (and lens_model, as for undistort_points) the lines are
     fitted in undistorted normalised coordinates, where a straight border stays straight; when
     a rough corner lies beyond or close to the model's fold (the determinant of the distortion
     Jacobian below 0.5), each corner comes instead from the two curved
@@ -476,11 +501,13 @@ class FrameCore:
         camera_matrix: _F64,
         dist_coeffs: _F64,
         marker_length_m: float,
+        lens_model: str | None = None,
     ) -> FrameCore:
         """config: the settings, read by attribute name (any object with FrameCoreConfig's
         attributes will do; each is checked again, and an error names the attribute). The
         loops' outputs are limited to +-max_yaw_rate_rad_s and +-max_speed_mps, their rates
-        to max_yaw_accel_rad_s2 and max_accel_mps2 (inf = none)."""
+        to max_yaw_accel_rad_s2 and max_accel_mps2 (inf = none). The lens: dist_coeffs and
+        lens_model as for undistort_points."""
     def process(
         self,
         corners_px: _F64 | None,

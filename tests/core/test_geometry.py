@@ -278,7 +278,7 @@ def test_lens_inputs_are_checked(core: ModuleType) -> None:
         with pytest.raises(ValueError, match="camera_matrix: must be finite"):
             fn(pts, inf_k, THESIS_D)
         with pytest.raises(ValueError, match="dist_coeffs"):
-            fn(pts, THESIS_K, np.zeros(4))
+            fn(pts, THESIS_K, np.zeros(6))
         with pytest.raises(TypeError, match="dist_coeffs"):
             fn(pts, THESIS_K, np.zeros(5, dtype=np.int32))
     # Absurd but finite input: an error, never a crash or a panic.

@@ -11,7 +11,7 @@ use std::f64::consts::PI;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::error::{ensure_finite, ensure_finite_result, ensure_positive, CoreError, CoreResult};
-use crate::geometry::{wrap_angle, CameraModel};
+use crate::geometry::{wrap_angle, CameraModel, LensDistortion};
 use crate::kalman::{KalmanConfig, KalmanSnapshot, PoseKalman};
 use crate::marker_set::{solve_marker_set_pose, MarkerPlacement, MarkerView};
 use crate::pid::{AntiWindup, Pid, PidConfig};
@@ -220,7 +220,8 @@ pub struct LoopGains {
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameCoreConfig {
     pub camera_matrix: Matrix3<f64>,
-    pub dist_coeffs: [f64; 5],
+    /// The lens model and its coefficients.
+    pub lens: LensDistortion,
     pub marker_length_m: f64,
     pub standoff_m: f64,
     pub mount_pitch_up_rad: f64,
@@ -324,7 +325,7 @@ fn positive_limit(name: &'static str, value: f64) -> CoreResult<()> {
 
 impl FrameCore {
     pub fn new(config: FrameCoreConfig) -> CoreResult<Self> {
-        let camera = CameraModel::new(&config.camera_matrix, &config.dist_coeffs)?;
+        let camera = CameraModel::with_lens(&config.camera_matrix, config.lens)?;
         ensure_positive("marker_length_m", config.marker_length_m)?;
         ensure_positive("standoff_m", config.standoff_m)?;
         in_range(

@@ -1,5 +1,6 @@
-//! Rotations (Rodrigues, ZYX Euler), angle wrapping, and the OpenCV 5-coefficient Brown lens
-//! model applied to points (forward and iteratively inverted).
+//! Rotations (Rodrigues, ZYX Euler), angle wrapping, and the camera: a pinhole with skew and
+//! one of OpenCV's lens models (`lens`: Brown, rational, fisheye) applied to points (forward
+//! and iteratively inverted).
 //!
 //! The inner math is written out in scalar form on purpose: it is allocation-free, and the
 //! pure-Python twin (`cfvision.core.twin.geometry`) performs the same operations in the same
@@ -11,6 +12,9 @@ use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use nalgebra::{Matrix3, Vector3};
 
 use crate::error::{CoreError, CoreResult};
+
+mod lens;
+pub use lens::{LensDistortion, LENS_MODELS};
 
 /// Below this rotation angle (rad) the Rodrigues coefficients use their Taylor series; the
 /// first neglected term is O(theta^4) ~ 1e-16 relative.
@@ -214,8 +218,8 @@ pub fn rotation_angle_between(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
     sin2.atan2(trace - 1.0)
 }
 
-/// A pinhole camera with skew and OpenCV's 5-coefficient Brown distortion (k1, k2, p1, p2, k3):
-/// u = fx xd + skew yd + cx, v = fy yd + cy.
+/// A pinhole camera with skew and one of OpenCV's lens models (`LensDistortion`):
+/// (xd, yd) = lens(x, y), u = fx xd + skew yd + cx, v = fy yd + cy.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraModel {
     pub fx: f64,
@@ -223,11 +227,7 @@ pub struct CameraModel {
     pub skew: f64,
     pub cx: f64,
     pub cy: f64,
-    pub k1: f64,
-    pub k2: f64,
-    pub p1: f64,
-    pub p2: f64,
-    pub k3: f64,
+    pub lens: LensDistortion,
 }
 
 /// Why one point could not be undistorted.
@@ -242,8 +242,13 @@ pub enum UndistortFailure {
 
 impl CameraModel {
     /// Builds the model from a (row-major) camera matrix `[[fx, skew, cx], [0, fy, cy],
-    /// [0, 0, 1]]` and `[k1, k2, p1, p2, k3]`, both assumed finite.
+    /// [0, 0, 1]]` and Brown's `[k1, k2, p1, p2, k3]`, both assumed finite.
     pub fn new(camera_matrix: &Matrix3<f64>, dist_coeffs: &[f64; 5]) -> CoreResult<Self> {
+        Self::with_lens(camera_matrix, LensDistortion::Brown5(*dist_coeffs))
+    }
+
+    /// Builds the model from a camera matrix (as [`Self::new`]) and any lens model.
+    pub fn with_lens(camera_matrix: &Matrix3<f64>, lens: LensDistortion) -> CoreResult<Self> {
         let k = camera_matrix;
         let zeros = [k[(1, 0)], k[(2, 0)], k[(2, 1)], k[(2, 2)] - 1.0];
         if zeros.iter().any(|v| v.abs() > CAMERA_MATRIX_TOL) {
@@ -272,54 +277,35 @@ impl CameraModel {
                 format!("focal lengths must be positive, got fx = {fx}, fy = {fy}"),
             ));
         }
-        let [k1, k2, p1, p2, k3] = *dist_coeffs;
         Ok(Self {
             fx,
             fy,
             skew: k[(0, 1)],
             cx: k[(0, 2)],
             cy: k[(1, 2)],
-            k1,
-            k2,
-            p1,
-            p2,
-            k3,
+            lens,
         })
     }
 
-    /// Brown distortion in normalised coordinates, (x, y) -> (xd, yd), and with `jacobian`
-    /// also its Jacobian [[dxd/dx, dxd/dy], [dyd/dx, dyd/dy]]: the one implementation of the
-    /// lens polynomial that every other method (and quad refinement) goes through.
+    /// The lens map in normalised coordinates, (x, y) -> (xd, yd), and with `jacobian` also
+    /// its Jacobian [[dxd/dx, dxd/dy], [dyd/dx, dyd/dy]]: every other method (and quad
+    /// refinement) goes through it.
     #[inline(always)]
-    fn brown(&self, x: f64, y: f64, jacobian: bool) -> (f64, f64, [f64; 4]) {
-        let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
-        let xy2 = 2.0 * x * y;
-        let xd = x * radial + self.p1 * xy2 + self.p2 * (r2 + 2.0 * x * x);
-        let yd = y * radial + self.p1 * (r2 + 2.0 * y * y) + self.p2 * xy2;
-        if !jacobian {
-            return (xd, yd, [0.0; 4]);
-        }
-        // d(radial)/d(r2), times 2 for d/dx = 2x d/d(r2).
-        let dradial = 2.0 * (self.k1 + r2 * (2.0 * self.k2 + r2 * 3.0 * self.k3));
-        let j00 = radial + x * x * dradial + 2.0 * self.p1 * y + 6.0 * self.p2 * x;
-        let j01 = x * y * dradial + 2.0 * self.p1 * x + 2.0 * self.p2 * y;
-        let j11 = radial + y * y * dradial + 6.0 * self.p1 * y + 2.0 * self.p2 * x;
-        // The mixed derivatives are equal: dxd/dy = dyd/dx.
-        (xd, yd, [j00, j01, j01, j11])
+    fn lens_map(&self, x: f64, y: f64, jacobian: bool) -> (f64, f64, [f64; 4]) {
+        self.lens.apply(x, y, jacobian)
     }
 
-    /// Brown distortion in normalised coordinates: (x, y) -> (xd, yd).
+    /// Lens distortion in normalised coordinates: (x, y) -> (xd, yd).
     #[inline]
     pub fn distort_norm(&self, x: f64, y: f64) -> (f64, f64) {
-        let (xd, yd, _) = self.brown(x, y, false);
+        let (xd, yd, _) = self.lens_map(x, y, false);
         (xd, yd)
     }
 
     /// Jacobian [[dxd/dx, dxd/dy], [dyd/dx, dyd/dy]] of [`Self::distort_norm`] (row-major).
     #[inline]
     pub fn distort_jacobian(&self, x: f64, y: f64) -> [f64; 4] {
-        self.brown(x, y, true).2
+        self.lens_map(x, y, true).2
     }
 
     /// Normalised undistorted point -> distorted pixel (the forward model, as projectPoints
@@ -333,7 +319,7 @@ impl CameraModel {
     /// Normalised undistorted point -> (distorted pixel, Jacobian d(u, v)/d(x, y) row-major).
     #[inline]
     pub fn distort_with_jacobian(&self, x: f64, y: f64) -> ([f64; 2], [f64; 4]) {
-        let (xd, yd, [j00, j01, j10, j11]) = self.brown(x, y, true);
+        let (xd, yd, [j00, j01, j10, j11]) = self.lens_map(x, y, true);
         let jac = [
             self.fx * j00 + self.skew * j10,
             self.fx * j01 + self.skew * j11,

@@ -204,9 +204,11 @@ def make_frame_core(
     camera_matrix: F64,
     dist_coeffs: F64,
     marker_length_m: float,
+    lens_model: str | None = None,
 ) -> Any:
     """A `FrameCore` of `backend` ("rust", "python" or a loaded backend module) built from
-    `config` and the camera and marker: one `process(corners_px, t_capture_s, t_now_s,
+    `config` and the camera (lens_model: "brown5", "rational", "fisheye" or None, the count of
+    dist_coeffs deciding) and marker: one `process(corners_px, t_capture_s, t_now_s,
     enable_forward)` call per frame."""
     core = load_backend(backend) if isinstance(backend, str) else backend
     return core.FrameCore(
@@ -214,4 +216,5 @@ def make_frame_core(
         camera_matrix=np.asarray(camera_matrix, dtype=np.float64),
         dist_coeffs=np.asarray(dist_coeffs, dtype=np.float64).reshape(-1),
         marker_length_m=marker_length_m,
+        lens_model=lens_model,
     )

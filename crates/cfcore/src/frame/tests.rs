@@ -13,7 +13,7 @@ fn config() -> FrameCoreConfig {
     };
     FrameCoreConfig {
         camera_matrix: Matrix3::new(250.0, 0.0, 320.0, 0.0, 250.0, 240.0, 0.0, 0.0, 1.0),
-        dist_coeffs: [0.0; 5],
+        lens: LensDistortion::Brown5([0.0; 5]),
         marker_length_m: 0.19,
         standoff_m: 0.15,
         mount_pitch_up_rad: 0.0,
@@ -61,7 +61,7 @@ fn corners_for(
     let p_m_c = p_m_b + r_m_b * mount.t_b_c;
     let h = 0.5 * cfg.marker_length_m;
     let model = [[-h, h], [h, h], [h, -h], [-h, -h]];
-    let camera = CameraModel::new(&cfg.camera_matrix, &cfg.dist_coeffs).unwrap();
+    let camera = CameraModel::with_lens(&cfg.camera_matrix, cfg.lens).unwrap();
     let mut out = [[0.0; 2]; 4];
     for (o, m) in out.iter_mut().zip(model) {
         let p_m = geometry.r_m_o() * Vector3::new(m[0], m[1], 0.0);

@@ -179,3 +179,126 @@ fn camera_matrix_checks() {
     k[(2, 0)] = 0.5;
     assert!(CameraModel::new(&k, &[0.0; 5]).is_err());
 }
+
+/// The thesis camera with a rational model that is one-to-one over the whole 640x480 frame.
+fn rational_camera() -> CameraModel {
+    let k = Matrix3::new(
+        248.1442, -0.2630, 308.4223, 0.0, 244.0496, 255.1080, 0.0, 0.0, 1.0,
+    );
+    let d = [
+        0.115493, 0.610741, -0.0035, 0.0015, 0.0371053, -0.0934049, 0.822691, 0.118324,
+    ];
+    CameraModel::with_lens(&k, LensDistortion::Rational(d)).unwrap()
+}
+
+/// A 640x480 fisheye whose frame corners see about 74 degrees off the axis.
+fn fisheye_camera() -> CameraModel {
+    let k = Matrix3::new(300.0, 0.0, 321.5, 0.0, 299.0, 238.2, 0.0, 0.0, 1.0);
+    let d = [0.03, -0.01, 0.002, -0.0005];
+    CameraModel::with_lens(&k, LensDistortion::Fisheye(d)).unwrap()
+}
+
+#[test]
+fn wide_lenses_undistort_the_whole_frame() {
+    for cam in [rational_camera(), fisheye_camera()] {
+        for i in 0..=32 {
+            for j in 0..=24 {
+                let (u, v) = (i as f64 * 20.0 - 0.5, j as f64 * 20.0 - 0.5);
+                let p = cam
+                    .undistort(u, v)
+                    .unwrap_or_else(|e| panic!("{u},{v}: {e:?}"));
+                let back = cam.distort(p[0], p[1]);
+                assert!((back[0] - u).abs() < 1e-9 && (back[1] - v).abs() < 1e-9);
+            }
+        }
+    }
+}
+
+#[test]
+fn every_model_has_the_jacobian_of_finite_differences() {
+    let h = 1e-6;
+    for cam in [thesis_camera(), rational_camera(), fisheye_camera()] {
+        for &(x, y) in &[
+            (0.31, -0.42),
+            (1.7, 0.9),
+            (-2.5, -1.1),
+            (1e-9, 2e-9),
+            (0.0, 0.0),
+        ] {
+            if cam.lens.name() == "brown5" && x * x + y * y > 0.9 {
+                continue; // the Brown polynomial is only meaningful inside its fold
+            }
+            let (_, jac) = cam.distort_with_jacobian(x, y);
+            for col in 0..2 {
+                let (dx, dy) = if col == 0 { (h, 0.0) } else { (0.0, h) };
+                let plus = cam.distort(x + dx, y + dy);
+                let minus = cam.distort(x - dx, y - dy);
+                for row in 0..2 {
+                    let fd = (plus[row] - minus[row]) / (2.0 * h);
+                    let got = jac[2 * row + col];
+                    assert!(
+                        (fd - got).abs() < 1e-5 * (1.0 + got.abs()),
+                        "{x},{y}: {fd} {got}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn brown_is_the_rational_model_without_a_denominator() {
+    let k = Matrix3::new(250.0, 0.1, 320.0, 0.0, 251.0, 240.0, 0.0, 0.0, 1.0);
+    let b = [0.2141, -0.2542, -0.0035, 0.0015, -0.0708];
+    let brown = CameraModel::new(&k, &b).unwrap();
+    let mut r = [0.0; 8];
+    r[..5].copy_from_slice(&b);
+    let rational = CameraModel::with_lens(&k, LensDistortion::Rational(r)).unwrap();
+    for &(x, y) in &[(0.1, 0.2), (-0.5, 0.3), (0.6, -0.6)] {
+        assert_eq!(
+            brown.distort_with_jacobian(x, y),
+            rational.distort_with_jacobian(x, y)
+        );
+    }
+}
+
+#[test]
+fn a_rational_pole_is_no_lens() {
+    // 1 - s has its pole at r = 1: nothing beyond is reached, nothing there is a solution.
+    let k = Matrix3::new(250.0, 0.0, 320.0, 0.0, 250.0, 240.0, 0.0, 0.0, 1.0);
+    let d = [0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0];
+    let cam = CameraModel::with_lens(&k, LensDistortion::Rational(d)).unwrap();
+    assert!(cam.distort_norm(1.5, 0.0).0.is_nan());
+    let inside = cam.distort(0.5, 0.0);
+    assert_relative_eq!(
+        cam.undistort(inside[0], inside[1]).unwrap()[0],
+        0.5,
+        epsilon = 1e-12
+    );
+}
+
+#[test]
+fn lens_coefficients_are_checked() {
+    let brown = LensDistortion::from_coeffs(&[0.1, 0.2, 0.0, 0.0], None).unwrap();
+    assert_eq!(brown, LensDistortion::Brown5([0.1, 0.2, 0.0, 0.0, 0.0]));
+    assert_eq!(
+        LensDistortion::from_coeffs(&[0.0; 8], None).unwrap().name(),
+        "rational"
+    );
+    let fisheye = LensDistortion::from_coeffs(&[0.1; 4], Some("fisheye")).unwrap();
+    assert_eq!(fisheye.coeffs(), &[0.1; 4]);
+    for (coeffs, model, name) in [
+        (&[0.0; 6][..], None, "dist_coeffs"),
+        (&[0.0; 5][..], Some("fisheye"), "dist_coeffs"),
+        (&[0.0; 5][..], Some("rational"), "dist_coeffs"),
+        (&[0.0; 5][..], Some("kannala"), "lens_model"),
+        (
+            &[0.0, f64::NAN, 0.0, 0.0][..],
+            Some("fisheye"),
+            "dist_coeffs",
+        ),
+    ] {
+        let err = LensDistortion::from_coeffs(coeffs, model).unwrap_err();
+        assert_eq!(err.name(), name, "{err}");
+    }
+}

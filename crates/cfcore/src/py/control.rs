@@ -448,16 +448,22 @@ pub(crate) struct FrameCore {
 #[pymethods]
 impl FrameCore {
     #[new]
-    #[pyo3(signature = (config, *, camera_matrix, dist_coeffs, marker_length_m))]
+    #[pyo3(signature = (config, *, camera_matrix, dist_coeffs, marker_length_m, lens_model = None))]
     fn new(
         config: &Bound<'_, PyAny>,
         camera_matrix: &Bound<'_, PyAny>,
         dist_coeffs: &Bound<'_, PyAny>,
         marker_length_m: &Bound<'_, PyAny>,
+        lens_model: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         guard("FrameCore", || {
-            let core_config =
-                frame_core_config(config, camera_matrix, dist_coeffs, marker_length_m)?;
+            let core_config = frame_core_config(
+                config,
+                camera_matrix,
+                dist_coeffs,
+                lens_model,
+                marker_length_m,
+            )?;
             Ok(Self {
                 inner: frame::FrameCore::new(core_config)?,
                 config: config.clone().unbind(),

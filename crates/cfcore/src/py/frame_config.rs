@@ -93,10 +93,11 @@ pub(super) fn frame_core_config(
     config: &Bound<'_, PyAny>,
     camera_matrix: &Bound<'_, PyAny>,
     dist_coeffs: &Bound<'_, PyAny>,
+    lens_model: Option<&Bound<'_, PyAny>>,
     marker_length_m: &Bound<'_, PyAny>,
 ) -> PyResult<FrameCoreConfig> {
     let (k, _) = f64_array("camera_matrix", camera_matrix, &[Some(3), Some(3)])?;
-    let (d, _) = f64_array("dist_coeffs", dist_coeffs, &[Some(5)])?;
+    let lens = super::pose::lens(dist_coeffs, lens_model)?;
     let marker_length_m = real("marker_length_m", marker_length_m)?;
     let a: Attributes<'_> = config.extract().map_err(|err| {
         PyTypeError::new_err(format!(
@@ -163,7 +164,7 @@ pub(super) fn frame_core_config(
     )?;
     Ok(FrameCoreConfig {
         camera_matrix: Matrix3::from_row_slice(&k),
-        dist_coeffs: [d[0], d[1], d[2], d[3], d[4]],
+        lens,
         marker_length_m,
         standoff_m: real("standoff_m", &a.standoff_m)?,
         mount_pitch_up_rad: real("mount_pitch_up_rad", &a.mount_pitch_up_rad)?,

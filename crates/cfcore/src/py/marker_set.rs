@@ -72,6 +72,10 @@ pub(crate) fn placements(
 
 /// The pose of the target frame from every observed marker (see the stub).
 #[pyfunction]
+#[pyo3(signature = (
+    ids, corners_px, half_lengths, rotations, translations, camera_matrix, dist_coeffs, *,
+    lens_model = None
+))]
 #[allow(clippy::too_many_arguments)]
 fn solve_marker_set_pose(
     ids: &Bound<'_, PyAny>,
@@ -81,11 +85,12 @@ fn solve_marker_set_pose(
     translations: &Bound<'_, PyAny>,
     camera_matrix: &Bound<'_, PyAny>,
     dist_coeffs: &Bound<'_, PyAny>,
+    lens_model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<(Vec<PoseSolution>, usize)> {
     guard("solve_marker_set_pose", || {
         let places = placements(ids, half_lengths, rotations, translations)?;
         let corners = quads("corners_px", corners_px, places.len())?;
-        let cam = camera(camera_matrix, dist_coeffs)?;
+        let cam = camera(camera_matrix, dist_coeffs, lens_model)?;
         let views: Vec<MarkerView> = places
             .into_iter()
             .zip(corners)

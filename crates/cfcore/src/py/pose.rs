@@ -8,11 +8,11 @@ use pyo3::exceptions::{PyMemoryError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
 use super::checks::{
-    f64_array, f64_array_max, finite, or_default, positive, real, MAX_DLT_POINTS, MAX_POINTS,
-    MAX_SOLUTIONS,
+    f64_array, f64_array_max, finite, or_default, positive, real, string, MAX_DLT_POINTS,
+    MAX_POINTS, MAX_SOLUTIONS,
 };
 use super::guard;
-use crate::geometry::{self, CameraModel};
+use crate::geometry::{self, CameraModel, LensDistortion};
 use crate::homography;
 use crate::pose::{self, DEFAULT_AMBIGUITY_RATIO};
 
@@ -75,14 +75,28 @@ pub(crate) fn quad(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<[[f64; 2]; 4]
     Ok([[v[0], v[1]], [v[2], v[3]], [v[4], v[5]], [v[6], v[7]]])
 }
 
-/// The camera model from `camera_matrix` (3, 3) and `dist_coeffs` (5,) = k1, k2, p1, p2, k3.
+/// The lens model from `dist_coeffs` (N,) and the optional `lens_model` name (None: the count
+/// decides, 4 or 5 Brown, 8 rational; see `LensDistortion::from_coeffs`).
+pub(crate) fn lens(
+    dist_coeffs: &Bound<'_, PyAny>,
+    lens_model: Option<&Bound<'_, PyAny>>,
+) -> PyResult<LensDistortion> {
+    let (d, _) = f64_array("dist_coeffs", dist_coeffs, &[None])?;
+    let model = match lens_model {
+        Some(m) if !m.is_none() => Some(string("lens_model", m)?),
+        _ => None,
+    };
+    Ok(LensDistortion::from_coeffs(&d, model.as_deref())?)
+}
+
+/// The camera model from `camera_matrix` (3, 3), `dist_coeffs` and `lens_model` (`lens`).
 pub(crate) fn camera(
     camera_matrix: &Bound<'_, PyAny>,
     dist_coeffs: &Bound<'_, PyAny>,
+    lens_model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<CameraModel> {
     let k = matrix3("camera_matrix", camera_matrix)?;
-    let (d, _) = f64_array("dist_coeffs", dist_coeffs, &[Some(5)])?;
-    Ok(CameraModel::new(&k, &[d[0], d[1], d[2], d[3], d[4]])?)
+    Ok(CameraModel::with_lens(&k, lens(dist_coeffs, lens_model)?)?)
 }
 
 pub(crate) fn matrix3_to_py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> Bound<'py, PyArray2<f64>> {
@@ -171,15 +185,17 @@ fn matrix_from_euler_zyx<'py>(
 
 /// (N, 2) distorted pixels -> (N, 2) normalised undistorted points.
 #[pyfunction]
+#[pyo3(signature = (points_px, camera_matrix, dist_coeffs, *, lens_model = None))]
 fn undistort_points<'py>(
     py: Python<'py>,
     points_px: &Bound<'py, PyAny>,
     camera_matrix: &Bound<'py, PyAny>,
     dist_coeffs: &Bound<'py, PyAny>,
+    lens_model: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     guard("undistort_points", || {
         let pts = points("points_px", points_px, MAX_POINTS)?;
-        let cam = camera(camera_matrix, dist_coeffs)?;
+        let cam = camera(camera_matrix, dist_coeffs, lens_model)?;
         let out = if pts.len() >= DETACH_MIN_POINTS {
             py.detach(|| geometry::undistort_points("points_px", &pts, &cam))?
         } else {
@@ -191,15 +207,17 @@ fn undistort_points<'py>(
 
 /// (N, 2) normalised undistorted points -> (N, 2) distorted pixels.
 #[pyfunction]
+#[pyo3(signature = (points_norm, camera_matrix, dist_coeffs, *, lens_model = None))]
 fn distort_points<'py>(
     py: Python<'py>,
     points_norm: &Bound<'py, PyAny>,
     camera_matrix: &Bound<'py, PyAny>,
     dist_coeffs: &Bound<'py, PyAny>,
+    lens_model: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     guard("distort_points", || {
         let pts = points("points_norm", points_norm, MAX_POINTS)?;
-        let cam = camera(camera_matrix, dist_coeffs)?;
+        let cam = camera(camera_matrix, dist_coeffs, lens_model)?;
         let out = if pts.len() >= DETACH_MIN_POINTS {
             py.detach(|| geometry::distort_points(&pts, &cam))
         } else {
@@ -299,15 +317,17 @@ impl PoseSolution {
 
 /// IPPE for a square marker: both solutions, best first.
 #[pyfunction]
+#[pyo3(signature = (corners_px, camera_matrix, dist_coeffs, marker_length_m, *, lens_model = None))]
 fn solve_square_pose(
     corners_px: &Bound<'_, PyAny>,
     camera_matrix: &Bound<'_, PyAny>,
     dist_coeffs: &Bound<'_, PyAny>,
     marker_length_m: &Bound<'_, PyAny>,
+    lens_model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Vec<PoseSolution>> {
     guard("solve_square_pose", || {
         let corners = quad("corners_px", corners_px)?;
-        let cam = camera(camera_matrix, dist_coeffs)?;
+        let cam = camera(camera_matrix, dist_coeffs, lens_model)?;
         let length = positive("marker_length_m", marker_length_m)?;
         let sols = pose::solve_square_pose(&corners, &cam, length)?;
         Ok(sols.into_iter().map(PoseSolution::from_core).collect())
@@ -316,15 +336,17 @@ fn solve_square_pose(
 
 /// H = K^-1 H~ = [r1 r2 t], orthonormalised.
 #[pyfunction]
+#[pyo3(signature = (corners_px, camera_matrix, dist_coeffs, marker_length_m, *, lens_model = None))]
 fn pose_from_homography(
     corners_px: &Bound<'_, PyAny>,
     camera_matrix: &Bound<'_, PyAny>,
     dist_coeffs: &Bound<'_, PyAny>,
     marker_length_m: &Bound<'_, PyAny>,
+    lens_model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PoseSolution> {
     guard("pose_from_homography", || {
         let corners = quad("corners_px", corners_px)?;
-        let cam = camera(camera_matrix, dist_coeffs)?;
+        let cam = camera(camera_matrix, dist_coeffs, lens_model)?;
         let length = positive("marker_length_m", marker_length_m)?;
         let sol = pose::pose_from_homography(&corners, &cam, length)?;
         Ok(PoseSolution::from_core(sol))

@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 
 use super::checks::{boolean, f64_array, or_default, positive, MAX_IMAGE_SIDE};
 use super::guard;
-use crate::geometry::CameraModel;
+use crate::geometry::{CameraModel, LensDistortion};
 use crate::refine::{self, sampling, GrayImage, RefineConfig, RefineOutput};
 
 /// The outcome of `refine_quad`.
@@ -81,25 +81,25 @@ impl PyRefineResult {
 fn lens_from_args(
     camera_matrix: Option<&Bound<'_, PyAny>>,
     dist_coeffs: Option<&Bound<'_, PyAny>>,
+    lens_model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Option<CameraModel>> {
     match (camera_matrix, dist_coeffs) {
-        (None, None) => Ok(None),
+        (None, None) => {
+            if lens_model.is_some_and(|m| !m.is_none()) {
+                return Err(PyValueError::new_err(
+                    "lens_model: given without camera_matrix and dist_coeffs",
+                ));
+            }
+            Ok(None)
+        }
         (Some(k), d) => {
             let (kv, _) = f64_array("camera_matrix", k, &[Some(3), Some(3)])?;
-            let dv = match d {
-                Some(d) => f64_array("dist_coeffs", d, &[None])?.0,
-                None => vec![0.0; 5],
-            };
-            if !(dv.len() == 4 || dv.len() == 5) {
-                return Err(PyValueError::new_err(format!(
-                    "dist_coeffs: expected 4 or 5 coefficients (k1, k2, p1, p2[, k3]), got {}",
-                    dv.len()
-                )));
-            }
-            let mut d = [0.0; 5];
-            d[..dv.len()].copy_from_slice(&dv);
             let km = Matrix3::from_row_slice(&kv);
-            Ok(Some(CameraModel::new(&km, &d)?))
+            let lens = match d {
+                Some(d) => super::pose::lens(d, lens_model)?,
+                None => LensDistortion::Brown5([0.0; 5]),
+            };
+            Ok(Some(CameraModel::with_lens(&km, lens)?))
         }
         (None, Some(_)) => Err(PyValueError::new_err(
             "dist_coeffs: given without camera_matrix",
@@ -154,9 +154,10 @@ fn gray_array<'py>(
 /// Sub-pixel corners of a dark-bordered quad from rough corners; see `refine::refine_quad`.
 #[pyfunction]
 #[pyo3(
-    signature = (image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=None, curved=None),
-    text_signature = "(image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=2.0, curved=False)"
+    signature = (image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=None, curved=None, *, lens_model=None),
+    text_signature = "(image, corners_px, camera_matrix=None, dist_coeffs=None, search_px=2.0, curved=False, *, lens_model=None)"
 )]
+#[allow(clippy::too_many_arguments)]
 fn refine_quad(
     py: Python<'_>,
     image: &Bound<'_, PyAny>,
@@ -165,6 +166,7 @@ fn refine_quad(
     dist_coeffs: Option<&Bound<'_, PyAny>>,
     search_px: Option<&Bound<'_, PyAny>>,
     curved: Option<&Bound<'_, PyAny>>,
+    lens_model: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyRefineResult> {
     guard("refine_quad", || {
         let arr = gray_array(py, image)?;
@@ -173,7 +175,7 @@ fn refine_quad(
         for (i, c) in rough.iter_mut().enumerate() {
             *c = [cv[2 * i], cv[2 * i + 1]];
         }
-        let lens = lens_from_args(camera_matrix, dist_coeffs)?;
+        let lens = lens_from_args(camera_matrix, dist_coeffs, lens_model)?;
         let curved = or_default("curved", curved, false, boolean)?;
         if curved && lens.is_some() {
             return Err(PyValueError::new_err(

@@ -37,6 +37,8 @@ def refine_quad(
     dist_coeffs: F64 | None = None,
     search_px: float | None = 2.0,
     curved: bool | None = False,
+    *,
+    lens_model: str | None = None,
 ) -> RefineResult:
     """Sub-pixel corners of a dark-bordered quad from rough corners (see `_cfcore.pyi`).
 
@@ -56,6 +58,7 @@ def refine_quad(
         dist_coeffs,
         _checks.or_default("search_px", search_px, 2.0, _checks.positive),
         _checks.or_default("curved", curved, False, _checks.boolean),
+        lens_model,
     )
 
 

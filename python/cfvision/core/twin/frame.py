@@ -19,6 +19,7 @@ from cfvision.core.frame import FrameCoreConfig
 from cfvision.core.twin import checks, noise
 from cfvision.core.twin.checks import f64_array
 from cfvision.core.twin.geometry import CameraModel
+from cfvision.core.twin.lens import LensDistortion
 from cfvision.core.twin.kalman import PoseKalman
 from cfvision.core.twin.marker_set import (
     MarkerPlacement,
@@ -165,11 +166,13 @@ class FrameCore:
         camera_matrix: F64,
         dist_coeffs: F64,
         marker_length_m: float,
+        lens_model: str | None = None,
     ) -> None:
         # Conversions first, in the binding's order (py/frame_config.rs), then ranges (as
         # the Rust constructor).
         K = f64_array("camera_matrix", camera_matrix, (3, 3)).copy()
-        dist = f64_array("dist_coeffs", dist_coeffs, (5,)).copy()
+        lens = LensDistortion.from_coeffs(dist_coeffs, lens_model)
+        dist = lens.dist_coeffs
         marker_length_m = checks.real("marker_length_m", marker_length_m)
         c = _read_config(config)
         t_B_C = np.array([checks.finite(k, c[k]) for k in ("t_B_C_x_m", "t_B_C_y_m", "t_B_C_z_m")])
@@ -214,7 +217,7 @@ class FrameCore:
         max_yaw_rate_rad_s = checks.real("max_yaw_rate_rad_s", c["max_yaw_rate_rad_s"])
         max_accel_mps2 = checks.real("max_accel_mps2", c["max_accel_mps2"])
         max_yaw_accel_rad_s2 = checks.real("max_yaw_accel_rad_s2", c["max_yaw_accel_rad_s2"])
-        CameraModel.from_arrays(K, dist)  # validates the intrinsics as the Rust core does
+        CameraModel.from_arrays(K, dist, lens.model)  # validates the intrinsics as the Rust core does
         marker_length_m = _positive("marker_length_m", marker_length_m)
         standoff_m = _positive("standoff_m", standoff_m)
         if not (math.isfinite(pitch) and -math.pi / 2 <= pitch <= math.pi / 2):
@@ -271,6 +274,7 @@ class FrameCore:
             pitch_up_rad=pitch, t_B_C=(float(t_B_C[0]), float(t_B_C[1]), float(t_B_C[2]))
         )
         self._K, self._dist, self._length = K, dist, marker_length_m
+        self._lens_model = lens.model
         self._standoff, self._ratio, self._max_speed = standoff_m, ratio, max_speed_mps
         self._config = config
         # The target's id is not the core's concern: it only names a marker in messages.
@@ -324,7 +328,7 @@ class FrameCore:
     def _measure(
         self, views: list[tuple[MarkerPlacement, F64]], tracking: bool
     ) -> tuple[F64, bool, float, int]:
-        cam = CameraModel.from_arrays(self._K, self._dist)
+        cam = CameraModel.from_arrays(self._K, self._dist, self._lens_model)
         marker_set = solve_views(views, cam)
         solutions = marker_set.solutions
         reference = None

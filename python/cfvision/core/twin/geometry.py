@@ -1,5 +1,5 @@
 """Pure-Python twin of `crates/cfcore/src/geometry.rs`: rotations, angle wrapping and the
-OpenCV 5-coefficient Brown lens model applied to points.
+camera (pinhole with skew and one of OpenCV's lens models, `twin.lens`) applied to points.
 
 Scalar work is written in the same operations and order as the Rust core (Python floats and
 the C library's sin/cos/atan2/sqrt), so both backends agree to the last bits even where a
@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from cfvision.core.twin import checks
 from cfvision.core.twin.checks import f64_array
+from cfvision.core.twin.lens import LensDistortion
 
 F64 = npt.NDArray[np.float64]
 # A float or a float64 array: the lens polynomial takes either.
@@ -190,25 +191,24 @@ class UndistortError(ValueError):
 
 @dataclass(frozen=True)
 class CameraModel:
-    """Pinhole with skew and OpenCV's Brown distortion (k1, k2, p1, p2, k3):
-    u = fx xd + skew yd + cx, v = fy yd + cy."""
+    """Pinhole with skew and one of OpenCV's lens models (`LensDistortion`):
+    (xd, yd) = lens(x, y), u = fx xd + skew yd + cx, v = fy yd + cy."""
 
     fx: float
     fy: float
     skew: float
     cx: float
     cy: float
-    k1: float
-    k2: float
-    p1: float
-    p2: float
-    k3: float
+    lens: LensDistortion
 
     @staticmethod
-    def from_arrays(camera_matrix: object, dist_coeffs: object) -> CameraModel:
-        """Checked construction from a (3, 3) camera matrix and (5,) coefficients."""
+    def from_arrays(
+        camera_matrix: object, dist_coeffs: object, lens_model: object = None
+    ) -> CameraModel:
+        """Checked construction from a (3, 3) camera matrix, the coefficients and the
+        optional model name (`LensDistortion.from_coeffs`)."""
         k = f64_array("camera_matrix", camera_matrix, (3, 3))
-        d = f64_array("dist_coeffs", dist_coeffs, (5,))
+        lens = LensDistortion.from_coeffs(dist_coeffs, lens_model)
         zeros = (k[1, 0], k[2, 0], k[2, 1], k[2, 2] - 1.0)
         if any(abs(v) > CAMERA_MATRIX_TOL for v in zeros):
             raise ValueError(
@@ -222,38 +222,25 @@ class CameraModel:
             raise ValueError(
                 f"camera_matrix: focal lengths must be positive, got fx = {fx}, fy = {fy}"
             )
-        k1, k2, p1, p2, k3 = (float(v) for v in d)
-        return CameraModel(
-            fx, fy, float(k[0, 1]), float(k[0, 2]), float(k[1, 2]), k1, k2, p1, p2, k3
-        )
+        return CameraModel(fx, fy, float(k[0, 1]), float(k[0, 2]), float(k[1, 2]), lens)
 
-    # The lens polynomial is written once, for Python floats and numpy arrays alike (the same
-    # element-wise operations in the same order as geometry.rs, so the same bits).
-    def _brown(self, x: T, y: T, jacobian: bool) -> tuple[T, T, tuple[T, T, T, T] | None]:
+    @property
+    def camera_matrix(self) -> F64:
+        """K, with the skew."""
+        return np.array([[self.fx, self.skew, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def _lens_map(self, x: T, y: T, jacobian: bool) -> tuple[T, T, tuple[T, T, T, T] | None]:
         """(xd, yd) and, when asked, the Jacobian (dxd/dx, dxd/dy, dyd/dx, dyd/dy)."""
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
-        xy2 = 2.0 * x * y
-        xd = x * radial + self.p1 * xy2 + self.p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + self.p1 * (r2 + 2.0 * y * y) + self.p2 * xy2
-        if not jacobian:
-            return xd, yd, None
-        # d(radial)/d(r2), times 2 for d/dx = 2x d/d(r2).
-        dradial = 2.0 * (self.k1 + r2 * (2.0 * self.k2 + r2 * 3.0 * self.k3))
-        j00 = radial + x * x * dradial + 2.0 * self.p1 * y + 6.0 * self.p2 * x
-        j01 = x * y * dradial + 2.0 * self.p1 * x + 2.0 * self.p2 * y
-        j11 = radial + y * y * dradial + 6.0 * self.p1 * y + 2.0 * self.p2 * x
-        # The mixed derivatives are equal: dxd/dy = dyd/dx.
-        return xd, yd, (j00, j01, j01, j11)
+        return self.lens.apply(x, y, jacobian)
 
     def distort_norm(self, x: T, y: T) -> tuple[T, T]:
-        """Brown distortion in normalised coordinates: (x, y) -> (xd, yd)."""
-        xd, yd, _ = self._brown(x, y, False)
+        """Lens distortion in normalised coordinates: (x, y) -> (xd, yd)."""
+        xd, yd, _ = self._lens_map(x, y, False)
         return xd, yd
 
     def distort_jacobian(self, x: T, y: T) -> tuple[T, T, T, T]:
         """Jacobian (dxd/dx, dxd/dy, dyd/dx, dyd/dy) of `distort_norm`."""
-        jac = self._brown(x, y, True)[2]
+        jac = self._lens_map(x, y, True)[2]
         assert jac is not None
         return jac
 
@@ -264,7 +251,7 @@ class CameraModel:
 
     def distort_with_jacobian(self, x: T, y: T) -> tuple[T, T, tuple[T, T, T, T]]:
         """(u, v) and the pixel Jacobian (du/dx, du/dy, dv/dx, dv/dy) at (x, y)."""
-        xd, yd, jac = self._brown(x, y, True)
+        xd, yd, jac = self._lens_map(x, y, True)
         assert jac is not None
         j00, j01, j10, j11 = jac
         pix_jac = (
@@ -311,14 +298,14 @@ class CameraModel:
         self, xd: float, yd: float, x: float, y: float, min_det: float
     ) -> tuple[float, float] | str:
         """Solves distort_norm(x, y) = (xd, yd) by backtracking Newton from (x, y)."""
-        brown = self._brown  # bound once: this loop is the twin refinement's inner loop
-        px, py, _ = brown(x, y, False)
+        lens_map = self.lens.apply  # bound once: this loop is the twin refinement's inner loop
+        px, py, _ = lens_map(x, y, False)
         ex, ey = px - xd, py - yd
         err2 = ex * ex + ey * ey
         for _ in range(UNDISTORT_MAX_ITER):
             if err2 == 0.0:
                 break
-            _, _, jac = brown(x, y, True)
+            _, _, jac = lens_map(x, y, True)
             assert jac is not None
             j00, j01, j10, j11 = jac
             det = j00 * j11 - j01 * j10
@@ -330,7 +317,7 @@ class CameraModel:
             accepted = False
             for _ in range(UNDISTORT_MAX_HALVINGS):
                 nx, ny = x + step * dx, y + step * dy
-                px, py, _ = brown(nx, ny, False)
+                px, py, _ = lens_map(nx, ny, False)
                 nex, ney = px - xd, py - yd
                 nerr2 = nex * nex + ney * ney
                 if nerr2 <= err2:
@@ -365,21 +352,25 @@ class CameraModel:
         return out
 
 
-def undistort_points(points_px: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
-    """(N, 2) distorted pixels -> (N, 2) normalised undistorted points (Brown model inverted
+def undistort_points(
+    points_px: F64, camera_matrix: F64, dist_coeffs: F64, *, lens_model: str | None = None
+) -> F64:
+    """(N, 2) distorted pixels -> (N, 2) normalised undistorted points (the lens model inverted
     by Newton's method to convergence; camera_matrix may have skew)."""
     pts = f64_array("points_px", points_px, (None, 2), checks.MAX_POINTS)
-    cam = CameraModel.from_arrays(camera_matrix, dist_coeffs)
+    cam = CameraModel.from_arrays(camera_matrix, dist_coeffs, lens_model)
     out = np.empty((pts.shape[0], 2))
     for i, (u, v) in enumerate(pts.tolist()):
         out[i] = cam.undistort_checked("points_px", i, u, v)
     return out
 
 
-def distort_points(points_norm: F64, camera_matrix: F64, dist_coeffs: F64) -> F64:
+def distort_points(
+    points_norm: F64, camera_matrix: F64, dist_coeffs: F64, *, lens_model: str | None = None
+) -> F64:
     """(N, 2) normalised undistorted points -> (N, 2) distorted pixels (the forward model)."""
     pts = f64_array("points_norm", points_norm, (None, 2), checks.MAX_POINTS)
-    cam = CameraModel.from_arrays(camera_matrix, dist_coeffs)
+    cam = CameraModel.from_arrays(camera_matrix, dist_coeffs, lens_model)
     with np.errstate(all="ignore"):  # an overflow is refused below, as by the Rust core
         u, v = cam.distort(pts[:, 0], pts[:, 1])
     out = np.stack([u, v], axis=1)

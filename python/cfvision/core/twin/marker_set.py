@@ -281,15 +281,17 @@ def solve_views(views: list[tuple[MarkerPlacement, F64]], cam: CameraModel) -> M
     for place, corners in views:
         place.check()
         checks.f64_array("corners_px", corners, (4, 2))
-    K = np.array([[cam.fx, cam.skew, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
-    dist = np.array([cam.k1, cam.k2, cam.p1, cam.p2, cam.k3])
+    K = cam.camera_matrix
+    dist = cam.lens.dist_coeffs
     skipped: list[tuple[int, str]] = []
     starts: list[tuple[M3, V3]] = []
     fit = _Fit([], [], [], [])
     single: list[PoseSolution] | None = None
     for i, (place, corners) in enumerate(views):
         try:
-            sols = solve_square_pose(corners, K, dist, 2.0 * place.half_length_m)
+            sols = solve_square_pose(
+                corners, K, dist, 2.0 * place.half_length_m, lens_model=cam.lens.model
+            )
         except ValueError as why:
             skipped.append((i, str(why)))
             continue
@@ -401,10 +403,12 @@ def solve_marker_set_pose(
     translations: object,
     camera_matrix: F64,
     dist_coeffs: F64,
+    *,
+    lens_model: str | None = None,
 ) -> tuple[list[PoseSolution], int]:
     """See _cfcore.pyi."""
     places = read_placements(ids, half_lengths, rotations, translations)
     quads = read_quads("corners_px", corners_px, len(places))
-    cam = CameraModel.from_arrays(camera_matrix, dist_coeffs)
+    cam = CameraModel.from_arrays(camera_matrix, dist_coeffs, lens_model)
     out = solve_views(list(zip(places, quads, strict=True)), cam)
     return out.solutions, out.markers_used

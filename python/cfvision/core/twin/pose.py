@@ -357,10 +357,14 @@ def _solution(
 
 
 def _prepare(
-    corners_px: F64, camera_matrix: F64, dist_coeffs: F64, marker_length_m: float
+    corners_px: F64,
+    camera_matrix: F64,
+    dist_coeffs: F64,
+    marker_length_m: float,
+    lens_model: str | None,
 ) -> tuple[Quad, Quad, Quad, list[list[float]], CameraModel]:
     c = f64_array("corners_px", corners_px, (4, 2))
-    cam = CameraModel.from_arrays(camera_matrix, dist_coeffs)
+    cam = CameraModel.from_arrays(camera_matrix, dist_coeffs, lens_model)
     length = finite_scalar("marker_length_m", marker_length_m, positive=True)
     corners: Quad = [(u, v) for u, v in c.tolist()]
     # Convex in pixels (what the detector saw) and after undistortion (what H uses).
@@ -372,12 +376,19 @@ def _prepare(
 
 
 def solve_square_pose(
-    corners_px: F64, camera_matrix: F64, dist_coeffs: F64, marker_length_m: float
+    corners_px: F64,
+    camera_matrix: F64,
+    dist_coeffs: F64,
+    marker_length_m: float,
+    *,
+    lens_model: str | None = None,
 ) -> list[PoseSolution]:
     """IPPE for a square marker: both solutions, lowest reprojection error first.
     corners_px: (4, 2) distorted pixels in OpenCV's order, matching object points
     (-L/2, L/2, 0), (L/2, L/2, 0), (L/2, -L/2, 0), (-L/2, -L/2, 0)."""
-    model, corners, norm, h, cam = _prepare(corners_px, camera_matrix, dist_coeffs, marker_length_m)
+    model, corners, norm, h, cam = _prepare(
+        corners_px, camera_matrix, dist_coeffs, marker_length_m, lens_model
+    )
     try:
         r_a, r_b = _ippe_rotations(h)
         a = _solution(r_a, _translation(r_a, model, norm), model, corners, cam)
@@ -389,11 +400,18 @@ def solve_square_pose(
 
 
 def pose_from_homography(
-    corners_px: F64, camera_matrix: F64, dist_coeffs: F64, marker_length_m: float
+    corners_px: F64,
+    camera_matrix: F64,
+    dist_coeffs: F64,
+    marker_length_m: float,
+    *,
+    lens_model: str | None = None,
 ) -> PoseSolution:
     """The classic decomposition (thesis eq. 3.38): [r1 r2 t] = lambda K^-1 H~ with
     lambda = 2 / (|h1| + |h2|) signed so that t_z > 0, r3 = r1 x r2, R the nearest rotation."""
-    model, corners, _, hl, cam = _prepare(corners_px, camera_matrix, dist_coeffs, marker_length_m)
+    model, corners, _, hl, cam = _prepare(
+        corners_px, camera_matrix, dist_coeffs, marker_length_m, lens_model
+    )
     h = np.array(hl)
     with np.errstate(all="ignore"):  # an overflow is refused below, as by the Rust core
         norms = float(np.linalg.norm(h[:, 0])) + float(np.linalg.norm(h[:, 1]))

@@ -57,18 +57,19 @@ from cfvision.core.twin.refine.profile import (
 F64 = npt.NDArray[np.float64]
 
 
-def _lens_from_args(camera_matrix: object, dist_coeffs: object) -> CameraModel | None:
+def _lens_from_args(
+    camera_matrix: object, dist_coeffs: object, lens_model: object
+) -> CameraModel | None:
     if camera_matrix is None:
         if dist_coeffs is not None:
             raise ValueError("dist_coeffs: given without camera_matrix")
+        if lens_model is not None:
+            raise ValueError("lens_model: given without camera_matrix and dist_coeffs")
         return None
     k = f64_array("camera_matrix", camera_matrix, (3, 3))
-    d = np.zeros(5) if dist_coeffs is None else f64_array("dist_coeffs", dist_coeffs, (None,))
-    if len(d) not in (4, 5):
-        raise ValueError(
-            f"dist_coeffs: expected 4 or 5 coefficients (k1, k2, p1, p2[, k3]), got {len(d)}"
-        )
-    return CameraModel.from_arrays(k, np.concatenate([d, np.zeros(5 - len(d))]))
+    if dist_coeffs is None:
+        return CameraModel.from_arrays(k, np.zeros(5))
+    return CameraModel.from_arrays(k, dist_coeffs, lens_model)
 
 
 def refine_quad(
@@ -78,11 +79,12 @@ def refine_quad(
     dist_coeffs: F64 | None = None,
     search_px: float = 2.0,
     curved: bool = False,
+    lens_model: str | None = None,
 ) -> RefineResult:
     """Sub-pixel corners of a dark-bordered quad from rough corners (see `_cfcore.pyi`)."""
     img = _Image(_check_image(image))
     rough = f64_array("corners_px", corners_px, (4, 2)).copy()
-    lens = _lens_from_args(camera_matrix, dist_coeffs)
+    lens = _lens_from_args(camera_matrix, dist_coeffs, lens_model)
     if curved and lens is not None:
         raise ValueError(
             "curved: the curved-edge refinement takes no camera_matrix (it fits the image)"
