@@ -25,7 +25,7 @@ import pytest
 
 from cfvision.cli import main
 from cfvision.sim.camera.lens import LensModel
-from cfvision.vision.calibration import CalibrationError, CameraCalibration, read_lens_file
+from cfvision.vision.calibration import CameraCalibration, read_lens_file
 
 BOARD = ["--charuco", "5x7", "--square-mm", "60", "--marker-mm", "45", "--dict", "DICT_4X4_50"]
 TRUE_K = np.array([[248.1442, 0.0, 308.4223], [0.0, 244.0496, 255.1080], [0.0, 0.0, 1.0]])
@@ -232,7 +232,7 @@ def test_simulator_default_lens_is_refused(tmp_path: Path) -> None:
     assert r["sim_truth"]["fx"] == pytest.approx(CameraCalibration.thesis_default().fx)
 
 
-def test_fisheye_file_is_read_but_refused_downstream(tmp_path: Path) -> None:
+def test_fisheye_file_is_read_for_the_core_too(tmp_path: Path) -> None:
     path = tmp_path / "fish.yaml"
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
     fs.write("model", "fisheye")
@@ -243,8 +243,11 @@ def test_fisheye_file_is_read_but_refused_downstream(tmp_path: Path) -> None:
     fs.release()
     lens = read_lens_file(path)
     assert lens.model == "fisheye" and lens.dist_coeffs.tolist() == [0.3, 0.1, -0.05, 0.08]
-    with pytest.raises(CalibrationError, match=r"fish\.yaml.*'model': a fisheye calibration"):
-        CameraCalibration.load(path)
+    cal = CameraCalibration.load(path)
+    assert cal.model == "fisheye" and cal == lens.to_calibration()
+    # the calibration's lens is the file's (cv2.fisheye's) lens
+    pts = np.array([[0.3, -0.2, 1.0], [1.2, 0.9, 1.0]])
+    np.testing.assert_allclose(cal.project(pts), lens.project(pts), atol=1e-9)
 
 
 def test_video_keeps_only_views_that_add_something(sim_run: dict[str, Any], tmp_path: Path) -> None:

@@ -23,7 +23,9 @@ THESIS_K = np.array([[248.1442, -0.2630, 308.4223], [0.0, 244.0496, 255.1080], [
 THESIS_D = np.array([0.2141, -0.2542, -0.0035, 0.0015, -0.0708])
 # The same camera with a rational model that is one-to-one over the whole frame (its frame
 # corners about 74 degrees off the axis).
-RATIONAL_D = np.array([0.115493, 0.610741, -0.0035, 0.0015, 0.0371053, -0.0934049, 0.822691, 0.118324])
+RATIONAL_D = np.array(
+    [0.115493, 0.610741, -0.0035, 0.0015, 0.0371053, -0.0934049, 0.822691, 0.118324]
+)
 # A fisheye seeing about 74 degrees off the axis at the frame corners.
 FISHEYE_K = np.array([[300.0, 0.0, 321.5], [0.0, 299.0, 238.2], [0.0, 0.0, 1.0]])
 FISHEYE_D = np.array([0.03, -0.01, 0.002, -0.0005])
@@ -121,7 +123,9 @@ def test_the_coefficient_count_decides_unless_named(core: ModuleType) -> None:
     assert np.isfinite(core.undistort_points(px, THESIS_K, RATIONAL_D)).all()
     # 4 coefficients are Brown's k1 k2 p1 p2 unless the fisheye is named.
     brown4 = core.distort_points(np.array([[0.5, 0.2]]), FISHEYE_K, FISHEYE_D)
-    fisheye = core.distort_points(np.array([[0.5, 0.2]]), FISHEYE_K, FISHEYE_D, lens_model="fisheye")
+    fisheye = core.distort_points(
+        np.array([[0.5, 0.2]]), FISHEYE_K, FISHEYE_D, lens_model="fisheye"
+    )
     assert np.abs(brown4 - fisheye).max() > 1.0
 
 

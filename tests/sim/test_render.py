@@ -37,21 +37,34 @@ def measure_corners(
     white: float,
     half_px: float,
     cal: CameraCalibration = CAL,
+    bowed: bool = False,
 ) -> np.ndarray:
     """The marker's outer corners measured on the image alone: along each side, edge points
     from the area under the normalised profile across the edge (exact for any symmetric
     blur and for area-integrated pixels), undistorted, a straight line fitted through them in
-    normalised coordinates, adjacent lines intersected. `approx` only says where to look."""
+    normalised coordinates, adjacent lines intersected. `approx` only says where to look:
+    along the straight chord between its corners, or with `bowed` along the lens's image of
+    the edge (a wide lens's periphery bows an edge out of a few pixels' window)."""
     img = np.asarray(image, np.float32)
     t = np.arange(-half_px, half_px + 1e-9, 0.02)
     lines = []
+    approx_n, approx_ok = cal.normalized_from_pixels(approx)
+    assert approx_ok.all()
     for k in range(4):
-        a, b = approx[k], approx[(k + 1) % 4]
-        d = (b - a) / np.linalg.norm(b - a)
-        normal = np.array([d[1], -d[0]])  # outward: OpenCV's corner order is clockwise
+        # where to look: the approximate edge, straight in normalised coordinates and bowed
+        # by the lens in the image (strongly so in a wide lens's periphery)
+        a, b = approx_n[k], approx_n[(k + 1) % 4]
+        pa, pb = approx[k], approx[(k + 1) % 4]
         points = []
         for s in np.linspace(0.15, 0.85, 40):
-            c = a + s * (b - a)
+            if bowed:
+                c, c2 = cal.pixels_from_normalized(
+                    np.array([a + s * (b - a), a + (s + 1e-4) * (b - a)])
+                )
+            else:
+                c, c2 = pa + s * (pb - pa), pb
+            d = (c2 - c) / np.linalg.norm(c2 - c)
+            normal = np.array([d[1], -d[0]])  # outward: OpenCV's corner order is clockwise
             xy = (c[None, :] + t[:, None] * normal[None, :]).astype(np.float32)
             prof = cv2.remap(img, xy[None, :, 0], xy[None, :, 1], cv2.INTER_LINEAR).ravel()
             p = (prof - dark) / (white - dark)
@@ -71,10 +84,15 @@ def measure_corners(
 def opencv_project(
     points: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, cal: CameraCalibration = CAL
 ) -> np.ndarray:
-    """OpenCV's projection under cfvision's camera model: projectPoints with an identity K
+    """OpenCV's projection under cfvision's camera model: projectPoints (cv2.fisheye's for a
+    fisheye calibration) with an identity K
     gives the distorted normalised points, then the full K (with its skew, which OpenCV's
     projectPoints would drop) is applied by hand."""
-    xd, _ = cv2.projectPoints(points, rvec, tvec, np.eye(3), cal.dist_coeffs)
+    if cal.model == "fisheye":
+        pts = np.asarray(points, np.float64).reshape(-1, 1, 3)
+        xd, _ = cv2.fisheye.projectPoints(pts, rvec, tvec, np.eye(3), cal.dist_coeffs)
+    else:
+        xd, _ = cv2.projectPoints(points, rvec, tvec, np.eye(3), cal.dist_coeffs)
     homog = np.column_stack([xd.reshape(-1, 2), np.ones(len(points))])
     return (homog @ cal.camera_matrix.T)[:, :2]
 
@@ -222,6 +240,50 @@ def test_lens_model_matches_opencv_inside_its_exact_region() -> None:
     plain, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), CAL.camera_matrix, CAL.dist_coeffs)
     yd = (ref[:, 1] - CAL.cy) / CAL.fy
     np.testing.assert_allclose(ref[:, 0] - plain.reshape(-1, 2)[:, 0], CAL.skew * yd, atol=1e-9)
+
+
+# A wide fisheye (about 74 degrees off the axis at the frame corners).
+FISHEYE = CameraCalibration(
+    np.array([[300.0, 0.0, 321.5], [0.0, 299.0, 238.2], [0.0, 0.0, 1.0]]),
+    np.array([0.03, -0.01, 0.002, -0.0005]),
+    (640, 480),
+    "wide fisheye",
+    "fisheye",
+)
+LENSES = {"brown5": CAL, "rational": CameraCalibration.thesis_whole_frame(), "fisheye": FISHEYE}
+
+
+CENTRE, OFF_AXIS = (0.02, -0.03), [(0.44, 0.2), (-0.45, -0.3)]
+
+
+@pytest.mark.parametrize(
+    ("model", "offset"),
+    [(m, CENTRE) for m in LENSES] + [(m, o) for m in ("rational", "fisheye") for o in OFF_AXIS],
+)
+def test_rendered_corners_land_on_opencvs_projection_for_every_model(
+    model: str, offset: tuple[float, float]
+) -> None:
+    """Each lens model renders where OpenCV projects (cv2.projectPoints, cv2.fisheye's), and
+    the whole-frame models do so off the axis too, beyond where the thesis's Brown model folds
+    (where the simulated Brown lens is a continuation OpenCV does not know)."""
+    cal = LENSES[model]
+    R_C_O, t_C_O = marker_pose_facing(0.5, 10.0, -5.0, 4.0, offset)
+    marker = MarkerSpec()
+    truth = opencv_corners(R_C_O, t_C_O, marker, cal)
+    assert ((truth >= 0) & (truth <= [639, 479])).all()
+    frame, corners = render_marker_view(R_C_O, t_C_O, calibration=cal)
+    np.testing.assert_allclose(corners, truth, atol=1e-9)
+    scene = Scene()
+    half = profile_half_px(truth, marker)
+    measured = measure_corners(frame, truth, 255 * scene.marker_black, 255 * scene.board_white,
+                               half, cal, bowed=True)  # fmt: skip
+    assert np.abs(measured - truth).max() < 0.1
+    if offset != CENTRE:
+        rays, _ = cal.normalized_from_pixels(truth)
+        assert math.degrees(math.atan(np.hypot(*rays.T).max())) > 40.0
+        if model == "rational":
+            # the thesis's Brown model of the same camera has no ray for some of them
+            assert not CAL.normalized_from_pixels(truth)[1].all()
 
 
 def test_rendered_corners_follow_a_strong_skew() -> None:

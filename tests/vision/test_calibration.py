@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import cv2
@@ -157,7 +158,9 @@ GOOD_D = "[[0.2, -0.25, 0.0, 0.0, -0.07]]"
         (_yaml("[[248, 0, 308], [0, -244, 255], [0, 0, 1]]", GOOD_D), r"focal lengths"),
         (_yaml("[[248, 0, 308], [0, 244, 255], [0, 0, 2]]", GOOD_D), r"expected the form"),
         (_yaml("[[248, 0, 900], [0, 244, 255], [0, 0, 1]]", GOOD_D), r"principal point"),
-        (_yaml(GOOD_K, "[0.1, 0, 0, 0, 0, 0.5, 0, 0]"), r"non-zero higher terms"),
+        (_yaml(GOOD_K, "[0.1, 0, 0, 0, 0, 0.5, 0, 0, 0.2, 0, 0, 0]"), r"non-zero higher terms"),
+        (_yaml(GOOD_K, GOOD_D, "model: fisheye\n"), r"fisheye model has 4 coefficients"),
+        (_yaml(GOOD_K, GOOD_D, "model: kannala\n"), r"'model'.*unknown lens model"),
         (_yaml(GOOD_K, GOOD_D, "image_width: 640\n"), r"image_width/image_height"),
         (_yaml(GOOD_K, GOOD_D, "image_width: 640\nimage_height: -1\n"), r"'image_height'"),
         (_yaml(GOOD_K, GOOD_D, "image_width: 640.5\nimage_height: 480\n"), r"'image_width'"),
@@ -242,3 +245,51 @@ def test_fold_of_the_thesis_polynomial_is_flagged() -> None:
     assert 0.97 < r_max < 0.99
     _, ok = cal.normalized_from_pixels([[cal.cx, cal.cy], [1.0, 1.0]])
     assert ok.tolist() == [True, False]
+
+
+def test_the_whole_frame_thesis_lens_is_the_thesis_lens_where_that_is_valid() -> None:
+    """Where the thesis's Brown model is one-to-one (0.7 of its fold) the rational model is it
+    to 0.04 px; it is one-to-one over the whole frame, where the Brown model is not."""
+    brown, wide = CameraCalibration.thesis_default(), CameraCalibration.thesis_whole_frame()
+    assert wide.model == "rational" and wide.dist_coeffs.shape == (8,)
+    np.testing.assert_array_equal(wide.camera_matrix, brown.camera_matrix)
+    fold = brown.max_valid_radius()
+    rng = np.random.default_rng(2)
+    r = 0.7 * fold * np.sqrt(rng.uniform(0, 1, 2000))
+    a = rng.uniform(0, 2 * np.pi, 2000)
+    xy = np.c_[r * np.cos(a), r * np.sin(a)]
+    assert np.abs(wide.pixels_from_normalized(xy) - brown.pixels_from_normalized(xy)).max() < 0.04
+    assert wide.max_valid_radius() == math.inf
+    u, v = np.meshgrid(np.arange(0, 640, 8.0), np.arange(0, 480, 8.0))
+    px = np.c_[u.ravel(), v.ravel()]
+    rays, ok = wide.normalized_from_pixels(px)
+    assert ok.all()
+    np.testing.assert_allclose(wide.pixels_from_normalized(rays), px, atol=1e-8)
+    _, brown_ok = brown.normalized_from_pixels(px)
+    assert brown_ok.mean() < 0.6  # half the frame beyond the Brown model's fold
+    corner_deg = math.degrees(math.atan(np.hypot(*rays.T).max()))
+    assert 65.0 < corner_deg < 80.0
+
+
+@pytest.mark.parametrize("name", ["thesis_whole_frame", "fisheye"])
+@pytest.mark.parametrize("ext", [".yaml", ".json"])
+def test_every_model_saves_and_loads(tmp_path: Path, name: str, ext: str) -> None:
+    if name == "fisheye":
+        K = np.array([[300.0, 0.0, 321.5], [0.0, 299.0, 238.2], [0.0, 0.0, 1.0]])
+        cal = CameraCalibration(K, [0.03, -0.01, 0.002, -0.0005], (640, 480), "f", "fisheye")
+    else:
+        cal = CameraCalibration.builtin(name)
+    cal.save(tmp_path / f"cal{ext}")
+    back = CameraCalibration.load(tmp_path / f"cal{ext}")
+    assert back == cal and back.model == cal.model
+
+
+def test_the_model_and_its_coefficient_count_are_checked() -> None:
+    with pytest.raises(CalibrationError, match=r"dist_coeffs.*fisheye model has 4"):
+        CameraCalibration(THESIS_K, THESIS_D, model="fisheye")
+    with pytest.raises(CalibrationError, match=r"dist_coeffs.*8 coefficients are the rational"):
+        CameraCalibration(THESIS_K, np.r_[THESIS_D, 0.1, 0.0, 0.0])
+    with pytest.raises(CalibrationError, match=r"model.*unknown lens model"):
+        CameraCalibration(THESIS_K, THESIS_D, model="kb8")
+    # ROS's spelling is the rational model
+    assert CameraCalibration(THESIS_K, np.zeros(8), model="rational_polynomial").model == "rational"

@@ -150,6 +150,7 @@ class FrameCoreAdapter:
             camera_matrix=np.asarray(calibration.camera_matrix, dtype=np.float64),
             dist_coeffs=np.asarray(calibration.dist_coeffs, dtype=np.float64),
             marker_length_m=length_m,
+            lens_model=calibration.model,
         )
         self._core = self._make(self.core_config, config.marker.length_m)
         self.marker_id = config.marker.id

@@ -65,9 +65,9 @@ class BundleResult:
 
 def project(points_C: F64, K: F64, D: F64) -> tuple[F64, F64]:
     """Pixels (N, 2) of camera-frame points (N, 3) through the full K (skew included: OpenCV's
-    point functions drop K[0, 1], `vision.calibration`) and Brown's distortion D, and their
-    Jacobian (2N, 6) with respect to a left update (d_r, d_t) of the points' frame (columns
-    d_t are also d px / d X_C)."""
+    point functions drop K[0, 1], `vision.calibration`) and the distortion D (brown5 or
+    rational), and their Jacobian (2N, 6) with respect to a left update (d_r, d_t) of the
+    points' frame (columns d_t are also d px / d X_C)."""
     n = points_C.shape[0]
     xd, dxd = cv2.projectPoints(points_C.reshape(-1, 1, 3), _ZERO, _ZERO, _EYE, D)
     A = K[:2, :2]

@@ -1,4 +1,4 @@
-"""Camera calibration: the pinhole matrix and the 5-coefficient Brown lens model.
+"""Camera calibration: the pinhole matrix and the lens model (Brown, rational or fisheye).
 
 (Over 600 lines, as the project's files rarely are: the calibration and the readers of its
 file formats share one set of checks, each naming the file and the key, so they stay in one
@@ -16,16 +16,17 @@ Files are read in the two forms the project meets:
 Anything wrong with a file becomes a `CalibrationError` naming the file and the key.
 
 A file may say which lens model it holds (``model``: brown5, rational or fisheye, as
-`cfvision calibrate` writes; ROS's ``distortion_model`` spellings too). `read_lens_file` reads
-all three (`LensFile`); `CameraCalibration.load` takes only what the rest of cfvision can use,
-the Brown model (a rational file whose extra terms are zero is one), and refuses the others
-by name. A file without the key is Brown (4, 5 coefficients) or rational (8, 12, 14), as
-OpenCV's lengths say; a fisheye file must name its model, its 4 coefficients look like Brown's.
+`cfvision calibrate` writes; ROS's ``distortion_model`` spellings too). `read_lens_file` and
+`CameraCalibration.load` read all three (a rational file whose extra terms are zero is Brown).
+A file without the key is Brown (4, 5 coefficients) or rational (8, 12, 14 with the terms
+beyond the eighth zero), as OpenCV's lengths say; a fisheye file must name its model, its 4
+coefficients look like Brown's.
 
 The camera model of all of cfvision (renderer, detector, refinement, pose, both backends) is
-the full camera matrix with its skew and the Brown coefficients:
+the full camera matrix with its skew and one of the three lens models (`vision.lens_models`;
+the core takes the model's name as ``lens_model`` next to ``dist_coeffs``):
 
-    (xd, yd) = brown(x, y; k1, k2, p1, p2, k3)       x = X/Z, y = Y/Z in the camera frame
+    (xd, yd) = lens(x, y; dist_coeffs)               x = X/Z, y = Y/Z in the camera frame
     u = fx xd + skew yd + cx,   v = fy yd + cy
 
 OpenCV's own point functions (`projectPoints`, `undistortPoints`, `solvePnP`) read only fx,
@@ -66,8 +67,8 @@ IMAGE_SIZE_KEYS = ("image_size", "imageSize")
 MODEL_KEYS = ("model", "distortion_model")
 
 DEFAULT_IMAGE_SIZE = (640, 480)
-# OpenCV's models have 4, 5, 8, 12 or 14 coefficients; we model the first five. Longer
-# vectors are accepted only when the higher terms are zero.
+# OpenCV's models have 4, 5, 8, 12 or 14 coefficients; we model the first five (Brown) or
+# eight (rational). Longer vectors are accepted only when the higher terms are zero.
 N_BROWN = 5
 ACCEPTED_DIST_LENGTHS = (4, 5, 8, 12, 14)
 # A calibration file is a few hundred bytes; refuse to parse something huge by mistake.
@@ -87,7 +88,9 @@ def _readonly(array: npt.ArrayLike, shape: tuple[int, ...]) -> F64:
 
 @dataclass(frozen=True, eq=False)
 class CameraCalibration:
-    """Intrinsics of one camera: K (3x3, with skew in K[0, 1]) and Brown's k1 k2 p1 p2 k3.
+    """Intrinsics of one camera: K (3x3, with skew in K[0, 1]) and the lens model `model`
+    (`lens_models.MODELS`) with its coefficients in OpenCV's order: brown5 k1 k2 p1 p2 k3,
+    rational k1 k2 p1 p2 k3 k4 k5 k6, fisheye k1 k2 k3 k4.
 
     `image_size` is (width, height) in pixels, the resolution K belongs to.
     """
@@ -96,17 +99,23 @@ class CameraCalibration:
     dist_coeffs: F64
     image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE
     name: str = ""
+    model: str = "brown5"
 
     def __post_init__(self) -> None:
         src = "CameraCalibration"
         K = _as_matrix(self.camera_matrix, src, "camera_matrix")
-        D = _as_dist(self.dist_coeffs, src, "dist_coeffs")
+        try:
+            model = lens_models.model_name(self.model)
+        except ValueError as exc:
+            raise CalibrationError(f"{src}: model: {exc}") from None
+        D = _as_dist(self.dist_coeffs, src, "dist_coeffs", model)
         size = _as_size(self.image_size, src)
         _check_intrinsics(K, size, src)
         object.__setattr__(self, "camera_matrix", _readonly(K, (3, 3)))
-        object.__setattr__(self, "dist_coeffs", _readonly(D, (N_BROWN,)))
+        object.__setattr__(self, "dist_coeffs", _readonly(D, (D.size,)))
         object.__setattr__(self, "image_size", size)
         object.__setattr__(self, "name", str(self.name))
+        object.__setattr__(self, "model", model)
 
     # --- the numbers -------------------------------------------------------------------
     @property
@@ -145,11 +154,18 @@ class CameraCalibration:
             and np.array_equal(self.dist_coeffs, other.dist_coeffs)
             and self.image_size == other.image_size
             and self.name == other.name
+            and self.model == other.model
         )
 
     def __hash__(self) -> int:
         return hash(
-            (self.camera_matrix.tobytes(), self.dist_coeffs.tobytes(), self.image_size, self.name)
+            (
+                self.camera_matrix.tobytes(),
+                self.dist_coeffs.tobytes(),
+                self.image_size,
+                self.name,
+                self.model,
+            )
         )
 
     # --- the lens model ------------------------------------------------------------------
@@ -159,12 +175,12 @@ class CameraCalibration:
     @functools.cached_property
     def _lens(self) -> CameraModel:
         return CameraModel.from_arrays(
-            np.array(self.camera_matrix), np.array(self.dist_coeffs, dtype=np.float64)
+            np.array(self.camera_matrix), np.array(self.dist_coeffs, dtype=np.float64), self.model
         )
 
     def pixels_from_normalized(self, xy: npt.ArrayLike) -> F64:
         """Distorted pixels (N, 2) of normalised image points (x/z, y/z) (N, 2):
-        u = fx xd + skew yd + cx, v = fy yd + cy with (xd, yd) the Brown-distorted point."""
+        u = fx xd + skew yd + cx, v = fy yd + cy with (xd, yd) the distorted point."""
         pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         u, v = self._lens.distort(pts[:, 0], pts[:, 1])
         return np.stack([u, v], axis=1)
@@ -183,9 +199,11 @@ class CameraCalibration:
     def normalized_from_pixels(
         self, pixels: npt.ArrayLike, iterations: int = 20
     ) -> tuple[F64, npt.NDArray[np.bool_]]:
-        """Inverts the Brown model by Newton's method: normalised points (N, 2) and whether
+        """Inverts the lens model by Newton's method: normalised points (N, 2) and whether
         each converged to a point where the model is still one-to-one (a strongly distorting
-        polynomial folds back beyond some radius; pixels out there have no ray)."""
+        polynomial folds back beyond some radius; pixels out there have no ray). Points the
+        plain iteration leaves short (a wide lens's periphery) are solved again one by one
+        with the core's backtracking Newton."""
         dn = self.distorted_normalized_from_pixels(pixels)
         xd, yd = dn[:, 0], dn[:, 1]
         x, y = xd.copy(), yd.copy()
@@ -202,14 +220,24 @@ class CameraCalibration:
             # keep diverging points bounded; they are flagged below
             np.clip(x, -1e3, 1e3, out=x)
             np.clip(y, -1e3, 1e3, out=y)
-        fx_, fy_ = lens.distort_norm(x, y)
-        err = np.hypot(fx_ - xd, fy_ - yd)
+        with np.errstate(all="ignore"):  # a diverged point is NaN: flagged below
+            fx_, fy_ = lens.distort_norm(x, y)
+            err = np.hypot(fx_ - xd, fy_ - yd)
         ok = (err < 1e-9) & (det > 0.0) & (np.hypot(x, y) <= self.max_valid_radius())
+        if self.model != "brown5":
+            for i in np.nonzero(~ok)[0].tolist():
+                out = lens.undistort(*(float(c) for c in np.asarray(pixels).reshape(-1, 2)[i]))
+                if not isinstance(out, str) and math.hypot(*out) <= self.max_valid_radius():
+                    x[i], y[i] = out
+                    ok[i] = True
         return np.stack([x, y], axis=1), ok
 
     def max_valid_radius(self) -> float:
-        """The normalised radius up to which the radial part r(1 + k1 r^2 + k2 r^4 + k3 r^6)
-        keeps increasing (inf if it always does), i.e. where the model is one-to-one."""
+        """The normalised radius up to which the radial part of the model keeps increasing
+        (inf if it always does), i.e. where the model is one-to-one: for Brown's
+        r(1 + k1 r^2 + k2 r^4 + k3 r^6) the root of its slope, else `lens_models.fold_radius`."""
+        if self.model != "brown5":
+            return lens_models.fold_radius(self.model, self.dist_coeffs)[0]
         k1, _, _, _, k3 = (float(c) for c in self.dist_coeffs)
         k2 = float(self.dist_coeffs[1])
         # d/dr of r*rad(r^2) = 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3 with s = r^2
@@ -225,6 +253,21 @@ class CameraCalibration:
         K = np.array([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
         D = np.array([0.2141, -0.2542, -0.0035, 0.0015, -0.0708])
         return cls(K, D, (640, 480), name="thesis_5_1")
+
+    @classmethod
+    def thesis_whole_frame(cls) -> CameraCalibration:
+        """The thesis camera with a rational lens model that is one-to-one over the whole
+        640x480 frame: the thesis's K and tangential terms, and a radial factor fitted to the
+        thesis's Brown model out to 0.7 of its fold (r <= 0.69, about 170 px from the
+        principal point; within 0.04 px there), continued beyond as a concave curve whose
+        slope dr_d/dr stays above 0.25 (a wide-angle lens's periphery). The Brown model
+        folds back about 210 px out, leaving half the frame without an undistortion; this
+        one reaches the frame corners about 74 degrees off the axis."""
+        thesis = cls.thesis_default()
+        D = np.array(
+            [0.115493, 0.610741, -0.0035, 0.0015, 0.0371053, -0.0934049, 0.822691, 0.118324]
+        )
+        return cls(thesis.camera_matrix, D, (640, 480), name="thesis_whole_frame", model="rational")
 
     @classmethod
     def load(cls, path: str | Path) -> CameraCalibration:
@@ -271,7 +314,9 @@ class CameraCalibration:
             fs.write("image_width", int(self.width))
             fs.write("image_height", int(self.height))
             fs.write("camera_matrix", np.ascontiguousarray(self.camera_matrix))
-            fs.write("distortion_coefficients", self.dist_coeffs.reshape(1, N_BROWN).copy())
+            fs.write("distortion_coefficients", self.dist_coeffs.reshape(1, -1).copy())
+            if self.model != "brown5":
+                fs.write("model", self.model)
             if self.name:
                 fs.write("name", self.name)
         finally:
@@ -283,6 +328,11 @@ BUILTIN_CALIBRATIONS: dict[str, tuple[Callable[[], CameraCalibration], str]] = {
     "thesis": (
         CameraCalibration.thesis_default,
         "the thesis camera, 640x480 (section 5.1; the simulator's default lens)",
+    ),
+    "thesis_whole_frame": (
+        CameraCalibration.thesis_whole_frame,
+        "the thesis camera with a rational lens model fitted to it that is one-to-one over "
+        "the whole frame",
     ),
 }
 
@@ -310,25 +360,16 @@ class LensFile:
         """(r, r_d) normalised where the model stops being one-to-one ((inf, inf): never)."""
         return lens_models.fold_radius(self.model, self.dist_coeffs)
 
-    def to_calibration(self) -> CameraCalibration:
-        """The `CameraCalibration` of a Brown file; CalibrationError for what cfvision's camera
-        model (renderer, detector, pose) cannot hold."""
-        src = self.source or "calibration"
-        if self.model == "fisheye":
-            raise CalibrationError(
-                f"calibration file {src}: key 'model': a fisheye calibration; cfvision's camera "
-                "model is the 5-coefficient Brown (k1 k2 p1 p2 k3): recalibrate with "
-                "--model brown5"
-            )
-        D = self.dist_coeffs
-        if D.size > N_BROWN and np.any(D[N_BROWN:] != 0.0):
-            raise CalibrationError(
-                f"calibration file {src}: key 'distortion_coefficients': only the "
-                f"5-coefficient Brown model (k1 k2 p1 p2 k3) is supported; got non-zero higher "
-                f"terms {D[N_BROWN:].tolist()} (a {self.model} model: recalibrate with "
-                "--model brown5)"
-            )
-        return CameraCalibration(self.camera_matrix, D[:N_BROWN], self.image_size)
+    def to_calibration(self, name: str = "") -> CameraCalibration:
+        """The `CameraCalibration` of the file: a rational model whose terms beyond Brown's
+        are zero is Brown's."""
+        D, model = self.dist_coeffs, self.model
+        if model == "rational" and not np.any(D[N_BROWN:] != 0.0):
+            D, model = D[:N_BROWN], "brown5"
+        try:
+            return CameraCalibration(self.camera_matrix, D, self.image_size, name, model)
+        except CalibrationError as exc:
+            raise CalibrationError(f"calibration file {self.source}: {exc}") from None
 
 
 def read_lens_file(path: str | Path) -> LensFile:
@@ -525,15 +566,14 @@ def _matrix_value(value: Any, src: str, key: str) -> F64:
 def _from_entries(entries: Mapping[str, Any], src: str) -> CameraCalibration:
     K, d_key, raw = _matrix_and_coeffs(entries, src)
     model = _model_of(entries, src, raw.size)
-    if model != "brown5":
-        # what the rest of cfvision cannot use is refused by name (LensFile.to_calibration)
-        LensFile(model, K, raw, DEFAULT_IMAGE_SIZE, src).to_calibration()
-    D = _as_dist(raw, src, d_key)
+    D = _as_dist(raw, src, d_key, model)
+    if model == "rational" and not np.any(D[N_BROWN:] != 0.0):
+        D, model = D[:N_BROWN], "brown5"  # the rational model without its extra terms
     size = _size_from_entries(entries, src)
     name_val = entries.get("name", "")
     name = name_val if isinstance(name_val, str) else ""
     _check_intrinsics(K, size, src)  # here, so the message names the file
-    return CameraCalibration(K, D, size, name=name)
+    return CameraCalibration(K, D, size, name=name, model=model)
 
 
 def _size_from_entries(entries: Mapping[str, Any], src: str) -> tuple[int, int]:
@@ -596,20 +636,29 @@ def _as_matrix(value: Any, src: str, key: str) -> F64:
     return K
 
 
-def _as_dist(value: Any, src: str, key: str) -> F64:
+def _as_dist(value: Any, src: str, key: str, model: str = "brown5") -> F64:
+    """The coefficients of `model`, as many as it has (`lens_models.N_COEFFS`)."""
     try:
         D = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise CalibrationError(f"{src}: key {key!r}: expected a vector of numbers") from None
     D = _dist_vector(D, src, key)
-    if D.size > N_BROWN and np.any(D[N_BROWN:] != 0.0):
+    want = lens_models.N_COEFFS[model]
+    if model == "fisheye" and D.size != want:
         raise CalibrationError(
-            f"{src}: key {key!r}: only the 5-coefficient Brown model (k1 k2 p1 p2 k3) is "
-            f"supported; got non-zero higher terms {D[N_BROWN:].tolist()}"
+            f"{src}: key {key!r}: a fisheye model has {want} coefficients (k1 k2 k3 k4), "
+            f"got {D.size}"
         )
-    if D.size == 4:
-        D = np.append(D, 0.0)
-    return D[:N_BROWN]
+    if D.size > want and np.any(D[want:] != 0.0):
+        names = {"brown5": "5-coefficient Brown (k1 k2 p1 p2 k3)", "rational": "rational"}
+        raise CalibrationError(
+            f"{src}: key {key!r}: the {names[model]} model has {want} coefficients; got "
+            f"non-zero higher terms {D[want:].tolist()}"
+            + (" (8 coefficients are the rational model)" if model == "brown5" else "")
+        )
+    if D.size < want:
+        D = np.concatenate([D, np.zeros(want - D.size)])
+    return D[:want]
 
 
 def _check_intrinsics(K: F64, size: tuple[int, int], src: str) -> None:

@@ -250,6 +250,7 @@ class MarkerDetector:
         if camera is not None:
             self._K = np.ascontiguousarray(camera.camera_matrix, dtype=np.float64)
             self._D = np.ascontiguousarray(camera.dist_coeffs, dtype=np.float64)
+            self._lens_model = camera.model
 
     def _window_for(self, side_px: float) -> int:
         if self._window is not None:
@@ -497,7 +498,9 @@ class MarkerDetector:
         if self.camera is None:
             return Detection(mid, corners, rough, quality)
         try:
-            sols = self._core.solve_square_pose(corners, self._K, self._D, self.marker_length_m)
+            sols = self._core.solve_square_pose(
+                corners, self._K, self._D, self.marker_length_m, lens_model=self._lens_model
+            )
         except ValueError:
             # A corner beyond the calibration's fold has no ray: corners without a pose.
             return Detection(mid, corners, rough, quality)
@@ -533,7 +536,9 @@ class MarkerDetector:
 
     def _refine(self, frame: U8, rough: F64, search: float) -> Any:
         if self.camera is not None:
-            return self._core.refine_quad(frame, rough, self._K, self._D, search_px=search)
+            return self._core.refine_quad(
+                frame, rough, self._K, self._D, search_px=search, lens_model=self._lens_model
+            )
         side = min(sides(rough))
         if side >= CURVES_MIN_SIDE_PX:
             # No calibration to straighten the edges: a lens bends a near marker's border,

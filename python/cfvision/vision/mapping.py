@@ -215,6 +215,11 @@ def build_map(
         raise MappingError(f"no marker found in any of the {len(views)} views")
     if origin not in seen_ids:
         raise MappingError(f"--origin: marker {origin} is never seen (ids seen: {seen_ids})")
+    if calibration.model == "fisheye":
+        # OpenCV's pinhole solvers below take Brown's and the rational coefficients only
+        raise MappingError(
+            "calibration: a fisheye lens model; the map is solved with brown5 or rational"
+        )
     K = np.asarray(calibration.camera_matrix, dtype=np.float64)
     D = np.asarray(calibration.dist_coeffs, dtype=np.float64).reshape(-1)
     single = [

@@ -19,8 +19,8 @@ from cfvision.core.frame import FrameCoreConfig
 from cfvision.core.twin import checks, noise
 from cfvision.core.twin.checks import f64_array
 from cfvision.core.twin.geometry import CameraModel
-from cfvision.core.twin.lens import LensDistortion
 from cfvision.core.twin.kalman import PoseKalman
+from cfvision.core.twin.lens import LensDistortion
 from cfvision.core.twin.marker_set import (
     MarkerPlacement,
     read_ids,
@@ -217,7 +217,9 @@ class FrameCore:
         max_yaw_rate_rad_s = checks.real("max_yaw_rate_rad_s", c["max_yaw_rate_rad_s"])
         max_accel_mps2 = checks.real("max_accel_mps2", c["max_accel_mps2"])
         max_yaw_accel_rad_s2 = checks.real("max_yaw_accel_rad_s2", c["max_yaw_accel_rad_s2"])
-        CameraModel.from_arrays(K, dist, lens.model)  # validates the intrinsics as the Rust core does
+        CameraModel.from_arrays(
+            K, dist, lens.model
+        )  # validates the intrinsics as the Rust core does
         marker_length_m = _positive("marker_length_m", marker_length_m)
         standoff_m = _positive("standoff_m", standoff_m)
         if not (math.isfinite(pitch) and -math.pi / 2 <= pitch <= math.pi / 2):

@@ -122,9 +122,7 @@ def _tangential(
     return xd, yd, (j00, j01, j01, j11)
 
 
-def _fisheye(
-    k: tuple[float, ...], x: T, y: T, jacobian: bool
-) -> tuple[T, T, Jacobian[T] | None]:
+def _fisheye(k: tuple[float, ...], x: T, y: T, jacobian: bool) -> tuple[T, T, Jacobian[T] | None]:
     k1, k2, k3, k4 = k
     r2 = x * x + y * y
     if isinstance(r2, float):

@@ -272,7 +272,7 @@ def scaled_calibration(cal: CameraCalibration, size: tuple[int, int]) -> CameraC
     # pixel centres at integers: u' + 0.5 = s (u + 0.5)
     K[0, 0], K[0, 1], K[0, 2] = K[0, 0] * sx, K[0, 1] * sx, (K[0, 2] + 0.5) * sx - 0.5
     K[1, 1], K[1, 2] = K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5
-    return CameraCalibration(K, cal.dist_coeffs, size, name=cal.name)
+    return CameraCalibration(K, cal.dist_coeffs, size, name=cal.name, model=cal.model)
 
 
 @dataclass(frozen=True)

@@ -1,15 +1,17 @@
 """The lens the simulated camera sees through: cfvision's camera model (`vision.calibration`,
 docs/frames.md "Camera model"), points to pixels and pixels back to rays.
 
-The model is the full camera matrix fx, fy, skew, cx, cy and the Brown coefficients k1 k2 p1
-p2 k3, so u = fx xd + skew yd + cx. That is OpenCV's `projectPoints` with the skew K[0, 1]
-applied as well (OpenCV drops it): the detector, refinement and pose, which use the full K, see
-the scene exactly. A strongly distorting polynomial (the thesis calibration is one) stops
-growing with the radius and folds back; out there it describes no lens. From the radius where
-the radial curve's slope has fallen to `BLEND_SLOPE` on, the lens continues it as a straight
-line (and holds the tangential terms), so every pixel still sees one direction and the
-periphery looks like a wide-angle lens. Inside that radius (`LensModel.exact_radius`) the
-model is the calibration's exactly.
+The model is the full camera matrix fx, fy, skew, cx, cy and the calibration's lens model
+(`vision.lens_models`: Brown k1 k2 p1 p2 k3, rational k1..k6 p1 p2, or fisheye k1..k4), so
+u = fx xd + skew yd + cx. That is OpenCV's `projectPoints` (`cv2.fisheye.projectPoints`) with
+the skew K[0, 1] applied as well (OpenCV drops it): the detector, refinement and pose, which
+use the full K, see the scene exactly. A strongly distorting polynomial (the thesis's Brown
+calibration is one) stops growing with the radius and folds back; out there it describes no
+lens. From the radius where the radial curve's slope has fallen to `BLEND_SLOPE` on (before
+the fold), the lens continues it as a straight line (and holds the tangential terms), so every
+pixel still sees one direction and the periphery looks like a wide-angle lens. Inside that
+radius (`LensModel.exact_radius`) the model is the calibration's exactly; a model that never
+folds (`CameraCalibration.thesis_whole_frame`) is exact over the whole frame.
 
 The renderer traces the pixel grid's rays (`ray_grid`), inverted from the model by Newton's
 method once per calibration.
@@ -24,7 +26,9 @@ from collections.abc import Callable
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.core.twin.geometry import CameraModel
 from cfvision.sim.camera.scene import MarkerSpec
+from cfvision.vision import lens_models
 from cfvision.vision.calibration import CameraCalibration
 
 F64 = npt.NDArray[np.float64]
@@ -36,28 +40,48 @@ NEWTON_ITERATIONS = 25
 
 
 class LensModel:
-    """The pinhole with skew + Brown model of `CameraCalibration`, continued linearly beyond
-    `exact_radius` when the polynomial folds back."""
+    """The pinhole with skew + lens model of `CameraCalibration`, continued linearly beyond
+    `exact_radius` when the radial curve folds back."""
 
     def __init__(self, calibration: CameraCalibration) -> None:
         self.calibration = calibration
+        self.model = calibration.model
         self.fx, self.fy, self.skew = calibration.fx, calibration.fy, calibration.skew
         self.cx, self.cy = calibration.cx, calibration.cy
-        k1, k2, p1, p2, k3 = (float(c) for c in calibration.dist_coeffs)
-        self.k1, self.k2, self.p1, self.p2, self.k3 = k1, k2, p1, p2, k3
+        d = [float(c) for c in calibration.dist_coeffs]
+        if self.model == "brown5":
+            k1, k2, p1, p2, k3 = d
+            self.k1, self.k2, self.p1, self.p2, self.k3 = k1, k2, p1, p2, k3
+        else:
+            # the tangential terms of the rational model are Brown's; the fisheye has none
+            self.p1, self.p2 = (d[2], d[3]) if self.model == "rational" else (0.0, 0.0)
+            self._exact = CameraModel.from_arrays(
+                calibration.camera_matrix, calibration.dist_coeffs, self.model
+            )
         self.exact_radius = self._blend_radius()
         rb = self.exact_radius
-        if math.isfinite(rb):
+        if not math.isfinite(rb):
+            self._g_b, self._m_b = math.inf, 1.0
+        elif self.model == "brown5":
             s = rb * rb
             self._g_b = rb * (1.0 + s * (k1 + s * (k2 + s * k3)))
             self._m_b = 1.0 + s * (3.0 * k1 + s * (5.0 * k2 + s * 7.0 * k3))
         else:
-            self._g_b, self._m_b = math.inf, 1.0
+            h = 1e-6 * rb
+            g = lens_models.radial_map(self.model, calibration.dist_coeffs, [rb - h, rb, rb + h])
+            self._g_b, self._m_b = float(g[1]), float((g[2] - g[0]) / (2.0 * h))
 
     def _blend_radius(self) -> float:
         fold = self.calibration.max_valid_radius()
         if not math.isfinite(fold):
             return math.inf
+        if self.model != "brown5":
+            rs = np.linspace(0.0, fold, 20001)
+            slope = np.gradient(
+                lens_models.radial_map(self.model, self.calibration.dist_coeffs, rs), rs
+            )
+            below = np.nonzero(slope <= BLEND_SLOPE)[0]
+            return float(rs[below[0]]) if below.size else fold
         # slope 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3 (s = r^2) falls from 1 at 0 to 0 at the fold
         rs = np.linspace(0.0, fold, 20001)
         s = rs * rs
@@ -75,6 +99,8 @@ class LensModel:
 
     def distort(self, x: npt.NDArray, y: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray]:
         """Normalised undistorted -> normalised distorted coordinates."""
+        if self.model != "brown5":
+            return self._distort_other(np.asarray(x, np.float64), np.asarray(y, np.float64))
         r2 = x * x + y * y
         q = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
         xt, yt = x, y
@@ -91,6 +117,26 @@ class LensModel:
         xd = x * q + 2.0 * self.p1 * xt * yt + self.p2 * (rt2 + 2.0 * xt * xt)
         yd = y * q + self.p1 * (rt2 + 2.0 * yt * yt) + 2.0 * self.p2 * xt * yt
         return xd, yd
+
+    def _distort_other(self, x: F64, y: F64) -> tuple[F64, F64]:
+        """`distort` for the rational and fisheye models: the core's (twin's) lens map, and
+        beyond `exact_radius` the straight continuation with the tangential terms held."""
+        with np.errstate(all="ignore"):  # beyond a fold or pole: replaced just below
+            xd, yd = self._exact.distort_norm(x, y)
+        if not math.isfinite(self.exact_radius):
+            return xd, yd
+        r = np.hypot(x, y)
+        outside = r > self.exact_radius
+        if not np.any(outside):
+            return xd, yd
+        r_safe = np.where(outside, r, 1.0)
+        q = (self._g_b + self._m_b * (r - self.exact_radius)) / r_safe
+        shrink = self.exact_radius / r_safe
+        xt, yt = x * shrink, y * shrink
+        rt2 = xt * xt + yt * yt
+        xo = x * q + 2.0 * self.p1 * xt * yt + self.p2 * (rt2 + 2.0 * xt * xt)
+        yo = y * q + self.p1 * (rt2 + 2.0 * yt * yt) + 2.0 * self.p2 * xt * yt
+        return np.where(outside, xo, xd), np.where(outside, yo, yd)
 
     def pixels(self, x: npt.NDArray, y: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray]:
         xd, yd = self.distort(x, y)

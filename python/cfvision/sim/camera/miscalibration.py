@@ -115,7 +115,7 @@ def apply(calibration: CameraCalibration, drawn: DrawnError) -> CameraCalibratio
     dist[0] += drawn.k1
     dist[1] += drawn.k2
     name = f"{calibration.name} (miscalibrated)" if calibration.name else "miscalibrated"
-    return CameraCalibration(K, dist, calibration.image_size, name=name)
+    return CameraCalibration(K, dist, calibration.image_size, name=name, model=calibration.model)
 
 
 def perturbed(
