@@ -168,3 +168,41 @@ def test_a_pose_near_the_frame_corner_with_the_whole_frame_model(core: ModuleTyp
     best = core.solve_square_pose(corners, THESIS_K, RATIONAL_D, 2 * half, lens_model="rational")[0]
     np.testing.assert_allclose(best.tvec, t, atol=1e-9)
     np.testing.assert_allclose(best.rotation, rot, atol=1e-9)
+
+
+@pytest.mark.parametrize("backend", ["rust", "python"])
+def test_the_frame_core_measures_through_the_calibrations_lens(backend: str) -> None:
+    """The mission's per-frame core built from a calibration takes its model: with the
+    whole-frame thesis lens a marker beyond the Brown model's fold is measured, and the two
+    backends measure the same."""
+    from cfvision.core.frame import FrameCoreConfig, make_frame_core
+    from cfvision.vision.calibration import CameraCalibration
+
+    half = 0.1
+    obj = np.array([[-half, half, 0], [half, half, 0], [half, -half, 0], [-half, -half, 0]])
+    cam_pts = obj + np.array([0.25, 0.2, 0.4])
+    outs = {}
+    for cal in (CameraCalibration.thesis_default(), CameraCalibration.thesis_whole_frame()):
+        corners = lens_models.project("rational", THESIS_K, RATIONAL_D, cam_pts)
+        core = make_frame_core(
+            FrameCoreConfig(),
+            backend,
+            camera_matrix=cal.camera_matrix,
+            dist_coeffs=cal.dist_coeffs,
+            marker_length_m=2 * half,
+            lens_model=cal.model,
+        )
+        outs[cal.model] = core.process(corners, 0.0, 0.01)
+        other = make_frame_core(
+            FrameCoreConfig(),
+            "python" if backend == "rust" else "rust",
+            camera_matrix=cal.camera_matrix,
+            dist_coeffs=cal.dist_coeffs,
+            marker_length_m=2 * half,
+            lens_model=cal.model,
+        )
+        twin_out = other.process(corners, 0.0, 0.01)
+        assert twin_out.has_measurement == outs[cal.model].has_measurement
+        np.testing.assert_allclose(twin_out.measured, outs[cal.model].measured, atol=1e-9)
+    assert not outs["brown5"].has_measurement and "undistort" in outs["brown5"].pose_error
+    assert outs["rational"].has_measurement and outs["rational"].reprojection_error_px < 1e-6

@@ -142,3 +142,19 @@ def test_the_realistic_scenario_switches_every_error_source_on() -> None:
     assert s.vehicle.flow_drift_m_per_min > 0 and s.vehicle.flow_scale_error != 0
     assert s.vehicle.ground_effect > 0
     assert s.wind.vy_mps and s.wind.turbulence_mps and any(f.kind == "gust" for f in s.faults)
+
+
+def test_a_scenario_names_a_built_in_calibration() -> None:
+    """camera.calibration_file may name a built-in calibration: the whole-frame thesis lens
+    is the camera's lens (and the mission's calibration), at the scenario's resolution."""
+    s = Scenario.from_text('[camera]\ncalibration_file = "thesis_whole_frame"\n')
+    cal = s.camera.calibration()
+    assert cal.model == "rational" and cal.name == "thesis_whole_frame"
+    assert cal.max_valid_radius() == math.inf
+    half = Scenario.from_text(
+        '[camera]\ncalibration_file = "thesis_whole_frame"\nresolution = [320, 240]\n'
+    ).camera.calibration()
+    assert half.model == "rational" and half.image_size == (320, 240)
+    assert half.fx == pytest.approx(cal.fx / 2)
+    with pytest.raises(ValueError, match="calibration_file"):
+        Scenario.from_text('[camera]\ncalibration_file = "no_such_lens"\n')

@@ -70,7 +70,7 @@ def config_calibration(
     if not calibration_file:
         return None
     try:
-        return CameraCalibration.load(calibration_file)
+        return CameraCalibration.from_name_or_file(calibration_file)
     except ValueError as exc:
         where = flag if path is None else f"{flag} {path}"
         raise InputError(f"{where}: camera.calibration_file: {exc}") from None

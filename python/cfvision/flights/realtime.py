@@ -169,7 +169,7 @@ def load_calibration(config: MissionConfig) -> tuple[CameraCalibration | None, s
     if not path:
         return CameraCalibration.thesis_default(), ""
     try:
-        return CameraCalibration.load(path), ""
+        return CameraCalibration.from_name_or_file(path), ""
     except CalibrationError as exc:
         return None, f"calibration: {exc}"
     except OSError as exc:

@@ -92,7 +92,7 @@ def mission_calibration(
     cannot be read raises `CalibrationError`."""
     path = config.camera.calibration_file
     if path and "camera.calibration_file" in config.explicit:
-        return CameraCalibration.load(path), None
+        return CameraCalibration.from_name_or_file(path), None
     return told_calibration(scenario, lens, seed)
 
 

@@ -424,7 +424,9 @@ class CameraConfig:
     """The on-board camera's calibration and its video link."""
 
     calibration_file: str = _str(
-        "", "OpenCV FileStorage or thesis-style YAML; empty: the thesis calibration (5.1)"
+        "",
+        "OpenCV FileStorage or thesis-style YAML, or a built-in calibration's name (thesis, "
+        "thesis_whole_frame); empty: the thesis calibration (5.1)",
     )
     video_latency_s: float = _num(
         0.1,

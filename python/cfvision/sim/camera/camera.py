@@ -35,7 +35,7 @@ from cfvision.sim.camera.render import Renderer
 from cfvision.sim.camera.scene import Scene
 from cfvision.sim.faults import FaultSchedule
 from cfvision.sim.stand import StandOffset, fault_offset
-from cfvision.vision.calibration import CameraCalibration
+from cfvision.vision.calibration import BUILTIN_CALIBRATIONS, CameraCalibration
 
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
@@ -71,7 +71,9 @@ class SimCameraConfig:
         (640, 480), "width, height; the calibration is scaled to it"
     )
     calibration_file: str | None = documented(
-        None, "calibration file (relative to the scenario file); none: the thesis calibration"
+        None,
+        "calibration file (relative to the scenario file) or a built-in calibration's name "
+        "(thesis, thesis_whole_frame); none: the thesis calibration",
     )
     mount_pitch_deg: float = documented(0.0, "optical axis tilted up from the body's x axis")
     mount_offset_m: tuple[float, float, float] = documented(
@@ -255,6 +257,8 @@ class SimCameraConfig:
         """The calibration file's (or the thesis's), scaled to `resolution` if it differs."""
         if self.calibration_file is None:
             cal = CameraCalibration.thesis_default()
+        elif self.calibration_file in BUILTIN_CALIBRATIONS:
+            cal = CameraCalibration.builtin(self.calibration_file)
         else:
             path = Path(self.calibration_file)
             if base_dir is not None and not path.is_absolute():
