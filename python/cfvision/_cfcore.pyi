@@ -37,6 +37,7 @@ import numpy.typing as npt
 from cfvision.core.frame import FrameCoreConfig
 
 _F64 = npt.NDArray[np.float64]
+_F32 = npt.NDArray[np.float32]
 
 __all__ = [
     "BACKEND",
@@ -403,6 +404,51 @@ def sample_quad(image: npt.NDArray[np.uint8], corners_px: _F64, points_uv: _F64)
     square mapped onto the quad corners_px (4, 2), whose corners stand for (0, 0), (1, 0),
     (1, 1), (0, 1): the square-to-quad homography in closed form. None when three corners are
     collinear or a point falls outside the image's pixel centres."""
+
+# --- the simulated camera's renderer (cfvision.sim.camera.surfaces) ---------------------
+def trace_room(
+    rays: _F32,
+    R_W_C: _F64,
+    p_W_C: _F64,
+    atlas: _F32,
+    room: tuple[float, float, float, float, float, float],
+    face_rows: tuple[float, float, float, float, float, float],
+    out_size: tuple[int, int],
+) -> _F32:
+    """(height, width) float32 radiance of the room box for an image of out_size (width,
+    height), from the camera at p_W_C (inside the room) turned by R_W_C: traced on the grid of
+    rays ((h, w, 2) float32 normalised rays, finite), each ray reading the float32 atlas where it
+    leaves the box (bilinear, edge texels repeated), then scaled up linearly (OpenCV's
+    half-pixel rule). room: (back_x, front_x, half_width, height, wall texel, floor texel)
+    in metres; face_rows: atlas rows of the back, front, left, right, floor and ceiling
+    textures. The atlas's values are not checked (the renderer's own texture)."""
+
+def blend_plane(
+    image: _F32,
+    rays: _F32,
+    box_px: tuple[int, int, int, int],
+    homography: _F64,
+    texture: _F32,
+    supersample: int,
+    v_max: float | None = None,
+) -> None:
+    """Composites a plane's premultiplied (radiance * coverage, coverage) float32 texture
+    (th, tw, 2) into the float32 image (H, W), in place, over box_px (x0, y0, x1, y1): each
+    pixel's texture coordinates are homography (3, 3) of its ray (rays: (H, W, 2) float32,
+    finite in the box), none where the ray meets the plane behind the camera or beyond texture
+    row v_max; scaled up supersample (1..8) times linearly, read bilinearly at 1/32 texel
+    (outside the texture: nothing) and averaged back over each pixel. The texture's values
+    are not checked (the renderer's own)."""
+
+def quantize_frame(
+    radiance: _F32,
+    gain: float,
+    noise: _F32 | None = None,
+    noise_sigma: float | None = 0.0,
+) -> npt.NDArray[np.uint8]:
+    """(H, W) uint8 frame of the float32 radiance (H, W): radiance * gain + noise_sigma * noise
+    (float32 (H, W) standard normal draws, or None) + 0.5, clamped to 0..255 and truncated, in
+    float32 (NaN gives 0). The radiance's and noise's values are not checked."""
 
 # --- the per-frame core -------------------------------------------------------------------
 @final

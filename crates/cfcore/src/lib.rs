@@ -12,6 +12,7 @@ pub mod marker_set;
 pub mod pid;
 pub mod pose;
 pub mod refine;
+pub mod render;
 
 #[cfg(feature = "python")]
 mod py;

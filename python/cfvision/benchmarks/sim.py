@@ -148,7 +148,7 @@ def _warm_up(backend: str, config: MissionConfig) -> None:
 
     scenario = Scenario()
     world = World(scenario, seed=SEED)
-    calibration = sim_camera_for(world, scenario, SEED).renderer.calibration
+    calibration = sim_camera_for(world, scenario, SEED, backend).renderer.calibration
     config = config_for_sim(config, scenario)
     VisionDetector(config, calibration, backend)
     FrameCoreAdapter(config, calibration, backend)

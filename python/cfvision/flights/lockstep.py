@@ -92,7 +92,7 @@ def fly_lockstep(
         raise ValueError(f"backend: expected 'rust' or 'python', got {backend!r}")
     wall0 = time.perf_counter()
     world = World(scenario, seed=seed)
-    camera = sim_camera_for(world, scenario, seed)
+    camera = sim_camera_for(world, scenario, seed, backend)
     # The renderer keeps the true lens; the mission is told the calibration with its errors
     # (or the config's own file).
     calibration, calibration_error = mission_calibration(

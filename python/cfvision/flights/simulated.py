@@ -59,10 +59,13 @@ def rates_source_for(world: World) -> Callable[[float], F64]:
     return rates
 
 
-def sim_camera_for(world: World, scenario: Scenario, seed: int) -> SimCamera:
-    """The simulated on-board camera of `scenario`, looking at `world`'s vehicle."""
+def sim_camera_for(world: World, scenario: Scenario, seed: int, backend: str = "rust") -> SimCamera:
+    """The simulated on-board camera of `scenario`, looking at `world`'s vehicle, its frames
+    drawn by `backend`'s renderer kernels."""
     cam_cfg = scenario.camera
-    renderer = Renderer(cam_cfg.calibration(scenario.source_dir), scenario.scene(), seed=seed)
+    renderer = Renderer(
+        cam_cfg.calibration(scenario.source_dir), scenario.scene(), seed=seed, backend=backend
+    )
     return SimCamera(
         cam_cfg,
         renderer,

@@ -13,6 +13,7 @@ mod control;
 mod frame_config;
 mod marker_set;
 mod pose;
+mod render;
 mod vision;
 
 impl From<CoreError> for PyErr {
@@ -47,5 +48,6 @@ fn _cfcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     control::register(m)?;
     marker_set::register(m)?;
     vision::register(m)?;
+    render::register(m)?;
     Ok(())
 }

@@ -28,6 +28,7 @@ from cfvision.core.twin.pose import (
 )
 from cfvision.core.twin.refine import RefineResult
 from cfvision.core.twin.refine.sampling import sample_quad
+from cfvision.core.twin.render import blend_plane, quantize_frame, trace_room
 
 
 def refine_quad(
@@ -72,18 +73,21 @@ __all__ = [
     "RefineResult",
     "UpdateResult",
     "__version__",
+    "blend_plane",
     "distort_points",
     "euler_zyx_from_matrix",
     "homography_dlt",
     "matrix_from_euler_zyx",
     "matrix_from_rodrigues",
     "pose_from_homography",
+    "quantize_frame",
     "refine_quad",
     "rodrigues_from_matrix",
     "sample_quad",
     "select_pose",
     "solve_marker_set_pose",
     "solve_square_pose",
+    "trace_room",
     "undistort_points",
     "wrap_angle",
 ]

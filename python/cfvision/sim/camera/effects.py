@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.core import load_backend
 from cfvision.sim.camera import analog
 from cfvision.sim.camera.analog import NO_ANALOG, AnalogLink
 from cfvision.sim.camera.lens import LensModel
@@ -94,8 +95,9 @@ class ImageEffects:
     """Applies `Effects` to the radiance of frames `lens.calibration.image_size` wide and high;
     the noise and interference draw from one generator seeded with `seed`, in frame order."""
 
-    def __init__(self, lens: LensModel, seed: int) -> None:
+    def __init__(self, lens: LensModel, seed: int, backend: str = "rust") -> None:
         self.lens = lens
+        self._core = load_backend(backend)
         self.width, self.height = lens.calibration.image_size
         self._rng = np.random.default_rng(seed)
         self._noise: F32 | None = None
@@ -139,6 +141,13 @@ class ImageEffects:
         arng = self._analog_generator() if link.active else None
         if link.rolling_shutter or link.interlace:
             img = self._analog_geometry(img, link, R_W_C, p_W_C, p_W_O, motion, arng)
+        if _gain_and_noise_only(fx):
+            # The rest is the gain, the read noise and the 8-bit rounding: one pass in the core.
+            noise = self._noise_field() if fx.noise_sigma > 0.0 else None
+            return self._core.quantize_frame(
+                np.ascontiguousarray(img, dtype=np.float32), 255.0 * fx.exposure, noise,
+                fx.noise_sigma,
+            )  # fmt: skip
         img = img * np.float32(255.0 * fx.exposure)
         if fx.glare_amplitude > 0.0:
             self._add_glare(img, fx, R_W_C, p_W_C, p_W_O)
@@ -237,6 +246,18 @@ class ImageEffects:
         start = int(rng.integers(0, self.height - 8))
         shift = int(rng.integers(-12, 13))
         img[start : start + 8] = np.roll(img[start : start + 8], shift, axis=1)
+
+
+def _gain_and_noise_only(fx: Effects) -> bool:
+    """Whether after the blurs `fx` only scales, adds read noise and rounds."""
+    return (
+        fx.glare_amplitude == 0.0
+        and fx.shot_noise == 0.0
+        and fx.contrast == 1.0
+        and fx.brightness == 0.0
+        and not fx.analog.active
+        and fx.interference_probability == 0.0
+    )
 
 
 def image_velocity(

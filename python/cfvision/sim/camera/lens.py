@@ -148,17 +148,8 @@ def plane_pixel_box(
     projected at `samples` points a side (a distorted edge bows). `sag_O(x)` bows the plane
     along its z by that much at O's x. None if it is behind the camera or off the image; the
     whole image if it reaches the camera's plane."""
-    ax, bx, ay, by = rect_O
     width, height = size
-    s = np.linspace(0.0, 1.0, samples)
-    outline = np.vstack(
-        [
-            np.column_stack([ax + (bx - ax) * s, np.full_like(s, ay)]),
-            np.column_stack([np.full_like(s, bx), ay + (by - ay) * s]),
-            np.column_stack([bx + (ax - bx) * s, np.full_like(s, by)]),
-            np.column_stack([np.full_like(s, ax), by + (ay - by) * s]),
-        ]
-    )
+    outline = _outline(tuple(float(c) for c in rect_O), samples)
     pts_C = outline @ R_C_O[:, :2].T + t_C_O
     if sag_O is not None:
         pts_C = pts_C + np.outer(sag_O(outline[:, 0]), R_C_O[:, 2])
@@ -174,6 +165,23 @@ def plane_pixel_box(
     return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
 
+@functools.lru_cache(maxsize=64)
+def _outline(rect_O: tuple[float, float, float, float], samples: int) -> F64:
+    """`samples` points a side around the rectangle (ax, bx, ay, by), (4 samples, 2)."""
+    ax, bx, ay, by = rect_O
+    s = np.linspace(0.0, 1.0, samples)
+    out = np.vstack(
+        [
+            np.column_stack([ax + (bx - ax) * s, np.full_like(s, ay)]),
+            np.column_stack([np.full_like(s, bx), ay + (by - ay) * s]),
+            np.column_stack([bx + (ax - bx) * s, np.full_like(s, by)]),
+            np.column_stack([np.full_like(s, ax), by + (ay - by) * s]),
+        ]
+    )
+    out.setflags(write=False)
+    return out
+
+
 @functools.lru_cache(maxsize=8)
 def ray_grid(calibration: CameraCalibration, step: int) -> tuple[F32, F32]:
     """Undistorted normalised rays of the image's pixel centres (step 1), or of the centres of
@@ -186,6 +194,16 @@ def ray_grid(calibration: CameraCalibration, step: int) -> tuple[F32, F32]:
     uu, vv = np.meshgrid(us, vs)
     x, y = lens.rays(uu, vv)
     return x.astype(np.float32), y.astype(np.float32)
+
+
+@functools.lru_cache(maxsize=8)
+def ray_pairs(calibration: CameraCalibration, step: int) -> F32:
+    """`ray_grid` as one read-only (h, w, 2) array of (x, y) per pixel, what the renderer's
+    kernels (`core.load_backend(...).blend_plane`, `trace_room`) take."""
+    rx, ry = ray_grid(calibration, step)
+    out = np.ascontiguousarray(np.dstack([rx, ry]), dtype=np.float32)
+    out.setflags(write=False)
+    return out
 
 
 def corners_in_view(

@@ -52,13 +52,16 @@ class Renderer:
         calibration: CameraCalibration | None = None,
         scene: Scene | None = None,
         seed: int = 0,
+        backend: str = "rust",
     ) -> None:
+        """`backend` draws the pixels: "rust" (the core's kernels) or "python" (its numpy and
+        OpenCV twin); both draw the same frames to float rounding."""
         self.calibration = calibration or CameraCalibration.thesis_default()
         self.scene = scene or Scene()
         self.lens = LensModel(self.calibration)
         self.width, self.height = self.calibration.image_size
-        self.surfaces = Surfaces(self.calibration, self.scene, self.lens)
-        self.image_effects = ImageEffects(self.lens, seed)
+        self.surfaces = Surfaces(self.calibration, self.scene, self.lens, backend)
+        self.image_effects = ImageEffects(self.lens, seed, backend)
 
     # --- geometry ------------------------------------------------------------------------
     def marker_pose_W(self, offset: MarkerOffset | None = None) -> tuple[F64, F64]:

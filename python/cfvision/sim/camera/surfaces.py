@@ -1,5 +1,6 @@
 """What the simulated camera draws: the room around it and the marker's stand, as radiance
-(0..1 of the white level), in numpy and OpenCV with no per-pixel Python.
+(0..1 of the white level). The per-pixel work is the core's (`trace_room`, `blend_plane` of
+`core.load_backend(backend)`: Rust, or its numpy/OpenCV twin); here is what to draw where.
 
 - The room (floor, walls, ceiling) is traced on a grid `BACKGROUND_SCALE` times coarser than
   the image (each ray exits the box through one face; the face's texture coordinates follow
@@ -16,6 +17,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -25,7 +27,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.sim.camera.lens import LensModel, plane_pixel_box, ray_grid
+from cfvision.core import load_backend
+from cfvision.sim.camera.lens import LensModel, plane_pixel_box, ray_pairs
 from cfvision.sim.camera.scene import Scene, floor_texture, wall_texture
 from cfvision.vision.calibration import CameraCalibration
 
@@ -69,6 +72,8 @@ def _pyramid(image: F32, levels: int) -> list[F32]:
             break
         half = cv2.resize(prev, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
         out.append(np.asarray(half, dtype=np.float32))
+    for level in out:
+        level.setflags(write=False)  # cached and shared by every renderer of the scene
     return out
 
 
@@ -77,7 +82,7 @@ class BoardTexture:
     """The stand (board + post) in the marker object frame O as premultiplied (gray*alpha,
     alpha) texture levels; texel (0, 0) of level 0 covers the board's top-left corner."""
 
-    levels: list[F32]
+    levels: tuple[F32, ...]
     texel_m: float
     origin_O: tuple[float, float]  # (X, Y) of the top-left texel's outer corner
 
@@ -89,6 +94,7 @@ class BoardTexture:
         return np.array([[1.0 / s, 0.0, -x0 / s - 0.5], [0.0, -1.0 / s, y0 / s - 0.5], [0, 0, 1]])
 
 
+@functools.lru_cache(maxsize=12)
 def _board_texture(
     scene: Scene, occlusion_fraction: float = 0.0, back: bool = False
 ) -> BoardTexture:
@@ -121,9 +127,10 @@ def _board_texture(
         gray[:board_px, :right] = np.clip(sheet, 0.0, 1.0)
     premul = np.dstack([gray * alpha, alpha])
     half = scene.board_half_m
-    return BoardTexture(_pyramid(premul, TEXTURE_LEVELS), texel_m, (-half, half))
+    return BoardTexture(tuple(_pyramid(premul, TEXTURE_LEVELS)), texel_m, (-half, half))
 
 
+@functools.lru_cache(maxsize=8)
 def _post_texture(scene: Scene) -> BoardTexture:
     """The post from the board's lower edge down to the floor, in the board's plane."""
     texel_m = POST_TEXEL_M
@@ -133,7 +140,7 @@ def _post_texture(scene: Scene) -> BoardTexture:
     premul = np.zeros((rows + 2, cols + 2, 2), np.float32)
     premul[1 : rows + 1, 1 : cols + 1] = (scene.post_gray, 1.0)
     origin = (-scene.post_width_m / 2.0 - texel_m, -scene.board_half_m + texel_m)
-    return BoardTexture(_pyramid(premul, 4), texel_m, origin)
+    return BoardTexture(tuple(_pyramid(premul, 4)), texel_m, origin)
 
 
 @dataclass(frozen=True)
@@ -143,6 +150,7 @@ class _Atlas:
     offsets: dict[str, int]
 
 
+@functools.lru_cache(maxsize=8)
 def _room_atlas(scene: Scene) -> _Atlas:
     floor, _ = floor_texture(scene, FLOOR_TEXEL_M)
     depth = scene.room_front_x_m - scene.room_back_x_m
@@ -169,7 +177,9 @@ def _room_atlas(scene: Scene) -> _Atlas:
         offsets[name] = row + 1
         blocks.append(block)
         row += block.shape[0]
-    return _Atlas(np.vstack(blocks), offsets)
+    atlas = np.vstack(blocks)
+    atlas.setflags(write=False)  # cached and shared by every renderer of the scene
+    return _Atlas(atlas, offsets)
 
 
 # --- drawing --------------------------------------------------------------------------------
@@ -224,8 +234,15 @@ class _Stand:
 class Surfaces:
     """The room and the stand of `scene`, drawn through `lens` at `calibration`'s size."""
 
-    def __init__(self, calibration: CameraCalibration, scene: Scene, lens: LensModel) -> None:
+    def __init__(
+        self,
+        calibration: CameraCalibration,
+        scene: Scene,
+        lens: LensModel,
+        backend: str = "rust",
+    ) -> None:
         self.scene = scene
+        self._core = load_backend(backend)
         self.lens = lens
         self.width, self.height = calibration.image_size
         if self.width % BACKGROUND_SCALE or self.height % BACKGROUND_SCALE:
@@ -233,16 +250,24 @@ class Surfaces:
                 f"calibration.image_size: must be a multiple of {BACKGROUND_SCALE}, "
                 f"got {calibration.image_size}"
             )
-        rx, ry = ray_grid(calibration, 1)
-        self._rays = np.dstack([rx, ry])  # (h, w, 2): what cv2.perspectiveTransform takes
-        self._bx, self._by = ray_grid(calibration, BACKGROUND_SCALE)
+        self._rays = ray_pairs(calibration, 1)  # (h, w, 2) float32
+        self._coarse_rays = ray_pairs(calibration, BACKGROUND_SCALE)
+        # Textures depend on the scene alone: built once per process for each scene.
         self._board = _board_texture(self.scene)
         self._board_back = _board_texture(self.scene, back=True)
         self._post = _post_texture(self.scene)
-        self._occluded: dict[int, BoardTexture] = {}
         self._atlas = _room_atlas(self.scene)
         self._extra_stands = tuple(
             _Stand.of(self.scene.stand_of(placed)) for placed in self.scene.extra_markers
+        )
+        sc = self.scene
+        self._room = (
+            sc.room_back_x_m, sc.room_front_x_m, sc.room_half_width_m, sc.room_height_m,
+            WALL_TEXEL_M, FLOOR_TEXEL_M,
+        )  # fmt: skip
+        off = self._atlas.offsets
+        self._face_rows = tuple(
+            float(off[f]) for f in ("back", "front", "left", "right", "floor", "ceiling")
         )
 
     def radiance(
@@ -294,64 +319,15 @@ class Surfaces:
 
     def _background(self, R: F64, p: F64) -> F32:
         sc = self.scene
-        x, y = self._bx, self._by
-        # world direction of each coarse ray
-        dx = (R[0, 0] * x + R[0, 1] * y + R[0, 2]).astype(np.float32)
-        dy = (R[1, 0] * x + R[1, 1] * y + R[1, 2]).astype(np.float32)
-        dz = (R[2, 0] * x + R[2, 1] * y + R[2, 2]).astype(np.float32)
-        px, py, pz = (
-            float(np.clip(p[0], sc.room_back_x_m + 1e-3, sc.room_front_x_m - 1e-3)),
-            float(np.clip(p[1], -sc.room_half_width_m + 1e-3, sc.room_half_width_m - 1e-3)),
-            float(np.clip(p[2], 1e-3, sc.room_height_m - 1e-3)),
-        )
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tx = np.where(dx < 0, (sc.room_back_x_m - px) / dx, (sc.room_front_x_m - px) / dx)
-            ty = np.where(
-                dy < 0, (-sc.room_half_width_m - py) / dy, (sc.room_half_width_m - py) / dy
-            )
-            tz = np.where(dz < 0, -pz / dz, (sc.room_height_m - pz) / dz)
-        tx = np.where(np.isfinite(tx) & (tx > 0), tx, np.inf)
-        ty = np.where(np.isfinite(ty) & (ty > 0), ty, np.inf)
-        tz = np.where(np.isfinite(tz) & (tz > 0), tz, np.inf)
-        t = np.minimum(np.minimum(tx, ty), tz)
-        hx, hy, hz = px + t * dx, py + t * dy, pz + t * dz
-        off = self._atlas.offsets
-        hit_x = t == tx
-        hit_y = ~hit_x & (t == ty)
-        hit_z = ~hit_x & ~hit_y
-        # atlas coordinates (u: column, v: row), texel centres at integers
-        u_wall_x = (hy + sc.room_half_width_m) / WALL_TEXEL_M - 0.5
-        v_wall = (sc.room_height_m - hz) / WALL_TEXEL_M - 0.5
-        u_wall_y = (hx - sc.room_back_x_m) / WALL_TEXEL_M - 0.5
-        u_floor = (hy + sc.room_half_width_m) / FLOOR_TEXEL_M - 0.5
-        v_floor = (hx - sc.room_back_x_m) / FLOOR_TEXEL_M - 0.5
-        u = np.select([hit_x, hit_y, hit_z & (dz < 0)], [u_wall_x, u_wall_y, u_floor], default=1.5)
-        v = np.select(
-            [
-                hit_x & (dx < 0),
-                hit_x,
-                hit_y & (dy > 0),
-                hit_y,
-                hit_z & (dz < 0),
-            ],
-            [
-                v_wall + off["back"],
-                v_wall + off["front"],
-                v_wall + off["left"],
-                v_wall + off["right"],
-                v_floor + off["floor"],
-            ],
-            default=off["ceiling"] + 1.5,
-        )
-        coarse = cv2.remap(
-            self._atlas.image,
-            u.astype(np.float32),
-            v.astype(np.float32),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
-        full = cv2.resize(coarse, (self.width, self.height), interpolation=cv2.INTER_LINEAR)
-        return np.asarray(full, dtype=np.float32)
+        inside = np.array([
+            np.clip(p[0], sc.room_back_x_m + 1e-3, sc.room_front_x_m - 1e-3),
+            np.clip(p[1], -sc.room_half_width_m + 1e-3, sc.room_half_width_m - 1e-3),
+            np.clip(p[2], 1e-3, sc.room_height_m - 1e-3),
+        ], dtype=np.float64)  # fmt: skip
+        return self._core.trace_room(
+            self._coarse_rays, np.ascontiguousarray(R, dtype=np.float64), inside,
+            self._atlas.image, self._room, self._face_rows, (self.width, self.height),
+        )  # fmt: skip
 
     def _texture_for(self, occlusion_fraction: float) -> BoardTexture:
         if occlusion_fraction <= 0.0:
@@ -359,9 +335,7 @@ class Surfaces:
         key = round(min(occlusion_fraction, 1.0) * 64)
         if key == 0:
             return self._board
-        if key not in self._occluded:
-            self._occluded[key] = _board_texture(self.scene, key / 64.0)
-        return self._occluded[key]
+        return _board_texture(self.scene, key / 64.0)
 
     def _draw_board(
         self,
@@ -411,31 +385,31 @@ class Surfaces:
         area = (x1 - x0) * (y1 - y0)
         n = 1
         if supersample:
-            n = int(
-                np.clip(math.isqrt(SAMPLE_BUDGET // max(area, 1)), MIN_SUPERSAMPLE, MAX_SUPERSAMPLE)
+            n = min(
+                max(math.isqrt(SAMPLE_BUDGET // max(area, 1)), MIN_SUPERSAMPLE), MAX_SUPERSAMPLE
             )
             if area > FULL_SAMPLING_MAX_AREA_PX:
                 n = 1  # a marker filling the frame: one sample per pixel keeps the frame fast
         footprint = self._footprint(tex.homography(0) @ M_inv, t_C_O, box)
         level = math.floor(math.log2(max(footprint / n, 1e-6)) + LEVEL_BIAS)
-        level = int(np.clip(level, 0, len(tex.levels) - 1))
+        level = min(max(level, 0), len(tex.levels) - 1)
         H = tex.homography(level) @ M_inv
+        # The texture must not show beyond rect_O (the post ends at the floor, say).
+        scale = 1.0 / (1 << level)
+        v_max: float | None = ((tex.origin_O[1] - rect_O[2]) / tex.texel_m) * scale - 0.5
+        if v_max is not None and v_max >= tex.levels[level].shape[0] - 1:
+            v_max = None
+        if not bowed:
+            self._core.blend_plane(image, self._rays, box, H, tex.levels[level], n, v_max)
+            return
         rays = self._rays[y0:y1, x0:x1]
-        # Where the plane's horizon crosses the box, rays beyond it meet the plane behind the
-        # camera (w <= 0): they must miss. Elsewhere OpenCV's own transform is exact.
+        # Rays beyond the plane's horizon meet it behind the camera (w <= 0): they miss.
         w = H[2, 0] * rays[..., 0] + H[2, 1] * rays[..., 1] + H[2, 2]
-        uv: npt.NDArray[Any]
-        if bowed:
-            uv = self._bowed_uv(rays, R_C_O, t_C_O, tex.homography(level))
-        else:
-            uv = cv2.perspectiveTransform(np.ascontiguousarray(rays), H)
+        uv = self._bowed_uv(rays, R_C_O, t_C_O, tex.homography(level))
         behind = w <= 0.0
         if np.any(behind):
             uv[behind] = MISS
-        # The texture must not show beyond rect_O (the post ends at the floor, say).
-        scale = 1.0 / (1 << level)
-        v_max = ((tex.origin_O[1] - rect_O[2]) / tex.texel_m) * scale - 0.5
-        if v_max < tex.levels[level].shape[0] - 1:
+        if v_max is not None:
             uv[uv[..., 1] > v_max] = MISS
         blend_texture(image, tex.levels[level], uv, (x0, y0, x1, y1), n)
 

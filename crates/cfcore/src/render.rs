@@ -1,0 +1,604 @@
+//! Per-pixel kernels of the simulated camera's renderer (`cfvision.sim.camera.surfaces`):
+//! the room traced on a coarse ray grid and scaled up, and a textured plane (the stand's board
+//! or post) composited through its homography, supersampled n x n.
+//!
+//! The Python renderer drew these with OpenCV; the kernels here follow the sampling rules of
+//! the OpenCV calls they replace, so the twin (`cfvision/core/twin/render.py`, which still
+//! calls OpenCV) and this module draw the same frames to float rounding:
+//! - `resize` with linear interpolation: destination pixel d reads source (d + 0.5) / scale -
+//!   0.5, clamped to the edge pixels;
+//! - `resize` with area interpolation by an integer factor: the mean of each n x n block;
+//! - `remap` with linear interpolation of a one-channel texture: exact bilinear weights, edge
+//!   pixels repeated; of a two-channel texture: coordinates rounded to 1/32 texel (OpenCV's
+//!   fixed-point maps), taps outside the texture read 0;
+//! - `perspectiveTransform`: in double precision, 0 where |w| <= FLT_EPSILON.
+//!
+//! Nothing here panics on any input: coordinates that are huge or not finite read as outside
+//! the texture (or as its edge, for the room).
+
+use crate::error::{CoreError, CoreResult};
+
+/// Texture coordinate given to plane samples that miss (behind the camera, beyond the
+/// plane's drawn rectangle): far outside any texture, as the Python renderer has it.
+pub const MISS: f32 = -1.0e4;
+/// Subdivisions of a texel that a two-channel lookup rounds its coordinates to.
+const TAB_SIZE: f32 = 32.0;
+/// Largest supersampling factor `blend_plane` accepts.
+pub const MAX_SUPERSAMPLE: usize = 8;
+
+/// A row-major float texture of `channels` interleaved channels.
+#[derive(Debug, Clone, Copy)]
+pub struct Texture<'a> {
+    pub data: &'a [f32],
+    pub width: usize,
+    pub height: usize,
+    pub channels: usize,
+}
+
+impl<'a> Texture<'a> {
+    pub fn new(data: &'a [f32], width: usize, height: usize, channels: usize) -> CoreResult<Self> {
+        if width == 0 || height == 0 || channels == 0 {
+            return Err(bad("texture", "empty".into()));
+        }
+        let len = width
+            .checked_mul(height)
+            .and_then(|n| n.checked_mul(channels));
+        if len != Some(data.len()) {
+            return Err(bad(
+                "texture",
+                format!("{} values for {width} x {height} x {channels}", data.len()),
+            ));
+        }
+        Ok(Self {
+            data,
+            width,
+            height,
+            channels,
+        })
+    }
+}
+
+/// The room box (metres, world frame: x forward, y left, z up, floor at z = 0) and its
+/// texture atlas: texel sizes and the atlas row where each face's texture starts.
+#[derive(Debug, Clone, Copy)]
+pub struct Room {
+    pub back_x_m: f64,
+    pub front_x_m: f64,
+    pub half_width_m: f64,
+    pub height_m: f64,
+    pub wall_texel_m: f64,
+    pub floor_texel_m: f64,
+    /// Atlas rows of the faces: back, front, left, right, floor, ceiling.
+    pub rows: [f64; 6],
+}
+
+fn bad(name: &'static str, reason: String) -> CoreError {
+    CoreError::InvalidArgument { name, reason }
+}
+
+/// Bilinear lookup in a one-channel texture, edge texels repeated (for bilinear weights that
+/// is the coordinate clamped to the texel centres).
+#[inline]
+fn sample_replicate(tex: &Texture<'_>, u: f32, v: f32) -> f32 {
+    let axis = |c: f32, n: usize| -> (usize, usize, f32) {
+        if c.is_nan() {
+            return (0, 0, 0.0);
+        }
+        let c = c.clamp(0.0, (n - 1) as f32);
+        let i0 = c as usize; // c >= 0: truncation is the floor
+        (i0, (i0 + 1).min(n - 1), c - i0 as f32)
+    };
+    let (x0, x1, fx) = axis(u, tex.width);
+    let (y0, y1, fy) = axis(v, tex.height);
+    let w = tex.width;
+    let d = tex.data;
+    let top = d[y0 * w + x0] * (1.0 - fx) + d[y0 * w + x1] * fx;
+    let bottom = d[y1 * w + x0] * (1.0 - fx) + d[y1 * w + x1] * fx;
+    top * (1.0 - fy) + bottom * fy
+}
+
+/// Bilinear lookup of a two-channel texture at 1/32-texel coordinates; outside reads 0.
+#[inline]
+fn sample_constant2(tex: &Texture<'_>, u: f32, v: f32) -> [f32; 2] {
+    let fixed = |c: f32| -> Option<i64> {
+        let s = (c * TAB_SIZE).round_ties_even();
+        // Far outside (or not a number): no tap can be inside.
+        (s.is_finite() && s.abs() < 1.0e9).then_some(s as i64)
+    };
+    let (Some(xs), Some(ys)) = (fixed(u), fixed(v)) else {
+        return [0.0, 0.0];
+    };
+    let (ix, iy) = (xs >> 5, ys >> 5);
+    let fx = (xs & 31) as f32 / TAB_SIZE;
+    let fy = (ys & 31) as f32 / TAB_SIZE;
+    let (w, h) = (tex.width as i64, tex.height as i64);
+    if ix >= w || iy >= h || ix + 1 < 0 || iy + 1 < 0 {
+        return [0.0, 0.0];
+    }
+    let weights = [
+        (1.0 - fy) * (1.0 - fx),
+        (1.0 - fy) * fx,
+        fy * (1.0 - fx),
+        fy * fx,
+    ];
+    if ix >= 0 && iy >= 0 && ix + 1 < w && iy + 1 < h {
+        // All four taps inside (most samples): one row pair, no per-tap test.
+        let k = ((iy * w + ix) as usize) * 2;
+        let row = (w as usize) * 2;
+        let d = tex.data;
+        let (a, b) = (&d[k..k + 4], &d[k + row..k + row + 4]);
+        return [
+            a[0] * weights[0] + a[2] * weights[1] + b[0] * weights[2] + b[2] * weights[3],
+            a[1] * weights[0] + a[3] * weights[1] + b[1] * weights[2] + b[3] * weights[3],
+        ];
+    }
+    let taps = [(ix, iy), (ix + 1, iy), (ix, iy + 1), (ix + 1, iy + 1)];
+    let mut out = [0.0f32; 2];
+    for (&(x, y), &wt) in taps.iter().zip(&weights) {
+        if x >= 0 && y >= 0 && x < w && y < h {
+            let k = ((y * w + x) as usize) * 2;
+            out[0] += tex.data[k] * wt;
+            out[1] += tex.data[k + 1] * wt;
+        }
+    }
+    out
+}
+
+/// Source tap pairs and weights of a linear resize along one axis (`src` to `dst` samples).
+fn linear_taps(src: usize, dst: usize) -> Vec<(usize, usize, f32)> {
+    let scale = src as f64 / dst as f64;
+    (0..dst)
+        .map(|d| {
+            let c = ((d as f64 + 0.5) * scale - 0.5) as f32;
+            let mut s = c.floor();
+            let mut f = c - s;
+            if s < 0.0 {
+                s = 0.0;
+                f = 0.0;
+            }
+            let mut i0 = s as usize;
+            if i0 >= src - 1 {
+                i0 = src - 1;
+                f = 0.0;
+            }
+            (i0, (i0 + 1).min(src - 1), f)
+        })
+        .collect()
+}
+
+/// Linear resize of a row-major image of `channels` interleaved channels from (sw, sh) to
+/// (dw, dh): rows first, then columns, as OpenCV does it.
+pub fn resize_linear(
+    src: &[f32],
+    (sw, sh): (usize, usize),
+    channels: usize,
+    (dw, dh): (usize, usize),
+) -> CoreResult<Vec<f32>> {
+    if sw == 0 || sh == 0 || dw == 0 || dh == 0 || src.len() != sw * sh * channels {
+        return Err(bad(
+            "resize",
+            format!(
+                "{} values for {sw} x {sh} x {channels} -> {dw} x {dh}",
+                src.len()
+            ),
+        ));
+    }
+    let xt = linear_taps(sw, dw);
+    let yt = linear_taps(sh, dh);
+    // Each source row resized horizontally once, then rows blended.
+    let row_len = dw * channels;
+    let mut rows = vec![0.0f32; sh * row_len];
+    for (s, r) in src
+        .chunks_exact(sw * channels)
+        .zip(rows.chunks_exact_mut(row_len))
+    {
+        for (px, &(i0, i1, f)) in r.chunks_exact_mut(channels).zip(&xt) {
+            let (a, b) = (&s[i0 * channels..], &s[i1 * channels..]);
+            for ((o, &va), &vb) in px.iter_mut().zip(a).zip(b) {
+                *o = va * (1.0 - f) + vb * f;
+            }
+        }
+    }
+    let mut out = Vec::with_capacity(dh * row_len);
+    for &(j0, j1, f) in &yt {
+        let r0 = &rows[j0 * row_len..(j0 + 1) * row_len];
+        let r1 = &rows[j1 * row_len..(j1 + 1) * row_len];
+        let g = 1.0 - f;
+        out.extend(r0.iter().zip(r1).map(|(&a, &b)| a * g + b * f));
+    }
+    Ok(out)
+}
+
+/// The room's radiance on a grid of normalised rays (`rays`: row-major (x, y) pairs of a
+/// `size` grid), seen from `p_W_C` (inside the room) turned by `r_w_c`.
+pub fn trace_room(
+    rays: &[f32],
+    size: (usize, usize),
+    r_w_c: &[[f64; 3]; 3],
+    p_w_c: [f64; 3],
+    room: &Room,
+    atlas: &Texture<'_>,
+) -> CoreResult<Vec<f32>> {
+    let (w, h) = size;
+    if rays.len() != w * h * 2 {
+        return Err(bad(
+            "rays",
+            format!("{} values for a {w} x {h} grid of (x, y)", rays.len()),
+        ));
+    }
+    if atlas.channels != 1 {
+        return Err(bad("atlas", "one channel expected".into()));
+    }
+    let r = r_w_c;
+    let [px, py, pz] = p_w_c;
+    let exit = |pos: f64, lo: f64, hi: f64, d: f32| -> f32 {
+        // Distance along the ray to the face it leaves through on this axis (inf: parallel).
+        let t = if d < 0.0 { lo - pos } else { hi - pos } as f32 / d;
+        if t.is_finite() && t > 0.0 {
+            t
+        } else {
+            f32::INFINITY
+        }
+    };
+    let per_wall = (1.0 / room.wall_texel_m) as f32;
+    let per_floor = (1.0 / room.floor_texel_m) as f32;
+    let (back, half, top) = (
+        room.back_x_m as f32,
+        room.half_width_m as f32,
+        room.height_m as f32,
+    );
+    let [row_back, row_front, row_left, row_right, row_floor, row_ceiling] =
+        room.rows.map(|v| v as f32);
+    let mut out = Vec::with_capacity(w * h);
+    for ray in rays.chunks_exact(2) {
+        let (x, y) = (f64::from(ray[0]), f64::from(ray[1]));
+        if !(x.is_finite() && y.is_finite()) {
+            return Err(bad("rays", "not finite".into()));
+        }
+        let dx = (r[0][0] * x + r[0][1] * y + r[0][2]) as f32;
+        let dy = (r[1][0] * x + r[1][1] * y + r[1][2]) as f32;
+        let dz = (r[2][0] * x + r[2][1] * y + r[2][2]) as f32;
+        let tx = exit(px, room.back_x_m, room.front_x_m, dx);
+        let ty = exit(py, -room.half_width_m, room.half_width_m, dy);
+        let tz = exit(pz, 0.0, room.height_m, dz);
+        let t = tx.min(ty).min(tz);
+        let hx = px as f32 + t * dx;
+        let hy = py as f32 + t * dy;
+        let hz = pz as f32 + t * dz;
+        let v_wall = (top - hz) * per_wall - 0.5;
+        let (u, v) = if t == tx {
+            let row = if dx < 0.0 { row_back } else { row_front };
+            ((hy + half) * per_wall - 0.5, v_wall + row)
+        } else if t == ty {
+            let row = if dy > 0.0 { row_left } else { row_right };
+            ((hx - back) * per_wall - 0.5, v_wall + row)
+        } else if dz < 0.0 {
+            (
+                (hy + half) * per_floor - 0.5,
+                (hx - back) * per_floor - 0.5 + row_floor,
+            )
+        } else {
+            (1.5, row_ceiling + 1.5)
+        };
+        out.push(sample_replicate(atlas, u, v));
+    }
+    Ok(out)
+}
+
+/// One plane to composite: the pixel box (x0, y0, x1, y1) it covers, the homography from
+/// normalised rays to its texture coordinates, the supersampling factor, and the last texture
+/// row it may show (`None`: all of it).
+#[derive(Debug, Clone, Copy)]
+pub struct PlaneDraw {
+    pub pixel_box: [usize; 4],
+    pub homography: [[f64; 3]; 3],
+    pub supersample: usize,
+    pub v_max: Option<f32>,
+}
+
+/// Composites a premultiplied (radiance * coverage, coverage) texture lying in a plane into
+/// `image` (row-major, `size`) over `draw.pixel_box`: each pixel's texture coordinates from its
+/// ray (`rays`: (x, y) per pixel of the image), scaled up n x n linearly, the samples looked up
+/// and averaged over each pixel, then blended over what the image holds.
+pub fn blend_plane(
+    image: &mut [f32],
+    size: (usize, usize),
+    rays: &[f32],
+    draw: &PlaneDraw,
+    texture: &Texture<'_>,
+) -> CoreResult<()> {
+    let (iw, ih) = size;
+    if image.len() != iw * ih || rays.len() != iw * ih * 2 {
+        return Err(bad(
+            "image",
+            format!(
+                "image and rays: {} and {} values for a {iw} x {ih} image",
+                image.len(),
+                rays.len()
+            ),
+        ));
+    }
+    if texture.channels != 2 {
+        return Err(bad(
+            "texture",
+            "two channels (premultiplied radiance, coverage) expected".into(),
+        ));
+    }
+    let [x0, y0, x1, y1] = draw.pixel_box;
+    if x0 >= x1 || y0 >= y1 || x1 > iw || y1 > ih {
+        return Err(bad(
+            "box_px",
+            format!("({x0}, {y0}, {x1}, {y1}) is empty or not inside the {iw} x {ih} image"),
+        ));
+    }
+    let n = draw.supersample;
+    if n == 0 || n > MAX_SUPERSAMPLE {
+        return Err(bad(
+            "supersample",
+            format!("must be in 1..={MAX_SUPERSAMPLE}, got {n}"),
+        ));
+    }
+    let (bw, bh) = (x1 - x0, y1 - y0);
+    let m = &draw.homography;
+    let mut uv = Vec::with_capacity(bw * bh * 2);
+    for y in y0..y1 {
+        for ray in rays[(y * iw + x0) * 2..(y * iw + x1) * 2].chunks_exact(2) {
+            let (rx, ry) = (f64::from(ray[0]), f64::from(ray[1]));
+            if !(rx.is_finite() && ry.is_finite()) {
+                return Err(bad("rays", format!("not finite at pixel row {y}")));
+            }
+            let w = m[2][0] * rx + m[2][1] * ry + m[2][2];
+            let (mut u, mut v) = if w.abs() > f64::from(f32::EPSILON) {
+                let inv = 1.0 / w;
+                (
+                    ((m[0][0] * rx + m[0][1] * ry + m[0][2]) * inv) as f32,
+                    ((m[1][0] * rx + m[1][1] * ry + m[1][2]) * inv) as f32,
+                )
+            } else {
+                (0.0, 0.0)
+            };
+            // Beyond the plane's horizon the ray meets it behind the camera.
+            if w <= 0.0 || draw.v_max.is_some_and(|vm| v > vm) {
+                (u, v) = (MISS, MISS);
+            }
+            uv.push(u);
+            uv.push(v);
+        }
+    }
+    let samples = if n > 1 {
+        resize_linear(&uv, (bw, bh), 2, (bw * n, bh * n))?
+    } else {
+        uv
+    };
+    let sw = bw * n;
+    let norm = 1.0 / (n * n) as f32;
+    for y in 0..bh {
+        let row = &mut image[(y0 + y) * iw + x0..(y0 + y) * iw + x1];
+        for (x, px) in row.iter_mut().enumerate() {
+            let mut acc = [0.0f32; 2];
+            for sy in 0..n {
+                let base = ((y * n + sy) * sw + x * n) * 2;
+                for s in samples[base..base + 2 * n].chunks_exact(2) {
+                    let t = sample_constant2(texture, s[0], s[1]);
+                    acc[0] += t[0];
+                    acc[1] += t[1];
+                }
+            }
+            if n > 1 {
+                acc = [acc[0] * norm, acc[1] * norm];
+            }
+            *px = *px * (1.0 - acc[1]) + acc[0];
+        }
+    }
+    Ok(())
+}
+
+/// The 8-bit frame of a radiance image: `radiance * gain + noise_sigma * noise + 0.5`
+/// clamped to 0..255 and truncated, in float32 as the Python effects chain computes it
+/// (`noise`: one standard normal draw per pixel, or none).
+pub fn quantize_frame(
+    radiance: &[f32],
+    gain: f32,
+    noise: Option<(&[f32], f32)>,
+) -> CoreResult<Vec<u8>> {
+    let mut out = Vec::with_capacity(radiance.len());
+    match noise {
+        Some((field, sigma)) => {
+            if field.len() != radiance.len() {
+                return Err(bad(
+                    "noise",
+                    format!("{} values for {} pixels", field.len(), radiance.len()),
+                ));
+            }
+            out.extend(radiance.iter().zip(field).map(|(&r, &z)| {
+                let v = r * gain + sigma * z;
+                (v + 0.5).clamp(0.0, 255.0) as u8
+            }));
+        }
+        None => out.extend(
+            radiance
+                .iter()
+                .map(|&r| (r * gain + 0.5).clamp(0.0, 255.0) as u8),
+        ),
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn linear_resize_matches_the_half_pixel_rule() {
+        let src = [0.0f32, 1.0, 2.0, 3.0];
+        let out = resize_linear(&src, (4, 1), 1, (12, 1)).unwrap();
+        let want = [
+            0.0,
+            0.0,
+            1.0 / 3.0,
+            2.0 / 3.0,
+            1.0,
+            4.0 / 3.0,
+            5.0 / 3.0,
+            2.0,
+            7.0 / 3.0,
+            8.0 / 3.0,
+            3.0,
+            3.0,
+        ];
+        for (a, b) in out.iter().zip(want) {
+            assert!((a - b).abs() < 1e-6, "{out:?}");
+        }
+    }
+
+    #[test]
+    fn two_channel_lookups_round_to_a_32nd_and_read_zero_outside() {
+        let data = [0.0f32, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0];
+        let tex = Texture::new(&data, 2, 2, 2).unwrap();
+        assert_eq!(sample_constant2(&tex, 0.3, 0.0), [0.3125, 0.3125]);
+        assert_eq!(sample_constant2(&tex, MISS, MISS), [0.0, 0.0]);
+        assert_eq!(sample_constant2(&tex, f32::NAN, 0.0), [0.0, 0.0]);
+        // half a texel right of the last column: its own half of the weight only
+        assert_eq!(sample_constant2(&tex, 1.5, 0.0), [0.5, 0.5]);
+    }
+
+    #[test]
+    fn one_channel_lookups_repeat_the_edge() {
+        let data = [0.0f32, 1.0, 2.0, 3.0];
+        let tex = Texture::new(&data, 2, 2, 1).unwrap();
+        assert_eq!(sample_replicate(&tex, -5.0, -5.0), 0.0);
+        assert_eq!(sample_replicate(&tex, 9.0, 9.0), 3.0);
+        assert!((sample_replicate(&tex, 0.5, 0.5) - 1.5).abs() < 1e-6);
+        assert_eq!(sample_replicate(&tex, f32::INFINITY, 0.0), 1.0);
+        assert_eq!(sample_replicate(&tex, f32::NAN, 0.0), 0.0);
+    }
+
+    #[test]
+    fn an_opaque_plane_facing_the_camera_covers_its_box() {
+        // A 4 x 4 texel opaque texture of radiance 0.5, seen square on: u = 40 x + 1.5.
+        let tex_data: Vec<f32> = (0..16).flat_map(|_| [0.5f32, 1.0]).collect();
+        let tex = Texture::new(&tex_data, 4, 4, 2).unwrap();
+        let (w, h) = (8usize, 8usize);
+        let rays: Vec<f32> = (0..h)
+            .flat_map(|y| {
+                (0..w).flat_map(move |x| [(x as f32 - 3.5) / 40.0, (y as f32 - 3.5) / 40.0])
+            })
+            .collect();
+        let mut image = vec![0.1f32; w * h];
+        let draw = PlaneDraw {
+            pixel_box: [0, 0, w, h],
+            homography: [[40.0, 0.0, 1.5], [0.0, 40.0, 1.5], [0.0, 0.0, 1.0]],
+            supersample: 3,
+            v_max: None,
+        };
+        blend_plane(&mut image, (w, h), &rays, &draw, &tex).unwrap();
+        // the texture spans pixels 2..6: inside it the board, outside the old value
+        assert!((image[4 * w + 4] - 0.5).abs() < 1e-6);
+        assert!((image[0] - 0.1).abs() < 1e-6);
+    }
+
+    #[test]
+    fn frames_round_and_clamp_to_eight_bits() {
+        let r = [0.0f32, 0.5, 1.0, 2.0, -1.0, f32::NAN];
+        assert_eq!(
+            quantize_frame(&r, 255.0, None).unwrap(),
+            [0, 128, 255, 255, 0, 0]
+        );
+        let z = [1.0f32, -1.0, 0.0, 0.0, 0.0, 0.0];
+        let out = quantize_frame(&r, 255.0, Some((&z, 2.0))).unwrap();
+        assert_eq!(&out[..2], &[2, 126]);
+        assert!(quantize_frame(&r, 255.0, Some((&z[..2], 2.0))).is_err());
+    }
+
+    #[test]
+    fn bad_boxes_and_factors_are_errors() {
+        let tex_data = [0.0f32; 8];
+        let tex = Texture::new(&tex_data, 2, 2, 2).unwrap();
+        let rays = vec![0.0f32; 32];
+        let mut image = vec![0.0f32; 16];
+        let mut draw = PlaneDraw {
+            pixel_box: [0, 0, 5, 4],
+            homography: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            supersample: 1,
+            v_max: None,
+        };
+        assert!(blend_plane(&mut image, (4, 4), &rays, &draw, &tex).is_err());
+        draw.pixel_box = [0, 0, 4, 4];
+        draw.supersample = 0;
+        assert!(blend_plane(&mut image, (4, 4), &rays, &draw, &tex).is_err());
+        assert!(Texture::new(&tex_data, 3, 2, 2).is_err());
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+
+    /// This thread's time on the CPU (ns): the machine is shared, wall time is not ours.
+    fn cpu_ns() -> f64 {
+        let s = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap_or_default();
+        s.split_whitespace()
+            .next()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0.0)
+    }
+
+    #[test]
+    #[ignore]
+    fn kernel_speed() {
+        let side = 768usize;
+        let tex_data: Vec<f32> = (0..side * side * 2).map(|i| (i % 7) as f32 * 0.1).collect();
+        let tex = Texture::new(&tex_data, side, side, 2).unwrap();
+        let (w, h) = (640usize, 480usize);
+        let rays: Vec<f32> = (0..h)
+            .flat_map(|y| {
+                (0..w).flat_map(move |x| [(x as f32 - 320.0) / 400.0, (y as f32 - 240.0) / 400.0])
+            })
+            .collect();
+        let mut image = vec![0.1f32; w * h];
+        let draw = PlaneDraw {
+            pixel_box: [280, 200, 360, 290],
+            homography: [[1000.0, 0.0, 384.0], [0.0, 1000.0, 384.0], [0.0, 0.0, 1.0]],
+            supersample: 4,
+            v_max: None,
+        };
+        let t = cpu_ns();
+        for _ in 0..100 {
+            blend_plane(&mut image, (w, h), &rays, &draw, &tex).unwrap();
+        }
+        let per = (cpu_ns() - t) / 100.0;
+        println!(
+            "blend {:.3} ms, {:.1} ns/sample",
+            per * 1e-6,
+            per / (80.0 * 90.0 * 16.0)
+        );
+        let atlas_data: Vec<f32> = (0..1066 * 600).map(|i| (i % 13) as f32 * 0.05).collect();
+        let atlas = Texture::new(&atlas_data, 600, 1066, 1).unwrap();
+        let coarse: Vec<f32> = (0..120)
+            .flat_map(|y| {
+                (0..160).flat_map(move |x| [(x as f32 - 80.0) / 100.0, (y as f32 - 60.0) / 100.0])
+            })
+            .collect();
+        let room = Room {
+            back_x_m: -1.5,
+            front_x_m: 4.0,
+            half_width_m: 3.0,
+            height_m: 2.5,
+            wall_texel_m: 0.02,
+            floor_texel_m: 0.01,
+            rows: [600.0, 730.0, 860.0, 990.0, 1.0, 1060.0],
+        };
+        let r = [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]];
+        let t = cpu_ns();
+        let mut c = Vec::new();
+        for _ in 0..100 {
+            c = trace_room(&coarse, (160, 120), &r, [0.0, 0.0, 1.0], &room, &atlas).unwrap();
+        }
+        println!("trace {:.3} ms", (cpu_ns() - t) / 100.0 * 1e-6);
+        let t = cpu_ns();
+        for _ in 0..100 {
+            let _ = resize_linear(&c, (160, 120), 1, (640, 480)).unwrap();
+        }
+        println!("upscale {:.3} ms", (cpu_ns() - t) / 100.0 * 1e-6);
+    }
+}
