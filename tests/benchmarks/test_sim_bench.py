@@ -14,7 +14,7 @@ from cfvision.commands import bench as bench_command
 
 FIELDS = {
     "outcome", "sim_s", "wall_s", "setup_s", "flight_wall_s", "sim_s_per_wall_s",
-    "frames_rendered", "frames_per_s", "stage_s", "stage_share",
+    "frames_rendered", "frames_per_s", "stage_s", "stage_share", "cpu_s", "sim_s_per_cpu_s",
 }  # fmt: skip
 
 
@@ -31,10 +31,13 @@ def test_bench_only_sim_json(capsys: pytest.CaptureFixture[str]) -> None:
     sim = report["sim"]
     assert sim["scenario"] == "thesis"
     assert sim["mission_timeout_s"] == sim_bench.QUICK_MISSION_TIMEOUT_S
-    for backend in ("rust", "python"):
+    for backend in ("rust", "python", sim_bench.TWIN_RENDER):
         entry = sim[backend]
         assert set(entry) == FIELDS
         assert entry["sim_s_per_wall_s"] > 0.0
+        assert entry["cpu_s"] > 0.0 and entry["sim_s_per_cpu_s"] == pytest.approx(
+            entry["sim_s"] / entry["cpu_s"]
+        )
         assert entry["frames_rendered"] > 0 and entry["frames_per_s"] > 0.0
         assert 0.0 < entry["setup_s"] < entry["wall_s"]
         assert set(entry["stage_share"]) == set(sim_bench.STAGES)

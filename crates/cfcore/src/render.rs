@@ -98,13 +98,16 @@ fn sample_replicate(tex: &Texture<'_>, u: f32, v: f32) -> f32 {
 }
 
 /// Bilinear lookup of a two-channel texture at 1/32-texel coordinates; outside reads 0.
+/// A texture coordinate in 1/32 texels, rounded to nearest; None far outside any texture
+/// (or not a number), where no tap can be inside.
+#[inline]
+fn fixed(c: f32) -> Option<i64> {
+    let s = (c * TAB_SIZE).round_ties_even();
+    (s.is_finite() && s.abs() < 1.0e9).then_some(s as i64)
+}
+
 #[inline]
 fn sample_constant2(tex: &Texture<'_>, u: f32, v: f32) -> [f32; 2] {
-    let fixed = |c: f32| -> Option<i64> {
-        let s = (c * TAB_SIZE).round_ties_even();
-        // Far outside (or not a number): no tap can be inside.
-        (s.is_finite() && s.abs() < 1.0e9).then_some(s as i64)
-    };
     let (Some(xs), Some(ys)) = (fixed(u), fixed(v)) else {
         return [0.0, 0.0];
     };
@@ -365,32 +368,203 @@ pub fn blend_plane(
             uv.push(v);
         }
     }
-    let samples = if n > 1 {
-        resize_linear(&uv, (bw, bh), 2, (bw * n, bh * n))?
+    let (ranges, tiles) = if n > 1 {
+        let budget = 2 * (bw * bh * n * n) as i64;
+        (
+            neighbourhood_range(&uv, bw, bh),
+            FlatTiles::build(texture, &uv, budget),
+        )
     } else {
-        uv
+        (Vec::new(), None)
     };
-    let sw = bw * n;
+    // The n x n samples of each pixel: its texture coordinates scaled up linearly (as
+    // `resize_linear` computes them, one sample at a time).
+    let xt = linear_taps(bw, bw * n);
+    let yt = linear_taps(bh, bh * n);
     let norm = 1.0 / (n * n) as f32;
     for y in 0..bh {
         let row = &mut image[(y0 + y) * iw + x0..(y0 + y) * iw + x1];
         for (x, px) in row.iter_mut().enumerate() {
+            if n == 1 {
+                let k = (y * bw + x) * 2;
+                let t = sample_constant2(texture, uv[k], uv[k + 1]);
+                *px = *px * (1.0 - t[1]) + t[0];
+                continue;
+            }
+            // Inside a flat stretch of the texture (a marker cell, the white board) every
+            // sample reads the same value: no need to read them one by one.
+            if let Some(v) = tiles.as_ref().and_then(|t| {
+                // Texels the samples' taps can reach, with a margin for the 1/32 rounding.
+                let [u0, u1, v0, v1] = ranges[y * bw + x];
+                let lo = |c: f32| (c - 0.05).floor();
+                let hi = |c: f32| (c + 0.05).floor() + 1.0;
+                let ok = u0 > -2.0 && v0 > -2.0 && u1 < 1.0e8 && v1 < 1.0e8;
+                ok.then(|| t.flat_over(lo(u0) as i64, hi(u1) as i64, lo(v0) as i64, hi(v1) as i64))
+                    .flatten()
+            }) {
+                *px = *px * (1.0 - v[1]) + v[0];
+                continue;
+            }
             let mut acc = [0.0f32; 2];
-            for sy in 0..n {
-                let base = ((y * n + sy) * sw + x * n) * 2;
-                for s in samples[base..base + 2 * n].chunks_exact(2) {
-                    let t = sample_constant2(texture, s[0], s[1]);
+            for &(j0, j1, fy) in &yt[y * n..(y + 1) * n] {
+                let (r0, r1) = (j0 * bw, j1 * bw);
+                for &(i0, i1, fx) in &xt[x * n..(x + 1) * n] {
+                    let mut c = [0.0f32; 2];
+                    for (ch, cv) in c.iter_mut().enumerate() {
+                        let top = uv[(r0 + i0) * 2 + ch] * (1.0 - fx) + uv[(r0 + i1) * 2 + ch] * fx;
+                        let bottom =
+                            uv[(r1 + i0) * 2 + ch] * (1.0 - fx) + uv[(r1 + i1) * 2 + ch] * fx;
+                        *cv = top * (1.0 - fy) + bottom * fy;
+                    }
+                    let t = sample_constant2(texture, c[0], c[1]);
                     acc[0] += t[0];
                     acc[1] += t[1];
                 }
             }
-            if n > 1 {
-                acc = [acc[0] * norm, acc[1] * norm];
-            }
+            acc = [acc[0] * norm, acc[1] * norm];
             *px = *px * (1.0 - acc[1]) + acc[0];
         }
     }
     Ok(())
+}
+
+/// Side, in texels, of the tiles `FlatTiles` checks.
+const TILE: i64 = 4;
+
+/// Which TILE x TILE tiles of a texture, over the texels a plane's samples reach, hold one
+/// value throughout (both channels).
+struct FlatTiles {
+    origin: [i64; 2], // first tile's (column, row) in tiles
+    cols: i64,
+    rows: i64,
+    size: [i64; 2], // texture width, height
+    value: Vec<Option<[f32; 2]>>,
+}
+
+impl FlatTiles {
+    /// None when the samples reach no texel, or spread over many more texels than there
+    /// are samples (checking the tiles would cost more than it saves).
+    fn build(tex: &Texture<'_>, uv: &[f32], max_texels: i64) -> Option<Self> {
+        let (w, h) = (tex.width as i64, tex.height as i64);
+        let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+        for s in uv.chunks_exact(2) {
+            // misses (far outside) and non-numbers say nothing of the texels read
+            if s[0].abs() < 1.0e8 && s[1].abs() < 1.0e8 {
+                lo = [lo[0].min(s[0]), lo[1].min(s[1])];
+                hi = [hi[0].max(s[0]), hi[1].max(s[1])];
+            }
+        }
+        if !(lo[0] <= hi[0] && lo[1] <= hi[1]) {
+            return None;
+        }
+        let tx0 = ((lo[0] - 0.05).floor() as i64).max(0);
+        let ty0 = ((lo[1] - 0.05).floor() as i64).max(0);
+        let tx1 = ((hi[0] + 0.05).floor() as i64 + 1).min(w - 1);
+        let ty1 = ((hi[1] + 0.05).floor() as i64 + 1).min(h - 1);
+        if tx0 > tx1 || ty0 > ty1 {
+            return None;
+        }
+        if (tx1 - tx0 + 1) * (ty1 - ty0 + 1) > max_texels {
+            return None;
+        }
+        let origin = [tx0 / TILE, ty0 / TILE];
+        let cols = tx1 / TILE - origin[0] + 1;
+        let rows = ty1 / TILE - origin[1] + 1;
+        let mut value = Vec::with_capacity((cols * rows) as usize);
+        for r in 0..rows {
+            for c in 0..cols {
+                let (x0, y0) = ((origin[0] + c) * TILE, (origin[1] + r) * TILE);
+                let (x1, y1) = ((x0 + TILE).min(w), (y0 + TILE).min(h));
+                let first = ((y0 * w + x0) * 2) as usize;
+                let v = [tex.data[first], tex.data[first + 1]];
+                let flat = (y0..y1).all(|y| {
+                    let a = ((y * w + x0) * 2) as usize;
+                    let b = ((y * w + x1) * 2) as usize;
+                    tex.data[a..b]
+                        .chunks_exact(2)
+                        .all(|t| t[0] == v[0] && t[1] == v[1])
+                });
+                value.push(flat.then_some(v));
+            }
+        }
+        Some(Self {
+            origin,
+            cols,
+            rows,
+            size: [w, h],
+            value,
+        })
+    }
+
+    /// The one value read everywhere in the texel range [u0, u1] x [v0, v1] (inclusive), if
+    /// it lies inside the texture in flat tiles of one value.
+    fn flat_over(&self, u0: i64, u1: i64, v0: i64, v1: i64) -> Option<[f32; 2]> {
+        if u0 < 0 || v0 < 0 || u1 >= self.size[0] || v1 >= self.size[1] {
+            return None;
+        }
+        let (c0, c1) = (u0 / TILE - self.origin[0], u1 / TILE - self.origin[0]);
+        let (r0, r1) = (v0 / TILE - self.origin[1], v1 / TILE - self.origin[1]);
+        if c0 < 0 || r0 < 0 || c1 >= self.cols || r1 >= self.rows {
+            return None;
+        }
+        let mut found: Option<[f32; 2]> = None;
+        for r in r0..=r1 {
+            for c in c0..=c1 {
+                let v = self.value[(r * self.cols + c) as usize]?;
+                match found {
+                    Some(f) if f != v => return None,
+                    _ => found = Some(v),
+                }
+            }
+        }
+        found
+    }
+}
+
+/// Per pixel of a (w, h) field of (u, v), the least and greatest u and v over it and its
+/// eight neighbours (those inside the field): every linearly upscaled sample of the pixel
+/// is a mix of these, so it lies in that range.
+fn neighbourhood_range(uv: &[f32], w: usize, h: usize) -> Vec<[f32; 4]> {
+    let at = |x: usize, y: usize| -> [f32; 4] {
+        let k = (y * w + x) * 2;
+        [uv[k], uv[k], uv[k + 1], uv[k + 1]]
+    };
+    let merge = |a: [f32; 4], b: [f32; 4]| {
+        [
+            a[0].min(b[0]),
+            a[1].max(b[1]),
+            a[2].min(b[2]),
+            a[3].max(b[3]),
+        ]
+    };
+    // along rows, then along columns
+    let mut across = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            let mut r = at(x, y);
+            if x > 0 {
+                r = merge(r, at(x - 1, y));
+            }
+            if x + 1 < w {
+                r = merge(r, at(x + 1, y));
+            }
+            across.push(r);
+        }
+    }
+    let mut out = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            let mut r = across[y * w + x];
+            if y > 0 {
+                r = merge(r, across[(y - 1) * w + x]);
+            }
+            if y + 1 < h {
+                r = merge(r, across[(y + 1) * w + x]);
+            }
+            out.push(r);
+        }
+    }
+    out
 }
 
 /// The 8-bit frame of a radiance image: `radiance * gain + noise_sigma * noise + 0.5`
@@ -527,78 +701,5 @@ mod tests {
         draw.supersample = 0;
         assert!(blend_plane(&mut image, (4, 4), &rays, &draw, &tex).is_err());
         assert!(Texture::new(&tex_data, 3, 2, 2).is_err());
-    }
-}
-
-#[cfg(test)]
-mod timing {
-    use super::*;
-
-    /// This thread's time on the CPU (ns): the machine is shared, wall time is not ours.
-    fn cpu_ns() -> f64 {
-        let s = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap_or_default();
-        s.split_whitespace()
-            .next()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(0.0)
-    }
-
-    #[test]
-    #[ignore]
-    fn kernel_speed() {
-        let side = 768usize;
-        let tex_data: Vec<f32> = (0..side * side * 2).map(|i| (i % 7) as f32 * 0.1).collect();
-        let tex = Texture::new(&tex_data, side, side, 2).unwrap();
-        let (w, h) = (640usize, 480usize);
-        let rays: Vec<f32> = (0..h)
-            .flat_map(|y| {
-                (0..w).flat_map(move |x| [(x as f32 - 320.0) / 400.0, (y as f32 - 240.0) / 400.0])
-            })
-            .collect();
-        let mut image = vec![0.1f32; w * h];
-        let draw = PlaneDraw {
-            pixel_box: [280, 200, 360, 290],
-            homography: [[1000.0, 0.0, 384.0], [0.0, 1000.0, 384.0], [0.0, 0.0, 1.0]],
-            supersample: 4,
-            v_max: None,
-        };
-        let t = cpu_ns();
-        for _ in 0..100 {
-            blend_plane(&mut image, (w, h), &rays, &draw, &tex).unwrap();
-        }
-        let per = (cpu_ns() - t) / 100.0;
-        println!(
-            "blend {:.3} ms, {:.1} ns/sample",
-            per * 1e-6,
-            per / (80.0 * 90.0 * 16.0)
-        );
-        let atlas_data: Vec<f32> = (0..1066 * 600).map(|i| (i % 13) as f32 * 0.05).collect();
-        let atlas = Texture::new(&atlas_data, 600, 1066, 1).unwrap();
-        let coarse: Vec<f32> = (0..120)
-            .flat_map(|y| {
-                (0..160).flat_map(move |x| [(x as f32 - 80.0) / 100.0, (y as f32 - 60.0) / 100.0])
-            })
-            .collect();
-        let room = Room {
-            back_x_m: -1.5,
-            front_x_m: 4.0,
-            half_width_m: 3.0,
-            height_m: 2.5,
-            wall_texel_m: 0.02,
-            floor_texel_m: 0.01,
-            rows: [600.0, 730.0, 860.0, 990.0, 1.0, 1060.0],
-        };
-        let r = [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]];
-        let t = cpu_ns();
-        let mut c = Vec::new();
-        for _ in 0..100 {
-            c = trace_room(&coarse, (160, 120), &r, [0.0, 0.0, 1.0], &room, &atlas).unwrap();
-        }
-        println!("trace {:.3} ms", (cpu_ns() - t) / 100.0 * 1e-6);
-        let t = cpu_ns();
-        for _ in 0..100 {
-            let _ = resize_linear(&c, (160, 120), 1, (640, 480)).unwrap();
-        }
-        println!("upscale {:.3} ms", (cpu_ns() - t) / 100.0 * 1e-6);
     }
 }

@@ -12,6 +12,12 @@ inside it) and restored afterwards; normal flights run unwrapped:
 - detection: `VisionDetector.locate`, core: `FrameCoreAdapter.process`,
 - mission: `MissionRunner.run` less the stages above (state machine, lockstep link and feed).
 
+The camera's frames are drawn by the renderer's Rust kernels in both (the simulator's side,
+not the mission's backend); a third trial, `rust_twin_render`, flies the Rust core with the
+renderer's numpy/OpenCV twin, for the renderer's speed-up measured in the same run. Besides
+wall time, each trial's CPU time (OpenCV on one thread, as in an evaluation's workers) gives
+simulated seconds per CPU second: on a shared machine that is one core's speed.
+
 Set-up (world, camera and renderer, detector and core built before the runner starts) is
 reported apart; shares are of the flight's wall time after set-up, so what no stage covers
 (the summary after the flight) is the gap between their sum and 1.
@@ -33,6 +39,7 @@ SEED = 0
 # --quick: the mission gives up and lands after this long (a smoke run, not a full landing).
 QUICK_MISSION_TIMEOUT_S = 8.0
 STAGES = ("physics", "render", "detection", "core", "mission")
+TWIN_RENDER = "rust_twin_render"  # the report's entry: Rust core, Python renderer kernels
 
 
 class StageTimer:
@@ -106,8 +113,9 @@ def _wrapped(method: Callable[..., Any], stage: str, timer: StageTimer) -> Calla
     return wrapper
 
 
-def time_trial(backend: str, quick: bool) -> dict[str, Any]:
-    """One lockstep trial of the thesis scenario with `backend`, timed by stage."""
+def time_trial(backend: str, quick: bool, render_backend: str = "rust") -> dict[str, Any]:
+    """One lockstep trial of the thesis scenario with `backend`, its frames drawn by
+    `render_backend`'s renderer kernels, timed by stage."""
     from cfvision.flights.lockstep import fly_lockstep
 
     config = MissionConfig()
@@ -115,12 +123,15 @@ def time_trial(backend: str, quick: bool) -> dict[str, Any]:
         config = config.replace("flight", mission_timeout_s=QUICK_MISSION_TIMEOUT_S)
     _warm_up(backend, config)
     timer = StageTimer()
-    with timed_stages(timer):
+    with timed_stages(timer), _one_thread():
         t0 = time.perf_counter()
+        c0 = time.process_time()
         flight = fly_lockstep(
-            Scenario(), config, seed=SEED, backend=backend, charge_processing=False
-        )
+            Scenario(), config, seed=SEED, backend=backend, render_backend=render_backend,
+            charge_processing=False,
+        )  # fmt: skip
         wall_s = time.perf_counter() - t0
+        cpu_s = time.process_time() - c0
     setup_s = timer.first_entry.get("mission", t0) - t0
     flown_s = wall_s - setup_s
     sim_s = float(flight.world.t_s)
@@ -132,11 +143,29 @@ def time_trial(backend: str, quick: bool) -> dict[str, Any]:
         "setup_s": setup_s,
         "flight_wall_s": flown_s,
         "sim_s_per_wall_s": sim_s / flown_s,
+        # CPU time of the whole trial (set-up included): on a shared machine the wall time
+        # counts the other processes' turns, this only ours.
+        "cpu_s": cpu_s,
+        "sim_s_per_cpu_s": sim_s / cpu_s,
         "frames_rendered": frames,
         "frames_per_s": frames / flown_s,
         "stage_s": dict(timer.seconds),
         "stage_share": {k: v / flown_s for k, v in timer.seconds.items()},
     }
+
+
+@contextlib.contextmanager
+def _one_thread() -> Iterator[None]:
+    """OpenCV on one thread, as an evaluation's workers run it (`evaluation.runner`), so the
+    trial's CPU time is one core's."""
+    import cv2
+
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(threads)
 
 
 def _warm_up(backend: str, config: MissionConfig) -> None:
@@ -148,7 +177,7 @@ def _warm_up(backend: str, config: MissionConfig) -> None:
 
     scenario = Scenario()
     world = World(scenario, seed=SEED)
-    calibration = sim_camera_for(world, scenario, SEED, backend).renderer.calibration
+    calibration = sim_camera_for(world, scenario, SEED).renderer.calibration
     config = config_for_sim(config, scenario)
     VisionDetector(config, calibration, backend)
     FrameCoreAdapter(config, calibration, backend)
@@ -160,4 +189,8 @@ def run_sim_bench(quick: bool = False) -> dict[str, Any]:
     sim: dict[str, Any] = {"scenario": "thesis", "seed": SEED, "mission_timeout_s": timeout}
     for backend in BACKENDS:
         sim[backend] = time_trial(backend, quick)
+    # The Rust core with the renderer's numpy/OpenCV twin: the renderer's own speed-up, side
+    # by side in one run (its frames differ from the Rust kernels' by float rounding, so its
+    # flight may differ a little).
+    sim[TWIN_RENDER] = time_trial("rust", quick, render_backend="python")
     return {"sim": sim}

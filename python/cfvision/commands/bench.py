@@ -183,19 +183,29 @@ def _print_table(report: dict[str, Any]) -> None:
 def _print_sim(sim: dict[str, Any]) -> None:
     print(
         f"simulated landing, lockstep, scenario {sim['scenario']} seed {sim['seed']} "
-        f"(one process; share of the flight's wall time)"
+        f"(one process, OpenCV on one thread; share of the flight's wall time)"
     )
     stages = ("physics", "render", "detection", "core", "mission")
     head = "".join(f"{s:>10}" for s in stages)
-    print(f"  {'backend':<9}{'sim s/s':>8}{'frames/s':>10}{'set-up s':>10}{head}   outcome")
-    for backend in ("rust", "python"):
+    print(
+        f"  {'backend':<9}{'sim s/s':>8}{'sim s/cpu s':>12}{'frames/s':>10}{'set-up s':>10}{head}"
+        "   outcome"
+    )
+    for backend, label in (("rust", "rust"), ("python", "python"), ("rust_twin_render", "rust*")):
         r = sim.get(backend)
         if not isinstance(r, dict):
             continue
         shares = "".join(f"{r['stage_share'][s]:>10.1%}" for s in stages)
         print(
-            f"  {backend:<9}{r['sim_s_per_wall_s']:>8.2f}{r['frames_per_s']:>10.1f}"
+            f"  {label:<9}{r['sim_s_per_wall_s']:>8.2f}{r['sim_s_per_cpu_s']:>12.2f}"
+            f"{r['frames_per_s']:>10.1f}"
             f"{r['setup_s']:>10.3f}{shares}   {r['outcome']} ({r['sim_s']:.1f} s simulated)"
+        )
+    if isinstance(sim.get("rust_twin_render"), dict) and isinstance(sim.get("rust"), dict):
+        ratio = sim["rust"]["sim_s_per_cpu_s"] / sim["rust_twin_render"]["sim_s_per_cpu_s"]
+        print(
+            "  rust*: the Rust core with the renderer's numpy/OpenCV twin; "
+            f"the Rust renderer's trial runs {ratio:.2f}x as fast per CPU second"
         )
 
 

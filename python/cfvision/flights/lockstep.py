@@ -74,6 +74,7 @@ def fly_lockstep(
     *,
     seed: int = 0,
     backend: str = "rust",
+    render_backend: str = "rust",
     rate_limit_hz: float | None = None,
     charge_processing: bool = True,
     fixed_processing_s: float = 0.0,
@@ -87,12 +88,16 @@ def fly_lockstep(
     lockstep; with `log_dir`, writes its flight.csv and summary.json there; with `view_save`,
     the Rerun view of it (`cfvision fly --view-save`) to that .rrd. `log_formats` are
     `cfvision fly --log-format`'s: "mcap" writes flight.mcap in `log_dir` (every row and
-    frame: a lockstep flight waits for its writer rather than drop), "csv" flight.csv."""
+    frame: a lockstep flight waits for its writer rather than drop), "csv" flight.csv.
+    `render_backend` draws the camera's frames (the simulator's side, apart from the
+    mission's `backend`): the Rust kernels or their numpy/OpenCV twin."""
     if backend not in BACKENDS:
         raise ValueError(f"backend: expected 'rust' or 'python', got {backend!r}")
+    if render_backend not in BACKENDS:
+        raise ValueError(f"render_backend: expected 'rust' or 'python', got {render_backend!r}")
     wall0 = time.perf_counter()
     world = World(scenario, seed=seed)
-    camera = sim_camera_for(world, scenario, seed, backend)
+    camera = sim_camera_for(world, scenario, seed, render_backend)
     # The renderer keeps the true lens; the mission is told the calibration with its errors
     # (or the config's own file).
     calibration, calibration_error = mission_calibration(
