@@ -567,6 +567,14 @@ fn neighbourhood_range(uv: &[f32], w: usize, h: usize) -> Vec<[f32; 4]> {
     out
 }
 
+/// `v` clamped to 0..255 and truncated (NaN: 0), written so that it vectorises: max/min
+/// then an i32 conversion, which for values in range is the truncation.
+#[inline]
+fn to_gray(v: f32) -> u8 {
+    let c = v.max(0.0).min(255.0); // NaN: max gives 0
+    c as i32 as u8
+}
+
 /// The 8-bit frame of a radiance image: `radiance * gain + noise_sigma * noise + 0.5`
 /// clamped to 0..255 and truncated, in float32 as the Python effects chain computes it
 /// (`noise`: one standard normal draw per pixel, or none).
@@ -586,13 +594,13 @@ pub fn quantize_frame(
             }
             out.extend(radiance.iter().zip(field).map(|(&r, &z)| {
                 let v = r * gain + sigma * z;
-                (v + 0.5).clamp(0.0, 255.0) as u8
+                to_gray(v + 0.5)
             }));
         }
         None => out.extend(
             radiance
                 .iter()
-                .map(|&r| (r * gain + 0.5).clamp(0.0, 255.0) as u8),
+                .map(|&r| to_gray(r * gain + 0.5)),
         ),
     }
     Ok(out)

@@ -185,7 +185,8 @@ def _warm_up(options: EvalOptions) -> None:
 
     try:
         scenario = overrides.scenario(options.scenario, options.scenario_overrides)
-        Renderer(scenario.camera.calibration(scenario.source_dir))
+        # the ray grids (per calibration) and the scene's textures (per scene) are cached
+        Renderer(scenario.camera.calibration(scenario.source_dir), scenario.scene())
     except Exception:  # a bad scenario is reported by every trial (run_trial), not here
         return
 
