@@ -567,12 +567,10 @@ fn neighbourhood_range(uv: &[f32], w: usize, h: usize) -> Vec<[f32; 4]> {
     out
 }
 
-/// `v` clamped to 0..255 and truncated (NaN: 0), written so that it vectorises: max/min
-/// then an i32 conversion, which for values in range is the truncation.
+/// `v` clamped to 0..255 and truncated; NaN gives 0 (a float-to-int `as` does that).
 #[inline]
 fn to_gray(v: f32) -> u8 {
-    let c = v.max(0.0).min(255.0); // NaN: max gives 0
-    c as i32 as u8
+    v.clamp(0.0, 255.0) as u8
 }
 
 /// The 8-bit frame of a radiance image: `radiance * gain + noise_sigma * noise + 0.5`
@@ -597,11 +595,7 @@ pub fn quantize_frame(
                 to_gray(v + 0.5)
             }));
         }
-        None => out.extend(
-            radiance
-                .iter()
-                .map(|&r| to_gray(r * gain + 0.5)),
-        ),
+        None => out.extend(radiance.iter().map(|&r| to_gray(r * gain + 0.5))),
     }
     Ok(out)
 }
