@@ -421,7 +421,8 @@ def trace_room(
     leaves the box (bilinear, edge texels repeated), then scaled up linearly (OpenCV's
     half-pixel rule). room: (back_x, front_x, half_width, height, wall texel, floor texel)
     in metres; face_rows: atlas rows of the back, front, left, right, floor and ceiling
-    textures. The atlas's values are not checked (the renderer's own texture)."""
+    textures; out_size at most 2**26 pixels. The atlas's values are not checked (the
+    renderer's own texture)."""
 
 def blend_plane(
     image: _F32,

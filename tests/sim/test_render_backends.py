@@ -157,6 +157,8 @@ def test_kernels_refuse_bad_arguments_naming_them(backend: str) -> None:
         core.trace_room(coarse, R, p, atlas, (5.0, *room[1:]), rows, (640, 480))
     with pytest.raises(ValueError, match=r"^out_size\[0\]"):
         core.trace_room(coarse, R, p, atlas, room, rows, (0, 480))
+    with pytest.raises(ValueError, match=r"^out_size: 65536 x 65536 is above the limit"):
+        core.trace_room(coarse, R, p, atlas, room, rows, (65536, 65536))
     with pytest.raises(ValueError, match=r"^p_W_C: expected shape"):
         core.trace_room(coarse, R, np.zeros(2), atlas, room, rows, (640, 480))
     with pytest.raises(ValueError, match=r"^noise: expected shape"):

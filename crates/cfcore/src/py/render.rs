@@ -12,6 +12,10 @@ use super::checks::{f64_array, finite, integer, real_list, MAX_IMAGE_SIDE};
 use super::guard;
 use crate::render::{self, PlaneDraw, Room, Texture, MAX_SUPERSAMPLE};
 
+/// Most pixels of a frame `trace_room` draws (a 256 MB float32 image): bounded before the
+/// allocation, so a huge size is a ValueError, never an abort.
+const MAX_FRAME_PIXELS: usize = 1 << 26;
+
 /// A float32, C-contiguous array of `ndim` axes whose last axis (with `channels`) has that
 /// many entries, each side at most `MAX_IMAGE_SIDE`; returns it and its (height, width).
 fn f32_array<'py>(
@@ -132,6 +136,11 @@ fn trace_room<'py>(
             Ok(s as usize)
         };
         let (ow, oh) = (side(0)?, side(1)?);
+        if ow * oh > MAX_FRAME_PIXELS {
+            return Err(PyValueError::new_err(format!(
+                "out_size: {ow} x {oh} is above the limit of {MAX_FRAME_PIXELS} pixels"
+            )));
+        }
         let room = Room {
             back_x_m,
             front_x_m,

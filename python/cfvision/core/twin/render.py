@@ -32,6 +32,8 @@ F64 = npt.NDArray[np.float64]
 
 MISS = -1.0e4
 MAX_SUPERSAMPLE = 8
+# Same limit as crates/cfcore/src/py/render.rs: a 256 MB float32 frame.
+MAX_FRAME_PIXELS = 1 << 26
 
 
 def _f32(name: str, obj: object, channels: int | None) -> F32:
@@ -95,6 +97,10 @@ def trace_room(
     )
     size = real_list("out_size", out_size, 2)
     width, height_px = (_whole(f"out_size[{i}]", v, 1) for i, v in enumerate(size))
+    if width * height_px > MAX_FRAME_PIXELS:
+        raise ValueError(
+            f"out_size: {width} x {height_px} is above the limit of {MAX_FRAME_PIXELS} pixels"
+        )
     if not bool(np.all(np.isfinite(rays))):
         raise ValueError("rays: not finite")
     x, y = rays[..., 0], rays[..., 1]
