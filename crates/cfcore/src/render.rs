@@ -98,13 +98,23 @@ fn sample_replicate(tex: &Texture<'_>, u: f32, v: f32) -> f32 {
 }
 
 /// Bilinear lookup of a two-channel texture at 1/32-texel coordinates; outside reads 0.
-/// A texture coordinate in 1/32 texels, rounded to nearest; None far outside any texture
-/// (or not a number), where no tap can be inside.
+/// A texture coordinate in 1/32 texels, rounded to nearest (ties to even, as OpenCV's
+/// conversion); None far outside any texture (or not a number), where no tap can be inside.
 #[inline]
 fn fixed(c: f32) -> Option<i64> {
-    let s = (c * TAB_SIZE).round_ties_even();
-    (s.is_finite() && s.abs() < 1.0e9).then_some(s as i64)
+    let s = c * TAB_SIZE;
+    if s.is_nan() || s.abs() >= FIXED_LIMIT {
+        return None;
+    }
+    // Round half to even by adding and removing 1.5 * 2^23 (exact for |s| < 2^22): the
+    // library call `round_ties_even` becomes without SSE4.1 would cost more than the lookup.
+    Some(((s + ROUND_MAGIC) - ROUND_MAGIC) as i64)
 }
+
+/// 1.5 * 2^23: adding it leaves a float32 with no fraction bits below 1.
+const ROUND_MAGIC: f32 = 12_582_912.0;
+/// Largest |coordinate * 32| `fixed` converts (2^22): 131072 texels, beyond any texture.
+const FIXED_LIMIT: f32 = 4_194_304.0;
 
 #[inline]
 fn sample_constant2(tex: &Texture<'_>, u: f32, v: f32) -> [f32; 2] {
@@ -368,20 +378,30 @@ pub fn blend_plane(
             uv.push(v);
         }
     }
-    let (ranges, tiles) = if n > 1 {
-        let budget = 2 * (bw * bh * n * n) as i64;
-        (
-            neighbourhood_range(&uv, bw, bh),
-            FlatTiles::build(texture, &uv, budget),
-        )
+    let tiles = if n > 1 {
+        FlatTiles::build(texture, &uv, 2 * (bw * bh * n * n) as i64)
     } else {
-        (Vec::new(), None)
+        None
     };
     // The n x n samples of each pixel: its texture coordinates scaled up linearly (as
-    // `resize_linear` computes them, one sample at a time).
+    // `resize_linear` computes them), a pixel at a time.
     let xt = linear_taps(bw, bw * n);
     let yt = linear_taps(bh, bh * n);
     let norm = 1.0 / (n * n) as f32;
+    // Every row of the coordinates scaled up across first (as `resize_linear` does), so a
+    // sample is then one blend of two of these rows.
+    let sw = bw * n;
+    let mut across = Vec::with_capacity(if n > 1 { bh * sw * 2 } else { 0 });
+    if n > 1 {
+        for r in uv.chunks_exact(bw * 2) {
+            for &(i0, i1, fx) in &xt {
+                for ch in 0..2 {
+                    across.push(r[i0 * 2 + ch] * (1.0 - fx) + r[i1 * 2 + ch] * fx);
+                }
+            }
+        }
+    }
+    let mut block = [[0.0f32; 2]; MAX_SUPERSAMPLE * MAX_SUPERSAMPLE];
     for y in 0..bh {
         let row = &mut image[(y0 + y) * iw + x0..(y0 + y) * iw + x1];
         for (x, px) in row.iter_mut().enumerate() {
@@ -391,35 +411,28 @@ pub fn blend_plane(
                 *px = *px * (1.0 - t[1]) + t[0];
                 continue;
             }
+            let samples = &mut block[..n * n];
+            let mut k = 0;
+            for &(j0, j1, fy) in &yt[y * n..(y + 1) * n] {
+                let g = 1.0 - fy;
+                let top = &across[(j0 * sw + x * n) * 2..(j0 * sw + x * n + n) * 2];
+                let bottom = &across[(j1 * sw + x * n) * 2..(j1 * sw + x * n + n) * 2];
+                for (t, b) in top.chunks_exact(2).zip(bottom.chunks_exact(2)) {
+                    samples[k] = [t[0] * g + b[0] * fy, t[1] * g + b[1] * fy];
+                    k += 1;
+                }
+            }
             // Inside a flat stretch of the texture (a marker cell, the white board) every
             // sample reads the same value: no need to read them one by one.
-            if let Some(v) = tiles.as_ref().and_then(|t| {
-                // Texels the samples' taps can reach, with a margin for the 1/32 rounding.
-                let [u0, u1, v0, v1] = ranges[y * bw + x];
-                let lo = |c: f32| (c - 0.05).floor();
-                let hi = |c: f32| (c + 0.05).floor() + 1.0;
-                let ok = u0 > -2.0 && v0 > -2.0 && u1 < 1.0e8 && v1 < 1.0e8;
-                ok.then(|| t.flat_over(lo(u0) as i64, hi(u1) as i64, lo(v0) as i64, hi(v1) as i64))
-                    .flatten()
-            }) {
+            if let Some(v) = tiles.as_ref().and_then(|t| t.flat_under(samples)) {
                 *px = *px * (1.0 - v[1]) + v[0];
                 continue;
             }
             let mut acc = [0.0f32; 2];
-            for &(j0, j1, fy) in &yt[y * n..(y + 1) * n] {
-                let (r0, r1) = (j0 * bw, j1 * bw);
-                for &(i0, i1, fx) in &xt[x * n..(x + 1) * n] {
-                    let mut c = [0.0f32; 2];
-                    for (ch, cv) in c.iter_mut().enumerate() {
-                        let top = uv[(r0 + i0) * 2 + ch] * (1.0 - fx) + uv[(r0 + i1) * 2 + ch] * fx;
-                        let bottom =
-                            uv[(r1 + i0) * 2 + ch] * (1.0 - fx) + uv[(r1 + i1) * 2 + ch] * fx;
-                        *cv = top * (1.0 - fy) + bottom * fy;
-                    }
-                    let t = sample_constant2(texture, c[0], c[1]);
-                    acc[0] += t[0];
-                    acc[1] += t[1];
-                }
+            for c in samples.iter() {
+                let t = sample_constant2(texture, c[0], c[1]);
+                acc[0] += t[0];
+                acc[1] += t[1];
             }
             acc = [acc[0] * norm, acc[1] * norm];
             *px = *px * (1.0 - acc[1]) + acc[0];
@@ -496,14 +509,20 @@ impl FlatTiles {
         })
     }
 
-    /// The one value read everywhere in the texel range [u0, u1] x [v0, v1] (inclusive), if
-    /// it lies inside the texture in flat tiles of one value.
-    fn flat_over(&self, u0: i64, u1: i64, v0: i64, v1: i64) -> Option<[f32; 2]> {
-        if u0 < 0 || v0 < 0 || u1 >= self.size[0] || v1 >= self.size[1] {
+    /// The one value every tap of these samples reads, if they all lie inside the texture in
+    /// flat tiles of one value.
+    fn flat_under(&self, samples: &[[f32; 2]]) -> Option<[f32; 2]> {
+        let (mut lo, mut hi) = ([i64::MAX; 2], [i64::MIN; 2]);
+        for s in samples {
+            let (ix, iy) = (fixed(s[0])? >> 5, fixed(s[1])? >> 5);
+            lo = [lo[0].min(ix), lo[1].min(iy)];
+            hi = [hi[0].max(ix + 1), hi[1].max(iy + 1)];
+        }
+        if lo[0] < 0 || lo[1] < 0 || hi[0] >= self.size[0] || hi[1] >= self.size[1] {
             return None;
         }
-        let (c0, c1) = (u0 / TILE - self.origin[0], u1 / TILE - self.origin[0]);
-        let (r0, r1) = (v0 / TILE - self.origin[1], v1 / TILE - self.origin[1]);
+        let (c0, c1) = (lo[0] / TILE - self.origin[0], hi[0] / TILE - self.origin[0]);
+        let (r0, r1) = (lo[1] / TILE - self.origin[1], hi[1] / TILE - self.origin[1]);
         if c0 < 0 || r0 < 0 || c1 >= self.cols || r1 >= self.rows {
             return None;
         }
@@ -519,52 +538,6 @@ impl FlatTiles {
         }
         found
     }
-}
-
-/// Per pixel of a (w, h) field of (u, v), the least and greatest u and v over it and its
-/// eight neighbours (those inside the field): every linearly upscaled sample of the pixel
-/// is a mix of these, so it lies in that range.
-fn neighbourhood_range(uv: &[f32], w: usize, h: usize) -> Vec<[f32; 4]> {
-    let at = |x: usize, y: usize| -> [f32; 4] {
-        let k = (y * w + x) * 2;
-        [uv[k], uv[k], uv[k + 1], uv[k + 1]]
-    };
-    let merge = |a: [f32; 4], b: [f32; 4]| {
-        [
-            a[0].min(b[0]),
-            a[1].max(b[1]),
-            a[2].min(b[2]),
-            a[3].max(b[3]),
-        ]
-    };
-    // along rows, then along columns
-    let mut across = Vec::with_capacity(w * h);
-    for y in 0..h {
-        for x in 0..w {
-            let mut r = at(x, y);
-            if x > 0 {
-                r = merge(r, at(x - 1, y));
-            }
-            if x + 1 < w {
-                r = merge(r, at(x + 1, y));
-            }
-            across.push(r);
-        }
-    }
-    let mut out = Vec::with_capacity(w * h);
-    for y in 0..h {
-        for x in 0..w {
-            let mut r = across[y * w + x];
-            if y > 0 {
-                r = merge(r, across[(y - 1) * w + x]);
-            }
-            if y + 1 < h {
-                r = merge(r, across[(y + 1) * w + x]);
-            }
-            out.push(r);
-        }
-    }
-    out
 }
 
 /// `v` clamped to 0..255 and truncated; NaN gives 0 (a float-to-int `as` does that).
