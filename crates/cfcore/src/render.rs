@@ -607,6 +607,11 @@ mod tests {
         assert_eq!(sample_constant2(&tex, 0.3, 0.0), [0.3125, 0.3125]);
         assert_eq!(sample_constant2(&tex, MISS, MISS), [0.0, 0.0]);
         assert_eq!(sample_constant2(&tex, f32::NAN, 0.0), [0.0, 0.0]);
+        // half-way between two 32nds: to the even one, as OpenCV rounds
+        assert_eq!(fixed(0.5 / 32.0), Some(0));
+        assert_eq!(fixed(1.5 / 32.0), Some(2));
+        assert_eq!(fixed(-2.5 / 32.0), Some(-2));
+        assert_eq!(fixed(1.0e6), None);
         // half a texel right of the last column: its own half of the weight only
         assert_eq!(sample_constant2(&tex, 1.5, 0.0), [0.5, 0.5]);
     }
