@@ -444,7 +444,8 @@ def trace_room(
     out_size: tuple[int, int],
 ) -> _F32:
     """(height, width) float32 radiance of the room box for an image of out_size (width,
-    height), from the camera at p_W_C (inside the room) turned by R_W_C: traced on the grid of
+    height), from the camera at p_W_C (finite; clamped into the room) turned by R_W_C (a
+    rotation matrix): traced on the grid of
     rays ((h, w, 2) float32 normalised rays, finite), each ray reading the float32 atlas where it
     leaves the box (bilinear, edge texels repeated), then scaled up linearly (OpenCV's
     half-pixel rule). room: (back_x, front_x, half_width, height, wall texel, floor texel)

@@ -1011,6 +1011,153 @@ def test_sample_quad(call: Call) -> None:
     check_function("sample_quad", call)
 
 
+# --- the renderer's kernels ------------------------------------------------------------------
+def f32_array(shape: Sequence[int], lo: float, hi: float) -> st.SearchStrategy[np.ndarray]:
+    return arrays(shape, lo, hi).map(lambda a: np.ascontiguousarray(a, dtype=np.float32))
+
+
+def weird_f32(shape: Sequence[int]) -> st.SearchStrategy[object]:
+    """Something other than a C-contiguous float32 array of `shape`."""
+    base = np.ones(tuple(shape), np.float32)
+    return st.sampled_from(
+        [base.astype(np.float64), base[None], base.tolist(), None, "abc",
+         np.ones((*shape[:-1], 7), np.float32), np.asfortranarray(np.ones((3, 4), np.float32)).T,
+         np.full(tuple(shape), np.nan, np.float32)]
+    )  # fmt: skip
+
+
+def close_radiance(a: Any, b: Any, call: Call) -> None:
+    """float32 radiance of both backends: they differ by float rounding (reciprocals for
+    divisions, summation order), never by more than the renderer's parity tolerance."""
+    assert a.shape == b.shape and a.dtype == b.dtype == np.float32, call
+    assert np.allclose(a, b, rtol=0.0, atol=2e-4, equal_nan=True), call
+
+
+@st.composite
+def trace_calls(draw: st.DrawFn) -> Call:
+    h, w = draw(st.integers(1, 4)), draw(st.integers(1, 5))
+    rays = draw(f32_array((h, w, 2), -1.5, 1.5))
+    yaw = draw(floats(-3.2, 3.2))
+    c, sn = math.cos(yaw), math.sin(yaw)
+    # the camera's z (optical axis) level, turned about the vertical
+    R = np.array([[-sn, 0.0, c], [c, 0.0, sn], [0.0, 1.0, 0.0]])
+    p = np.array([draw(floats(-1.0, 2.0)), draw(floats(-1.0, 1.0)), draw(floats(0.1, 1.9))])
+    atlas = draw(f32_array((12, 6), 0.0, 1.0))
+    room = (-2.0, 3.0, 2.0, 2.0, draw(floats(0.05, 1.0)), draw(floats(0.05, 1.0)))
+    rows = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0)
+    size = (draw(st.integers(1, 9)), draw(st.integers(1, 7)))
+    return draw(
+        mutated(
+            ((rays, R, p, atlas, room, rows, size), {}),
+            {
+                "#0": weird_f32((h, w, 2)),
+                "#1": weird_array((3, 3)),
+                "#2": weird_array((3,)),
+                "#3": weird_f32((12, 6)),
+                "#4": st.sampled_from(
+                    [
+                        (3.0, -2.0, 2, 2, 0.1, 0.1),
+                        (-2, 3, 2, 2, 0, 0.1),
+                        (1.0, 2.0),
+                        None,
+                        (math.nan,) * 6,
+                    ]
+                ),
+                "#5": st.sampled_from([(0.0,) * 5, None, (math.inf,) * 6, "rows"]),
+                "#6": st.sampled_from(
+                    [(0, 4), (4,), (1 << 20, 1 << 20), (-1, 3), (2.5, 3), None, (math.nan, 2)]
+                ),
+            },
+        )
+    )
+
+
+@fuzzes("trace_room")
+@FUZZ
+@given(trace_calls())
+def test_trace_room(call: Call) -> None:
+    check_function("trace_room", call, same=close_radiance)
+
+
+@st.composite
+def blend_calls(draw: st.DrawFn) -> Call:
+    h, w = draw(st.integers(1, 5)), draw(st.integers(1, 6))
+    image = draw(f32_array((h, w), 0.0, 1.0))
+    rays = draw(f32_array((h, w, 2), -1.0, 1.0))
+    x0, y0 = draw(st.integers(0, w - 1)), draw(st.integers(0, h - 1))
+    box = (x0, y0, draw(st.integers(x0 + 1, w)), draw(st.integers(y0 + 1, h)))
+    H = np.array(draw(arrays((3, 3), -5.0, 5.0)))
+    H[2] = (draw(floats(-0.5, 0.5)), draw(floats(-0.5, 0.5)), draw(floats(0.5, 2.0)))
+    texture = draw(f32_array((6, 5, 2), 0.0, 1.0))
+    n = draw(st.integers(1, 4))
+    v_max = draw(st.one_of(st.none(), floats(0.0, 6.0)))
+    return draw(
+        mutated(
+            ((image, rays, box, H, texture, n), {"v_max": v_max}),
+            {
+                "#0": weird_f32((h, w)),
+                "#1": weird_f32((h, w, 2)),
+                "#2": st.sampled_from(
+                    [(0, 0, 0, 0), (0, 0, w + 1, h), (-1, 0, 1, 1), None, (0, 0, 1), (0.5, 0, 1, 1)]
+                ),
+                "#3": weird_array((3, 3)),
+                "#4": weird_f32((6, 5, 2)),
+                "#5": st.sampled_from([0, 9, -1, 2.5, None, True]),
+                "v_max": weird_real(),
+            },
+        )
+    )
+
+
+@fuzzes("blend_plane")
+@FUZZ
+@given(blend_calls())
+def test_blend_plane(call: Call) -> None:
+    """In place: both backends refuse alike, or leave the same image (each its own copy)."""
+    names = param_names(TWIN.blend_plane)
+    mine = copy.deepcopy(call), copy.deepcopy(call)
+    outcomes = (
+        run(RUST.blend_plane, mine[0], names, fresh=False),
+        run(TWIN.blend_plane, mine[1], names, fresh=False),
+    )
+    if compare(outcomes, f"blend_plane{call!r}"):
+        close_radiance(mine[0][0][0], mine[1][0][0], call)
+
+
+@st.composite
+def quantize_calls(draw: st.DrawFn) -> Call:
+    h, w = draw(st.integers(1, 4)), draw(st.integers(1, 5))
+    radiance = draw(f32_array((h, w), -0.2, 1.2))
+    noise = draw(st.one_of(st.none(), f32_array((h, w), -3.0, 3.0)))
+    return draw(
+        mutated(
+            (
+                (radiance, draw(floats(0.0, 300.0))),
+                {"noise": noise, "noise_sigma": draw(floats(0.0, 5.0))},
+            ),
+            {
+                "#0": weird_f32((h, w)),
+                "#1": weird_real(),
+                "noise": weird_f32((h, w)),
+                "noise_sigma": weird_real(),
+            },
+        )
+    )
+
+
+def within_a_level(a: Any, b: Any, call: Call) -> None:
+    """8-bit frames: the float32 sum's rounding can put a pixel one level apart."""
+    assert a.shape == b.shape and a.dtype == b.dtype == np.uint8, call
+    assert int(np.max(np.abs(a.astype(np.int16) - b), initial=0)) <= 1, call
+
+
+@fuzzes("quantize_frame")
+@FUZZ
+@given(quantize_calls())
+def test_quantize_frame(call: Call) -> None:
+    check_function("quantize_frame", call, same=within_a_level)
+
+
 # --- sizes that would not fit in memory are refused before anything is allocated ------------
 def test_sizes_are_bounded_before_allocating(core: ModuleType) -> None:
     with pytest.raises(ValueError, match=r"^n_axes: must be an integer in \[1, 64\]"):

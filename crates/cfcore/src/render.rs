@@ -72,6 +72,9 @@ pub struct Room {
     pub rows: [f64; 6],
 }
 
+/// How far inside the room's walls a camera outside it is put (m).
+const INSIDE_M: f64 = 1e-3;
+
 fn bad(name: &'static str, reason: String) -> CoreError {
     CoreError::InvalidArgument { name, reason }
 }
@@ -223,7 +226,7 @@ pub fn resize_linear(
 }
 
 /// The room's radiance on a grid of normalised rays (`rays`: row-major (x, y) pairs of a
-/// `size` grid), seen from `p_W_C` (inside the room) turned by `r_w_c`.
+/// `size` grid), seen from `p_W_C` (clamped into the room) turned by `r_w_c` (a rotation).
 pub fn trace_room(
     rays: &[f32],
     size: (usize, usize),
@@ -243,7 +246,17 @@ pub fn trace_room(
         return Err(bad("atlas", "one channel expected".into()));
     }
     let r = r_w_c;
-    let [px, py, pz] = p_w_c;
+    crate::geometry::check_rotation("R_W_C", &nalgebra::Matrix3::from_fn(|i, j| r[i][j]))?;
+    if !p_w_c.iter().all(|v| v.is_finite()) {
+        return Err(bad("p_W_C", "must be finite".into()));
+    }
+    // A camera that left the room (a vehicle flown away) sees it from the nearest point
+    // inside, a millimetre off the walls: from on a wall a ray would leave it at once.
+    let inside =
+        |v: f64, lo: f64, hi: f64| v.clamp(lo + INSIDE_M, (hi - INSIDE_M).max(lo + INSIDE_M));
+    let px = inside(p_w_c[0], room.back_x_m, room.front_x_m);
+    let py = inside(p_w_c[1], -room.half_width_m, room.half_width_m);
+    let pz = inside(p_w_c[2], 0.0, room.height_m);
     let exit = |pos: f64, lo: f64, hi: f64, d: f32| -> f32 {
         // Distance along the ray to the face it leaves through on this axis (inf: parallel).
         let t = if d < 0.0 { lo - pos } else { hi - pos } as f32 / d;

@@ -26,6 +26,7 @@ from cfvision.core.twin.checks import (
     integer,
     real_list,
 )
+from cfvision.core.twin.geometry import check_rotation
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]
@@ -34,6 +35,10 @@ MISS = -1.0e4
 MAX_SUPERSAMPLE = 8
 # Same limit as crates/cfcore/src/py/render.rs: a 256 MB float32 frame.
 MAX_FRAME_PIXELS = 1 << 26
+
+
+F32_MAX = float(np.finfo(np.float32).max)
+INSIDE_M = 1e-3  # how far inside the room's walls a camera outside it is put (m)
 
 
 def _f32(name: str, obj: object, channels: int | None) -> F32:
@@ -62,7 +67,7 @@ def _finite_list(name: str, value: object, n: int) -> list[float]:
 
 
 def _whole(name: str, v: float, lo: int) -> int:
-    if v != math.floor(v) or not lo <= v <= MAX_IMAGE_SIDE:
+    if not math.isfinite(v) or v != math.floor(v) or not lo <= v <= MAX_IMAGE_SIDE:
         raise ValueError(
             f"{name}: expected a whole number of pixels in {lo}..={MAX_IMAGE_SIDE}, got {v}"
         )
@@ -101,43 +106,55 @@ def trace_room(
         raise ValueError(
             f"out_size: {width} x {height_px} is above the limit of {MAX_FRAME_PIXELS} pixels"
         )
+    check_rotation("R_W_C", R)
     if not bool(np.all(np.isfinite(rays))):
         raise ValueError("rays: not finite")
-    x, y = rays[..., 0], rays[..., 1]
-    dx = (R[0, 0] * x + R[0, 1] * y + R[0, 2]).astype(np.float32)
-    dy = (R[1, 0] * x + R[1, 1] * y + R[1, 2]).astype(np.float32)
-    dz = (R[2, 0] * x + R[2, 1] * y + R[2, 2]).astype(np.float32)
-    px, py, pz = float(p[0]), float(p[1]), float(p[2])
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # float32 as the core computes it, without its warnings: a ray parallel to a face (a
+    # component 0, or subnormal in float32) never leaves by it, and a pose far outside the
+    # room (not checked, as in the core) gives what float32 gives
+    with np.errstate(all="ignore"):
+        x, y = rays[..., 0], rays[..., 1]
+        dx = (R[0, 0] * x + R[0, 1] * y + R[0, 2]).astype(np.float32)
+        dy = (R[1, 0] * x + R[1, 1] * y + R[1, 2]).astype(np.float32)
+        dz = (R[2, 0] * x + R[2, 1] * y + R[2, 2]).astype(np.float32)
+
+        # a camera that left the room (a vehicle flown away) sees it from the nearest point
+        # inside, a millimetre off the walls (from on a wall a ray would leave it at once)
+        def inside(v: float, lo: float, hi: float) -> float:
+            return min(max(v, lo + INSIDE_M), max(hi - INSIDE_M, lo + INSIDE_M))
+
+        px = inside(float(p[0]), back_x, front_x)
+        py = inside(float(p[1]), -half_w, half_w)
+        pz = inside(float(p[2]), 0.0, height)
         tx = np.where(dx < 0, (back_x - px) / dx, (front_x - px) / dx)
         ty = np.where(dy < 0, (-half_w - py) / dy, (half_w - py) / dy)
         tz = np.where(dz < 0, -pz / dz, (height - pz) / dz)
-    tx = np.where(np.isfinite(tx) & (tx > 0), tx, np.inf)
-    ty = np.where(np.isfinite(ty) & (ty > 0), ty, np.inf)
-    tz = np.where(np.isfinite(tz) & (tz > 0), tz, np.inf)
-    t = np.minimum(np.minimum(tx, ty), tz)
-    hx, hy, hz = px + t * dx, py + t * dy, pz + t * dz
-    hit_x = t == tx
-    hit_y = ~hit_x & (t == ty)
-    hit_z = ~hit_x & ~hit_y
-    # atlas coordinates (u: column, v: row), texel centres at integers
-    u_wall_x = (hy + half_w) / wall_m - 0.5
-    v_wall = (height - hz) / wall_m - 0.5
-    u_wall_y = (hx - back_x) / wall_m - 0.5
-    u_floor = (hy + half_w) / floor_m - 0.5
-    v_floor = (hx - back_x) / floor_m - 0.5
-    u = np.select([hit_x, hit_y, hit_z & (dz < 0)], [u_wall_x, u_wall_y, u_floor], default=1.5)
-    v = np.select(
-        [hit_x & (dx < 0), hit_x, hit_y & (dy > 0), hit_y, hit_z & (dz < 0)],
-        [
-            v_wall + row_back,
-            v_wall + row_front,
-            v_wall + row_left,
-            v_wall + row_right,
-            v_floor + row_floor,
-        ],
-        default=row_ceiling + 1.5,
-    )
+        tx = np.where(np.isfinite(tx) & (tx > 0), tx, np.inf)
+        ty = np.where(np.isfinite(ty) & (ty > 0), ty, np.inf)
+        tz = np.where(np.isfinite(tz) & (tz > 0), tz, np.inf)
+        t = np.minimum(np.minimum(tx, ty), tz)
+        hx, hy, hz = px + t * dx, py + t * dy, pz + t * dz
+        hit_x = t == tx
+        hit_y = ~hit_x & (t == ty)
+        hit_z = ~hit_x & ~hit_y
+        # atlas coordinates (u: column, v: row), texel centres at integers
+        u_wall_x = (hy + half_w) / wall_m - 0.5
+        v_wall = (height - hz) / wall_m - 0.5
+        u_wall_y = (hx - back_x) / wall_m - 0.5
+        u_floor = (hy + half_w) / floor_m - 0.5
+        v_floor = (hx - back_x) / floor_m - 0.5
+        u = np.select([hit_x, hit_y, hit_z & (dz < 0)], [u_wall_x, u_wall_y, u_floor], default=1.5)
+        v = np.select(
+            [hit_x & (dx < 0), hit_x, hit_y & (dy > 0), hit_y, hit_z & (dz < 0)],
+            [
+                v_wall + row_back,
+                v_wall + row_front,
+                v_wall + row_left,
+                v_wall + row_right,
+                v_floor + row_floor,
+            ],
+            default=row_ceiling + 1.5,
+        )
     coarse = cv2.remap(
         atlas, u.astype(np.float32), v.astype(np.float32), cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REPLICATE,
@@ -188,8 +205,8 @@ def blend_plane(
     wz = H[2, 0] * r[..., 0] + H[2, 1] * r[..., 1] + H[2, 2]
     uv = cv2.perspectiveTransform(np.ascontiguousarray(r), H)
     miss = wz <= 0.0
-    if vm is not None:
-        miss |= uv[..., 1] > np.float32(vm)
+    if vm is not None:  # beyond float32's range: no row is past it
+        miss |= uv[..., 1] > np.float32(min(max(vm, -F32_MAX), F32_MAX))
     if np.any(miss):
         uv[miss] = MISS
     if n > 1:
@@ -215,14 +232,17 @@ def quantize_frame(
     (one standard normal draw per pixel, float32 (H, W), or none) + 0.5, clamped to 0..255
     and truncated, all in float32."""
     radiance = _f32("radiance", radiance, None)
-    g = np.float32(finite("gain", gain))
-    sigma = np.float32(0.0 if noise_sigma is None else finite("noise_sigma", noise_sigma))
-    img = radiance * g
+    gain_f = finite("gain", gain)
+    sigma_f = 0.0 if noise_sigma is None else finite("noise_sigma", noise_sigma)
     if noise is not None:
         noise = _f32("noise", noise, None)
         if noise.shape != radiance.shape:
             raise ValueError(f"noise: expected shape {radiance.shape}, got {noise.shape}")
-        img += sigma * noise
-    np.clip(img + np.float32(0.5), 0.0, 255.0, out=img)
+    # float32 throughout, as the core: a huge gain saturates (inf), clamped below
+    with np.errstate(over="ignore", invalid="ignore"):
+        img = radiance * np.float32(gain_f)
+        if noise is not None:
+            img += np.float32(sigma_f) * noise
+        np.clip(img + np.float32(0.5), 0.0, 255.0, out=img)
     img[np.isnan(img)] = 0.0
     return img.astype(np.uint8)
