@@ -57,6 +57,19 @@ def _median(v: F64) -> float:
     return 0.5 * float(part[k - 1] + part[k])
 
 
+def _median_rows(a: F64) -> F64:
+    """np.median(a, axis=1) of a 2-D array, as one sort (np.median's checks and partition cost
+    more than the sort on the few short rows these checks read)."""
+    n = a.shape[1]
+    s = np.sort(a, axis=1)
+    k = n // 2
+    if n % 2:
+        out: F64 = s[:, k]
+        return out
+    mid: F64 = 0.5 * (s[:, k - 1] + s[:, k])
+    return mid
+
+
 @lru_cache(maxsize=8)
 def _code_grid(m: int) -> F64:
     """Unit-square sample points of `read_code` for m modules across: 3x3 points around each
@@ -176,7 +189,7 @@ def edge_contrasts(
     values = _sampler(sample)(image, corners_px, _contrast_grid(modules, outside))
     if values is None:
         return None
-    rows = np.median(values.reshape(8, -1), axis=1)
+    rows = _median_rows(values.reshape(8, -1))
     result: F64 = rows[:4] - rows[4:]
     return result
 
@@ -248,8 +261,8 @@ def border_widths(
     # Per profile: the border's black and the module's white, the midpoint between them and
     # the first sample past a quarter module that rises above it (linear interpolation with
     # the sample before); a profile without contrast or without a crossing gives NaN.
-    black = np.median(profiles[:, steps // 4 : 3 * steps // 4 + 1], axis=1)
-    white = np.median(profiles[:, 5 * steps // 4 : 7 * steps // 4 + 1], axis=1)
+    black = _median_rows(profiles[:, steps // 4 : 3 * steps // 4 + 1])
+    white = _median_rows(profiles[:, 5 * steps // 4 : 7 * steps // 4 + 1])
     mid = 0.5 * (black + white)
     tail = profiles[:, steps // 4 :]
     above = tail > mid[:, None]
@@ -266,5 +279,5 @@ def border_widths(
         edge_widths = edge_widths[~np.isnan(edge_widths)]
         start += k
         if edge_widths.size:
-            out[edge] = float(np.median(edge_widths))
+            out[edge] = _median(edge_widths)
     return out
