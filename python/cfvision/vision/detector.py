@@ -51,7 +51,7 @@ from cfvision.vision.dictionaries import (
     safe_correction_bits,
     safe_error_correction_rate,
 )
-from cfvision.vision.quads import area2, centre, inside, inside_any, mean_side, sides
+from cfvision.vision.quads import QuadSet, area2, centre, inside, mean_side, sides
 
 F64 = npt.NDArray[np.float64]
 U8 = npt.NDArray[np.uint8]
@@ -279,12 +279,12 @@ class MarkerDetector:
         """The undecoded quads worth reading again: the MAX_REREAD largest, none where a
         marker was accepted (a quad inside another may be the marker: both are kept)."""
         quads = sorted((f for f in found if f[0] is None), key=lambda f: -area2(f[1]))
-        taken = [det.corners.tolist() for det in accepted]
+        taken = QuadSet([det.corners for det in accepted])
         out: list[Found] = []
         for f in quads:
             if len(out) >= MAX_REREAD:
                 break
-            if inside_any(centre(f[1]), taken):
+            if taken.contains(centre(f[1])):
                 continue
             out.append(f)
         return out
@@ -392,17 +392,17 @@ class MarkerDetector:
         accepted marker is the same marker (another window or scale found it again), others
         of the same id are other markers."""
         detections = list(accepted)
-        quads = [det.corners.tolist() for det in detections]
+        quads = QuadSet([det.corners for det in detections])
         for mid, rough, d, roi, key in found:
-            if inside_any(centre(rough), quads):
+            if quads.contains(centre(rough)):
                 continue
             det = self._finish(frame, mid, rough, d, roi, predicted_rotation, len(found), key)
             if det is None:
                 continue
-            if inside_any(centre(det.corners), quads):
+            if quads.contains(centre(det.corners)):
                 continue
             detections.append(det)
-            quads.append(det.corners.tolist())
+            quads.add(det.corners)
         return detections
 
     def _finish(
@@ -435,10 +435,12 @@ class MarkerDetector:
         unrefined_ok = self.keep_unrefined or (
             self.camera is None and self._safe_bits >= MIN_BITS_FOR_UNREFINED
         )
-        if not res.ok and (mid is None or not unrefined_ok):
+        # Each attribute of the core's result is a call (and an array) of its own: read once.
+        ok = bool(res.ok)
+        if not ok and (mid is None or not unrefined_ok):
             return None
         corners = res.corners
-        if not res.ok:
+        if not ok:
             # Decoded by OpenCV, not refined (a small or blurred marker's edges too few or
             # too scattered): OpenCV's SUBPIX corners, flagged refined=False with the reason.
             crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
@@ -468,7 +470,8 @@ class MarkerDetector:
         # width behind it, which an occluder over the edge narrows.
         # Without a calibration the curves are those of a mild lens on a marker of at least
         # CURVES_MIN_SIDE_PX (a sagitta well under the module the rows stand off): checked.
-        if res.ok and (res.method == "lines" or self.camera is None):
+        method = str(res.method)
+        if ok and (method == "lines" or self.camera is None):
             contrast = edge_contrasts(frame, corners, self._dictionary.markerSize + 2, self._sample)
             if contrast is None or contrast.max() <= 0:
                 return None
@@ -485,14 +488,14 @@ class MarkerDetector:
                 near = edge_contrasts(frame, corners, modules, self._sample, NEAR_QUIET_MODULES)
                 if near is None or np.any(near[low] < MIN_EDGE_CONTRAST_RATIO * near.max()):
                     return None
-        rms = tuple(float(v) for v in res.edge_rms_px)
+        rms = res.edge_rms_px.tolist()
         quality = DetectionQuality(
-            refined=bool(res.ok),
+            refined=ok,
             refine_reason=reason,
             edge_rms_px=(rms[0], rms[1], rms[2], rms[3]),
             decimation=d,
             roi=roi,
-            refine_method=str(res.method),
+            refine_method=method,
         )
         if self.camera is None:
             return Detection(mid, corners, rough, quality)
@@ -560,18 +563,20 @@ class MarkerDetector:
             k for k, t in self._tracks.items() if self._frame - t.frame > MAX_TRACK_AGE_FRAMES
         ]:
             del self._tracks[key]
-        free = dict(self._tracks)
+        # The live tracks by id, each with its predicted centre, worked out once per frame
+        # (not once per detection: a board of 40 markers would make that 1600 predictions).
+        free: dict[int, dict[int, tuple[float, float]]] = {}
+        for key, track in self._tracks.items():
+            age = self._frame - track.frame
+            cx, cy = centre(track.corners)
+            vx, vy = centre(track.velocity_px)
+            free.setdefault(track.id, {})[key] = (cx + age * vx, cy + age * vy)
         for det in detections:
             here = centre(det.corners)
             side = det.side_px  # once per detection, not per track
             best, best_dist = None, math.inf
-            for key, track in free.items():
-                if track.id != det.id:
-                    continue
-                age = self._frame - track.frame
-                cx, cy = centre(track.corners)
-                vx, vy = centre(track.velocity_px)
-                dist = math.dist((cx + age * vx, cy + age * vy), here)
+            for key, predicted in free.get(det.id, {}).items():
+                dist = math.dist(predicted, here)
                 if dist < best_dist and dist <= side:
                     best, best_dist = key, dist
             velocity = np.zeros((4, 2))
@@ -579,7 +584,8 @@ class MarkerDetector:
                 best = self._next_track
                 self._next_track += 1
             else:
-                prev = free.pop(best)
+                del free[det.id][best]
+                prev = self._tracks[best]
                 if self._frame > prev.frame:
                     velocity = (det.corners - prev.corners) / (self._frame - prev.frame)
             rotation = det.pose.rotation if det.pose is not None else None

@@ -72,3 +72,39 @@ def inside_any(p: tuple[float, float], quads: list[list[list[float]]]) -> bool:
         else:
             return True
     return False
+
+
+class QuadSet:
+    """Clockwise convex quads for repeated `inside_any` tests: each quad's bounding box is
+    kept with it, so a point far from a quad costs four comparisons, not a cross product (a
+    board of 40 markers is tested against every candidate of every pass)."""
+
+    __slots__ = ("_items",)
+
+    def __init__(self, quads: list[F64] | None = None) -> None:
+        self._items: list[tuple[float, float, float, float, list[list[float]]]] = []
+        for q in quads or []:
+            self.add(q)
+
+    def add(self, q: F64) -> None:
+        p = q.tolist()
+        xs = (p[0][0], p[1][0], p[2][0], p[3][0])
+        ys = (p[0][1], p[1][1], p[2][1], p[3][1])
+        self._items.append((min(xs), max(xs), min(ys), max(ys), p))
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def contains(self, p: tuple[float, float]) -> bool:
+        """Whether point p lies inside any of the quads (as `inside_any`)."""
+        px, py = p
+        for x0, x1, y0, y1, c in self._items:
+            if px < x0 or px > x1 or py < y0 or py > y1:
+                continue
+            for i in range(4):
+                (ax, ay), (bx, by) = c[i], c[(i + 1) % 4]
+                if (bx - ax) * (py - ay) - (by - ay) * (px - ax) < 0:
+                    break
+            else:
+                return True
+        return False
