@@ -209,10 +209,11 @@ def test_a_folder_without_markers_or_images_is_refused(tmp_path: Path) -> None:
 
 
 # --- vision.mapping on its own ------------------------------------------------------------
-def _views_of(scenario: Scenario, n: int) -> list[View]:
+def _views_of(scenario: Scenario, n: int, cal: CameraCalibration) -> list[View]:
+    """The scenario's markers seen through the lens `cal` from `n` views."""
     from cfvision.sim.camera.render import Renderer
 
-    renderer = Renderer(scenario.camera.calibration(), scenario.scene())
+    renderer = Renderer(cal, scenario.scene())
     views = []
     for k, (_, _, R, p) in enumerate(map_views(scenario, n, seed=5)):
         # the true corners, exactly: the adjustment alone must then be exact
@@ -224,7 +225,7 @@ def _views_of(scenario: Scenario, n: int) -> list[View]:
 def test_exact_corners_give_the_exact_map(scenario: Scenario) -> None:
     cal = CameraCalibration.thesis_default()
     lengths = {24: 0.2, 7: 0.15, 12: 0.25, 3: 0.16}
-    result = build_map(_views_of(scenario, 10), lengths, 24, cal, "ARUCO_MIP_36h12")
+    result = build_map(_views_of(scenario, 10, cal), lengths, 24, cal, "ARUCO_MIP_36h12")
     assert result.bundle.rms_px < 1e-4
     truth = scenario.true_marker_poses()
     for m in result.marker_map.markers:
@@ -235,7 +236,7 @@ def test_exact_corners_give_the_exact_map(scenario: Scenario) -> None:
 def test_a_marker_not_joined_to_the_origin_is_refused(scenario: Scenario) -> None:
     cal = CameraCalibration.thesis_default()
     lengths = {24: 0.2, 7: 0.15, 12: 0.25, 3: 0.16}
-    views = _views_of(scenario, 4)
+    views = _views_of(scenario, 4, cal)
     # marker 12 only ever alone in its views; 3 never seen at all
     cut = [View(v.label, {i: c for i, c in v.corners.items() if i in (24, 7)}) for v in views]
     cut.append(View("alone", {12: views[0].corners[12]}))
@@ -250,7 +251,7 @@ def test_a_marker_with_a_corner_where_the_model_has_no_ray_is_left_out(
 ) -> None:
     cal = CameraCalibration.thesis_default()
     lengths = {24: 0.2, 7: 0.15, 12: 0.25, 3: 0.16}
-    views = _views_of(scenario, 10)
+    views = _views_of(scenario, 10, cal)
     # marker 7's corners in one view moved into the image's corner, where the thesis
     # calibration's polynomial has folded back: no ray gives those pixels
     edge = views[3].corners[7] - views[3].corners[7].min(axis=0) + 2.0
@@ -268,7 +269,7 @@ def test_a_marker_with_a_corner_where_the_model_has_no_ray_is_left_out(
 def test_a_detection_far_off_is_dropped_and_the_map_stays_exact(scenario: Scenario) -> None:
     cal = CameraCalibration.thesis_default()
     lengths = {24: 0.2, 7: 0.15, 12: 0.25, 3: 0.16}
-    views = _views_of(scenario, 10)
+    views = _views_of(scenario, 10, cal)
     # two corners of marker 3 in two views 15 px off (a wrong corner, as a partly hidden
     # marker gives): enough to lift the RMS of the whole map above the old 5 x RMS rule's
     for k in (2, 6):

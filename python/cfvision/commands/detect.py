@@ -413,7 +413,7 @@ def run(args: argparse.Namespace) -> int:
     if args.calib is not None:
         camera = calibration_arg(args.calib)
     elif args.sample:
-        camera = CameraCalibration.thesis_default()
+        camera = CameraCalibration.default()
 
     def new_detector() -> MarkerDetector:
         try:

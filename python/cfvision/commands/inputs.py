@@ -219,7 +219,7 @@ def check_pipeline(
                 calibration = scenario.camera.calibration(scenario.source_dir)
             config = config_for_sim(config, scenario)
         elif calibration is None:
-            calibration = CameraCalibration.thesis_default()
+            calibration = CameraCalibration.default()
         VisionDetector(config, calibration, backend)
         FrameCoreAdapter(config, calibration, backend)
     except (TypeError, ValueError) as exc:

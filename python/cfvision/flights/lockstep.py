@@ -29,7 +29,7 @@ from cfvision.flights.simulated import (
     target_for,
 )
 from cfvision.flights.summary import flight_summary, summary_file
-from cfvision.mission.build import FrameCoreAdapter, VisionDetector
+from cfvision.mission.build import FrameCoreAdapter, VisionDetector, config_for_lens
 from cfvision.mission.config import MissionConfig
 from cfvision.mission.recharge import RechargeLoop
 from cfvision.mission.route import Leg, Route, configure, landing_offset, legs_for
@@ -98,7 +98,7 @@ def fly_lockstep(
     calibration, calibration_error = mission_calibration(
         config, scenario, camera.renderer.calibration, seed
     )
-    config = config_for_sim(config, scenario)
+    config = config_for_lens(config_for_sim(config, scenario), calibration)
     target = target_for(scenario, config.approach.standoff_m)
     legs: tuple[Leg, ...] = ()
     if route is not None and cycles > 1:

@@ -66,7 +66,7 @@ from cfvision.flights.simulated import (
 from cfvision.flights.summary import finite_or_none, flight_summary, summary_file
 from cfvision.link.base import Clock
 from cfvision.link.cflib_link import SCHEMES, CflibLink, MonotonicClock
-from cfvision.mission.build import FrameCoreAdapter, VisionDetector
+from cfvision.mission.build import FrameCoreAdapter, VisionDetector, config_for_lens
 from cfvision.mission.config import MissionConfig, load_config
 from cfvision.mission.recharge import RechargeLoop
 from cfvision.mission.route import Leg, Route, configure, landing_offset, legs_for
@@ -178,10 +178,10 @@ class SimRig:
 
 
 def load_calibration(config: MissionConfig) -> tuple[CameraCalibration | None, str]:
-    """(calibration, problem): the configured file, or the thesis calibration."""
+    """(calibration, problem): the configured file, or the default (`CameraCalibration.default`)."""
     path = config.camera.calibration_file
     if not path:
-        return CameraCalibration.thesis_default(), ""
+        return CameraCalibration.default(), ""
     try:
         return CameraCalibration.from_name_or_file(path), ""
     except CalibrationError as exc:
@@ -344,6 +344,9 @@ def _fly(options: FlightOptions, config: MissionConfig, signals: FlightSignals) 
         detector: Any = None
         core: Any = None
         if calibration is not None:
+            config = config_for_lens(config, calibration)
+            if options.route is not None:  # the landing leg's stand-off follows the lens
+                legs = legs_for(options.route, config)
             detector = VisionDetector(config, calibration, options.backend)
             core = FrameCoreAdapter(config, calibration, options.backend)
             if options.record:

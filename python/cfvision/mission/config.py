@@ -158,8 +158,10 @@ class ApproachConfig:
         0.1,
         0.0,
         1.0,
-        "the last stretch to the stand-off flown on the flow deck's odometry: closer in, the"
-        " marker's corners leave the lens model's field (thesis: a blind final move)",
+        "the last stretch to the stand-off flown on the flow deck's odometry when the lens"
+        " model cannot measure the marker at the stand-off (its corners out of the frame or"
+        " past where the model is one-to-one: the thesis's Brown fit; thesis: a blind final"
+        " move); a lens that can sees it to the stand-off, and the stretch is 0 unless set",
     )
     forward_yaw_gate_deg: float = _num(
         8.0, 0.5, 45.0, "no forward motion while the relative yaw error exceeds this"
@@ -441,7 +443,8 @@ class CameraConfig:
     calibration_file: str = _str(
         "",
         "OpenCV FileStorage or thesis-style YAML, or a built-in calibration's name (thesis, "
-        "thesis_whole_frame); empty: the thesis calibration (5.1)",
+        "thesis_whole_frame); empty: the thesis camera over its whole frame (thesis_whole_frame;"
+        " `thesis` is its own Brown fit, 5.1)",
     )
     video_latency_s: float = _num(
         0.1,

@@ -318,15 +318,19 @@ class _Approach(_Servoing):
             return m.waypoint_arrived(inp, est)
         where = f"{est.forward_m:.3f} m, lateral {est.lateral_m:+.3f} m"
         tel = inp.telemetry
-        if p.blind_final_m > 0.0 and tel is not None and _has_odometry(tel):
-            m._go(State.FINAL, t, f"at {where}: blind stretch to the stand-off")
+        if tel is not None and _has_odometry(tel):
+            # the stand-off as vision places it, flown to on odometry: the blind stretch's
+            # length, or (none: vision reached the stand-off) its last millimetres, with the
+            # drift and a moving marker led for the descent either way
+            what = "blind stretch to" if p.blind_final_m > 0.0 else "on odometry onto"
+            m._go(State.FINAL, t, f"at {where}: {what} the stand-off")
             self.final.aim = _final_aim(p.standoff_m, est, tel)
             self.final.follow(m, t)
             self.final.integral_O = _clamp_norm(
                 *m.holding_offset_O(t, p.arrive_window_s), p.final_integral_max_mps
             )
             return self.final.step(m, inp)
-        # no blind stretch, or no odometry to fly it on: land where we are
+        # no odometry to fly it on: land where we are
         return m._land_now(f"at the stand-off ({where})", inp, success=True)
 
 

@@ -255,6 +255,33 @@ class CameraCalibration:
         return cls(K, D, (640, 480), name="thesis_5_1")
 
     @classmethod
+    def default(cls) -> CameraCalibration:
+        """The calibration used where none is given: the thesis camera, modelled over its
+        whole frame (`thesis_whole_frame`; the thesis's own Brown fit is `thesis_default`)."""
+        return cls.thesis_whole_frame()
+
+    def sees_square(self, side_m: float, distance_m: float, margin_px: float = 8.0) -> bool:
+        """Whether a square of `side_m`, face on and centred on the optical axis at
+        `distance_m`, has its corners inside the frame (by `margin_px`) and well inside the
+        lens model's one-to-one field (9/10 of its radius): where a marker can be measured."""
+        if not (math.isfinite(side_m) and math.isfinite(distance_m) and distance_m > 0.0):
+            raise ValueError(
+                f"side_m, distance_m: must be finite, distance > 0, got {side_m}, {distance_m}"
+            )
+        h = 0.5 * side_m / distance_m
+        corners = np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
+        if math.hypot(h, h) > 0.9 * self.max_valid_radius():
+            return False
+        px = self.pixels_from_normalized(corners)
+        inside = (
+            (px[:, 0] >= margin_px)
+            & (px[:, 0] <= self.width - 1 - margin_px)
+            & (px[:, 1] >= margin_px)
+            & (px[:, 1] <= self.height - 1 - margin_px)
+        )
+        return bool(np.all(np.isfinite(px)) and np.all(inside))
+
+    @classmethod
     def thesis_whole_frame(cls) -> CameraCalibration:
         """The thesis camera with a rational lens model that is one-to-one over the whole
         640x480 frame: the thesis's K and tangential terms, and a radial factor fitted to the

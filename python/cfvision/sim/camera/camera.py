@@ -73,7 +73,8 @@ class SimCameraConfig:
     calibration_file: str | None = documented(
         None,
         "calibration file (relative to the scenario file) or a built-in calibration's name "
-        "(thesis, thesis_whole_frame); none: the thesis calibration",
+        "(thesis, thesis_whole_frame); none: the thesis camera over its whole frame"
+        " (thesis_whole_frame)",
     )
     mount_pitch_deg: float = documented(0.0, "optical axis tilted up from the body's x axis")
     mount_offset_m: tuple[float, float, float] = documented(
@@ -254,9 +255,9 @@ class SimCameraConfig:
         return Effects(**{key: getattr(self, key) for key in _EFFECT_KEYS}, analog=self.analog)
 
     def calibration(self, base_dir: Path | None = None) -> CameraCalibration:
-        """The calibration file's (or the thesis's), scaled to `resolution` if it differs."""
+        """The calibration file's (or the default), scaled to `resolution` if it differs."""
         if self.calibration_file is None:
-            cal = CameraCalibration.thesis_default()
+            cal = CameraCalibration.default()
         elif self.calibration_file in BUILTIN_CALIBRATIONS:
             cal = CameraCalibration.builtin(self.calibration_file)
         else:

@@ -53,7 +53,7 @@ class Renderer:
         scene: Scene | None = None,
         seed: int = 0,
     ) -> None:
-        self.calibration = calibration or CameraCalibration.thesis_default()
+        self.calibration = calibration or CameraCalibration.default()
         self.scene = scene or Scene()
         self.lens = LensModel(self.calibration)
         self.width, self.height = self.calibration.image_size
@@ -213,7 +213,7 @@ def render_marker_view(
     The renderer for (calibration, scene, seed) is cached, so sweeps are cheap; its noise
     generator carries on between calls. `motion` is the camera's (world frame), for motion
     blur and the analog link's rolling shutter and interlacing."""
-    calibration = calibration or CameraCalibration.thesis_default()
+    calibration = calibration or CameraCalibration.default()
     if scene is None:
         scene = Scene(marker=marker or MarkerSpec())
     elif marker is not None and marker != scene.marker:
