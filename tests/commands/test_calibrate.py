@@ -4,10 +4,10 @@ the file it writes loads with the project's loader and undistorts like the true 
 renders calibrate as a folder, and poor input is refused with the reason and nothing written.
 
 The simulated lens here is the thesis camera's matrix (skew 0: `cv2.calibrateCamera` fits
-none) with a mild distortion the Brown model holds over the whole frame. The simulator's
-default, the thesis calibration itself, folds back 211 px from the principal point and the
-renderer continues it as a straight line beyond (`LensModel.exact_radius`): no polynomial fits
-that whole frame, and the command refuses it (test_simulator_default_lens_is_refused).
+none) with a mild distortion the Brown model holds over the whole frame. The thesis's own
+calibration folds back 211 px from the principal point and the renderer continues it as a
+straight line beyond (`LensModel.exact_radius`): no polynomial fits that whole frame, and the
+command refuses it (test_the_thesis_brown_lens_is_refused).
 """
 
 from __future__ import annotations
@@ -216,19 +216,19 @@ def test_printed_board_is_the_board_looked_for(tmp_path: Path) -> None:
     assert sorted(collector.views[0].ids.tolist()) == list(range(spec.inner_corners))
 
 
-def test_simulator_default_lens_is_refused(tmp_path: Path) -> None:
-    """The simulator's own camera (the thesis calibration, folded and continued linearly past
-    211 px) is no Brown lens over the frame: the fit misses by pixels and is refused."""
+def test_the_thesis_brown_lens_is_refused(tmp_path: Path) -> None:
+    """The thesis calibration as a simulated lens (folded and continued linearly past 211 px)
+    is no Brown lens over the frame: the fit misses by pixels and is refused."""
     out = tmp_path / "calib.yaml"
     code, stdout, stderr = cfvision_calibrate(
-        "sim", *BOARD, "--views", "15", "--out", str(out), "--json"
+        "sim", *BOARD, "--sim-lens", "thesis", "--views", "15", "--out", str(out), "--json"
     )
     assert code == 2 and not out.exists()
     r = json.loads(stdout)
     assert r["accepted"] is False and r["written"] is None
     assert r["rms_px"] > 0.8 and any("RMS reprojection error" in m for m in r["refused"])
     assert "RMS reprojection error" in stderr
-    # its truth is the simulator's default camera
+    # its truth is the thesis camera
     assert r["sim_truth"]["fx"] == pytest.approx(CameraCalibration.thesis_default().fx)
 
 

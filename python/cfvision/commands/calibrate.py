@@ -108,7 +108,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME|FILE",
         default=None,
         help="the simulated camera's lens (a calibration file or built-in name); "
-        "default: the simulator's camera (the thesis calibration)",
+        "default: the simulator's camera (thesis_whole_frame)",
     )
     sim.add_argument("--noise", type=float, default=2.0, help="sensor noise sigma, grey levels")
     sim.add_argument("--blur", type=float, default=0.0, help="optical blur sigma, px")
