@@ -1,7 +1,8 @@
 """The thesis mission in lockstep through the simulator's default lens, the thesis camera
 modelled over its whole frame (`CameraCalibration.thesis_whole_frame`), against the thesis's
-own Brown fit, which folds inside the frame: with the whole-frame model the mission sees the
-marker down to the stand-off and flies no blind stretch; with the Brown fit it keeps one.
+own Brown fit, which folds inside the frame: with `approach.blind_from_lens` and the
+whole-frame model the mission sees the marker down to the stand-off and flies no blind
+stretch; with the Brown fit it keeps one.
 Judged on the simulator's ground truth."""
 
 from __future__ import annotations
@@ -22,10 +23,13 @@ from tests.helpers.lockstep_flights import FIXED_PROCESSING_S, THESIS_SEED
 BROWN = '[camera]\ncalibration_file = "thesis"\n'
 
 
+FROM_LENS = load_config(None).replace("approach", blind_from_lens=True)
+
+
 def fly(scenario: Scenario, log_dir: Path) -> LockstepFlight:
     flight = fly_lockstep(
         scenario,
-        load_config(None),
+        FROM_LENS,
         seed=THESIS_SEED,
         charge_processing=False,
         fixed_processing_s=FIXED_PROCESSING_S,
@@ -47,7 +51,9 @@ def vision_at_handover(log_dir: Path) -> float:
     return float(rows[-1]["est_forward_m"])
 
 
-def test_the_default_lens_sees_the_marker_to_the_stand_off(tmp_path: Path) -> None:
+def test_with_blind_from_lens_the_default_lens_sees_the_marker_to_the_stand_off(
+    tmp_path: Path,
+) -> None:
     scenario = Scenario()
     assert scenario.camera.calibration().model == "rational"
     flight = fly(scenario, tmp_path)
@@ -62,13 +68,16 @@ def test_the_thesis_brown_fit_keeps_the_blind_stretch(tmp_path: Path) -> None:
     assert scenario.camera.calibration().model == "brown5"
     flight = fly(scenario, tmp_path)
     a = flight.config.approach
-    assert a.blind_final_m == load_config(None).approach.blind_final_m > 0.0
+    assert a.blind_final_m == FROM_LENS.approach.blind_final_m > 0.0
     assert vision_at_handover(tmp_path) == pytest.approx(a.vision_standoff_m, abs=0.02)
 
 
 def test_the_stretch_follows_the_lens_unless_the_file_sets_it() -> None:
     whole, brown = CameraCalibration.thesis_whole_frame(), CameraCalibration.thesis_default()
-    config = load_config(None)
+    # off by default: the configured stretch whatever the lens
+    default = load_config(None)
+    assert config_for_lens(default, whole).approach.blind_final_m == default.approach.blind_final_m
+    config = FROM_LENS
     standoff = config.approach.standoff_m
     assert whole.sees_square(0.2, standoff) and not brown.sees_square(0.2, standoff)
     assert config_for_lens(config, whole).approach.blind_final_m == 0.0

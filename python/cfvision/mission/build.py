@@ -260,11 +260,13 @@ def result_from_output(out: CoreOutput) -> CoreResult:
 
 
 def config_for_lens(config: MissionConfig, calibration: CameraCalibration) -> MissionConfig:
-    """The blind stretch as the lens needs it: none (vision to the stand-off) when the
-    calibration measures the marker there, face on and centred; the configured one when it
-    cannot (a model that folds inside the frame), or when the file set it. A marker on the
-    floor is landed on from above, without the stretch's geometry."""
+    """With `approach.blind_from_lens`, the blind stretch as the lens needs it: none (vision
+    to the stand-off) when the calibration measures the marker there, face on and centred;
+    the configured one when it cannot (a model that folds inside the frame), or when the file
+    set it. A marker on the floor is landed on from above, without the stretch's geometry."""
     a = config.approach
+    if not a.blind_from_lens:
+        return config
     if "approach.blind_final_m" in config.explicit or a.blind_final_m == 0.0:
         return config
     if config.control.get("marker_geometry", "wall") != "wall":

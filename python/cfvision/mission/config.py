@@ -158,10 +158,18 @@ class ApproachConfig:
         0.1,
         0.0,
         1.0,
-        "the last stretch to the stand-off flown on the flow deck's odometry when the lens"
-        " model cannot measure the marker at the stand-off (its corners out of the frame or"
-        " past where the model is one-to-one: the thesis's Brown fit; thesis: a blind final"
-        " move); a lens that can sees it to the stand-off, and the stretch is 0 unless set",
+        "the last stretch to the stand-off flown on the flow deck's odometry: closer in, a lens"
+        " model that folds inside the frame (the thesis's Brown fit) cannot measure the"
+        " marker (thesis: a blind final move); see blind_from_lens",
+    )
+    blind_from_lens: bool = documented(
+        False,
+        "true: no blind stretch when the calibration measures the marker at the stand-off"
+        " (its corners in the frame and inside the lens model's one-to-one field: the default"
+        " whole-frame lens does, the thesis's Brown fit does not); false: blind_final_m as"
+        " given. Off by default: waiting for a moving marker (marker_motion.mode wait) the"
+        " mission then holds at the stand-off itself, 0.15 m from a moving stand, where 5 of 20"
+        " trials of scenarios/moving-marker.toml lost it or came within safety.min_forward_m",
     )
     forward_yaw_gate_deg: float = _num(
         8.0, 0.5, 45.0, "no forward motion while the relative yaw error exceeds this"
