@@ -24,9 +24,9 @@ pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "downward.toml"
 TOLERANCE_M = 0.05  # the landing goal: within 5 cm of the marker centre
-# Long after take-off and the convergence at the search height, during the descent (checked
+# After take-off and the convergence at the search height, mid-descent (8-12 s; checked
 # by the transitions of each flight below).
-T_OCCLUDE_S = 12.0
+T_OCCLUDE_S = 10.0
 
 
 def fly(start: StartPose | None = None, faults: tuple[Fault, ...] = (), **precland: Any) -> Any:
