@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cfvision.evaluation.numbers import value_stats
+
 if TYPE_CHECKING:
     from cfvision.evaluation.stats import TrialResult
     from cfvision.mission.config import MissionConfig
@@ -29,21 +31,6 @@ NAN = math.nan
 def _num(value: Any) -> float:
     """A JSON number (None for NaN) or a float as a float."""
     return NAN if value is None else float(value)
-
-
-def _stats(values: Sequence[float], keys: Sequence[str]) -> dict[str, float | None]:
-    a = np.asarray([v for v in values if math.isfinite(v)], dtype=np.float64)
-    out: dict[str, float | None] = {}
-    for key in keys:
-        if a.size == 0:
-            out[key] = None
-        elif key == "mean":
-            out[key] = float(a.mean())
-        elif key == "max":
-            out[key] = float(a.max())
-        else:  # "p50", "p95"
-            out[key] = float(np.percentile(a, float(key[1:])))
-    return out
 
 
 # -- per trial ------------------------------------------------------------------------------------
@@ -160,12 +147,14 @@ def summarise_route(results: Sequence[TrialResult]) -> dict[str, Any] | None:
                 "marker": entries[0]["marker"],
                 "reached": len(reached),
                 "within_tolerance": sum(bool(e["within_tolerance"]) for e in entries),
-                "error_m": _stats([_num(e["error_m"]) for e in reached], ("p50", "p95", "max")),
-                "abs_z_m": _stats([abs(_num(e["z_m"])) for e in reached], ("p50", "max")),
-                "abs_yaw_error_deg": _stats(
+                "error_m": value_stats(
+                    [_num(e["error_m"]) for e in reached], ("p50", "p95", "max")
+                ),
+                "abs_z_m": value_stats([abs(_num(e["z_m"])) for e in reached], ("p50", "max")),
+                "abs_yaw_error_deg": value_stats(
                     [abs(_num(e["yaw_error_deg"])) for e in reached], ("p50", "max")
                 ),
-                "leg_s": _stats([_num(e["leg_s"]) for e in reached], ("p50", "p95")),
+                "leg_s": value_stats([_num(e["leg_s"]) for e in reached], ("p50", "p95")),
             }
         )
     first = rows[0]
@@ -177,7 +166,7 @@ def summarise_route(results: Sequence[TrialResult]) -> dict[str, Any] | None:
         "tolerance_lateral_m": first["tolerance_lateral_m"],
         "waypoints": waypoints,
         "landing_marker": first.get("landing_marker"),
-        "landing_leg_s": _stats([_num(rt["landing_leg_s"]) for rt in rows], ("p50", "p95")),
+        "landing_leg_s": value_stats([_num(rt["landing_leg_s"]) for rt in rows], ("p50", "p95")),
     }
 
 
@@ -199,10 +188,10 @@ def summarise_cycles(results: Sequence[TrialResult]) -> dict[str, Any] | None:
                 "landed": len(landed),
                 "on_pad": sum(bool(c["on_pad"]) for c in entries),
                 "within_pad_tolerance": sum(bool(c["within_pad_tolerance"]) for c in entries),
-                "landing_error_m": _stats(
+                "landing_error_m": value_stats(
                     [_num(c["landing_error_m"]) for c in landed], ("p50", "p95", "max")
                 ),
-                "pad_distance_m": _stats(
+                "pad_distance_m": value_stats(
                     [_num(c["pad_distance_m"]) for c in landed], ("p50", "p95", "max")
                 ),
                 "retries": {
@@ -212,7 +201,7 @@ def summarise_cycles(results: Sequence[TrialResult]) -> dict[str, Any] | None:
                 "completed": sum(bool(c["completed"]) for c in entries),
                 "charged": sum(bool(c["charged"]) for c in entries),
                 # over the waits that charged (a pad that never charged waits seconds)
-                "charge_s": _stats(
+                "charge_s": value_stats(
                     [_num(c["charge_s"]) for c in entries if c["charged"]], ("p50", "p95")
                 ),
             }

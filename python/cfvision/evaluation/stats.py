@@ -13,8 +13,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-import numpy as np
-
+from cfvision.evaluation.numbers import value_stats
 from cfvision.evaluation.route_cycles import (
     format_cycles_table,
     format_route_table,
@@ -124,25 +123,6 @@ def _nan_from_null(value: Any) -> Any:
     return math.nan if value is None else value
 
 
-def _stats(values: Sequence[float], keys: Sequence[str]) -> dict[str, float | None]:
-    a = np.asarray([v for v in values if math.isfinite(v)], dtype=np.float64)
-    out: dict[str, float | None] = {}
-    for key in keys:
-        if a.size == 0:
-            out[key] = None
-        elif key == "mean":
-            out[key] = float(a.mean())
-        elif key == "std":
-            out[key] = float(a.std(ddof=0))
-        elif key == "max":
-            out[key] = float(a.max())
-        elif key.startswith("p"):
-            out[key] = float(np.percentile(a, float(key[1:])))
-        else:
-            raise ValueError(f"keys: unknown statistic {key!r}")
-    return out
-
-
 def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
     """The JSON object of `cfvision eval` . Counts are over all trials;
     error, offset, yaw and time statistics over the trials that landed."""
@@ -155,11 +135,11 @@ def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
         "crashed": counts["crashed"],
         "within_5cm": sum(r.error_m <= WITHIN_5CM_M for r in landed),
         "within_10cm": sum(r.error_m <= WITHIN_10CM_M for r in landed),
-        "error_m": _stats([r.error_m for r in landed], ("mean", "std", "p50", "p95", "max")),
-        "x_m": _stats([r.x_m for r in landed], ("mean", "std")),
-        "y_m": _stats([r.y_m for r in landed], ("mean", "std")),
-        "yaw_deg": _stats([r.yaw_deg for r in landed], ("mean", "std")),
-        "time_to_land_s": _stats([r.time_to_land_s for r in landed], ("p50", "p95")),
+        "error_m": value_stats([r.error_m for r in landed], ("mean", "std", "p50", "p95", "max")),
+        "x_m": value_stats([r.x_m for r in landed], ("mean", "std")),
+        "y_m": value_stats([r.y_m for r in landed], ("mean", "std")),
+        "yaw_deg": value_stats([r.yaw_deg for r in landed], ("mean", "std")),
+        "time_to_land_s": value_stats([r.time_to_land_s for r in landed], ("p50", "p95")),
     }
     # `--mission` and `--cycles` add their own objects (a plain landing's summary is as it was)
     route = summarise_route(results)
@@ -254,7 +234,7 @@ def format_table(
         f"p95 {_fmt(ttl['p95'], 1, 0, 1)} s"
     )
     # over every trial that flew against a push, landed or not (each trial's own in trials.json)
-    wind = _stats([math.hypot(r.wind_vx_M_mps, r.wind_vy_M_mps) for r in rows], ("p50", "max"))
+    wind = value_stats([math.hypot(r.wind_vx_M_mps, r.wind_vy_M_mps) for r in rows], ("p50", "max"))
     if wind["p50"] is not None and wind["max"] is not None:
         lines.append(
             f"wind estimate (the push the integral terms held against last): p50"

@@ -61,17 +61,18 @@ def inside(p: F64, q: F64) -> bool:
     return True
 
 
+def _in_quad(px: float, py: float, c: list[list[float]]) -> bool:
+    """Whether (px, py) lies inside the clockwise convex quad c (edges included)."""
+    for i in range(4):
+        (ax, ay), (bx, by) = c[i], c[(i + 1) % 4]
+        if (bx - ax) * (py - ay) - (by - ay) * (px - ax) < 0:
+            return False
+    return True
+
+
 def inside_any(p: tuple[float, float], quads: list[list[list[float]]]) -> bool:
     """Whether point p lies inside any of the clockwise convex quads (as nested lists)."""
-    px, py = p
-    for c in quads:
-        for i in range(4):
-            (ax, ay), (bx, by) = c[i], c[(i + 1) % 4]
-            if (bx - ax) * (py - ay) - (by - ay) * (px - ax) < 0:
-                break
-        else:
-            return True
-    return False
+    return any(_in_quad(p[0], p[1], c) for c in quads)
 
 
 class QuadSet:
@@ -98,13 +99,8 @@ class QuadSet:
     def contains(self, p: tuple[float, float]) -> bool:
         """Whether point p lies inside any of the quads (as `inside_any`)."""
         px, py = p
-        for x0, x1, y0, y1, c in self._items:
-            if px < x0 or px > x1 or py < y0 or py > y1:
-                continue
-            for i in range(4):
-                (ax, ay), (bx, by) = c[i], c[(i + 1) % 4]
-                if (bx - ax) * (py - ay) - (by - ay) * (px - ax) < 0:
-                    break
-            else:
-                return True
-        return False
+        return any(
+            _in_quad(px, py, c)
+            for x0, x1, y0, y1, c in self._items
+            if x0 <= px <= x1 and y0 <= py <= y1
+        )
