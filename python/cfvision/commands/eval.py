@@ -39,6 +39,7 @@ from cfvision.commands.inputs import (
     int_arg,
     number_arg,
     out_dir_arg,
+    route_arg,
     scenario_arg,
     seed_arg,
 )
@@ -237,7 +238,7 @@ def validate(args: argparse.Namespace) -> Plan:
     config = config_arg(args.config)
     # The simulator's camera does not use it, but a file named must be a good one.
     config_calibration(config, args.config)
-    route = _route_arg(args.mission, config, scenario) if args.mission is not None else None
+    route = route_arg(args.mission, config, scenario) if args.mission is not None else None
     if args.cycles > 1 and not scenario.charger.enabled:
         where = "the thesis scenario" if args.scenario is None else f"--scenario {args.scenario}"
         raise InputError(
@@ -290,27 +291,6 @@ def _check_mission_cycles(args: argparse.Namespace) -> None:
         raise InputError(
             f"--cycles {args.cycles} with {flag}: not supported (the sweep reports landings only)"
         )
-
-
-def _route_arg(path: str, config: MissionConfig, scenario: Scenario) -> Route:
-    """The route of --mission, checked against its map, the configuration and the scenario's
-    markers (the truth of every waypoint is computed from them)."""
-    from cfvision.flights.route_truth import spot_in_world
-    from cfvision.flights.simulated import config_for_sim
-    from cfvision.mission.route import configure, landing_offset, legs_for, load_route
-
-    try:
-        route = load_route(path)
-        flown = configure(route, config_for_sim(config, scenario))
-        for leg in legs_for(route, flown):
-            spot_in_world(scenario, leg.marker_id, leg.servo_standoff_m, leg.lateral_m)
-        landing_offset(route, flown)
-    except ValueError as exc:
-        message = str(exc)
-        if not message.startswith(f"{path}: "):
-            message = f"{path}: {message}"
-        raise InputError(f"--mission {message}") from None
-    return route
 
 
 def _sweep_axes(args: argparse.Namespace, rate: SweepAxis | None) -> tuple[SweepAxis, ...]:

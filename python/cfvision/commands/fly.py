@@ -31,6 +31,7 @@ from cfvision.commands.inputs import (
     config_calibration,
     files_named,
     log_format_arg,
+    route_arg,
     scenario_arg,
     seed_arg,
     uri_arg,
@@ -42,7 +43,6 @@ from cfvision.mission.config import MissionConfig
 from cfvision.mission.runner import Status
 
 if TYPE_CHECKING:
-    from cfvision.mission.route import Route
     from cfvision.sim.world.scenario import Scenario
 
 HELP = "fly the mission: take off, find the marker, approach and land (simulator by default)"
@@ -373,22 +373,6 @@ def load_inputs(args: argparse.Namespace) -> tuple[MissionConfig, Scenario | Non
     if route is not None:
         route_arg(route, config, scenario)
     return config, scenario
-
-
-def route_arg(path: Path, config: MissionConfig, scenario: Scenario | None) -> Route:
-    """The route of `--mission`, checked against its map and the configuration."""
-    from cfvision.flights.simulated import config_for_sim
-    from cfvision.mission.route import configure, load_route
-
-    try:
-        route = load_route(path)
-        configure(route, config if scenario is None else config_for_sim(config, scenario))
-    except ValueError as exc:
-        message = str(exc)
-        if not message.startswith(f"{path}: "):
-            message = f"{path}: {message}"
-        raise InputError(f"--mission {message}") from None
-    return route
 
 
 def run(args: argparse.Namespace) -> int:

@@ -19,6 +19,7 @@ from cfvision.link.cflib_link import SCHEMES as LINK_SCHEMES
 
 if TYPE_CHECKING:
     from cfvision.mission.config import MissionConfig
+    from cfvision.mission.route import Route
     from cfvision.sim.world.scenario import Scenario
     from cfvision.vision.calibration import CameraCalibration
 
@@ -260,3 +261,26 @@ def labelled_frames(arg: str) -> Iterator[tuple[str, Any]]:
                 yield label, frame
     except FrameError as exc:
         raise InputError(f"SOURCE: {exc}") from None
+
+
+def route_arg(path: str | Path, config: MissionConfig, scenario: Scenario | None) -> Route:
+    """The route of `--mission`, checked against its map and the configuration and, in the
+    simulator, against the scenario's markers (each waypoint's truth is computed from them),
+    every error in one line naming the file."""
+    from cfvision.flights.route_truth import spot_in_world
+    from cfvision.flights.simulated import config_for_sim
+    from cfvision.mission.route import configure, landing_offset, legs_for, load_route
+
+    try:
+        route = load_route(path)
+        flown = configure(route, config if scenario is None else config_for_sim(config, scenario))
+        if scenario is not None:
+            for leg in legs_for(route, flown):
+                spot_in_world(scenario, leg.marker_id, leg.servo_standoff_m, leg.lateral_m)
+            landing_offset(route, flown)
+    except ValueError as exc:
+        message = str(exc)
+        if not message.startswith(f"{path}: "):
+            message = f"{path}: {message}"
+        raise InputError(f"--mission {message}") from None
+    return route
