@@ -570,17 +570,13 @@ class Mission:
         """The flow deck's drift as the mission estimates it (odometry frame, m/s): the
         apparent velocity of a marker taken as still (at most `still_speed_mps`), which is
         the odometry's own drift under a marker that does not move. None while the marker's
-        velocity is unknown, faster, or fed forward (a marker on the move), and in follow mode
-        once the marker was seen to move."""
+        velocity is unknown, faster, or fed forward (a marker on the move)."""
         mm = self.cfg.marker_motion
         v = self.marker_velocity
         if (
             v is None
             or v.speed_mps > mm.still_speed_mps
             or self.feed_forward_O() != (0.0, 0.0)
-            # following a marker seen on the move, its slowing to a stop is not drift: the
-            # window's fit of a stopping marker reads as a slow one
-            or (mm.follows and self.marker_max_speed_mps > mm.still_speed_mps)
         ):
             return None
         return v.vx_mps, v.vy_mps
