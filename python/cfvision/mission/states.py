@@ -573,11 +573,7 @@ class Mission:
         velocity is unknown, faster, or fed forward (a marker on the move)."""
         mm = self.cfg.marker_motion
         v = self.marker_velocity
-        if (
-            v is None
-            or v.speed_mps > mm.still_speed_mps
-            or self.feed_forward_O() != (0.0, 0.0)
-        ):
+        if v is None or v.speed_mps > mm.still_speed_mps or self.feed_forward_O() != (0.0, 0.0):
             return None
         return v.vx_mps, v.vy_mps
 
