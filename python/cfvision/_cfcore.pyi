@@ -347,11 +347,19 @@ class Pid:
         units per second. ValueError naming the argument for a negative gain, beta outside
         [0, 1], NaN, output_min >= output_max, rate_limit <= 0 or an unknown anti_windup."""
     def step(
-        self, setpoint: float, measurement: float, t_s: float, feedforward: float = 0.0
+        self,
+        setpoint: float,
+        measurement: float,
+        t_s: float,
+        feedforward: float = 0.0,
+        *,
+        integrate: bool = True,
     ) -> float:
         """One update at time t_s (dt from the previous call; the first call after
         construction or reset has no I/D history and no rate limit). feedforward is added to
-        the output (thesis eq. 5.2). Raises ValueError if t_s does not increase or a value is
+        the output (thesis eq. 5.2). integrate False: the integrator keeps its value (and
+        still adds to the output) this step, a conditional integration whose condition the
+        caller knows. Raises ValueError if t_s does not increase or a value is
         not finite, or if the output or the integrator would overflow (huge gains or values,
         a tiny dt; the error names measurement); the controller is then unchanged."""
     def hold(self, measurement: float, t_s: float) -> None:
@@ -565,6 +573,8 @@ class FrameCore:
         t_capture_s: float,
         t_now_s: float,
         enable_forward: bool = True,
+        *,
+        servo: bool = True,
     ) -> FrameOutput:
         """One frame: corners_px (4, 2) distorted pixels in OpenCV's order, or None when the
         marker was not seen. The filter is predicted to t_capture_s and updated (or the frame
@@ -572,12 +582,14 @@ class FrameCore:
         the IPPE solution nearest the pose a level body at the predicted yaw would see is
         used when ambiguous. The loops act on the state predicted to t_now_s (video latency
         compensation): yaw to 0, lateral to 0, forward to standoff_m (output 0, integrator
-        held while enable_forward is False); the velocity in M is clamped to max_speed_mps
-        in norm and turned into body vx, vy. ValueError if t_capture_s or t_now_s does not
-        increase, or t_now_s < t_capture_s, or if a step of the filter or the loops would
-        overflow (e.g. times of 1e308; the error names t_capture_s, corners_px or t_now_s);
-        nothing changes then. Corners that give no pose (including a pose that overflows)
-        count as a frame without a measurement (see pose_error)."""
+        held while enable_forward is False; with servo False every loop outputs 0 with its
+        integrator held and only the estimate is updated, so that a caller not acting on the
+        commands does not wind the integrators up); the velocity in M is clamped to
+        max_speed_mps in norm and turned into body vx, vy. ValueError if t_capture_s or
+        t_now_s does not increase, or t_now_s < t_capture_s, or if a step of the filter or
+        the loops would overflow (e.g. times of 1e308; the error names t_capture_s,
+        corners_px or t_now_s); nothing changes then. Corners that give no pose (including a
+        pose that overflows) count as a frame without a measurement (see pose_error)."""
     def process_markers(
         self,
         ids: list[int] | tuple[int, ...] | npt.NDArray[np.integer],
@@ -585,6 +597,8 @@ class FrameCore:
         t_capture_s: float,
         t_now_s: float,
         enable_forward: bool = True,
+        *,
+        servo: bool = True,
     ) -> FrameOutput:
         """One frame from every marker seen: ids (N,) and corners_px (N, 4, 2) (N = 0 is a
         frame without a measurement). Ids not in the map (set_marker_map) are ignored; the
@@ -605,6 +619,13 @@ class FrameCore:
         (MarkerMap.relative_to(target)). Replaces the previous map (initially empty).
         ValueError for a repeated id, a half length <= 0, a rotation that is not one or a
         non-finite value; the map is then unchanged."""
+    def set_standoff(self, standoff_m: float) -> None:
+        """The forward loop's setpoint from the next frame on (the configuration's standoff_m
+        until set): a caller that holds farther off a marker on the move. ValueError unless
+        positive and finite (nothing changes then)."""
+    @property
+    def standoff_m(self) -> float:
+        """The forward setpoint in use (the configuration's until set_standoff)."""
     @property
     def marker_ids(self) -> list[int]:
         """The map's ids, in the order set_marker_map was given them."""

@@ -908,19 +908,22 @@ def frame_core_calls(draw: st.DrawFn) -> tuple[Call, list[tuple[str, Call]]]:
         st.just((1e308, 1e308)),
         st.just((-1e308, 0.0)),
     )
+    flag = st.one_of(st.none(), st.booleans(), st.sampled_from(WRONG_BOOLS))
     step = st.one_of(
         st.tuples(
             st.just("process"),
-            st.tuples(
-                corners, timing, st.one_of(st.none(), st.booleans(), st.sampled_from(WRONG_BOOLS))
-            ).map(
+            st.tuples(corners, timing, flag, flag).map(
                 lambda v: (
                     (v[0], v[1][0], v[1][1]),
-                    {} if v[2] is None else {"enable_forward": v[2]},
+                    {k: f for k, f in (("enable_forward", v[2]), ("servo", v[3])) if f is not None},
                 )
             ),
         ),
         st.tuples(st.just("reset"), st.just(((), {}))),
+        st.tuples(
+            st.just("set_standoff"),
+            st.one_of(floats(0.05, 2.0), weird_real(), st.just(0.0)).map(lambda v: ((v,), {})),
+        ),
         st.tuples(st.just("set_marker_map"), marker_map_steps()),
         st.tuples(
             st.just("process_markers"),
@@ -932,6 +935,7 @@ def frame_core_calls(draw: st.DrawFn) -> tuple[Call, list[tuple[str, Call]]]:
 
 @fuzzes("FrameCore", "FrameOutput", "FrameCore.process", "FrameCore.reset", "FrameCore.config")
 @fuzzes("FrameCore.process_markers", "FrameCore.set_marker_map", "FrameCore.marker_ids")
+@fuzzes("FrameCore.set_standoff", "FrameCore.standoff_m")
 @FUZZ
 @given(frame_core_calls())
 def test_frame_core(case: tuple[Call, list[tuple[str, Call]]]) -> None:

@@ -221,6 +221,68 @@ def test_forward_loop_off_outputs_zero_and_holds_its_integrator(core: ModuleType
     assert out.pid[2, 1] == pytest.approx(held + 0.5 * e * 0.1, rel=1e-6)
 
 
+def test_servo_off_commands_nothing_and_winds_no_integrator_up(core: ModuleType) -> None:
+    """The mission's take-off and search: the estimate tracks, the loops are held. A yaw
+    error 0.3 rad and a lateral one 0.1 m seen for 2 s must not be in the integrals when the
+    servo starts, or the yaw settles off for seconds."""
+    fc = build(core, max_accel_mps2=math.inf, max_yaw_accel_rad_s2=math.inf)
+    corners, _ = view(1.2, 0.1, 0.0, 0.3)
+    for k in range(20):
+        out = fc.process(corners, k * 0.1, k * 0.1, servo=False)
+        assert not out.lost
+        assert (out.vx_body_mps, out.vy_body_mps, out.yaw_rate_rad_s) == (0.0, 0.0, 0.0)
+        np.testing.assert_array_equal(out.pid, np.zeros((3, 4)))
+    out = fc.process(corners, 2.0, 2.0)
+    # one step of integration (dt 0.1) on top of an empty integrator
+    yaw, lateral = out.state[0], out.state[2]
+    assert out.pid[0, 1] == pytest.approx(-fc.config.yaw_ki * yaw * 0.1, rel=1e-6)
+    assert out.pid[1, 1] == pytest.approx(-fc.config.lateral_ki * lateral * 0.1, rel=1e-6)
+    assert out.yaw_rate_rad_s != 0.0
+
+
+def test_set_standoff_moves_the_forward_setpoint(core: ModuleType) -> None:
+    fc = build(core, max_accel_mps2=math.inf)
+    corners, _ = view(0.5, 0.0, 0.0, 0.0)
+    assert fc.standoff_m == fc.config.standoff_m
+    out = fc.process(corners, 0.0, 0.0)
+    assert out.pid[2, 0] == pytest.approx(fc.config.forward_kp * (fc.standoff_m - out.state[4]))
+    for bad in (0.0, -0.2, math.nan, math.inf):
+        with pytest.raises(ValueError, match="standoff_m"):
+            fc.set_standoff(bad)
+    with pytest.raises(TypeError, match="standoff_m"):
+        fc.set_standoff("far")
+    assert fc.standoff_m == fc.config.standoff_m  # unchanged by the refusals
+    fc.set_standoff(0.7)
+    assert fc.standoff_m == 0.7
+    out = fc.process(corners, 0.1, 0.1)
+    assert out.pid[2, 0] == pytest.approx(fc.config.forward_kp * (0.7 - out.state[4]))
+    assert out.vx_marker_mps > 0.0  # inside the new stand-off: back off
+
+
+def test_the_forward_loop_integrates_only_below_the_closing_speed(core: ModuleType) -> None:
+    """A decelerating approach winds no integral up; a vehicle held still short of the
+    stand-off (a head wind) does integrate."""
+    fc = build(
+        core, forward_ki=0.5, forward_i_max_speed_mps=0.05, max_speed_mps=1.0,
+        max_accel_mps2=math.inf,
+    )  # fmt: skip
+    t, integrals = 0.0, []
+    for k in range(45):  # closing at 0.2 m/s from 0.9 m
+        t = k / 30.0
+        corners, _ = view(0.9 - 0.2 * t, 0.0, 0.0, 0.0)
+        out = fc.process(corners, t, t)
+        if abs(out.state[5]) > 0.1:  # once the filter has the speed
+            integrals.append(out.pid[2, 1])
+    assert len(integrals) > 20
+    assert integrals[-1] == integrals[0]
+    before = integrals[-1]
+    for k in range(1, 31):  # then held still, short of the stand-off
+        corners, _ = view(0.9 - 0.2 * t, 0.0, 0.0, 0.0)
+        out = fc.process(corners, t + k / 30.0, t + k / 30.0)
+    assert abs(out.state[5]) < 0.05
+    assert out.pid[2, 1] < before - 0.005
+
+
 def test_degenerate_corners_count_as_missed(core: ModuleType) -> None:
     fc = build(core)
     good, _ = view(1.0, 0.0, 0.0, 0.0)

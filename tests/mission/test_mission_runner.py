@@ -140,6 +140,7 @@ class Core:
     clock: FakeClock
     standoff_m: float
     predicted_to: list[tuple[float, float]] = field(default_factory=list)
+    servo: list[bool] = field(default_factory=list)  # the flag of each frame, in order
 
     def process(
         self,
@@ -148,8 +149,12 @@ class Core:
         t_now_s: float,
         enable_forward: bool,
         others: Sequence[tuple[int, np.ndarray]] = (),
+        *,
+        servo: bool = True,
+        standoff_m: float | None = None,
     ) -> CoreResult:
         self.predicted_to.append((t_capture_s, t_now_s))
+        self.servo.append(servo)
         p = self.link.pose
         if corners is None:
             return CoreResult(None, None, lost=True)
@@ -213,6 +218,20 @@ def test_the_core_predicts_to_the_send_time_from_the_capture_time(tmp_path: Path
     # still during a tick, so the send time is the arrival time)
     assert pairs
     assert all(now - cap == pytest.approx(LATENCY_S) for cap, now in pairs)
+
+
+def test_the_core_servos_only_in_the_states_that_fly_its_commands(tmp_path: Path) -> None:
+    """Take-off and search run the estimate alone (no integrator winds up on errors nothing
+    acts on); align, lock and approach run the loops."""
+    runner, *_ = make(tmp_path)
+    runner.run()
+    flags = runner.core.servo  # type: ignore[attr-defined]
+    states = [r["state"] for r in rows(runner) if r["nis"] != ""]
+    assert len(flags) == len(states)
+    # each frame's flag is the state before its tick's step
+    for before, flag in zip(["preflight", *states], flags, strict=False):
+        assert flag is (before in ("align", "lock", "approach")), before
+    assert any(flags) and not all(flags)
 
 
 def test_setpoints_keep_coming_during_a_camera_blackout(tmp_path: Path) -> None:

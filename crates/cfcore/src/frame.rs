@@ -243,10 +243,45 @@ pub struct FrameCoreConfig {
     /// Per loop (yaw, lateral, forward).
     pub gains: [LoopGains; 3],
     pub anti_windup: AntiWindup,
+    /// The forward loop integrates only while the estimated closing speed is at most this
+    /// (inf: always): the approach's deceleration otherwise winds the integral up.
+    pub forward_i_max_speed_mps: f64,
     pub max_speed_mps: f64,
     pub max_yaw_rate_rad_s: f64,
     pub max_accel_mps2: f64,
     pub max_yaw_accel_rad_s2: f64,
+}
+
+/// Which loops a frame runs. A loop that does not run outputs 0 with its integrator frozen
+/// (`Pid::hold`): a mission that is not servoing (take-off, search) must not let the yaw
+/// integrator wind up on the errors it is not acting on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Loops {
+    /// None: the estimate only.
+    Off,
+    /// Yaw and lateral; forward held (the forward gate shut).
+    NoForward,
+    /// Yaw, lateral and forward.
+    All,
+}
+
+impl Loops {
+    /// From the Python flags: `servo` false turns every loop off, else `enable_forward`
+    /// says whether the forward loop runs.
+    pub fn from_flags(servo: bool, enable_forward: bool) -> Self {
+        match (servo, enable_forward) {
+            (false, _) => Self::Off,
+            (true, false) => Self::NoForward,
+            (true, true) => Self::All,
+        }
+    }
+}
+
+/// `true`: all loops, `false`: the forward loop held (the older `enable_forward` flag).
+impl From<bool> for Loops {
+    fn from(enable_forward: bool) -> Self {
+        Self::from_flags(true, enable_forward)
+    }
 }
 
 /// The result of one frame.
@@ -340,6 +375,7 @@ impl FrameCore {
         ensure_positive("max_yaw_rate_rad_s", config.max_yaw_rate_rad_s)?;
         positive_limit("max_accel_mps2", config.max_accel_mps2)?;
         positive_limit("max_yaw_accel_rad_s2", config.max_yaw_accel_rad_s2)?;
+        positive_limit("forward_i_max_speed_mps", config.forward_i_max_speed_mps)?;
         if let Some(i) = config
             .meas_noise
             .iter()
@@ -429,6 +465,19 @@ impl FrameCore {
         &self.config
     }
 
+    /// The forward loop's setpoint from the next frame on (`standoff_m` of the configuration
+    /// until set): a mission that holds farther off a marker on the move. Positive and
+    /// finite, else an error and nothing changes.
+    pub fn set_standoff(&mut self, standoff_m: f64) -> CoreResult<()> {
+        ensure_positive("standoff_m", standoff_m)?;
+        self.config.standoff_m = standoff_m;
+        Ok(())
+    }
+
+    pub fn standoff_m(&self) -> f64 {
+        self.config.standoff_m
+    }
+
     /// Forgets the filter, the loops and the time history.
     pub fn reset(&mut self) {
         // reset(None) cannot fail: it validates only a given z.
@@ -478,13 +527,13 @@ impl FrameCore {
         corners_px: Option<&[[f64; 2]; 4]>,
         t_capture_s: f64,
         t_now_s: f64,
-        enable_forward: bool,
+        loops: impl Into<Loops>,
     ) -> CoreResult<FrameOutput> {
         let view = corners_px.map(|c| MarkerView {
             placement: self.target,
             corners_px: *c,
         });
-        self.process_views(view.as_slice(), t_capture_s, t_now_s, enable_forward)
+        self.process_views(view.as_slice(), t_capture_s, t_now_s, loops.into())
     }
 
     /// One frame from every marker seen: `ids[i]`'s corners are `corners_px[i]`. Markers
@@ -498,7 +547,7 @@ impl FrameCore {
         corners_px: &[[[f64; 2]; 4]],
         t_capture_s: f64,
         t_now_s: f64,
-        enable_forward: bool,
+        loops: impl Into<Loops>,
     ) -> CoreResult<FrameOutput> {
         if ids.len() != corners_px.len() {
             return Err(CoreError::invalid(
@@ -531,7 +580,7 @@ impl FrameCore {
                     })
             })
             .collect();
-        self.process_views(&views, t_capture_s, t_now_s, enable_forward)
+        self.process_views(&views, t_capture_s, t_now_s, loops.into())
     }
 
     fn process_views(
@@ -539,12 +588,12 @@ impl FrameCore {
         views: &[MarkerView],
         t_capture_s: f64,
         t_now_s: f64,
-        enable_forward: bool,
+        loops: Loops,
     ) -> CoreResult<FrameOutput> {
         self.check_times(t_capture_s, t_now_s)?;
         self.kalman.save(&mut self.undo_kalman);
         let saved = (self.pids.clone(), self.last_capture_s, self.last_now_s);
-        let result = self.process_steps(views, t_capture_s, t_now_s, enable_forward);
+        let result = self.process_steps(views, t_capture_s, t_now_s, loops);
         if result.is_err() {
             self.kalman.restore(&self.undo_kalman);
             (self.pids, self.last_capture_s, self.last_now_s) = saved;
@@ -557,7 +606,7 @@ impl FrameCore {
         views: &[MarkerView],
         t_capture_s: f64,
         t_now_s: f64,
-        enable_forward: bool,
+        loops: Loops,
     ) -> CoreResult<FrameOutput> {
         for v in views {
             ensure_finite("corners_px", v.corners_px.as_flattened())?;
@@ -653,7 +702,7 @@ impl FrameCore {
             }
             return Ok(out);
         }
-        self.control(&mut out, t_now_s, enable_forward)
+        self.control(&mut out, t_now_s, loops)
             .map_err(|e| e.renamed("t_now_s"))?;
         Ok(out)
     }
@@ -694,24 +743,28 @@ impl FrameCore {
         ))
     }
 
-    fn control(
-        &mut self,
-        out: &mut FrameOutput,
-        t_now_s: f64,
-        enable_forward: bool,
-    ) -> CoreResult<()> {
+    fn control(&mut self, out: &mut FrameOutput, t_now_s: f64, loops: Loops) -> CoreResult<()> {
         let yaw_rel = out.state[2 * YAW];
         let lateral = out.state[2 * LATERAL];
         let forward = out.state[2 * FORWARD];
+        if loops == Loops::Off {
+            for (pid, measurement) in self.pids.iter_mut().zip([yaw_rel, lateral, forward]) {
+                pid.hold(measurement, t_now_s)?;
+            }
+            out.pid = [[0.0; 4]; 3];
+            return Ok(());
+        }
         let yaw_rate = self.pids[YAW].step(0.0, yaw_rel, t_now_s, 0.0)?;
         let vy_m = self.pids[LATERAL].step(0.0, lateral, t_now_s, 0.0)?;
-        let vx_m = if enable_forward {
+        let vx_m = if loops == Loops::All {
             // Over a floor marker the forward setpoint is its centre.
             let setpoint = match self.config.marker_geometry {
                 MarkerGeometry::Wall => self.config.standoff_m,
                 MarkerGeometry::Floor => 0.0,
             };
-            self.pids[FORWARD].step(setpoint, forward, t_now_s, 0.0)?
+            let closing_mps = out.state[2 * FORWARD + 1].abs();
+            let integrate = closing_mps <= self.config.forward_i_max_speed_mps;
+            self.pids[FORWARD].step_integrating(setpoint, forward, t_now_s, 0.0, integrate)?
         } else {
             self.pids[FORWARD].hold(forward, t_now_s)?;
             0.0

@@ -281,6 +281,20 @@ impl Pid {
         t_s: f64,
         feedforward: f64,
     ) -> CoreResult<f64> {
+        self.step_integrating(setpoint, measurement, t_s, feedforward, true)
+    }
+
+    /// `step`, integrating only when `integrate` is true (else the integrator keeps its value
+    /// and still adds to the output): conditional integration on a condition the caller
+    /// knows, such as the loop's state still moving toward the setpoint.
+    pub fn step_integrating(
+        &mut self,
+        setpoint: f64,
+        measurement: f64,
+        t_s: f64,
+        feedforward: f64,
+        integrate: bool,
+    ) -> CoreResult<f64> {
         finite("setpoint", setpoint)?;
         finite("measurement", measurement)?;
         finite("feedforward", feedforward)?;
@@ -290,14 +304,14 @@ impl Pid {
         let p = cfg.kp * (cfg.beta * setpoint - measurement);
         let d = self.filtered_derivative(measurement, dt);
         let i_candidate = match dt {
-            Some(dt) => self.integral + cfg.ki * error * dt,
-            None => self.integral,
+            Some(dt) if integrate => self.integral + cfg.ki * error * dt,
+            _ => self.integral,
         };
         let v = p + i_candidate + d + feedforward;
         let mut u = self.limit(v, dt);
         let mut i_used = i_candidate;
         let mut integral = self.integral;
-        if let Some(dt) = dt {
+        if let (Some(dt), true) = (dt, integrate) {
             match cfg.anti_windup {
                 AntiWindup::Clamp => {
                     let push = cfg.ki * error;
@@ -393,6 +407,20 @@ mod tests {
         // P = -1.0, I = 0.09, D = -0.1 + 0.2 / 0.3 * (-0.15 + 0.1) = -0.1 - 1 / 30.
         let want = -1.0 + 0.09 - 0.1 - 1.0 / 30.0;
         assert_relative_eq!(pid.step(1.0, 0.5, 0.3, 0.0).unwrap(), want, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn a_step_that_does_not_integrate_keeps_the_integral_in_the_output() {
+        let mut pid = Pid::new(PidConfig::new(1.0, 1.0, 0.0)).unwrap();
+        pid.step(1.0, 0.0, 0.0, 0.0).unwrap();
+        // I = 0.5 after these two, then P = 0.8 with I kept at 0.5.
+        pid.step(1.0, 0.0, 0.5, 0.0).unwrap();
+        let u = pid.step_integrating(1.0, 0.2, 1.0, 0.0, false).unwrap();
+        assert_relative_eq!(u, 1.3, epsilon = 1e-12);
+        assert_relative_eq!(pid.integral(), 0.5, epsilon = 1e-12);
+        // and integrates again when allowed: I = 0.5 + 0.8 * 0.5.
+        pid.step_integrating(1.0, 0.2, 1.5, 0.0, true).unwrap();
+        assert_relative_eq!(pid.integral(), 0.9, epsilon = 1e-12);
     }
 
     #[test]

@@ -143,6 +143,15 @@ class FrameCoreConfig:
     anti_windup: str = documented(
         "clamp", "'clamp' (conditional integration) or 'back_calculation'"
     )
+    forward_i_max_speed_mps: float = ranged(
+        math.inf,
+        0.0,
+        math.inf,
+        "the forward loop integrates only while the estimated closing speed is at most this"
+        " (inf: always): a decelerating approach otherwise winds the integral up and"
+        " overshoots the stand-off",
+        lo_open=True,
+    )
     # --- limits -------------------------------------------------------------------------------
     # The thesis flew at 0.08 m/s in a small room; 0.15 m/s halves the approach time (1.35 m
     # in about 9 s) and stays below cflib MotionCommander's 0.2 m/s default, at which the flow

@@ -204,14 +204,20 @@ class FrameCoreAdapter:
         t_now_s: float,
         enable_forward: bool,
         others: Sequence[tuple[int, F64]] = (),
+        *,
+        servo: bool = True,
+        standoff_m: float | None = None,
     ) -> CoreResult:
+        standoff = self.core_config.standoff_m if standoff_m is None else standoff_m
+        if standoff != self._core.standoff_m:
+            self._core.set_standoff(standoff)
         if not self.uses_map:
-            out = self._core.process(corners_px, t_capture_s, t_now_s, enable_forward)
+            out = self._core.process(corners_px, t_capture_s, t_now_s, enable_forward, servo=servo)
             return result_from_output(out)
         seen = ([(self.marker_id, corners_px)] if corners_px is not None else []) + list(others)
         quads = np.array([c for _, c in seen], dtype=np.float64).reshape(-1, 4, 2)
         out = self._core.process_markers(
-            [i for i, _ in seen], quads, t_capture_s, t_now_s, enable_forward
+            [i for i, _ in seen], quads, t_capture_s, t_now_s, enable_forward, servo=servo
         )
         return result_from_output(out)
 

@@ -43,13 +43,16 @@ MAX_CONFIG_BYTES = MAX_FILE_BYTES
 # forward loop integrates: a steady push (a head wind, a draft) otherwise holds it off the
 # stand-off by the push's velocity over kp (0.3 m/s of wind: about 4.5 cm in the simulator);
 # 0.3 against kp 1.2 keeps the loop just over-damped (the clamp anti-windup stops it
-# integrating during the long saturated approach).
+# integrating during the long saturated approach). Nor does it integrate while closing faster
+# than 5 cm/s: through the deceleration it would wind up about 3 cm of overshoot and take 4 s
+# to unwind it; a push is met once the vehicle is (nearly) still.
 DEFAULT_CONTROL: dict[str, float] = {
     "yaw_accel_std_rad_s2": 1.0,
     "lateral_accel_std_mps2": 0.5,
     "forward_accel_std_mps2": 0.5,
     "forward_kp": 1.2,
     "forward_ki": 0.3,
+    "forward_i_max_speed_mps": 0.05,
 }
 
 
@@ -424,6 +427,15 @@ class MarkerMotionConfig:
     )
     settle_s: float = _num(
         1.0, 0.0, 30.0, "that slow (stopped, in wait mode) for this long before the landing begins"
+    )
+    wait_standoff_m: float = _num(
+        0.25,
+        0.05,
+        1.5,
+        "while the marker moves too fast to land on, the vision servo holds at least this far"
+        " off it (its forward setpoint; the stand-off itself is nearer still when vision flies"
+        " all the way, approach.blind_from_lens): close to a moving stand its motion carries"
+        " the marker out of view or the vehicle within safety.min_forward_m",
     )
     lead_s: float = _num(
         1.5,

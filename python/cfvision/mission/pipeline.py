@@ -74,8 +74,12 @@ class Core(Protocol):
         t_now_s: float,
         enable_forward: bool,
         others: Sequence[tuple[int, F64]] = (),
+        *,
+        servo: bool = True,
+        standoff_m: float | None = None,
     ) -> CoreResult:
         """One frame: `corners_px` None when the marker was not seen; `others` the other
-        mapped markers seen (id, corners). The estimate is predicted to `t_now_s` (the moment
-        the setpoint goes out)."""
+        mapped markers seen (id, corners); `servo` False holds every loop (the estimate
+        alone); `standoff_m` the forward setpoint (None: the configured one). The estimate
+        is predicted to `t_now_s` (the moment the setpoint goes out)."""
         ...

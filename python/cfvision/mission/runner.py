@@ -360,6 +360,8 @@ class MissionRunner:
                 self._t_predict_s,
                 m.forward_enabled,
                 () if sighting is None else sighting.others,
+                servo=m.servo_enabled,
+                standoff_m=m.core_standoff_m(self._t()),
             )
             cost = self.clock.now_s() - t_core
             self._core_cost_s += COST_EWMA * (cost - self._core_cost_s)

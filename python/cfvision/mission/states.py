@@ -53,6 +53,7 @@ from cfvision.mission.marker_motion import (
 from cfvision.mission.precland import precland_handlers
 from cfvision.mission.route import Leg
 from cfvision.mission.ticks import (
+    CORE_LOOPS,
     FLYING,
     SERVOING,
     Command,
@@ -162,6 +163,11 @@ class Mission:
     @property
     def finished(self) -> bool:
         return self.state is State.DONE
+
+    @property
+    def servo_enabled(self) -> bool:
+        """Whether the core's loops run on the next frame (the state flies their commands)."""
+        return self.state in CORE_LOOPS
 
     @property
     def forward_enabled(self) -> bool:
@@ -297,6 +303,15 @@ class Mission:
         """The vision servo's forward setpoint on this leg."""
         leg = self.current_leg
         return self.cfg.approach.vision_standoff_m if leg is None else leg.servo_standoff_m
+
+    def core_standoff_m(self, t_s: float) -> float:
+        """The vision servo's forward setpoint on the next frame: the leg's stand-off, or
+        farther (`marker_motion.wait_standoff_m`) while APPROACH holds for a marker that
+        moves too fast to land on."""
+        standoff = self.servo_standoff_m
+        if self.state is State.APPROACH and not self.marker_slow_enough(t_s):
+            return max(standoff, self.cfg.marker_motion.wait_standoff_m)
+        return standoff
 
     @property
     def at_waypoint_leg(self) -> bool:

@@ -31,6 +31,10 @@ FLYING = frozenset(
      State.HOLD, State.RESEARCH, State.CONVERGE, State.DESCEND}
 )  # fmt: skip
 SERVOING = frozenset({State.ALIGN, State.LOCK, State.APPROACH})
+# The states that fly the core's loop commands; in the others the core's loops are held (no
+# integrator winds up on errors nothing acts on: a take-off beside a marker 30 deg off would
+# start ALIGN with a yaw integral that holds the yaw 8 deg off for seconds).
+CORE_LOOPS = SERVOING | {State.CONVERGE, State.DESCEND}
 
 
 class Outcome(enum.Enum):

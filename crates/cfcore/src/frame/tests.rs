@@ -42,6 +42,7 @@ fn config() -> FrameCoreConfig {
         max_yaw_rate_rad_s: PI / 2.0,
         max_accel_mps2: f64::INFINITY,
         max_yaw_accel_rad_s2: f64::INFINITY,
+        forward_i_max_speed_mps: f64::INFINITY,
     }
 }
 
@@ -90,6 +91,51 @@ fn measures_the_relative_pose_and_commands_toward_the_standoff() {
         0.15,
         epsilon = 1e-12
     );
+}
+
+#[test]
+fn loops_off_command_nothing_and_wind_no_integrator_up() {
+    let cfg = config();
+    let corners = corners_for(&cfg, 1.2, 0.1, 0.05, 0.3);
+    let mut held = FrameCore::new(cfg.clone()).unwrap();
+    let mut fresh = FrameCore::new(cfg.clone()).unwrap();
+    for k in 0..20 {
+        let t = 0.1 * k as f64;
+        let out = held
+            .process(Some(&corners), t, t + 0.01, Loops::Off)
+            .unwrap();
+        assert_eq!(
+            (out.vx_body_mps, out.vy_body_mps, out.yaw_rate_rad_s),
+            (0.0, 0.0, 0.0)
+        );
+        assert!(!out.lost);
+    }
+    // The held core's next servoing frame commands what a core that never held does: the
+    // 2 s of yaw and lateral error were not integrated.
+    fresh
+        .process(Some(&corners), 1.9, 1.91, Loops::Off)
+        .unwrap();
+    let a = held.process(Some(&corners), 2.0, 2.01, true).unwrap();
+    let b = fresh.process(Some(&corners), 2.0, 2.01, true).unwrap();
+    assert_relative_eq!(a.yaw_rate_rad_s, b.yaw_rate_rad_s, epsilon = 1e-3);
+    assert_relative_eq!(a.pid[YAW][1], b.pid[YAW][1], epsilon = 1e-3);
+}
+
+#[test]
+fn a_new_standoff_moves_the_forward_setpoint_and_a_bad_one_is_refused() {
+    let cfg = config();
+    let corners = corners_for(&cfg, 0.5, 0.0, 0.0, 0.0);
+    let mut core = FrameCore::new(cfg.clone()).unwrap();
+    core.process(Some(&corners), 0.0, 0.01, true).unwrap();
+    let toward = core.process(Some(&corners), 0.1, 0.11, true).unwrap();
+    assert!(toward.vx_marker_mps < 0.0); // 0.5 m out, stand-off 0.15: closer
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert!(core.set_standoff(bad).is_err());
+        assert_eq!(core.standoff_m(), 0.15);
+    }
+    core.set_standoff(0.8).unwrap();
+    let away = core.process(Some(&corners), 0.2, 0.21, true).unwrap();
+    assert!(away.vx_marker_mps > 0.0); // now inside the stand-off: back off
 }
 
 #[test]

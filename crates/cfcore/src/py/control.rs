@@ -276,8 +276,8 @@ impl Pid {
     }
 
     #[pyo3(
-        signature = (setpoint, measurement, t_s, feedforward = None),
-        text_signature = "(self, setpoint, measurement, t_s, feedforward=0.0)"
+        signature = (setpoint, measurement, t_s, feedforward = None, *, integrate = None),
+        text_signature = "(self, setpoint, measurement, t_s, feedforward=0.0, *, integrate=True)"
     )]
     fn step(
         &mut self,
@@ -285,13 +285,15 @@ impl Pid {
         measurement: &Bound<'_, PyAny>,
         t_s: &Bound<'_, PyAny>,
         feedforward: Option<&Bound<'_, PyAny>>,
+        integrate: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<f64> {
         guard("Pid.step", || {
             let r = real("setpoint", setpoint)?;
             let y = real("measurement", measurement)?;
             let t = real("t_s", t_s)?;
             let ff = or_default("feedforward", feedforward, 0.0, real)?;
-            Ok(self.inner.step(r, y, t, ff)?)
+            let integrate = or_default("integrate", integrate, true, boolean)?;
+            Ok(self.inner.step_integrating(r, y, t, ff, integrate)?)
         })
     }
 
@@ -472,8 +474,8 @@ impl FrameCore {
     }
 
     #[pyo3(
-        signature = (corners_px, t_capture_s, t_now_s, enable_forward = None),
-        text_signature = "(self, corners_px, t_capture_s, t_now_s, enable_forward=True)"
+        signature = (corners_px, t_capture_s, t_now_s, enable_forward = None, *, servo = None),
+        text_signature = "(self, corners_px, t_capture_s, t_now_s, enable_forward=True, *, servo=True)"
     )]
     fn process(
         &mut self,
@@ -481,25 +483,29 @@ impl FrameCore {
         t_capture_s: &Bound<'_, PyAny>,
         t_now_s: &Bound<'_, PyAny>,
         enable_forward: Option<&Bound<'_, PyAny>>,
+        servo: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<FrameOutput> {
         guard("FrameCore.process", || {
             let corners = corners_px.map(|c| quad("corners_px", c)).transpose()?;
             let t_capture_s = real("t_capture_s", t_capture_s)?;
             let t_now_s = real("t_now_s", t_now_s)?;
-            let enable_forward = or_default("enable_forward", enable_forward, true, boolean)?;
+            let loops = frame::Loops::from_flags(
+                or_default("servo", servo, true, boolean)?,
+                or_default("enable_forward", enable_forward, true, boolean)?,
+            );
             // A few microseconds of work: the GIL is kept. Releasing it would let any other
             // runnable Python thread (capture, link, log writer) hold the control loop up for
             // a switch interval (5 ms) on the way back.
             let out = self
                 .inner
-                .process(corners.as_ref(), t_capture_s, t_now_s, enable_forward)?;
+                .process(corners.as_ref(), t_capture_s, t_now_s, loops)?;
             Ok(out.into())
         })
     }
 
     #[pyo3(
-        signature = (ids, corners_px, t_capture_s, t_now_s, enable_forward = None),
-        text_signature = "(self, ids, corners_px, t_capture_s, t_now_s, enable_forward=True)"
+        signature = (ids, corners_px, t_capture_s, t_now_s, enable_forward = None, *, servo = None),
+        text_signature = "(self, ids, corners_px, t_capture_s, t_now_s, enable_forward=True, *, servo=True)"
     )]
     fn process_markers(
         &mut self,
@@ -508,16 +514,20 @@ impl FrameCore {
         t_capture_s: &Bound<'_, PyAny>,
         t_now_s: &Bound<'_, PyAny>,
         enable_forward: Option<&Bound<'_, PyAny>>,
+        servo: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<FrameOutput> {
         guard("FrameCore.process_markers", || {
             let ids = id_list("ids", ids)?;
             let corners = quads("corners_px", corners_px, ids.len())?;
             let t_capture_s = real("t_capture_s", t_capture_s)?;
             let t_now_s = real("t_now_s", t_now_s)?;
-            let enable_forward = or_default("enable_forward", enable_forward, true, boolean)?;
-            let out =
-                self.inner
-                    .process_markers(&ids, &corners, t_capture_s, t_now_s, enable_forward)?;
+            let loops = frame::Loops::from_flags(
+                or_default("servo", servo, true, boolean)?,
+                or_default("enable_forward", enable_forward, true, boolean)?,
+            );
+            let out = self
+                .inner
+                .process_markers(&ids, &corners, t_capture_s, t_now_s, loops)?;
             Ok(out.into())
         })
     }
@@ -533,6 +543,19 @@ impl FrameCore {
             let places = placements(ids, half_lengths, rotations, translations)?;
             Ok(self.inner.set_marker_map(places)?)
         })
+    }
+
+    fn set_standoff(&mut self, standoff_m: &Bound<'_, PyAny>) -> PyResult<()> {
+        guard("FrameCore.set_standoff", || {
+            let v = real("standoff_m", standoff_m)?;
+            Ok(self.inner.set_standoff(v)?)
+        })
+    }
+
+    /// The forward setpoint in use (the configuration's until set_standoff).
+    #[getter]
+    fn standoff_m(&self) -> f64 {
+        self.inner.standoff_m()
     }
 
     /// The map's ids, in the order they were given.

@@ -36,6 +36,15 @@ F64 = npt.NDArray[np.float64]
 AXES = ("yaw_rel_rad", "lateral_m", "forward_m", "up_m")
 LOOPS = ("yaw", "lateral", "forward")
 _YAW, _LATERAL, _FORWARD = 0, 1, 2
+# Which loops a frame runs (the Rust core's `Loops`): none (the mission is not servoing, so
+# no integrator winds up), yaw and lateral (the forward gate shut), or all three.
+_LOOPS_OFF, _LOOPS_NO_FORWARD, _LOOPS_ALL = "off", "no_forward", "all"
+
+
+def _loops(servo: bool, enable_forward: bool) -> str:
+    if not servo:
+        return _LOOPS_OFF
+    return _LOOPS_ALL if enable_forward else _LOOPS_NO_FORWARD
 
 
 class FrameOutput:
@@ -217,6 +226,7 @@ class FrameCore:
         max_yaw_rate_rad_s = checks.real("max_yaw_rate_rad_s", c["max_yaw_rate_rad_s"])
         max_accel_mps2 = checks.real("max_accel_mps2", c["max_accel_mps2"])
         max_yaw_accel_rad_s2 = checks.real("max_yaw_accel_rad_s2", c["max_yaw_accel_rad_s2"])
+        i_max_speed = checks.real("forward_i_max_speed_mps", c["forward_i_max_speed_mps"])
         CameraModel.from_arrays(
             K, dist, lens.model
         )  # validates the intrinsics as the Rust core does
@@ -232,6 +242,7 @@ class FrameCore:
         max_yaw_rate_rad_s = _positive("max_yaw_rate_rad_s", max_yaw_rate_rad_s)
         max_accel_mps2 = _positive_limit("max_accel_mps2", max_accel_mps2)
         max_yaw_accel_rad_s2 = _positive_limit("max_yaw_accel_rad_s2", max_yaw_accel_rad_s2)
+        self._i_max_speed = _positive_limit("forward_i_max_speed_mps", i_max_speed)
         bad = np.flatnonzero(~(r > 0.0))
         if bad.size:
             # A zero measurement variance would let S become singular after one update.
@@ -293,6 +304,13 @@ class FrameCore:
     def marker_ids(self) -> list[int]:
         return [p.marker_id for p in self._marker_map]
 
+    def set_standoff(self, standoff_m: float) -> None:
+        self._standoff = _positive("standoff_m", checks.real("standoff_m", standoff_m))
+
+    @property
+    def standoff_m(self) -> float:
+        return self._standoff
+
     def set_marker_map(
         self, ids: object, half_lengths: object, rotations: object, translations: object
     ) -> None:
@@ -353,13 +371,16 @@ class FrameCore:
         t_capture_s: float,
         t_now_s: float,
         enable_forward: bool | None = True,
+        *,
+        servo: bool | None = True,
     ) -> FrameOutput:
         corners = None if corners_px is None else f64_array("corners_px", corners_px, (4, 2))
         t_cap = checks.real("t_capture_s", t_capture_s)
         t_now = checks.real("t_now_s", t_now_s)
         forward = checks.or_default("enable_forward", enable_forward, True, checks.boolean)
+        loops = _loops(checks.or_default("servo", servo, True, checks.boolean), forward)
         views = [] if corners is None else [(self._target, corners)]
-        return self._process_views(views, t_cap, t_now, forward)
+        return self._process_views(views, t_cap, t_now, loops)
 
     def process_markers(
         self,
@@ -368,12 +389,15 @@ class FrameCore:
         t_capture_s: float,
         t_now_s: float,
         enable_forward: bool | None = True,
+        *,
+        servo: bool | None = True,
     ) -> FrameOutput:
         id_list = read_ids("ids", ids)
         quads = read_quads("corners_px", corners_px, len(id_list))
         t_cap = checks.real("t_capture_s", t_capture_s)
         t_now = checks.real("t_now_s", t_now_s)
         forward = checks.or_default("enable_forward", enable_forward, True, checks.boolean)
+        loops = _loops(checks.or_default("servo", servo, True, checks.boolean), forward)
         for i, marker_id in enumerate(id_list):
             if marker_id in id_list[:i]:
                 raise ValueError(f"ids: marker {marker_id} is observed twice")
@@ -383,17 +407,17 @@ class FrameCore:
             for marker_id, q in zip(id_list, quads, strict=True)
             if marker_id in placed
         ]
-        return self._process_views(views, t_cap, t_now, forward)
+        return self._process_views(views, t_cap, t_now, loops)
 
     def _process_views(
-        self, views: list[tuple[MarkerPlacement, F64]], t_cap: float, t_now: float, forward: bool
+        self, views: list[tuple[MarkerPlacement, F64]], t_cap: float, t_now: float, loops: str
     ) -> FrameOutput:
         self._check_times(t_cap, t_now)
         # On error nothing changes, as in the Rust core (finite times can still overflow the
         # filter or a loop; the error then names the time that drove it there).
         saved = [_state_of(o) for o in (self._kalman, *self._pids, self)]
         try:
-            return self._process_steps(views, t_cap, t_now, forward)
+            return self._process_steps(views, t_cap, t_now, loops)
         except ValueError:
             for o, state in zip((self._kalman, *self._pids, self), saved, strict=True):
                 vars(o).update(state)
@@ -404,7 +428,7 @@ class FrameCore:
         views: list[tuple[MarkerPlacement, F64]],
         t_cap: float,
         t_now: float,
-        enable_forward: bool,
+        loops: str,
     ) -> FrameOutput:
         kf = self._kalman
         if self._last_capture_s is not None and kf.initialized:
@@ -458,24 +482,33 @@ class FrameCore:
                 pid.reset()
             return out
         try:
-            self._control(out, t_now, enable_forward)
+            self._control(out, t_now, loops)
         except ValueError as err:
             raise _blamed("t_now_s", err) from None
         return out
 
-    def _control(self, out: FrameOutput, t_now: float, enable_forward: bool) -> None:
+    def _control(self, out: FrameOutput, t_now: float, loops: str) -> None:
         state = out._state
         yaw_rel = float(state[2 * _YAW])
         lateral = float(state[2 * _LATERAL])
         forward = float(state[2 * _FORWARD])
         yaw_pid, lateral_pid, forward_pid = self._pids
+        if loops == _LOOPS_OFF:
+            for pid, measurement in zip(self._pids, (yaw_rel, lateral, forward), strict=True):
+                pid.hold(measurement, t_now)
+            out._pid = np.zeros((3, 4))
+            return
+        enable_forward = loops == _LOOPS_ALL
         yaw_rate = yaw_pid.step(0.0, yaw_rel, t_now)
         vy_m = lateral_pid.step(0.0, lateral, t_now)
         if enable_forward:
             # Over a floor marker the forward setpoint is its centre; the stand-off is the
             # wall's.
             setpoint = self._standoff if self._geometry is frames.WALL else 0.0
-            vx_m = forward_pid.step(setpoint, forward, t_now)
+            closing = abs(float(state[2 * _FORWARD + 1]))
+            vx_m = forward_pid.step(
+                setpoint, forward, t_now, integrate=closing <= self._i_max_speed
+            )
         else:
             forward_pid.hold(forward, t_now)
             vx_m = 0.0

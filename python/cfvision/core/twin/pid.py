@@ -157,12 +157,15 @@ class Pid:
         measurement: float,
         t_s: float,
         feedforward: float | None = 0.0,
+        *,
+        integrate: bool | None = True,
     ) -> float:
         # Conversions first (TypeError), then the core's checks, as the Rust binding.
         r = checks.real("setpoint", setpoint)
         y = checks.real("measurement", measurement)
         t = checks.real("t_s", t_s)
         ff = checks.or_default("feedforward", feedforward, 0.0, checks.real)
+        integrating = checks.or_default("integrate", integrate, True, checks.boolean)
         r = _finite("setpoint", r)
         y = _finite("measurement", y)
         ff = _finite("feedforward", ff)
@@ -170,12 +173,16 @@ class Pid:
         error = r - y
         p = self._kp * (self._beta * r - y)
         d = self._derivative(y, dt)
-        i_candidate = self._integral + self._ki * error * dt if dt is not None else self._integral
+        i_candidate = (
+            self._integral + self._ki * error * dt
+            if dt is not None and integrating
+            else self._integral
+        )
         v = p + i_candidate + d + ff
         u = self._limit(v, dt)
         i_used = i_candidate
         integral = self._integral
-        if dt is not None:
+        if dt is not None and integrating:
             if not self._back_calculation:
                 push = self._ki * error
                 if (v > u and push > 0.0) or (v < u and push < 0.0):
