@@ -20,7 +20,7 @@ def write(tmp_path: Path, text: str) -> Path:
 def test_defaults_follow_the_thesis() -> None:
     cfg = load_config()
     assert cfg.flight.hover_height_m == 0.3
-    assert cfg.align.lock_time_s == 1.0
+    # (the lock time is not the thesis's 1.0 s: AlignConfig.lock_time_s says why)
     assert cfg.approach.standoff_m == 0.15
     assert cfg.marker.id == 24
     assert cfg.marker.dictionary == "DICT_ARUCO_MIP_36H12"

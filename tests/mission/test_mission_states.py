@@ -240,7 +240,7 @@ def test_marker_lost_briefly_holds_then_resumes_and_lands() -> None:
 
 
 def test_a_lock_that_keeps_breaking_lands_at_the_align_timeout() -> None:
-    cfg = load_config().replace("align", timeout_s=10.0)
+    cfg = load_config().replace("align", timeout_s=10.0, lock_time_s=1.0)
     run = start(cfg)
     run.until(lambda r: r.mission.state is State.ALIGN)
     t_align = run.t
@@ -410,7 +410,8 @@ def test_entering_a_state_again_resets_the_timers_it_owns(state: State) -> None:
 
 
 def test_a_broken_lock_restarts_the_lock_time_on_its_next_entry() -> None:
-    run = start()
+    # a lock time longer than the half-second error window, so a gust can break it
+    run = start(load_config().replace("align", lock_time_s=1.0))
     cfg = run.mission.cfg
     run.until(lambda r: r.mission.state is State.LOCK)
     t_lock = run.t

@@ -43,7 +43,10 @@ MAX_CONFIG_BYTES = MAX_FILE_BYTES
 # forward loop integrates: a steady push (a head wind, a draft) otherwise holds it off the
 # stand-off by the push's velocity over kp (0.3 m/s of wind: about 4.5 cm in the simulator);
 # 0.3 against kp 1.2 keeps the loop just over-damped (the clamp anti-windup stops it
-# integrating during the long saturated approach). Nor does it integrate while closing faster
+# integrating during the long saturated approach). 0.3 m/s is twice the core's cautious 0.15:
+# with the integrators kept from winding up outside the servo (and in the deceleration) the
+# lateral and forward loops stay well damped at it, and it takes the approach from about 10 s
+# to about 6 (cfvision eval, README). Nor does the forward loop integrate while closing faster
 # than 5 cm/s: through the deceleration it would wind up about 3 cm of overshoot and take 4 s
 # to unwind it; a push is met once the vehicle is (nearly) still.
 DEFAULT_CONTROL: dict[str, float] = {
@@ -53,6 +56,7 @@ DEFAULT_CONTROL: dict[str, float] = {
     "forward_kp": 1.2,
     "forward_ki": 0.3,
     "forward_i_max_speed_mps": 0.05,
+    "max_speed_mps": 0.3,
 }
 
 
@@ -70,8 +74,10 @@ class FlightConfig:
     """Take-off, hover and landing."""
 
     hover_height_m: float = _num(0.3, 0.1, 1.5, "height held by the flow deck (thesis 5.6: 0.3)")
-    takeoff_duration_s: float = _num(2.0, 0.5, 10.0, "high-level take-off trajectory duration")
-    takeoff_settle_s: float = _num(0.5, 0.0, 10.0, "hover after take-off before searching")
+    takeoff_duration_s: float = _num(
+        1.5, 0.5, 10.0, "high-level take-off trajectory duration (0.2 m/s to the thesis's 0.3 m)"
+    )
+    takeoff_settle_s: float = _num(0.2, 0.0, 10.0, "hover after take-off before searching")
     land_duration_s: float = _num(2.0, 0.5, 10.0, "high-level landing trajectory duration")
     landed_height_m: float = _num(
         0.04, 0.0, 0.2, "telemetry height below which the vehicle counts as landed"
@@ -126,7 +132,13 @@ class AlignConfig:
         "aligned means: the median of the errors over this window within tolerance (noise"
         " centred on zero passes, a steady misalignment does not); 0: the latest estimate",
     )
-    lock_time_s: float = _num(1.0, 0.0, 10.0, "aligned this long locks on (thesis 5.6: 1.0)")
+    lock_time_s: float = _num(
+        0.5,
+        0.0,
+        10.0,
+        "aligned this long locks on (thesis 5.6: 1.0; the alignment test is already on a 0.5 s"
+        " window's medians, so a second of it adds time, not certainty)",
+    )
     lock_break_factor: float = _num(
         2.0, 1.0, 10.0, "once locked, only errors beyond this many tolerances break the lock"
     )
@@ -166,13 +178,11 @@ class ApproachConfig:
         " marker (thesis: a blind final move); see blind_from_lens",
     )
     blind_from_lens: bool = documented(
-        False,
+        True,
         "true: no blind stretch when the calibration measures the marker at the stand-off"
         " (its corners in the frame and inside the lens model's one-to-one field: the default"
         " whole-frame lens does, the thesis's Brown fit does not); false: blind_final_m as"
-        " given. Off by default: waiting for a moving marker (marker_motion.mode wait) the"
-        " mission then holds at the stand-off itself, 0.15 m from a moving stand, where 5 of 20"
-        " trials of scenarios/moving-marker.toml lost it or came within safety.min_forward_m",
+        " given. A marker on the move is held off at marker_motion.wait_standoff_m either way",
     )
     forward_yaw_gate_deg: float = _num(
         8.0, 0.5, 45.0, "no forward motion while the relative yaw error exceeds this"

@@ -119,7 +119,9 @@ class RechargeLoop:
         t_end = t0 + period_s
         while True:
             left = t_end - r.mission_time_s()
-            if left <= 0.0:
+            # within a nanosecond is there: a simulated clock may not be able to step by a
+            # remainder that small (t + left == t in floating point), and would spin here
+            if left <= 1e-9:
                 break
             r.feed.wait(left)
         r.stats.idle_s += r.mission_time_s() - t0
