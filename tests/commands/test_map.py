@@ -233,6 +233,21 @@ def test_exact_corners_give_the_exact_map(scenario: Scenario) -> None:
         assert np.abs(m.t_map_O - t).max() < 1e-6 and np.abs(m.R_map_O - R).max() < 1e-6
 
 
+def test_a_fisheye_calibration_gives_the_exact_map_too(scenario: Scenario) -> None:
+    """OpenCV's pinhole solvers take no fisheye coefficients: the corners are undistorted
+    once, and the map solved on them is as exact as through the other models."""
+    K = np.array([[250.0, 0.0, 320.5], [0.0, 249.0, 240.2], [0.0, 0.0, 1.0]])
+    cal = CameraCalibration(K, [0.03, -0.01, 0.002, -0.0005], (640, 480), "f", "fisheye")
+    lengths = {24: 0.2, 7: 0.15, 12: 0.25, 3: 0.16}
+    result = build_map(_views_of(scenario, 10, cal), lengths, 24, cal, "ARUCO_MIP_36h12")
+    assert result.bundle.rms_px < 1e-4
+    truth = scenario.true_marker_poses()
+    assert {m.marker_id for m in result.marker_map.markers} == set(lengths)
+    for m in result.marker_map.markers:
+        R, t = truth[m.marker_id]
+        assert np.abs(m.t_map_O - t).max() < 1e-6 and np.abs(m.R_map_O - R).max() < 1e-6
+
+
 def test_a_marker_not_joined_to_the_origin_is_refused(scenario: Scenario) -> None:
     cal = CameraCalibration.thesis_default()
     lengths = {24: 0.2, 7: 0.15, 12: 0.25, 3: 0.16}

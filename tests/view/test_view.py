@@ -417,3 +417,29 @@ def test_a_real_time_flight_serves_and_saves_its_view(tmp_path: Path) -> None:
     estimates = [r for r in flight_rows(log_dir) if r["est_forward_m"] != ""]
     if view["dropped"] == 0:
         assert len(rrd["/world/vehicle"].times) == len(estimates)
+
+
+@pytest.mark.parametrize("model", ["brown5", "rational", "fisheye"])
+def test_the_drawn_marker_pose_comes_through_every_lens_model(model: str) -> None:
+    """The view's marker axes: the pose from four corners seen through the calibration's own
+    model (not Brown's alone), skew included."""
+    from cfvision.view.scene import marker_pose_from_corners
+    from cfvision.vision import lens_models
+    from cfvision.vision.calibration import CameraCalibration
+
+    if model == "fisheye":
+        K = np.array([[250.0, 0.4, 320.5], [0.0, 249.0, 240.2], [0.0, 0.0, 1.0]])
+        cal = CameraCalibration(K, [0.03, -0.01, 0.002, -0.0005], (640, 480), "f", "fisheye")
+    else:
+        name = "thesis" if model == "brown5" else "thesis_whole_frame"
+        cal = CameraCalibration.builtin(name)
+    assert cal.model == model
+    h, length = 0.1, 0.2
+    obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
+    R, _ = cv2.Rodrigues(np.array([0.2, -0.3, 0.1]))
+    t = np.array([0.05, -0.03, 0.4])
+    px = lens_models.project(cal.model, cal.camera_matrix, cal.dist_coeffs, obj @ R.T + t)
+    pose = marker_pose_from_corners(px, cal, length)
+    assert pose is not None
+    np.testing.assert_allclose(pose[0], R, atol=1e-6)
+    np.testing.assert_allclose(pose[1], t, atol=1e-6)

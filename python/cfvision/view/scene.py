@@ -35,6 +35,7 @@ import numpy.typing as npt
 import rerun as rr
 
 from cfvision.frames import yaw_in_marker_from_relative
+from cfvision.vision import lens_models
 from cfvision.vision.calibration import CameraCalibration
 
 F64 = npt.NDArray[np.float64]
@@ -58,7 +59,6 @@ TRAJECTORY_RGB = (255, 170, 0)
 # The Crazyflie 2.x: 92 mm motor to motor, about 30 mm high with the decks.
 BODY_HALF_SIZES_M = (0.046, 0.046, 0.015)
 JPEG_QUALITY = 80
-UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
 # The loop rate is taken over this many frames (as in the flight report).
 RATE_WINDOW_FRAMES = 10
 # The trajectory is sent again after this many new points (each send carries it all).
@@ -109,14 +109,6 @@ def camera_image(image: U8) -> rr.EncodedImage:
     return rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg")
 
 
-def _opencv_camera(calibration: CameraCalibration) -> tuple[F64, F64]:
-    """K and the distortion as OpenCV takes them: without the skew, which moves a drawn axis
-    by well under a pixel (docs/frames.md); for drawing only, never for flying."""
-    K = np.array(calibration.camera_matrix, dtype=np.float64)
-    K[0, 1] = 0.0
-    return K, np.asarray(calibration.dist_coeffs, dtype=np.float64)
-
-
 def marker_pose_from_corners(
     corners_px: F64, calibration: CameraCalibration, length_m: float
 ) -> tuple[F64, F64] | None:
@@ -124,11 +116,12 @@ def marker_pose_from_corners(
     square solver, for drawing the marker's axes."""
     h = length_m / 2.0
     obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
-    K, dist = _opencv_camera(calibration)
-    px = np.asarray(corners_px, dtype=np.float64).reshape(4, 1, 2)
-    # undistorted to convergence first: solvePnP's own few iterations leave a close marker's
-    # corners (far out in a strongly distorting lens) pixels off
-    norm = cv2.undistortPoints(px, K, dist, criteria=UNDISTORT_CRITERIA)
+    # undistorted to convergence first (any of the lens models, the skew included):
+    # solvePnP's own few iterations leave a close marker's corners (far out in a strongly
+    # distorting lens) pixels off
+    norm = lens_models.undistort(
+        calibration.model, calibration.camera_matrix, calibration.dist_coeffs, corners_px
+    ).reshape(4, 1, 2)
     found, rvec, tvec = cv2.solvePnP(obj, norm, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
     if not found:
         return None
@@ -156,10 +149,12 @@ def log_marker_2d(
         R, t = pose
         axes_O = np.vstack([np.zeros(3), np.eye(3) * (length_m / 2.0)])
         if bool(np.all((axes_O @ R.T + t)[:, 2] > 0.0)):
-            K, dist = _opencv_camera(calibration)
-            rvec, _ = cv2.Rodrigues(R)
-            px, _ = cv2.projectPoints(axes_O, rvec, t, K, dist)
-            px = px.reshape(4, 2)
+            px = lens_models.project(
+                calibration.model,
+                calibration.camera_matrix,
+                calibration.dist_coeffs,
+                axes_O @ R.T + t,
+            )
             strips = [np.vstack([px[0], px[k + 1]]) for k in range(3)]
     if strips:
         rec.log(f"{base}/axes", rr.LineStrips2D(strips, colors=list(AXES_RGB)))

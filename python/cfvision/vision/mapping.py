@@ -215,13 +215,14 @@ def build_map(
         raise MappingError(f"no marker found in any of the {len(views)} views")
     if origin not in seen_ids:
         raise MappingError(f"--origin: marker {origin} is never seen (ids seen: {seen_ids})")
-    if calibration.model == "fisheye":
-        # OpenCV's pinhole solvers below take Brown's and the rational coefficients only
-        raise MappingError(
-            "calibration: a fisheye lens model; the map is solved with brown5 or rational"
-        )
     K = np.asarray(calibration.camera_matrix, dtype=np.float64)
     D = np.asarray(calibration.dist_coeffs, dtype=np.float64).reshape(-1)
+    if calibration.model == "fisheye":
+        # OpenCV's pinhole solvers below take Brown's and the rational coefficients only: a
+        # fisheye's corners are undistorted once, to the pixels of the same K without a
+        # lens, and solved there (its reprojection errors are then in those pixels)
+        views = [_undistorted_view(v, calibration) for v in views]
+        D = np.zeros(5)
     single = [
         {m: ippe_poses(c, lengths[m], K, D) for m, c in v.corners.items()} for v in views
     ]  # fmt: skip
@@ -283,6 +284,16 @@ def build_map(
         dropped,
         unmodelled,
     )
+
+
+def _undistorted_view(view: View, calibration: CameraCalibration) -> View:
+    """`view` with every corner moved to where a lens-free camera of the same K sees it."""
+    K = np.asarray(calibration.camera_matrix, dtype=np.float64)
+    corners: dict[int, F64] = {}
+    for m, c in view.corners.items():
+        xy, _ = calibration.normalized_from_pixels(c)  # _modelled kept only corners with a ray
+        corners[m] = np.column_stack([xy, np.ones(len(xy))]) @ K[:2].T
+    return View(view.label, corners)
 
 
 def _modelled(views: Sequence[View], calibration: CameraCalibration) -> tuple[list[View], int]:
