@@ -259,28 +259,33 @@ def test_set_standoff_moves_the_forward_setpoint(core: ModuleType) -> None:
     assert out.vx_marker_mps > 0.0  # inside the new stand-off: back off
 
 
-def test_the_forward_loop_integrates_only_below_the_closing_speed(core: ModuleType) -> None:
-    """A decelerating approach winds no integral up; a vehicle held still short of the
-    stand-off (a head wind) does integrate."""
+def test_the_translation_loops_integrate_only_when_nearly_still(core: ModuleType) -> None:
+    """A decelerating approach (or a sideways move) winds no integral up; a vehicle held still
+    off its setpoints (by a push) does integrate."""
     fc = build(
-        core, forward_ki=0.5, forward_i_max_speed_mps=0.05, max_speed_mps=1.0,
+        core, forward_ki=0.5, lateral_ki=0.5, integrate_max_speed_mps=0.05, max_speed_mps=1.0,
         max_accel_mps2=math.inf,
     )  # fmt: skip
+
+    def where(t: float) -> tuple[float, float]:  # closing at 0.2 m/s, sliding at 0.1 m/s
+        return 0.9 - 0.2 * t, 0.2 - 0.1 * t
+
     t, integrals = 0.0, []
-    for k in range(45):  # closing at 0.2 m/s from 0.9 m
+    for k in range(45):
         t = k / 30.0
-        corners, _ = view(0.9 - 0.2 * t, 0.0, 0.0, 0.0)
+        corners, _ = view(*where(t), 0.0, 0.0)
         out = fc.process(corners, t, t)
-        if abs(out.state[5]) > 0.1:  # once the filter has the speed
-            integrals.append(out.pid[2, 1])
+        if math.hypot(out.state[3], out.state[5]) > 0.1:  # once the filter has the speed
+            integrals.append(out.pid[1:, 1].copy())
     assert len(integrals) > 20
-    assert integrals[-1] == integrals[0]
+    np.testing.assert_array_equal(integrals[-1], integrals[0])
     before = integrals[-1]
-    for k in range(1, 31):  # then held still, short of the stand-off
-        corners, _ = view(0.9 - 0.2 * t, 0.0, 0.0, 0.0)
+    for k in range(1, 31):  # then held still, off the axis and short of the stand-off
+        corners, _ = view(*where(t), 0.0, 0.0)
         out = fc.process(corners, t + k / 30.0, t + k / 30.0)
-    assert abs(out.state[5]) < 0.05
-    assert out.pid[2, 1] < before - 0.005
+    assert math.hypot(out.state[3], out.state[5]) < 0.05
+    assert out.pid[1, 1] < before[0] - 0.005  # lateral 0.05 m: integrating back to the axis
+    assert out.pid[2, 1] < before[1] - 0.005  # forward 0.6 m: integrating toward the marker
 
 
 def test_degenerate_corners_count_as_missed(core: ModuleType) -> None:

@@ -243,9 +243,11 @@ pub struct FrameCoreConfig {
     /// Per loop (yaw, lateral, forward).
     pub gains: [LoopGains; 3],
     pub anti_windup: AntiWindup,
-    /// The forward loop integrates only while the estimated closing speed is at most this
-    /// (inf: always): the approach's deceleration otherwise winds the integral up.
-    pub forward_i_max_speed_mps: f64,
+    /// The lateral and forward loops integrate only while the estimated horizontal speed
+    /// relative to the marker is at most this (inf: always): an integrator is for a steady
+    /// offset, and the errors of a transient (the approach's deceleration, a noisy far
+    /// estimate) only wind it up.
+    pub integrate_max_speed_mps: f64,
     pub max_speed_mps: f64,
     pub max_yaw_rate_rad_s: f64,
     pub max_accel_mps2: f64,
@@ -375,7 +377,7 @@ impl FrameCore {
         ensure_positive("max_yaw_rate_rad_s", config.max_yaw_rate_rad_s)?;
         positive_limit("max_accel_mps2", config.max_accel_mps2)?;
         positive_limit("max_yaw_accel_rad_s2", config.max_yaw_accel_rad_s2)?;
-        positive_limit("forward_i_max_speed_mps", config.forward_i_max_speed_mps)?;
+        positive_limit("integrate_max_speed_mps", config.integrate_max_speed_mps)?;
         if let Some(i) = config
             .meas_noise
             .iter()
@@ -755,15 +757,15 @@ impl FrameCore {
             return Ok(());
         }
         let yaw_rate = self.pids[YAW].step(0.0, yaw_rel, t_now_s, 0.0)?;
-        let vy_m = self.pids[LATERAL].step(0.0, lateral, t_now_s, 0.0)?;
+        let speed_mps = out.state[2 * FORWARD + 1].hypot(out.state[2 * LATERAL + 1]);
+        let integrate = speed_mps <= self.config.integrate_max_speed_mps;
+        let vy_m = self.pids[LATERAL].step_integrating(0.0, lateral, t_now_s, 0.0, integrate)?;
         let vx_m = if loops == Loops::All {
             // Over a floor marker the forward setpoint is its centre.
             let setpoint = match self.config.marker_geometry {
                 MarkerGeometry::Wall => self.config.standoff_m,
                 MarkerGeometry::Floor => 0.0,
             };
-            let closing_mps = out.state[2 * FORWARD + 1].abs();
-            let integrate = closing_mps <= self.config.forward_i_max_speed_mps;
             self.pids[FORWARD].step_integrating(setpoint, forward, t_now_s, 0.0, integrate)?
         } else {
             self.pids[FORWARD].hold(forward, t_now_s)?;

@@ -143,13 +143,14 @@ class FrameCoreConfig:
     anti_windup: str = documented(
         "clamp", "'clamp' (conditional integration) or 'back_calculation'"
     )
-    forward_i_max_speed_mps: float = ranged(
+    integrate_max_speed_mps: float = ranged(
         math.inf,
         0.0,
         math.inf,
-        "the forward loop integrates only while the estimated closing speed is at most this"
-        " (inf: always): a decelerating approach otherwise winds the integral up and"
-        " overshoots the stand-off",
+        "the lateral and forward loops integrate only while the estimated horizontal speed"
+        " relative to the marker is at most this (inf: always): a transient (a decelerating"
+        " approach, a far estimate's noise) otherwise winds the integrals up, and they"
+        " overshoot or hold an offset for seconds",
         lo_open=True,
     )
     # --- limits -------------------------------------------------------------------------------

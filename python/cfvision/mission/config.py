@@ -46,16 +46,18 @@ MAX_CONFIG_BYTES = MAX_FILE_BYTES
 # integrating during the long saturated approach). 0.3 m/s is twice the core's cautious 0.15:
 # with the integrators kept from winding up outside the servo (and in the deceleration) the
 # lateral and forward loops stay well damped at it, and it takes the approach from about 10 s
-# to about 6 (cfvision eval, README). Nor does the forward loop integrate while closing faster
-# than 5 cm/s: through the deceleration it would wind up about 3 cm of overshoot and take 4 s
-# to unwind it; a push is met once the vehicle is (nearly) still.
+# to about 6 (cfvision eval, README). Nor do the forward and lateral loops integrate while the
+# vehicle moves faster than 5 cm/s relative to the marker: through the deceleration the
+# forward integral wound up about 3 cm of overshoot and took 4 s to unwind it, and the
+# lateral one held 1.5 cm off the axis for 2 s after a noisy far estimate; a push is met once
+# the vehicle is (nearly) still.
 DEFAULT_CONTROL: dict[str, float] = {
     "yaw_accel_std_rad_s2": 1.0,
     "lateral_accel_std_mps2": 0.5,
     "forward_accel_std_mps2": 0.5,
     "forward_kp": 1.2,
     "forward_ki": 0.3,
-    "forward_i_max_speed_mps": 0.05,
+    "integrate_max_speed_mps": 0.05,
     "max_speed_mps": 0.3,
 }
 

@@ -42,7 +42,7 @@ fn config() -> FrameCoreConfig {
         max_yaw_rate_rad_s: PI / 2.0,
         max_accel_mps2: f64::INFINITY,
         max_yaw_accel_rad_s2: f64::INFINITY,
-        forward_i_max_speed_mps: f64::INFINITY,
+        integrate_max_speed_mps: f64::INFINITY,
     }
 }
 

@@ -57,7 +57,7 @@ struct Attributes<'py> {
     forward_beta: Bound<'py, PyAny>,
     forward_tau_s: Bound<'py, PyAny>,
     anti_windup: Bound<'py, PyAny>,
-    forward_i_max_speed_mps: Bound<'py, PyAny>,
+    integrate_max_speed_mps: Bound<'py, PyAny>,
     max_speed_mps: Bound<'py, PyAny>,
     max_yaw_rate_rad_s: Bound<'py, PyAny>,
     max_accel_mps2: Bound<'py, PyAny>,
@@ -186,6 +186,6 @@ pub(super) fn frame_core_config(
         max_yaw_rate_rad_s: real("max_yaw_rate_rad_s", &a.max_yaw_rate_rad_s)?,
         max_accel_mps2: real("max_accel_mps2", &a.max_accel_mps2)?,
         max_yaw_accel_rad_s2: real("max_yaw_accel_rad_s2", &a.max_yaw_accel_rad_s2)?,
-        forward_i_max_speed_mps: real("forward_i_max_speed_mps", &a.forward_i_max_speed_mps)?,
+        integrate_max_speed_mps: real("integrate_max_speed_mps", &a.integrate_max_speed_mps)?,
     })
 }

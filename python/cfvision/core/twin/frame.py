@@ -226,7 +226,7 @@ class FrameCore:
         max_yaw_rate_rad_s = checks.real("max_yaw_rate_rad_s", c["max_yaw_rate_rad_s"])
         max_accel_mps2 = checks.real("max_accel_mps2", c["max_accel_mps2"])
         max_yaw_accel_rad_s2 = checks.real("max_yaw_accel_rad_s2", c["max_yaw_accel_rad_s2"])
-        i_max_speed = checks.real("forward_i_max_speed_mps", c["forward_i_max_speed_mps"])
+        i_max_speed = checks.real("integrate_max_speed_mps", c["integrate_max_speed_mps"])
         CameraModel.from_arrays(
             K, dist, lens.model
         )  # validates the intrinsics as the Rust core does
@@ -242,7 +242,7 @@ class FrameCore:
         max_yaw_rate_rad_s = _positive("max_yaw_rate_rad_s", max_yaw_rate_rad_s)
         max_accel_mps2 = _positive_limit("max_accel_mps2", max_accel_mps2)
         max_yaw_accel_rad_s2 = _positive_limit("max_yaw_accel_rad_s2", max_yaw_accel_rad_s2)
-        self._i_max_speed = _positive_limit("forward_i_max_speed_mps", i_max_speed)
+        self._i_max_speed = _positive_limit("integrate_max_speed_mps", i_max_speed)
         bad = np.flatnonzero(~(r > 0.0))
         if bad.size:
             # A zero measurement variance would let S become singular after one update.
@@ -500,15 +500,14 @@ class FrameCore:
             return
         enable_forward = loops == _LOOPS_ALL
         yaw_rate = yaw_pid.step(0.0, yaw_rel, t_now)
-        vy_m = lateral_pid.step(0.0, lateral, t_now)
+        rel_speed = math.hypot(float(state[2 * _FORWARD + 1]), float(state[2 * _LATERAL + 1]))
+        integrate = rel_speed <= self._i_max_speed
+        vy_m = lateral_pid.step(0.0, lateral, t_now, integrate=integrate)
         if enable_forward:
             # Over a floor marker the forward setpoint is its centre; the stand-off is the
             # wall's.
             setpoint = self._standoff if self._geometry is frames.WALL else 0.0
-            closing = abs(float(state[2 * _FORWARD + 1]))
-            vx_m = forward_pid.step(
-                setpoint, forward, t_now, integrate=closing <= self._i_max_speed
-            )
+            vx_m = forward_pid.step(setpoint, forward, t_now, integrate=integrate)
         else:
             forward_pid.hold(forward, t_now)
             vx_m = 0.0
