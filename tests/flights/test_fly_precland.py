@@ -8,6 +8,7 @@ out, fall back (land in place, or abort)."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from pathlib import Path
 from typing import Any
@@ -24,9 +25,6 @@ pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "downward.toml"
 TOLERANCE_M = 0.05  # the landing goal: within 5 cm of the marker centre
-# After take-off and the convergence at the search height, mid-descent (8-12 s; checked
-# by the transitions of each flight below).
-T_OCCLUDE_S = 10.0
 
 
 def fly(start: StartPose | None = None, faults: tuple[Fault, ...] = (), **precland: Any) -> Any:
@@ -36,6 +34,16 @@ def fly(start: StartPose | None = None, faults: tuple[Fault, ...] = (), **precla
     if precland:
         config = config.replace("precland", **precland)
     return fly_lockstep(sc, config, seed=3, charge_processing=False)
+
+
+@functools.cache
+def t_occlude_s() -> float:
+    """Mid-descent: halfway through the DESCEND state of the nominal flight, which a flight
+    with a later fault flies identically up to the fault (the same seed)."""
+    tr = fly().result.transitions
+    start = next(t["t_s"] for t in tr if (t["from"], t["to"]) == ("converge", "descend"))
+    end = next(t["t_s"] for t in tr if t["from"] == "descend")
+    return 0.5 * (start + end)
 
 
 def path_of(flight: LockstepFlight) -> list[str]:
@@ -67,7 +75,7 @@ def test_lands_on_the_floor_marker_from_an_offset_start(
 
 
 def test_marker_hidden_during_the_descent_retries_then_lands_on_it() -> None:
-    flight = fly(faults=(Fault("marker_occluded", T_OCCLUDE_S, 2.0),))
+    flight = fly(faults=(Fault("marker_occluded", t_occlude_s(), 2.0),))
     path = path_of(flight)
     reasons = [t["reason"] for t in flight.result.transitions]
     assert "descend->search" in path, path
@@ -84,7 +92,7 @@ def test_marker_gone_for_good_retries_then_aborts_in_place() -> None:
     """Lost during the descent, retried once: the search at the search height times out and
     the fallback 'abort' lands where it is, outcome aborted."""
     flight = fly(
-        faults=(Fault("marker_occluded", T_OCCLUDE_S),),
+        faults=(Fault("marker_occluded", t_occlude_s()),),
         max_retries=1,
         search_timeout_s=3.0,
         fallback="abort",
@@ -98,7 +106,7 @@ def test_marker_gone_for_good_retries_then_aborts_in_place() -> None:
 
 
 def test_no_retries_left_falls_back_to_landing_in_place() -> None:
-    flight = fly(faults=(Fault("marker_occluded", T_OCCLUDE_S),), max_retries=0)
+    flight = fly(faults=(Fault("marker_occluded", t_occlude_s()),), max_retries=0)
     path = path_of(flight)
     assert path[-3:] == ["converge->descend", "descend->land", "land->done"]
     assert flight.result.outcome is Outcome.LANDED  # fallback 'land', as PX4 lands

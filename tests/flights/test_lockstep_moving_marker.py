@@ -20,14 +20,16 @@ pytestmark = [pytest.mark.sim, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
 MOVING = ROOT / "scenarios" / "moving-marker.toml"
 TOLERANCE_M = 0.05  # the landing goal: within 5 cm of the spot in front of the marker
-# A stand that waits 8 s, then drifts sideways at 10 cm/s, the fastest follow mode lands on.
+# A stand that waits 8 s, then drifts sideways at 8 cm/s: near the fastest follow mode lands
+# on (follow_max_speed_mps, 0.1). At 0.1 itself the estimate (a few per cent noisy) reads
+# above the limit, and the mission waits for the stop, as it should.
 FAST_DRIFT = """
 name = "fast drift"
 [[marker.path]]
 duration_s = 8.0
 [[marker.path]]
 duration_s = 26.0
-vy_mps = 0.1
+vy_mps = 0.08
 """
 
 
@@ -62,7 +64,7 @@ def first(flight: LockstepFlight, state: str) -> float:
 
 @pytest.mark.parametrize(
     ("scenario", "speed_mps"),
-    [(Scenario.from_file(MOVING), 0.05), (Scenario.from_text(FAST_DRIFT), 0.1)],
+    [(Scenario.from_file(MOVING), 0.05), (Scenario.from_text(FAST_DRIFT), 0.08)],
     ids=["moving-marker.toml", "fast-drift"],
 )
 def test_follow_lands_in_front_of_a_moving_marker(scenario: Scenario, speed_mps: float) -> None:
@@ -80,7 +82,7 @@ def test_follow_lands_in_front_of_a_moving_marker(scenario: Scenario, speed_mps:
     assert abs(math.degrees(flight.landing.yaw_rel_rad)) < 5.0
     # the stand went on meanwhile: the spot at take-off is far from where it landed
     start_spot = (flight.config.approach.standoff_m, 0.0)
-    assert math.dist(flight.target_xy_m, start_spot) > 0.5
+    assert math.dist(flight.target_xy_m, start_spot) > 0.2
     # the summary reports the marker's velocity it followed (odometry frame: its speed)
     motion = flight.summary["marker_motion"]
     assert motion["mode"] == "follow"

@@ -74,9 +74,10 @@ def test_the_thesis_brown_fit_keeps_the_blind_stretch(tmp_path: Path) -> None:
 
 def test_the_stretch_follows_the_lens_unless_the_file_sets_it() -> None:
     whole, brown = CameraCalibration.thesis_whole_frame(), CameraCalibration.thesis_default()
-    # off by default: the configured stretch whatever the lens
-    default = load_config(None)
-    assert config_for_lens(default, whole).approach.blind_final_m == default.approach.blind_final_m
+    # on by default; off, the configured stretch whatever the lens
+    assert load_config(None).approach.blind_from_lens
+    off = load_config(None).replace("approach", blind_from_lens=False)
+    assert config_for_lens(off, whole).approach.blind_final_m == off.approach.blind_final_m
     config = FROM_LENS
     standoff = config.approach.standoff_m
     assert whole.sees_square(0.2, standoff) and not brown.sees_square(0.2, standoff)

@@ -54,8 +54,9 @@ def test_a_steady_wind_still_lands_within_5cm_of_the_target(
     target_x, target_y = flight.target_xy_m
     assert math.hypot(truth.x_m - target_x, truth.y_m - target_y) < 0.05
     assert flight.landing is not None and flight.landing.distance_m < 0.05
-    # the blind stretch closed its last centimetres against the push
-    assert "blind stretch to the stand-off" in " ".join(tr["reason"] for tr in r.transitions)
+    # vision flew to the stand-off (the whole-frame lens sees it there), the odometry its
+    # last millimetres against the push
+    assert "on odometry onto the stand-off" in " ".join(tr["reason"] for tr in r.transitions)
     # the integral terms' offset opposes the wind's drift (M = W here: the marker faces +x)
     cx, cy = r.wind_comp_M_mps
     wind = (vx_mps, vy_mps)
