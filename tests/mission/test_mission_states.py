@@ -239,6 +239,27 @@ def test_marker_lost_briefly_holds_then_resumes_and_lands() -> None:
     assert seq[i + 2] is State.ALIGN
 
 
+def test_a_marker_lost_near_the_stand_off_is_flown_onto_it_on_odometry() -> None:
+    """Close in the corners leave the frame first: within approach.lost_handover_m of the
+    stand-off, aligned, the rest is flown on odometry from where vision last placed it, as
+    the thesis's blind move was, not searched for beside the stand."""
+    run = start()
+    cfg = run.mission.cfg
+    servo_m = run.mission.servo_standoff_m
+    run.until(lambda r: r.mission.state is State.APPROACH and r.world.forward_m < servo_m + 0.05)
+    run.world.visible = False
+    run.until(None)
+    m = run.mission
+    assert m.outcome is Outcome.LANDED, m.reason
+    seq = states_visited(m)
+    assert State.HOLD not in seq and State.RESEARCH not in seq
+    handover = next(tr for tr in m.transitions if tr.to_state is State.FINAL)
+    assert handover.from_state is State.APPROACH and "out of view at" in handover.reason
+    # the odometry took it onto the stand-off vision had placed (this world's odometry is M)
+    assert run.world.forward_m == pytest.approx(cfg.approach.standoff_m, abs=0.01)
+    assert abs(run.world.lateral_m) < 0.02
+
+
 def test_a_lock_that_keeps_breaking_lands_at_the_align_timeout() -> None:
     cfg = load_config().replace("align", timeout_s=10.0, lock_time_s=1.0)
     run = start(cfg)

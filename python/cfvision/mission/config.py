@@ -253,6 +253,15 @@ class ApproachConfig:
         " odometry error over the arrival window is within this (a few mm short on a noisy"
         " odometry is a landing a pilot makes); farther, it is a landing short of the aim",
     )
+    lost_handover_m: float = _num(
+        0.1,
+        0.0,
+        1.0,
+        "a marker that leaves the view within this of the stand-off (aligned as the forward"
+        " gate asks) hands the rest over to the odometry, as the thesis's blind move did:"
+        " close in, the corners leave the frame first, and a search there turns the vehicle"
+        " beside the stand; 0: hold and search again",
+    )
     timeout_s: float = _num(60.0, 1.0, 600.0, "approach within this, else land")
 
     @property

@@ -284,6 +284,7 @@ class _Approach(_Servoing):
     t_arrived_s: float  # since when the arrival tolerances have held (NaN: they do not)
     waited_s: float  # time spent waiting for a moving marker (not counted to the timeout)
     t_prev_s: float  # the previous step (NaN: none yet)
+    seen: tuple[Estimate, Telemetry] | None  # the last accepted frame's estimate, odometry
 
     def __init__(self, final: _Final) -> None:
         self.final = final
@@ -294,10 +295,47 @@ class _Approach(_Servoing):
         self.t_arrived_s = math.nan
         self.waited_s = 0.0
         self.t_prev_s = t_s
+        self.seen = None
+
+    def step(self, m: Mission, inp: TickInputs) -> Command:
+        if inp.estimate is None or m._marker_lost(inp):
+            handover = self.lost_near_standoff(m, inp)
+            if handover is not None:
+                return handover
+        return super().step(m, inp)
+
+    def lost_near_standoff(self, m: Mission, inp: TickInputs) -> Command | None:
+        """A marker lost within `lost_handover_m` of the stand-off, aligned, still: the rest
+        on odometry from where it was last seen (the corners leave the frame first); None
+        otherwise (hold and search)."""
+        p = m.cfg.approach
+        if self.seen is None or p.lost_handover_m <= 0.0 or m.at_waypoint_leg:
+            return None
+        est, tel = self.seen
+        short_m = est.forward_m - m.servo_standoff_m
+        if short_m > p.lost_handover_m or not m._gate(est) or not m.marker_slow_enough(inp.t_s):
+            return None
+        where = f"{est.forward_m:.3f} m, lateral {est.lateral_m:+.3f} m"
+        m._go(State.FINAL, inp.t_s, f"out of view at {where}: on odometry onto the stand-off")
+        return self.hand_over(m, inp, est, tel)
+
+    def hand_over(self, m: Mission, inp: TickInputs, est: Estimate, tel: Telemetry) -> Command:
+        """FINAL toward the stand-off as `est` (with the odometry `tel` of its moment) placed
+        it, the drift and a moving marker led for the descent either way."""
+        p = m.cfg.approach
+        self.final.aim = _final_aim(p.standoff_m, est, tel)
+        self.final.follow(m, inp.t_s)
+        self.final.integral_O = _clamp_norm(
+            *m.holding_offset_O(inp.t_s, p.arrive_window_s), p.final_integral_max_mps
+        )
+        return self.final.step(m, inp)
 
     def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:
         p = m.cfg.approach
         t = inp.t_s
+        tel = inp.telemetry
+        if inp.frame is FrameEvent.NEW and inp.accepted and tel is not None and _has_odometry(tel):
+            self.seen = (est, tel)
         m._forward_enabled = m._gate(est)
         slow = m.marker_slow_enough(t)
         if not slow and t > self.t_prev_s:  # NaN compares False
@@ -317,19 +355,12 @@ class _Approach(_Servoing):
         if m.at_waypoint_leg:
             return m.waypoint_arrived(inp, est)
         where = f"{est.forward_m:.3f} m, lateral {est.lateral_m:+.3f} m"
-        tel = inp.telemetry
         if tel is not None and _has_odometry(tel):
             # the stand-off as vision places it, flown to on odometry: the blind stretch's
-            # length, or (none: vision reached the stand-off) its last millimetres, with the
-            # drift and a moving marker led for the descent either way
+            # length, or (none: vision reached the stand-off) its last millimetres
             what = "blind stretch to" if p.blind_final_m > 0.0 else "on odometry onto"
             m._go(State.FINAL, t, f"at {where}: {what} the stand-off")
-            self.final.aim = _final_aim(p.standoff_m, est, tel)
-            self.final.follow(m, t)
-            self.final.integral_O = _clamp_norm(
-                *m.holding_offset_O(t, p.arrive_window_s), p.final_integral_max_mps
-            )
-            return self.final.step(m, inp)
+            return self.hand_over(m, inp, est, tel)
         # no odometry to fly it on: land where we are
         return m._land_now(f"at the stand-off ({where})", inp, success=True)
 
