@@ -49,6 +49,10 @@ def turn_to_marker_rad(est: Estimate) -> float:
     return wrap_angle(math.atan2(est.lateral_m, est.forward_m) - est.yaw_rel_rad)
 
 
+# A marker lost while it turns faster than this is not flown onto blind: the stand-off it
+# was last seen at is turning away (the arrival's yaw tolerance waits such a turn out).
+_STILL_TURN_RAD_S = math.radians(1.0)
+
 # The blind stretch turns at the full sweep rate while its yaw error exceeds this, and in
 # proportion to the error inside it.
 _FINAL_FULL_RATE_YAW_RAD = math.radians(10.0)
@@ -313,7 +317,14 @@ class _Approach(_Servoing):
             return None
         est, tel = self.seen
         short_m = est.forward_m - m.servo_standoff_m
-        if short_m > p.lost_handover_m or not m._gate(est) or not m.marker_slow_enough(inp.t_s):
+        v = m.marker_velocity
+        turning = v is not None and abs(v.yaw_rate_rad_s) > _STILL_TURN_RAD_S
+        if (
+            short_m > p.lost_handover_m
+            or not m._gate(est)
+            or not m.marker_slow_enough(inp.t_s)
+            or turning
+        ):
             return None
         where = f"{est.forward_m:.3f} m, lateral {est.lateral_m:+.3f} m"
         m._go(State.FINAL, inp.t_s, f"out of view at {where}: on odometry onto the stand-off")
