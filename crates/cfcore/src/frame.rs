@@ -753,8 +753,7 @@ impl FrameCore {
             for (pid, measurement) in self.pids.iter_mut().zip([yaw_rel, lateral, forward]) {
                 pid.hold(measurement, t_now_s)?;
             }
-            out.pid = [[0.0; 4]; 3];
-            return Ok(());
+            return Ok(()); // out's commands and PID rows stay the zeros they start as
         }
         let yaw_rate = self.pids[YAW].step(0.0, yaw_rel, t_now_s, 0.0)?;
         let speed_mps = out.state[2 * FORWARD + 1].hypot(out.state[2 * LATERAL + 1]);

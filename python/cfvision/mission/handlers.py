@@ -224,8 +224,12 @@ class _Servoing(StateHandler):
     def step(self, m: Mission, inp: TickInputs) -> Command:
         est = inp.estimate
         if est is None or m._marker_lost(inp):
-            return m._lose_marker(inp)
+            return self.lost(m, inp)
         return self.servo(m, inp, est)
+
+    def lost(self, m: Mission, inp: TickInputs) -> Command:
+        """Without an estimate: hold position, then search again."""
+        return m._lose_marker(inp)
 
     def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:
         raise NotImplementedError
@@ -301,12 +305,9 @@ class _Approach(_Servoing):
         self.t_prev_s = t_s
         self.seen = None
 
-    def step(self, m: Mission, inp: TickInputs) -> Command:
-        if inp.estimate is None or m._marker_lost(inp):
-            handover = self.lost_near_standoff(m, inp)
-            if handover is not None:
-                return handover
-        return super().step(m, inp)
+    def lost(self, m: Mission, inp: TickInputs) -> Command:
+        handover = self.lost_near_standoff(m, inp)
+        return handover if handover is not None else super().lost(m, inp)
 
     def lost_near_standoff(self, m: Mission, inp: TickInputs) -> Command | None:
         """A marker lost within `lost_handover_m` of the stand-off, aligned, still: the rest

@@ -53,12 +53,8 @@ def areas2(qs: F64) -> npt.NDArray[np.float64]:
 
 
 def inside(p: F64, q: F64) -> bool:
-    """Whether point p lies inside the clockwise convex quad q."""
-    for i in range(4):
-        a, b = q[i], q[(i + 1) % 4]
-        if (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) < 0:
-            return False
-    return True
+    """Whether point p lies inside the clockwise convex quad q (arrays)."""
+    return _in_quad(float(p[0]), float(p[1]), np.asarray(q, dtype=np.float64).tolist())
 
 
 def _in_quad(px: float, py: float, c: list[list[float]]) -> bool:

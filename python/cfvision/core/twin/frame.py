@@ -496,8 +496,7 @@ class FrameCore:
         if loops == _LOOPS_OFF:
             for pid, measurement in zip(self._pids, (yaw_rel, lateral, forward), strict=True):
                 pid.hold(measurement, t_now)
-            out._pid = np.zeros((3, 4))
-            return
+            return  # out's commands and PID rows stay the zeros they start as
         enable_forward = loops == _LOOPS_ALL
         yaw_rate = yaw_pid.step(0.0, yaw_rel, t_now)
         rel_speed = math.hypot(float(state[2 * _FORWARD + 1]), float(state[2 * _LATERAL + 1]))
