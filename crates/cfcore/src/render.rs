@@ -18,6 +18,8 @@
 
 use crate::error::{CoreError, CoreResult};
 
+mod plane_avx2;
+
 /// Texture coordinate given to plane samples that miss (behind the camera, beyond the
 /// plane's drawn rectangle): far outside any texture, as the Python renderer has it.
 pub const MISS: f32 = -1.0e4;
@@ -103,7 +105,7 @@ fn sample_replicate(tex: &Texture<'_>, u: f32, v: f32) -> f32 {
 /// Bilinear lookup of a two-channel texture at 1/32-texel coordinates; outside reads 0.
 /// A texture coordinate in 1/32 texels, rounded to nearest (ties to even, as OpenCV's
 /// conversion); None far outside any texture (or not a number), where no tap can be inside.
-#[inline]
+#[inline(always)]
 fn fixed(c: f32) -> Option<i64> {
     let s = c * TAB_SIZE;
     if s.is_nan() || s.abs() >= FIXED_LIMIT {
@@ -119,11 +121,17 @@ const ROUND_MAGIC: f32 = 12_582_912.0;
 /// Largest |coordinate * 32| `fixed` converts (2^22): 131072 texels, beyond any texture.
 const FIXED_LIMIT: f32 = 4_194_304.0;
 
-#[inline]
+#[inline(always)]
 fn sample_constant2(tex: &Texture<'_>, u: f32, v: f32) -> [f32; 2] {
-    let (Some(xs), Some(ys)) = (fixed(u), fixed(v)) else {
-        return [0.0, 0.0];
-    };
+    match (fixed(u), fixed(v)) {
+        (Some(xs), Some(ys)) => lookup_fixed2(tex, xs, ys),
+        _ => [0.0, 0.0],
+    }
+}
+
+/// The bilinear lookup of `sample_constant2` at coordinates already in 1/32 texels.
+#[inline(always)]
+fn lookup_fixed2(tex: &Texture<'_>, xs: i64, ys: i64) -> [f32; 2] {
     let (ix, iy) = (xs >> 5, ys >> 5);
     let fx = (xs & 31) as f32 / TAB_SIZE;
     let fy = (ys & 31) as f32 / TAB_SIZE;
@@ -148,6 +156,13 @@ fn sample_constant2(tex: &Texture<'_>, u: f32, v: f32) -> [f32; 2] {
             a[1] * weights[0] + a[3] * weights[1] + b[1] * weights[2] + b[3] * weights[3],
         ];
     }
+    edge_lookup2(tex, ix, iy, weights)
+}
+
+/// The taps of a lookup straddling the texture's edge: those outside read 0.
+#[cold]
+fn edge_lookup2(tex: &Texture<'_>, ix: i64, iy: i64, weights: [f32; 4]) -> [f32; 2] {
+    let (w, h) = (tex.width as i64, tex.height as i64);
     let taps = [(ix, iy), (ix + 1, iy), (ix, iy + 1), (ix + 1, iy + 1)];
     let mut out = [0.0f32; 2];
     for (&(x, y), &wt) in taps.iter().zip(&weights) {
@@ -208,6 +223,12 @@ pub fn resize_linear(
         .chunks_exact(sw * channels)
         .zip(rows.chunks_exact_mut(row_len))
     {
+        if channels == 1 {
+            for (o, &(i0, i1, f)) in r.iter_mut().zip(&xt) {
+                *o = s[i0] * (1.0 - f) + s[i1] * f;
+            }
+            continue;
+        }
         for (px, &(i0, i1, f)) in r.chunks_exact_mut(channels).zip(&xt) {
             let (a, b) = (&s[i0 * channels..], &s[i1 * channels..]);
             for ((o, &va), &vb) in px.iter_mut().zip(a).zip(b) {
@@ -215,12 +236,14 @@ pub fn resize_linear(
             }
         }
     }
-    let mut out = Vec::with_capacity(dh * row_len);
-    for &(j0, j1, f) in &yt {
+    let mut out = vec![0.0f32; dh * row_len];
+    for (o_row, &(j0, j1, f)) in out.chunks_exact_mut(row_len).zip(&yt) {
         let r0 = &rows[j0 * row_len..(j0 + 1) * row_len];
         let r1 = &rows[j1 * row_len..(j1 + 1) * row_len];
         let g = 1.0 - f;
-        out.extend(r0.iter().zip(r1).map(|(&a, &b)| a * g + b * f));
+        for ((o, &a), &b) in o_row.iter_mut().zip(r0).zip(r1) {
+            *o = a * g + b * f;
+        }
     }
     Ok(out)
 }
@@ -333,6 +356,18 @@ pub fn blend_plane(
     draw: &PlaneDraw,
     texture: &Texture<'_>,
 ) -> CoreResult<()> {
+    blend_plane_with(image, size, rays, draw, texture, true)
+}
+
+/// `blend_plane`, with the AVX2 rows allowed or not (the tests compare the two).
+fn blend_plane_with(
+    image: &mut [f32],
+    size: (usize, usize),
+    rays: &[f32],
+    draw: &PlaneDraw,
+    texture: &Texture<'_>,
+    allow_wide: bool,
+) -> CoreResult<()> {
     let (iw, ih) = size;
     if image.len() != iw * ih || rays.len() != iw * ih * 2 {
         return Err(bad(
@@ -365,37 +400,50 @@ pub fn blend_plane(
         ));
     }
     let (bw, bh) = (x1 - x0, y1 - y0);
-    let m = &draw.homography;
+    for y in y0..y1 {
+        if !rays[(y * iw + x0) * 2..(y * iw + x1) * 2]
+            .iter()
+            .all(|c| c.is_finite())
+        {
+            return Err(bad("rays", format!("not finite at pixel row {y}")));
+        }
+    }
+    let coords = PlaneCoords {
+        m: draw.homography,
+        v_max: draw.v_max,
+    };
+    if n == 1 {
+        // One sample per pixel: each pixel's coordinates looked up as they are computed, four
+        // at a time where the machine has AVX2 (the same pixels to the bit).
+        let wide = allow_wide && plane_avx2::available(texture);
+        for y in y0..y1 {
+            let row = &mut image[y * iw + x0..y * iw + x1];
+            let ray_row = &rays[(y * iw + x0) * 2..(y * iw + x1) * 2];
+            #[cfg(target_arch = "x86_64")]
+            if wide {
+                // SAFETY: AVX2 is there and the texture suits it (`available`).
+                unsafe { plane_avx2::blend_row(row, ray_row, &coords, texture) };
+                continue;
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            let _ = wide;
+            for (px, ray) in row.iter_mut().zip(ray_row.chunks_exact(2)) {
+                let (u, v) = coords.at(ray[0], ray[1]);
+                let t = sample_constant2(texture, u, v);
+                *px = *px * (1.0 - t[1]) + t[0];
+            }
+        }
+        return Ok(());
+    }
     let mut uv = Vec::with_capacity(bw * bh * 2);
     for y in y0..y1 {
         for ray in rays[(y * iw + x0) * 2..(y * iw + x1) * 2].chunks_exact(2) {
-            let (rx, ry) = (f64::from(ray[0]), f64::from(ray[1]));
-            if !(rx.is_finite() && ry.is_finite()) {
-                return Err(bad("rays", format!("not finite at pixel row {y}")));
-            }
-            let w = m[2][0] * rx + m[2][1] * ry + m[2][2];
-            let (mut u, mut v) = if w.abs() > f64::from(f32::EPSILON) {
-                let inv = 1.0 / w;
-                (
-                    ((m[0][0] * rx + m[0][1] * ry + m[0][2]) * inv) as f32,
-                    ((m[1][0] * rx + m[1][1] * ry + m[1][2]) * inv) as f32,
-                )
-            } else {
-                (0.0, 0.0)
-            };
-            // Beyond the plane's horizon the ray meets it behind the camera.
-            if w <= 0.0 || draw.v_max.is_some_and(|vm| v > vm) {
-                (u, v) = (MISS, MISS);
-            }
+            let (u, v) = coords.at(ray[0], ray[1]);
             uv.push(u);
             uv.push(v);
         }
     }
-    let tiles = if n > 1 {
-        FlatTiles::build(texture, &uv, 2 * (bw * bh * n * n) as i64)
-    } else {
-        None
-    };
+    let tiles = FlatTiles::build(texture, &uv, 2 * (bw * bh * n * n) as i64);
     // The n x n samples of each pixel: its texture coordinates scaled up linearly (as
     // `resize_linear` computes them), a pixel at a time.
     let xt = linear_taps(bw, bw * n);
@@ -404,46 +452,53 @@ pub fn blend_plane(
     // Every row of the coordinates scaled up across first (as `resize_linear` does), so a
     // sample is then one blend of two of these rows.
     let sw = bw * n;
-    let mut across = Vec::with_capacity(if n > 1 { bh * sw * 2 } else { 0 });
-    if n > 1 {
-        for r in uv.chunks_exact(bw * 2) {
-            for &(i0, i1, fx) in &xt {
-                for ch in 0..2 {
-                    across.push(r[i0 * 2 + ch] * (1.0 - fx) + r[i1 * 2 + ch] * fx);
-                }
+    let mut across = Vec::with_capacity(bh * sw * 2);
+    for r in uv.chunks_exact(bw * 2) {
+        for &(i0, i1, fx) in &xt {
+            for ch in 0..2 {
+                across.push(r[i0 * 2 + ch] * (1.0 - fx) + r[i1 * 2 + ch] * fx);
             }
         }
     }
-    let mut block = [[0.0f32; 2]; MAX_SUPERSAMPLE * MAX_SUPERSAMPLE];
+    // Each sample's coordinates in 1/32 texels (None: no tap inside the texture).
+    let mut block = [None::<(i64, i64)>; MAX_SUPERSAMPLE * MAX_SUPERSAMPLE];
     for y in 0..bh {
         let row = &mut image[(y0 + y) * iw + x0..(y0 + y) * iw + x1];
+        let taps = &yt[y * n..(y + 1) * n];
         for (x, px) in row.iter_mut().enumerate() {
-            if n == 1 {
-                let k = (y * bw + x) * 2;
-                let t = sample_constant2(texture, uv[k], uv[k + 1]);
-                *px = *px * (1.0 - t[1]) + t[0];
-                continue;
-            }
             let samples = &mut block[..n * n];
             let mut k = 0;
-            for &(j0, j1, fy) in &yt[y * n..(y + 1) * n] {
+            let mut all_fixed = true;
+            for &(j0, j1, fy) in taps {
                 let g = 1.0 - fy;
                 let top = &across[(j0 * sw + x * n) * 2..(j0 * sw + x * n + n) * 2];
                 let bottom = &across[(j1 * sw + x * n) * 2..(j1 * sw + x * n + n) * 2];
                 for (t, b) in top.chunks_exact(2).zip(bottom.chunks_exact(2)) {
-                    samples[k] = [t[0] * g + b[0] * fy, t[1] * g + b[1] * fy];
+                    let c = (fixed(t[0] * g + b[0] * fy), fixed(t[1] * g + b[1] * fy));
+                    samples[k] = match c {
+                        (Some(xs), Some(ys)) => Some((xs, ys)),
+                        _ => {
+                            all_fixed = false;
+                            None
+                        }
+                    };
                     k += 1;
                 }
             }
             // Inside a flat stretch of the texture (a marker cell, the white board) every
             // sample reads the same value: no need to read them one by one.
-            if let Some(v) = tiles.as_ref().and_then(|t| t.flat_under(samples)) {
-                *px = *px * (1.0 - v[1]) + v[0];
-                continue;
+            if all_fixed {
+                if let Some(v) = tiles.as_ref().and_then(|t| t.flat_under(samples)) {
+                    *px = *px * (1.0 - v[1]) + v[0];
+                    continue;
+                }
             }
             let mut acc = [0.0f32; 2];
             for c in samples.iter() {
-                let t = sample_constant2(texture, c[0], c[1]);
+                let t = match *c {
+                    Some((xs, ys)) => lookup_fixed2(texture, xs, ys),
+                    None => [0.0, 0.0],
+                };
                 acc[0] += t[0];
                 acc[1] += t[1];
             }
@@ -452,6 +507,36 @@ pub fn blend_plane(
         }
     }
     Ok(())
+}
+
+/// A plane's texture coordinates of normalised rays: its homography, and misses (far outside
+/// any texture) beyond its horizon and below the last row it may show.
+struct PlaneCoords {
+    m: [[f64; 3]; 3],
+    v_max: Option<f32>,
+}
+
+impl PlaneCoords {
+    #[inline(always)]
+    fn at(&self, ray_x: f32, ray_y: f32) -> (f32, f32) {
+        let m = &self.m;
+        let (rx, ry) = (f64::from(ray_x), f64::from(ray_y));
+        let w = m[2][0] * rx + m[2][1] * ry + m[2][2];
+        let (u, v) = if w.abs() > f64::from(f32::EPSILON) {
+            let inv = 1.0 / w;
+            (
+                ((m[0][0] * rx + m[0][1] * ry + m[0][2]) * inv) as f32,
+                ((m[1][0] * rx + m[1][1] * ry + m[1][2]) * inv) as f32,
+            )
+        } else {
+            (0.0, 0.0)
+        };
+        // Beyond the plane's horizon the ray meets it behind the camera.
+        if w <= 0.0 || self.v_max.is_some_and(|vm| v > vm) {
+            return (MISS, MISS);
+        }
+        (u, v)
+    }
 }
 
 /// Side, in texels, of the tiles `FlatTiles` checks.
@@ -522,15 +607,22 @@ impl FlatTiles {
         })
     }
 
-    /// The one value every tap of these samples reads, if they all lie inside the texture in
-    /// flat tiles of one value.
-    fn flat_under(&self, samples: &[[f32; 2]]) -> Option<[f32; 2]> {
+    /// The one value every tap of these samples (coordinates in 1/32 texels) reads, if they
+    /// all lie inside the texture in flat tiles of one value.
+    fn flat_under(&self, samples: &[Option<(i64, i64)>]) -> Option<[f32; 2]> {
         let (mut lo, mut hi) = ([i64::MAX; 2], [i64::MIN; 2]);
         for s in samples {
-            let (ix, iy) = (fixed(s[0])? >> 5, fixed(s[1])? >> 5);
+            let (xs, ys) = (*s)?;
+            let (ix, iy) = (xs >> 5, ys >> 5);
             lo = [lo[0].min(ix), lo[1].min(iy)];
             hi = [hi[0].max(ix + 1), hi[1].max(iy + 1)];
         }
+        self.flat_within(lo, hi)
+    }
+
+    /// The one value of the texels lo..=hi (columns, rows), if they are all inside the
+    /// texture in flat tiles of one value.
+    fn flat_within(&self, lo: [i64; 2], hi: [i64; 2]) -> Option<[f32; 2]> {
         if lo[0] < 0 || lo[1] < 0 || hi[0] >= self.size[0] || hi[1] >= self.size[1] {
             return None;
         }
@@ -662,6 +754,57 @@ mod tests {
         // the texture spans pixels 2..6: inside it the board, outside the old value
         assert!((image[4 * w + 4] - 0.5).abs() < 1e-6);
         assert!((image[0] - 0.1).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_wide_rows_draw_the_scalar_rows_to_the_bit() {
+        // A plane seen at an angle over an odd-sized box: lanes inside, straddling the
+        // texture's edges, beyond them, behind the horizon and below the last row shown.
+        let (tw, th) = (37usize, 23usize);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let tex_data: Vec<f32> = (0..tw * th * 2).map(|_| next()).collect();
+        let tex = Texture::new(&tex_data, tw, th, 2).unwrap();
+        let (w, h) = (53usize, 41usize);
+        let rays: Vec<f32> = (0..w * h)
+            .flat_map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                [(x - 26.0) / 30.0, (y - 20.0) / 30.0]
+            })
+            .collect();
+        for (homography, v_max) in [
+            (
+                [[31.0, 4.0, 18.0], [-3.0, 29.0, 11.0], [0.4, 0.9, 1.0]],
+                None,
+            ),
+            (
+                [[25.0, -6.0, 14.5], [2.0, 27.0, 9.25], [0.05, -1.3, 0.6]],
+                Some(15.5),
+            ),
+        ] {
+            let draw = PlaneDraw {
+                pixel_box: [1, 2, w - 1, h],
+                homography,
+                supersample: 1,
+                v_max,
+            };
+            let base: Vec<f32> = (0..w * h).map(|_| next()).collect();
+            let (mut wide, mut narrow) = (base.clone(), base.clone());
+            blend_plane_with(&mut wide, (w, h), &rays, &draw, &tex, true).unwrap();
+            blend_plane_with(&mut narrow, (w, h), &rays, &draw, &tex, false).unwrap();
+            let same = wide
+                .iter()
+                .zip(&narrow)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "the AVX2 rows differ from the scalar rows");
+            let drawn = wide.iter().zip(&base).filter(|(a, b)| a != b).count();
+            assert!(drawn > w * h / 8 && drawn < w * h, "{drawn} pixels drawn");
+        }
     }
 
     #[test]

@@ -19,6 +19,7 @@ method once per calibration.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 from collections.abc import Callable
@@ -26,6 +27,7 @@ from collections.abc import Callable
 import numpy as np
 import numpy.typing as npt
 
+from cfvision.core import load_backend
 from cfvision.core.twin.geometry import CameraModel
 from cfvision.sim.camera.scene import MarkerSpec
 from cfvision.vision import lens_models
@@ -43,9 +45,13 @@ class LensModel:
     """The pinhole with skew + lens model of `CameraCalibration`, continued linearly beyond
     `exact_radius` when the radial curve folds back."""
 
-    def __init__(self, calibration: CameraCalibration) -> None:
+    def __init__(self, calibration: CameraCalibration, backend: str | None = None) -> None:
+        """`backend` ("rust" or "python", `core.load_backend`): the core that projects points
+        where the model is the calibration's over the whole frame (the same pixels as the
+        numpy path here, to the bit); None: numpy throughout."""
         self.calibration = calibration
         self.model = calibration.model
+        self._core = load_backend(backend) if backend is not None else None
         self.fx, self.fy, self.skew = calibration.fx, calibration.fy, calibration.skew
         self.cx, self.cy = calibration.cx, calibration.cy
         d = [float(c) for c in calibration.dist_coeffs]
@@ -145,6 +151,18 @@ class LensModel:
     def project(self, points_C: npt.ArrayLike) -> F64:
         """Pixels (N, 2) of camera-frame points (N, 3) with z > 0."""
         p = np.asarray(points_C, dtype=np.float64).reshape(-1, 3)
+        if self._core is not None and not math.isfinite(self.exact_radius):
+            # One call instead of a score of array operations: the renderer projects a plane's
+            # outline and a few points every frame. (A point that overflows is the numpy
+            # path's to give as inf.)
+            xy = np.column_stack([p[:, 0] / p[:, 2], p[:, 1] / p[:, 2]])
+            cal = self.calibration
+            with contextlib.suppress(ValueError):
+                return np.asarray(
+                    self._core.distort_points(
+                        xy, cal.camera_matrix, cal.dist_coeffs, lens_model=self.model
+                    )
+                )
         u, v = self.pixels(p[:, 0] / p[:, 2], p[:, 1] / p[:, 2])
         return np.stack([u, v], axis=1)
 

@@ -58,7 +58,7 @@ class Renderer:
         OpenCV twin); both draw the same frames to float rounding."""
         self.calibration = calibration or CameraCalibration.default()
         self.scene = scene or Scene()
-        self.lens = LensModel(self.calibration)
+        self.lens = LensModel(self.calibration, backend)
         self.width, self.height = self.calibration.image_size
         self.surfaces = Surfaces(self.calibration, self.scene, self.lens, backend)
         self.image_effects = ImageEffects(self.lens, seed, backend)

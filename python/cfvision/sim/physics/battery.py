@@ -7,6 +7,7 @@ the PWM duty cycle rise (section 5.5).
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -35,12 +36,30 @@ class BatteryConfig:
         check_fields(self, "battery.")
 
 
+_SOC_LIST = _SOC_POINTS.tolist()
+_OCV_LIST = _OCV_POINTS_V.tolist()
+
+
 def resting_voltage(charge: float) -> float:
     """Open-circuit voltage at state of charge `charge` (0..1)."""
     if charge < 0.0:
         frac = min(charge / _DEAD_SOC, 1.0)
         return float(_OCV_POINTS_V[0] + frac * (_DEAD_V - _OCV_POINTS_V[0]))
-    return float(np.interp(charge, _SOC_POINTS, _OCV_POINTS_V))
+    return _interp(charge)
+
+
+def _interp(x: float) -> float:
+    """`np.interp(x, _SOC_POINTS, _OCV_POINTS_V)` for one x >= 0, the same arithmetic to the
+    bit (numpy's compiled_base.c: the slope of the interval times the offset into it, a knot's
+    own value at a knot), without the array call the battery paid every physics step."""
+    xp, fp = _SOC_LIST, _OCV_LIST
+    if not x < xp[-1]:
+        return fp[-1] if x == xp[-1] or x > xp[-1] else float(np.interp(x, xp, fp))
+    j = bisect.bisect_right(xp, x) - 1
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return slope * (x - xp[j]) + fp[j]
 
 
 class Battery:

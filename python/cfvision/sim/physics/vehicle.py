@@ -118,14 +118,15 @@ class _Noise:
 
     def __init__(self, rng: np.random.Generator) -> None:
         self._rng = rng
-        self._block = rng.standard_normal(_NOISE_BLOCK)
+        # As Python floats: indexing a list is several times cheaper than a numpy array.
+        self._block: list[float] = rng.standard_normal(_NOISE_BLOCK).tolist()
         self._i = 0
 
     def __call__(self) -> float:
         if self._i >= _NOISE_BLOCK:
-            self._block = self._rng.standard_normal(_NOISE_BLOCK)
+            self._block = self._rng.standard_normal(_NOISE_BLOCK).tolist()
             self._i = 0
-        value = float(self._block[self._i])
+        value = self._block[self._i]
         self._i += 1
         return value
 
