@@ -19,6 +19,7 @@
 use crate::error::{CoreError, CoreResult};
 
 mod plane_avx2;
+mod room_avx2;
 
 /// Texture coordinate given to plane samples that miss (behind the camera, beyond the
 /// plane's drawn rectangle): far outside any texture, as the Python renderer has it.
@@ -258,6 +259,19 @@ pub fn trace_room(
     room: &Room,
     atlas: &Texture<'_>,
 ) -> CoreResult<Vec<f32>> {
+    trace_room_with(rays, size, r_w_c, p_w_c, room, atlas, true)
+}
+
+/// `trace_room`, with the AVX2 rays allowed or not (the tests compare the two).
+fn trace_room_with(
+    rays: &[f32],
+    size: (usize, usize),
+    r_w_c: &[[f64; 3]; 3],
+    p_w_c: [f64; 3],
+    room: &Room,
+    atlas: &Texture<'_>,
+    allow_wide: bool,
+) -> CoreResult<Vec<f32>> {
     let (w, h) = size;
     if rays.len() != w * h * 2 {
         return Err(bad(
@@ -298,12 +312,46 @@ pub fn trace_room(
     );
     let [row_back, row_front, row_left, row_right, row_floor, row_ceiling] =
         room.rows.map(|v| v as f32);
+    if !rays.iter().all(|c| c.is_finite()) {
+        return Err(bad("rays", "not finite".into()));
+    }
     let mut out = Vec::with_capacity(w * h);
-    for ray in rays.chunks_exact(2) {
+    let mut scalar_from = 0;
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = allow_wide;
+    #[cfg(target_arch = "x86_64")]
+    if allow_wide && std::is_x86_feature_detected!("avx2") {
+        let view = room_avx2::RoomView {
+            r: *r,
+            p: [px as f32, py as f32, pz as f32],
+            near: [
+                [(room.back_x_m - px) as f32, (room.front_x_m - px) as f32],
+                [
+                    (-room.half_width_m - py) as f32,
+                    (room.half_width_m - py) as f32,
+                ],
+                [(0.0 - pz) as f32, (room.height_m - pz) as f32],
+            ],
+            per_wall,
+            per_floor,
+            back,
+            half,
+            top,
+            rows: [
+                row_back,
+                row_front,
+                row_left,
+                row_right,
+                row_floor,
+                row_ceiling,
+            ],
+        };
+        scalar_from = rays.len() / 8 * 8;
+        // SAFETY: AVX2 is there; the atlas is one channel of width * height (`Texture::new`).
+        unsafe { room_avx2::trace(&rays[..scalar_from], &view, atlas, &mut out) };
+    }
+    for ray in rays[scalar_from..].chunks_exact(2) {
         let (x, y) = (f64::from(ray[0]), f64::from(ray[1]));
-        if !(x.is_finite() && y.is_finite()) {
-            return Err(bad("rays", "not finite".into()));
-        }
         let dx = (r[0][0] * x + r[0][1] * y + r[0][2]) as f32;
         let dy = (r[1][0] * x + r[1][1] * y + r[1][2]) as f32;
         let dz = (r[2][0] * x + r[2][1] * y + r[2][2]) as f32;
@@ -659,23 +707,91 @@ pub fn quantize_frame(
     gain: f32,
     noise: Option<(&[f32], f32)>,
 ) -> CoreResult<Vec<u8>> {
-    let mut out = Vec::with_capacity(radiance.len());
+    if let Some((field, _)) = noise {
+        if field.len() != radiance.len() {
+            return Err(bad(
+                "noise",
+                format!("{} values for {} pixels", field.len(), radiance.len()),
+            ));
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        let mut out = Vec::new();
+        // SAFETY: AVX2 is there; the noise field (if any) is as long as the radiance.
+        unsafe { quantize_avx2::quantize(radiance, gain, noise, &mut out) };
+        return Ok(out);
+    }
+    Ok(quantize_scalar(radiance, gain, noise))
+}
+
+/// `quantize_frame` a pixel at a time (the reference for the AVX2 path).
+fn quantize_scalar(radiance: &[f32], gain: f32, noise: Option<(&[f32], f32)>) -> Vec<u8> {
     match noise {
-        Some((field, sigma)) => {
-            if field.len() != radiance.len() {
-                return Err(bad(
-                    "noise",
-                    format!("{} values for {} pixels", field.len(), radiance.len()),
-                ));
-            }
-            out.extend(radiance.iter().zip(field).map(|(&r, &z)| {
+        Some((field, sigma)) => radiance
+            .iter()
+            .zip(field)
+            .map(|(&r, &z)| {
                 let v = r * gain + sigma * z;
                 to_gray(v + 0.5)
-            }));
-        }
-        None => out.extend(radiance.iter().map(|&r| to_gray(r * gain + 0.5))),
+            })
+            .collect(),
+        None => radiance.iter().map(|&r| to_gray(r * gain + 0.5)).collect(),
     }
-    Ok(out)
+}
+
+/// `quantize_frame` eight pixels at a time: the same float operations per pixel, and a
+/// clamp that gives 0 for NaN as the scalar `clamp` and saturating cast do.
+#[cfg(target_arch = "x86_64")]
+mod quantize_avx2 {
+    use std::arch::x86_64::*;
+
+    /// # Safety
+    /// AVX2 must be available, and a noise field as long as `radiance`.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn quantize(
+        radiance: &[f32],
+        gain: f32,
+        noise: Option<(&[f32], f32)>,
+        out: &mut Vec<u8>,
+    ) {
+        let n = radiance.len();
+        out.reserve(n);
+        let dst: *mut u8 = out.as_mut_ptr();
+        let (g, half) = (_mm256_set1_ps(gain), _mm256_set1_ps(0.5));
+        let (lo, hi) = (_mm256_setzero_ps(), _mm256_set1_ps(255.0));
+        let (field, sigma) = match noise {
+            Some((f, s)) => (f.as_ptr(), s),
+            None => (std::ptr::null(), 0.0),
+        };
+        let sg = _mm256_set1_ps(sigma);
+        let mut i = 0;
+        while i + 8 <= n {
+            let mut v = _mm256_mul_ps(_mm256_loadu_ps(radiance.as_ptr().add(i)), g);
+            if !field.is_null() {
+                v = _mm256_add_ps(v, _mm256_mul_ps(sg, _mm256_loadu_ps(field.add(i))));
+            }
+            v = _mm256_add_ps(v, half);
+            // max(v, 0) returns its second operand for a NaN: 0, as the scalar path has it.
+            let c = _mm256_min_ps(_mm256_max_ps(v, lo), hi);
+            let ints = _mm256_cvttps_epi32(c);
+            let words = _mm_packus_epi32(
+                _mm256_castsi256_si128(ints),
+                _mm256_extracti128_si256::<1>(ints),
+            );
+            let bytes = _mm_packus_epi16(words, words);
+            _mm_storel_epi64(dst.add(i).cast(), bytes);
+            i += 8;
+        }
+        for (k, &r) in radiance.iter().enumerate().skip(i) {
+            let mut v = r * gain;
+            if !field.is_null() {
+                v += sigma * *field.add(k);
+            }
+            *dst.add(k) = super::to_gray(v + 0.5);
+        }
+        out.set_len(n);
+    }
 }
 
 #[cfg(test)]
@@ -818,6 +934,63 @@ mod tests {
         let out = quantize_frame(&r, 255.0, Some((&z, 2.0))).unwrap();
         assert_eq!(&out[..2], &[2, 126]);
         assert!(quantize_frame(&r, 255.0, Some((&z[..2], 2.0))).is_err());
+    }
+
+    #[test]
+    fn the_wide_room_trace_is_the_scalar_one_to_the_bit() {
+        // A textured atlas, a camera turned off every axis, inside the room and outside it
+        // (clamped in): rays reach every face, edges and corners included.
+        let (aw, ah) = (41usize, 60usize);
+        let atlas_data: Vec<f32> = (0..aw * ah)
+            .map(|i| ((i * 7919) % 997) as f32 / 997.0)
+            .collect();
+        let atlas = Texture::new(&atlas_data, aw, ah, 1).unwrap();
+        let room = Room {
+            back_x_m: -1.5,
+            front_x_m: 4.0,
+            half_width_m: 3.0,
+            height_m: 2.5,
+            wall_texel_m: 0.2,
+            floor_texel_m: 0.1,
+            rows: [1.0, 11.0, 21.0, 31.0, 41.0, 55.0],
+        };
+        let (w, h) = (37usize, 29usize);
+        let rays: Vec<f32> = (0..w * h)
+            .flat_map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                [(x - 18.0) / 9.0, (y - 14.0) / 9.0]
+            })
+            .collect();
+        // Camera axes (right, down, forward) in the world (forward, left, up), then turned.
+        let base = nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+        let turn = nalgebra::Rotation3::from_euler_angles(0.1, -0.2, 0.7);
+        let rot = turn.matrix() * base;
+        let r = [0, 1, 2].map(|i| [0, 1, 2].map(|j| rot[(i, j)]));
+        for p in [[-1.0, 0.2, 0.6], [3.9, -2.9, 2.4], [9.0, 5.0, -1.0]] {
+            let wide = trace_room_with(&rays, (w, h), &r, p, &room, &atlas, true).unwrap();
+            let narrow = trace_room_with(&rays, (w, h), &r, p, &room, &atlas, false).unwrap();
+            assert_eq!(wide.len(), w * h);
+            let same = wide
+                .iter()
+                .zip(&narrow)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "the AVX2 trace differs from the scalar one at {p:?}");
+        }
+    }
+
+    #[test]
+    fn the_wide_quantizer_rounds_as_the_scalar_one() {
+        let mut r: Vec<f32> = (0..1003).map(|i| (i as f32 * 0.37).sin() * 1.3).collect();
+        r[5] = f32::NAN;
+        r[6] = f32::INFINITY;
+        r[7] = f32::NEG_INFINITY;
+        r[8] = -0.0;
+        r[9] = 0.5 / 255.0;
+        let z: Vec<f32> = (0..1003).map(|i| (i as f32 * 1.7).cos() * 2.0).collect();
+        for noise in [None, Some((&z[..], 3.0f32))] {
+            let got = quantize_frame(&r, 255.0, noise).unwrap();
+            assert_eq!(got, quantize_scalar(&r, 255.0, noise));
+        }
     }
 
     #[test]
