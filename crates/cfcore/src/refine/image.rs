@@ -89,3 +89,104 @@ impl<'a> GrayImage<'a> {
         top + fy * (bottom - top)
     }
 }
+
+/// The samples `profile[k] = bilinear_inside(p + s_k n)`, s_k = (k - reach) PROFILE_STEP_PX,
+/// four at a time: the same double-precision operations in the same order as the scalar
+/// loop, so the same values to the bit. Returns how many it wrote (a multiple of four; the
+/// caller does the rest).
+///
+/// # Safety
+/// AVX2 must be available, the image narrower than 2^31 pixels, and every sample point in the
+/// hull `contains` accepts (or off it by rounding only: indices are clamped as the scalar
+/// path clamps them).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn sample_line_avx2(
+    image: &GrayImage<'_>,
+    p: [f64; 2],
+    n: [f64; 2],
+    reach: usize,
+    profile: &mut [f64],
+) -> usize {
+    use std::arch::x86_64::*;
+    let step = _mm256_set1_pd(super::profile::PROFILE_STEP_PX);
+    let (px, py) = (_mm256_set1_pd(p[0]), _mm256_set1_pd(p[1]));
+    let (nx, ny) = (_mm256_set1_pd(n[0]), _mm256_set1_pd(n[1]));
+    let reach_f = _mm256_set1_pd(reach as f64);
+    let zero = _mm_setzero_si128();
+    let (last_x, last_y) = (
+        _mm_set1_epi32(image.width as i32 - 1),
+        _mm_set1_epi32(image.height as i32 - 1),
+    );
+    let data = image.data;
+    let stride = image.row_stride;
+    let count = profile.len() / 4 * 4;
+    let mut k = 0;
+    while k < count {
+        let ks = _mm256_set_pd((k + 3) as f64, (k + 2) as f64, (k + 1) as f64, k as f64);
+        let s = _mm256_mul_pd(_mm256_sub_pd(ks, reach_f), step);
+        let x = _mm256_add_pd(px, _mm256_mul_pd(s, nx));
+        let y = _mm256_add_pd(py, _mm256_mul_pd(s, ny));
+        // `as usize` truncates and takes a negative (or NaN) to 0; then the last pixel at most.
+        let x0 = _mm_min_epi32(_mm_max_epi32(_mm256_cvttpd_epi32(x), zero), last_x);
+        let y0 = _mm_min_epi32(_mm_max_epi32(_mm256_cvttpd_epi32(y), zero), last_y);
+        let fx = _mm256_sub_pd(x, _mm256_cvtepi32_pd(x0));
+        let fy = _mm256_sub_pd(y, _mm256_cvtepi32_pd(y0));
+        let (mut xs, mut ys) = ([0i32; 4], [0i32; 4]);
+        _mm_storeu_si128(xs.as_mut_ptr().cast(), x0);
+        _mm_storeu_si128(ys.as_mut_ptr().cast(), y0);
+        let mut taps = [[0.0f64; 4]; 4];
+        for lane in 0..4 {
+            let (x0, y0) = (xs[lane] as usize, ys[lane] as usize);
+            let x1 = (x0 + 1).min(image.width - 1);
+            let r0 = y0 * stride;
+            let r1 = (y0 + 1).min(image.height - 1) * stride;
+            let at = |i: usize| f64::from(*data.get_unchecked(i));
+            taps[0][lane] = at(r0 + x0);
+            taps[1][lane] = at(r0 + x1);
+            taps[2][lane] = at(r1 + x0);
+            taps[3][lane] = at(r1 + x1);
+        }
+        let [a, b, c, d] = taps.map(|t| _mm256_loadu_pd(t.as_ptr()));
+        let top = _mm256_add_pd(a, _mm256_mul_pd(fx, _mm256_sub_pd(b, a)));
+        let bottom = _mm256_add_pd(c, _mm256_mul_pd(fx, _mm256_sub_pd(d, c)));
+        let value = _mm256_add_pd(top, _mm256_mul_pd(fy, _mm256_sub_pd(bottom, top)));
+        _mm256_storeu_pd(profile.as_mut_ptr().add(k), value);
+        k += 4;
+    }
+    count
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_wide_line_samples_are_the_scalar_ones_to_the_bit() {
+        let (w, h, stride) = (29usize, 17usize, 32usize);
+        let data: Vec<u8> = (0..h * stride).map(|i| ((i * 37) % 251) as u8).collect();
+        let image = GrayImage::new(&data, w, h, stride).unwrap();
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            let step = super::super::profile::PROFILE_STEP_PX;
+            for (p, n, reach) in [
+                ([14.3, 8.1], [0.6, 0.8], 9usize),
+                ([3.05, 2.5], [-0.28, 0.96], 10),
+                ([27.9, 15.95], [0.0, -1.0], 12),
+                ([0.5, 0.5], [1.0, 0.0], 2),
+            ] {
+                let mut wide = vec![0.0; 2 * reach + 1];
+                let done = unsafe { sample_line_avx2(&image, p, n, reach, &mut wide) };
+                assert_eq!(done, wide.len() / 4 * 4);
+                for (k, v) in wide.iter().enumerate().take(done) {
+                    let s = (k as f64 - reach as f64) * step;
+                    let (x, y) = (p[0] + s * n[0], p[1] + s * n[1]);
+                    let want = image.bilinear_inside(x.clamp(0.0, 28.0), y.clamp(0.0, 16.0));
+                    if image.contains(x, y) {
+                        assert_eq!(v.to_bits(), want.to_bits(), "sample {k} of {p:?}");
+                    }
+                }
+            }
+        }
+    }
+}

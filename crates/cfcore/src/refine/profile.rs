@@ -142,7 +142,13 @@ pub(super) fn profile_at(
     {
         return None;
     }
-    for (k, slot) in profile.iter_mut().enumerate() {
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && image.width < i32::MAX as usize {
+        // SAFETY: AVX2 is there, and every sample is in the image's hull (both ends are).
+        done = unsafe { super::image::sample_line_avx2(image, p, n, reach, profile) };
+    }
+    for (k, slot) in profile.iter_mut().enumerate().skip(done) {
         let s = (k as f64 - reach as f64) * PROFILE_STEP_PX;
         *slot = image.bilinear_inside(p[0] + s * n[0], p[1] + s * n[1]);
     }
