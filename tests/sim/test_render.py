@@ -256,6 +256,25 @@ LENSES = {"brown5": CAL, "rational": CameraCalibration.thesis_whole_frame(), "fi
 CENTRE, OFF_AXIS = (0.02, -0.03), [(0.44, 0.2), (-0.45, -0.3)]
 
 
+@pytest.mark.parametrize("model", list(LENSES))
+@pytest.mark.parametrize("backend", ["rust", "python"])
+def test_the_cores_projection_is_the_lens_models_to_the_bit(model: str, backend: str) -> None:
+    """The renderer projects through the core where the model is exact over the frame: the
+    same pixels as the numpy path, to the last bit (the renderer's frames rest on it), and the
+    numpy path's where the core refuses a point (overflow) or the model folds (Brown)."""
+    cal = LENSES[model]
+    rng = np.random.default_rng(7)
+    pts = np.column_stack(
+        [rng.uniform(-1.6, 1.6, 3000), rng.uniform(-1.2, 1.2, 3000), rng.uniform(0.05, 3.0, 3000)]
+    )
+    pts[:3] = [[1e200, 0.0, 1e-200], [0.0, 0.0, 1.0], [-2.0, 1.5, 1.0]]
+    with np.errstate(all="ignore"):
+        want = LensModel(cal).project(pts)
+        got = LensModel(cal, backend).project(pts)
+    assert got.shape == want.shape == (3000, 2)
+    assert np.array_equal(got, want, equal_nan=True)
+
+
 @pytest.mark.parametrize(
     ("model", "offset"),
     [(m, CENTRE) for m in LENSES] + [(m, o) for m in ("rational", "fisheye") for o in OFF_AXIS],
