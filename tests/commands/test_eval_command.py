@@ -13,7 +13,7 @@ from cfvision import cli
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SUMMARY_KEYS = {"trials", "landed", "aborted", "crashed", "within_5cm", "within_10cm",
-                "error_m", "x_m", "y_m", "yaw_deg", "time_to_land_s"}  # fmt: skip
+                "error_m", "x_m", "y_m", "yaw_deg", "time_to_land_s", "goal"}  # fmt: skip
 
 
 def main(argv: list[str]) -> int:
@@ -31,6 +31,10 @@ def test_one_trial_lands_and_is_reported(
     summary = json.loads(captured.out)
     assert set(summary) == SUMMARY_KEYS | {"provenance"}  # tests/test_eval_sweep.py reads it
     assert (summary["trials"], summary["landed"], summary["within_5cm"]) == (1, 1, 1)
+    # the thesis scenario's goal, the still-air one (one trial has no spread to hold to it)
+    goal = summary["goal"]
+    assert (goal["min_within_5cm_fraction"], goal["max_axis_std_m"]) == (0.99, 0.015)
+    assert goal["met"] is not bool(goal["misses"])
     assert "trial 0 started" in captured.err and "1/1 done" in captured.err  # progress
     trials = json.loads((tmp_path / "trials.json").read_text(encoding="utf-8"))
     (trial,) = trials
@@ -47,6 +51,29 @@ def test_one_trial_lands_and_is_reported(
     table = (tmp_path / "table.txt").read_text(encoding="utf-8")
     assert "sigma" in table and "thesis 5.6" in table
     assert (tmp_path / "landing.png").read_bytes()[:8] == PNG_MAGIC
+
+
+def test_the_scenarios_goal_is_the_one_checked_and_printed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Two landings held to a scenario's own goal: a loose one they meet, then one no landing
+    # can (a spread under a micrometre).
+    for std_m, met in ((0.5, True), (1e-6, False)):
+        scenario = tmp_path / f"goal-{std_m}.toml"
+        scenario.write_text(
+            f"[goal]\nmin_within_5cm_fraction = 0.5\nmax_axis_std_m = {std_m}\n", encoding="utf-8"
+        )
+        args = ["--trials", "2", "--seed", "1", "--workers", "1", "--start", "scenario",
+                "--scenario", str(scenario), "--fixed-processing-ms", "3",
+                "--out", str(tmp_path / f"out-{std_m}")]  # fmt: skip
+        assert main(args) == 0
+        out = capsys.readouterr().out
+        line = next(line for line in out.splitlines() if line.startswith("goal ("))
+        words = f"goal (all land, >= 50 % within 5 cm, std <= {100 * std_m:g} cm per axis): "
+        assert line.startswith(words + ("met" if met else "missed: x std"))
+        saved = json.loads((tmp_path / f"out-{std_m}" / "summary.json").read_text("utf-8"))
+        assert saved["goal"]["met"] is met and saved["goal"]["max_axis_std_m"] == std_m
+        assert saved["landed"] == 2
 
 
 def test_sweep_runs_the_same_trials_at_each_rate(

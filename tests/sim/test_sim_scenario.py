@@ -107,6 +107,9 @@ at_s = 20
         ("faults = 3", r"scenario\.faults"),
         ("marker = 3", r"scenario\.marker: must be a table"),
         ("physics_rate_hz = 50", r"scenario\.physics_rate_hz"),
+        ("[goal]\nmax_axis_std_m = 0", r"scenario\.goal\.max_axis_std_m"),
+        ("[goal]\nmin_landed_fraction = 1.5", r"scenario\.goal\.min_landed_fraction"),
+        ("[goal]\nwithin = 1", r"scenario\.goal\.within: unknown key"),
         ("[start", r"scenario: not valid TOML"),
     ],
 )
@@ -142,6 +145,9 @@ def test_the_realistic_scenario_switches_every_error_source_on() -> None:
     assert s.vehicle.flow_drift_m_per_min > 0 and s.vehicle.flow_scale_error != 0
     assert s.vehicle.ground_effect > 0
     assert s.wind.vy_mps and s.wind.turbulence_mps and any(f.kind == "gust" for f in s.faults)
+    # and holds its landings to the goal for real air, not the still-air one
+    assert (s.goal.min_within_5cm_fraction, s.goal.max_axis_std_m) == (0.95, 0.02)
+    assert Scenario().goal.max_axis_std_m == 0.015
 
 
 def test_a_scenario_names_a_built_in_calibration() -> None:

@@ -409,6 +409,9 @@ def run(args: argparse.Namespace) -> int:
 
     thesis = {"mean_x_y_yaw": THESIS_MEAN_X_Y_YAW, "std_x_y_yaw": THESIS_STD_X_Y_YAW}
     summary = summarise(results)
+    goal = plan.scenario.goal
+    misses = check_goal(summary, goal)
+    summary["goal"] = {**dataclasses.asdict(goal), "met": not misses, "misses": misses}
     _dump(out / "summary.json", {**summary, "meta": meta, "provenance": prov})
     _dump(out / "trials.json", [r.as_dict() for r in results])
     table = format_table(results, summary, thesis=thesis)
@@ -418,8 +421,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({**summary, "provenance": prov}, indent=2))
     else:
         print(format_table(results, summary, max_rows=20, thesis=thesis))
-        misses = check_goal(summary)
-        print("goal (all land, >= 99 % within 5 cm, std <= 1.5 cm per axis): "
+        print(f"goal ({goal.describe()}): "
               + ("met" if not misses else "missed: " + "; ".join(misses)))  # fmt: skip
         print(f"diagram: {out / 'landing.png'}   table: {out / 'table.txt'}   "
               f"data: {out / 'summary.json'}, {out / 'trials.json'}")  # fmt: skip

@@ -13,6 +13,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from cfvision.evaluation.goal import LandingGoal
 from cfvision.evaluation.numbers import value_stats
 from cfvision.evaluation.route_cycles import (
     format_cycles_table,
@@ -151,18 +152,13 @@ def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
     return out
 
 
-@dataclass(frozen=True)
-class Goal:
-    """The landing goal: every trial lands, >= 99 % within 5 cm, std <= 1.5 cm per axis."""
-
-    min_landed_fraction: float = 1.0
-    min_within_5cm_fraction: float = 0.99
-    max_axis_std_m: float = 0.015
+# The goal of a scenario without a `[goal]` table: the still-air thesis goal.
+Goal = LandingGoal
 
 
-def check_goal(summary: Mapping[str, Any], goal: Goal | None = None) -> list[str]:
+def check_goal(summary: Mapping[str, Any], goal: LandingGoal | None = None) -> list[str]:
     """What the summary misses of the goal (empty: met), each with the measured number."""
-    g = goal if goal is not None else Goal()
+    g = goal if goal is not None else LandingGoal()
     n = int(summary["trials"])
     misses: list[str] = []
     if n == 0:

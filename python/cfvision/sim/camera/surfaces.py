@@ -433,7 +433,10 @@ class Surfaces:
         q = H_tex[:, 0:1, None] * X + H_tex[:, 1:2, None] * Y + H_tex[:, 2:3, None]
         q0, q1, q2 = q[0], q[1], q[2]
         uv = np.stack([q0 / q2, q1 / q2], axis=-1)
-        return np.ascontiguousarray(uv, dtype=np.float32)
+        # Rays that graze the sheet or meet it behind the camera can land beyond float32's
+        # range: as inf they read nothing, as a miss does.
+        with np.errstate(over="ignore"):
+            return np.ascontiguousarray(uv, dtype=np.float32)
 
     def _footprint(self, H0: F64, t_C_O: F64, box: tuple[int, int, int, int]) -> float:
         """Level-0 texels per pixel at the plane origin's image (the marker's centre), or at

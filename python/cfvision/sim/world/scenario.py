@@ -16,6 +16,7 @@ from typing import Any
 
 from cfvision.config_fields import DOC, check_ranged, documented, is_ranged, markdown_table, ranged
 from cfvision.config_files import FileInputError, load_toml, parse_toml
+from cfvision.evaluation.goal import LandingGoal
 from cfvision.sim.camera.analog import AnalogLink
 from cfvision.sim.camera.camera import SimCameraConfig
 from cfvision.sim.camera.miscalibration import CalibrationUncertainty
@@ -178,6 +179,8 @@ class Scenario:
     room: Room = field(default_factory=Room)
     wind: WindConfig = field(default_factory=WindConfig)  # steady wind and turbulence
     faults: tuple[Fault, ...] = ()
+    # What `cfvision eval` holds this world's landings to (the still-air goal by default).
+    goal: LandingGoal = field(default_factory=LandingGoal)
     source_dir: Path | None = None  # the scenario file's folder, for relative paths in it
 
     @classmethod
@@ -228,6 +231,7 @@ class Scenario:
         )
         room = _wrapped("room", lambda: _dataclass_from("room", Room, _table(data, "room")))
         wind = _wrapped("wind", lambda: _dataclass_from("wind", WindConfig, _table(data, "wind")))
+        goal = _wrapped("goal", lambda: _dataclass_from("goal", LandingGoal, _table(data, "goal")))
         faults_raw = data.get("faults", [])
         if not isinstance(faults_raw, list) or not all(isinstance(f, dict) for f in faults_raw):
             raise ValueError("scenario.faults: must be an array of tables ([[faults]])")
@@ -262,6 +266,7 @@ class Scenario:
             room=room,
             wind=wind,
             faults=tuple(schedule.faults),
+            goal=goal,
             camera=camera,
             source_dir=base_dir,
         )
@@ -348,7 +353,7 @@ _FIELDS = {f.name: f for f in fields(Scenario)}
 # The scenario's tables (every other key is a scalar).
 _TABLES = (
     "marker", "markers", "camera", "start", "vehicle", "battery", "charger", "room", "wind",
-    "faults",
+    "faults", "goal",
 )  # fmt: skip
 
 
@@ -373,6 +378,7 @@ def reference_tables() -> dict[str, str]:
         "scenario-room": markdown_table(Room),
         "scenario-vehicle": markdown_table(VehicleConfig),
         "scenario-wind": markdown_table(WindConfig),
+        "scenario-goal": markdown_table(LandingGoal),
     }
     return {name: "\n".join(lines) for name, lines in tables.items()}
 
