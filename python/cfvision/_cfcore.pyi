@@ -478,6 +478,23 @@ def blend_plane(
     (outside the texture: nothing) and averaged back over each pixel. The texture's values
     are not checked (the renderer's own)."""
 
+def bowed_plane_uv(
+    rays: _F32,
+    box_px: tuple[int, int, int, int],
+    R_O_C: _F64,
+    p_O_C: _F64,
+    sag_m: float,
+    half_width_m: float,
+    steps: int,
+    homography: _F64,
+) -> _F32:
+    """Texture coordinates (h, w, 2) float32 where the rays of box_px (x0, y0, x1, y1) of the
+    image's rays (H, W, 2) float32 meet a bowed sheet: the marker frame O's plane bowed by
+    sag_m (1 - (X / half_width_m)^2) out of its face, the camera at p_O_C (3,) turned by
+    R_O_C (3, 3). From the plane's hit the point moves along its ray to the bow's height
+    `steps` times (0..64); homography (3, 3) maps O's (X, Y, 1) to texture coordinates. A ray
+    along the plane lands beyond float32's range (inf) or reads NaN."""
+
 def quantize_frame(
     radiance: _F32,
     gain: float,

@@ -169,3 +169,35 @@ def test_kernels_refuse_bad_arguments_naming_them(backend: str) -> None:
     core.blend_plane(out, rays, (300, 200, 340, 240), onto, tex, 2)
     assert np.all(out[:200] == 0.25) and np.all(out[:, :300] == 0.25)
     assert np.any(out[200:240, 300:340] != 0.25)
+
+
+def test_the_bowed_sheet_coordinates_are_the_same_to_the_bit() -> None:
+    """The bowed sheet's texture coordinates: the Rust core does the numpy twin's double
+    arithmetic operation for operation (its AVX2 lanes too), so a bowed board renders the
+    same frames in both, to the bit; bad arguments are refused by name in both."""
+    rng = np.random.default_rng(11)
+    rays = np.ascontiguousarray(rng.uniform(-0.9, 0.9, (120, 160, 2)).astype(np.float32))
+    rays[7, 9] = (math.nan, 0.2)
+    H = np.array([[300.0, 2.0, 150.0], [-1.0, -300.0, 150.0], [0.01, 0.02, 1.0]])
+    rust, twin = load_backend("rust"), load_backend("python")
+    for k in range(12):
+        c, s = math.cos(0.3 * k), math.sin(0.3 * k)
+        R = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])  # turned about O's y
+        p = np.array([0.2 * s, -0.05, 0.3 + 0.2 * k - 1.0])  # behind the plane too
+        box = (k, 2 * k, 160 - 3 * k, 120 - k)  # widths that are no multiple of four
+        a = rust.bowed_plane_uv(rays, box, R, p, 0.004, 0.12, k % 6, H)
+        with np.errstate(all="ignore"):
+            b = twin.bowed_plane_uv(rays, box, R, p, 0.004, 0.12, k % 6, H)
+        assert a.dtype == b.dtype == np.float32
+        assert a.shape == b.shape == (box[3] - box[1], box[2] - box[0], 2)
+        assert np.array_equal(a, b, equal_nan=True)
+    for core in (rust, twin):
+        with pytest.raises(ValueError, match=r"^half_width_m"):
+            core.bowed_plane_uv(rays, (0, 0, 4, 4), np.eye(3), np.ones(3), 0.004, 0.0, 4, H)
+        with pytest.raises(ValueError, match=r"^box_px"):
+            core.bowed_plane_uv(rays, (0, 0, 400, 4), np.eye(3), np.ones(3), 0.004, 0.1, 4, H)
+        with pytest.raises(ValueError, match=r"^steps"):
+            core.bowed_plane_uv(rays, (0, 0, 4, 4), np.eye(3), np.ones(3), 0.004, 0.1, 99, H)
+        with pytest.raises(TypeError, match=r"^rays"):
+            core.bowed_plane_uv(rays.astype(np.float64), (0, 0, 4, 4), np.eye(3), np.ones(3),
+                                0.004, 0.1, 4, H)  # fmt: skip

@@ -20,6 +20,7 @@ use crate::error::{CoreError, CoreResult};
 
 mod plane_avx2;
 mod room_avx2;
+mod sheet_avx2;
 
 /// Texture coordinate given to plane samples that miss (behind the camera, beyond the
 /// plane's drawn rectangle): far outside any texture, as the Python renderer has it.
@@ -693,6 +694,109 @@ impl FlatTiles {
     }
 }
 
+/// The sheet a board bows into, in its marker frame O: a parabola across X, `sag_m` out of
+/// the face on the centre line and 0 at X = +-`half_m` (`cfvision.sim.camera.scene.Scene.sag_O`).
+#[derive(Debug, Clone, Copy)]
+pub struct BowedSheet {
+    /// Rotation camera -> O (R_O_C) and the camera's position in O.
+    pub r_o_c: [[f64; 3]; 3],
+    pub p_o: [f64; 3],
+    pub sag_m: f64,
+    pub half_m: f64,
+    /// Fixed-point steps from the plane's hit to the sheet's.
+    pub steps: usize,
+}
+
+/// Texture coordinates ((u, v) per pixel of `pixel_box`, row-major) where the rays of the box
+/// meet the bowed sheet: from the plane's hit, the point is moved along its ray to where its
+/// height above the plane is the bow's, `steps` times, then mapped by `homography` (O's
+/// (X, Y, 1) to texture coordinates). The arithmetic is the numpy twin's, operation for
+/// operation in double precision, so the coordinates are the same to the bit.
+pub fn bowed_plane_uv(
+    rays: &[f32],
+    size: (usize, usize),
+    pixel_box: [usize; 4],
+    sheet: &BowedSheet,
+    homography: &[[f64; 3]; 3],
+) -> CoreResult<Vec<f32>> {
+    bowed_plane_uv_with(rays, size, pixel_box, sheet, homography, true)
+}
+
+/// `bowed_plane_uv`, with the AVX2 rays allowed or not (the tests compare the two).
+fn bowed_plane_uv_with(
+    rays: &[f32],
+    size: (usize, usize),
+    pixel_box: [usize; 4],
+    sheet: &BowedSheet,
+    homography: &[[f64; 3]; 3],
+    allow_wide: bool,
+) -> CoreResult<Vec<f32>> {
+    let (iw, ih) = size;
+    if rays.len() != iw * ih * 2 {
+        return Err(bad(
+            "rays",
+            format!("{} values for a {iw} x {ih} grid of (x, y)", rays.len()),
+        ));
+    }
+    let [x0, y0, x1, y1] = pixel_box;
+    if x0 >= x1 || y0 >= y1 || x1 > iw || y1 > ih {
+        return Err(bad(
+            "box_px",
+            format!("({x0}, {y0}, {x1}, {y1}) is empty or not inside the {iw} x {ih} image"),
+        ));
+    }
+    if !(sheet.half_m.is_finite() && sheet.half_m > 0.0) {
+        return Err(bad(
+            "half_width_m",
+            format!("must be positive, got {}", sheet.half_m),
+        ));
+    }
+    let r = &sheet.r_o_c;
+    let p = sheet.p_o;
+    let (s, b) = (sheet.sag_m, sheet.half_m);
+    let sag = |x: f64| {
+        let u = x / b;
+        s * (1.0 - u * u)
+    };
+    let h = homography;
+    let mut out = Vec::with_capacity((x1 - x0) * (y1 - y0) * 2);
+    #[cfg(target_arch = "x86_64")]
+    let wide = allow_wide && std::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = allow_wide;
+    for y in y0..y1 {
+        let mut row = &rays[(y * iw + x0) * 2..(y * iw + x1) * 2];
+        #[cfg(target_arch = "x86_64")]
+        if wide {
+            let done = row.len() / 8 * 8;
+            // SAFETY: AVX2 is there.
+            unsafe { sheet_avx2::uv(&row[..done], sheet, h, &mut out) };
+            row = &row[done..];
+        }
+        for ray in row.chunks_exact(2) {
+            let (x, yy) = (f64::from(ray[0]), f64::from(ray[1]));
+            let dx = r[0][0] * x + r[0][1] * yy + r[0][2];
+            let dy = r[1][0] * x + r[1][1] * yy + r[1][2];
+            let dz = r[2][0] * x + r[2][1] * yy + r[2][2];
+            // np.where(|dz| > 1e-12, dz, 1e-12): a NaN takes 1e-12 too
+            let dz = if dz.abs() > 1e-12 { dz } else { 1e-12 };
+            let mut z = 0.0;
+            for _ in 0..sheet.steps {
+                let t = (z - p[2]) / dz;
+                z = sag(p[0] + t * dx);
+            }
+            let t = (z - p[2]) / dz;
+            let (xo, yo) = (p[0] + t * dx, p[1] + t * dy);
+            let q0 = h[0][0] * xo + h[0][1] * yo + h[0][2];
+            let q1 = h[1][0] * xo + h[1][1] * yo + h[1][2];
+            let q2 = h[2][0] * xo + h[2][1] * yo + h[2][2];
+            out.push((q0 / q2) as f32);
+            out.push((q1 / q2) as f32);
+        }
+    }
+    Ok(out)
+}
+
 /// `v` clamped to 0..255 and truncated; NaN gives 0 (a float-to-int `as` does that).
 #[inline]
 fn to_gray(v: f32) -> u8 {
@@ -976,6 +1080,65 @@ mod tests {
                 .all(|(a, b)| a.to_bits() == b.to_bits());
             assert!(same, "the AVX2 trace differs from the scalar one at {p:?}");
         }
+    }
+
+    #[test]
+    fn the_wide_sheet_rays_are_the_scalar_ones_to_the_bit() {
+        let (w, h) = (23usize, 11usize);
+        let mut rays: Vec<f32> = (0..w * h)
+            .flat_map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                [(x - 11.0) / 14.0, (y - 5.0) / 14.0]
+            })
+            .collect();
+        rays[10] = f32::NAN;
+        rays[41] = 1.0e30;
+        let turn = nalgebra::Rotation3::from_euler_angles(0.3, -1.2, 0.4);
+        let r_o_c = [0, 1, 2].map(|i| [0, 1, 2].map(|j| turn.matrix()[(i, j)]));
+        let homography = [
+            [300.0, 2.0, 150.0],
+            [-1.0, -300.0, 150.0],
+            [0.01, 0.02, 1.0],
+        ];
+        for (p_o, steps) in [
+            ([0.1, -0.05, 0.8], 4),
+            ([-0.2, 0.1, -0.4], 0),
+            ([0.0, 0.0, 2.0], 7),
+        ] {
+            let sheet = BowedSheet {
+                r_o_c,
+                p_o,
+                sag_m: 0.004,
+                half_m: 0.12,
+                steps,
+            };
+            let pixel_box = [1, 0, w - 1, h];
+            let wide = bowed_plane_uv_with(&rays, (w, h), pixel_box, &sheet, &homography, true);
+            let narrow = bowed_plane_uv_with(&rays, (w, h), pixel_box, &sheet, &homography, false);
+            let (wide, narrow) = (wide.unwrap(), narrow.unwrap());
+            assert_eq!(wide.len(), (w - 2) * h * 2);
+            let same = wide
+                .iter()
+                .zip(&narrow)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(
+                same,
+                "the AVX2 sheet rays differ from the scalar ones ({p_o:?})"
+            );
+        }
+        let sheet = BowedSheet {
+            r_o_c,
+            p_o: [0.0; 3],
+            sag_m: 0.0,
+            half_m: 0.0,
+            steps: 1,
+        };
+        assert!(bowed_plane_uv(&rays, (w, h), [0, 0, w, h], &sheet, &homography).is_err());
+        let sheet = BowedSheet {
+            half_m: 0.1,
+            ..sheet
+        };
+        assert!(bowed_plane_uv(&rays, (w, h), [0, 0, w + 1, h], &sheet, &homography).is_err());
     }
 
     #[test]

@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 
 use super::checks::{f64_array, finite, integer, real_list, MAX_IMAGE_SIDE};
 use super::guard;
-use crate::render::{self, PlaneDraw, Room, Texture, MAX_SUPERSAMPLE};
+use crate::render::{self, BowedSheet, PlaneDraw, Room, Texture, MAX_SUPERSAMPLE};
 
 /// Most pixels of a frame `trace_room` draws (a 256 MB float32 image): bounded before the
 /// allocation, so a huge size is a ValueError, never an abort.
@@ -199,16 +199,7 @@ fn blend_plane<'py>(
             )));
         }
         let (tex_arr, th, tw) = f32_array(py, "texture", texture, Some(2))?;
-        let b = real_list("box_px", box_px, 4)?;
-        let mut pixel_box = [0usize; 4];
-        for (i, (o, v)) in pixel_box.iter_mut().zip(&b).enumerate() {
-            if v.fract() != 0.0 || !(0.0..=MAX_IMAGE_SIDE as f64).contains(v) {
-                return Err(PyValueError::new_err(format!(
-                    "box_px[{i}]: expected a pixel index in 0..={MAX_IMAGE_SIDE}, got {v}"
-                )));
-            }
-            *o = *v as usize;
-        }
+        let pixel_box = pixel_box_of(box_px)?;
         let homography = matrix3("homography", homography)?;
         let n = integer("supersample", supersample, 1, MAX_SUPERSAMPLE as i64)? as usize;
         let v_max = match v_max {
@@ -242,6 +233,65 @@ fn blend_plane<'py>(
         })?;
         Ok(())
     })
+}
+
+/// Texture coordinates of the rays of `box_px` on a bowed sheet; see `render::bowed_plane_uv`.
+#[pyfunction]
+#[pyo3(text_signature = "(rays, box_px, R_O_C, p_O_C, sag_m, half_width_m, steps, homography)")]
+#[allow(clippy::too_many_arguments, non_snake_case)]
+fn bowed_plane_uv<'py>(
+    py: Python<'py>,
+    rays: &Bound<'py, PyAny>,
+    box_px: &Bound<'py, PyAny>,
+    R_O_C: &Bound<'py, PyAny>,
+    p_O_C: &Bound<'py, PyAny>,
+    sag_m: &Bound<'py, PyAny>,
+    half_width_m: &Bound<'py, PyAny>,
+    steps: &Bound<'py, PyAny>,
+    homography: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    guard("bowed_plane_uv", || {
+        let (rays_arr, rh, rw) = f32_array(py, "rays", rays, Some(2))?;
+        let pixel_box = pixel_box_of(box_px)?;
+        let r_o_c = matrix3("R_O_C", R_O_C)?;
+        let (p, _) = f64_array("p_O_C", p_O_C, &[Some(3)])?;
+        let sheet = BowedSheet {
+            r_o_c,
+            p_o: [p[0], p[1], p[2]],
+            sag_m: finite("sag_m", sag_m)?,
+            half_m: finite("half_width_m", half_width_m)?,
+            steps: integer("steps", steps, 0, MAX_SAG_STEPS)? as usize,
+        };
+        let h = matrix3("homography", homography)?;
+        let rays_ro = borrowed("rays", &rays_arr)?;
+        let rays_s = rays_ro
+            .as_slice()
+            .map_err(|e| PyValueError::new_err(format!("rays: {e}")))?;
+        let out = py.detach(|| render::bowed_plane_uv(rays_s, (rw, rh), pixel_box, &sheet, &h))?;
+        let [x0, y0, x1, y1] = pixel_box;
+        let arr = numpy::ndarray::Array3::from_shape_vec((y1 - y0, x1 - x0, 2), out)
+            .map_err(|e| PyValueError::new_err(format!("box_px: {e}")))?;
+        Ok(arr.into_dyn().into_pyarray(py))
+    })
+}
+
+/// Most fixed-point steps `bowed_plane_uv` takes (each gains the bow's slope over the ray's
+/// incidence: a handful converge).
+const MAX_SAG_STEPS: i64 = 64;
+
+/// A pixel box (x0, y0, x1, y1) of whole pixel indices.
+fn pixel_box_of(box_px: &Bound<'_, PyAny>) -> PyResult<[usize; 4]> {
+    let b = real_list("box_px", box_px, 4)?;
+    let mut pixel_box = [0usize; 4];
+    for (i, (o, v)) in pixel_box.iter_mut().zip(&b).enumerate() {
+        if v.fract() != 0.0 || !(0.0..=MAX_IMAGE_SIDE as f64).contains(v) {
+            return Err(PyValueError::new_err(format!(
+                "box_px[{i}]: expected a pixel index in 0..={MAX_IMAGE_SIDE}, got {v}"
+            )));
+        }
+        *o = *v as usize;
+    }
+    Ok(pixel_box)
 }
 
 /// The 8-bit frame of `radiance`; see `render::quantize_frame`.
@@ -303,5 +353,6 @@ pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(trace_room, m)?)?;
     m.add_function(wrap_pyfunction!(blend_plane, m)?)?;
     m.add_function(wrap_pyfunction!(quantize_frame, m)?)?;
+    m.add_function(wrap_pyfunction!(bowed_plane_uv, m)?)?;
     Ok(())
 }

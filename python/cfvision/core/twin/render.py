@@ -222,6 +222,61 @@ def blend_plane(
     region += samples[..., 0]
 
 
+MAX_SAG_STEPS = 64
+
+
+def bowed_plane_uv(
+    rays: F32,
+    box_px: Any,
+    R_O_C: F64,
+    p_O_C: F64,
+    sag_m: float,
+    half_width_m: float,
+    steps: int,
+    homography: F64,
+) -> F32:
+    """Texture coordinates (h, w, 2) float32 where the rays of the pixel box (x0, y0, x1, y1)
+    meet a bowed sheet: O's plane bowed by the parabola `sag_m` (1 - (X / half_width_m)^2)
+    out of its face (`Scene.sag_O`), seen from the camera at `p_O_C` turned by `R_O_C`. From
+    the plane's hit the point moves along its ray to the bow's height, `steps` times (each
+    gains the bow's slope over the ray's incidence); `homography` maps O's (X, Y, 1) to the
+    texture."""
+    rays = _f32("rays", rays, 2)
+    box = real_list("box_px", box_px, 4)
+    x0, y0, x1, y1 = (_whole(f"box_px[{i}]", v, 0) for i, v in enumerate(box))
+    h_img, w_img = rays.shape[:2]
+    if x0 >= x1 or y0 >= y1 or x1 > w_img or y1 > h_img:
+        raise ValueError(
+            f"box_px: ({x0}, {y0}, {x1}, {y1}) is empty or not inside the {w_img} x {h_img} image"
+        )
+    R_O_C = f64_array("R_O_C", R_O_C, (3, 3))
+    p = f64_array("p_O_C", p_O_C, (3,))
+    sag = finite("sag_m", sag_m)
+    b = finite("half_width_m", half_width_m)
+    if not b > 0.0:
+        raise ValueError(f"half_width_m: must be positive, got {b}")
+    n_steps = integer("steps", steps, 0, MAX_SAG_STEPS)
+    H = f64_array("homography", homography, (3, 3))
+    r = rays[y0:y1, x0:x1]
+    x = r[..., 0].astype(np.float64)
+    y = r[..., 1].astype(np.float64)
+    dX = R_O_C[0, 0] * x + R_O_C[0, 1] * y + R_O_C[0, 2]
+    dY = R_O_C[1, 0] * x + R_O_C[1, 1] * y + R_O_C[1, 2]
+    dZ = R_O_C[2, 0] * x + R_O_C[2, 1] * y + R_O_C[2, 2]
+    dZ = np.where(np.abs(dZ) > 1e-12, dZ, 1e-12)
+    with np.errstate(all="ignore"):  # a ray along the plane: inf or NaN, a miss either way
+        Z = np.zeros_like(x)
+        for _ in range(n_steps):
+            t = (Z - p[2]) / dZ
+            Z = sag * (1.0 - ((p[0] + t * dX) / b) ** 2)
+        t = (Z - p[2]) / dZ
+        X, Y = p[0] + t * dX, p[1] + t * dY
+        q = H[:, 0:1, None] * X + H[:, 1:2, None] * Y + H[:, 2:3, None]
+        uv = np.stack([q[0] / q[2], q[1] / q[2]], axis=-1)
+        # beyond float32's range: inf, which reads nothing, as a miss does
+        return np.ascontiguousarray(uv, dtype=np.float32)
+
+
 def quantize_frame(
     radiance: F32,
     gain: float,

@@ -405,38 +405,18 @@ class Surfaces:
         rays = self._rays[y0:y1, x0:x1]
         # Rays beyond the plane's horizon meet it behind the camera (w <= 0): they miss.
         w = H[2, 0] * rays[..., 0] + H[2, 1] * rays[..., 1] + H[2, 2]
-        uv = self._bowed_uv(rays, R_C_O, t_C_O, tex.homography(level))
+        R_O_C = R_C_O.T
+        p_O_C = -R_O_C @ t_C_O
+        uv = self._core.bowed_plane_uv(
+            self._rays, box, np.ascontiguousarray(R_O_C), p_O_C, self.scene.board_sag_m,
+            self.scene.board_half_m, SAG_STEPS, tex.homography(level),
+        )  # fmt: skip
         behind = w <= 0.0
         if np.any(behind):
             uv[behind] = MISS
         if v_max is not None:
             uv[uv[..., 1] > v_max] = MISS
         blend_texture(image, tex.levels[level], uv, (x0, y0, x1, y1), n)
-
-    def _bowed_uv(self, rays: F32, R_C_O: F64, t_C_O: F64, H_tex: F64) -> F32:
-        """Texture coordinates where the rays meet the bowed sheet: from the plane's hit,
-        X is moved along the ray to where its height above the plane is the bow's."""
-        x = rays[..., 0].astype(np.float64)
-        y = rays[..., 1].astype(np.float64)
-        R_O_C = R_C_O.T
-        p = -R_O_C @ t_C_O
-        dX = R_O_C[0, 0] * x + R_O_C[0, 1] * y + R_O_C[0, 2]
-        dY = R_O_C[1, 0] * x + R_O_C[1, 1] * y + R_O_C[1, 2]
-        dZ = R_O_C[2, 0] * x + R_O_C[2, 1] * y + R_O_C[2, 2]
-        dZ = np.where(np.abs(dZ) > 1e-12, dZ, 1e-12)
-        Z = np.zeros_like(x)
-        for _ in range(SAG_STEPS):
-            t = (Z - p[2]) / dZ
-            Z = self.scene.sag_O(p[0] + t * dX)
-        t = (Z - p[2]) / dZ
-        X, Y = p[0] + t * dX, p[1] + t * dY
-        q = H_tex[:, 0:1, None] * X + H_tex[:, 1:2, None] * Y + H_tex[:, 2:3, None]
-        q0, q1, q2 = q[0], q[1], q[2]
-        uv = np.stack([q0 / q2, q1 / q2], axis=-1)
-        # Rays that graze the sheet or meet it behind the camera can land beyond float32's
-        # range: as inf they read nothing, as a miss does.
-        with np.errstate(over="ignore"):
-            return np.ascontiguousarray(uv, dtype=np.float32)
 
     def _footprint(self, H0: F64, t_C_O: F64, box: tuple[int, int, int, int]) -> float:
         """Level-0 texels per pixel at the plane origin's image (the marker's centre), or at
