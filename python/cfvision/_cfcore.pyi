@@ -50,6 +50,7 @@ __all__ = [
     "UpdateResult",
     "__version__",
     "blend_plane",
+    "bowed_plane_uv",
     "distort_points",
     "euler_zyx_from_matrix",
     "homography_dlt",
