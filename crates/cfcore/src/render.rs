@@ -83,6 +83,28 @@ fn bad(name: &'static str, reason: String) -> CoreError {
     CoreError::InvalidArgument { name, reason }
 }
 
+/// `rays` holds one (x, y) pair per point of a `size` grid.
+fn check_ray_grid(rays: &[f32], (w, h): (usize, usize)) -> CoreResult<()> {
+    if rays.len() != w * h * 2 {
+        return Err(bad(
+            "rays",
+            format!("{} values for a {w} x {h} grid of (x, y)", rays.len()),
+        ));
+    }
+    Ok(())
+}
+
+/// The pixel box (x0, y0, x1, y1) is not empty and inside an image of `size`.
+fn check_box([x0, y0, x1, y1]: [usize; 4], (w, h): (usize, usize)) -> CoreResult<()> {
+    if x0 >= x1 || y0 >= y1 || x1 > w || y1 > h {
+        return Err(bad(
+            "box_px",
+            format!("({x0}, {y0}, {x1}, {y1}) is empty or not inside the {w} x {h} image"),
+        ));
+    }
+    Ok(())
+}
+
 /// Bilinear lookup in a one-channel texture, edge texels repeated (for bilinear weights that
 /// is the coordinate clamped to the texel centres).
 #[inline]
@@ -274,12 +296,7 @@ fn trace_room_with(
     allow_wide: bool,
 ) -> CoreResult<Vec<f32>> {
     let (w, h) = size;
-    if rays.len() != w * h * 2 {
-        return Err(bad(
-            "rays",
-            format!("{} values for a {w} x {h} grid of (x, y)", rays.len()),
-        ));
-    }
+    check_ray_grid(rays, size)?;
     if atlas.channels != 1 {
         return Err(bad("atlas", "one channel expected".into()));
     }
@@ -435,12 +452,7 @@ fn blend_plane_with(
         ));
     }
     let [x0, y0, x1, y1] = draw.pixel_box;
-    if x0 >= x1 || y0 >= y1 || x1 > iw || y1 > ih {
-        return Err(bad(
-            "box_px",
-            format!("({x0}, {y0}, {x1}, {y1}) is empty or not inside the {iw} x {ih} image"),
-        ));
-    }
+    check_box(draw.pixel_box, size)?;
     let n = draw.supersample;
     if n == 0 || n > MAX_SUPERSAMPLE {
         return Err(bad(
@@ -731,20 +743,10 @@ fn bowed_plane_uv_with(
     homography: &[[f64; 3]; 3],
     allow_wide: bool,
 ) -> CoreResult<Vec<f32>> {
-    let (iw, ih) = size;
-    if rays.len() != iw * ih * 2 {
-        return Err(bad(
-            "rays",
-            format!("{} values for a {iw} x {ih} grid of (x, y)", rays.len()),
-        ));
-    }
+    let iw = size.0;
+    check_ray_grid(rays, size)?;
     let [x0, y0, x1, y1] = pixel_box;
-    if x0 >= x1 || y0 >= y1 || x1 > iw || y1 > ih {
-        return Err(bad(
-            "box_px",
-            format!("({x0}, {y0}, {x1}, {y1}) is empty or not inside the {iw} x {ih} image"),
-        ));
-    }
+    check_box(pixel_box, size)?;
     if !(sheet.half_m.is_finite() && sheet.half_m > 0.0) {
         return Err(bad(
             "half_width_m",
@@ -902,6 +904,17 @@ mod quantize_avx2 {
 mod tests {
     use super::*;
 
+    /// (x, y) rays of a pinhole grid of `size` pixels: centre `c` and focal length `f` in
+    /// pixels.
+    fn ray_grid((w, h): (usize, usize), c: (f32, f32), f: f32) -> Vec<f32> {
+        (0..w * h)
+            .flat_map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                [(x - c.0) / f, (y - c.1) / f]
+            })
+            .collect()
+    }
+
     #[test]
     fn linear_resize_matches_the_half_pixel_rule() {
         let src = [0.0f32, 1.0, 2.0, 3.0];
@@ -991,12 +1004,7 @@ mod tests {
         let tex_data: Vec<f32> = (0..tw * th * 2).map(|_| next()).collect();
         let tex = Texture::new(&tex_data, tw, th, 2).unwrap();
         let (w, h) = (53usize, 41usize);
-        let rays: Vec<f32> = (0..w * h)
-            .flat_map(|i| {
-                let (x, y) = ((i % w) as f32, (i / w) as f32);
-                [(x - 26.0) / 30.0, (y - 20.0) / 30.0]
-            })
-            .collect();
+        let rays = ray_grid((w, h), (26.0, 20.0), 30.0);
         for (homography, v_max) in [
             (
                 [[31.0, 4.0, 18.0], [-3.0, 29.0, 11.0], [0.4, 0.9, 1.0]],
@@ -1059,12 +1067,7 @@ mod tests {
             rows: [1.0, 11.0, 21.0, 31.0, 41.0, 55.0],
         };
         let (w, h) = (37usize, 29usize);
-        let rays: Vec<f32> = (0..w * h)
-            .flat_map(|i| {
-                let (x, y) = ((i % w) as f32, (i / w) as f32);
-                [(x - 18.0) / 9.0, (y - 14.0) / 9.0]
-            })
-            .collect();
+        let rays = ray_grid((w, h), (18.0, 14.0), 9.0);
         // Camera axes (right, down, forward) in the world (forward, left, up), then turned.
         let base = nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
         let turn = nalgebra::Rotation3::from_euler_angles(0.1, -0.2, 0.7);
@@ -1085,12 +1088,7 @@ mod tests {
     #[test]
     fn the_wide_sheet_rays_are_the_scalar_ones_to_the_bit() {
         let (w, h) = (23usize, 11usize);
-        let mut rays: Vec<f32> = (0..w * h)
-            .flat_map(|i| {
-                let (x, y) = ((i % w) as f32, (i / w) as f32);
-                [(x - 11.0) / 14.0, (y - 5.0) / 14.0]
-            })
-            .collect();
+        let mut rays = ray_grid((w, h), (11.0, 5.0), 14.0);
         rays[10] = f32::NAN;
         rays[41] = 1.0e30;
         let turn = nalgebra::Rotation3::from_euler_angles(0.3, -1.2, 0.4);
