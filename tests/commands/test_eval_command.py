@@ -13,7 +13,7 @@ from cfvision import cli
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SUMMARY_KEYS = {"trials", "landed", "aborted", "crashed", "within_5cm", "within_10cm",
-                "error_m", "x_m", "y_m", "yaw_deg", "time_to_land_s", "goal"}  # fmt: skip
+                "error_m", "x_m", "y_m", "yaw_deg", "time_to_land_s"}  # fmt: skip
 
 
 def main(argv: list[str]) -> int:
@@ -29,7 +29,8 @@ def test_one_trial_lands_and_is_reported(
     assert main(args) == 0
     captured = capsys.readouterr()
     summary = json.loads(captured.out)
-    assert set(summary) == SUMMARY_KEYS | {"provenance"}  # tests/test_eval_sweep.py reads it
+    # a plain eval adds its goal (tests/test_eval_sweep.py reads SUMMARY_KEYS too)
+    assert set(summary) == SUMMARY_KEYS | {"goal", "provenance"}
     assert (summary["trials"], summary["landed"], summary["within_5cm"]) == (1, 1, 1)
     # the thesis scenario's goal, the still-air one (one trial has no spread to hold to it)
     goal = summary["goal"]

@@ -91,7 +91,7 @@ def test_every_eval_records_its_provenance(
     assert main(args) == 0
     printed = json.loads(capsys.readouterr().out)
     saved = json.loads((tmp_path / "run" / "summary.json").read_text(encoding="utf-8"))
-    assert set(printed) == SUMMARY_KEYS | {"provenance"}
+    assert set(printed) == SUMMARY_KEYS | {"goal", "provenance"}
     prov = printed["provenance"]
     assert saved["provenance"] == prov and saved["meta"]["seed"] == 2
     assert set(prov) == PROVENANCE_KEYS

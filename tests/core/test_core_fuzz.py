@@ -1129,6 +1129,53 @@ def test_blend_plane(call: Call) -> None:
 
 
 @st.composite
+def bowed_calls(draw: st.DrawFn) -> Call:
+    h, w = draw(st.integers(1, 4)), draw(st.integers(1, 9))
+    rays = draw(f32_array((h, w, 2), -1.0, 1.0))
+    x0, y0 = draw(st.integers(0, w - 1)), draw(st.integers(0, h - 1))
+    box = (x0, y0, draw(st.integers(x0 + 1, w)), draw(st.integers(y0 + 1, h)))
+    yaw, pitch = draw(floats(-3.0, 3.0)), draw(floats(-1.5, 1.5))
+    turn = np.asarray(TWIN.matrix_from_euler_zyx(yaw, pitch, 0.0))
+    H = np.array([[300.0, 2.0, 150.0], [-1.0, -300.0, 150.0], [0.01, 0.02, 1.0]])
+    p = np.array([draw(floats(-0.5, 0.5)), draw(floats(-0.5, 0.5)), draw(floats(-2.0, 2.0))])
+    return draw(
+        mutated(
+            (
+                (rays, box, turn, p, draw(floats(-0.01, 0.01)), draw(floats(0.05, 0.3)),
+                 draw(st.integers(0, 8)), H),
+                {},
+            ),
+            {
+                "#0": weird_f32((h, w, 2)),
+                "#1": st.sampled_from(
+                    [(0, 0, 0, 0), (0, 0, w + 1, h), (-1, 0, 1, 1), None, (0, 0, 1), (0.5, 0, 1, 1)]
+                ),
+                "#2": weird_array((3, 3)),
+                "#3": weird_array((3,)),
+                "#4": weird_real(),
+                "#5": st.one_of(weird_real(), st.just(0.0), st.just(-0.1)),
+                "#6": st.sampled_from([-1, 65, 2.5, None, True]),
+                "#7": weird_array((3, 3)),
+            },
+        )
+    )  # fmt: skip
+
+
+def same_to_the_bit(a: Any, b: Any, call: Call) -> None:
+    """The bowed sheet's coordinates: the core does the twin's arithmetic exactly."""
+    assert a.shape == b.shape and a.dtype == b.dtype == np.float32, call
+    assert np.array_equal(a, b, equal_nan=True), call
+
+
+@fuzzes("bowed_plane_uv")
+@FUZZ
+@given(bowed_calls())
+def test_bowed_plane_uv(call: Call) -> None:
+    with np.errstate(all="ignore"):
+        check_function("bowed_plane_uv", call, same=same_to_the_bit)
+
+
+@st.composite
 def quantize_calls(draw: st.DrawFn) -> Call:
     h, w = draw(st.integers(1, 4)), draw(st.integers(1, 5))
     radiance = draw(f32_array((h, w), -0.2, 1.2))

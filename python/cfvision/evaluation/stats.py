@@ -13,7 +13,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from cfvision.evaluation.goal import LandingGoal
 from cfvision.evaluation.numbers import value_stats
 from cfvision.evaluation.route_cycles import (
     format_cycles_table,
@@ -21,6 +20,7 @@ from cfvision.evaluation.route_cycles import (
     summarise_cycles,
     summarise_route,
 )
+from cfvision.sim.world.goal import LandingGoal
 
 OUTCOMES = ("landed", "aborted", "crashed")
 WITHIN_5CM_M = 0.05

@@ -16,7 +16,6 @@ from typing import Any
 
 from cfvision.config_fields import DOC, check_ranged, documented, is_ranged, markdown_table, ranged
 from cfvision.config_files import FileInputError, load_toml, parse_toml
-from cfvision.evaluation.goal import LandingGoal
 from cfvision.sim.camera.analog import AnalogLink
 from cfvision.sim.camera.camera import SimCameraConfig
 from cfvision.sim.camera.miscalibration import CalibrationUncertainty
@@ -36,6 +35,7 @@ from cfvision.sim.physics.geometry import (
 from cfvision.sim.physics.vehicle import VehicleConfig
 from cfvision.sim.physics.wind import WindConfig
 from cfvision.sim.stand import MarkerPath, PathSegment
+from cfvision.sim.world.goal import LandingGoal
 
 _THESIS_START_DISTANCE_M = 1.5
 _THESIS_START_ANGLE_DEG = 30.0

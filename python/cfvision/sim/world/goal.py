@@ -1,5 +1,5 @@
-"""What an evaluation's landings must show to meet its goal: a scenario's `[goal]` table
-(docs/scenario.md), the still-air thesis goal by default."""
+"""What a scenario's landings must show for `cfvision eval` to call its goal met: its `[goal]`
+table (docs/scenario.md), the still-air thesis goal by default."""
 
 from __future__ import annotations
 
