@@ -7,8 +7,9 @@ the thesis's main source of delay). Link loss is noticed two ways: cflib's `conn
 the UDP driver never reports).
 
 Nothing the control thread calls blocks on I/O. cflib's `Crazyflie.send_packet` holds a send
-lock and, on a Crazyradio, may wait up to 2 s for room in its queue; with cflib 0.1.34 over UDP
-a ping thread that dies on a refused connection keeps that lock forever. So every command goes
+lock and, on a Crazyradio, may wait up to 2 s for room in its queue; with cflib 0.1.34 a send
+error on its latency-ping thread ran the link-error path on that thread, which died joining
+itself and kept the lock forever (`_stop_pings_safely` mends that). So every command goes
 through one sender thread: `send_hover` only stores the newest setpoint in a one-slot mailbox
 (an older unsent one is dropped: only the newest matters) and returns; take-off, landing and the
 motor stop are queued in order and the caller waits for them at most `command_wait_s`. The stop
@@ -210,6 +211,7 @@ class CflibLink:
         from cflib.crazyflie import Crazyflie
 
         cf = Crazyflie(rw_cache=None)
+        _stop_pings_safely(cf)
         self._cf = cf
         cf.fully_connected.add_callback(self._on_fully_connected)
         cf.connection_failed.add_callback(self._on_connection_failed)
@@ -504,6 +506,27 @@ class CflibLink:
                 "left to the commander watchdog",
                 CLOSE_LINK_WAIT_S,
             )
+
+
+def _stop_pings_safely(cf: Any) -> None:
+    """cflib (0.1.34, `crazyflie/link_statistics.py`) pings the vehicle from a thread every
+    0.1 s. When a ping's send fails (a closed or refused socket), the driver's link-error
+    callback runs on that thread, and the `disconnected` callback it calls stops the pings by
+    joining the same thread: RuntimeError ("cannot join current thread"). That kills the thread
+    with a traceback, skips `connection_lost` (the link loss goes unreported) and leaves
+    cflib's send lock held. Here the stop only asks the thread to end when it is the caller."""
+    latency = getattr(getattr(cf, "link_statistics", None), "latency", None)
+    stop = getattr(latency, "stop", None)
+    if latency is None or stop is None or not hasattr(latency, "_stop_event"):
+        return  # another cflib: nothing known to mend
+
+    def stop_from_any_thread() -> None:
+        if getattr(latency, "_ping_thread_instance", None) is threading.current_thread():
+            latency._stop_event.set()
+            return
+        stop()
+
+    latency.stop = stop_from_any_thread
 
 
 def _close_link(cf: Any) -> None:
