@@ -13,6 +13,7 @@ pub mod pid;
 pub mod pose;
 pub mod refine;
 pub mod render;
+mod simd;
 
 #[cfg(feature = "python")]
 mod py;

@@ -282,19 +282,6 @@ pub fn trace_room(
     room: &Room,
     atlas: &Texture<'_>,
 ) -> CoreResult<Vec<f32>> {
-    trace_room_with(rays, size, r_w_c, p_w_c, room, atlas, true)
-}
-
-/// `trace_room`, with the AVX2 rays allowed or not (the tests compare the two).
-fn trace_room_with(
-    rays: &[f32],
-    size: (usize, usize),
-    r_w_c: &[[f64; 3]; 3],
-    p_w_c: [f64; 3],
-    room: &Room,
-    atlas: &Texture<'_>,
-    allow_wide: bool,
-) -> CoreResult<Vec<f32>> {
     let (w, h) = size;
     check_ray_grid(rays, size)?;
     if atlas.channels != 1 {
@@ -335,10 +322,8 @@ fn trace_room_with(
     }
     let mut out = Vec::with_capacity(w * h);
     let mut scalar_from = 0;
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = allow_wide;
     #[cfg(target_arch = "x86_64")]
-    if allow_wide && std::is_x86_feature_detected!("avx2") {
+    if crate::simd::avx2() {
         let view = room_avx2::RoomView {
             r: *r,
             p: [px as f32, py as f32, pz as f32],
@@ -422,18 +407,6 @@ pub fn blend_plane(
     draw: &PlaneDraw,
     texture: &Texture<'_>,
 ) -> CoreResult<()> {
-    blend_plane_with(image, size, rays, draw, texture, true)
-}
-
-/// `blend_plane`, with the AVX2 rows allowed or not (the tests compare the two).
-fn blend_plane_with(
-    image: &mut [f32],
-    size: (usize, usize),
-    rays: &[f32],
-    draw: &PlaneDraw,
-    texture: &Texture<'_>,
-    allow_wide: bool,
-) -> CoreResult<()> {
     let (iw, ih) = size;
     if image.len() != iw * ih || rays.len() != iw * ih * 2 {
         return Err(bad(
@@ -476,7 +449,7 @@ fn blend_plane_with(
     if n == 1 {
         // One sample per pixel: each pixel's coordinates looked up as they are computed, four
         // at a time where the machine has AVX2 (the same pixels to the bit).
-        let wide = allow_wide && plane_avx2::available(texture);
+        let wide = plane_avx2::available(texture);
         for y in y0..y1 {
             let row = &mut image[y * iw + x0..y * iw + x1];
             let ray_row = &rays[(y * iw + x0) * 2..(y * iw + x1) * 2];
@@ -731,18 +704,6 @@ pub fn bowed_plane_uv(
     sheet: &BowedSheet,
     homography: &[[f64; 3]; 3],
 ) -> CoreResult<Vec<f32>> {
-    bowed_plane_uv_with(rays, size, pixel_box, sheet, homography, true)
-}
-
-/// `bowed_plane_uv`, with the AVX2 rays allowed or not (the tests compare the two).
-fn bowed_plane_uv_with(
-    rays: &[f32],
-    size: (usize, usize),
-    pixel_box: [usize; 4],
-    sheet: &BowedSheet,
-    homography: &[[f64; 3]; 3],
-    allow_wide: bool,
-) -> CoreResult<Vec<f32>> {
     let iw = size.0;
     check_ray_grid(rays, size)?;
     let [x0, y0, x1, y1] = pixel_box;
@@ -763,9 +724,7 @@ fn bowed_plane_uv_with(
     let h = homography;
     let mut out = Vec::with_capacity((x1 - x0) * (y1 - y0) * 2);
     #[cfg(target_arch = "x86_64")]
-    let wide = allow_wide && std::is_x86_feature_detected!("avx2");
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = allow_wide;
+    let wide = crate::simd::avx2();
     for y in y0..y1 {
         let mut row = &rays[(y * iw + x0) * 2..(y * iw + x1) * 2];
         #[cfg(target_arch = "x86_64")]
@@ -822,7 +781,7 @@ pub fn quantize_frame(
         }
     }
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
+    if crate::simd::avx2() {
         let mut out = Vec::new();
         // SAFETY: AVX2 is there; the noise field (if any) is as long as the radiance.
         unsafe { quantize_avx2::quantize(radiance, gain, noise, &mut out) };
@@ -903,6 +862,7 @@ mod quantize_avx2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::simd::{scalar_only, wide_to_compare};
 
     /// (x, y) rays of a pinhole grid of `size` pixels: centre `c` and focal length `f` in
     /// pixels.
@@ -991,6 +951,9 @@ mod tests {
 
     #[test]
     fn the_wide_rows_draw_the_scalar_rows_to_the_bit() {
+        if !wide_to_compare() {
+            return;
+        }
         // A plane seen at an angle over an odd-sized box: lanes inside, straddling the
         // texture's edges, beyond them, behind the horizon and below the last row shown.
         let (tw, th) = (37usize, 23usize);
@@ -1023,8 +986,8 @@ mod tests {
             };
             let base: Vec<f32> = (0..w * h).map(|_| next()).collect();
             let (mut wide, mut narrow) = (base.clone(), base.clone());
-            blend_plane_with(&mut wide, (w, h), &rays, &draw, &tex, true).unwrap();
-            blend_plane_with(&mut narrow, (w, h), &rays, &draw, &tex, false).unwrap();
+            blend_plane(&mut wide, (w, h), &rays, &draw, &tex).unwrap();
+            scalar_only(|| blend_plane(&mut narrow, (w, h), &rays, &draw, &tex)).unwrap();
             let same = wide
                 .iter()
                 .zip(&narrow)
@@ -1050,6 +1013,9 @@ mod tests {
 
     #[test]
     fn the_wide_room_trace_is_the_scalar_one_to_the_bit() {
+        if !wide_to_compare() {
+            return;
+        }
         // A textured atlas, a camera turned off every axis, inside the room and outside it
         // (clamped in): rays reach every face, edges and corners included.
         let (aw, ah) = (41usize, 60usize);
@@ -1074,8 +1040,8 @@ mod tests {
         let rot = turn.matrix() * base;
         let r = [0, 1, 2].map(|i| [0, 1, 2].map(|j| rot[(i, j)]));
         for p in [[-1.0, 0.2, 0.6], [3.9, -2.9, 2.4], [9.0, 5.0, -1.0]] {
-            let wide = trace_room_with(&rays, (w, h), &r, p, &room, &atlas, true).unwrap();
-            let narrow = trace_room_with(&rays, (w, h), &r, p, &room, &atlas, false).unwrap();
+            let wide = trace_room(&rays, (w, h), &r, p, &room, &atlas).unwrap();
+            let narrow = scalar_only(|| trace_room(&rays, (w, h), &r, p, &room, &atlas)).unwrap();
             assert_eq!(wide.len(), w * h);
             let same = wide
                 .iter()
@@ -1087,6 +1053,9 @@ mod tests {
 
     #[test]
     fn the_wide_sheet_rays_are_the_scalar_ones_to_the_bit() {
+        if !wide_to_compare() {
+            return;
+        }
         let (w, h) = (23usize, 11usize);
         let mut rays = ray_grid((w, h), (11.0, 5.0), 14.0);
         rays[10] = f32::NAN;
@@ -1111,8 +1080,9 @@ mod tests {
                 steps,
             };
             let pixel_box = [1, 0, w - 1, h];
-            let wide = bowed_plane_uv_with(&rays, (w, h), pixel_box, &sheet, &homography, true);
-            let narrow = bowed_plane_uv_with(&rays, (w, h), pixel_box, &sheet, &homography, false);
+            let wide = bowed_plane_uv(&rays, (w, h), pixel_box, &sheet, &homography);
+            let narrow =
+                scalar_only(|| bowed_plane_uv(&rays, (w, h), pixel_box, &sheet, &homography));
             let (wide, narrow) = (wide.unwrap(), narrow.unwrap());
             assert_eq!(wide.len(), (w - 2) * h * 2);
             let same = wide
@@ -1141,6 +1111,9 @@ mod tests {
 
     #[test]
     fn the_wide_quantizer_rounds_as_the_scalar_one() {
+        if !wide_to_compare() {
+            return;
+        }
         let mut r: Vec<f32> = (0..1003).map(|i| (i as f32 * 0.37).sin() * 1.3).collect();
         r[5] = f32::NAN;
         r[6] = f32::INFINITY;
@@ -1150,7 +1123,10 @@ mod tests {
         let z: Vec<f32> = (0..1003).map(|i| (i as f32 * 1.7).cos() * 2.0).collect();
         for noise in [None, Some((&z[..], 3.0f32))] {
             let got = quantize_frame(&r, 255.0, noise).unwrap();
-            assert_eq!(got, quantize_scalar(&r, 255.0, noise));
+            assert_eq!(
+                got,
+                scalar_only(|| quantize_frame(&r, 255.0, noise)).unwrap()
+            );
         }
     }
 

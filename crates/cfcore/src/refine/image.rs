@@ -167,7 +167,7 @@ mod tests {
         let data: Vec<u8> = (0..h * stride).map(|i| ((i * 37) % 251) as u8).collect();
         let image = GrayImage::new(&data, w, h, stride).unwrap();
         #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") {
+        if crate::simd::wide_to_compare() {
             let step = super::super::profile::PROFILE_STEP_PX;
             for (p, n, reach) in [
                 ([14.3, 8.1], [0.6, 0.8], 9usize),

@@ -144,7 +144,7 @@ pub(super) fn profile_at(
     }
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && image.width < i32::MAX as usize {
+    if crate::simd::avx2() && image.width < i32::MAX as usize {
         // SAFETY: AVX2 is there, and every sample is in the image's hull (both ends are).
         done = unsafe { super::image::sample_line_avx2(image, p, n, reach, profile) };
     }

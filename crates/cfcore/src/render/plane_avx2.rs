@@ -16,7 +16,7 @@ use super::{lookup_fixed2, PlaneCoords, Texture, FIXED_LIMIT, ROUND_MAGIC, TAB_S
 pub(super) fn available(texture: &super::Texture<'_>) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::is_x86_feature_detected!("avx2")
+        crate::simd::avx2()
             && texture.data.len() < i32::MAX as usize
             && texture.width >= 2
             && texture.height >= 2
