@@ -135,19 +135,33 @@ pub(super) unsafe fn sample_line_avx2(
         let (mut xs, mut ys) = ([0i32; 4], [0i32; 4]);
         _mm_storeu_si128(xs.as_mut_ptr().cast(), x0);
         _mm_storeu_si128(ys.as_mut_ptr().cast(), y0);
-        let mut taps = [[0.0f64; 4]; 4];
+        // Each row's two taps are adjacent bytes: one 16-bit load per row and lane (the
+        // low byte the left tap), split in the vector. In the last column the right tap is
+        // the left one (the scalar path's clamp; its weight is zero).
+        let (mut top_pair, mut bottom_pair) = ([0i32; 4], [0i32; 4]);
         for lane in 0..4 {
             let (x0, y0) = (xs[lane] as usize, ys[lane] as usize);
-            let x1 = (x0 + 1).min(image.width - 1);
             let r0 = y0 * stride;
             let r1 = (y0 + 1).min(image.height - 1) * stride;
-            let at = |i: usize| f64::from(*data.get_unchecked(i));
-            taps[0][lane] = at(r0 + x0);
-            taps[1][lane] = at(r0 + x1);
-            taps[2][lane] = at(r1 + x0);
-            taps[3][lane] = at(r1 + x1);
+            let pair = |i: usize| -> i32 {
+                if x0 + 1 < image.width {
+                    i32::from(data.as_ptr().add(i).cast::<u16>().read_unaligned())
+                } else {
+                    i32::from(*data.get_unchecked(i)) * 0x101
+                }
+            };
+            top_pair[lane] = pair(r0 + x0);
+            bottom_pair[lane] = pair(r1 + x0);
         }
-        let [a, b, c, d] = taps.map(|t| _mm256_loadu_pd(t.as_ptr()));
+        let low = _mm_set1_epi32(0xff);
+        let (tp, bp) = (
+            _mm_loadu_si128(top_pair.as_ptr().cast()),
+            _mm_loadu_si128(bottom_pair.as_ptr().cast()),
+        );
+        let a = _mm256_cvtepi32_pd(_mm_and_si128(tp, low));
+        let b = _mm256_cvtepi32_pd(_mm_srli_epi32(tp, 8));
+        let c = _mm256_cvtepi32_pd(_mm_and_si128(bp, low));
+        let d = _mm256_cvtepi32_pd(_mm_srli_epi32(bp, 8));
         let top = _mm256_add_pd(a, _mm256_mul_pd(fx, _mm256_sub_pd(b, a)));
         let bottom = _mm256_add_pd(c, _mm256_mul_pd(fx, _mm256_sub_pd(d, c)));
         let value = _mm256_add_pd(top, _mm256_mul_pd(fy, _mm256_sub_pd(bottom, top)));
@@ -174,6 +188,9 @@ mod tests {
                 ([3.05, 2.5], [-0.28, 0.96], 10),
                 ([27.9, 15.95], [0.0, -1.0], 12),
                 ([0.5, 0.5], [1.0, 0.0], 2),
+                // down the last column (its right tap is clamped) and along the last row
+                ([28.0, 8.0], [0.0, 1.0], 8),
+                ([20.0, 16.0], [1.0, 0.0], 8),
             ] {
                 let mut wide = vec![0.0; 2 * reach + 1];
                 let done = unsafe { sample_line_avx2(&image, p, n, reach, &mut wide) };
