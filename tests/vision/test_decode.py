@@ -1,4 +1,5 @@
-"""`may_hold_code`: the cheap test that skips refining quads that cannot hold a code."""
+"""`may_hold_code` and `lighter_around`: the cheap tests that skip refining quads that cannot
+hold a code."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from cfvision.vision.decode import may_hold_code
+from cfvision.vision.decode import lighter_around, may_hold_code
 
 MODULES = 8  # ARUCO_MIP_36h12: 6 x 6 bits and the border
 CELL_PX = 10
@@ -51,3 +52,49 @@ def test_a_quad_leaving_the_image_holds_none() -> None:
     dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_MIP_36H12)
     image, corners = _sheet(cv2.aruco.generateImageMarker(dictionary, 24, SIDE_PX))
     assert not may_hold_code(image, corners + np.array([150.0, 0.0]), MODULES)
+
+
+def _outline(start: int, side: int) -> np.ndarray:
+    """Corners of the square of `side` pixels from pixel (start, start), at its outer edges."""
+    lo, hi = start - 0.5, start + side - 0.5
+    return np.array([[lo, lo], [hi, lo], [hi, hi], [lo, hi]], np.float64)
+
+
+def _chessboard_square(quiet_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A light chessboard square between dark ones holding a marker `quiet_px` from its edges
+    (as ChArUco boards do); the square's corners (what its contour gives) and the marker's."""
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_MIP_36H12)
+    square = SIDE_PX + 2 * quiet_px
+    image = np.zeros((3 * square, 3 * square), np.uint8)
+    image[square : 2 * square, square : 2 * square] = 255
+    m0 = square + quiet_px
+    image[m0 : m0 + SIDE_PX, m0 : m0 + SIDE_PX] = cv2.aruco.generateImageMarker(
+        dictionary, 24, SIDE_PX
+    )
+    return image, _outline(square, square), _outline(m0, SIDE_PX)
+
+
+def test_a_light_square_between_dark_ones_is_no_marker_border() -> None:
+    # A marker half a module from the square's edges: the square's outer ring of modules
+    # falls on the marker's border, so the square looks as if it held a code ...
+    image, square, marker = _chessboard_square(CELL_PX // 2)
+    assert may_hold_code(image, square, MODULES)
+    # ... but its surround is darker than its edge all round: no black border. The marker's
+    # quiet zone, half a module wide, is lighter than its border.
+    assert not lighter_around(image, square, MODULES)
+    assert lighter_around(image, marker, MODULES)
+
+
+def test_a_wider_light_square_is_no_marker_border_either() -> None:
+    image, square, marker = _chessboard_square(2 * CELL_PX)
+    assert not may_hold_code(image, square, MODULES)
+    assert not lighter_around(image, square, MODULES)
+    assert lighter_around(image, marker, MODULES)
+
+
+def test_a_marker_with_dark_beyond_one_edge_still_counts() -> None:
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_MIP_36H12)
+    image, corners = _sheet(cv2.aruco.generateImageMarker(dictionary, 24, SIDE_PX))
+    assert lighter_around(image, corners, MODULES)
+    image[:, :60] = 0  # an occluder flush with the left edge
+    assert lighter_around(image, corners, MODULES)

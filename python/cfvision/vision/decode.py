@@ -43,6 +43,9 @@ MAX_BORDER_ERROR_FRACTION = 0.1
 LOCAL_WEIGHT = 0.5
 # Black and white references must differ by at least this many grey levels.
 MIN_CONTRAST = 12.0
+# `lighter_around` looks this far (modules) outside each edge: a quiet zone that narrow still
+# counts.
+QUIET_CHECK_MODULES = 0.5
 
 _OFFSETS = np.array([-SAMPLE_SPREAD, 0.0, SAMPLE_SPREAD])
 
@@ -192,6 +195,16 @@ def edge_contrasts(
     rows = _median_rows(values.reshape(8, -1))
     result: F64 = rows[:4] - rows[4:]
     return result
+
+
+def lighter_around(image: U8, corners_px: F64, modules: int, sample: Sampler | None = None) -> bool:
+    """Whether some edge of the quad has a lighter surround than its border (half a module
+    out against half a module in). A marker's black border lies on a lighter quiet zone; a
+    light square between dark ones (a chessboard's, a window pane's) is the reverse on every
+    edge and is no marker however it is refined. True when the samples leave the image (not
+    known here)."""
+    contrast = edge_contrasts(image, corners_px, modules, sample, QUIET_CHECK_MODULES)
+    return contrast is None or float(contrast.max()) > 0.0
 
 
 # The border-width check samples each edge's depth profile over this many modules inward, at

@@ -42,6 +42,7 @@ from cfvision.vision.decode import (
     Sampler,
     border_widths,
     edge_contrasts,
+    lighter_around,
     may_hold_code,
     read_code,
 )
@@ -418,7 +419,12 @@ class MarkerDetector:
         key: int | None = None,
     ) -> Detection | None:
         modules = self._dictionary.markerSize + 2
-        if mid is None and not may_hold_code(frame, rough, modules, self._sample):
+        if mid is None and not (
+            may_hold_code(frame, rough, modules, self._sample)
+            and lighter_around(frame, rough, modules, self._sample)
+        ):
+            # Not refined to be read: dark all over, or light inside dark (the refinement of
+            # such a quad fails, at a few times the cost of these checks).
             return None
         search = REFINE_SEARCH_BASE_PX + d
         res = self._refine(frame, rough, search)
