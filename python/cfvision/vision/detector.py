@@ -380,7 +380,10 @@ class MarkerDetector:
                 # same marker may read where the first did not).
                 rereads = self._rereads(found, detections)
                 detections = self._finish_all(frame, rereads, predicted_rotation, detections)
-        self._update_tracks(detections)
+        if self.tracking or self.camera is not None:
+            # Tracks give the tracking regions and a calibrated detector's pose reference;
+            # nothing else reads them (a survey of photos without a calibration keeps none).
+            self._update_tracks(detections)
         return detections
 
     def _finish_all(
