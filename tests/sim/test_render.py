@@ -343,6 +343,39 @@ def test_lens_rays_invert_every_pixel_and_stay_one_to_one() -> None:
     assert 150.0 < lens.exact_radius_px < 260.0
 
 
+@pytest.mark.parametrize("model", list(LENSES))
+def test_lens_rays_are_every_newton_step_to_the_bit(model: str) -> None:
+    """`rays` drops pixels whose iterates repeat (settled, or cycling in their last bits):
+    the rays are still those of NEWTON_ITERATIONS steps of every pixel, to the bit."""
+    from cfvision.sim.camera.lens import NEWTON_ITERATIONS
+
+    lens = LensModel(LENSES[model])
+    uu, vv = np.meshgrid(np.arange(-40.0, 680.0, 3.3), np.arange(-30.0, 510.0, 2.9))
+    uu[0, :3] = [np.nan, np.inf, 1e9]  # no solution, no pixel, far beyond the frame
+    with np.errstate(all="ignore"):
+        got_x, got_y = lens.rays(uu, vv)
+        # every pixel stepped NEWTON_ITERATIONS times from the start rays computes (caught
+        # at its first step, which every pixel takes)
+        zero = LensModel(LENSES[model])
+        start: dict[str, np.ndarray] = {}
+
+        def record(
+            x: np.ndarray, y: np.ndarray, xd: np.ndarray, yd: np.ndarray
+        ) -> tuple[np.ndarray, np.ndarray]:
+            if not start:
+                start.update(x=x, y=y, xd=xd, yd=yd)
+            return x, y
+
+        zero.newton_step = record  # type: ignore[method-assign]
+        zero.rays(uu, vv)
+        x, y = start["x"], start["y"]
+        for _ in range(NEWTON_ITERATIONS):
+            x, y = lens.newton_step(x, y, start["xd"], start["yd"])
+    assert got_x.shape == uu.shape
+    assert np.array_equal(got_x.ravel(), x, equal_nan=True)
+    assert np.array_equal(got_y.ravel(), y, equal_nan=True)
+
+
 def test_same_seed_same_frames_and_noise_level() -> None:
     R_W_C, p_W_C = camera_in_world(np.array([1.2, 0.0, 0.3]), rotation_zyx(math.pi))
     fx = Effects(noise_sigma=4.0)

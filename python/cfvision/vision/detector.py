@@ -8,7 +8,8 @@ Per frame (no full-frame undistort, no copy of a C-contiguous frame):
    adaptive-threshold window per pass, the dictionary's safe error correction, contours below
    the smallest wanted marker skipped) on a region around the predicted marker while tracking
    (a view of the frame), else on the whole frame in two passes, decimated by a factor chosen
-   from the image size; quads OpenCV could not decode are read again after refinement;
+   from the image size; quads OpenCV could not decode are read again after refinement
+   (those dark all over, or lighter than their surround on every edge, are not refined);
 2. `refine_quad` of the chosen backend at full resolution, fitting the border edges in
    undistorted coordinates when a calibration is given (a marker with a corner beyond or close
    to the calibration's fold gets corners from curved edges in the image); candidates

@@ -39,6 +39,8 @@ F32 = npt.NDArray[np.float32]
 # Where the extended lens model leaves the polynomial: slope of rd(r) fallen to this.
 BLEND_SLOPE = 0.5
 NEWTON_ITERATIONS = 25
+# Longest cycle of Newton iterates (in their last bits) told apart from a pixel still moving.
+NEWTON_CYCLE_MAX = 4
 
 
 class LensModel:
@@ -182,20 +184,55 @@ class LensModel:
             table_g[out] = self._g_b + self._m_b * (table_r[out] - self.exact_radius)
         r0 = np.interp(rd, table_g, table_r)
         scale = np.where(rd > 0.0, r0 / np.where(rd > 0.0, rd, 1.0), 1.0)
-        x, y = xd * scale, yd * scale
+        shape = np.shape(xd)
+        x, y = (xd * scale).ravel(), (yd * scale).ravel()
+        xd, yd = np.ravel(xd), np.ravel(yd)
+        # Each pixel's step depends on that pixel alone, so a pixel whose iterates repeat
+        # (a fixed point, or a cycle in the last bits of up to NEWTON_CYCLE_MAX steps) goes
+        # on repeating: its value after the last step is known then, and it is dropped. The
+        # result is NEWTON_ITERATIONS steps for every pixel, to the bit, in a fraction of the
+        # time (most pixels settle within a few steps).
+        active = np.arange(x.size)
+        recent: list[tuple[F64, F64]] = []  # the active pixels' last iterates, newest last
+        for k in range(1, NEWTON_ITERATIONS + 1):
+            xa, ya = x[active], y[active]
+            nx, ny = self.newton_step(xa, ya, xd[active], yd[active])
+            x[active], y[active] = nx, ny
+            recent = [*recent[-(NEWTON_CYCLE_MAX - 1) :], (xa, ya)]
+            done = np.zeros(active.size, dtype=bool)
+            for period in range(1, len(recent) + 1):
+                # iterate k repeats iterate k - period (NaN never does: it keeps stepping)
+                px, py = recent[-period]
+                cyc = ~done & (nx == px) & (ny == py)
+                if not cyc.any():
+                    continue
+                # From here on iterate j is iterate j - period: the last one is among them.
+                back = period - (NEWTON_ITERATIONS - k) % period
+                if back < period:
+                    fx, fy = recent[-back]
+                    x[active[cyc]], y[active[cyc]] = fx[cyc], fy[cyc]
+                done |= cyc
+            if done.any():
+                keep = ~done
+                active = active[keep]
+                recent = [(rx[keep], ry[keep]) for rx, ry in recent]
+            if not active.size:
+                break
+        return x.reshape(shape), y.reshape(shape)
+
+    def newton_step(self, x: F64, y: F64, xd: F64, yd: F64) -> tuple[F64, F64]:
+        """One Newton step of undistorted (x, y) towards the distorted target (xd, yd),
+        the Jacobian by forward differences; elementwise (each point's step is its own)."""
         h = 1e-7
-        for _ in range(NEWTON_ITERATIONS):
-            fx_, fy_ = self.distort(x, y)
-            ex, ey = fx_ - xd, fy_ - yd
-            ax, ay = self.distort(x + h, y)
-            bx, by = self.distort(x, y + h)
-            j00, j10 = (ax - fx_) / h, (ay - fy_) / h
-            j01, j11 = (bx - fx_) / h, (by - fy_) / h
-            det = j00 * j11 - j01 * j10
-            det = np.where(np.abs(det) > 1e-12, det, 1e-12)
-            x = x - (j11 * ex - j01 * ey) / det
-            y = y - (j00 * ey - j10 * ex) / det
-        return x, y
+        fx_, fy_ = self.distort(x, y)
+        ex, ey = fx_ - xd, fy_ - yd
+        ax, ay = self.distort(x + h, y)
+        bx, by = self.distort(x, y + h)
+        j00, j10 = (ax - fx_) / h, (ay - fy_) / h
+        j01, j11 = (bx - fx_) / h, (by - fy_) / h
+        det = j00 * j11 - j01 * j10
+        det = np.where(np.abs(det) > 1e-12, det, 1e-12)
+        return x - (j11 * ex - j01 * ey) / det, y - (j00 * ey - j10 * ex) / det
 
 
 def plane_pixel_box(
