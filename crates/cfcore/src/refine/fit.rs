@@ -23,15 +23,21 @@ pub(super) struct Line {
     pub(super) d: f64,
 }
 
-/// Median of a non-empty slice (the mean of the two middle values for an even count); sorts it.
+/// Median of a non-empty slice (the mean of the two middle values for an even count), in the
+/// order `f64::total_cmp` gives; reorders the slice (a selection, not a sort: the same values).
 pub(super) fn median(values: &mut [f64]) -> f64 {
-    values.sort_unstable_by(f64::total_cmp);
     let n = values.len();
+    let (below, &mut upper, _) = values.select_nth_unstable_by(n / 2, f64::total_cmp);
     if n % 2 == 1 {
-        values[n / 2]
-    } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
+        return upper;
     }
+    // The lower middle value is the largest of those below the upper one.
+    let lower = below
+        .iter()
+        .copied()
+        .max_by(f64::total_cmp)
+        .unwrap_or(upper);
+    0.5 * (lower + upper)
 }
 
 /// Weighted total-least-squares line through the points flagged in `keep`.
@@ -132,4 +138,49 @@ pub(super) fn intersect(a: &Line, b: &Line) -> Option<P2> {
         (a.d * b.n[1] - a.n[1] * b.d) / det,
         (a.n[0] * b.d - a.d * b.n[0]) / det,
     ])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::median;
+
+    /// The median as a full sort gives it (the reference the selection must equal).
+    fn sorted_median(values: &[f64]) -> f64 {
+        let mut v = values.to_vec();
+        v.sort_unstable_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        }
+    }
+
+    #[test]
+    fn the_selected_median_is_the_sorted_one_to_the_bit() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for n in 1..40 {
+            for _ in 0..50 {
+                // few distinct values (ties), signed zeros and the odd NaN or infinity
+                let values: Vec<f64> = (0..n)
+                    .map(|_| match next() % 23 {
+                        0 => -0.0,
+                        1 => 0.0,
+                        2 => f64::INFINITY,
+                        3 if n > 8 => f64::NAN,
+                        k => (k as f64 - 11.0) * 0.37,
+                    })
+                    .collect();
+                let want = sorted_median(&values);
+                let got = median(&mut values.clone());
+                assert_eq!(got.to_bits(), want.to_bits(), "{values:?}");
+            }
+        }
+    }
 }

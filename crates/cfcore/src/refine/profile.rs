@@ -254,8 +254,9 @@ pub(super) fn push_probe(
 pub(super) fn bright_level(profile: &[f64], reach: usize) -> f64 {
     let mut outside = [0.0f64; LEVEL_FAR_STEPS - LEVEL_NEAR_STEPS + 1];
     outside.copy_from_slice(&profile[reach + LEVEL_NEAR_STEPS..=reach + LEVEL_FAR_STEPS]);
-    outside.sort_unstable_by(f64::total_cmp);
-    outside[(LEVEL_FAR_STEPS - LEVEL_NEAR_STEPS) / 2]
+    *outside
+        .select_nth_unstable_by((LEVEL_FAR_STEPS - LEVEL_NEAR_STEPS) / 2, f64::total_cmp)
+        .1
 }
 
 /// The quad's dark level. A thin border next to white code cells never reaches its black
