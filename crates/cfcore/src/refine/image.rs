@@ -145,6 +145,8 @@ pub(super) unsafe fn sample_line_avx2(
             let r1 = (y0 + 1).min(image.height - 1) * stride;
             let pair = |i: usize| -> i32 {
                 if x0 + 1 < image.width {
+                    // Both bytes are in the row (not past the buffer's last pixel).
+                    debug_assert!(i + 1 < data.len());
                     i32::from(data.as_ptr().add(i).cast::<u16>().read_unaligned())
                 } else {
                     i32::from(*data.get_unchecked(i)) * 0x101
@@ -202,6 +204,31 @@ mod tests {
                     if image.contains(x, y) {
                         assert_eq!(v.to_bits(), want.to_bits(), "sample {k} of {p:?}");
                     }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_wide_samples_never_read_past_a_tight_buffer() {
+        // No row padding and nothing after the last pixel: a two-byte read at the
+        // bottom-right pixel would leave the buffer (a debug assertion, in tests).
+        let (w, h) = (9usize, 7usize);
+        let data: Vec<u8> = (0..w * h).map(|i| ((i * 53) % 251) as u8).collect();
+        let image = GrayImage::new(&data, w, h, w).unwrap();
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::wide_to_compare() {
+            let step = super::super::profile::PROFILE_STEP_PX;
+            let reach = 8usize;
+            // down the last column, through the last pixel at the profile's centre
+            let (p, n) = ([8.0, 6.0], [0.0, 1.0]);
+            let mut wide = vec![0.0; 2 * reach + 1];
+            let done = unsafe { sample_line_avx2(&image, p, n, reach, &mut wide) };
+            for (k, v) in wide.iter().enumerate().take(done) {
+                let y = p[1] + (k as f64 - reach as f64) * step;
+                if image.contains(p[0], y) {
+                    let want = image.bilinear_inside(p[0], y);
+                    assert_eq!(v.to_bits(), want.to_bits(), "sample {k}");
                 }
             }
         }
