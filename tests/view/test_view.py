@@ -127,7 +127,9 @@ def test_the_saved_view_holds_every_entity(flown: tuple[LockstepFlight, dict[str
     assert set(rrd) >= FLIGHT_ENTITIES, sorted(FLIGHT_ENTITIES - set(rrd))
     view = flight.summary["view"]
     assert view["file"] and view["uri"] is None and view["error"] is None
-    assert view["queued"] == view["rows"] + view["frames"] + view["dropped"]
+    # a lockstep flight waits for its view's worker: nothing dropped, however loaded the machine
+    assert view["dropped"] == 0
+    assert view["queued"] == view["rows"] + view["frames"]
 
 
 def test_one_camera_image_per_new_frame(flown: tuple[LockstepFlight, dict[str, Entity]]) -> None:
@@ -137,9 +139,12 @@ def test_one_camera_image_per_new_frame(flown: tuple[LockstepFlight, dict[str, E
     new_frames = frame_rows([{k: _cell(v) for k, v in r.items()} for r in rows])
     images = rrd["/camera/image"]
     view = flight.summary["view"]
-    assert len(images.times) == view["frames"] > 0.9 * flight.result.frames["processed"]
-    if view["dropped"] == 0:
-        assert len(images.times) == len(new_frames)
+    assert (
+        len(images.times)
+        == view["frames"]
+        == len(new_frames)
+        > 0.9 * flight.result.frames["processed"]
+    )
     # on the flight's own clock: each image at the t_s of a row that looked at a new frame
     frame_times = np.array([float(rows[i]["t_s"]) for i in new_frames])
     for t in images.times:
@@ -364,8 +369,9 @@ def test_a_stuck_view_never_holds_up_the_flight(
     monkeypatch: pytest.MonkeyPatch,
     tmp_path: Path,
 ) -> None:
-    """The view's worker blocks on its first row until the mission is over: the flight flies
-    exactly as with a working view, and the summary counts what the view dropped."""
+    """The view's worker blocks on its first row until the mission is over: the lockstep flight
+    waits for it once (`mission.sinks.STALL_S`), then flies on exactly as with a working view,
+    and the summary counts what the view dropped."""
     reference, _ = flown
     stuck, release = threading.Event(), threading.Event()
     still_stuck_at_the_end: list[bool] = []

@@ -160,7 +160,7 @@ def fly_lockstep(
     if view_save is not None:
         from cfvision.view.live import open_flight_view
 
-        view = open_flight_view(config, calibration, serve=False, save=Path(view_save))
+        view = open_flight_view(config, calibration, serve=False, save=Path(view_save), block=True)
     clock.hold(world.t_s)  # building the pipeline is not charged to the flight
     runner = MissionRunner(
         config,

@@ -78,20 +78,33 @@ def joined_frames(*sinks: FrameSink | None) -> FrameSink | None:
     return None if not present else present[0] if len(present) == 1 else FrameSinks(*present)
 
 
+# How long a blocking sink's caller waits for a worker that takes no item before dropping.
+# One item (a row, or a frame to encode) takes milliseconds even on a loaded machine.
+STALL_S = 5.0
+
+
 class QueuedSink:
     """A tick and frame sink that never makes the loop wait: `write` and `submit` append to a
     bounded queue, and a worker thread hands each item to `_row` or `_frame`. When the worker
-    falls behind the oldest item waiting is dropped (counted), or, with `block` (a lockstep
-    flight, which has no deadline), the caller waits for room. A subclass says what an item
-    does; `close` drains the queue, then `_finish` runs on the worker."""
+    falls behind the oldest item waiting is dropped (counted). With `block` (a lockstep flight,
+    which has no deadline, so that what it keeps does not depend on the machine's load) the
+    caller waits for room instead, for as long as the worker keeps taking items: a worker that
+    takes none for `stall_s` is stalled, and from then until it takes one again items are
+    dropped as without `block`, so that a hung worker cannot hang the flight. A subclass says
+    what an item does; `close` drains the queue, then `_finish` runs on the worker."""
 
     # Exceptions of one item that are noted and passed over; others end the worker.
     ITEM_ERRORS: tuple[type[BaseException], ...] = (Exception,)
 
-    def __init__(self, name: str, *, max_queue: int, block: bool = False) -> None:
+    def __init__(
+        self, name: str, *, max_queue: int, block: bool = False, stall_s: float = STALL_S
+    ) -> None:
         self._items: deque[tuple[str, Any, Any]] = deque()
         self._max = max_queue
         self._block = block
+        self._stall_s = stall_s
+        self._taken = 0  # items the worker has taken off the queue
+        self._stalled_at: int | None = None  # `_taken` when the worker was last found stalled
         self._cond = threading.Condition()
         self._closing = False
         self._worker_name = name
@@ -112,15 +125,19 @@ class QueuedSink:
         with self._cond:
             if self._closing:
                 return
-            if self._block:
-                while len(self._items) >= self._max and self._thread.is_alive():
-                    self._cond.wait(0.1)
-            elif len(self._items) >= self._max:
+            full = len(self._items) >= self._max
+            waits = self._block and full and self._taken != self._stalled_at
+            if waits and not self._cond.wait_for(self._has_room, self._stall_s):
+                self._stalled_at = self._taken
+            if len(self._items) >= self._max:
                 self._items.popleft()
                 self.dropped += 1
             self._items.append(item)
             self.queued += 1
             self._cond.notify_all()
+
+    def _has_room(self) -> bool:
+        return len(self._items) < self._max or not self._thread.is_alive()
 
     def close(self, timeout_s: float) -> bool:
         """Hands over what is queued and finishes; False (and said in `error`) if the worker
@@ -162,6 +179,7 @@ class QueuedSink:
                     if not self._items:
                         break  # closing, and everything queued is handed over
                     kind, a, b = self._items.popleft()
+                    self._taken += 1
                     self._cond.notify_all()
                 try:
                     if kind == "row":

@@ -4,6 +4,8 @@ runner hands each row and frame to, like the flight log.
 A `mission.sinks.QueuedSink`: the control thread only queues, a worker thread logs to Rerun.
 When the worker falls behind, the oldest item waiting is dropped (counted) rather than the
 loop waiting or the queue growing: the view shows the newest, and a setpoint is never late.
+A lockstep flight (`block`) waits for a worker that is working instead, so that its view holds
+every row whatever the machine's load, and drops only past a stalled one.
 """
 
 from __future__ import annotations
@@ -27,14 +29,20 @@ CLOSE_TIMEOUT_S = 10.0
 
 
 class ViewSink(QueuedSink):
-    """Takes rows (`write`) and frames (`submit`) from the control loop; never blocks it."""
+    """Takes rows (`write`) and frames (`submit`) from the control loop; never blocks it
+    unless asked to (`block`, see `QueuedSink`)."""
 
     def __init__(
-        self, recording: ViewRecording, scene: FlightScene, max_queue: int = MAX_QUEUE
+        self,
+        recording: ViewRecording,
+        scene: FlightScene,
+        max_queue: int = MAX_QUEUE,
+        *,
+        block: bool = False,
     ) -> None:
         self.recording = recording
         self.scene = scene
-        super().__init__("cfvision-view", max_queue=max_queue)
+        super().__init__("cfvision-view", max_queue=max_queue, block=block)
 
     # --- the worker -----------------------------------------------------------------------
     def _row(self, row: Mapping[str, Any]) -> None:
@@ -74,8 +82,10 @@ def open_flight_view(
     serve: bool,
     save: Path | None,
     name: str = "flight",
+    block: bool = False,
 ) -> ViewSink:
-    """A view of the flight `config` flies, served and/or saved (see `open_recording`)."""
+    """A view of the flight `config` flies, served and/or saved (see `open_recording`);
+    `block` for a lockstep flight (see `ViewSink`)."""
     recording = open_recording(name, serve=serve, save=save)
     scene = FlightScene(
         recording.stream,
@@ -84,4 +94,4 @@ def open_flight_view(
         marker_length_m=config.marker.length_m,
         standoff_m=config.approach.standoff_m,
     )
-    return ViewSink(recording, scene)
+    return ViewSink(recording, scene, block=block)
