@@ -182,6 +182,12 @@ def test_diagrams_are_written(tmp_path: Path) -> None:
     one = sweep_plot(sweep[2:], tmp_path / "one.png", keys=["rate_limit_hz"], log_x=True,
                      reference=(1.0, "far left"))  # fmt: skip
     assert one.read_bytes()[:8] == PNG_MAGIC
+    # a value that is no limit (`--sweep control.integrate_max_speed_mps=0.05,inf`): in order
+    limits = [{"values": {"control.integrate_max_speed_mps": v},
+               "summary": summarise(thesis_results())} for v in (math.inf, 0.05)]  # fmt: skip
+    png4 = sweep_plot(limits, tmp_path / "inf.png", keys=["control.integrate_max_speed_mps"],
+                      log_x=True)  # fmt: skip
+    assert png4.read_bytes()[:8] == PNG_MAGIC
     with pytest.raises(ValueError, match="sweep"):
         sweep_plot([], tmp_path / "none.png", keys=["rate_limit_hz"])
 

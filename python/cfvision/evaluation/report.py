@@ -113,7 +113,10 @@ def sweep_plot(
     xs_given = list(dict.fromkeys(p["values"][first] for p in points))
     numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in xs_given)
     xs_given = sorted(xs_given) if numeric else xs_given
-    position = {v: (float(v) if numeric else float(i)) for i, v in enumerate(xs_given)}
+    # Numbers in their order; an axis of their values only if all are finite (`inf` is a
+    # value a sweep may take: "no limit"), else evenly spaced as labels are.
+    numeric_axis = numeric and all(math.isfinite(v) for v in xs_given)
+    position = {v: (float(v) if numeric_axis else float(i)) for i, v in enumerate(xs_given)}
     series: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
     for p in points:
         series.setdefault(tuple(p["values"][k] for k in others), []).append(p)
@@ -156,7 +159,7 @@ def sweep_plot(
         ax_t.set_ylim(bottom=0.0)
         ticks = [position[v] for v in xs_given]
         for ax in (ax_err, ax_t):
-            log = log_x and numeric and min(ticks) > 0.0
+            log = log_x and numeric_axis and min(ticks) > 0.0
             if log:
                 ax.set_xscale("log")
                 margin = (max(ticks) / min(ticks)) ** 0.08 * 1.1 if len(ticks) > 1 else 2.0
