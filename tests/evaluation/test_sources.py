@@ -24,8 +24,13 @@ def test_every_key_of_the_file_is_in_one_source_and_all_is_the_file() -> None:
     assert names[0] == NONE and names[-1] == ALL and found[NONE] == ()
     each = [k for n in names[1:-1] for k, _ in found[n]]
     assert len(each) == len(set(each))  # no key in two sources
-    assert sorted(each) == sorted(k for k, _ in found[ALL])
     assert {"calibration", "camera mount", "air", "flow drift"} <= set(names)
+    # the goal the landings are held to is no error: in `all` only
+    assert not [n for n in names if n.startswith("goal")]
+    assert sorted(each + [k for k, _ in found[ALL] if k.startswith("goal.")]) == sorted(
+        k for k, _ in found[ALL]
+    )
+    assert any(k.startswith("goal.") for k, _ in found[ALL])
     # on the thesis scenario, all of them is the realistic scenario itself
     everything = scenario(None, found[ALL])
     assert dataclasses.replace(everything, name="x", source_dir=None) == dataclasses.replace(

@@ -38,6 +38,9 @@ GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
 )
 # Keys that name the file, not an error.
 NOT_A_SOURCE = ("name",)
+# Tables that say what the landings are held to (`[goal]`), not what they meet: in `all` (the
+# file itself), never a source of their own (its row would be `none` again).
+NOT_A_SOURCE_TABLES = ("goal",)
 
 
 def _leaves(data: Mapping[str, Any], prefix: str = "") -> list[Override]:
@@ -60,13 +63,15 @@ def _within(key: str, prefix: str) -> bool:
 
 def sources(path: str | Path) -> dict[str, tuple[Override, ...]]:
     """The file's sources in table order, each with the overrides that switch it on: `none`
-    first, `all` last. A file that sets no error is refused."""
+    first, `all` last (every key, `[goal]` included). A file that sets no error is refused."""
     data = load_toml(path)
     keys = [(k, v) for k, v in _leaves(data) if k not in NOT_A_SOURCE]
     if not keys:
         raise ValueError(f"{path}: sets no key, so there is no source to switch on")
     found: dict[str, list[Override]] = {}
     for key, value in keys:
+        if any(_within(key, t) for t in NOT_A_SOURCE_TABLES):
+            continue
         name = next((n for n, prefixes in GROUPS if any(_within(key, p) for p in prefixes)), key)
         found.setdefault(name, []).append((key, value))
     order = [n for n, _ in GROUPS if n in found] + [n for n in found if n not in dict(GROUPS)]
