@@ -50,7 +50,6 @@ __all__ = [
     "UpdateResult",
     "__version__",
     "blend_plane",
-    "blend_uv",
     "bowed_plane_uv",
     "distort_points",
     "euler_zyx_from_matrix",
@@ -479,19 +478,6 @@ def blend_plane(
     row v_max; scaled up supersample (1..8) times linearly, read bilinearly at 1/32 texel
     (outside the texture: nothing) and averaged back over each pixel. The texture's values
     are not checked (the renderer's own)."""
-
-def blend_uv(
-    image: _F32,
-    uv: _F32,
-    box_px: tuple[int, int, int, int],
-    texture: _F32,
-    supersample: int,
-) -> None:
-    """Composites a premultiplied (radiance * coverage, coverage) float32 texture (th, tw, 2)
-    into the float32 image (H, W), in place, over box_px (x0, y0, x1, y1), read at the texture
-    coordinates uv ((y1 - y0, x1 - x0, 2) float32, one (u, v) per pixel of the box; far
-    outside the texture, or not finite, for a miss): as blend_plane after its coordinates,
-    for a surface no homography maps (the bowed sheet)."""
 
 def bowed_plane_uv(
     rays: _F32,

@@ -1129,49 +1129,6 @@ def test_blend_plane(call: Call) -> None:
 
 
 @st.composite
-def blend_uv_calls(draw: st.DrawFn) -> Call:
-    h, w = draw(st.integers(1, 5)), draw(st.integers(1, 6))
-    image = draw(f32_array((h, w), 0.0, 1.0))
-    x0, y0 = draw(st.integers(0, w - 1)), draw(st.integers(0, h - 1))
-    box = (x0, y0, draw(st.integers(x0 + 1, w)), draw(st.integers(y0 + 1, h)))
-    bh, bw = box[3] - box[1], box[2] - box[0]
-    uv = draw(f32_array((bh, bw, 2), -2.0, 8.0))
-    if draw(st.booleans()):  # misses, as the renderer marks them
-        uv[draw(st.integers(0, bh - 1)), draw(st.integers(0, bw - 1))] = -1.0e4
-    texture = draw(f32_array((6, 5, 2), 0.0, 1.0))
-    n = draw(st.integers(1, 4))
-    return draw(
-        mutated(
-            ((image, uv, box, texture, n), {}),
-            {
-                "#0": weird_f32((h, w)),
-                "#1": weird_f32((bh, bw, 2)),
-                "#2": st.sampled_from(
-                    [(0, 0, 0, 0), (0, 0, w + 1, h), (-1, 0, 1, 1), None, (0, 0, 1), (0.5, 0, 1, 1)]
-                ),
-                "#3": weird_f32((6, 5, 2)),
-                "#4": st.sampled_from([0, 9, -1, 2.5, None, True]),
-            },
-        )
-    )
-
-
-@fuzzes("blend_uv")
-@FUZZ
-@given(blend_uv_calls())
-def test_blend_uv(call: Call) -> None:
-    """In place: both backends refuse alike, or leave the same image (each its own copy)."""
-    names = param_names(TWIN.blend_uv)
-    mine = copy.deepcopy(call), copy.deepcopy(call)
-    outcomes = (
-        run(RUST.blend_uv, mine[0], names, fresh=False),
-        run(TWIN.blend_uv, mine[1], names, fresh=False),
-    )
-    if compare(outcomes, f"blend_uv{call!r}"):
-        close_radiance(mine[0][0][0], mine[1][0][0], call)
-
-
-@st.composite
 def bowed_calls(draw: st.DrawFn) -> Call:
     h, w = draw(st.integers(1, 4)), draw(st.integers(1, 9))
     rays = draw(f32_array((h, w, 2), -1.0, 1.0))

@@ -477,84 +477,7 @@ pub fn blend_plane(
             uv.push(v);
         }
     }
-    supersample_blend(image, iw, draw.pixel_box, &uv, n, texture);
-    Ok(())
-}
-
-/// Composites a premultiplied (radiance * coverage, coverage) texture into `image` (row-major,
-/// `size`) over `pixel_box`, read at the given texture coordinates (`uv`: (u, v) per pixel of
-/// the box, row-major; a miss is any coordinate far outside the texture), scaled up n x n
-/// linearly, the samples looked up and averaged over each pixel, then blended over what the
-/// image holds: `blend_plane` after its coordinates, for surfaces a homography does not map
-/// (the bowed sheet).
-pub fn blend_uv(
-    image: &mut [f32],
-    size: (usize, usize),
-    pixel_box: [usize; 4],
-    uv: &[f32],
-    supersample: usize,
-    texture: &Texture<'_>,
-) -> CoreResult<()> {
-    let (iw, ih) = size;
-    if image.len() != iw * ih {
-        return Err(bad(
-            "image",
-            format!("{} values for a {iw} x {ih} image", image.len()),
-        ));
-    }
-    if texture.channels != 2 {
-        return Err(bad(
-            "texture",
-            "two channels (premultiplied radiance, coverage) expected".into(),
-        ));
-    }
-    check_box(pixel_box, size)?;
-    let [x0, y0, x1, y1] = pixel_box;
-    if uv.len() != (x1 - x0) * (y1 - y0) * 2 {
-        return Err(bad(
-            "uv",
-            format!(
-                "{} values for the {} x {} box's (u, v)",
-                uv.len(),
-                x1 - x0,
-                y1 - y0
-            ),
-        ));
-    }
-    let n = supersample;
-    if n == 0 || n > MAX_SUPERSAMPLE {
-        return Err(bad(
-            "supersample",
-            format!("must be in 1..={MAX_SUPERSAMPLE}, got {n}"),
-        ));
-    }
-    if n == 1 {
-        for (y, coords) in (y0..y1).zip(uv.chunks_exact((x1 - x0) * 2)) {
-            let row = &mut image[y * iw + x0..y * iw + x1];
-            for (px, c) in row.iter_mut().zip(coords.chunks_exact(2)) {
-                let t = sample_constant2(texture, c[0], c[1]);
-                *px = *px * (1.0 - t[1]) + t[0];
-            }
-        }
-        return Ok(());
-    }
-    supersample_blend(image, iw, pixel_box, uv, n, texture);
-    Ok(())
-}
-
-/// The n x n supersampled composite of `blend_plane` and `blend_uv` (n > 1), from each pixel's
-/// texture coordinates `uv` over `pixel_box` of an image `iw` pixels wide.
-fn supersample_blend(
-    image: &mut [f32],
-    iw: usize,
-    pixel_box: [usize; 4],
-    uv: &[f32],
-    n: usize,
-    texture: &Texture<'_>,
-) {
-    let [x0, y0, x1, y1] = pixel_box;
-    let (bw, bh) = (x1 - x0, y1 - y0);
-    let tiles = FlatTiles::build(texture, uv, 2 * (bw * bh * n * n) as i64);
+    let tiles = FlatTiles::build(texture, &uv, 2 * (bw * bh * n * n) as i64);
     // The n x n samples of each pixel: its texture coordinates scaled up linearly (as
     // `resize_linear` computes them), a pixel at a time.
     let xt = linear_taps(bw, bw * n);
@@ -617,6 +540,7 @@ fn supersample_blend(
             *px = *px * (1.0 - acc[1]) + acc[0];
         }
     }
+    Ok(())
 }
 
 /// A plane's texture coordinates of normalised rays: its homography, and misses (far outside
@@ -1023,69 +947,6 @@ mod tests {
         // the texture spans pixels 2..6: inside it the board, outside the old value
         assert!((image[4 * w + 4] - 0.5).abs() < 1e-6);
         assert!((image[0] - 0.1).abs() < 1e-6);
-    }
-
-    #[test]
-    fn given_a_planes_own_coordinates_blend_uv_draws_what_blend_plane_draws() {
-        // The bowed sheet's path (coordinates computed elsewhere, then blended) and the flat
-        // plane's (coordinates from the homography) share the compositing: the same pixels to
-        // the bit, supersampled or not, misses included.
-        let (tw, th) = (29usize, 19usize);
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 40) as f32 / (1u64 << 24) as f32
-        };
-        let tex_data: Vec<f32> = (0..tw * th * 2).map(|_| next()).collect();
-        let tex = Texture::new(&tex_data, tw, th, 2).unwrap();
-        let (w, h) = (47usize, 35usize);
-        let rays = ray_grid((w, h), (23.0, 17.0), 28.0);
-        let homography = [[27.0, 3.0, 14.0], [-2.0, 25.0, 9.0], [0.2, -0.9, 0.8]];
-        let pixel_box = [2, 1, w - 3, h - 2];
-        let coords = PlaneCoords {
-            m: homography,
-            v_max: Some(16.5),
-        };
-        let mut uv = Vec::new();
-        for y in pixel_box[1]..pixel_box[3] {
-            for x in pixel_box[0]..pixel_box[2] {
-                let (u, v) = coords.at(rays[(y * w + x) * 2], rays[(y * w + x) * 2 + 1]);
-                uv.extend([u, v]);
-            }
-        }
-        assert!(
-            uv.contains(&MISS),
-            "the box crosses the horizon or the last row"
-        );
-        for n in [1, 3] {
-            let draw = PlaneDraw {
-                pixel_box,
-                homography,
-                supersample: n,
-                v_max: coords.v_max,
-            };
-            let base: Vec<f32> = (0..w * h).map(|_| next()).collect();
-            let (mut plane, mut given) = (base.clone(), base.clone());
-            scalar_only(|| blend_plane(&mut plane, (w, h), &rays, &draw, &tex)).unwrap();
-            blend_uv(&mut given, (w, h), pixel_box, &uv, n, &tex).unwrap();
-            assert!(
-                plane
-                    .iter()
-                    .zip(&given)
-                    .all(|(a, b)| a.to_bits() == b.to_bits()),
-                "n = {n}"
-            );
-            assert!(plane.iter().zip(&base).filter(|(a, b)| a != b).count() > w * h / 4);
-        }
-        // and it refuses what does not fit
-        let mut image = vec![0.0f32; w * h];
-        assert!(blend_uv(&mut image, (w, h), pixel_box, &uv[2..], 2, &tex).is_err());
-        assert!(blend_uv(&mut image, (w, h), [0, 0, w + 1, h], &uv, 2, &tex).is_err());
-        assert!(blend_uv(&mut image, (w, h), pixel_box, &uv, 0, &tex).is_err());
-        assert!(blend_uv(&mut image, (w, h), pixel_box, &uv, 9, &tex).is_err());
-        assert!(blend_uv(&mut image[1..], (w, h), pixel_box, &uv, 2, &tex).is_err());
     }
 
     #[test]

@@ -235,57 +235,6 @@ fn blend_plane<'py>(
     })
 }
 
-/// Composites `texture` into `image` over `box_px` at per-pixel texture coordinates `uv`
-/// ((h, w, 2) float32 for the box), in place; see `render::blend_uv`.
-#[pyfunction]
-#[pyo3(text_signature = "(image, uv, box_px, texture, supersample)")]
-fn blend_uv<'py>(
-    py: Python<'py>,
-    image: &Bound<'py, PyAny>,
-    uv: &Bound<'py, PyAny>,
-    box_px: &Bound<'py, PyAny>,
-    texture: &Bound<'py, PyAny>,
-    supersample: &Bound<'py, PyAny>,
-) -> PyResult<()> {
-    guard("blend_uv", || {
-        let (image_arr, ih, iw) = f32_array(py, "image", image, None)?;
-        let (uv_arr, uh, uw) = f32_array(py, "uv", uv, Some(2))?;
-        let (tex_arr, th, tw) = f32_array(py, "texture", texture, Some(2))?;
-        let pixel_box = pixel_box_of(box_px)?;
-        let [x0, y0, x1, y1] = pixel_box;
-        // (a box that is empty or leaves the image is the kernel's to refuse, by name)
-        let fits = x1 > x0 && y1 > y0 && x1 <= iw && y1 <= ih;
-        if fits && (uh, uw) != (y1 - y0, x1 - x0) {
-            return Err(PyValueError::new_err(format!(
-                "uv: expected one (u, v) per pixel of the {} x {} box, got {uw} x {uh}",
-                x1 - x0,
-                y1 - y0
-            )));
-        }
-        let n = integer("supersample", supersample, 1, MAX_SUPERSAMPLE as i64)? as usize;
-        let uv_ro = borrowed("uv", &uv_arr)?;
-        let tex_ro = borrowed("texture", &tex_arr)?;
-        // Taken last: an image that is also one of the inputs is refused, not raced.
-        let mut image_rw = image_arr
-            .try_readwrite()
-            .map_err(|e| PyValueError::new_err(format!("image: {e}")))?;
-        let uv_s = uv_ro
-            .as_slice()
-            .map_err(|e| PyValueError::new_err(format!("uv: {e}")))?;
-        let tex_s = tex_ro
-            .as_slice()
-            .map_err(|e| PyValueError::new_err(format!("texture: {e}")))?;
-        let image_s = image_rw
-            .as_slice_mut()
-            .map_err(|e| PyValueError::new_err(format!("image: {e}")))?;
-        py.detach(|| {
-            let tex = Texture::new(tex_s, tw, th, 2)?;
-            render::blend_uv(image_s, (iw, ih), pixel_box, uv_s, n, &tex)
-        })?;
-        Ok(())
-    })
-}
-
 /// Texture coordinates of the rays of `box_px` on a bowed sheet; see `render::bowed_plane_uv`.
 #[pyfunction]
 #[pyo3(text_signature = "(rays, box_px, R_O_C, p_O_C, sag_m, half_width_m, steps, homography)")]
@@ -403,7 +352,6 @@ fn quantize_frame<'py>(
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(trace_room, m)?)?;
     m.add_function(wrap_pyfunction!(blend_plane, m)?)?;
-    m.add_function(wrap_pyfunction!(blend_uv, m)?)?;
     m.add_function(wrap_pyfunction!(quantize_frame, m)?)?;
     m.add_function(wrap_pyfunction!(bowed_plane_uv, m)?)?;
     Ok(())

@@ -11,10 +11,10 @@
 //! - an *arm* runs from the corner along each of its two edges, at most ARM_PX long; in its
 //!   own frame (t along the edge from the corner, s across it, outward) the edge is
 //!   s = a0 + a1 t + a2 t^2;
-//! - the first cycle samples profiles across each whole arm of the rough quad, takes the
-//!   derivative's centroid (as the first cycle of the straight-line refinement does) and fits
-//!   a line with one round of outlier removal (a parabola from points that rough would follow
-//!   the noise; over an arm the curve stays well inside the later search range of the line);
+//! - the arm grows in stages (GROW_STAGES_PX, then its full length): each stage samples
+//!   profiles across the current curve, takes the derivative's centroid (as the first cycle of
+//!   the straight-line refinement does), fits the curve (a line in the first stage) with one
+//!   round of outlier removal;
 //! - the two arms of each corner are intersected (Newton on the two curve parameters);
 //! - FINAL_CYCLES more cycles sample along the fitted curves from the new corners and locate
 //!   each edge point by the profile's integral between the quad's dark level and the point's
@@ -43,12 +43,10 @@ type P2 = [f64; 2];
 pub const ARM_PX: f64 = 24.0;
 /// ...and at most this fraction of the edge (the two arms of an edge never overlap).
 pub const ARM_FRACTION: f64 = 0.5;
-/// Cycles along the fitted curves that locate the edge by the profile's integral (parabolas).
-/// One: a second moved the corners by a few hundredths of a pixel, no nearer the truth on
-/// rendered near-range frames of the thesis lens (with and without the calibration), for
-/// about as much time again; an arm grown from a shorter first line gained nothing
-/// either.
-pub const FINAL_CYCLES: usize = 1;
+/// Lengths of the arms' first growth stages, pixels (a line over the first, a parabola after).
+pub const GROW_STAGES_PX: [f64; 1] = [12.0];
+/// Cycles along the fitted curves that locate the edge by the profile's integral.
+pub const FINAL_CYCLES: usize = 2;
 /// Half-width of the window the profile is integrated over: the marker's extent across the
 /// edge times INTEGRAL_HALF_PER_EXTENT (a quarter of an 8-module border, so that the white
 /// code cells behind a small marker's thin border stay out of it), within MIN..MAX pixels (the
@@ -358,25 +356,28 @@ pub(super) fn refine_curved(
     };
 
     let later = LATER_SEARCH_PX.min(search_px);
+    let n_grow = GROW_STAGES_PX.len() + 1;
     let mut corners = *rough_px;
-    for cycle in 0..1 + FINAL_CYCLES {
-        // The first cycle locates the edges (a line by the derivative), the later ones measure
-        // them (a parabola by the integral).
-        let locating = cycle == 0;
-        let range_px = if locating { search_px } else { later };
-        let degree = if locating { 1 } else { 2 };
+    for cycle in 0..n_grow + FINAL_CYCLES {
+        let growing = cycle < n_grow;
+        let range_px = if cycle == 0 { search_px } else { later };
+        let degree = if cycle == 0 { 1 } else { 2 };
         places.clear();
         probes.clear();
         profiles.clear();
         let mut arm_start = [0usize; 9];
         let mut counts = [0usize; 8];
         for (k, arm) in arms.iter().enumerate() {
+            let length = match GROW_STAGES_PX.get(cycle) {
+                Some(stage) => stage.min(arm.len),
+                None => arm.len,
+            };
             counts[k] = probe_arm(
                 image,
                 arm,
-                arm.len,
+                length,
                 range_px,
-                !locating,
+                !growing,
                 &mut places,
                 &mut probes,
                 &mut profiles,
@@ -384,7 +385,7 @@ pub(super) fn refine_curved(
             arm_start[k + 1] = probes.len();
         }
         brights.clear();
-        let dark = if locating {
+        let dark = if growing {
             None
         } else {
             brights.extend(probes.iter().map(|pr| {
@@ -436,27 +437,30 @@ pub(super) fn refine_curved(
                 }
             }
         }
-        let (rms, pts) = summary(&arm_rms, &arm_inliers);
-        match intersect_arms(&mut arms) {
-            Ok(next) => corners = next,
-            Err(corner) => {
+        // The corners move only once the arms have grown to full length.
+        if cycle + 1 >= n_grow {
+            let (rms, pts) = summary(&arm_rms, &arm_inliers);
+            match intersect_arms(&mut arms) {
+                Ok(next) => corners = next,
+                Err(corner) => {
+                    return failed(
+                        RefineMethod::Curves,
+                        rough_px,
+                        RefineStatus::ParallelEdges { corner },
+                        rms,
+                        pts,
+                    );
+                }
+            }
+            if !is_convex(&corners, orientation) {
                 return failed(
                     RefineMethod::Curves,
                     rough_px,
-                    RefineStatus::ParallelEdges { corner },
+                    RefineStatus::NotConvex,
                     rms,
                     pts,
                 );
             }
-        }
-        if !is_convex(&corners, orientation) {
-            return failed(
-                RefineMethod::Curves,
-                rough_px,
-                RefineStatus::NotConvex,
-                rms,
-                pts,
-            );
         }
     }
     let (rms, pts) = summary(&arm_rms, &arm_inliers);

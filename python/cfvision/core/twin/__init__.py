@@ -28,13 +28,7 @@ from cfvision.core.twin.pose import (
 )
 from cfvision.core.twin.refine import RefineResult
 from cfvision.core.twin.refine.sampling import sample_quad
-from cfvision.core.twin.render import (
-    blend_plane,
-    blend_uv,
-    bowed_plane_uv,
-    quantize_frame,
-    trace_room,
-)
+from cfvision.core.twin.render import blend_plane, bowed_plane_uv, quantize_frame, trace_room
 
 
 def refine_quad(
@@ -83,7 +77,6 @@ __all__ = [
     "UpdateResult",
     "__version__",
     "blend_plane",
-    "blend_uv",
     "bowed_plane_uv",
     "distort_points",
     "euler_zyx_from_matrix",

@@ -209,40 +209,6 @@ def blend_plane(
         miss |= uv[..., 1] > np.float32(min(max(vm, -F32_MAX), F32_MAX))
     if np.any(miss):
         uv[miss] = MISS
-    _blend(image, texture, uv, (x0, y0, x1, y1), n)
-
-
-def blend_uv(image: F32, uv: F32, box_px: Any, texture: F32, supersample: int) -> None:
-    """Composites the premultiplied (radiance * coverage, coverage) `texture` into `image` (in
-    place) over the pixel box (x0, y0, x1, y1), read at the texture coordinates `uv` (one
-    (u, v) per pixel of the box; far outside the texture for a miss): `blend_plane` after its
-    coordinates, for a surface no homography maps (the bowed sheet)."""
-    image = _f32("image", image, None)
-    uv = _f32("uv", uv, 2)
-    texture = _f32("texture", texture, 2)
-    box = real_list("box_px", box_px, 4)
-    x0, y0, x1, y1 = (_whole(f"box_px[{i}]", v, 0) for i, v in enumerate(box))
-    n = integer("supersample", supersample, 1, MAX_SUPERSAMPLE)
-    h, w = image.shape
-    if x0 >= x1 or y0 >= y1 or x1 > w or y1 > h:
-        raise ValueError(
-            f"box_px: ({x0}, {y0}, {x1}, {y1}) is empty or not inside the {w} x {h} image"
-        )
-    if uv.shape[:2] != (y1 - y0, x1 - x0):
-        raise ValueError(
-            f"uv: expected one (u, v) per pixel of the {x1 - x0} x {y1 - y0} box, "
-            f"got {uv.shape[1]} x {uv.shape[0]}"
-        )
-    _blend(image, texture, uv, (x0, y0, x1, y1), n)
-
-
-def _blend(
-    image: F32, texture: F32, uv: npt.NDArray[Any], box: tuple[int, int, int, int], n: int
-) -> None:
-    """The composite of `blend_plane` and `blend_uv`: bilinear resizing puts the n x n
-    sub-samples of pixel (i, j) at (j + (k + 0.5)/n - 0.5, ...), the texture coordinates of
-    the sub-pixel centres to first order, and the area average brings them back."""
-    x0, y0, x1, y1 = box
     if n > 1:
         uv = cv2.resize(uv, ((x1 - x0) * n, (y1 - y0) * n), interpolation=cv2.INTER_LINEAR)
     samples = cv2.remap(

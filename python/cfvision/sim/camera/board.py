@@ -26,8 +26,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from cfvision.core.twin.render import blend_uv
 from cfvision.sim.camera.lens import LensModel, plane_pixel_box, ray_grid
+from cfvision.sim.camera.surfaces import blend_texture
 from cfvision.vision.calibration import CameraCalibration
 from cfvision.vision.charuco import CharucoSpec
 
@@ -227,9 +227,9 @@ class BoardRenderer:
         )
         H = T @ M_inv
         w = H[2, 0] * rays[..., 0] + H[2, 1] * rays[..., 1] + H[2, 2]
-        uv: F32 = np.asarray(cv2.perspectiveTransform(rays, H), dtype=np.float32)
+        uv = cv2.perspectiveTransform(rays, H)
         uv[w <= 0.0] = -1.0e4  # rays that meet the plane behind the camera miss it
-        blend_uv(image, uv, (x0, y0, x1, y1), self._levels[level], n)
+        blend_texture(image, self._levels[level], uv, (x0, y0, x1, y1), n)
         return image
 
     def _level(self, M_inv: F64, t: F64, n: int) -> int:

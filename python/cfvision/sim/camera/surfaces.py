@@ -1,7 +1,6 @@
 """What the simulated camera draws: the room around it and the marker's stand, as radiance
-(0..1 of the white level). The per-pixel work is the core's (`trace_room`, `blend_plane`,
-`blend_uv` of `core.load_backend(backend)`: Rust, or its numpy/OpenCV twin); here is what to
-draw where.
+(0..1 of the white level). The per-pixel work is the core's (`trace_room`, `blend_plane` of
+`core.load_backend(backend)`: Rust, or its numpy/OpenCV twin); here is what to draw where.
 
 - The room (floor, walls, ceiling) is traced on a grid `BACKGROUND_SCALE` times coarser than
   the image (each ray exits the box through one face; the face's texture coordinates follow
@@ -13,9 +12,7 @@ draw where.
   marker's edges are where the geometry says, to a few hundredths of a pixel. The post below
   it is a plane of the same kind, and a sheet over the board (an occlusion) is in its texture.
   A bowed sheet (`Scene.board_sag_m`) is traced instead: each ray meets the plane, then the
-  cylinder of the bow by a few fixed-point steps (the bow is shallow: they converge at once;
-  `bowed_plane_uv`), and its texture is composited from those coordinates as the plane's is
-  (`blend_uv`).
+  cylinder of the bow by a few fixed-point steps (the bow is shallow: they converge at once).
 """
 
 from __future__ import annotations
@@ -24,6 +21,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -185,6 +183,36 @@ def _room_atlas(scene: Scene) -> _Atlas:
 
 
 # --- drawing --------------------------------------------------------------------------------
+
+
+def blend_texture(
+    image: F32,
+    texture: npt.NDArray[np.float32],
+    uv: npt.NDArray[Any],
+    box: tuple[int, int, int, int],
+    n: int,
+) -> None:
+    """Composites `texture` (premultiplied radiance and coverage, 2 channels) into the pixel
+    `box` of `image`, sampled at texture coordinates `uv` (one per pixel of the box),
+    supersampled n x n: bilinear resizing puts the sub-samples of pixel (i, j) at
+    (j + (k + 0.5)/n - 0.5, ...), the texture coordinates of the sub-pixel centres to first
+    order, and the area average brings them back."""
+    x0, y0, x1, y1 = box
+    if n > 1:
+        uv = cv2.resize(uv, ((x1 - x0) * n, (y1 - y0) * n), interpolation=cv2.INTER_LINEAR)
+    samples = cv2.remap(
+        texture,
+        uv,
+        None,
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=(0.0, 0.0, 0.0, 0.0),
+    )
+    if n > 1:
+        samples = cv2.resize(samples, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+    region = image[y0:y1, x0:x1]
+    region *= 1.0 - samples[..., 1]
+    region += samples[..., 0]
 
 
 @dataclass(frozen=True)
@@ -388,7 +416,7 @@ class Surfaces:
             uv[behind] = MISS
         if v_max is not None:
             uv[uv[..., 1] > v_max] = MISS
-        self._core.blend_uv(image, uv, box, tex.levels[level], n)
+        blend_texture(image, tex.levels[level], uv, (x0, y0, x1, y1), n)
 
     def _footprint(self, H0: F64, t_C_O: F64, box: tuple[int, int, int, int]) -> float:
         """Level-0 texels per pixel at the plane origin's image (the marker's centre), or at

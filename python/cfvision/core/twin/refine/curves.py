@@ -3,10 +3,10 @@
 
 For a quad with a corner beyond or close to the lens model's fold, each corner is refined
 from two arms, parabolas s = a0 + a1 t + a2 t^2 fitted in the image along the two edges that
-meet there: lines through the derivative centroids along the rough quad's edges,
-intersected, then located again along the fitted curves by the profile's integral between
-the dark and bright levels (free of the pixel-phase bias a short arm cannot average out).
-Constants and order follow the Rust.
+meet there: grown in stages from the rough corner (derivative centroid), intersected, then
+located again along the fitted curves by the profile's integral between the dark and bright
+levels (free of the pixel-phase bias a short arm cannot average out). Constants and order
+follow the Rust.
 """
 
 from __future__ import annotations
@@ -47,7 +47,8 @@ F64 = npt.NDArray[np.float64]
 
 ARM_PX = 24.0
 ARM_FRACTION = 0.5
-FINAL_CYCLES = 1
+GROW_STAGES_PX = (12.0,)
+FINAL_CYCLES = 2
 MAX_INTEGRAL_HALF_PX = 2.0
 MIN_INTEGRAL_HALF_PX = 0.75
 INTEGRAL_HALF_PER_EXTENT = 1.0 / 30.0
@@ -253,14 +254,26 @@ def refine_curved(image: _Image, rough: F64, search_px: float) -> RefineResult:
         )
 
     later = min(LATER_SEARCH_PX, search_px)
+    n_grow = len(GROW_STAGES_PX) + 1
     corners = rough.copy()
-    for cycle in range(1 + FINAL_CYCLES):
-        locating = cycle == 0  # a line by the derivative; later, parabolas by the integral
-        range_px = search_px if locating else later
-        degree = 1 if locating else 2
-        placed = [_probe_arm(image, arm, arm.length, range_px, not locating) for arm in arms]
-        brights = [] if locating else [_bright_levels(pl.probes) for pl in placed]
-        dark = None if locating else _dark_level([pl.probes for pl in placed], brights)
+    for cycle in range(n_grow + FINAL_CYCLES):
+        growing = cycle < n_grow
+        range_px = search_px if cycle == 0 else later
+        degree = 1 if cycle == 0 else 2
+        placed = [
+            _probe_arm(
+                image,
+                arm,
+                min(GROW_STAGES_PX[cycle], arm.length)
+                if cycle < len(GROW_STAGES_PX)
+                else arm.length,
+                range_px,
+                not growing,
+            )
+            for arm in arms
+        ]
+        brights = [] if growing else [_bright_levels(pl.probes) for pl in placed]
+        dark = None if growing else _dark_level([pl.probes for pl in placed], brights)
         for k, pl in enumerate(placed):
             pr = pl.probes
             if dark is None:
@@ -278,15 +291,16 @@ def refine_curved(image: _Image, rough: F64, search_px: float) -> RefineResult:
                 return failed(f"edge {_edge_of(k)}: {n_in} usable points, need {needed}")
             arms[k].a = a
             arm_rms[k] = fit_rms
-        nxt = np.empty((4, 2))
-        for i in range(4):
-            met = _meet(arms[2 * i], arms[2 * i + 1])
-            if met is None:
-                return failed(f"corner {i}: neighbouring edges are nearly parallel")
-            nxt[i], arms[2 * i].t0, arms[2 * i + 1].t0 = met
-        corners = nxt
-        if not _is_convex(corners, orientation):
-            return failed("refined quad is not convex")
+        if cycle + 1 >= n_grow:
+            nxt = np.empty((4, 2))
+            for i in range(4):
+                met = _meet(arms[2 * i], arms[2 * i + 1])
+                if met is None:
+                    return failed(f"corner {i}: neighbouring edges are nearly parallel")
+                nxt[i], arms[2 * i].t0, arms[2 * i + 1].t0 = met
+            corners = nxt
+            if not _is_convex(corners, orientation):
+                return failed("refined quad is not convex")
     rms, pts = summary()
     for edge in range(4):
         if rms[edge] > MAX_EDGE_RMS_PX:
