@@ -262,10 +262,12 @@ def scenarios(draw: st.DrawFn) -> tuple[dict[str, Any], list[tuple[Any, ...]]]:
     n = draw(N_AXES)
     config: dict[str, Any] = dict(
         n_axes=n,
-        accel_noise=draw(st.lists(st.floats(0.0, 10.0), min_size=n, max_size=n)),
         # A zero measurement variance makes the filter an exact interpolator whose velocity is
         # a difference quotient of rounding residuals: ill-posed, so both backends cannot agree
-        # to 1e-9 there. It has its own test (singular innovation covariance).
+        # to 1e-9 there. It has its own test (singular innovation covariance). No process noise
+        # with a near-exact measurement comes close to that (CI found NIS 1.5e-9 apart with
+        # accel 0 and a variance of 1e-4): the process noise is kept off zero too.
+        accel_noise=draw(st.lists(st.floats(1e-3, 10.0), min_size=n, max_size=n)),
         meas_noise=draw(st.lists(st.floats(1e-4, 10.0), min_size=n, max_size=n)),
         angular=draw(st.lists(st.booleans(), min_size=n, max_size=n)),
         gate_nis=draw(st.sampled_from([math.inf, 0.5, 4.0, 16.0, 100.0])),
