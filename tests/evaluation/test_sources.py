@@ -85,6 +85,7 @@ def test_each_source_reaches_its_flights(
     ("text", "message"),
     [
         ("", "sets no key"),
+        ("[goal]\nmin_within_5cm_fraction = 0.9\n", "sets no error source"),
         ("[camera]\nmount_yaw_deg = 99.0\n", "the source 'camera mount'"),
         ("[camera\n", "--sweep-sources"),
     ],

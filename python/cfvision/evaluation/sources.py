@@ -74,6 +74,8 @@ def sources(path: str | Path) -> dict[str, tuple[Override, ...]]:
             continue
         name = next((n for n, prefixes in GROUPS if any(_within(key, p) for p in prefixes)), key)
         found.setdefault(name, []).append((key, value))
+    if not found:
+        raise ValueError(f"{path}: sets no error source, only what names or judges the landings")
     order = [n for n, _ in GROUPS if n in found] + [n for n in found if n not in dict(GROUPS)]
     out: dict[str, tuple[Override, ...]] = {NONE: ()}
     out.update((n, tuple(found[n])) for n in order)
