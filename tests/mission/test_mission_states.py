@@ -260,6 +260,46 @@ def test_a_marker_lost_near_the_stand_off_is_flown_onto_it_on_odometry() -> None
     assert abs(run.world.lateral_m) < 0.02
 
 
+def test_a_marker_lost_close_in_is_backed_away_from_before_any_search_turn() -> None:
+    """A close loss that is not handed over (here the handover is off; in flight the marker
+    may turn or move) backs straight away from the marker on the odometry to
+    lost.back_off_m first: a search turn beside the stand would swing the vehicle into it.
+    Only there the hold and the search begin, and a marker seen again is flown onto."""
+    cfg = load_config().replace("approach", lost_handover_m=0.0)
+    run = start(cfg)
+    servo_m = run.mission.servo_standoff_m
+    run.until(lambda r: r.mission.state is State.APPROACH and r.world.forward_m < servo_m + 0.05)
+    assert run.world.forward_m < cfg.lost.back_off_m - 0.1
+    lateral_m, yaw_rad = run.world.lateral_m, run.world.yaw_rel_rad
+    run.world.visible = False
+    run.until(lambda r: r.mission.state is State.HOLD)
+    hold, held_from_m = run.mission.transitions[-1], run.world.forward_m
+    run.until(lambda r: r.mission.state is not State.HOLD)
+    m = run.mission
+    assert m.state is State.RESEARCH
+    # straight back, no turn, and then held for the full hold time
+    assert run.world.forward_m == pytest.approx(cfg.lost.back_off_m, abs=0.01)
+    assert run.world.lateral_m == pytest.approx(lateral_m, abs=0.01)
+    assert run.world.yaw_rel_rad == pytest.approx(yaw_rad, abs=math.radians(1.0))
+    backing_s = (cfg.lost.back_off_m - held_from_m) / cfg.lost.back_off_speed_mps
+    assert m.transitions[-1].t_s - hold.t_s >= backing_s + cfg.lost.hold_s - 0.1
+    run.world.visible = True
+    run.until(None)
+    assert m.outcome is Outcome.LANDED, m.reason
+    seq = states_visited(m)
+    assert seq[seq.index(State.RESEARCH) + 1] is State.ALIGN
+
+
+def test_a_marker_lost_far_out_is_held_where_it_was_lost() -> None:
+    run = start()
+    run.until(lambda r: r.mission.state is State.ALIGN)
+    assert run.world.forward_m > run.mission.cfg.lost.back_off_m
+    forward_m = run.world.forward_m
+    run.world.visible = False
+    run.until(lambda r: r.mission.state is State.RESEARCH)
+    assert run.world.forward_m == pytest.approx(forward_m, abs=0.01)
+
+
 def test_a_lock_that_keeps_breaking_lands_at_the_align_timeout() -> None:
     cfg = load_config().replace("align", timeout_s=10.0, lock_time_s=1.0)
     run = start(cfg)

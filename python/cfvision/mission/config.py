@@ -259,8 +259,8 @@ class ApproachConfig:
         1.0,
         "a marker that leaves the view within this of the stand-off (aligned as the forward"
         " gate asks) hands the rest over to the odometry, as the thesis's blind move did:"
-        " close in, the corners leave the frame first, and a search there turns the vehicle"
-        " beside the stand; 0: hold and search again",
+        " close in, the corners leave the frame first; 0: back off (lost.back_off_m), hold"
+        " and search again",
     )
     timeout_s: float = _num(60.0, 1.0, 600.0, "approach within this, else land")
 
@@ -286,6 +286,16 @@ class LostConfig:
         0.5, 0.05, 10.0, "no accepted measurement this long counts as lost (the filter coasts)"
     )
     hold_s: float = _num(1.5, 0.0, 30.0, "hold position this long after losing it")
+    back_off_m: float = _num(
+        0.45,
+        0.0,
+        3.0,
+        "a marker lost nearer than this (its last estimate) is first backed away from, straight"
+        " back on the odometry to this distance, and the hold and search begin there: close"
+        " in the marker may not fit the frame, and a search turn swings the vehicle beside"
+        " the stand; 0: hold where it was lost",
+    )
+    back_off_speed_mps: float = _num(0.1, 0.02, 0.5, "the speed of that back-off")
     timeout_s: float = _num(12.0, 0.5, 300.0, "lost this long in all (hold + search), then land")
 
 

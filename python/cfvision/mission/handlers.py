@@ -187,18 +187,55 @@ class _Search(_Searching):
 
 
 class _Hold(_Searching):
-    """The marker lost: hold position. Entered when it was lost, so its entry time is also
-    where RESEARCH's timeout counts from."""
+    """The marker lost: hold position; lost nearer than `lost.back_off_m`, first back away
+    from it on the odometry to that distance, where it fits the frame again and a search turn
+    is clear of the stand. Entered when it was lost, so its entry time is also where
+    RESEARCH's timeout counts from; the hold's own time counts from the end of the back-off."""
+
+    limit_s: float  # the back-off's time bound (NaN: not decided yet; 0: no back-off)
+    t_held_s: float  # when the hold began (the back-off ended; NaN: not yet)
+
+    def enter(self, t_s: float, prev: State) -> None:
+        super().enter(t_s, prev)
+        self.limit_s = math.nan
+        self.t_held_s = math.nan
 
     def step(self, m: Mission, inp: TickInputs) -> Command:
         lost = m.cfg.lost
         if self.confirmed(m) and inp.accepted:
             m._go(State.ALIGN, inp.t_s, "marker back in view")
             return m._servo(inp)
-        if inp.t_s - self.t_entered_s > lost.hold_s:
-            m._go(State.RESEARCH, inp.t_s, f"marker lost for {lost.hold_s:g} s: searching")
+        backing = self.back_off(m, inp)
+        if backing is not None:
+            return backing
+        if inp.t_s - self.t_held_s > lost.hold_s:
+            held_s = inp.t_s - self.t_entered_s
+            m._go(State.RESEARCH, inp.t_s, f"marker lost for {held_s:.1f} s: searching")
             return m._sweep()
         return m._hover()
+
+    def back_off(self, m: Mission, inp: TickInputs) -> Command | None:
+        """Straight back (the body faced the marker) until `lost.back_off_m` in front of
+        where the marker was last seen, on the odometry, bounded in time; None once there,
+        or when there is no need (lost farther out) or no odometry to measure it on."""
+        if not math.isnan(self.t_held_s):
+            return None
+        lost = m.cfg.lost
+        speed = lost.back_off_speed_mps
+        tel = inp.telemetry
+        forward_m = math.nan
+        if m.lost_at is not None and tel is not None and _has_odometry(tel):
+            forward_m = m.lost_at.forward_of(tel.x_m, tel.y_m)
+        if math.isnan(self.limit_s):
+            short_m = lost.back_off_m - forward_m  # NaN without odometry: no back-off
+            self.limit_s = 3.0 * short_m / speed if short_m > 0.0 else 0.0
+        elapsed_s = inp.t_s - self.t_entered_s
+        if elapsed_s < self.limit_s and not forward_m >= lost.back_off_m:
+            return m._hover(vx=-speed)  # a telemetry gap (NaN) keeps on: the time bounds it
+        if self.limit_s > 0.0:
+            m.event = f"backed off to {forward_m:.2f} m from where the marker was lost"
+        self.t_held_s = inp.t_s
+        return None
 
 
 class _Research(_Searching):

@@ -44,6 +44,12 @@ class MarkerOnOdometry:
         c, s = math.cos(self.axis_rad), math.sin(self.axis_rad)
         return self.x_m + c * forward_m - s * lateral_m, self.y_m + s * forward_m + c * lateral_m
 
+    def forward_of(self, x_m: float, y_m: float) -> float:
+        """How far in front of the marker (along its x axis) the odometry point (x_m, y_m) is."""
+        return math.cos(self.axis_rad) * (x_m - self.x_m) + math.sin(self.axis_rad) * (
+            y_m - self.y_m
+        )
+
 
 @dataclass(frozen=True)
 class MarkerVelocity:

@@ -47,6 +47,7 @@ from cfvision.mission.handlers import (
 )
 from cfvision.mission.marker_motion import (
     MarkerMotionEstimator,
+    MarkerOnOdometry,
     MarkerVelocity,
     marker_on_odometry,
 )
@@ -151,6 +152,8 @@ class Mission:
         # when it has been slow enough to land on (NaN: it is not); its velocity when the
         # landing began, and the fastest it was seen to move.
         self._motion = MarkerMotionEstimator(config.marker_motion.window_s)
+        # Where the marker was last seen on the odometry when it was lost (None: no odometry).
+        self.lost_at: MarkerOnOdometry | None = None
         self.marker_velocity: MarkerVelocity | None = None
         self._slow_since_s = math.nan
         self.marker_velocity_at_land: MarkerVelocity | None = None
@@ -449,6 +452,7 @@ class Mission:
         elif est is not None and est.cmd_yaw_rate_rad_s != 0.0:
             self._sweep_sign = math.copysign(1.0, est.cmd_yaw_rate_rad_s)
         self._window.clear()  # the errors before the loss say nothing of those after it
+        self.lost_at = self._motion.latest
         self._motion.clear()  # nor does the marker's track say where it went meanwhile
         self.marker_velocity = None
         self._hold_anchor = None
