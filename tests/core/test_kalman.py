@@ -258,17 +258,22 @@ N_AXES = st.integers(1, 5)
 
 
 @st.composite
-def scenarios(draw: st.DrawFn) -> tuple[dict[str, Any], list[tuple[Any, ...]]]:
+def scenarios(
+    draw: st.DrawFn, process_noise: bool = True
+) -> tuple[dict[str, Any], list[tuple[Any, ...]]]:
     n = draw(N_AXES)
+    accel = st.floats(1e-3, 10.0) if process_noise else st.just(0.0)
+    meas = st.floats(1e-4, 10.0) if process_noise else st.floats(1e-2, 10.0)
     config: dict[str, Any] = dict(
         n_axes=n,
         # A zero measurement variance makes the filter an exact interpolator whose velocity is
         # a difference quotient of rounding residuals: ill-posed, so both backends cannot agree
         # to 1e-9 there. It has its own test (singular innovation covariance). No process noise
         # with a near-exact measurement comes close to that (CI found NIS 1.5e-9 apart with
-        # accel 0 and a variance of 1e-4): the process noise is kept off zero too.
-        accel_noise=draw(st.lists(st.floats(1e-3, 10.0), min_size=n, max_size=n)),
-        meas_noise=draw(st.lists(st.floats(1e-4, 10.0), min_size=n, max_size=n)),
+        # accel 0 and a variance of 1e-4): the process noise is kept off zero here, and
+        # zero process noise has its own test with the variance kept off zero.
+        accel_noise=draw(st.lists(accel, min_size=n, max_size=n)),
+        meas_noise=draw(st.lists(meas, min_size=n, max_size=n)),
         angular=draw(st.lists(st.booleans(), min_size=n, max_size=n)),
         gate_nis=draw(st.sampled_from([math.inf, 0.5, 4.0, 16.0, 100.0])),
         max_rejections=draw(st.integers(0, 4)),
@@ -329,7 +334,20 @@ def run_op(kf: Any, op: tuple[Any, ...]) -> Any:
 @settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenarios())
 def test_parity_rust_python(scenario: tuple[dict[str, Any], list[tuple[Any, ...]]]) -> None:
-    config, ops = scenario
+    check_parity(*scenario)
+
+
+@settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenarios(process_noise=False))
+def test_parity_without_process_noise(
+    scenario: tuple[dict[str, Any], list[tuple[Any, ...]]],
+) -> None:
+    """A constant-velocity filter with no process noise (a still target taken as exactly
+    still): the covariance only shrinks, so this is where rounding grows most."""
+    check_parity(*scenario)
+
+
+def check_parity(config: dict[str, Any], ops: list[tuple[Any, ...]]) -> None:
     rust, py = RUST.PoseKalman(**config), PY.PoseKalman(**config)
     np.testing.assert_allclose(rust.gates, py.gates, rtol=1e-12)
     for op in ops:
