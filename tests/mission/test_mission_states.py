@@ -260,20 +260,26 @@ def test_a_marker_lost_near_the_stand_off_is_flown_onto_it_on_odometry() -> None
     assert abs(run.world.lateral_m) < 0.02
 
 
-def test_a_marker_lost_close_in_is_backed_away_from_before_any_search_turn() -> None:
+@pytest.mark.parametrize("yaw_off_deg", [0.0, 25.0])
+def test_a_marker_lost_close_in_is_backed_away_from_before_any_search_turn(
+    yaw_off_deg: float,
+) -> None:
     """A close loss that is not handed over (here the handover is off; in flight the marker
-    may turn or move) backs straight away from the marker on the odometry to
-    lost.back_off_m first: a search turn beside the stand would swing the vehicle into it.
-    Only there the hold and the search begin, and a marker seen again is flown onto."""
+    may turn or move) backs away from the marker along its axis on the odometry to
+    lost.back_off_m first, whichever way the body faces: a search turn beside the stand
+    would swing the vehicle into it. Only there the hold and the search begin, and a marker
+    seen again is flown onto."""
     cfg = load_config().replace("approach", lost_handover_m=0.0)
     run = start(cfg)
     servo_m = run.mission.servo_standoff_m
     run.until(lambda r: r.mission.state is State.APPROACH and r.world.forward_m < servo_m + 0.05)
     assert run.world.forward_m < cfg.lost.back_off_m - 0.1
-    lateral_m, yaw_rad = run.world.lateral_m, run.world.yaw_rel_rad
     run.world.visible = False
+    run.world.yaw_rel_rad += math.radians(yaw_off_deg)  # a gust turns it as the marker goes
     run.until(lambda r: r.mission.state is State.HOLD)
     hold, held_from_m = run.mission.transitions[-1], run.world.forward_m
+    lateral_m, yaw_rad = run.world.lateral_m, run.world.yaw_rel_rad
+    assert abs(math.degrees(yaw_rad)) >= yaw_off_deg / 3  # still turned away at the loss
     run.until(lambda r: r.mission.state is not State.HOLD)
     m = run.mission
     assert m.state is State.RESEARCH

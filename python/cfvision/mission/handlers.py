@@ -193,11 +193,13 @@ class _Hold(_Searching):
     RESEARCH's timeout counts from; the hold's own time counts from the end of the back-off."""
 
     limit_s: float  # the back-off's time bound (NaN: not decided yet; 0: no back-off)
+    command: Command  # the back-off's last command
     t_held_s: float  # when the hold began (the back-off ended; NaN: not yet)
 
     def enter(self, t_s: float, prev: State) -> None:
         super().enter(t_s, prev)
         self.limit_s = math.nan
+        self.command = NOTHING
         self.t_held_s = math.nan
 
     def step(self, m: Mission, inp: TickInputs) -> Command:
@@ -215,25 +217,28 @@ class _Hold(_Searching):
         return m._hover()
 
     def back_off(self, m: Mission, inp: TickInputs) -> Command | None:
-        """Straight back (the body faced the marker) until `lost.back_off_m` in front of
-        where the marker was last seen, on the odometry, bounded in time; None once there,
-        or when there is no need (lost farther out) or no odometry to measure it on."""
+        """Away from where the marker was last seen, along its axis on the odometry, until
+        `lost.back_off_m` in front of it, bounded in time; None once there, or when there is
+        no need (lost farther out) or no odometry to fly it on."""
         if not math.isnan(self.t_held_s):
             return None
         lost = m.cfg.lost
         speed = lost.back_off_speed_mps
         tel = inp.telemetry
-        forward_m = math.nan
-        if m.lost_at is not None and tel is not None and _has_odometry(tel):
-            forward_m = m.lost_at.forward_of(tel.x_m, tel.y_m)
+        seen = m.lost_at
+        forward_m = math.nan  # NaN: no odometry this tick
+        if seen is not None and tel is not None and _has_odometry(tel):
+            forward_m = seen.forward_of(tel.x_m, tel.y_m)
+            # the marker's axis (odometry frame) turned into the body frame
+            self.command = m._hover(*_rotate(seen.axis_rad - tel.yaw_rad, speed, 0.0))
         if math.isnan(self.limit_s):
             short_m = lost.back_off_m - forward_m  # NaN without odometry: no back-off
             self.limit_s = 3.0 * short_m / speed if short_m > 0.0 else 0.0
         elapsed_s = inp.t_s - self.t_entered_s
         if elapsed_s < self.limit_s and not forward_m >= lost.back_off_m:
-            return m._hover(vx=-speed)  # a telemetry gap (NaN) keeps on: the time bounds it
+            return self.command  # a telemetry gap (NaN) keeps on: the time bounds it
         if self.limit_s > 0.0:
-            m.event = f"backed off to {forward_m:.2f} m from where the marker was lost"
+            m.event = f"backed off for {elapsed_s:.1f} s, to {forward_m:.2f} m from the marker"
         self.t_held_s = inp.t_s
         return None
 
