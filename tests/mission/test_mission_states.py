@@ -50,6 +50,7 @@ class World:
     vy_M: float = 0.0
     odometry_jitter_m: float = 0.0  # added to odometry x with alternating sign, tick by tick
     nearest_m: float = -math.inf  # an obstacle: the body gets no closer to the marker
+    farthest_m: float = math.inf  # one behind it: the body gets no farther
 
     def apply(self, kind: CommandKind, vx_b: float, vy_b: float, yaw_rate_rad_s: float,
               z: float, dt: float) -> None:  # fmt: skip
@@ -58,7 +59,9 @@ class World:
             yaw = self.yaw_rel_rad + math.pi
             c, s = math.cos(yaw), math.sin(yaw)
             self.vx_M, self.vy_M = c * vx_b - s * vy_b, s * vx_b + c * vy_b
-            self.forward_m = max(self.nearest_m, self.forward_m + self.vx_M * dt)
+            self.forward_m = min(
+                self.farthest_m, max(self.nearest_m, self.forward_m + self.vx_M * dt)
+            )
             self.lateral_m += self.vy_M * dt
             self.yaw_rel_rad += yaw_rate_rad_s * dt
             self.z_m = z
@@ -294,6 +297,31 @@ def test_a_marker_lost_close_in_is_backed_away_from_before_any_search_turn(
     assert m.outcome is Outcome.LANDED, m.reason
     seq = states_visited(m)
     assert seq[seq.index(State.RESEARCH) + 1] is State.ALIGN
+
+
+def test_a_back_off_that_cannot_move_ends_at_its_bound_and_the_search_still_runs() -> None:
+    """Blocked behind (or an odometry that does not move), the back-off gives up at its time
+    bound; the lost timeout counts from there, so the search still gets its time."""
+    cfg = load_config().replace("approach", lost_handover_m=0.0)
+    run = start(cfg)
+    servo_m = run.mission.servo_standoff_m
+    run.until(lambda r: r.mission.state is State.APPROACH and r.world.forward_m < servo_m + 0.05)
+    run.world.visible = False
+    run.world.farthest_m = run.world.forward_m
+    run.until(lambda r: r.mission.state is State.HOLD)
+    t_lost = run.t
+    yaw_rad, short_m = run.world.yaw_rel_rad, cfg.lost.back_off_m - run.world.forward_m
+    run.until(lambda r: r.mission.state is State.RESEARCH)
+    m = run.mission
+    bound_s = 2.0 * short_m / cfg.lost.back_off_speed_mps + 1.0
+    assert run.t - t_lost == pytest.approx(bound_s + cfg.lost.hold_s, abs=3 * DT)
+    run.until(None)
+    assert m.outcome is Outcome.ABORTED
+    assert "backing off" in m.reason and f"(> {cfg.lost.timeout_s:g} s)" in m.reason
+    # the search turned the vehicle (a sweep of lost.timeout_s less the hold)
+    assert abs(run.world.yaw_rel_rad - yaw_rad) > math.radians(90.0)
+    t_land = next(tr.t_s for tr in m.transitions if tr.to_state is State.LAND)
+    assert t_land - t_lost == pytest.approx(bound_s + cfg.lost.timeout_s, abs=3 * DT)
 
 
 def test_a_marker_lost_far_out_is_held_where_it_was_lost() -> None:

@@ -285,7 +285,9 @@ class LostConfig:
     lost_after_s: float = _num(
         0.5, 0.05, 10.0, "no accepted measurement this long counts as lost (the filter coasts)"
     )
-    hold_s: float = _num(1.5, 0.0, 30.0, "hold position this long after losing it")
+    hold_s: float = _num(
+        1.5, 0.0, 30.0, "hold position this long after losing it (after any back-off)"
+    )
     back_off_m: float = _num(
         0.45,
         0.0,
@@ -296,7 +298,9 @@ class LostConfig:
         " the stand; 0: hold where it was lost",
     )
     back_off_speed_mps: float = _num(0.1, 0.02, 0.5, "the speed of that back-off")
-    timeout_s: float = _num(12.0, 0.5, 300.0, "lost this long in all (hold + search), then land")
+    timeout_s: float = _num(
+        12.0, 0.5, 300.0, "lost this long in all (hold + search, after any back-off), then land"
+    )
 
 
 @dataclass(frozen=True)

@@ -189,8 +189,8 @@ class _Search(_Searching):
 class _Hold(_Searching):
     """The marker lost: hold position; lost nearer than `lost.back_off_m`, first back away
     from it on the odometry to that distance, where it fits the frame again and a search turn
-    is clear of the stand. Entered when it was lost, so its entry time is also where
-    RESEARCH's timeout counts from; the hold's own time counts from the end of the back-off."""
+    is clear of the stand. The hold's time, and the lost timeout (RESEARCH's), count from
+    the end of the back-off."""
 
     limit_s: float  # the back-off's time bound (NaN: not decided yet; 0: no back-off)
     command: Command  # the back-off's last command
@@ -211,34 +211,38 @@ class _Hold(_Searching):
         if backing is not None:
             return backing
         if inp.t_s - self.t_held_s > lost.hold_s:
-            held_s = inp.t_s - self.t_entered_s
-            m._go(State.RESEARCH, inp.t_s, f"marker lost for {held_s:.1f} s: searching")
+            m._go(State.RESEARCH, inp.t_s, f"marker lost for {lost.hold_s:g} s: searching")
             return m._sweep()
         return m._hover()
 
     def back_off(self, m: Mission, inp: TickInputs) -> Command | None:
         """Away from where the marker was last seen, along its axis on the odometry, until
-        `lost.back_off_m` in front of it, bounded in time; None once there, or when there is
-        no need (lost farther out) or no odometry to fly it on."""
+        `lost.back_off_m` in front of it, bounded in time (twice the time it takes, and a
+        second); None once there, or when there is no need (lost farther out) or no
+        odometry to fly it on."""
         if not math.isnan(self.t_held_s):
             return None
         lost = m.cfg.lost
         speed = lost.back_off_speed_mps
         tel = inp.telemetry
         seen = m.lost_at
+        elapsed_s = inp.t_s - self.t_entered_s
         forward_m = math.nan  # NaN: no odometry this tick
         if seen is not None and tel is not None and _has_odometry(tel):
             forward_m = seen.forward_of(tel.x_m, tel.y_m)
             # the marker's axis (odometry frame) turned into the body frame
             self.command = m._hover(*_rotate(seen.axis_rad - tel.yaw_rad, speed, 0.0))
         if math.isnan(self.limit_s):
-            short_m = lost.back_off_m - forward_m  # NaN without odometry: no back-off
-            self.limit_s = 3.0 * short_m / speed if short_m > 0.0 else 0.0
-        elapsed_s = inp.t_s - self.t_entered_s
+            if math.isnan(forward_m) and seen is not None and elapsed_s < lost.hold_s:
+                return m._hover()  # no odometry yet: wait for it (a hold's time at most)
+            short_m = lost.back_off_m - forward_m  # NaN: no odometry, no back-off
+            self.limit_s = 2.0 * short_m / speed + 1.0 if short_m > 0.0 else 0.0
         if elapsed_s < self.limit_s and not forward_m >= lost.back_off_m:
             return self.command  # a telemetry gap (NaN) keeps on: the time bounds it
         if self.limit_s > 0.0:
-            m.event = f"backed off for {elapsed_s:.1f} s, to {forward_m:.2f} m from the marker"
+            where = "" if math.isnan(forward_m) else f", to {forward_m:.2f} m from the marker"
+            bound = " (its time bound)" if elapsed_s >= self.limit_s else ""
+            m.event = f"backed off for {elapsed_s:.1f} s{bound}{where}"
         self.t_held_s = inp.t_s
         return None
 
@@ -254,9 +258,12 @@ class _Research(_Searching):
         timeout_s = m.cfg.lost.timeout_s
         if self.confirmed(m) and inp.estimate is not None:
             return m._found(inp)
-        lost_s = inp.t_s - self.hold.t_entered_s
+        lost_s = inp.t_s - self.hold.t_held_s
         if lost_s > timeout_s:
-            return m._land_now(f"marker lost for {lost_s:.1f} s (> {timeout_s:g} s)", inp)
+            backed_s = self.hold.t_held_s - self.hold.t_entered_s
+            after = f" after {backed_s:.1f} s backing off" if backed_s > 0.0 else ""
+            why = f"marker lost for {lost_s:.1f} s{after} (> {timeout_s:g} s)"
+            return m._land_now(why, inp)
         return m._sweep()
 
 
@@ -270,7 +277,8 @@ class _Servoing(StateHandler):
         return self.servo(m, inp, est)
 
     def lost(self, m: Mission, inp: TickInputs) -> Command:
-        """Without an estimate: hold position, then search again."""
+        """Without an estimate: hold position (backed away from a marker lost close in),
+        then search again."""
         return m._lose_marker(inp)
 
     def servo(self, m: Mission, inp: TickInputs, est: Estimate) -> Command:

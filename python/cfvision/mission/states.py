@@ -3,7 +3,8 @@
 takeoff -> search (slow yaw sweep, bounded) -> align -> lock (within tolerance for the lock
 time) -> approach (servo yaw and lateral while closing to the stand-off; forward only while
 yaw and lateral errors are small) -> land -> done. After the marker is found, losing it holds
-position, then searches again, then lands after a timeout. Every other exit (low battery, link
+position (backed away from it first when it was lost close in), then searches again, then lands
+after a timeout. Every other exit (low battery, link
 lost, stale or corrupt frames, leaving the allowed volume, the user's Ctrl-C, an exception)
 lands, or stops the motors where landing is impossible, and records why.
 
@@ -352,6 +353,9 @@ class Mission:
         self._t_last_accepted = -math.inf
         self._turn_to_marker_rad = math.nan
         self._window.clear()  # errors against the old marker say nothing of the new one
+        self._motion.clear()  # nor does its track on the odometry
+        self.marker_velocity = None
+        self.lost_at = None
         self._hold_anchor = None
         self._push_samples.clear()
         self._go(State.SEARCH, t, f"{leg.name} held: on to marker {self.target_id}")

@@ -17,7 +17,7 @@ class State(enum.Enum):
     LOCK = "lock"
     APPROACH = "approach"
     FINAL = "final"  # the blind stretch to the stand-off on the flow deck's odometry
-    HOLD = "hold"  # marker lost: hold position
+    HOLD = "hold"  # marker lost: hold position (lost close in: back away first)
     RESEARCH = "research"  # marker lost: search again
     LAND = "land"
     DONE = "done"
