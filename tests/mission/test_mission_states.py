@@ -299,6 +299,24 @@ def test_a_marker_lost_close_in_is_backed_away_from_before_any_search_turn(
     assert seq[seq.index(State.RESEARCH) + 1] is State.ALIGN
 
 
+def test_a_marker_seen_again_while_backing_off_is_flown_onto_again() -> None:
+    """Its corners back in the frame a few centimetres back: align again from there."""
+    cfg = load_config().replace("approach", lost_handover_m=0.0)
+    run = start(cfg)
+    servo_m = run.mission.servo_standoff_m
+    run.until(lambda r: r.mission.state is State.APPROACH and r.world.forward_m < servo_m + 0.05)
+    run.world.visible = False
+    run.until(lambda r: r.mission.state is State.HOLD)
+    t_lost, lost_m = run.t, run.world.forward_m
+    run.until(lambda r: r.world.forward_m > lost_m + 0.05 or r.t > t_lost + 10.0)
+    run.world.visible = True
+    run.until(lambda r: r.mission.state is not State.HOLD)
+    m = run.mission
+    assert m.state is State.ALIGN
+    assert m.transitions[-1].reason == "marker back in view as it backed off"
+    assert run.world.forward_m < cfg.lost.back_off_m
+
+
 def test_a_back_off_that_cannot_move_ends_at_its_bound_and_the_search_still_runs() -> None:
     """Blocked behind (or an odometry that does not move), the back-off gives up at its time
     bound; the lost timeout counts from there, so the search still gets its time."""

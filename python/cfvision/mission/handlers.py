@@ -205,7 +205,8 @@ class _Hold(_Searching):
     def step(self, m: Mission, inp: TickInputs) -> Command:
         lost = m.cfg.lost
         if self.confirmed(m) and inp.accepted:
-            m._go(State.ALIGN, inp.t_s, "marker back in view")
+            during = " as it backed off" if math.isnan(self.t_held_s) and self.limit_s > 0 else ""
+            m._go(State.ALIGN, inp.t_s, f"marker back in view{during}")
             return m._servo(inp)
         backing = self.back_off(m, inp)
         if backing is not None:
