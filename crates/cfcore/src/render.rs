@@ -94,6 +94,14 @@ fn check_ray_grid(rays: &[f32], (w, h): (usize, usize)) -> CoreResult<()> {
     Ok(())
 }
 
+/// Whether every value is finite: a branch per block of values, not per value (the kernels
+/// check a frame's rays on every call, and a per-value exit keeps the loop from vectorising).
+fn all_finite(values: &[f32]) -> bool {
+    values
+        .chunks(256)
+        .all(|block| block.iter().fold(true, |ok, v| ok & v.is_finite()))
+}
+
 /// The pixel box (x0, y0, x1, y1) is not empty and inside an image of `size`.
 fn check_box([x0, y0, x1, y1]: [usize; 4], (w, h): (usize, usize)) -> CoreResult<()> {
     if x0 >= x1 || y0 >= y1 || x1 > w || y1 > h {
@@ -317,7 +325,7 @@ pub fn trace_room(
     );
     let [row_back, row_front, row_left, row_right, row_floor, row_ceiling] =
         room.rows.map(|v| v as f32);
-    if !rays.iter().all(|c| c.is_finite()) {
+    if !all_finite(rays) {
         return Err(bad("rays", "not finite".into()));
     }
     let mut out = Vec::with_capacity(w * h);
@@ -435,10 +443,7 @@ pub fn blend_plane(
     }
     let (bw, bh) = (x1 - x0, y1 - y0);
     for y in y0..y1 {
-        if !rays[(y * iw + x0) * 2..(y * iw + x1) * 2]
-            .iter()
-            .all(|c| c.is_finite())
-        {
+        if !all_finite(&rays[(y * iw + x0) * 2..(y * iw + x1) * 2]) {
             return Err(bad("rays", format!("not finite at pixel row {y}")));
         }
     }
@@ -873,6 +878,20 @@ mod tests {
                 [(x - c.0) / f, (y - c.1) / f]
             })
             .collect()
+    }
+
+    #[test]
+    fn all_finite_finds_a_bad_value_anywhere() {
+        let mut v = vec![0.5f32; 1000];
+        assert!(all_finite(&v) && all_finite(&[]));
+        for i in [0, 255, 256, 511, 999] {
+            for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+                v[i] = bad;
+                assert!(!all_finite(&v), "{bad} at {i}");
+                v[i] = f32::MAX;
+                assert!(all_finite(&v));
+            }
+        }
     }
 
     #[test]
