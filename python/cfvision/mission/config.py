@@ -14,6 +14,7 @@ Angles are in degrees in the file, as people write them (`_deg`, `_deg_s`); each
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -280,7 +281,8 @@ class ApproachConfig:
 
 @dataclass(frozen=True)
 class LostConfig:
-    """The marker lost after it was found: hold, search again, then land."""
+    """The marker lost after it was found: back away if it was lost close in, hold, search
+    again, then land."""
 
     lost_after_s: float = _num(
         0.5, 0.05, 10.0, "no accepted measurement this long counts as lost (the filter coasts)"
@@ -834,7 +836,8 @@ def render_markdown() -> str:
     """The reference tables of docs/mission-config.md, from the definitions above."""
     lines: list[str] = []
     for name, cls in SECTIONS.items():
-        lines += [f"### `[{name}]`", "", (cls.__doc__ or "").strip(), ""]
+        # dedented: a docstring's continuation lines keep the class body's indent
+        lines += [f"### `[{name}]`", "", inspect.cleandoc(cls.__doc__ or ""), ""]
         lines += [*markdown_table(cls), ""]
     lines += _control_markdown()
     return "\n".join(lines)
