@@ -11,12 +11,13 @@
 //! - an *arm* runs from the corner along each of its two edges, at most ARM_PX long; in its
 //!   own frame (t along the edge from the corner, s across it, outward) the edge is
 //!   s = a0 + a1 t + a2 t^2;
-//! - the arm grows in stages (GROW_STAGES_PX, then its full length): each stage samples
-//!   profiles across the current curve, takes the derivative's centroid (as the first cycle of
-//!   the straight-line refinement does), fits the curve (a line in the first stage) with one
-//!   round of outlier removal;
+//! - the arm grows in stages (the schedule's `grow_px`, then its full length): each stage
+//!   samples profiles across the current curve, takes the derivative's centroid (as the first
+//!   cycle of the straight-line refinement does), fits the curve (a line in the first stage)
+//!   with one round of outlier removal;
 //! - the two arms of each corner are intersected (Newton on the two curve parameters);
-//! - FINAL_CYCLES more cycles sample along the fitted curves from the new corners and locate
+//! - the schedule's `final_cycles` more cycles sample along the fitted curves from the new
+//!   corners and locate
 //!   each edge point by the profile's integral between the quad's dark level and the point's
 //!   bright level, over a window that shrinks with the marker (a small marker's border is
 //!   thin, with white code cells behind it). For a step with any blur that fits in the window
@@ -43,10 +44,33 @@ type P2 = [f64; 2];
 pub const ARM_PX: f64 = 24.0;
 /// ...and at most this fraction of the edge (the two arms of an edge never overlap).
 pub const ARM_FRACTION: f64 = 0.5;
-/// Lengths of the arms' first growth stages, pixels (a line over the first, a parabola after).
-pub const GROW_STAGES_PX: [f64; 1] = [12.0];
-/// Cycles along the fitted curves that locate the edge by the profile's integral.
-pub const FINAL_CYCLES: usize = 2;
+/// How the arms are grown and how often they are measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Schedule {
+    /// Lengths of the arms' first growth stages, pixels (a line over the first, a parabola
+    /// after), before the full length.
+    pub grow_px: &'static [f64],
+    /// Cycles along the fitted curves that locate the edge by the profile's integral.
+    pub final_cycles: usize,
+}
+
+/// For a quad the lens model cannot straighten (a corner at or beyond its fold): the curvature
+/// there is strong, and both the short first stage and the second integral cycle matter (with
+/// either left out the bench's 0.15 m bin, across the thesis lens's fold, misses its corners
+/// by 0.11-0.19 px RMS instead of 0.08-0.09).
+pub const AT_FOLD: Schedule = Schedule {
+    grow_px: &[12.0],
+    final_cycles: 2,
+};
+
+/// For a caller without a calibration: the curve is a mild lens's bow (a sagitta well under a
+/// module on a marker of 48 px and more), a line along the whole arm locates it and one
+/// integral cycle measures it, in about half AT_FOLD's time (on rendered near-range frames of
+/// the thesis lens the corners came out as close to the truth, 0.057 against 0.059 px p50).
+pub const MILD: Schedule = Schedule {
+    grow_px: &[],
+    final_cycles: 1,
+};
 /// Half-width of the window the profile is integrated over: the marker's extent across the
 /// edge times INTEGRAL_HALF_PER_EXTENT (a quarter of an 8-module border, so that the white
 /// code cells behind a small marker's thin border stay out of it), within MIN..MAX pixels (the
@@ -278,6 +302,7 @@ pub(super) fn refine_curved(
     image: &GrayImage<'_>,
     rough_px: &[P2; 4],
     search_px: f64,
+    schedule: Schedule,
 ) -> RefineOutput {
     let nan4 = [f64::NAN; 4];
     let orientation = area2(rough_px).signum();
@@ -356,9 +381,9 @@ pub(super) fn refine_curved(
     };
 
     let later = LATER_SEARCH_PX.min(search_px);
-    let n_grow = GROW_STAGES_PX.len() + 1;
+    let n_grow = schedule.grow_px.len() + 1;
     let mut corners = *rough_px;
-    for cycle in 0..n_grow + FINAL_CYCLES {
+    for cycle in 0..n_grow + schedule.final_cycles {
         let growing = cycle < n_grow;
         let range_px = if cycle == 0 { search_px } else { later };
         let degree = if cycle == 0 { 1 } else { 2 };
@@ -368,7 +393,7 @@ pub(super) fn refine_curved(
         let mut arm_start = [0usize; 9];
         let mut counts = [0usize; 8];
         for (k, arm) in arms.iter().enumerate() {
-            let length = match GROW_STAGES_PX.get(cycle) {
+            let length = match schedule.grow_px.get(cycle) {
                 Some(stage) => stage.min(arm.len),
                 None => arm.len,
             };
@@ -537,11 +562,13 @@ mod tests {
             [truth[2][0] + 0.7, truth[2][1] + 1.1],
             [truth[3][0] - 1.1, truth[3][1] - 0.6],
         ];
-        let out = refine_curved(&image, &rough, 2.5);
-        assert!(out.ok(), "{}", out.status.describe());
-        for (i, (got, want)) in out.corners.iter().zip(&truth).enumerate() {
-            let err = norm(sub(*got, *want));
-            assert!(err < 0.05, "corner {i}: {err} px");
+        for schedule in [AT_FOLD, MILD] {
+            let out = refine_curved(&image, &rough, 2.5, schedule);
+            assert!(out.ok(), "{schedule:?}: {}", out.status.describe());
+            for (i, (got, want)) in out.corners.iter().zip(&truth).enumerate() {
+                let err = norm(sub(*got, *want));
+                assert!(err < 0.05, "{schedule:?}, corner {i}: {err} px");
+            }
         }
         // The edges bow by pixels, so lines through the whole edges miss the corners.
         // (Here they refuse the edges as not straight; were they to pass, they must miss.)

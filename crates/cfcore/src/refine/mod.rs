@@ -221,7 +221,12 @@ pub fn refine_quad_curved(
             format!("must be in [{MIN_SEARCH_PX}, {MAX_SEARCH_PX}] pixels, got {search_px}"),
         ));
     }
-    Ok(curves::refine_curved(image, rough_px, search_px))
+    Ok(curves::refine_curved(
+        image,
+        rough_px,
+        search_px,
+        curves::MILD,
+    ))
 }
 
 /// Refines the rough corners (distorted image pixels) of a quad with a dark border on a
@@ -276,7 +281,14 @@ pub fn refine_quad(
                 });
                 match straight {
                     Some(q) => *c = q,
-                    None => return Ok(curves::refine_curved(image, rough_px, search_px)),
+                    None => {
+                        return Ok(curves::refine_curved(
+                            image,
+                            rough_px,
+                            search_px,
+                            curves::AT_FOLD,
+                        ))
+                    }
                 }
             }
         }

@@ -23,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cfvision.core.twin.geometry import CameraModel, f64_array
-from cfvision.core.twin.refine.curves import refine_curved
+from cfvision.core.twin.refine.curves import AT_FOLD, MILD, refine_curved
 from cfvision.core.twin.refine.fit import (
     MAX_EDGE_RMS_PX,
     MIN_EDGE_POINTS,
@@ -109,7 +109,7 @@ def refine_quad(
                 f"bad rough quad: side {i} is {side:.2f} px, shorter than {MIN_SIDE_PX:g} px"
             )
     if curved:
-        return refine_curved(img, rough, search_px)
+        return refine_curved(img, rough, search_px, MILD)
     space = _Space(lens)
     if lens is None:
         corners = rough.copy()
@@ -121,7 +121,7 @@ def refine_quad(
         if not valid.all():
             # Beyond the fold (or close to it, see refine/mod.rs MIN_STRAIGHTENING_DET): no straight
             # edges to fit, curved ones in the image.
-            return refine_curved(img, rough, search_px)
+            return refine_curved(img, rough, search_px, AT_FOLD)
     orientation = math.copysign(1.0, _area2(corners)) if _area2(corners) != 0.0 else 0.0
     if orientation == 0.0 or not _is_convex(corners, orientation):
         return failed("bad rough quad: the rough corners do not form a convex quad")

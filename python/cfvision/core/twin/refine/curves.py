@@ -47,8 +47,20 @@ F64 = npt.NDArray[np.float64]
 
 ARM_PX = 24.0
 ARM_FRACTION = 0.5
-GROW_STAGES_PX = (12.0,)
-FINAL_CYCLES = 2
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """The arms' growth stages (pixels) before their full length, and the integral cycles
+    after (refine/curves.rs Schedule)."""
+
+    grow_px: tuple[float, ...]
+    final_cycles: int
+
+
+# A corner at or beyond the lens model's fold; no calibration (a mild lens's bow).
+AT_FOLD = Schedule((12.0,), 2)
+MILD = Schedule((), 1)
 MAX_INTEGRAL_HALF_PX = 2.0
 MIN_INTEGRAL_HALF_PX = 0.75
 INTEGRAL_HALF_PER_EXTENT = 1.0 / 30.0
@@ -207,7 +219,7 @@ def _edge_of(k: int) -> int:
     return (k // 2 + 3) % 4 if k % 2 == 0 else k // 2
 
 
-def refine_curved(image: _Image, rough: F64, search_px: float) -> RefineResult:
+def refine_curved(image: _Image, rough: F64, search_px: float, schedule: Schedule) -> RefineResult:
     """Refines rough corners (distorted pixels, either winding) from curved edges near each
     corner; per-edge figures combine its two arms (RMS: the larger; points: the sum)."""
     nan4 = np.full(4, math.nan)
@@ -254,9 +266,10 @@ def refine_curved(image: _Image, rough: F64, search_px: float) -> RefineResult:
         )
 
     later = min(LATER_SEARCH_PX, search_px)
-    n_grow = len(GROW_STAGES_PX) + 1
+    grow = schedule.grow_px
+    n_grow = len(grow) + 1
     corners = rough.copy()
-    for cycle in range(n_grow + FINAL_CYCLES):
+    for cycle in range(n_grow + schedule.final_cycles):
         growing = cycle < n_grow
         range_px = search_px if cycle == 0 else later
         degree = 1 if cycle == 0 else 2
@@ -264,9 +277,7 @@ def refine_curved(image: _Image, rough: F64, search_px: float) -> RefineResult:
             _probe_arm(
                 image,
                 arm,
-                min(GROW_STAGES_PX[cycle], arm.length)
-                if cycle < len(GROW_STAGES_PX)
-                else arm.length,
+                min(grow[cycle], arm.length) if cycle < len(grow) else arm.length,
                 range_px,
                 not growing,
             )
