@@ -45,7 +45,8 @@ def test_backends_expose_the_same_names() -> None:
 
 def _stub_parameters(fn: ast.FunctionDef) -> list[str]:
     a = fn.args
-    every = [*a.posonlyargs, *a.args, *a.kwonlyargs]
+    every = [*a.posonlyargs, *a.args, *([a.vararg] if a.vararg else []), *a.kwonlyargs]
+    every += [a.kwarg] if a.kwarg else []
     return [p.arg for p in every if p.arg not in ("self", "cls")]
 
 

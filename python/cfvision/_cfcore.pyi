@@ -29,10 +29,11 @@ gating off) are the only non-finite results.
 Arrays are float64 unless stated.
 """
 
-from typing import final
+from typing import Any, Self, final
 
 import numpy as np
 import numpy.typing as npt
+from typing_extensions import disjoint_base
 
 from cfvision.core.frame import FrameCoreConfig
 
@@ -48,6 +49,7 @@ __all__ = [
     "PoseSolution",
     "RefineResult",
     "UpdateResult",
+    "VehicleCore",
     "__version__",
     "blend_plane",
     "bowed_plane_uv",
@@ -652,3 +654,101 @@ class FrameCore:
     @property
     def config(self) -> FrameCoreConfig:
         """The configuration it was built from (the same object)."""
+
+# --- the simulator's vehicle --------------------------------------------------------------
+_Bounds = tuple[float, float, float, float, float, float]
+_Box = tuple[_Bounds, tuple[float, float, float, float] | None]
+
+@disjoint_base
+class VehicleCore:
+    """The simulated vehicle's state and physics step (crates/cfcore/src/vehicle.rs), the
+    base class of `cfvision.sim.physics.vehicle.Vehicle`, which configures it; the twin's
+    is the same step in Python, to the bit. Its arguments come from that class, not from
+    users: `_configure` checks the parameters and the step, the rest is taken as given.
+    A vehicle at rest at the origin until configured (the constructor's arguments are the
+    subclass's, ignored here)."""
+
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+    yaw: float
+    yaw_rate: float
+    _yaw_acc: float
+    on_ground: bool
+    crashed: bool
+    t_s: float
+    _ax_c: float
+    _ay_c: float
+    _vi_bx: float
+    _vi_by: float
+    thrust_n: float
+    motor_command: float
+    _az_c: float
+    _z_integral: float
+    _gyro_bias: float
+    _flow_bias_x: float
+    _flow_bias_y: float
+    _flow_nx: float
+    _flow_ny: float
+    _range_timer: float
+    range_m: float
+    roll: float
+    pitch: float
+    roll_rate: float
+    pitch_rate: float
+    _f_last: tuple[float, float, float]
+    _flow_drift: tuple[float, float]
+    specific_force_body: tuple[float, float, float]
+    def __new__(cls, *_args: Any, **_kwargs: Any) -> Self: ...
+    @property
+    def dt_s(self) -> float:
+        """The step (s), as configured."""
+    @property
+    def _noise_left(self) -> int:
+        """Standard normal draws pushed and not taken yet."""
+    def _configure(
+        self,
+        params: dict[str, float],
+        dt_s: float,
+        velocity_delay_steps: int,
+        yaw_delay_steps: int,
+    ) -> None:
+        """The vehicle's parameters (`sim.physics.vehicle.core_params`: every key required),
+        the step (s, positive) and the transport delays in whole steps."""
+    def _set_geometry(
+        self,
+        room: tuple[float, float, float, float],
+        obstacles: list[_Box],
+        surfaces: list[_Box],
+    ) -> None:
+        """What it can touch: the room (back_x, front_x, half_width, height) and boxes
+        ((x_min, x_max, y_min, y_max, z_min, z_max), a moved stand's placement (dx, dy, dz,
+        dyaw_deg) or None)."""
+    def _push_noise(self, values: list[float]) -> None:
+        """Standard normal draws for the steps to come, in order."""
+    def _draw(self) -> float:
+        """The next draw; RuntimeError when none is left."""
+    def _step(
+        self,
+        estimate: Any,
+        setpoint: Any,
+        motors_allowed: bool,
+        t_s: float,
+        wind_mps: tuple[float, float, float],
+        voltage_v: float,
+    ) -> tuple[
+        float,
+        tuple[float, float, float, float, float, float] | None,
+        tuple[str, int, float] | None,
+    ]:
+        """One step ending at `t_s` under `setpoint` (a `Setpoint`), the controllers acting
+        on `estimate` (an `OnboardEstimate`, updated in place); `voltage_v`: the battery's
+        terminal voltage. (power drawn W, touchdown (t, x, y, z, vertical and horizontal
+        speed) or None, crash ("wall" | "ceiling" | "obstacle" with its index | "ground" with
+        its speed) or None). RuntimeError before `_configure` or with fewer than 5 draws
+        left (a step takes at most 5)."""
+    def height_above_ground_m(self) -> float:
+        """Height of the body above the surface below it (m)."""

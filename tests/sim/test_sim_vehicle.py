@@ -8,15 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from cfvision.core.twin.vehicle import electrical_power_w, ground_effect_gain
 from cfvision.sim.physics.battery import Battery, BatteryConfig, resting_voltage
 from cfvision.sim.physics.geometry import Geometry, marker_stand
-from cfvision.sim.physics.vehicle import (
-    G_MPS2,
-    Vehicle,
-    VehicleConfig,
-    electrical_power_w,
-    ground_effect_gain,
-)
+from cfvision.sim.physics.vehicle import G_MPS2, Vehicle, VehicleConfig
 from cfvision.sim.wire.setpoint import NULL_SETPOINT, Mode, Setpoint
 
 DT = 0.002

@@ -14,6 +14,7 @@ pub mod pose;
 pub mod refine;
 pub mod render;
 mod simd;
+pub mod vehicle;
 
 #[cfg(feature = "python")]
 mod py;

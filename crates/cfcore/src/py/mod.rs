@@ -14,6 +14,7 @@ mod frame_config;
 mod marker_set;
 mod pose;
 mod render;
+mod vehicle;
 mod vision;
 
 impl From<CoreError> for PyErr {
@@ -49,5 +50,6 @@ fn _cfcore(m: &Bound<'_, PyModule>) -> PyResult<()> {
     marker_set::register(m)?;
     vision::register(m)?;
     render::register(m)?;
+    vehicle::register(m)?;
     Ok(())
 }

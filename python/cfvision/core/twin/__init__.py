@@ -29,6 +29,7 @@ from cfvision.core.twin.pose import (
 from cfvision.core.twin.refine import RefineResult
 from cfvision.core.twin.refine.sampling import sample_quad
 from cfvision.core.twin.render import blend_plane, bowed_plane_uv, quantize_frame, trace_room
+from cfvision.core.twin.vehicle import VehicleCore
 
 
 def refine_quad(
@@ -75,6 +76,7 @@ __all__ = [
     "PoseSolution",
     "RefineResult",
     "UpdateResult",
+    "VehicleCore",
     "__version__",
     "blend_plane",
     "bowed_plane_uv",

@@ -22,39 +22,30 @@ Physical error sources besides the sensors' (keys of the scenario's `[vehicle]` 
 docs/scenario.md): the wind (`[wind]`, `sim.physics.wind`, and gusts) pushes with `drag_per_s`
 times its speed per unit mass; near the floor the rotors gain thrust (ground effect, off by
 default); a touchdown with horizontal speed slides to rest under Coulomb friction.
+
+The step runs in the Rust core (`_cfcore.VehicleCore`, crates/cfcore/src/vehicle.rs, the base
+class of `Vehicle`: 500 steps a simulated second made it a fifth of a lockstep trial in Python);
+its twin `cfvision.core.twin.vehicle` is the same step in Python, and the two agree to the bit
+(tests/sim/test_vehicle_core.py). The simulator imports the core class directly: a class needs
+its base when it is defined, not a backend chosen per flight.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from cfvision.frames import wrap_angle
+from cfvision._cfcore import VehicleCore
 from cfvision.sim.physics.battery import Battery
-from cfvision.sim.physics.geometry import Geometry
+from cfvision.sim.physics.geometry import Box, Geometry
 from cfvision.sim.physics.vehicle_config import G_MPS2, VehicleConfig
-from cfvision.sim.wire.setpoint import THRUST_FULL_SCALE, Mode, Setpoint
+from cfvision.sim.wire.setpoint import Setpoint
 
-# A battery voltage at which the motors give their rated thrust, and how thrust falls with it.
-_THRUST_REFERENCE_V = 4.2
-# The ToF ranger samples every 25 ms; the estimator's height correction gain per sample.
-_RANGE_PERIOD_S = 0.025
-_RANGE_GAIN = 0.35
-# The height the firmware's flow model uses at least (kalman_core/mm_flow.c).
-_FLOW_HEIGHT_FLOOR_M = 0.1
-# A vehicle whose motors stop spins its yaw down with this time constant.
-_SPIN_DOWN_TAU_S = 0.3
+# Standard normal draws are fetched from the generator in blocks of this many.
 _NOISE_BLOCK = 4096
-# The height integrator contributes at most this vertical speed (the firmware's iLimit).
-_Z_INTEGRAL_LIMIT_MPS = 0.5
-# ... and integrates only near the setpoint, so a take-off step does not wind it up.
-_Z_INTEGRAL_BAND_M = 0.25
-# The velocity loop's integral term is capped where the firmware's output is: 1.1 times the
-# 20 deg tilt limit over kp 25 deg per m/s (position_controller_pid.c, rpLimitOverhead).
-_VEL_INTEGRAL_CAP_MPS = 1.1 * 20.0 / 25.0
 
 
 @dataclass(frozen=True)
@@ -112,67 +103,49 @@ class OnboardEstimate:
     yaw_rad: float = 0.0
 
 
-class _Noise:
-    """Standard normal draws, fetched from the generator in blocks (it is called ~10 times a
-    step)."""
-
-    def __init__(self, rng: np.random.Generator) -> None:
-        self._rng = rng
-        # As Python floats: indexing a list is several times cheaper than a numpy array.
-        self._block: list[float] = rng.standard_normal(_NOISE_BLOCK).tolist()
-        self._i = 0
-
-    def __call__(self) -> float:
-        if self._i >= _NOISE_BLOCK:
-            self._block = self._rng.standard_normal(_NOISE_BLOCK).tolist()
-            self._i = 0
-        value = self._block[self._i]
-        self._i += 1
-        return value
+# Draws a step takes at most (the core's MAX_DRAWS_PER_STEP): the block is topped up first.
+_MAX_DRAWS_PER_STEP = 5
+# The VehicleConfig values the core's step reads, besides mass_kg (a property).
+_CORE_PARAMS = (
+    "base_mass_kg", "camera", "camera_power_w", "electronics_power_w", "hover_power_w",
+    "max_thrust_n", "max_tilt_deg", "motor_tau_s", "velocity_wn_rad_s", "velocity_zeta",
+    "velocity_integral_time_s", "yaw_rate_wn_rad_s", "yaw_rate_zeta", "height_gain_per_s",
+    "height_integral_per_s2", "vertical_wn_rad_s", "vertical_zeta", "position_gain_per_s",
+    "max_speed_xy_mps", "max_speed_z_mps", "yaw_gain_per_s", "max_yaw_rate_deg_s",
+    "attitude_tau_s", "drag_per_s", "flow_scale_error", "flow_noise_mps", "flow_bias_mps",
+    "flow_bias_tau_s", "flow_min_height_m", "flow_height_from_estimate", "ground_effect",
+    "rotor_radius_m", "rotor_height_m", "ground_effect_max_gain", "ground_friction",
+    "range_noise_m", "range_bias_m", "body_radius_m", "crash_speed_mps",
+)  # fmt: skip
 
 
-class _Delay:
-    """A fixed transport delay of whole steps."""
-
-    def __init__(self, steps: int, initial: tuple[float, ...]) -> None:
-        self._queue: deque[tuple[float, ...]] = deque([initial] * steps)
-
-    def push(self, value: tuple[float, ...]) -> tuple[float, ...]:
-        if not self._queue:
-            return value
-        self._queue.append(value)
-        return self._queue.popleft()
+def core_params(config: VehicleConfig) -> dict[str, float]:
+    """The configuration as the core's `VehicleCore._configure` takes it (flags as 0/1)."""
+    params = {key: float(getattr(config, key)) for key in _CORE_PARAMS}
+    params["mass_kg"] = config.mass_kg
+    return params
 
 
-def electrical_power_w(config: VehicleConfig, thrust_n: float) -> float:
-    """Power drawn from the battery at total thrust `thrust_n`: motors (momentum theory,
-    power ~ thrust^1.5, scaled from hovering the base mass), electronics, the camera."""
-    hover_thrust_base = config.base_mass_kg * G_MPS2
-    motors = config.hover_power_w * (max(thrust_n, 0.0) / hover_thrust_base) ** 1.5
-    camera = config.camera_power_w if config.camera else 0.0
-    return motors + config.electronics_power_w + camera
+def core_geometry(geometry: Geometry) -> tuple[Any, list[Any], list[Any]]:
+    """The room, obstacles and surfaces as the core's `VehicleCore._set_geometry` takes them."""
+
+    def box(b: Box) -> Any:
+        bounds = (b.x_min_m, b.x_max_m, b.y_min_m, b.y_max_m, b.z_min_m, b.z_max_m)
+        p = b.placement
+        return bounds, None if p.still else (p.dx_m, p.dy_m, p.dz_m, p.dyaw_deg)
+
+    r = geometry.room
+    room = (r.back_x_m, r.front_x_m, r.half_width_m, r.height_m)
+    return room, [box(b) for b in geometry.obstacles], [box(b) for b in geometry.surfaces]
 
 
-def ground_effect_gain(config: VehicleConfig, rotor_height_m: float) -> float:
-    """Thrust in ground effect over thrust far from it, with the rotors `rotor_height_m` above
-    the surface below: Cheeseman and Bennett (1955), T/T_inf = 1 / (1 - k (R / 4z)^2), scaled
-    by k = `config.ground_effect` and capped (it diverges at z = R/4)."""
-    k = config.ground_effect
-    if k == 0.0:
-        return 1.0
-    cap = config.ground_effect_max_gain
-    ratio = k * (config.rotor_radius_m / (4.0 * max(rotor_height_m, 1e-6))) ** 2
-    if ratio >= 1.0 - 1.0 / cap:
-        return cap
-    return 1.0 / (1.0 - ratio)
+class Vehicle(VehicleCore):
+    """The simulated vehicle. Its true state (x, y, z, vx, vy, vz, yaw, roll, pitch and their
+    rates, on_ground, crashed, thrust_n, motor_command, range_m...) and its physics step are
+    the core's (`_cfcore.VehicleCore`, crates/cfcore/src/vehicle.rs: the step runs 500 times a
+    simulated second; its twin, the same step in Python, is `cfvision.core.twin.vehicle`);
+    the configuration, battery, geometry, on-board estimate and touchdowns are kept here."""
 
-
-def _rotate(angle_rad: float, x: float, y: float) -> tuple[float, float]:
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return (c * x - s * y, s * x + c * y)
-
-
-class Vehicle:
     def __init__(
         self,
         config: VehicleConfig,
@@ -185,56 +158,45 @@ class Vehicle:
         rng: np.random.Generator,
         battery: Battery,
     ) -> None:
-        self.config = config
-        self.geometry = geometry
-        self.battery = battery
-        self.dt_s = dt_s
-        self._noise = _Noise(rng)
         c = config
+        self.config = config
+        self.battery = battery
+        self._rng = rng
+        self._configure(
+            core_params(c), dt_s, round(c.velocity_delay_s / dt_s), round(c.yaw_rate_delay_s / dt_s)
+        )
+        self.geometry = geometry
+        self._push_noise(rng.standard_normal(_NOISE_BLOCK).tolist())
         # True state in W.
         self.x, self.y = x_m, y_m
         self.z = geometry.ground_height_m(x_m, y_m)
-        self.vx = self.vy = self.vz = 0.0
         self.yaw = yaw_rad
-        self.yaw_rate = 0.0
-        self._yaw_acc = 0.0
-        self.on_ground = True
-        self.crashed = False
         self.crash_reason = ""
         self.touchdowns: list[Touchdown] = []
-        self.t_s = 0.0
-        # Controller state: commanded horizontal acceleration in E, vertical specific force.
-        self._ax_c = self._ay_c = 0.0
-        # The velocity loop's integral of the body-frame error, in m (the firmware's pidVX/VY).
-        self._vi_bx = self._vi_by = 0.0
-        self._f_last = (0.0, 0.0, 0.0)
-        self.thrust_n = 0.0
-        self.motor_command = 0.0  # 0..65535, as stabilizer.thrust logs it
-        self._vel_delay = _Delay(round(c.velocity_delay_s / dt_s), (0.0, 0.0))
-        self._yaw_delay = _Delay(round(c.yaw_rate_delay_s / dt_s), (0.0,))
-        self._az_c = 0.0  # commanded vertical acceleration
-        self._z_integral = 0.0
         # Sensors and estimator. The gyro bias is fixed per flight (per seed).
-        self._gyro_bias = math.radians(c.gyro_bias_deg_s) * self._noise()
-        self._flow_bias_x = c.flow_bias_mps * self._noise()
-        self._flow_bias_y = c.flow_bias_mps * self._noise()
-        self._flow_nx = self._flow_ny = 0.0
+        self._gyro_bias = math.radians(c.gyro_bias_deg_s) * self._draw()
+        self._flow_bias_x = c.flow_bias_mps * self._draw()
+        self._flow_bias_y = c.flow_bias_mps * self._draw()
         # The steady drift's direction, from a stream of its own: turning the drift on leaves
         # every other noise of the flight as it was.
         heading = np.random.default_rng(rng.spawn(1)[0]).uniform(0.0, 2.0 * math.pi)
         drift_mps = c.flow_drift_m_per_min / 60.0
         self._flow_drift = (drift_mps * math.cos(heading), drift_mps * math.sin(heading))
-        self._range_timer = 0.0
-        self.range_m = 0.0
         self.estimate = OnboardEstimate()
         self.reset_estimator(0.0, 0.0, 0.0)
         self.estimate.z_m = self.height_above_ground_m() + c.range_bias_m
-        # Last specific force in the body frame (for acc.* logs) and body rates (gyro.*).
+        # Last specific force in the body frame (for acc.* logs).
         self.specific_force_body = (0.0, 0.0, G_MPS2)
-        self.roll = self.pitch = 0.0
-        self.roll_rate = self.pitch_rate = 0.0
 
-    # -- estimator ----------------------------------------------------------------------------
+    @property
+    def geometry(self) -> Geometry:
+        return self._geometry
+
+    @geometry.setter
+    def geometry(self, geometry: Geometry) -> None:
+        self._geometry = geometry
+        self._obstacle_names = [b.name for b in geometry.obstacles]
+        self._set_geometry(*core_geometry(geometry))
 
     def reset_estimator(self, x_m: float, y_m: float, yaw_rad: float) -> None:
         """kalman.resetEstimation: the estimate restarts at (x, y) with heading `yaw_rad`."""
@@ -242,53 +204,6 @@ class Vehicle:
         est.x_m, est.y_m = x_m, y_m
         est.vx_mps = est.vy_mps = 0.0
         est.yaw_rad = yaw_rad
-
-    def height_above_ground_m(self) -> float:
-        return self.z - self.geometry.ground_height_m(self.x, self.y)
-
-    def _update_estimate(self, dt: float) -> None:
-        c, est, n = self.config, self.estimate, self._noise
-        est.yaw_rad = wrap_angle(est.yaw_rad + (self.yaw_rate + self._gyro_bias) * dt)
-        height = self.height_above_ground_m()
-        # Flow bias wanders (Ornstein-Uhlenbeck); the noise is short-correlated and grows with
-        # height, as the flow deck's does.
-        a = dt / c.flow_bias_tau_s
-        kb = c.flow_bias_mps * math.sqrt(2.0 * a)
-        self._flow_bias_x += -a * self._flow_bias_x + kb * n()
-        self._flow_bias_y += -a * self._flow_bias_y + kb * n()
-        an = dt / 0.05
-        sigma = c.flow_noise_mps * max(height, 0.1) / 0.5
-        self._flow_nx += -an * self._flow_nx + sigma * math.sqrt(2.0 * an) * n()
-        self._flow_ny += -an * self._flow_ny + sigma * math.sqrt(2.0 * an) * n()
-        if self.on_ground or height < c.flow_min_height_m:
-            bx = by = 0.0
-        else:
-            vbx, vby = _rotate(-self.yaw, self.vx, self.vy)
-            scale = 1.0 + c.flow_scale_error
-            if c.flow_height_from_estimate:
-                scale *= max(est.z_m, _FLOW_HEIGHT_FLOOR_M) / max(height, 1e-3)
-            bx = vbx * scale + self._flow_drift[0] + self._flow_bias_x + self._flow_nx
-            by = vby * scale + self._flow_drift[1] + self._flow_bias_y + self._flow_ny
-        est.vx_mps, est.vy_mps = _rotate(est.yaw_rad, bx, by)
-        est.x_m += est.vx_mps * dt
-        est.y_m += est.vy_mps * dt
-        # Height: predict with the vertical velocity, correct with each ToF sample.
-        est.vz_mps = self.vz
-        est.z_m += est.vz_mps * dt
-        self._range_timer += dt
-        if self._range_timer >= _RANGE_PERIOD_S:
-            self._range_timer -= _RANGE_PERIOD_S
-            tilt_cos = max(math.cos(self.roll) * math.cos(self.pitch), 0.2)
-            self.range_m = max(height / tilt_cos + c.range_bias_m + c.range_noise_m * n(), 0.0)
-            est.z_m += _RANGE_GAIN * (self.range_m * tilt_cos - est.z_m)
-
-    # -- controller and physics ---------------------------------------------------------------
-
-    def max_thrust_now_n(self) -> float:
-        return min(
-            self.config.max_thrust_n,
-            self.config.max_thrust_n * 1.2 * self.battery.voltage_v / _THRUST_REFERENCE_V,
-        )
 
     def step(
         self,
@@ -299,260 +214,28 @@ class Vehicle:
         wind_mps: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         """Advances by one `dt_s` ending at `t_s`, under `setpoint`."""
-        c, est, dt = self.config, self.estimate, self.dt_s
-        self.t_s = t_s
-        mass = c.mass_kg
-        a_max = G_MPS2 * math.tan(math.radians(c.max_tilt_deg))
-        motors_on = motors_allowed and not self.crashed
-
-        # Yaw: rate command (absolute yaw through a proportional loop), delayed.
-        if setpoint.mode_yaw == Mode.ABS:
-            err = wrap_angle(math.radians(setpoint.yaw_deg) - est.yaw_rad)
-            r_max = math.radians(c.max_yaw_rate_deg_s)
-            r_sp = max(-r_max, min(r_max, c.yaw_gain_per_s * err))
-        elif setpoint.mode_yaw == Mode.VELOCITY:
-            r_sp = math.radians(setpoint.yaw_rate_deg_s)
-        else:
-            r_sp = 0.0
-        (r_sp,) = self._yaw_delay.push((r_sp,))
-
-        # Horizontal: commanded acceleration in E.
-        if setpoint.mode_xy == Mode.ABS:
-            vx_sp = c.position_gain_per_s * (setpoint.x_m - est.x_m) + setpoint.vx_mps
-            vy_sp = c.position_gain_per_s * (setpoint.y_m - est.y_m) + setpoint.vy_mps
-            speed = math.hypot(vx_sp, vy_sp)
-            if speed > c.max_speed_xy_mps:
-                vx_sp, vy_sp = (
-                    vx_sp * c.max_speed_xy_mps / speed,
-                    vy_sp * c.max_speed_xy_mps / speed,
-                )
-        elif setpoint.mode_xy == Mode.VELOCITY:
-            vx_sp, vy_sp = setpoint.vx_mps, setpoint.vy_mps
-            if setpoint.velocity_body:
-                vx_sp, vy_sp = _rotate(est.yaw_rad, vx_sp, vy_sp)
-        else:
-            vx_sp = vy_sp = 0.0
-        vx_sp, vy_sp = self._vel_delay.push((vx_sp, vy_sp))
-        if setpoint.mode_xy != Mode.DISABLE:
-            wn, zeta = c.velocity_wn_rad_s, c.velocity_zeta
-            ex, ey = vx_sp - est.vx_mps, vy_sp - est.vy_mps
-            if c.velocity_integral_time_s > 0.0 and motors_on and not self.on_ground:
-                ix, iy = self._velocity_integral(ex, ey, est.yaw_rad, dt)
-                ex, ey = ex + ix, ey + iy
-            self._ax_c += (wn * wn * ex - 2.0 * zeta * wn * self._ax_c) * dt
-            self._ay_c += (wn * wn * ey - 2.0 * zeta * wn * self._ay_c) * dt
-        else:
-            self._vi_bx = self._vi_by = 0.0
-            # Attitude mode (legacy, z-distance, level-out): tilt toward the asked angles.
-            fwd = G_MPS2 * math.tan(
-                math.radians(max(-c.max_tilt_deg, min(c.max_tilt_deg, -setpoint.pitch_deg)))
-            )
-            left = -G_MPS2 * math.tan(
-                math.radians(max(-c.max_tilt_deg, min(c.max_tilt_deg, setpoint.roll_deg)))
-            )
-            tx, ty = _rotate(est.yaw_rad, fwd, left)
-            k = min(dt / c.attitude_tau_s, 1.0)
-            self._ax_c += (tx - self._ax_c) * k
-            self._ay_c += (ty - self._ay_c) * k
-        a_c = math.hypot(self._ax_c, self._ay_c)
-        if a_c > a_max:
-            self._ax_c, self._ay_c = self._ax_c * a_max / a_c, self._ay_c * a_max / a_c
-
-        # Vertical specific force.
-        if setpoint.mode_z in (Mode.ABS, Mode.VELOCITY):
-            if setpoint.mode_z == Mode.ABS and motors_on:
-                err = setpoint.z_m - est.z_m
-                vz_sp = (
-                    c.height_gain_per_s * err
-                    + c.height_integral_per_s2 * self._z_integral
-                    + setpoint.vz_mps
-                )
-                # Integrate only in the air, near the setpoint and below the speed limit (no
-                # wind-up on the floor or during a long climb).
-                if (
-                    not self.on_ground
-                    and abs(vz_sp) < c.max_speed_z_mps
-                    and abs(err) < _Z_INTEGRAL_BAND_M
-                ):
-                    self._z_integral += err * dt
-                    limit = _Z_INTEGRAL_LIMIT_MPS / max(c.height_integral_per_s2, 1e-9)
-                    self._z_integral = max(-limit, min(limit, self._z_integral))
+        if self._noise_left < _MAX_DRAWS_PER_STEP:
+            # The generator is the vehicle's alone: fetching the next block early gives the
+            # same draws in the same order.
+            self._push_noise(self._rng.standard_normal(_NOISE_BLOCK).tolist())
+        power_w, touchdown, crash = self._step(
+            self.estimate, setpoint, motors_allowed, t_s, wind_mps, self.battery.voltage_v
+        )
+        if touchdown is not None:
+            self.touchdowns.append(Touchdown(*touchdown))
+        if crash is not None:
+            what, index, speed = crash
+            if what == "obstacle":
+                self.crash_reason = f"hit the {self._obstacle_names[index]}"
+            elif what == "ground":
+                self.crash_reason = f"hit the ground at {speed:.2f} m/s"
             else:
-                self._z_integral = 0.0
-                vz_sp = setpoint.vz_mps
-            vz_sp = max(-c.max_speed_z_mps, min(c.max_speed_z_mps, vz_sp))
-            wn, zeta = c.vertical_wn_rad_s, c.vertical_zeta
-            self._az_c += (wn * wn * (vz_sp - est.vz_mps) - 2.0 * zeta * wn * self._az_c) * dt
-            f_cap_now = self.max_thrust_now_n() / mass
-            self._az_c = max(-G_MPS2, min(f_cap_now - G_MPS2, self._az_c))
-            f_z = G_MPS2 + self._az_c
-            f_x, f_y = self._ax_c, self._ay_c
-        else:
-            thrust = c.max_thrust_n * setpoint.thrust / THRUST_FULL_SCALE
-            f_total = thrust / mass
-            tilt = math.atan2(math.hypot(self._ax_c, self._ay_c), G_MPS2)
-            f_z = f_total * math.cos(tilt)
-            scale = f_total * math.sin(tilt) / max(math.hypot(self._ax_c, self._ay_c), 1e-9)
-            f_x, f_y = self._ax_c * scale, self._ay_c * scale
-        f_z = max(f_z, 0.0)
-        # Saturation: vertical first, the rest of the thrust for tilting.
-        f_cap = self.max_thrust_now_n() / mass
-        if f_z > f_cap:
-            f_z, f_x, f_y = f_cap, 0.0, 0.0
-        else:
-            room = math.sqrt(f_cap * f_cap - f_z * f_z)
-            f_h = math.hypot(f_x, f_y)
-            if f_h > room:
-                f_x, f_y = f_x * room / f_h, f_y * room / f_h
-        if not motors_on:
-            # The motors spin down with their time constant rather than stopping dead (a
-            # broken vehicle stops at once).
-            decay = 0.0 if self.crashed else math.exp(-dt / c.motor_tau_s)
-            f_x, f_y, f_z = (decay * f for f in self._f_last)
-            if f_z < 1e-3 * G_MPS2:
-                f_x = f_y = f_z = 0.0
-        self._f_last = (f_x, f_y, f_z)
-        self.thrust_n = mass * math.sqrt(f_x * f_x + f_y * f_y + f_z * f_z)
-        self.motor_command = THRUST_FULL_SCALE * self.thrust_n / c.max_thrust_n
-        # Near the floor the same motor thrust lifts more (the motors and their power as
-        # commanded; the air gives the gain).
-        gain = ground_effect_gain(c, self.height_above_ground_m() + c.rotor_height_m)
-        f_x, f_y, f_z = f_x * gain, f_y * gain, f_z * gain
-
-        # The body tilts with its yaw estimate; in W the force turns by (yaw - yaw_est).
-        fwx, fwy = _rotate(self.yaw - est.yaw_rad, f_x, f_y)
-        self._integrate(dt, fwx, fwy, f_z, r_sp, motors_on, wind_mps)
-        self._update_estimate(dt)
-        self.battery.step(dt, self._power_w())
-
-    def _integrate(
-        self,
-        dt: float,
-        fwx: float,
-        fwy: float,
-        f_z: float,
-        r_sp: float,
-        motors_on: bool,
-        wind: tuple[float, float, float],
-    ) -> None:
-        c = self.config
-        # Yaw rate loop.
-        if motors_on and not self.on_ground:
-            wn, zeta = c.yaw_rate_wn_rad_s, c.yaw_rate_zeta
-            measured = self.yaw_rate + self._gyro_bias
-            self._yaw_acc += (wn * wn * (r_sp - measured) - 2.0 * zeta * wn * self._yaw_acc) * dt
-            self.yaw_rate += self._yaw_acc * dt
-        elif self.on_ground:
-            self.yaw_rate = self._yaw_acc = 0.0
-        else:
-            self.yaw_rate -= self.yaw_rate * dt / _SPIN_DOWN_TAU_S
-            self._yaw_acc = 0.0
-        self.yaw = wrap_angle(self.yaw + self.yaw_rate * dt)
-
-        # Attitude from the thrust direction, in the body's yaw frame.
-        fbx, fby = _rotate(-self.yaw, fwx, fwy)
-        prev_roll, prev_pitch = self.roll, self.pitch
-        if self.crashed and self.on_ground:
-            self.roll, self.pitch = math.pi / 2.0, 0.0  # lying on its side
-        elif self.on_ground or (fbx == 0.0 and fby == 0.0 and f_z == 0.0):
-            self.roll = self.pitch = 0.0 if self.on_ground else self.roll
-        else:
-            self.pitch = math.atan2(fbx, f_z)
-            self.roll = math.atan2(-fby, math.hypot(fbx, f_z))
-        self.roll_rate = (self.roll - prev_roll) / dt
-        self.pitch_rate = (self.pitch - prev_pitch) / dt
-        self.specific_force_body = (fbx, fby, f_z) if not self.on_ground else (0.0, 0.0, G_MPS2)
-
-        if self.on_ground:
-            if f_z > G_MPS2 and not self.crashed:
-                self.on_ground = False  # lift-off
-            else:
-                self.vz = 0.0
-                self._ax_c = self._ay_c = 0.0
-                self._vi_bx = self._vi_by = 0.0
-                self._az_c = min(self._az_c, 0.0)  # the floor holds it up: no wind-up
-                if self._slide(dt):
-                    return
-        # The fitted responses already contain the vehicle's own drag in still air; wind adds
-        # the force of air moving past it, drag_per_s * wind per unit mass.
-        drag = c.drag_per_s
-        ax = fwx + drag * wind[0]
-        ay = fwy + drag * wind[1]
-        az = f_z - G_MPS2 + drag * wind[2]
-        self.vx += ax * dt
-        self.vy += ay * dt
-        self.vz += az * dt
-        self.x += self.vx * dt
-        self.y += self.vy * dt
-        self.z += self.vz * dt
-        hit = self.geometry.collision(self.x, self.y, self.z, c.body_radius_m)
-        if hit is not None and not self.crashed:
-            self.crash(f"hit the {hit}")
-            self.vx = self.vy = 0.0
-            self.vz = min(self.vz, 0.0)
-        ground = self.geometry.ground_height_m(self.x, self.y)
-        if self.z <= ground:
-            self._touch_down(ground)
-
-    def _slide(self, dt: float) -> bool:
-        """One step on the floor: a horizontal speed left from the touchdown decays under
-        Coulomb friction, mu g (the normal force taken as the weight). False if it slid off
-        the surface it stood on (it is in the air again)."""
-        speed = math.hypot(self.vx, self.vy)
-        if speed > 0.0:
-            decel = self.config.ground_friction * G_MPS2
-            slowed = max(speed - decel * dt, 0.0)
-            # Constant deceleration: the mean speed over the step, or the rest of the way
-            # (v^2 / 2a) when it stops within it.
-            dist = 0.5 * (speed + slowed) * dt if slowed > 0.0 else speed * speed / (2.0 * decel)
-            x, y = self.x + self.vx * dist / speed, self.y + self.vy * dist / speed
-            if self.geometry.collision(x, y, self.z, self.config.body_radius_m) is not None:
-                slowed = 0.0  # it slid into something: it stops there
-            else:
-                self.x, self.y = x, y
-            self.vx, self.vy = self.vx * slowed / speed, self.vy * slowed / speed
-        ground = self.geometry.ground_height_m(self.x, self.y)
-        if ground < self.z - 1e-9:
-            self.on_ground = False  # off the edge of a take-off platform
-            return False
-        self.z = ground
-        return True
-
-    def _touch_down(self, ground: float) -> None:
-        c = self.config
-        down = max(-self.vz, 0.0)
-        across = math.hypot(self.vx, self.vy)
-        self.touchdowns.append(Touchdown(self.t_s, self.x, self.y, ground, down, across))
-        if down > c.crash_speed_mps and not self.crashed:
-            self.crash(f"hit the ground at {down:.2f} m/s")
-        self.z = ground
-        self.vz = 0.0
-        if self.crashed or math.isinf(c.ground_friction):
-            self.vx = self.vy = 0.0  # a broken vehicle tumbles to a stop where it fell
-        self._ax_c = self._ay_c = 0.0
-        self._vi_bx = self._vi_by = 0.0
-        self._az_c = min(self._az_c, 0.0)
-        self.on_ground = True
-
-    def _velocity_integral(
-        self, ex: float, ey: float, yaw_rad: float, dt: float
-    ) -> tuple[float, float]:
-        """The integral term in E, as a velocity error (I / T_i). The firmware integrates the
-        body-frame velocity error (position_controller_pid.c); its output is capped with the
-        tilt limit, which this cap on the term mirrors (kp * term <= 1.1 * 20 deg)."""
-        bx, by = _rotate(-yaw_rad, ex, ey)
-        t_i = self.config.velocity_integral_time_s
-        cap = _VEL_INTEGRAL_CAP_MPS * t_i
-        self._vi_bx = max(-cap, min(cap, self._vi_bx + bx * dt))
-        self._vi_by = max(-cap, min(cap, self._vi_by + by * dt))
-        return _rotate(yaw_rad, self._vi_bx / t_i, self._vi_by / t_i)
+                self.crash_reason = f"hit the {what}"
+        self.battery.step(self.dt_s, power_w)
 
     def crash(self, reason: str) -> None:
         self.crashed = True
         self.crash_reason = reason
-
-    def _power_w(self) -> float:
-        return electrical_power_w(self.config, self.thrust_n)
 
     def truth(self, t_s: float) -> TruePose:
         return TruePose(
