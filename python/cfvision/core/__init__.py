@@ -1,7 +1,9 @@
 """Backend choice: the Rust core (`cfvision._cfcore`, default) or its pure-Python twin.
 
 Both expose the same names (see `cfvision/_cfcore.pyi`); code asks for one with
-`load_backend` and never imports either directly.
+`load_backend` and never imports either directly, but for the simulator's vehicle
+(`sim.physics.vehicle.Vehicle` derives from the Rust `VehicleCore`: a class needs its base
+when it is defined; the twin's is its bit-exact reference in the tests).
 """
 
 from __future__ import annotations

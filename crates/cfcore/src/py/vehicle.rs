@@ -301,7 +301,7 @@ vehicle_methods! {
     /// battery's terminal voltage. Returns (power W, touchdown or None, crash or None).
     #[pyo3(signature = (estimate, setpoint, motors_allowed, t_s, wind_mps, voltage_v))]
     fn _step(
-        &mut self,
+        slf: &Bound<'_, Self>,
         estimate: &Bound<'_, PyAny>,
         setpoint: &Bound<'_, PyAny>,
         motors_allowed: bool,
@@ -310,22 +310,29 @@ vehicle_methods! {
         voltage_v: f64,
     ) -> PyResult<StepReport> {
         guard("VehicleCore._step", || {
-            if self.core.dt_s <= 0.0 {
-                return Err(PyRuntimeError::new_err(
-                    "VehicleCore: _configure was not called",
-                ));
-            }
-            if self.core.noise.len() < MAX_DRAWS_PER_STEP {
-                return Err(PyRuntimeError::new_err(format!(
-                    "VehicleCore: {} noise draws left, a step may take {MAX_DRAWS_PER_STEP}",
-                    self.core.noise.len()
-                )));
-            }
+            // The Python objects are read before the vehicle is borrowed and written after:
+            // while it is borrowed no Python code runs, so another thread (the simulator's
+            // server reading its state) never finds it borrowed.
             let sp = read_setpoint(setpoint)?;
             let before = read_estimate(estimate)?;
             let mut est = before;
             let (wx, wy, wz) = wind_mps;
-            let out = self.core.step(&mut est, &sp, motors_allowed, t_s, [wx, wy, wz], voltage_v);
+            let out = {
+                let mut this = slf.try_borrow_mut()?;
+                if this.core.dt_s <= 0.0 {
+                    return Err(PyRuntimeError::new_err(
+                        "VehicleCore: _configure was not called",
+                    ));
+                }
+                if this.core.noise.len() < MAX_DRAWS_PER_STEP {
+                    return Err(PyRuntimeError::new_err(format!(
+                        "VehicleCore: {} noise draws left, a step may take {MAX_DRAWS_PER_STEP}",
+                        this.core.noise.len()
+                    )));
+                }
+                let (core, wind) = (&mut this.core, [wx, wy, wz]);
+                core.step(&mut est, &sp, motors_allowed, t_s, wind, voltage_v)
+            };
             write_estimate(estimate, &est, &before)?;
             let touchdown = out.touchdown.map(|t| {
                 (
