@@ -1210,6 +1210,83 @@ def test_quantize_frame(call: Call) -> None:
 
 
 # --- sizes that would not fit in memory are refused before anything is allocated ------------
+# --- the simulator's vehicle (its inputs come from sim.physics.vehicle, checked there and in
+# _configure; the step is fuzzed with the setpoints the firmware lets through: finite) ---------
+VEHICLE_STATE = [
+    "x", "y", "z", "vx", "vy", "vz", "yaw", "yaw_rate", "on_ground", "crashed", "t_s",
+    "thrust_n", "motor_command", "range_m", "roll", "pitch", "roll_rate", "pitch_rate",
+    "specific_force_body",
+]  # fmt: skip
+
+
+@st.composite
+def vehicle_calls(draw: st.DrawFn) -> tuple[Call, bool, list[tuple[Any, ...]]]:
+    from cfvision.sim.physics.vehicle import VehicleConfig, core_params
+
+    params: dict[str, Any] = dict(core_params(VehicleConfig()))
+    dt: object = 0.002
+    hostile = draw(st.integers(0, 3))
+    if hostile == 1:
+        del params[draw(st.sampled_from(sorted(params)))]
+    elif hostile == 2:
+        params[draw(st.sampled_from(sorted(params)))] = draw(weird_real())
+    elif hostile == 3:
+        dt = draw(st.one_of(weird_real(), st.just(0.0), st.just(-0.002)))
+    mode = st.integers(0, 2)
+    value = floats(-5.0, 5.0)
+    setpoint = st.builds(
+        SimpleNamespace,
+        mode_xy=mode, mode_z=mode, mode_yaw=mode, x_m=value, y_m=value, z_m=floats(0.0, 1.5),
+        vx_mps=value, vy_mps=value, vz_mps=value, velocity_body=st.booleans(), roll_deg=value,
+        pitch_deg=value, yaw_deg=floats(-400.0, 400.0), yaw_rate_deg_s=floats(-300.0, 300.0),
+        thrust=floats(0.0, 65535.0),
+    )  # fmt: skip
+    step = st.tuples(
+        setpoint,
+        st.booleans(),
+        st.tuples(value, value, value),
+        floats(3.0, 4.2),
+        st.integers(1, 60),
+    )
+    return ((params, dt, 2, 1), {}), hostile > 0, draw(st.lists(step, max_size=6))
+
+
+@fuzzes("VehicleCore", "VehicleCore.dt_s", "VehicleCore.height_above_ground_m")
+@fuzzes(*(f"VehicleCore.{n}" for n in VEHICLE_STATE))
+@FUZZ
+@given(vehicle_calls())
+def test_vehicle_core(case: tuple[Call, bool, list[tuple[Any, ...]]]) -> None:
+    """A hostile configuration is refused alike (naming the argument); a valid one steps
+    alike through random setpoints held for a while (state, estimate and reports to the bit)."""
+    from cfvision.sim.physics.vehicle import OnboardEstimate
+
+    configure, hostile, steps = case
+    objs = (RUST.VehicleCore(), TWIN.VehicleCore())
+    made = tuple(run(o._configure, configure, ["params", "dt_s"]) for o in objs)
+    if not compare(made, f"VehicleCore._configure{configure!r}", results=False) or hostile:
+        return
+    ests = (OnboardEstimate(), OnboardEstimate())
+    for o in objs:
+        o._set_geometry((-1.5, 4.0, 3.0, 2.5), [((-0.01, 0.0, -0.2, 0.2, 0.0, 1.0), None)], [])
+        o.x = 1.0
+    rng = np.random.default_rng(len(steps))
+    k = 0
+    for sp, motors, wind, volts, hold in steps:
+        for _ in range(hold):
+            k += 1
+            draws = rng.standard_normal(5).tolist()
+            outs = []
+            for o, est in zip(objs, ests, strict=True):
+                o._push_noise(draws)
+                outs.append(o._step(est, sp, motors, k * 0.002, wind, volts))
+            where = f"VehicleCore step {k} {sp!r}"
+            assert repr(outs[0]) == repr(outs[1]), where
+            assert repr(ests[0]) == repr(ests[1]), where
+            for name in [*VEHICLE_STATE, "dt_s"]:
+                assert repr(getattr(objs[0], name)) == repr(getattr(objs[1], name)), where
+            assert objs[0].height_above_ground_m() == objs[1].height_above_ground_m(), where
+
+
 def test_sizes_are_bounded_before_allocating(core: ModuleType) -> None:
     with pytest.raises(ValueError, match=r"^n_axes: must be an integer in \[1, 64\]"):
         core.PoseKalman(30000, [1.0] * 30000, [1.0] * 30000, [False] * 30000)

@@ -9,6 +9,7 @@ from collections import deque
 from types import SimpleNamespace
 from typing import Any, Protocol
 
+from cfvision.core.twin.checks import real
 from cfvision.frames import wrap_angle
 
 G_MPS2 = 9.81
@@ -32,6 +33,19 @@ THRUST_FULL_SCALE = 65535.0
 # Normal draws one step takes at most (flow bias and noise on two axes, one range sample).
 MAX_DRAWS_PER_STEP = 5
 _DISABLE, _ABS, _VELOCITY = 0, 1, 2
+# The parameters `_configure` takes (vehicle.rs Params), every one required.
+PARAM_KEYS = (
+    "mass_kg", "base_mass_kg", "camera", "camera_power_w", "electronics_power_w",
+    "hover_power_w", "max_thrust_n", "max_tilt_deg", "motor_tau_s", "velocity_wn_rad_s",
+    "velocity_zeta", "velocity_integral_time_s", "yaw_rate_wn_rad_s", "yaw_rate_zeta",
+    "height_gain_per_s", "height_integral_per_s2", "vertical_wn_rad_s", "vertical_zeta",
+    "position_gain_per_s", "max_speed_xy_mps", "max_speed_z_mps", "yaw_gain_per_s",
+    "max_yaw_rate_deg_s", "attitude_tau_s", "drag_per_s", "flow_scale_error",
+    "flow_noise_mps", "flow_bias_mps", "flow_bias_tau_s", "flow_min_height_m",
+    "flow_height_from_estimate", "ground_effect", "rotor_radius_m", "rotor_height_m",
+    "ground_effect_max_gain", "ground_friction", "range_noise_m", "range_bias_m",
+    "body_radius_m", "crash_speed_mps",
+)  # fmt: skip
 
 Bounds = tuple[float, float, float, float, float, float]
 Placement = tuple[float, float, float, float]
@@ -161,8 +175,16 @@ class VehicleCore:
         velocity_delay_steps: int,
         yaw_delay_steps: int,
     ) -> None:
-        self._p = SimpleNamespace(**params)
-        self._dt_s = float(dt_s)
+        values: dict[str, float] = {}
+        for key in PARAM_KEYS:
+            if key not in params:
+                raise ValueError(f"params: missing the key {key!r}")
+            values[key] = real(f"params[{key!r}]", params[key])
+        dt = real("dt_s", dt_s)
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt_s: must be a positive number of seconds, got {dt}")
+        self._p = SimpleNamespace(**values)
+        self._dt_s = dt
         self._vel_delay = _Delay(velocity_delay_steps, (0.0, 0.0))
         self._yaw_delay = _Delay(yaw_delay_steps, (0.0,))
 
