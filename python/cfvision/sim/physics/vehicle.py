@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from cfvision._cfcore import VehicleCore
+from cfvision.core.twin.vehicle import PARAM_KEYS
 from cfvision.sim.physics.battery import Battery
 from cfvision.sim.physics.geometry import Box, Geometry
 from cfvision.sim.physics.vehicle_config import G_MPS2, VehicleConfig
@@ -105,25 +106,12 @@ class OnboardEstimate:
 
 # Draws a step takes at most (the core's MAX_DRAWS_PER_STEP): the block is topped up first.
 _MAX_DRAWS_PER_STEP = 5
-# The VehicleConfig values the core's step reads, besides mass_kg (a property).
-_CORE_PARAMS = (
-    "base_mass_kg", "camera", "camera_power_w", "electronics_power_w", "hover_power_w",
-    "max_thrust_n", "max_tilt_deg", "motor_tau_s", "velocity_wn_rad_s", "velocity_zeta",
-    "velocity_integral_time_s", "yaw_rate_wn_rad_s", "yaw_rate_zeta", "height_gain_per_s",
-    "height_integral_per_s2", "vertical_wn_rad_s", "vertical_zeta", "position_gain_per_s",
-    "max_speed_xy_mps", "max_speed_z_mps", "yaw_gain_per_s", "max_yaw_rate_deg_s",
-    "attitude_tau_s", "drag_per_s", "flow_scale_error", "flow_noise_mps", "flow_bias_mps",
-    "flow_bias_tau_s", "flow_min_height_m", "flow_height_from_estimate", "ground_effect",
-    "rotor_radius_m", "rotor_height_m", "ground_effect_max_gain", "ground_friction",
-    "range_noise_m", "range_bias_m", "body_radius_m", "crash_speed_mps",
-)  # fmt: skip
 
 
 def core_params(config: VehicleConfig) -> dict[str, float]:
-    """The configuration as the core's `VehicleCore._configure` takes it (flags as 0/1)."""
-    params = {key: float(getattr(config, key)) for key in _CORE_PARAMS}
-    params["mass_kg"] = config.mass_kg
-    return params
+    """The configuration as the core's `VehicleCore._configure` takes it (flags as 0/1; the
+    keys are the twin's PARAM_KEYS, mass_kg the config's property)."""
+    return {key: float(getattr(config, key)) for key in PARAM_KEYS}
 
 
 def core_geometry(geometry: Geometry) -> tuple[Any, list[Any], list[Any]]:
