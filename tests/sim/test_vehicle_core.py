@@ -159,3 +159,16 @@ def test_the_vehicle_names_what_it_hit() -> None:
         if v.crashed:
             break
     assert v.crashed and v.crash_reason == "hit the marker stand"
+
+
+def test_the_twin_s_constants_are_the_simulator_s() -> None:
+    """The twin may not import from sim (layering), so it keeps copies of gravity and the
+    thrust scale; the parity above pins the core's copies to the twin's, this pins the twin's
+    to the simulator's (a changed copy would step a vehicle the configuration does not
+    describe)."""
+    from cfvision.core.twin import vehicle as twin_vehicle
+    from cfvision.sim.physics import vehicle_config
+    from cfvision.sim.wire import setpoint
+
+    assert twin_vehicle.G_MPS2 == vehicle_config.G_MPS2
+    assert twin_vehicle.THRUST_FULL_SCALE == setpoint.THRUST_FULL_SCALE
