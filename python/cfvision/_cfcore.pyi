@@ -29,7 +29,7 @@ gating off) are the only non-finite results.
 Arrays are float64 unless stated.
 """
 
-from typing import Any, Self, final
+from typing import Any, ClassVar, Self, final
 
 import numpy as np
 import numpy.typing as npt
@@ -668,6 +668,8 @@ class VehicleCore:
     A vehicle at rest at the origin until configured (the constructor's arguments are the
     subclass's, ignored here)."""
 
+    MAX_DRAWS_PER_STEP: ClassVar[int]
+    """Normal draws one step may take: `_step` refuses with fewer left."""
     x: float
     y: float
     z: float

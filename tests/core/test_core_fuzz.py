@@ -1251,6 +1251,13 @@ def vehicle_calls(draw: st.DrawFn) -> tuple[Call, bool, list[tuple[Any, ...]]]:
     return ((params, dt, 2, 1), {}), hostile > 0, draw(st.lists(step, max_size=6))
 
 
+@fuzzes("VehicleCore.MAX_DRAWS_PER_STEP")
+def test_vehicle_core_draw_bound() -> None:
+    """A constant takes no input to fuzz: the twin's must be the core's (the simulator tops the
+    noise up by it, and the core refuses a step below it)."""
+    assert _cfcore.VehicleCore.MAX_DRAWS_PER_STEP == TWIN.VehicleCore.MAX_DRAWS_PER_STEP
+
+
 @fuzzes("VehicleCore", "VehicleCore.dt_s", "VehicleCore.height_above_ground_m")
 @fuzzes(*(f"VehicleCore.{n}" for n in VEHICLE_STATE))
 @FUZZ

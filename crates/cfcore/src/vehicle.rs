@@ -354,9 +354,10 @@ fn py_mod(a: f64, b: f64) -> f64 {
     }
 }
 
-/// `frames.wrap_angle`: to [-pi, pi).
+/// `frames.wrap_angle` as Python computes it: to [-pi, pi). Not `geometry::wrap_angle`, which
+/// returns an angle already in range unchanged; Python's `(a + pi) % (2 pi) - pi` rounds it.
 #[inline]
-pub fn wrap_angle(a: f64) -> f64 {
+pub fn py_wrap_angle(a: f64) -> f64 {
     use std::f64::consts::PI;
     py_mod(a + PI, 2.0 * PI) - PI
 }
@@ -511,7 +512,7 @@ impl VehicleCore {
 
         // Yaw: rate command (absolute yaw through a proportional loop), delayed.
         let r_sp = if sp.mode_yaw == MODE_ABS {
-            let err = wrap_angle(radians(sp.yaw_deg) - est.yaw_rad);
+            let err = py_wrap_angle(radians(sp.yaw_deg) - est.yaw_rad);
             let r_max = radians(p.max_yaw_rate_deg_s);
             py_max(-r_max, py_min(r_max, p.yaw_gain_per_s * err))
         } else if sp.mode_yaw == MODE_VELOCITY {
@@ -686,7 +687,7 @@ impl VehicleCore {
             self.yaw_rate -= self.yaw_rate * dt / SPIN_DOWN_TAU_S;
             self.yaw_acc = 0.0;
         }
-        self.yaw = wrap_angle(self.yaw + self.yaw_rate * dt);
+        self.yaw = py_wrap_angle(self.yaw + self.yaw_rate * dt);
 
         // Attitude from the thrust direction, in the body's yaw frame.
         let (fbx, fby) = rotate(-self.yaw, fwx, fwy);
@@ -822,7 +823,7 @@ impl VehicleCore {
     fn update_estimate(&mut self, est: &mut Estimate) {
         let p = self.params;
         let dt = self.dt_s;
-        est.yaw_rad = wrap_angle(est.yaw_rad + (self.yaw_rate + self.gyro_bias) * dt);
+        est.yaw_rad = py_wrap_angle(est.yaw_rad + (self.yaw_rate + self.gyro_bias) * dt);
         let height = self.height_above_ground_m();
         // Flow bias wanders (Ornstein-Uhlenbeck); the noise is short-correlated and grows
         // with height, as the flow deck's does.

@@ -174,6 +174,10 @@ vehicle_methods! {
         pitch_rate: f64 = pitch_rate, get_pitch_rate, set_pitch_rate;
     }
     methods {
+    /// Normal draws one step may take: `_step` refuses with fewer left (top them up first).
+    #[classattr]
+    const MAX_DRAWS_PER_STEP: usize = MAX_DRAWS_PER_STEP;
+
     /// A vehicle at rest at the origin; the subclass's `__init__` configures it (the
     /// arguments are the subclass's, ignored here).
     #[new]

@@ -17,8 +17,7 @@
 //!   with one round of outlier removal;
 //! - the two arms of each corner are intersected (Newton on the two curve parameters);
 //! - the schedule's `final_cycles` more cycles sample along the fitted curves from the new
-//!   corners and locate
-//!   each edge point by the profile's integral between the quad's dark level and the point's
+//!   corners and locate each edge point by the profile's integral between the quad's dark level and the point's
 //!   bright level, over a window that shrinks with the marker (a small marker's border is
 //!   thin, with white code cells behind it). For a step with any blur that fits in the window
 //!   the integral is exactly its bright part, whatever the pixel phase; the midpoint crossing

@@ -74,8 +74,8 @@ fn modulo_and_wrap_are_pythons() {
     assert_eq!(py_mod(1.0, -3.0), -2.0);
     assert!(py_mod(-3.0, 3.0).is_sign_positive());
     let pi = std::f64::consts::PI;
-    assert_eq!(wrap_angle(pi), -pi);
-    assert!((wrap_angle(3.0 * pi / 2.0) + pi / 2.0).abs() < 1e-15);
+    assert_eq!(py_wrap_angle(pi), -pi);
+    assert!((py_wrap_angle(3.0 * pi / 2.0) + pi / 2.0).abs() < 1e-15);
 }
 
 #[test]

@@ -130,6 +130,8 @@ def _distance_m(box: BoxTuple, x: float, y: float, z: float) -> float:
 class VehicleCore:
     """The vehicle's state (attributes as the core's) and its physics step; see the stub."""
 
+    MAX_DRAWS_PER_STEP = MAX_DRAWS_PER_STEP
+
     def __init__(self, *_args: Any, **_kwargs: Any) -> None:
         self.x = self.y = self.z = 0.0
         self.vx = self.vy = self.vz = 0.0

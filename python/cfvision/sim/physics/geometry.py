@@ -14,7 +14,9 @@ from cfvision.sim.stand import STILL, StandOffset
 @dataclass(frozen=True)
 class Box:
     """A box, axis-aligned in W where `placement` (a moved stand's) is STILL; otherwise these
-    are its bounds in its home frame, and `placement` carries it into W."""
+    are its bounds in its home frame, and `placement` carries it into W. (What the vehicle
+    hits is decided in its physics step: the core's `Geometry.collision` in
+    crates/cfcore/src/vehicle.rs and its twin.)"""
 
     name: str
     x_min_m: float
@@ -26,7 +28,7 @@ class Box:
     placement: StandOffset = STILL
 
     def distance_m(self, x: float, y: float, z: float) -> float:
-        """Distance from the point to the box (0 inside)."""
+        """Distance from the point to the box (0 inside): the scenario's start check."""
         if self.placement is not STILL:
             x, y, z = self.placement.to_home(x, y, z)
         dx = max(self.x_min_m - x, 0.0, x - self.x_max_m)
@@ -72,20 +74,6 @@ class Geometry:
             if surface.covers(x, y):
                 height = max(height, surface.z_max_m)
         return height
-
-    def collision(self, x: float, y: float, z: float, radius_m: float) -> str | None:
-        """What a sphere of `radius_m` at (x, y, z) hits, if anything (floor excluded)."""
-        room = self.room
-        if x - radius_m < room.back_x_m or x + radius_m > room.front_x_m:
-            return "wall"
-        if abs(y) + radius_m > room.half_width_m:
-            return "wall"
-        if z + radius_m > room.height_m:
-            return "ceiling"
-        for box in self.obstacles:
-            if box.distance_m(x, y, z) < radius_m:
-                return box.name
-        return None
 
     def with_stand_at(self, offset: StandOffset) -> Geometry:
         """This geometry with the marker stand displaced by `offset` from its home."""

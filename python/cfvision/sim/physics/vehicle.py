@@ -104,10 +104,6 @@ class OnboardEstimate:
     yaw_rad: float = 0.0
 
 
-# Draws a step takes at most (the core's MAX_DRAWS_PER_STEP): the block is topped up first.
-_MAX_DRAWS_PER_STEP = 5
-
-
 def core_params(config: VehicleConfig) -> dict[str, float]:
     """The configuration as the core's `VehicleCore._configure` takes it (flags as 0/1; the
     keys are the twin's PARAM_KEYS, mass_kg the config's property)."""
@@ -202,7 +198,7 @@ class Vehicle(VehicleCore):
         wind_mps: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         """Advances by one `dt_s` ending at `t_s`, under `setpoint`."""
-        if self._noise_left < _MAX_DRAWS_PER_STEP:
+        if self._noise_left < self.MAX_DRAWS_PER_STEP:
             # The generator is the vehicle's alone: fetching the next block early gives the
             # same draws in the same order.
             self._push_noise(self._rng.standard_normal(_NOISE_BLOCK).tolist())
@@ -220,10 +216,6 @@ class Vehicle(VehicleCore):
             else:
                 self.crash_reason = f"hit the {what}"
         self.battery.step(self.dt_s, power_w)
-
-    def crash(self, reason: str) -> None:
-        self.crashed = True
-        self.crash_reason = reason
 
     def truth(self, t_s: float) -> TruePose:
         return TruePose(
