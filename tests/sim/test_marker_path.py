@@ -10,13 +10,11 @@ import pytest
 
 from cfvision.flights.simulated import sim_camera_for
 from cfvision.sim.faults import Fault
-from cfvision.sim.physics.battery import Battery
-from cfvision.sim.physics.geometry import STAND_NAME, Geometry
-from cfvision.sim.physics.vehicle import Vehicle, VehicleConfig
+from cfvision.sim.physics.geometry import STAND_NAME
 from cfvision.sim.stand import STILL, MarkerPath, StandOffset
-from cfvision.sim.wire.setpoint import NULL_SETPOINT
 from cfvision.sim.world.scenario import Scenario
 from cfvision.sim.world.world import World
+from tests.helpers.physics_probe import hit_at
 
 DRIFT_TURN_STOP = """
 [[marker.path]]
@@ -72,26 +70,6 @@ def test_bad_segments_are_refused_by_key(text: str, message: str) -> None:
         Scenario.from_text(text)
 
 
-def _hit(geometry: Geometry, point: tuple[float, float, float]) -> str:
-    """What the vehicle's physics step (the core's) says a point-sized body at `point`, at
-    rest in the air with its motors off, hits in `geometry` within one step ("" for
-    nothing)."""
-    v = Vehicle(
-        VehicleConfig(body_radius_m=1e-6),
-        geometry,
-        x_m=point[0],
-        y_m=point[1],
-        yaw_rad=0.0,
-        dt_s=0.002,
-        rng=np.random.default_rng(0),
-        battery=Battery(),
-    )
-    v.z = point[2]
-    v.on_ground = False
-    v.step(NULL_SETPOINT, False, 0.002)
-    return v.crash_reason
-
-
 def test_the_stand_moves_for_the_camera_the_physics_and_the_grade() -> None:
     s = Scenario.from_text(DRIFT_TURN_STOP)
     world = World(s)
@@ -102,8 +80,8 @@ def test_the_stand_moves_for_the_camera_the_physics_and_the_grade() -> None:
     # was before the move), and not in the unmoved stand
     board = s.marker.board_half_m
     inside = (-0.02, 0.15 + board - 0.01, 0.2)
-    assert _hit(world.vehicle.geometry, inside) == f"hit the {STAND_NAME}"
-    assert _hit(s.geometry(), inside) == ""
+    assert hit_at(world.vehicle.geometry, inside) == f"hit the {STAND_NAME}"
+    assert hit_at(s.geometry(), inside) == ""
     # the camera is told the same displacement
     camera = sim_camera_for(world, s, 0)
     assert camera.stand_source is not None and camera.stand_source(3.0) == offset
@@ -120,10 +98,10 @@ def test_a_turned_stand_turns_the_spot_and_the_slab() -> None:
     assert (x, y) == (pytest.approx(0.2 * math.cos(math.pi / 2)), pytest.approx(0.2))
     turned = world.vehicle.geometry
     # turned by 90 degrees, the slab's face now looks along +y: behind it is -y
-    assert _hit(turned, (0.0, -0.02, 0.3)) == f"hit the {STAND_NAME}"
+    assert hit_at(turned, (0.0, -0.02, 0.3)) == f"hit the {STAND_NAME}"
     # and where its edge was, just behind the face, is clear now
-    assert _hit(world.scenario.geometry(), (-0.02, 0.14, 0.3)) == f"hit the {STAND_NAME}"
-    assert _hit(turned, (-0.02, 0.14, 0.3)) == ""
+    assert hit_at(world.scenario.geometry(), (-0.02, 0.14, 0.3)) == f"hit the {STAND_NAME}"
+    assert hit_at(turned, (-0.02, 0.14, 0.3)) == ""
 
 
 def test_the_fault_adds_to_the_path() -> None:

@@ -15,6 +15,7 @@ from cfvision.sim.camera.render import Renderer
 from cfvision.sim.world.map_views import look_at
 from cfvision.sim.world.scenario import Scenario
 from cfvision.vision.detector import MarkerDetector
+from tests.helpers.physics_probe import hit_at
 
 MARKERS_TOML = Path(__file__).resolve().parents[2] / "scenarios" / "markers.toml"
 
@@ -30,12 +31,13 @@ def test_the_markers_scenario_holds_four_markers_of_different_ids_sizes_and_turn
     assert len(ids) == len(set(ids)) == 4
     assert len({m.size_m for m in s.markers} | {s.marker.size_m}) == 4
     assert len({m.yaw_deg for m in s.markers}) == 3
-    # each stand is an obstacle: a point just in front of marker 7's board is a crash
+    # each stand is an obstacle: the physics crashes a vehicle just in front of marker 7's
+    # board, and not one in the open
     geometry = s.geometry()
     assert len(geometry.obstacles) == 4
     m7 = next(m for m in s.markers if m.id == 7)
-    assert geometry.collision(m7.x_m, m7.y_m, 0.3, 0.05) == "marker stand 7"
-    assert geometry.collision(1.0, 0.0, 0.5, 0.05) is None
+    assert hit_at(geometry, (m7.x_m, m7.y_m, 0.3), 0.05) == "hit the marker stand 7"
+    assert hit_at(geometry, (1.0, 0.0, 0.5), 0.05) == ""
 
 
 def test_true_marker_poses_are_in_the_main_markers_frame() -> None:
