@@ -27,7 +27,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from cfvision import _cfcore
@@ -1113,9 +1113,25 @@ def blend_calls(draw: st.DrawFn) -> Call:
     )
 
 
+# A homography near the float64 range: the twin's horizon test overflowed into a warning
+# (found by CI's run of this test).
+_HUGE_HOMOGRAPHY: Call = (
+    (
+        np.zeros((1, 6), np.float32),
+        np.array([[[0.0, 0.0], [0.0, 1.0]] + [[0.0, 0.0]] * 4], np.float32),
+        (0, 0, 2, 1),
+        np.full((3, 3), 1e308),
+        np.zeros((6, 5, 2), np.float32),
+        1,
+    ),
+    {"v_max": None},
+)
+
+
 @fuzzes("blend_plane")
 @FUZZ
 @given(blend_calls())
+@example(_HUGE_HOMOGRAPHY)
 def test_blend_plane(call: Call) -> None:
     """In place: both backends refuse alike, or leave the same image (each its own copy)."""
     names = param_names(TWIN.blend_plane)

@@ -13,7 +13,8 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings
+import numpy.typing as npt
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from cfvision.core import load_backend
@@ -189,6 +190,24 @@ def test_lens_parity(lens: tuple[np.ndarray, np.ndarray], pts: list[tuple[float,
         close(back_rust, back_py, 1e-12)
 
 
+def _dlt_conditioning(src: npt.NDArray[np.float64], dst: npt.NDArray[np.float64]) -> float:
+    """sv[0] / sv[7] of the Hartley-normalised DLT matrix of the pairs: how far a rounding in
+    it moves the homography (two SVDs agree to about eps times this)."""
+
+    def normalised(p: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        d = p - p.mean(axis=0)
+        out: npt.NDArray[np.float64] = d * (
+            math.sqrt(2.0) / float(np.mean(np.hypot(d[:, 0], d[:, 1])))
+        )
+        return out
+
+    rows = []
+    for (x, y), (u, v) in zip(normalised(src), normalised(dst), strict=True):
+        rows += [[0, 0, 0, -x, -y, -1, v * x, v * y, v], [x, y, 1, 0, 0, 0, -u * x, -u * y, -u]]
+    sv = np.linalg.svd(np.asarray(rows, dtype=np.float64), compute_uv=False)
+    return float(sv[0] / sv[7])
+
+
 @examples(500)
 @given(
     n=st.integers(4, 12),
@@ -197,6 +216,8 @@ def test_lens_parity(lens: tuple[np.ndarray, np.ndarray], pts: list[tuple[float,
     noise=st.sampled_from([0.0, 0.01, 1.0]),
     degenerate=st.sampled_from(["none", "none", "collinear", "three-collinear", "repeated"]),
 )
+# Four nearly collinear points (found by CI's run): a fixed 1e-12 tolerance failed there.
+@example(n=4, seed=7495, spread=1.0, noise=0.0, degenerate="none")
 def test_homography_parity(n: int, seed: int, spread: float, noise: float, degenerate: str) -> None:
     rng = np.random.default_rng(seed)
     src = rng.uniform(0, spread, size=(n, 2))
@@ -214,9 +235,12 @@ def test_homography_parity(n: int, seed: int, spread: float, noise: float, degen
     dst = p[:, :2] / p[:, 2:] + rng.normal(0, noise, size=(n, 2))
     h_rust, h_py = outcome(RUST.homography_dlt, src, dst), outcome(PY.homography_dlt, src, dst)
     if not assert_same_failure(h_rust, h_py):
-        # Two SVD implementations: compare against the scale of each row (rows mix units).
+        # Two SVD implementations: compare against the scale of each row (rows mix units),
+        # within what a rounding moves the solution by (four nearly collinear points make the
+        # null vector sensitive: seed 7495 differed by 0.4 eps times the conditioning).
         scale = np.abs(h_rust).max(axis=1, keepdims=True)
-        np.testing.assert_allclose(h_rust / scale, h_py / scale, rtol=RTOL, atol=1e-12)
+        atol = max(1e-12, 4.0 * np.finfo(float).eps * _dlt_conditioning(src, dst))
+        np.testing.assert_allclose(h_rust / scale, h_py / scale, rtol=RTOL, atol=atol)
 
 
 @examples(1500)

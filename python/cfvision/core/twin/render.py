@@ -202,7 +202,9 @@ def blend_plane(
         raise ValueError("rays: not finite in the box")
     # Where the plane's horizon crosses the box, rays beyond it meet the plane behind the
     # camera (w <= 0): they must miss. Elsewhere OpenCV's own transform is exact.
-    wz = H[2, 0] * r[..., 0] + H[2, 1] * r[..., 1] + H[2, 2]
+    # A homography near the float64 range overflows here to inf (not a miss, as in the core).
+    with np.errstate(over="ignore", invalid="ignore"):
+        wz = H[2, 0] * r[..., 0] + H[2, 1] * r[..., 1] + H[2, 2]
     uv = cv2.perspectiveTransform(np.ascontiguousarray(r), H)
     miss = wz <= 0.0
     if vm is not None:  # beyond float32's range: no row is past it
